@@ -1,0 +1,167 @@
+"""``python -m mpdem_petsc``: the driver.
+
+    python -m mpdem_petsc -scene fig9 -load_steps 8 -output fig9.h5 -snes_monitor
+
+Scene parameters are PETSc-style options (``-name value``; ``-help`` lists those of the
+chosen scene with defaults and units); every other option goes to PETSc as in any PETSc
+code.  An option that neither the scene nor PETSc reads is an error before the run.
+
+Exit codes: 0 success, 2 bad input (one line on stderr), 3 solver failure (completed steps
+kept in the results file, marked incomplete), 130 interrupted (likewise).
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+
+USAGE = "usage: python -m mpdem_petsc [-scene NAME] [-<parameter> VALUE ...] [PETSc options]"
+
+# options PETSc reads only while or after solving (viewers, monitors set at solve time),
+# or at finalize; they cannot be checked before the run
+_LATE = ("_view", "_converged_reason", "log_", "options_", "malloc", "info", "history", "objects_dump")
+
+
+def _is_late(name: str) -> bool:
+    return any(t in name for t in _LATE) or name in ("help", "version", "scene")
+
+
+def _print_help(name, params, out):
+    from .scenes import PARAMS, scene_parameters
+
+    out.write(f"{USAGE}\n\nscene {name!r} parameters (SI units):\n")
+    for key in scene_parameters(name):
+        p = PARAMS[key]
+        val = params.get(key)
+        if isinstance(val, tuple):
+            val = ",".join(f"{v:g}" for v in val)
+        out.write(f"  -{key:<24s} {str(val):>14s} [{p.unit}]  {p.help}; {p.describe_range()}\n")
+    out.write("  -scene_file FILE.toml     load the scene from a TOML file\n")
+    out.write("scenes: beam fig4 string full partial fig8 fig9 fig10 fig12 fig12_unscaled fig13\n\n")
+
+
+def _fail(msg, code=2):
+    sys.stderr.write(f"mpdem_petsc: error: {msg}\n")
+    return code
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    import petsc4py
+
+    petsc4py.init([sys.argv[0] if sys.argv else "mpdem_petsc"] + argv + ["-options_left", "0"])
+    from petsc4py import PETSc
+
+    from .scenes import PARAMS, SceneError, resolve
+    from .simulation import Simulation
+    from .solver import ConvergenceError
+
+    opts = PETSc.Options()
+    scene = opts.getString("scene", "fig9")
+    want_help = opts.hasName("help")
+    overrides = {}
+    for key in PARAMS:
+        if opts.hasName(key):
+            overrides[key] = opts.getString(key, "")
+    try:
+        params = resolve(scene, overrides, where="option")
+    except SceneError as exc:
+        return _fail(str(exc))
+    if want_help:
+        _print_help(scene, params, sys.stdout)
+    quiet = params["quiet"]
+
+    def progress(run, k, rec):
+        if quiet:
+            return
+        Fx, Fy, M = rec.load
+        sys.stderr.write(
+            f"[{run}] step {k:3d}  Fx={Fx:11.4e} N  Fy={Fy:11.4e} N  M={M:10.3e} N*m  "
+            f"SNES its {rec.iterations:2d}  |R|={rec.residual:9.3e}  {rec.seconds * 1e3:8.2f} ms\n"
+        )
+
+    try:
+        sim = Simulation(params, monitor=progress)
+    except SceneError as exc:
+        return _fail(str(exc))
+    unused = [k for k in opts.getAll() if not opts.used(k) and not _is_late(k)]
+    if unused:
+        return _fail(
+            "unknown option(s) " + ", ".join("-" + k for k in sorted(unused))
+            + f": not a parameter of scene {scene!r} (see -help) nor read by PETSc"
+        )
+    if want_help:
+        return 0
+
+    latest = {}
+    interrupted = []
+
+    def on_signal(signum, frame):
+        interrupted.append(signum)
+        raise KeyboardInterrupt
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    t0 = time.perf_counter()
+    try:
+        try:
+            results = sim.solve(on_step=lambda r: latest.update(r=r))
+        except (KeyboardInterrupt, PETSc.Error) as exc:
+            if not interrupted:
+                raise
+            r = latest.get("r")
+            if r is not None and params["output"]:
+                r.complete = False
+                _write(params["output"], r)
+            sys.stderr.write(f"mpdem_petsc: interrupted by signal {interrupted[0]}; "
+                             f"{'completed steps kept in ' + params['output'] if r is not None and params['output'] else 'no file written'}\n")
+            del exc
+            return 130
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    elapsed = time.perf_counter() - t0
+    if params["output"]:
+        _write(params["output"], results)
+    if results.error is not None:
+        exc = results.error
+        if isinstance(exc, ConvergenceError):
+            hist = ", ".join(f"{v:.2e}" for v in exc.history[-6:])
+            sys.stderr.write(
+                f"mpdem_petsc: solver failure: {exc}\n  SNES reason {exc.reason_name}, KSP reason {exc.ksp_reason}, "
+                f"load step {exc.step}, {exc.iterations} iterations\n  residual history (last): {hist}\n"
+            )
+        else:
+            sys.stderr.write(f"mpdem_petsc: solver failure: {exc}\n")
+        if params["output"]:
+            sys.stderr.write(f"  completed steps kept in {params['output']} (marked incomplete)\n")
+        return 3
+    _summary(results, elapsed, sys.stdout)
+    sim.destroy()
+    return 0
+
+
+def _write(path, results):
+    from .output import write_results
+
+    write_results(path, results)
+
+
+def _summary(results, elapsed, out):
+    out.write(f"scene {results.scene}: {sum(len(r.steps) for r in results.runs)} load steps in {elapsed * 1e3:.1f} ms\n")
+    for rr in results.runs:
+        its = int(rr.iterations.sum())
+        line = f"  [{rr.name}] SNES iterations {its}, final |R| {rr.residual[-1]:.2e}"
+        if rr.problem.Np:
+            q = rr.particles_q[-1, 0]
+            line += f"; particle 1 q = ({q[0]:.6e} m, {q[1]:.6e} m, {q[2]:.6e} rad)"
+        if rr.problem.Ne:
+            d = rr.fe_d[-1, 0]
+            line += f"; node 1 d = ({d[0]:.6e} m, {d[1]:.6e} m, {d[2]:.6e} rad)"
+        out.write(line + "\n")
+        if rr.problem.coupled:
+            fde, ffe = rr.particles_f_de[-1, 0], rr.particles_f_fe[-1, 0]
+            out.write(
+                f"      particle 1 force split: DE (1-q^)F_INT = ({fde[0]:.1f}, {fde[1]:.1f}) N, "
+                f"projected FE = ({ffe[0]:.1f}, {ffe[1]:.1f}) N\n"
+            )

@@ -1,0 +1,489 @@
+"""The coupled DE–FE problem (report §2.4.3-2.4.4, eqs. 122 and 125-126) as SNES callbacks.
+
+Unknowns.  The reduced equations of the report are written in the free particle dofs Q and
+the free nodal dofs D only; the prescribed quantities follow from them,
+
+    D̂ = B_D̂Q Q = M⁻¹ N_QD̂ᵀ Q                      (eqs. 81, 88-90)
+    Q̂ = B_Q̂Q Q + B_Q̂D D = N_Q̂D̂ D̂ + N_Q̂D D          (eqs. 78, 82, 89)
+
+and eqs. 125-126 (eq. 122 is the special case B̃ = ∅) read
+
+    R^Q = F^INT,Q + B_Q̂Qᵀ F^INT,Q̂ + B_D̂Qᵀ F^INT,D̂ - F^EXT,Q = 0
+    R^D = B_Q̂Dᵀ F^INT,Q̂ + F^INT,D - F^EXT,D = 0.
+
+B_D̂Q = M⁻¹N_QD̂ᵀ is dense (M⁻¹ is), so is its product with K^D: forming them cannot scale.
+We solve instead the *augmented sparse system* in x = [P, Ď, Z], where P holds every
+particle's (q_x, q_y, ω) (free, ghost and fixed), Ď every FE dof, and Z = k_s⁻¹ M⁻¹ G the
+force on the prescribed nodes carried back to the particles:
+
+    P rows   free:   F_w^DE(P)_Q + k_s N_QD̂ Z - F^EXT,Q                  (= R^Q)
+             ghost:  k_s (P - N_Q̂D̂ D̂ - N_Q̂D D)                           (eq. 78)
+             fixed:  k_s P
+    Ď rows   free D: N_Q̂Dᵀ F_w^DE(P)_Q̂ + (K_w Ď)_D - F^EXT,D              (= R^D)
+             D̂:      k_s (M D̂ - N_QD̂ᵀ P)                                 (eq. 81)
+             clamped: k_s Ď
+    Z rows           k_s M Z - N_Q̂D̂ᵀ F_w^DE(P)_Q̂ - (K_w Ď)_D̂             (B_D̂Qᵀ·)
+
+Eliminating the linear rows gives back exactly eqs. 122/125-126 (so Newton takes the same
+steps), the Jacobian is sparse (every block is banded), and its nonzero pattern is fixed:
+it is preallocated once and refilled in place.  k_s is a stiffness scale that makes every
+row a force.  F_w^DE is the DE internal force with the contact weights of eq. 114-115
+(1 or 1-q̂_c) and K_w the FE stiffness with the element weights of eqs. 118-119 (q̂_c,
+q̂_c+q̃_e, 1) and the row scaling q̄_c; see `partitioning`.
+
+The single-model scenes are the same system with one block empty: the string is P alone
+(the last sphere fixed), the beam is Ď alone (linear, one KSP solve).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import glob
+import os
+from dataclasses import dataclass
+
+import numpy as np
+from petsc4py import PETSc
+
+from .assembly import CSRPattern
+from .contact import HertzMindlin
+from .element import LOCAL_FIELD, MicropolarSection, element_dofs, element_stiffness
+from .partitioning import (
+    FE_CLAMPED,
+    FE_FREE,
+    FE_PRESCRIBED,
+    FIXED,
+    FREE_DE,
+    FREE_HAT,
+    GHOST,
+    Layout,
+)
+from .projection import L2Projection, fe_dof_roles, interpolation_triplets
+
+
+class ModelError(ValueError):
+    """A scene whose model cannot be set up (load on a constrained dof, singular layout …)."""
+
+
+def _libpetsc():
+    import petsc4py
+
+    pdir = petsc4py.get_config()["PETSC_DIR"]
+    parch = petsc4py.get_config().get("PETSC_ARCH", "") or ""
+    for pattern in (
+        os.path.join(pdir, parch, "lib", "libpetsc.so*"),
+        os.path.join(pdir, "lib", "libpetsc.so*"),
+    ):
+        for path in sorted(glob.glob(pattern), key=len, reverse=True):
+            try:
+                lib = ctypes.CDLL(path)
+                lib.SNESSetFunctionDomainError
+                return lib
+            except (OSError, AttributeError):
+                continue
+    return None
+
+
+_LIB = None
+
+
+def set_function_domain_error(snes: PETSc.SNES) -> bool:
+    """SNESSetFunctionDomainError (not wrapped by petsc4py): the line search backtracks."""
+    global _LIB
+    if _LIB is None:
+        _LIB = _libpetsc() or False
+    if not _LIB:
+        return False
+    _LIB.SNESSetFunctionDomainError(ctypes.c_void_p(snes.handle))
+    return True
+
+
+@dataclass
+class Kinematics:
+    dn: np.ndarray
+    dt: np.ndarray
+    wsum: np.ndarray
+    wdiff: np.ndarray
+
+
+class CoupledProblem:
+    """Residual and Jacobian of the augmented coupled system (see module docstring)."""
+
+    def __init__(
+        self,
+        layout: Layout,
+        law: HertzMindlin | None,
+        section: MicropolarSection | None,
+        beam_form: str = "seed",
+        qbar=(1.0, 1.0, 1.0),
+        qhat=(0.0, 0.0, 0.0),
+        step_fraction: float = 0.9,
+    ):
+        self.layout = layout
+        self.law = law
+        self.section = section
+        self.beam_form = beam_form
+        self.qbar = np.asarray(qbar, dtype=float)
+        self.qhat = np.asarray(qhat, dtype=float)
+        self.step_fraction = step_fraction
+        Np, Ne = layout.n_particles, layout.n_elements
+        self.Np, self.Ne = Np, Ne
+        self.Nc = max(Np - 1, 0) if law is not None else 0
+        self.nP = 3 * Np
+        self.nD = 4 * Ne + 3 if Ne else 0
+        self.fe_role = fe_dof_roles(layout) if Ne else np.zeros(0, dtype=np.int64)
+        self.hat_dofs = np.nonzero(self.fe_role == FE_PRESCRIBED)[0]
+        self.nZ = self.hat_dofs.size
+        self.zidx = np.full(self.nD, -1, dtype=np.int64)
+        self.zidx[self.hat_dofs] = np.arange(self.nZ)
+        self.oD = self.nP
+        self.oZ = self.nP + self.nD
+        self.n = self.oZ + self.nZ
+        self.coupled = self.nZ > 0
+        self.ks = self._stiffness_scale()
+        self.projection = L2Projection(layout, self.fe_role) if self.coupled else None
+        self._build_fe()
+        self._build_linear_part()
+        self._build_contact_maps()
+        self._build_ordering()
+        self._build_storage()
+        self.load = np.zeros(3)
+        self.load_dofs = self._load_dofs()
+        self.b = np.zeros(self.n)
+        self.last_kinematics: Kinematics | None = None
+        self.n_function = 0
+        self.n_jacobian = 0
+
+    # ------------------------------------------------------------------ set-up
+    def _stiffness_scale(self) -> float:
+        if self.law is not None and self.Np:
+            return float(self.law.E * self.law.radius)
+        if self.section is not None and self.Ne:
+            return float(self.section.EA / np.mean(self.layout.h))
+        return 1.0
+
+    def _build_fe(self):
+        """K_w triplets: element stiffness (eqs. 54-58) × energy weights × q̄ (row scaling)."""
+        if not self.Ne:
+            self.K_rows = self.K_cols = np.zeros(0, dtype=np.int64)
+            self.K_vals = np.zeros(0)
+            return
+        ke = element_stiffness(self.section, self.layout.h, self.beam_form)
+        ew = self.layout.element_weights(self.qhat) * self.qbar[None, :]
+        kw = ew[:, LOCAL_FIELD][:, :, None] * ke
+        dofs = element_dofs(self.Ne)
+        rows = np.broadcast_to(dofs[:, :, None], kw.shape).ravel()
+        cols = np.broadcast_to(dofs[:, None, :], kw.shape).ravel()
+        vals = kw.ravel()
+        keep = vals != 0.0  # q̂ = 0 in B̂: those element rows are not assembled at all
+        self.K_rows, self.K_cols, self.K_vals = rows[keep], cols[keep], vals[keep]
+        self.K_pattern = CSRPattern(self.K_rows, self.K_cols, (self.nD, self.nD))
+        self.K_data = self.K_pattern.values(self.K_vals)
+
+    def fe_force(self, D):
+        """K_w Ď: the weighted, q̄-scaled FE internal force (rows of every FE dof)."""
+        return self.K_pattern.matvec(self.K_data, D)
+
+    def _build_linear_part(self):
+        ks, oD, oZ = self.ks, self.oD, self.oZ
+        R, C, V = [], [], []
+
+        def add(r, c, v):
+            r = np.asarray(r, dtype=np.int64).ravel()
+            R.append(r)
+            C.append(np.asarray(c, dtype=np.int64).ravel())
+            V.append(np.broadcast_to(np.asarray(v, dtype=float), r.shape).ravel())
+
+        role = np.repeat(self.layout.particle_role, 3)  # per particle dof
+        self.pdof_role = role
+        fixed = np.nonzero(role == FIXED)[0]
+        ghost = np.nonzero(role == GHOST)[0]
+        add(fixed, fixed, ks)
+        add(ghost, ghost, ks)
+        if self.Ne:
+            gr, gc, gv = interpolation_triplets(self.layout, roles=(GHOST,))
+            self.G_ghost = (gr, gc, gv)
+            add(gr, oD + gc, -ks * gv)
+            clamped = np.nonzero(self.fe_role == FE_CLAMPED)[0]
+            add(oD + clamped, oD + clamped, ks)
+            free_rows = self.fe_role[self.K_rows] == FE_FREE
+            add(oD + self.K_rows[free_rows], oD + self.K_cols[free_rows], self.K_vals[free_rows])
+        if self.coupled:
+            P = self.projection
+            fr, fc, fv = P.N_rows, P.N_cols, P.N_vals  # fc: compact D̂ index
+            add(fr, oZ + fc, ks * fv)  # free particles: + k_s N_QD̂ Z
+            mr, mc, mv = P.M_triplets
+            add(oD + self.hat_dofs[mr], oD + self.hat_dofs[mc], ks * mv)  # k_s M D̂
+            add(oD + self.hat_dofs[fc], fr, -ks * fv)  # - k_s N_QD̂ᵀ P
+            add(oZ + mr, oZ + mc, ks * mv)  # k_s M Z
+            hat_rows = self.fe_role[self.K_rows] == FE_PRESCRIBED
+            add(oZ + self.zidx[self.K_rows[hat_rows]], oD + self.K_cols[hat_rows], -self.K_vals[hat_rows])
+        self.L_rows = np.concatenate(R) if R else np.zeros(0, np.int64)
+        self.L_cols = np.concatenate(C) if C else np.zeros(0, np.int64)
+        self.L_vals = np.concatenate(V) if V else np.zeros(0)
+
+    def _build_contact_maps(self):
+        """Where the force of each contact row goes: its particle, or (ghosts) the FE rows."""
+        if not self.Nc:
+            self.sel_rep = self.sel_row = np.zeros(0, np.int64)
+            self.sel_coef = np.zeros(0)
+            self.contact_pdof = np.zeros((0, 6), np.int64)
+            return
+        Nc = self.Nc
+        c = np.arange(Nc)
+        self.contact_pdof = np.concatenate([3 * c[:, None] + np.arange(3), 3 * (c[:, None] + 1) + np.arange(3)], axis=1)
+        role = self.pdof_role
+        tp, tr, tw = [], [], []
+        free = np.nonzero((role == FREE_DE) | (role == FREE_HAT))[0]
+        tp.append(free)
+        tr.append(free)
+        tw.append(np.ones(free.size))
+        if self.Ne and self.G_ghost[0].size:
+            gr, gc, gv = self.G_ghost
+            fr = self.fe_role[gc]
+            m = fr == FE_FREE
+            tp.append(gr[m])
+            tr.append(self.oD + gc[m])
+            tw.append(gv[m])
+            m = fr == FE_PRESCRIBED
+            tp.append(gr[m])
+            tr.append(self.oZ + self.zidx[gc[m]])
+            tw.append(-gv[m])
+        tp = np.concatenate(tp)
+        tr = np.concatenate(tr)
+        tw = np.concatenate(tw)
+        order = np.argsort(tp, kind="stable")
+        tp, tr, tw = tp[order], tr[order], tw[order]
+        counts = np.bincount(tp, minlength=self.nP)
+        starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+        pc = self.contact_pdof.ravel()
+        nt = counts[pc]
+        rep = np.repeat(np.arange(pc.size), nt)
+        within = np.arange(rep.size) - np.repeat(np.cumsum(nt) - nt, nt)
+        tidx = starts[pc[rep]] + within
+        wc = self.layout.contact_weights(self.qhat)  # (Nc, 3)
+        sel_c, sel_r = rep // 6, rep % 6
+        self.sel_rep = rep
+        self.sel_row = tr[tidx]
+        self.sel_coef = tw[tidx] * wc[sel_c, sel_r % 3]
+        self.sel_c = sel_c
+
+    def _build_ordering(self):
+        """Storage order of the unknowns: by position along x (particle centroid, node, middle
+        node), so that every operator is banded and LU in the natural order fills only the
+        band.  ``perm[i]`` is the storage index of logical unknown i (x = [P, Ď, Z])."""
+        lay = self.layout
+        pos = [np.repeat(lay.xp, 3)]
+        kind = [np.zeros(self.nP)]
+        if self.Ne:
+            fe_pos = np.empty(self.nD)
+            for k in range(3):
+                fe_pos[k::4] = lay.nodes
+            fe_pos[3::4] = 0.5 * (lay.nodes[:-1] + lay.nodes[1:])
+            pos.append(fe_pos)
+            kind.append(np.ones(self.nD))
+            pos.append(fe_pos[self.hat_dofs])
+            kind.append(np.full(self.nZ, 2.0))
+        pos = np.concatenate(pos)
+        kind = np.concatenate(kind)
+        order = np.lexsort((np.arange(self.n), kind, pos))  # storage slot → logical index
+        self.perm = np.empty(self.n, dtype=np.int64)
+        self.perm[order] = np.arange(self.n)
+        self.pidx = self.perm[: self.nP]
+
+    def _build_storage(self):
+        """Patterns and PETSc matrices in storage order; the Jacobian pattern is L's pattern
+        merged with the contact triplets, fixed for the whole scene."""
+        perm = self.perm
+        self.L_pattern = CSRPattern(perm[self.L_rows], perm[self.L_cols], (self.n, self.n))
+        self.L_data = self.L_pattern.values(self.L_vals)
+        self.L = self.L_pattern.create_mat(data=self.L_data)
+        self.sel_row_s = perm[self.sel_row]
+        nL = self.L_rows.size
+        crow = np.repeat(self.sel_row_s, 6)
+        ccol = perm[self.contact_pdof[self.sel_c]].ravel() if self.Nc else np.zeros(0, np.int64)
+        self.J_pattern = CSRPattern(
+            np.concatenate([perm[self.L_rows], crow]),
+            np.concatenate([perm[self.L_cols], ccol]),
+            (self.n, self.n),
+        )
+        self.J_slot_L = self.J_pattern.slot[:nL]
+        self.J_slot_C = self.J_pattern.slot[nL:]
+        self.J_data_L = np.bincount(self.J_slot_L, weights=self.L_vals, minlength=self.J_pattern.nnz)
+
+    def to_storage(self, x):
+        xs = np.empty(self.n)
+        xs[self.perm] = x
+        return xs
+
+    def to_logical(self, xs):
+        return np.asarray(xs)[self.perm]
+
+    def _load_dofs(self):
+        if self.Np:
+            if self.layout.particle_role[0] not in (FREE_DE, FREE_HAT):
+                raise ModelError("the load acts on particle 1, which must be free")
+            return np.arange(3)
+        if self.Ne:
+            if self.fe_role[0] != FE_FREE:
+                raise ModelError("the load acts on FE node 1, which must be free")
+            return self.oD + np.arange(3)
+        raise ModelError("a scene needs particles or elements")
+
+    # ------------------------------------------------------------------ PETSc objects
+    def create_vec(self) -> PETSc.Vec:
+        return self.L.createVecRight()
+
+    def create_jacobian(self) -> PETSc.Mat:
+        J = self.J_pattern.create_mat(data=self.J_data_L)
+        return J
+
+    def set_load(self, load):
+        self.load = np.asarray(load, dtype=float)
+        self.b = np.zeros(self.n)  # storage order
+        self.b[self.perm[self.load_dofs]] = self.load
+
+    @property
+    def is_linear(self) -> bool:
+        return self.Nc == 0
+
+    # ------------------------------------------------------------------ kinematics
+    def particles(self, x):
+        """(Np, 3) particle states of a *logical* state vector."""
+        return np.asarray(x[: self.nP]).reshape(-1, 3)
+
+    def particles_s(self, xs):
+        """(Np, 3) particle states of a *storage-order* state vector."""
+        return np.asarray(xs)[self.pidx].reshape(-1, 3)
+
+    def kinematics(self, P) -> Kinematics:
+        dn, dt, ws, wd = self.law.kinematics(P[:-1], P[1:])
+        return Kinematics(dn, dt, ws, wd)
+
+    def contact_forces(self, x):
+        """Unweighted contact forces f^INT,ε (Nc, 6) at logical state x (eq. 62)."""
+        k = self.kinematics(self.particles(x))
+        return self.law.forces(k.dn, k.dt, k.wsum, k.wdiff)
+
+    # ------------------------------------------------------------------ residual / Jacobian
+    def _add_contact_forces(self, xs, r, snes=None):
+        """r += scattered weighted contact forces; False (and a domain error) if δn ≤ 0."""
+        k = self.kinematics(self.particles_s(xs))
+        self.last_kinematics = k
+        if np.any(k.dn <= 0.0):
+            return False
+        f = self.law.forces(k.dn, k.dt, k.wsum, k.wdiff)
+        r += np.bincount(self.sel_row_s, self.sel_coef * f.ravel()[self.sel_rep], minlength=self.n)
+        return True
+
+    def residual(self, x):
+        """R at a logical state x, in logical order (None outside the Hertz domain)."""
+        xs = self.to_storage(x)
+        r = self.L_pattern.matvec(self.L_data, xs) - self.b
+        if self.Nc and not self._add_contact_forces(xs, r):
+            return None
+        return self.to_logical(r)
+
+    def formFunction(self, snes, X, F):
+        self.n_function += 1
+        self.L.mult(X, F)
+        with F as r:
+            r -= self.b
+            if self.Nc and not self._add_contact_forces(X.getArray(readonly=True), r):
+                # Hertz is undefined for δn ≤ 0: a domain error, never a NaN
+                set_function_domain_error(snes)
+                r[:] = np.inf
+
+    def jacobian_data(self, xs):
+        """CSR values of the Jacobian at storage-order state xs."""
+        data = self.J_data_L.copy()
+        if self.Nc:
+            k = self.kinematics(self.particles_s(xs))
+            kt = self.law.tangent(k.dn, k.dt).reshape(-1, 6)
+            vals = self.sel_coef[:, None] * kt[self.sel_rep]
+            data += np.bincount(self.J_slot_C, weights=vals.ravel(), minlength=self.J_pattern.nnz)
+        return data
+
+    def jacobian_dense(self, x):
+        """Dense Jacobian at logical state x, in logical order (tests, small problems)."""
+        A = np.zeros((self.n, self.n))
+        data = self.jacobian_data(self.to_storage(x))
+        rows = np.repeat(np.arange(self.n), np.diff(self.J_pattern.indptr))
+        A[rows, self.J_pattern.indices] = data
+        return A[np.ix_(self.perm, self.perm)]
+
+    def formJacobian(self, snes, X, J, P):
+        self.n_jacobian += 1
+        if self.Nc or self.n_jacobian == 1:
+            self.J_pattern.fill_csr(P, self.jacobian_data(X.getArray(readonly=True)))
+        if J.handle != P.handle:
+            J.assemble()
+
+    def precheck(self, X, Y):
+        """Fraction-to-boundary: scale the Newton step so no overlap falls below a fraction
+        (1 - step_fraction) of its current value.  δn is linear in x, so every trial point
+        x - λY, 0 ≤ λ ≤ 1, of a backtracking line search then keeps δn > 0."""
+        if not self.Nc:
+            return False
+        dn = self.kinematics(self.particles_s(X.getArray(readonly=True))).dn
+        Py = self.particles_s(Y.getArray(readonly=True))
+        ddn = Py[:-1, 0] - Py[1:, 0]  # x_new = x - λ y  ⇒  δn_new = δn - λ ddn
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(ddn > 0.0, self.step_fraction * dn / ddn, np.inf)
+        alpha = float(np.min(ratio)) if ratio.size else np.inf
+        if alpha < 1.0:
+            Y.scale(alpha)
+            return True
+        return False
+
+    # ------------------------------------------------------------------ post-processing
+    def split(self, x):
+        """Named blocks of a state: particles (Np,3), FE dofs (nD,), Z (nZ,)."""
+        x = np.asarray(x)
+        return self.particles(x), x[self.oD : self.oZ], x[self.oZ :]
+
+    def weighted_de_force(self, x):
+        """(Np, 3) the weighted DE force Σ w_ε f^INT,ε on each particle (eq. 114-115)."""
+        if not self.Nc:
+            return np.zeros((self.Np, 3))
+        f = self.contact_forces(x)
+        w = self.layout.contact_weights(self.qhat)
+        fw = f * np.concatenate([w, w], axis=1)
+        F = np.bincount(self.contact_pdof.ravel(), weights=fw.ravel(), minlength=self.nP)
+        return F.reshape(-1, 3)
+
+    def projected_fe_force(self, x):
+        """(Np, 3) B_D̂Qᵀ F^INT,D̂: the weighted FE force on the prescribed nodes carried to the
+        free particles by the L2 projection (a KSP solve with M); zero where none."""
+        if not self.coupled:
+            return np.zeros((self.Np, 3))
+        D = np.asarray(x)[self.oD : self.oZ]
+        g = self.fe_force(D)[self.hat_dofs]
+        return self.projection.apply_BT(g).reshape(-1, 3)
+
+    def reduced_residual(self, x):
+        """The report's residual (eqs. 122 / 125-126) on the free dofs, evaluated with the
+        projection (KSP) rather than the augmented rows; for checking convergence."""
+        P, D, _ = self.split(x)
+        Fw = self.weighted_de_force(x).ravel()
+        role = self.pdof_role
+        free = (role == FREE_DE) | (role == FREE_HAT)
+        RQ = Fw.copy()
+        if self.Ne:
+            KD = self.fe_force(D)
+            gr, gc, gv = self.G_ghost
+            g = np.bincount(gc, weights=gv * Fw[gr], minlength=self.nD)
+            RD = (g + KD)[self.fe_role == FE_FREE]
+            if self.coupled:
+                RQ += self.projection.apply_BT((g + KD)[self.hat_dofs])
+        else:
+            RD = np.zeros(0)
+        b = self.to_logical(self.b)
+        RQ -= b[: self.nP]
+        RD = RD - b[self.oD : self.oZ][self.fe_role == FE_FREE] if self.Ne else RD
+        return RQ[free], RD
+
+    def destroy(self):
+        self.L.destroy()
+        if self.projection is not None:
+            self.projection.destroy()

@@ -1,0 +1,230 @@
+"""SNES solver with the report's load path (§2.4.3): Fx first, then Fy (and M) with Fx held.
+
+The problem (`problem.CoupledProblem`) owns residual and Jacobian; this module owns the PETSc
+solver objects (SNES, KSP, PC, line search), the load stepping with step cutting, and the
+convergence check, which raises `ConvergenceError` carrying the SNES reason, the load step,
+the iteration count, the residual history and the worst contact.
+
+Defaults, all overridable by the usual PETSc options (prefix ``-snes_``, ``-ksp_``, ``-pc_``
+…): Newton with a backtracking line search (`newtonls`, `bt`), a direct LU solve (`preonly`
++ `lu`), absolute tolerance 1e-11·‖F_ext‖ so the final residual is ≤ 1e-10·‖F_ext‖.  A
+linear scene (the beam) uses `ksponly`: one factorization, one back-substitution a step.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from petsc4py import PETSc
+
+from .problem import CoupledProblem
+
+SNES_REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)}
+KSP_REASONS = {v: k for k, v in vars(PETSc.KSP.ConvergedReason).items() if isinstance(v, int)}
+
+
+class ConvergenceError(RuntimeError):
+    """The nonlinear solve of a load step failed even after step cutting."""
+
+    def __init__(self, message, *, reason, step, load, iterations, history, worst_contact=None, ksp_reason=None):
+        super().__init__(message)
+        self.reason = reason
+        self.reason_name = SNES_REASONS.get(reason, str(reason))
+        self.ksp_reason = ksp_reason
+        self.step = step
+        self.load = load
+        self.iterations = iterations
+        self.history = history
+        self.worst_contact = worst_contact
+
+
+class ContactOpeningError(ValueError):
+    """A load that would open a Hertz contact (Hertz carries no tension)."""
+
+
+@dataclass
+class StepRecord:
+    load: np.ndarray
+    x: np.ndarray
+    iterations: int
+    reason: int
+    residual: float
+    history: np.ndarray
+    seconds: float
+
+
+@dataclass
+class SolveResult:
+    steps: list[StepRecord] = field(default_factory=list)
+    complete: bool = False
+    error: Exception | None = None
+
+
+def load_path(Fx, Fy, M=0.0, steps=1):
+    """Targets of the load path: Fx in ``steps`` increments, then Fy and M with Fx held."""
+    steps = int(steps)
+    path = [np.array([Fx * k / steps, 0.0, 0.0]) for k in range(1, steps + 1)]
+    if Fy != 0.0 or M != 0.0:
+        path += [np.array([Fx, Fy * k / steps, M * k / steps]) for k in range(1, steps + 1)]
+    return path
+
+
+class Solver:
+    """SNES on a `CoupledProblem` with load stepping; ``options_prefix`` for PETSc options."""
+
+    def __init__(self, problem: CoupledProblem, *, options_prefix: str = "", max_cuts: int = 10, rtol_load=1e-11,
+                 monitor=None, initial_overlap_factor: float = 1.0):
+        self.problem = problem
+        self.max_cuts = max_cuts
+        self.rtol_load = rtol_load
+        self.monitor = monitor
+        self.initial_overlap_factor = initial_overlap_factor
+        self.snes = PETSc.SNES().create(comm=PETSc.COMM_SELF)
+        self.snes.setOptionsPrefix(options_prefix)
+        self.F = problem.create_vec()
+        self.X = problem.create_vec()
+        self.J = problem.create_jacobian()
+        self.snes.setFunction(problem.formFunction, self.F)
+        self.snes.setJacobian(problem.formJacobian, self.J)
+        if problem.is_linear:
+            # K is constant: the problem assembles it once and never touches it again, so
+            # the PC sees an unchanged matrix and keeps its one factorization
+            self.snes.setType("ksponly")
+        else:
+            self.snes.setType("newtonls")
+            self.snes.getLineSearch().setType("bt")
+        ksp = self.snes.getKSP()
+        ksp.setType("preonly")
+        ksp.getPC().setType("lu")
+        # the unknowns are stored in spatial order (banded operators): natural-order LU
+        # fills only the band and, unlike nested dissection, meets no zero pivot at the
+        # zero diagonal of the seed moment law (interior ω rows, eq. 66)
+        ksp.getPC().setFactorOrdering("natural")
+        self.snes.setConvergenceHistory(length=1000, reset=True)
+        self._configured = False
+        self.setup_time = 0.0
+
+    def configure(self, F_ref: float):
+        """Default tolerances from the load scale, then the command line (it wins)."""
+        atol = max(self.rtol_load * F_ref, 1e-300)
+        self.snes.setTolerances(atol=atol, rtol=1e-14, max_it=50)
+        self.snes.setFromOptions()
+        if not self.problem.is_linear:
+            self.snes.setLineSearchPreCheck(self.problem.precheck)
+        self._configured = True
+
+    # ------------------------------------------------------------------ initial guess
+    def initial_guess(self, load):
+        """Closed-form overlap δn(Fx) at every contact (never zero overlap), FE at rest,
+        prescribed nodes and multipliers from the projection of that guess."""
+        pb = self.problem
+        x = np.zeros(pb.n)
+        if pb.Nc:
+            Fx = float(load[0])
+            if Fx <= 0.0:
+                raise ContactOpeningError(
+                    f"contact 1 would open at load step 1: the axial load Fx = {Fx:g} N must be > 0 "
+                    "(Hertz contacts carry no tension)"
+                )
+            d = float(pb.law.overlap_for_force(Fx)) * self.initial_overlap_factor
+            # overlaps d counted from the right end of the string, which stays at rest
+            qx = d * np.arange(pb.Np - 1, -1, -1, dtype=float)
+            x[0 : pb.nP : 3] = qx
+        if pb.coupled:
+            x[pb.oD + pb.hat_dofs] = pb.projection.project(x[: pb.nP])
+        return x
+
+    # ------------------------------------------------------------------ one step
+    def _solve_to(self, x0, load):
+        pb = self.problem
+        pb.set_load(load)
+        self.X.setArray(pb.to_storage(x0))
+        t0 = time.perf_counter()
+        self.snes.solve(None, self.X)
+        dt = time.perf_counter() - t0
+        reason = self.snes.getConvergedReason()
+        its = self.snes.getIterationNumber()
+        hist = np.array(self.snes.getConvergenceHistory()[0], dtype=float)
+        if pb.is_linear or hist.size == 0:
+            # ksponly records no final norm: evaluate the residual at the solution
+            self.snes.computeFunction(self.X, self.F)
+            hist = np.append(hist, self.F.norm())
+        res = float(hist[-1])
+        return pb.to_logical(self.X.getArray()), reason, its, hist, res, dt
+
+    def _worst_contact(self):
+        k = self.problem.last_kinematics
+        if k is None or not np.size(k.dn):
+            return None
+        i = int(np.argmin(k.dn))
+        return i + 1, float(k.dn[i])
+
+    def solve(self, path, result: SolveResult | None = None, on_step=None) -> SolveResult:
+        """Follow the load path; cut a failed step in halves up to ``max_cuts`` times."""
+        pb = self.problem
+        result = result or SolveResult()
+        if not self._configured:
+            self.configure(max(float(np.linalg.norm(path[-1])), 1e-300))
+        t_setup = time.perf_counter()
+        x = self.initial_guess(path[0])
+        self.setup_time += time.perf_counter() - t_setup
+        prev_load = np.zeros(3)
+        prev_load[0] = 0.0
+        step_no = 0
+        for target in path:
+            target = np.asarray(target, dtype=float)
+            start = prev_load.copy()
+            frac_done, frac_try = 0.0, 1.0
+            cuts = 0
+            while frac_done < 1.0:
+                frac = min(1.0, frac_done + frac_try)
+                load = start + frac * (target - start)
+                x_guess = x
+                if pb.Nc and np.count_nonzero(prev_load) == 0 and step_no == 0:
+                    x_guess = self.initial_guess(load)
+                xn, reason, its, hist, res, dt = self._solve_to(x_guess, load)
+                if reason > 0:
+                    step_no += 1
+                    rec = StepRecord(load.copy(), xn, its, reason, res, hist, dt)
+                    result.steps.append(rec)
+                    if self.monitor:
+                        self.monitor(step_no, rec)
+                    if on_step:
+                        on_step(result)
+                    x = xn
+                    prev_load = load.copy()
+                    frac_done = frac
+                    frac_try = min(2.0 * frac_try, 1.0 - frac_done) if frac_done < 1.0 else frac_try
+                    continue
+                cuts += 1
+                if cuts > self.max_cuts or pb.is_linear:
+                    worst = self._worst_contact()
+                    name = SNES_REASONS.get(reason, str(reason))
+                    where = ""
+                    if worst is not None:
+                        where = f"; worst contact {worst[0]} (overlap {worst[1]:.3e} m)"
+                    ksp_reason = self.snes.getKSP().getConvergedReason()
+                    msg = (
+                        f"SNES failed at load step {step_no + 1} (load Fx={load[0]:g} N, Fy={load[1]:g} N, "
+                        f"M={load[2]:g} N·m): {name} after {its} iterations, residual {res:.3e}"
+                        f"{where}; {cuts - 1} step cuts tried"
+                    )
+                    if worst is not None and worst[1] <= 0.0 or reason == PETSc.SNES.ConvergedReason.DIVERGED_FUNCTION_DOMAIN:
+                        raise ContactOpeningError(
+                            f"contact {worst[0] if worst else '?'} would open at load step {step_no + 1} "
+                            f"(load Fx={load[0]:g} N, Fy={load[1]:g} N): the axial preload cannot carry "
+                            "this load (Hertz contacts carry no tension)"
+                        )
+                    raise ConvergenceError(
+                        msg, reason=reason, step=step_no + 1, load=load, iterations=its, history=hist,
+                        worst_contact=worst, ksp_reason=KSP_REASONS.get(ksp_reason, ksp_reason),
+                    )
+                frac_try *= 0.5
+        result.complete = True
+        return result
+
+    def destroy(self):
+        for obj in (self.snes, self.F, self.X, self.J):
+            obj.destroy()
