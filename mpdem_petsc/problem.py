@@ -151,6 +151,7 @@ class CoupledProblem:
         self.load_dofs = self._load_dofs()
         self.b = np.zeros(self.n)
         self.last_kinematics: Kinematics | None = None
+        self.reset_base(np.zeros(self.n))
         self.n_function = 0
         self.n_jacobian = 0
 
@@ -357,8 +358,48 @@ class CoupledProblem:
         return np.asarray(xs)[self.pidx].reshape(-1, 3)
 
     def kinematics(self, P) -> Kinematics:
+        """Relative kinematics of every contact from particle states P (Np, 3)."""
         dn, dt, ws, wd = self.law.kinematics(P[:-1], P[1:])
         return Kinematics(dn, dt, ws, wd)
+
+    # -- the SNES state is an increment on a base state kept in relative quantities --------
+    # At 10⁶ spheres the tip moves ~10⁶ overlaps: absolute displacements in float64 resolve
+    # an overlap only to ~1e-10 relative, and the residual stalls there.  So the SNES unknown
+    # is the increment w on a base state whose contact differences (δn, Δq_y) are stored
+    # directly; δn = δn_base + (w_α - w_β) is then as accurate as the increment.
+    def reset_base(self, x):
+        """Make the logical state x the base (its differences taken once, here)."""
+        self.base_x = np.asarray(x, dtype=float).copy()
+        P = self.particles(self.base_x)
+        self.base_dn = P[:-1, 0] - P[1:, 0]
+        self.base_dy = P[:-1, 1] - P[1:, 1]
+        self._base_linear()
+
+    def set_base_overlaps(self, x, dn):
+        """Base state x whose overlaps are *exactly* dn (the closed-form first guess)."""
+        self.reset_base(x)
+        self.base_dn = np.asarray(dn, dtype=float).copy()
+
+    def rebase(self, w):
+        """Fold the increment w (logical) into the base: accumulate the differences of w."""
+        Pw = self.particles(w)
+        self.base_dn = self.base_dn + (Pw[:-1, 0] - Pw[1:, 0])
+        self.base_dy = self.base_dy + (Pw[:-1, 1] - Pw[1:, 1])
+        self.base_x = self.base_x + w
+        self._base_linear()
+
+    def _base_linear(self):
+        self.base_s = self.to_storage(self.base_x)
+        self.L_base = self.L_pattern.matvec(self.L_data, self.base_s)  # L·base, storage order
+
+    def kinematics_increment(self, Pw) -> Kinematics:
+        """Kinematics of base + increment, the increment's particle states Pw (Np, 3)."""
+        Pb = self.base_x[: self.nP].reshape(-1, 3)
+        dn = self.base_dn + (Pw[:-1, 0] - Pw[1:, 0])
+        w = Pb[:, 2] + Pw[:, 2]
+        ws = w[:-1] + w[1:]
+        dt = self.base_dy + (Pw[:-1, 1] - Pw[1:, 1]) + self.law.radius * ws
+        return Kinematics(dn, dt, ws, w[:-1] - w[1:])
 
     def contact_forces(self, x):
         """Unweighted contact forces f^INT,ε (Nc, 6) at logical state x (eq. 62)."""
@@ -366,9 +407,9 @@ class CoupledProblem:
         return self.law.forces(k.dn, k.dt, k.wsum, k.wdiff)
 
     # ------------------------------------------------------------------ residual / Jacobian
-    def _add_contact_forces(self, xs, r, snes=None):
+    def _add_contact_forces(self, xs, r, incr=True):
         """r += scattered weighted contact forces; False (and a domain error) if δn ≤ 0."""
-        k = self.kinematics(self.particles_s(xs))
+        k = self.kinematics_increment(self.particles_s(xs)) if incr else self.kinematics(self.particles_s(xs))
         self.last_kinematics = k
         if np.any(k.dn <= 0.0):
             return False
@@ -380,7 +421,7 @@ class CoupledProblem:
         """R at a logical state x, in logical order (None outside the Hertz domain)."""
         xs = self.to_storage(x)
         r = self.L_pattern.matvec(self.L_data, xs) - self.b
-        if self.Nc and not self._add_contact_forces(xs, r):
+        if self.Nc and not self._add_contact_forces(xs, r, incr=False):
             return None
         return self.to_logical(r)
 
@@ -388,17 +429,19 @@ class CoupledProblem:
         self.n_function += 1
         self.L.mult(X, F)
         with F as r:
-            r -= self.b
+            r += self.L_base - self.b
             if self.Nc and not self._add_contact_forces(X.getArray(readonly=True), r):
                 # Hertz is undefined for δn ≤ 0: a domain error, never a NaN
                 set_function_domain_error(snes)
                 r[:] = np.inf
 
-    def jacobian_data(self, xs):
-        """CSR values of the Jacobian at storage-order state xs."""
+    def jacobian_data(self, xs, incr=True):
+        """CSR values of the Jacobian at storage-order state xs (an increment on the base,
+        or, with ``incr=False``, a full state)."""
         data = self.J_data_L.copy()
         if self.Nc:
-            k = self.kinematics(self.particles_s(xs))
+            P = self.particles_s(xs)
+            k = self.kinematics_increment(P) if incr else self.kinematics(P)
             kt = self.law.tangent(k.dn, k.dt).reshape(-1, 6)
             vals = self.sel_coef[:, None] * kt[self.sel_rep]
             data += np.bincount(self.J_slot_C, weights=vals.ravel(), minlength=self.J_pattern.nnz)
@@ -407,7 +450,7 @@ class CoupledProblem:
     def jacobian_dense(self, x):
         """Dense Jacobian at logical state x, in logical order (tests, small problems)."""
         A = np.zeros((self.n, self.n))
-        data = self.jacobian_data(self.to_storage(x))
+        data = self.jacobian_data(self.to_storage(x), incr=False)
         rows = np.repeat(np.arange(self.n), np.diff(self.J_pattern.indptr))
         A[rows, self.J_pattern.indices] = data
         return A[np.ix_(self.perm, self.perm)]
@@ -425,7 +468,7 @@ class CoupledProblem:
         x - λY, 0 ≤ λ ≤ 1, of a backtracking line search then keeps δn > 0."""
         if not self.Nc:
             return False
-        dn = self.kinematics(self.particles_s(X.getArray(readonly=True))).dn
+        dn = self.kinematics_increment(self.particles_s(X.getArray(readonly=True))).dn
         Py = self.particles_s(Y.getArray(readonly=True))
         ddn = Py[:-1, 0] - Py[1:, 0]  # x_new = x - λ y  ⇒  δn_new = δn - λ ddn
         with np.errstate(divide="ignore", invalid="ignore"):

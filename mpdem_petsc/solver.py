@@ -118,7 +118,8 @@ class Solver:
     # ------------------------------------------------------------------ initial guess
     def initial_guess(self, load):
         """Closed-form overlap δn(Fx) at every contact (never zero overlap), FE at rest,
-        prescribed nodes and multipliers from the projection of that guess."""
+        prescribed nodes from the projection of that guess.  Sets the problem's base state
+        (overlaps stored exactly) and returns the guess."""
         pb = self.problem
         x = np.zeros(pb.n)
         if pb.Nc:
@@ -130,17 +131,20 @@ class Solver:
                 )
             d = float(pb.law.overlap_for_force(Fx)) * self.initial_overlap_factor
             # overlaps d counted from the right end of the string, which stays at rest
-            qx = d * np.arange(pb.Np - 1, -1, -1, dtype=float)
-            x[0 : pb.nP : 3] = qx
-        if pb.coupled:
-            x[pb.oD + pb.hat_dofs] = pb.projection.project(x[: pb.nP])
+            x[0 : pb.nP : 3] = d * np.arange(pb.Np - 1, -1, -1, dtype=float)
+            if pb.coupled:
+                x[pb.oD + pb.hat_dofs] = pb.projection.project(x[: pb.nP])
+            pb.set_base_overlaps(x, np.full(pb.Nc, d))
+        else:
+            pb.reset_base(x)
         return x
 
     # ------------------------------------------------------------------ one step
-    def _solve_to(self, x0, load):
+    def _solve_increment(self, load):
+        """One SNES solve from the problem's base state (increment 0) to ``load``."""
         pb = self.problem
         pb.set_load(load)
-        self.X.setArray(pb.to_storage(x0))
+        self.X.set(0.0)
         t0 = time.perf_counter()
         self.snes.solve(None, self.X)
         dt = time.perf_counter() - t0
@@ -151,8 +155,24 @@ class Solver:
             # ksponly records no final norm: evaluate the residual at the solution
             self.snes.computeFunction(self.X, self.F)
             hist = np.append(hist, self.F.norm())
-        res = float(hist[-1])
-        return pb.to_logical(self.X.getArray()), reason, its, hist, res, dt
+        return pb.to_logical(self.X.getArray()), reason, its, hist, float(hist[-1]), dt
+
+    def _solve_to(self, load):
+        """Solve a load step; on success fold the increment into the base and, when the
+        residual was left above the tolerance by float64 resolution of the increment (the
+        step-size test stopped Newton), polish once from the new base."""
+        pb = self.problem
+        w, reason, its, hist, res, dt = self._solve_increment(load)
+        if reason <= 0:
+            return reason, its, hist, res, dt
+        pb.rebase(w)
+        atol = self.snes.getTolerances()[1]
+        if pb.Nc and res > atol:
+            w2, r2, its2, hist2, res2, dt2 = self._solve_increment(load)
+            if r2 > 0:
+                pb.rebase(w2)
+                its, hist, res, dt = its + its2, np.concatenate([hist, hist2]), res2, dt + dt2
+        return reason, its, hist, res, dt
 
     def _worst_contact(self):
         k = self.problem.last_kinematics
@@ -168,10 +188,9 @@ class Solver:
         if not self._configured:
             self.configure(max(float(np.linalg.norm(path[-1])), 1e-300))
         t_setup = time.perf_counter()
-        x = self.initial_guess(path[0])
+        self.initial_guess(path[0])
         self.setup_time += time.perf_counter() - t_setup
         prev_load = np.zeros(3)
-        prev_load[0] = 0.0
         step_no = 0
         for target in path:
             target = np.asarray(target, dtype=float)
@@ -181,19 +200,17 @@ class Solver:
             while frac_done < 1.0:
                 frac = min(1.0, frac_done + frac_try)
                 load = start + frac * (target - start)
-                x_guess = x
-                if pb.Nc and np.count_nonzero(prev_load) == 0 and step_no == 0:
-                    x_guess = self.initial_guess(load)
-                xn, reason, its, hist, res, dt = self._solve_to(x_guess, load)
+                if pb.Nc and step_no == 0:
+                    self.initial_guess(load)  # closed-form overlap of this first load
+                reason, its, hist, res, dt = self._solve_to(load)
                 if reason > 0:
                     step_no += 1
-                    rec = StepRecord(load.copy(), xn, its, reason, res, hist, dt)
+                    rec = StepRecord(load.copy(), pb.base_x.copy(), its, reason, res, hist, dt)
                     result.steps.append(rec)
                     if self.monitor:
                         self.monitor(step_no, rec)
                     if on_step:
                         on_step(result)
-                    x = xn
                     prev_load = load.copy()
                     frac_done = frac
                     frac_try = min(2.0 * frac_try, 1.0 - frac_done) if frac_done < 1.0 else frac_try
