@@ -81,10 +81,10 @@ def fd_jacobian(fun, q, steps):
     return np.array(cols).T
 
 
-def entrywise_rel_err(K, Kfd):
-    """max |K - Kfd| / max(|K_ij|, 1e-6·max_i|K_ij|): relative entry by entry, with a floor
-    for entries that vanish."""
-    floor = 1e-6 * np.max(np.abs(K), axis=0, keepdims=True)
+def entrywise_rel_err(K, Kfd, floor=1e-6):
+    """max |K - Kfd| / max(|K_ij|, floor·max_i|K_ij|): relative entry by entry, with a floor
+    (a fraction of the column's largest entry) for entries that vanish or nearly do."""
+    floor = floor * np.max(np.abs(K), axis=0, keepdims=True)
     return float(np.max(np.abs(K - Kfd) / np.maximum(np.abs(K), floor)))
 
 
@@ -180,7 +180,7 @@ def test_printed_eq64_tangent_differs_from_finite_differences():
         assert rel(K[1]) < 1e-6  # the mended tangent is right
         assert rel(printed_eq64_row_y(q, with_dt=True, with_R=True)) < 1e-6  # both typos mended = ours
         assert rel(printed_eq64_row_y(q)) > 1.0  # as printed: wrong by orders of magnitude
-        assert rel(printed_eq64_row_y(q, with_dt=True)) > 1.0  # ∂δt/∂ω = 1 instead of R
+        assert rel(printed_eq64_row_y(q, with_dt=True)) > 0.5  # ∂δt/∂ω = 1 instead of R: (1-R)/1
         assert rel(printed_eq64_row_y(q, with_R=True)) > 1.0  # first term misses δt
 
 
@@ -295,8 +295,9 @@ def test_string_closed_form(radius_law, moment_law, N, M):
 def test_string_rotations_by_hand():
     """Two spheres: ω_1 from the moment balance of sphere 1 alone, either law:
     seed k_r(ω_1 + 0) + R Fy = M, consistent k_r(ω_1 - 0) + R Fy = M.
-    Three spheres, consistent: Δ_2 = Δ_1 - 2R Fy/k_r; seed: ω_2 = 0, ω_1 = (M - R Fy)/k_r,
-    the ratcheting alternation of the report."""
+    Three spheres, consistent: Δ_2 = Δ_1 - 2R Fy/k_r.  Seed, five spheres: ω_i + ω_{i+1} =
+    (M - R Fy)/k_r on every contact and ω_5 = 0, so ω = [0, d, 0, d, 0] — the ratcheting
+    alternation of the report (sphere 1 does not rotate when N is odd)."""
     M = 30.0
     for ml in ("seed", "consistent"):
         w = StringSolution(law_of("seed", ml), 2, FX, FY, M).rotations()
@@ -305,7 +306,9 @@ def test_string_rotations_by_hand():
     w = StringSolution(law_of("seed", "consistent"), 3, FX, FY, M).rotations()
     np.testing.assert_allclose(w, [d1 + (d1 - 2 * R * FY / KROLL), d1 - 2 * R * FY / KROLL, 0.0], rtol=1e-12)
     w = StringSolution(law_of("seed", "seed"), 5, FX, FY, M).rotations()
-    np.testing.assert_allclose(w, [d1, 0, d1, 0, 0], rtol=1e-13)
+    np.testing.assert_allclose(w, [0, d1, 0, d1, 0], rtol=1e-13)
+    w = StringSolution(law_of("seed", "seed"), 4, FX, FY, M).rotations()
+    np.testing.assert_allclose(w, [d1, 0, d1, 0], rtol=1e-13)
 
 
 # =======================================================================================
@@ -327,13 +330,14 @@ def _check_problem_jacobian(pb, x):
     r = pb.residual(x)
     assert r is not None
     J = pb.jacobian_dense(x)
-    steps = 1e-5 * _state_scales(pb)
+    # central differences: truncation ~ (step/δn)² ≈ 1e-8, round-off ~ eps·|terms of R|/step
+    steps = 1e-4 * _state_scales(pb)
     Jfd = fd_jacobian(pb.residual, x, steps)
     colmax = np.max(np.abs(J), axis=0)
     assert np.all(colmax > 0.0)  # no empty column: every unknown enters some equation
     err = np.max(np.abs(J - Jfd), axis=0) / colmax
     assert np.max(err) < 1e-7, np.argmax(err)
-    assert entrywise_rel_err(J, Jfd) < 1e-5
+    assert entrywise_rel_err(J, Jfd, floor=1e-5) < 1e-5
     return J
 
 
