@@ -371,6 +371,58 @@ def test_coupled_problem_jacobian_finite_differences(moment_law):
     _check_problem_jacobian(pb, x)
 
 
+def _snes_residual(pb, ws):
+    X, F = pb.create_vec(), pb.create_vec()
+    X.setArray(ws)
+    pb.formFunction(None, X, F)
+    return F.getArray().copy()
+
+
+def _snes_jacobian(pb, ws):
+    X = pb.create_vec()
+    X.setArray(ws)
+    J = pb.create_jacobian()
+    pb.formJacobian(None, X, J, J)
+    indptr, indices, data = J.getValuesCSR()
+    A = np.zeros((pb.n, pb.n))
+    A[np.repeat(np.arange(pb.n), np.diff(indptr)), indices] = data
+    J.destroy()
+    return A
+
+
+@pytest.mark.parametrize("coupled", [False, True])
+def test_snes_callbacks_jacobian_finite_differences(coupled):
+    """The callbacks SNES actually calls (formFunction / formJacobian, storage order, state
+    taken relative to the last converged step) agree with residual() at the same full state,
+    and their Jacobian is the central-difference derivative of their residual."""
+    law = law_of("mindlin", "consistent")
+    if coupled:
+        sec = MicropolarSection(E=10e9, nu=0.3, radius=R)
+        lay = Layout(xp=0.01 * np.arange(11), radius=R, nodes=np.linspace(0.04, 0.2, 5), hat_end=0.08,
+                     tilde_end=0.12)
+        pb = CoupledProblem(lay, law, sec, qbar=(0.0195, 0.5, 0.5), qhat=(0.5, 0.5, 0.5))
+    else:
+        pb = string_problem(7, law)
+    res = Solver(pb).solve(load_path(FX, FY, 0.0, steps=1))
+    x_last = res.steps[-1].x.copy()
+    rng = np.random.default_rng(9)
+    w = 0.05 * rng.standard_normal(pb.n) * _state_scales(pb)  # logical increment
+    for frac in (1.0, 1e-3):  # the same full state by both routes, near and far
+        r_snes = pb.to_logical(_snes_residual(pb, pb.to_storage(frac * w)))
+        r_full = pb.residual(x_last + frac * w)
+        scale = np.max(np.abs(r_full))
+        assert scale > 1e-2 * frac * FX  # the increment does load the residual
+        np.testing.assert_allclose(r_snes, r_full, rtol=0, atol=1e-9 * scale)
+    ws = pb.to_storage(w)
+    J = _snes_jacobian(pb, ws)  # storage order
+    np.testing.assert_allclose(J[np.ix_(pb.perm, pb.perm)], pb.jacobian_dense(x_last + w), rtol=0,
+                               atol=1e-9 * np.max(np.abs(J)))
+    steps = 1e-4 * pb.to_storage(_state_scales(pb))
+    Jfd = fd_jacobian(lambda z: _snes_residual(pb, z), ws, steps)
+    err = np.max(np.abs(J - Jfd), axis=0) / np.max(np.abs(J), axis=0)
+    assert np.max(err) < 1e-7
+
+
 # =======================================================================================
 # 6. Newton converges quadratically, with the residuals Newton's theory predicts
 # =======================================================================================
