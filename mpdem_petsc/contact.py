@@ -16,10 +16,10 @@ and f^INT,ε = [f_x, f_y, f_ω, -f_x, -f_y, -f_ω] on (α, β) (eq. 62).  "Glued
 sliding: f_y is the full elastic Mindlin force (no Coulomb cap).
 
 The tangent printed in eq. 64 is wrong (∂δt/∂q misses the R's, and the first term of ∂f_y/∂q
-misses δt).  `contact_tangent` is the consistent derivative of the forces above; the tests
+misses δt).  `HertzMindlin.tangent` is the consistent derivative of the forces above; the tests
 check it against central finite differences.
 
-Variants (docs/FORMULATION-DECISIONS.md):
+Variants (docs/DECISIONS.md):
   * ``radius``: ``seed`` a = δn^½ as printed; ``mindlin`` a = (R0 δn)^½.
   * ``moment``: ``seed`` as printed (β gets -f_ω, the rolling term acts on ω^α + ω^β and so
     resists a rigid rotation); ``consistent`` f_ω^α = k_r(ω^α - ω^β) + R f_y,
@@ -53,9 +53,9 @@ class HertzMindlin:
 
     def __post_init__(self):
         if self.radius_law not in CONTACT_RADII:
-            raise ValueError(f"contact_radius must be one of {CONTACT_RADII}, got {self.radius_law!r}")
+            raise ValueError(f"radius_law (option -contact_radius) must be one of {CONTACT_RADII}, got {self.radius_law!r}")
         if self.moment_law not in CONTACT_MOMENTS:
-            raise ValueError(f"contact_moment must be one of {CONTACT_MOMENTS}, got {self.moment_law!r}")
+            raise ValueError(f"moment_law (option -contact_moment) must be one of {CONTACT_MOMENTS}, got {self.moment_law!r}")
 
     @property
     def E0(self) -> float:
