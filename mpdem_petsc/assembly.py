@@ -1,9 +1,10 @@
-"""Vectorized sparse assembly: COO triplets → a fixed CSR pattern → preallocated PETSc AIJ.
+"""Vectorized sparse assembly into preallocated PETSc AIJ matrices (COO → CSR in PETSc).
 
-The nonzero pattern of every operator is computed once from the (row, col) triplets of all
-its contributions; afterwards a refill only sums the triplet values into the CSR value array
-(`np.bincount` over a precomputed slot map) and hands the array to PETSc.  There is no Python
-loop over elements, particles or contacts.
+Every operator is given once as COO triplets (row, col) of all its contributions, computed
+with numpy for all elements / particles / contacts at once.  `MatSetPreallocationCOO` builds
+the CSR pattern (duplicates are summed, as FE assembly needs) and `MatSetValuesCOO` refills
+the values in place, in C, each time the operator changes.  There is no Python loop over
+elements, particles or contacts, and the pattern is never rebuilt.
 """
 
 from __future__ import annotations
@@ -12,60 +13,53 @@ import numpy as np
 from petsc4py import PETSc
 
 
-class CSRPattern:
-    """The CSR pattern of a set of COO (row, col) triplets, with a slot map for refills.
+class COOMatrix:
+    """A PETSc AIJ matrix with a fixed COO pattern, refilled from triplet values."""
 
-    ``slot[k]`` is the position in the CSR value array of triplet k; duplicate triplets share
-    a slot and are summed, as finite element assembly requires.
-    """
+    def __init__(self, rows, cols, shape, vals=None, comm=None):
+        self.rows = np.ascontiguousarray(rows, dtype=PETSc.IntType).ravel()
+        self.cols = np.ascontiguousarray(cols, dtype=PETSc.IntType).ravel()
+        self.shape = (int(shape[0]), int(shape[1]))
+        comm = comm or PETSc.COMM_SELF
+        A = PETSc.Mat().create(comm=comm)
+        A.setSizes(self.shape)
+        A.setType(PETSc.Mat.Type.AIJ)
+        A.setPreallocationCOO(self.rows, self.cols)
+        self.mat = A
+        self.fill(np.zeros(self.rows.size) if vals is None else vals)
 
-    def __init__(self, rows, cols, shape):
-        rows = np.asarray(rows, dtype=np.int64).ravel()
-        cols = np.asarray(cols, dtype=np.int64).ravel()
-        nrows, ncols = shape
-        self.shape = (int(nrows), int(ncols))
-        key = rows * ncols + cols
-        ukey, slot = np.unique(key, return_inverse=True)
-        self.slot = slot.astype(np.int64)
-        urow = ukey // ncols
-        self.indices = (ukey % ncols).astype(PETSc.IntType)
-        counts = np.bincount(urow, minlength=nrows)
-        self.indptr = np.zeros(nrows + 1, dtype=PETSc.IntType)
-        np.cumsum(counts, out=self.indptr[1:])
-        self.nnz = ukey.size
-        self.rows_of_slot = urow
+    def fill(self, vals, mat=None):
+        """Set the values (one per triplet; repeated triplets are summed)."""
+        (mat or self.mat).setValuesCOO(np.ascontiguousarray(vals, dtype=PETSc.ScalarType),
+                                       addv=PETSc.InsertMode.INSERT_VALUES)
 
-    def values(self, vals):
-        """Sum triplet values (in the order given at construction) into CSR values."""
-        return np.bincount(self.slot, weights=np.asarray(vals, dtype=float).ravel(), minlength=self.nnz)
+    def duplicate(self) -> PETSc.Mat:
+        """Another matrix with the same pattern (values copied)."""
+        return self.mat.duplicate(copy=True)
 
-    def create_mat(self, vals=None, data=None, comm=None) -> PETSc.Mat:
-        """A preallocated sequential AIJ matrix with this pattern, filled with triplet values
-        ``vals`` or CSR values ``data`` (zeros if neither is given)."""
-        if data is None:
-            data = np.zeros(self.nnz) if vals is None else self.values(vals)
-        A = PETSc.Mat().createAIJ(
-            size=self.shape,
-            csr=(self.indptr, self.indices, data),
-            comm=comm or PETSc.COMM_SELF,
-        )
-        A.setOption(PETSc.Mat.Option.NEW_NONZERO_ALLOCATION_ERR, True)
-        A.assemble()
-        return A
+    def mult(self, x):
+        """y = A x for a numpy x."""
+        X = self.mat.createVecRight()
+        X.setArray(np.asarray(x, dtype=float))
+        Y = self.mat.createVecLeft()
+        self.mat.mult(X, Y)
+        y = Y.getArray().copy()
+        X.destroy()
+        Y.destroy()
+        return y
 
-    def fill(self, A: PETSc.Mat, vals) -> None:
-        """Refill ``A`` (created by `create_mat`) in place with new triplet values."""
-        self.fill_csr(A, self.values(vals))
+    def dense(self, mat=None):
+        """The matrix as a dense numpy array (tests, small problems)."""
+        A = mat or self.mat
+        m, n = A.getSize()
+        out = np.zeros((m, n))
+        ai, aj, av = A.getValuesCSR()
+        rows = np.repeat(np.arange(m), np.diff(ai))
+        out[rows, aj] = av
+        return out
 
-    def fill_csr(self, A: PETSc.Mat, data) -> None:
-        A.zeroEntries()
-        A.setValuesCSR(self.indptr, self.indices, data, addv=PETSc.InsertMode.INSERT_VALUES)
-        A.assemble()
-
-    def matvec(self, data, x):
-        """y = A x for CSR values ``data`` of this pattern (numpy, no PETSc)."""
-        prod = data * x[self.indices]
-        return np.bincount(self.rows_of_slot, weights=prod, minlength=self.shape[0])
+    def destroy(self):
+        self.mat.destroy()
 
 
 def vec_from(array, comm=None) -> PETSc.Vec:

@@ -45,7 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 from petsc4py import PETSc
 
-from .assembly import CSRPattern
+from .assembly import COOMatrix
 from .contact import HertzMindlin
 from .element import LOCAL_FIELD, MicropolarSection, element_dofs, element_stiffness
 from .partitioning import (
@@ -178,12 +178,11 @@ class CoupledProblem:
         vals = kw.ravel()
         keep = vals != 0.0  # q̂ = 0 in B̂: those element rows are not assembled at all
         self.K_rows, self.K_cols, self.K_vals = rows[keep], cols[keep], vals[keep]
-        self.K_pattern = CSRPattern(self.K_rows, self.K_cols, (self.nD, self.nD))
-        self.K_data = self.K_pattern.values(self.K_vals)
+        self.K = COOMatrix(self.K_rows, self.K_cols, (self.nD, self.nD), self.K_vals)
 
     def fe_force(self, D):
         """K_w Ď: the weighted, q̄-scaled FE internal force (rows of every FE dof)."""
-        return self.K_pattern.matvec(self.K_data, D)
+        return self.K.mult(D) if self.Ne else np.zeros(0)
 
     def _build_linear_part(self):
         ks, oD, oZ = self.ks, self.oD, self.oZ
@@ -296,21 +295,18 @@ class CoupledProblem:
         """Patterns and PETSc matrices in storage order; the Jacobian pattern is L's pattern
         merged with the contact triplets, fixed for the whole scene."""
         perm = self.perm
-        self.L_pattern = CSRPattern(perm[self.L_rows], perm[self.L_cols], (self.n, self.n))
-        self.L_data = self.L_pattern.values(self.L_vals)
-        self.L = self.L_pattern.create_mat(data=self.L_data)
+        self.Lop = COOMatrix(perm[self.L_rows], perm[self.L_cols], (self.n, self.n), self.L_vals)
+        self.L = self.Lop.mat
         self.sel_row_s = perm[self.sel_row]
-        nL = self.L_rows.size
         crow = np.repeat(self.sel_row_s, 6)
         ccol = perm[self.contact_pdof[self.sel_c]].ravel() if self.Nc else np.zeros(0, np.int64)
-        self.J_pattern = CSRPattern(
+        self.Jop = COOMatrix(
             np.concatenate([perm[self.L_rows], crow]),
             np.concatenate([perm[self.L_cols], ccol]),
             (self.n, self.n),
         )
-        self.J_slot_L = self.J_pattern.slot[:nL]
-        self.J_slot_C = self.J_pattern.slot[nL:]
-        self.J_data_L = np.bincount(self.J_slot_L, weights=self.L_vals, minlength=self.J_pattern.nnz)
+        self._J_vals = np.zeros(self.Jop.rows.size)
+        self._J_vals[: self.L_vals.size] = self.L_vals  # constant part, set once
 
     def to_storage(self, x):
         xs = np.empty(self.n)
@@ -336,7 +332,8 @@ class CoupledProblem:
         return self.L.createVecRight()
 
     def create_jacobian(self) -> PETSc.Mat:
-        J = self.J_pattern.create_mat(data=self.J_data_L)
+        J = self.Jop.duplicate()
+        self.Jop.fill(self._J_vals, J)
         return J
 
     def set_load(self, load):
@@ -390,7 +387,7 @@ class CoupledProblem:
 
     def _base_linear(self):
         self.base_s = self.to_storage(self.base_x)
-        self.L_base = self.L_pattern.matvec(self.L_data, self.base_s)  # L·base, storage order
+        self.L_base = self.Lop.mult(self.base_s)  # L·base, storage order
 
     def kinematics_increment(self, Pw) -> Kinematics:
         """Kinematics of base + increment, the increment's particle states Pw (Np, 3)."""
@@ -420,7 +417,7 @@ class CoupledProblem:
     def residual(self, x):
         """R at a logical state x, in logical order (None outside the Hertz domain)."""
         xs = self.to_storage(x)
-        r = self.L_pattern.matvec(self.L_data, xs) - self.b
+        r = self.Lop.mult(xs) - self.b
         if self.Nc and not self._add_contact_forces(xs, r, incr=False):
             return None
         return self.to_logical(r)
@@ -435,30 +432,30 @@ class CoupledProblem:
                 set_function_domain_error(snes)
                 r[:] = np.inf
 
-    def jacobian_data(self, xs, incr=True):
-        """CSR values of the Jacobian at storage-order state xs (an increment on the base,
-        or, with ``incr=False``, a full state)."""
-        data = self.J_data_L.copy()
+    def jacobian_values(self, xs, incr=True):
+        """COO values of the Jacobian at storage-order state xs (an increment on the base,
+        or, with ``incr=False``, a full state): the constant part, then the contacts."""
+        vals = self._J_vals
         if self.Nc:
             P = self.particles_s(xs)
             k = self.kinematics_increment(P) if incr else self.kinematics(P)
             kt = self.law.tangent(k.dn, k.dt).reshape(-1, 6)
-            vals = self.sel_coef[:, None] * kt[self.sel_rep]
-            data += np.bincount(self.J_slot_C, weights=vals.ravel(), minlength=self.J_pattern.nnz)
-        return data
+            nL = self.L_vals.size
+            vals[nL:] = (self.sel_coef[:, None] * kt[self.sel_rep]).ravel()
+        return vals
 
     def jacobian_dense(self, x):
         """Dense Jacobian at logical state x, in logical order (tests, small problems)."""
-        A = np.zeros((self.n, self.n))
-        data = self.jacobian_data(self.to_storage(x), incr=False)
-        rows = np.repeat(np.arange(self.n), np.diff(self.J_pattern.indptr))
-        A[rows, self.J_pattern.indices] = data
+        J = self.create_jacobian()
+        self.Jop.fill(self.jacobian_values(self.to_storage(x), incr=False), J)
+        A = self.Jop.dense(J)
+        J.destroy()
         return A[np.ix_(self.perm, self.perm)]
 
     def formJacobian(self, snes, X, J, P):
         self.n_jacobian += 1
         if self.Nc or self.n_jacobian == 1:
-            self.J_pattern.fill_csr(P, self.jacobian_data(X.getArray(readonly=True)))
+            self.Jop.fill(self.jacobian_values(X.getArray(readonly=True)), P)
         if J.handle != P.handle:
             J.assemble()
 
@@ -527,6 +524,9 @@ class CoupledProblem:
         return RQ[free], RD
 
     def destroy(self):
-        self.L.destroy()
+        self.Lop.destroy()
+        self.Jop.destroy()
+        if self.Ne:
+            self.K.destroy()
         if self.projection is not None:
             self.projection.destroy()

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from petsc4py import PETSc
 
-from .assembly import CSRPattern
+from .assembly import COOMatrix
 from .element import shape_u, shape_v
 from .partitioning import FE_FREE, FE_PRESCRIBED, FREE_HAT, GHOST, R_HAT, R_TILDE, Layout
 
@@ -117,11 +117,12 @@ class L2Projection:
         nP = 3 * layout.n_particles
         nH = self.hat_dofs.size
         self.shape = (nP, nH)
-        self._Npat = CSRPattern(self.N_rows, self.N_cols, self.shape)
-        self.N = self._Npat.create_mat(self.N_vals)
+        self._Nop = COOMatrix(self.N_rows, self.N_cols, self.shape, self.N_vals)
+        self.N = self._Nop.mat
         mr, mc, mv = normal_matrix_triplets(self.N_rows, self.N_cols, self.N_vals)
         self.M_triplets = (mr, mc, mv)
-        self.M = CSRPattern(mr, mc, (nH, nH)).create_mat(mv)
+        self._Mop = COOMatrix(mr, mc, (nH, nH), mv)
+        self.M = self._Mop.mat
         self.ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
         self.ksp.setOperators(self.M)
         self.ksp.setType("preonly")
