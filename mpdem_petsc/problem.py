@@ -385,9 +385,29 @@ class CoupledProblem:
         self.base_x = self.base_x + w
         self._base_linear()
 
-    def _base_linear(self):
+    def base_state(self):
+        """A snapshot of the base (to restore after a failed solve)."""
+        return (self.base_x.copy(), self.base_dn.copy(), self.base_dy.copy(), self.L_base.copy())
+
+    def restore_base(self, state):
+        self.base_x, self.base_dn, self.base_dy, self.L_base = (a.copy() for a in state)
         self.base_s = self.to_storage(self.base_x)
-        self.L_base = self.Lop.mult(self.base_s)  # L·base, storage order
+
+    def _base_linear(self):
+        """L·base (storage order) in extended precision: the base holds absolute displacements
+        (~10² m at 10⁶ spheres) whose constraint rows cancel to ~0; a float64 product would
+        leave a residual floor of ~1e-16·k_s·|base| per row."""
+        self.base_s = self.to_storage(self.base_x)
+        if not hasattr(self, "_L_csr"):
+            ai, aj, av = self.L.getValuesCSR()
+            self._L_csr = (ai.astype(np.int64), aj.astype(np.int64), av.astype(np.longdouble))
+        ai, aj, av = self._L_csr
+        prod = av * self.base_s.astype(np.longdouble)[aj]
+        nonempty = ai[1:] > ai[:-1]
+        out = np.zeros(self.n, dtype=np.longdouble)
+        if prod.size:
+            out[nonempty] = np.add.reduceat(prod, ai[:-1][nonempty])
+        self.L_base = out.astype(float)
 
     def kinematics_increment(self, Pw) -> Kinematics:
         """Kinematics of base + increment, the increment's particle states Pw (Np, 3)."""

@@ -162,14 +162,19 @@ class Solver:
         residual was left above the tolerance by float64 resolution of the increment (the
         step-size test stopped Newton), polish once from the new base."""
         pb = self.problem
+        saved = pb.base_state()
         w, reason, its, hist, res, dt = self._solve_increment(load)
         if reason <= 0:
+            pb.restore_base(saved)  # the iterates folded into the base are discarded
             return reason, its, hist, res, dt
         pb.rebase(w)
         atol = self.snes.getTolerances()[1]
         if pb.Nc and res > atol:
+            saved = pb.base_state()
             w2, r2, its2, hist2, res2, dt2 = self._solve_increment(load)
-            if r2 > 0:
+            if r2 <= 0:
+                pb.restore_base(saved)
+            else:
                 pb.rebase(w2)
                 its, hist, res, dt = its + its2, np.concatenate([hist, hist2]), res2, dt + dt2
         return reason, its, hist, res, dt
