@@ -24,20 +24,23 @@ _LATE = ("_view", "_converged_reason", "log_", "options_", "malloc", "info", "hi
 
 
 def _is_late(name: str) -> bool:
-    return any(t in name for t in _LATE) or name in ("help", "version", "scene")
+    return any(t in name for t in _LATE) or name in ("help", "version", "scene", "scene_file")
 
 
 def _print_help(name, params, out):
-    from .scenes import PARAMS, scene_parameters
+    from .scenes import MODEL_KEYS, PARAMS
 
-    out.write(f"{USAGE}\n\nscene {name!r} parameters (SI units):\n")
-    for key in scene_parameters(name):
+    out.write(f"{USAGE}\n\nscene {name!r} (model {params['model']!r}, file {params['scene_file']}) "
+              "parameters (SI units):\n")
+    for key in MODEL_KEYS[params["model"]]:
         p = PARAMS[key]
         val = params.get(key)
         if isinstance(val, tuple):
             val = ",".join(f"{v:g}" for v in val)
         out.write(f"  -{key:<24s} {str(val):>14s} [{p.unit}]  {p.help}; {p.describe_range()}\n")
-    out.write("  -scene_file FILE.toml     load the scene from a TOML file\n")
+    out.write("  -scene_file FILE.toml     load the scene from a TOML file (options override it)\n")
+    out.write("  -print_scene              print the resolved scene as TOML and exit\n")
+    out.write("  -xdmf                     also write an XDMF companion of -output for ParaView\n")
     out.write("scenes: beam fig4 string full partial fig8 fig9 fig10 fig12 fig12_unscaled fig13\n\n")
 
 
@@ -53,21 +56,32 @@ def main(argv=None) -> int:
     petsc4py.init([sys.argv[0] if sys.argv else "mpdem_petsc"] + argv + ["-options_left", "0"])
     from petsc4py import PETSc
 
-    from .scenes import PARAMS, SceneError, resolve
+    from .scenes import PARAMS, SceneError, resolve, to_toml
     from .simulation import Simulation
     from .solver import ConvergenceError
 
     opts = PETSc.Options()
-    scene = opts.getString("scene", "fig9")
+    scene_file = opts.getString("scene_file", "") or None
+    scene = opts.getString("scene", "") or None
     want_help = opts.hasName("help")
     overrides = {}
     for key in PARAMS:
         if opts.hasName(key):
             overrides[key] = opts.getString(key, "")
     try:
-        params = resolve(scene, overrides, where="option")
+        params = resolve(scene, overrides, where="option", scene_file=scene_file)
     except SceneError as exc:
         return _fail(str(exc))
+    scene = params["scene"]
+    params["xdmf"] = opts.getBool("xdmf", False) if opts.hasName("xdmf") else False
+    if opts.hasName("print_scene"):
+        opts.getBool("print_scene", True)
+        sys.stdout.write(to_toml(params))
+        return 0
+    # the scene file's PETSc options, unless the command line gives them
+    for key, val in params["petsc"].items():
+        if not opts.hasName(key):
+            opts.setValue(key, val)
     if want_help:
         _print_help(scene, params, sys.stdout)
     quiet = params["quiet"]
@@ -144,7 +158,7 @@ def main(argv=None) -> int:
 def _write(path, results):
     from .output import write_results
 
-    write_results(path, results)
+    write_results(path, results, xdmf=bool(results.parameters.get("xdmf")))
 
 
 def _summary(results, elapsed, out):

@@ -64,8 +64,9 @@ def _jsonable(params):
     return out
 
 
-def write_results(path, results) -> str:
-    """Write ``results`` to ``path`` atomically; returns the path."""
+def write_results(path, results, xdmf: bool = False) -> str:
+    """Write ``results`` to ``path`` atomically (and, with ``xdmf``, a ParaView companion
+    ``path`` with suffix .xdmf); returns the path."""
     import h5py
     from petsc4py import PETSc
 
@@ -94,12 +95,78 @@ def write_results(path, results) -> str:
                 if len(runs) > 1:
                     for rr in runs:
                         _write_run(h.require_group("runs").require_group(rr.name), rr)
+                if xdmf:
+                    _xyz(h)
         os.replace(tmp, path)
+        if xdmf:
+            write_xdmf(path)
     except BaseException:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
     return path
+
+
+def _xyz(h):
+    """Point coordinates for ParaView (the 1D model lies on the x axis)."""
+    g = h.require_group("xdmf")
+    for grp, name in (("particles", "particles_xyz"), ("fe", "fe_xyz")):
+        if grp in h:
+            x = h[grp]["x"][()]
+            g[name] = np.stack([x, np.zeros_like(x), np.zeros_like(x)], axis=1)
+
+
+def write_xdmf(h5path) -> str:
+    """An XDMF 3 companion of a results file: per load step a particle cloud (Polyvertex,
+    attributes q, f_de, f_fe, role) and the FE mesh (Polyline through the corner nodes,
+    attribute d).  Written to a temporary name and renamed, like the HDF5 file."""
+    import h5py
+
+    h5path = os.fspath(h5path)
+    xpath = os.path.splitext(h5path)[0] + ".xdmf"
+    ref = os.path.basename(h5path)
+    with h5py.File(h5path, "r") as h:
+        S = h["steps/load"].shape[0]
+        np_ = h["particles/x"].shape[0] if "particles" in h else 0
+        nn = h["fe/x"].shape[0] if "fe" in h else 0
+        if "xdmf" not in h:
+            raise ValueError(f"{h5path} has no /xdmf coordinates (write it with xdmf=True)")
+
+    def slab(dataset, k, n, width):
+        return (
+            f'<DataItem ItemType="HyperSlab" Dimensions="{n} {width}" Type="HyperSlab">'
+            f'<DataItem Dimensions="3 3" Format="XML">{k} 0 0 1 1 1 1 {n} {width}</DataItem>'
+            f'<DataItem Dimensions="{S} {n} {width}" Format="HDF">{ref}:{dataset}</DataItem></DataItem>'
+        )
+
+    out = ['<?xml version="1.0"?>', '<Xdmf Version="3.0"><Domain>',
+           '<Grid Name="steps" GridType="Collection" CollectionType="Temporal">']
+    for k in range(S):
+        out.append(f'<Grid Name="step{k + 1}" GridType="Collection" CollectionType="Spatial">')
+        out.append(f'<Time Value="{k + 1}"/>')
+        if np_:
+            out.append(f'<Grid Name="particles"><Topology TopologyType="Polyvertex" NumberOfElements="{np_}"/>')
+            out.append(f'<Geometry GeometryType="XYZ"><DataItem Dimensions="{np_} 3" Format="HDF">'
+                       f'{ref}:/xdmf/particles_xyz</DataItem></Geometry>')
+            for name in ("q", "f_de", "f_fe"):
+                out.append(f'<Attribute Name="{name}" AttributeType="Vector" Center="Node">'
+                           f'{slab("/particles/" + name, k, np_, 3)}</Attribute>')
+            out.append(f'<Attribute Name="role" AttributeType="Scalar" Center="Node"><DataItem Dimensions="{np_}" '
+                       f'NumberType="Int" Format="HDF">{ref}:/particles/role</DataItem></Attribute></Grid>')
+        if nn:
+            out.append(f'<Grid Name="mesh"><Topology TopologyType="Polyline" NodesPerElement="{nn}" NumberOfElements="1"/>')
+            out.append(f'<Geometry GeometryType="XYZ"><DataItem Dimensions="{nn} 3" Format="HDF">'
+                       f'{ref}:/xdmf/fe_xyz</DataItem></Geometry>')
+            out.append(f'<Attribute Name="d" AttributeType="Vector" Center="Node">{slab("/fe/d", k, nn, 3)}</Attribute>')
+            out.append("</Grid>")
+        out.append("</Grid>")
+    out.append("</Grid></Domain></Xdmf>")
+    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(xpath) + ".", suffix=".tmp",
+                               dir=os.path.dirname(os.path.abspath(xpath)))
+    with os.fdopen(fd, "w") as f:
+        f.write("\n".join(out) + "\n")
+    os.replace(tmp, xpath)
+    return xpath
 
 
 def _primary(results):

@@ -19,7 +19,9 @@ Presets (§2.2.4, §2.4.3, §2.4.4):
 from __future__ import annotations
 
 import math
+import tomllib
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -55,7 +57,9 @@ class Param:
         hi = "inf" if self.hi is None else f"{self.hi:g}"
         lb = "(" if (self.lo is None or self.lo_open) else "["
         rb = ")" if (self.hi is None or self.hi_open) else "]"
-        what = "an integer" if self.kind == "int" else "a finite number"
+        what = "an integer" if self.kind in ("int", "intlist") else "a finite number"
+        if self.kind == "intlist":
+            what = "comma-separated integers, each"
         if self.kind == "triple":
             what = "three comma-separated finite numbers (u,v,theta), each"
         return f"{what} in {lb}{lo}, {hi}{rb}"
@@ -92,6 +96,14 @@ class Param:
                 if len(parts) != 3:
                     raise ValueError
                 xs = tuple(float(p) for p in parts)
+                for x in xs:
+                    self.check_number(x, where)
+                return xs
+            if self.kind == "intlist":
+                parts = value.replace(" ", "").split(",") if isinstance(value, str) else list(value)
+                xs = tuple(int(str(x)) for x in parts if str(x) != "")
+                if not xs:
+                    raise ValueError
                 for x in xs:
                     self.check_number(x, where)
                 return xs
@@ -161,71 +173,138 @@ _P = [
 ]
 PARAMS = {p.name: p for p in _P}
 
-# §2.2.4 beam and §2.4.3 materials
-_BEAM = dict(
-    model="beam", elements=5, mesh_start=0.0, mesh_end=0.2, fe_E=10e9, fe_nu=0.3, fe_radius=0.005,
-    fe_kappa=0.1, fe_gamma=0.05, fe_ell=0.01, beam_form="seed", qbar=(1.0, 1.0, 1.0),
-    Fx=1e3, Fy=1e3, M=0.0, load_steps=4,
-)
-_DE = dict(
-    particles=21, de_radius=0.005, de_E=29e9, de_nu=0.25, de_B=50.0, contact_radius="seed",
-    contact_moment="seed", initial_overlap_factor=1.0,
-)
-_FE243 = dict(fe_E=29e9, fe_nu=0.25, fe_radius=0.005, fe_kappa=0.1, fe_gamma=400.0, fe_ell=0.01, beam_form="seed")
-_FULL = dict(
-    model="full", **_DE, **_FE243, elements=5, mesh_start=0.0, mesh_end=0.2,
-    qbar=(0.077, 5.5, 1.0), qhat=(0.65, 0.5, 0.5), Fx=1e4, Fy=1e4, M=0.0, load_steps=4,
-)
-_PARTIAL = dict(
-    _DE, **_FE243, model="partial", particles=11, elements=4, mesh_start=0.04, mesh_end=0.2,
-    hat_end=0.08, tilde_end=0.12, qbar=(0.0195, 0.8, 0.85), qhat=(0.0, 0.0, 0.0),
-    Fx=1e4, Fy=1e4, M=0.0, load_steps=4,
-)
-PRESETS = {
-    "beam": dict(_BEAM),
-    "fig4": dict(_BEAM, model="fig4", meshes=(2, 5, 10, 20)),
-    "string": dict(model="string", **_DE, Fx=1e4, Fy=1e4, M=0.0, load_steps=4),
-    "full": dict(_FULL),
-    "fig9": dict(_FULL),
-    "fig10": dict(_FULL, qhat=(0.0, 0.0, 0.0)),
-    "fig8": dict(_FULL, model="fig8", qhat=(0.0, 0.0, 0.0)),
-    "partial": dict(_PARTIAL),
-    "fig12": dict(_PARTIAL),
-    "fig12_unscaled": dict(_PARTIAL, qbar=(1.0, 1.0, 1.0)),
-    "fig13": dict(_PARTIAL, qhat=(0.0, 0.0, 0.9)),
+Param_meshes = Param("meshes", "intlist", "-", "element counts of the fig4 meshes", 1, 10**6)
+PARAMS["meshes"] = Param_meshes
+
+_LOADS = ("Fx", "Fy", "M", "load_steps")
+_FE = ("elements", "mesh_start", "mesh_end", "fe_E", "fe_nu", "fe_radius", "fe_kappa", "fe_gamma", "fe_ell",
+       "beam_form", "qbar")
+_DE = ("particles", "de_radius", "de_E", "de_nu", "de_B", "contact_radius", "contact_moment",
+       "initial_overlap_factor")
+_RUN = ("output", "quiet")
+#: the parameters each model reads; a scene file or option outside this set is an error
+MODEL_KEYS = {
+    "beam": _LOADS + _FE + _RUN,
+    "fig4": _LOADS + _FE + ("meshes",) + _RUN,
+    "string": _LOADS + _DE + _RUN,
+    "full": _LOADS + _FE + _DE + ("qhat",) + _RUN,
+    "partial": _LOADS + _FE + _DE + ("qhat", "hat_end", "tilde_end") + _RUN,
+    "fig8": _LOADS + _FE + _DE + _RUN,
 }
-_COMMON = dict(output="", quiet=False)
+_RUN_DEFAULTS = dict(output="", quiet=False)
+
+#: the presets are scene files shipped in examples/scenes (one per name)
+SCENE_DIR = Path(__file__).resolve().parent.parent / "examples" / "scenes"
+
+
+def scene_file_for(name: str) -> Path:
+    path = SCENE_DIR / f"{name}.toml"
+    if name not in SCENE_NAMES or not path.is_file():
+        raise SceneError(f"unknown scene {name!r}; allowed: {', '.join(SCENE_NAMES)}")
+    return path
+
+
+def load_scene_file(path) -> tuple[str, dict, dict]:
+    """(model, parameter values, PETSc options) of a TOML scene file, keys checked."""
+    path = Path(path)
+    try:
+        with open(path, "rb") as f:
+            data = tomllib.load(f)
+    except FileNotFoundError:
+        raise SceneError(f"scene file {str(path)!r} does not exist") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise SceneError(f"scene file {str(path)!r} is not valid TOML: {exc}") from None
+    model = data.pop("model", None)
+    if model not in MODEL_KEYS:
+        raise SceneError(
+            f"{path}: key 'model' = {model!r} is not allowed; allowed: one of {', '.join(MODEL_KEYS)}"
+        )
+    values, petsc = {}, {}
+    for key, val in data.items():
+        if isinstance(val, dict):
+            if key == "petsc":
+                for k, v in val.items():
+                    if isinstance(v, (dict, list)):
+                        raise SceneError(f"{path}: [petsc] {k} = {v!r} must be a string, number or boolean")
+                    petsc[k.lstrip("-")] = "" if v is True else str(v).lower() if isinstance(v, bool) else str(v)
+                continue
+            for k, v in val.items():
+                values[k] = (v, f"{path}: [{key}] {k}")
+        else:
+            values[key] = (val, f"{path}: {key}")
+    allowed = MODEL_KEYS[model]
+    for k, (v, where) in values.items():
+        if k not in allowed:
+            raise SceneError(f"{where}: unknown key {k!r} for model {model!r}; allowed: {', '.join(allowed)}")
+    return model, values, petsc
 
 
 def scene_parameters(name: str) -> tuple[str, ...]:
     """The parameters that scene ``name`` reads (others are unknown for it)."""
-    if name not in PRESETS:
-        raise SceneError(f"unknown scene {name!r}; allowed: {', '.join(SCENE_NAMES)}")
-    keys = [k for k in PRESETS[name] if k in PARAMS] + list(_COMMON)
-    return tuple(keys)
+    model, _, _ = load_scene_file(scene_file_for(name))
+    return MODEL_KEYS[model]
 
 
-def resolve(name: str, overrides: dict | None = None, where: str = "option") -> dict:
-    """The fully resolved, validated parameters of scene ``name`` with ``overrides``."""
-    if name not in PRESETS:
-        raise SceneError(f"unknown scene {name!r}; allowed: {', '.join(SCENE_NAMES)}")
-    p = dict(PRESETS[name], **_COMMON)
-    p["scene"] = name
-    allowed = set(scene_parameters(name))
+def resolve(name: str | None = None, overrides: dict | None = None, where: str = "option",
+            scene_file=None) -> dict:
+    """The fully resolved, validated parameters of a scene with ``overrides``.
+
+    The scene is a preset ``name`` (the file examples/scenes/NAME.toml) or ``scene_file``;
+    a user file's missing keys come from the preset of its model (beam, fig4, string,
+    full, partial, fig8).  Overrides (options, keyword arguments) win over the file.
+    """
+    if scene_file is not None:
+        path = Path(scene_file)
+        model, values, petsc = load_scene_file(path)
+        name = name or path.stem
+        _, base, base_petsc = load_scene_file(scene_file_for(model))
+        values = {**base, **values}
+        petsc = {**base_petsc, **petsc}
+    else:
+        name = name or "fig9"
+        path = scene_file_for(name)
+        model, values, petsc = load_scene_file(path)
+    allowed = MODEL_KEYS[model]
+    p = dict(_RUN_DEFAULTS, model=model, scene=name, scene_file=str(path), petsc=petsc)
+    for k, (v, w) in values.items():
+        p[k] = PARAMS[k].convert(v, w)
+    missing = [k for k in allowed if k not in p]
+    if missing:
+        raise SceneError(f"{path}: missing key(s) {', '.join(missing)} for model {model!r}")
+    given = set()
     for key, value in (overrides or {}).items():
         if key not in PARAMS:
             raise SceneError(f"{where}: unknown parameter {key!r} for scene {name!r}")
         if key not in allowed:
-            raise SceneError(f"{where}: parameter {key!r} does not apply to scene {name!r}")
+            raise SceneError(f"{where}: parameter {key!r} does not apply to scene {name!r} (model {model!r})")
         p[key] = PARAMS[key].convert(value, where)
-    for key in allowed:  # defaults are checked too: a preset must be valid
-        p[key] = PARAMS[key].convert(p[key], "scene " + name)
-    given = set(overrides or {})
-    if p["model"] == "full" and "mesh_end" not in given and given & {"particles", "de_radius", "mesh_start"}:
+        given.add(key)
+    if model == "full" and "mesh_end" not in given and given & {"particles", "de_radius", "mesh_start"}:
         # the mesh covers the string: spheres at 0, 2R, …, (N-1)2R, sphere N on the clamp
         p["mesh_end"] = 2.0 * p["de_radius"] * (p["particles"] - 1)
     _check_consistency(p)
     return p
+
+
+def to_toml(p: dict) -> str:
+    """The resolved scene ``p`` as a TOML scene file (``-print_scene``)."""
+    def fmt(v):
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        if isinstance(v, (tuple, list)):
+            return "[" + ", ".join(fmt(x) for x in v) + "]"
+        return repr(v) if isinstance(v, float) else str(v)
+
+    out = [f"# scene {p['scene']!r} fully resolved (SI units)", f'model = "{p["model"]}"', ""]
+    out.append("[parameters]")
+    for k in MODEL_KEYS[p["model"]]:
+        out.append(f"{k} = {fmt(p[k])}")
+    out += ["", "[petsc]"]
+    for k, v in p.get("petsc", {}).items():
+        out.append(f'{k} = {fmt(v)}')
+    return "\n".join(out) + "\n"
 
 
 def _check_consistency(p: dict) -> None:
@@ -282,7 +361,7 @@ def build_runs(p: dict) -> list[Run]:
     model = p["model"]
     none = np.zeros(0)
     if model in ("beam", "fig4"):
-        meshes = p.get("meshes", (p["elements"],)) if model == "fig4" else (p["elements"],)
+        meshes = p["meshes"] if model == "fig4" else (p["elements"],)
         runs = []
         for ne in meshes:
             nodes = np.linspace(p["mesh_start"], p["mesh_end"], int(ne) + 1)
