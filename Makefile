@@ -49,6 +49,9 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) bench/run.py
 
+fuzz: $(STAMP)
+	$(PY) bench/fuzz.py
+
 plots: $(STAMP)
 	@mkdir -p $(OUT)
 	for s in fig4 fig8 fig9 fig10 fig12 fig12_unscaled fig13; do \

@@ -274,7 +274,7 @@ class CoupledProblem:
         band.  ``perm[i]`` is the storage index of logical unknown i (x = [P, Ď, Z])."""
         lay = self.layout
         pos = [np.repeat(lay.xp, 3)]
-        kind = [np.zeros(self.nP)]
+        kind = [np.full(self.nP, 2.0)]
         if self.Ne:
             fe_pos = np.empty(self.nD)
             for k in range(3):
@@ -283,7 +283,7 @@ class CoupledProblem:
             pos.append(fe_pos)
             kind.append(np.ones(self.nD))
             pos.append(fe_pos[self.hat_dofs])
-            kind.append(np.full(self.nZ, 2.0))
+            kind.append(np.zeros(self.nZ))
         pos = np.concatenate(pos)
         kind = np.concatenate(kind)
         order = np.lexsort((np.arange(self.n), kind, pos))  # storage slot → logical index
@@ -365,32 +365,41 @@ class CoupledProblem:
     # is the increment w on a base state whose contact differences (δn, Δq_y) are stored
     # directly; δn = δn_base + (w_α - w_β) is then as accurate as the increment.
     def reset_base(self, x):
-        """Make the logical state x the base (its differences taken once, here)."""
+        """Make the logical state x the base (its contact quantities taken once, here)."""
         self.base_x = np.asarray(x, dtype=float).copy()
         P = self.particles(self.base_x)
-        self.base_dn = P[:-1, 0] - P[1:, 0]
-        self.base_dy = P[:-1, 1] - P[1:, 1]
+        if self.Nc:
+            k = self.kinematics(P)
+            self.base_kin = np.stack([k.dn, k.dt, k.wsum, k.wdiff])
+        else:
+            self.base_kin = np.zeros((4, 0))
         self._base_linear()
 
     def set_base_overlaps(self, x, dn):
         """Base state x whose overlaps are *exactly* dn (the closed-form first guess)."""
         self.reset_base(x)
-        self.base_dn = np.asarray(dn, dtype=float).copy()
+        self.base_kin[0] = np.asarray(dn, dtype=float)
+
+    def _increment_kinematics(self, Pw):
+        """(δn, δt, ω^α+ω^β, ω^α-ω^β) of an increment's particle states Pw (linear in Pw)."""
+        if not self.Nc:
+            return np.zeros((4, 0))
+        k = self.kinematics(Pw)
+        return np.stack([k.dn, k.dt, k.wsum, k.wdiff])
 
     def rebase(self, w):
-        """Fold the increment w (logical) into the base: accumulate the differences of w."""
-        Pw = self.particles(w)
-        self.base_dn = self.base_dn + (Pw[:-1, 0] - Pw[1:, 0])
-        self.base_dy = self.base_dy + (Pw[:-1, 1] - Pw[1:, 1])
+        """Fold the increment w (logical) into the base: the contact quantities accumulate the
+        increment's own (small) differences, never differences of large absolute values."""
+        self.base_kin = self.base_kin + self._increment_kinematics(self.particles(w))
         self.base_x = self.base_x + w
         self._base_linear()
 
     def base_state(self):
         """A snapshot of the base (to restore after a failed solve)."""
-        return (self.base_x.copy(), self.base_dn.copy(), self.base_dy.copy(), self.L_base.copy())
+        return (self.base_x.copy(), self.base_kin.copy(), self.L_base.copy())
 
     def restore_base(self, state):
-        self.base_x, self.base_dn, self.base_dy, self.L_base = (a.copy() for a in state)
+        self.base_x, self.base_kin, self.L_base = (a.copy() for a in state)
         self.base_s = self.to_storage(self.base_x)
 
     def _base_linear(self):
@@ -410,13 +419,11 @@ class CoupledProblem:
         self.L_base = out.astype(float)
 
     def kinematics_increment(self, Pw) -> Kinematics:
-        """Kinematics of base + increment, the increment's particle states Pw (Np, 3)."""
-        Pb = self.base_x[: self.nP].reshape(-1, 3)
-        dn = self.base_dn + (Pw[:-1, 0] - Pw[1:, 0])
-        w = Pb[:, 2] + Pw[:, 2]
-        ws = w[:-1] + w[1:]
-        dt = self.base_dy + (Pw[:-1, 1] - Pw[1:, 1]) + self.law.radius * ws
-        return Kinematics(dn, dt, ws, w[:-1] - w[1:])
+        """Kinematics of base + increment from the increment's particle states Pw (Np, 3):
+        δn, δt and the rotation sum and difference are stored relative quantities plus the
+        increment's, so none is a difference of large absolute displacements or rotations."""
+        dn, dt, ws, wd = self.base_kin + self._increment_kinematics(Pw)
+        return Kinematics(dn, dt, ws, wd)
 
     def contact_forces(self, x):
         """Unweighted contact forces f^INT,ε (Nc, 6) at logical state x (eq. 62)."""

@@ -81,6 +81,7 @@ class Solver:
         self.rtol_load = rtol_load
         self.monitor = monitor
         self.initial_overlap_factor = initial_overlap_factor
+        self.accept_factor = 1e3  # a converged step must have ‖R‖ ≤ 1e3·atol (= 1e-8‖F‖)
         self.snes = PETSc.SNES().create(comm=PETSc.COMM_SELF)
         self.snes.setOptionsPrefix(options_prefix)
         self.F = problem.create_vec()
@@ -104,6 +105,7 @@ class Solver:
         ksp.getPC().setFactorOrdering("natural")
         self.snes.setConvergenceHistory(length=1000, reset=True)
         self._configured = False
+        self._shifted = False
         self.setup_time = 0.0
 
     def configure(self, F_ref: float):
@@ -162,10 +164,10 @@ class Solver:
         residual was left above the tolerance by float64 resolution of the increment (the
         step-size test stopped Newton), polish once from the new base."""
         pb = self.problem
-        saved = pb.base_state()
+        start = pb.base_state()
         w, reason, its, hist, res, dt = self._solve_increment(load)
         if reason <= 0:
-            pb.restore_base(saved)  # the iterates folded into the base are discarded
+            pb.restore_base(start)  # the iterates are discarded
             return reason, its, hist, res, dt
         pb.rebase(w)
         atol = self.snes.getTolerances()[1]
@@ -177,6 +179,11 @@ class Solver:
             else:
                 pb.rebase(w2)
                 its, hist, res, dt = its + its2, np.concatenate([hist, hist2]), res2, dt + dt2
+        if pb.Nc and res > self.accept_factor * atol:
+            # the step-size test stopped a stagnating Newton far from a root (typically an
+            # overlap driven towards zero by the pre-check): not a solution
+            pb.restore_base(start)
+            return PETSc.SNES.ConvergedReason.DIVERGED_LOCAL_MIN, its, hist, res, dt
         return reason, its, hist, res, dt
 
     def _worst_contact(self):
@@ -220,6 +227,17 @@ class Solver:
                     frac_done = frac
                     frac_try = min(2.0 * frac_try, 1.0 - frac_done) if frac_done < 1.0 else frac_try
                     continue
+                ksp = self.snes.getKSP()
+                if (reason == PETSc.SNES.ConvergedReason.DIVERGED_LINEAR_SOLVE and not self._shifted
+                        and ksp.getConvergedReason() == PETSc.KSP.ConvergedReason.DIVERGED_PCSETUP_FAILED):
+                    # a zero pivot of the unpivoted LU (elimination order, not a singular
+                    # Jacobian): shift the factorization and let GMRES recover the exact step
+                    self._shifted = True
+                    ksp.getPC().setFactorShift(shift_type=PETSc.Mat.FactorShiftType.NONZERO)
+                    if ksp.getType() == "preonly":
+                        ksp.setType("gmres")
+                        ksp.setTolerances(rtol=1e-14, atol=0.0, max_it=200)
+                    continue
                 cuts += 1
                 if cuts > self.max_cuts or pb.is_linear:
                     worst = self._worst_contact()
@@ -233,7 +251,9 @@ class Solver:
                         f"M={load[2]:g} N·m): {name} after {its} iterations, residual {res:.3e}"
                         f"{where}; {cuts - 1} step cuts tried"
                     )
-                    if worst is not None and worst[1] <= 0.0 or reason == PETSc.SNES.ConvergedReason.DIVERGED_FUNCTION_DOMAIN:
+                    d_ref = float(pb.law.overlap_for_force(max(abs(load[0]), 1e-300))) if pb.Nc else 0.0
+                    opening = worst is not None and worst[1] <= 1e-3 * d_ref
+                    if opening or reason == PETSc.SNES.ConvergedReason.DIVERGED_FUNCTION_DOMAIN:
                         raise ContactOpeningError(
                             f"contact {worst[0] if worst else '?'} would open at load step {step_no + 1} "
                             f"(load Fx={load[0]:g} N, Fy={load[1]:g} N): the axial preload cannot carry "
