@@ -67,3 +67,24 @@ def vec_from(array, comm=None) -> PETSc.Vec:
     v = PETSc.Vec().createSeq(len(array), comm=comm or PETSc.COMM_SELF)
     v.setArray(np.asarray(array, dtype=float))
     return v
+
+
+class logged:
+    """Context manager: a PETSc log event around a block (shows in -log_view and in
+    `PETSc.Log.Event(name).getPerfInfo()`, which the benchmarks read)."""
+
+    _events: dict = {}
+
+    def __init__(self, name: str):
+        ev = self._events.get(name)
+        if ev is None:
+            ev = self._events[name] = PETSc.Log.Event(name)
+        self.event = ev
+
+    def __enter__(self):
+        self.event.begin()
+        return self
+
+    def __exit__(self, *exc):
+        self.event.end()
+        return False

@@ -67,6 +67,13 @@ def _jsonable(params):
 def write_results(path, results, xdmf: bool = False) -> str:
     """Write ``results`` to ``path`` atomically (and, with ``xdmf``, a ParaView companion
     ``path`` with suffix .xdmf); returns the path."""
+    from .assembly import logged
+
+    with logged("mpdemOutput"):
+        return _write_results(path, results, xdmf)
+
+
+def _write_results(path, results, xdmf):
     import h5py
     from petsc4py import PETSc
 

@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 from petsc4py import PETSc
 
-from .assembly import COOMatrix
+from .assembly import COOMatrix, logged
 from .element import shape_u, shape_v
 from .partitioning import FE_FREE, FE_PRESCRIBED, FREE_HAT, GHOST, R_HAT, R_TILDE, Layout
 
@@ -129,7 +129,8 @@ class L2Projection:
         self.ksp.getPC().setType("lu")
         self.ksp.setOptionsPrefix("proj_")
         self.ksp.setFromOptions()
-        self.ksp.setUp()  # factor once per scene
+        with logged("mpdemProjFactor"):
+            self.ksp.setUp()  # factor once per scene
         self._rhs = self.M.createVecLeft()
         self._sol = self.M.createVecRight()
         self._q = self.N.createVecLeft()

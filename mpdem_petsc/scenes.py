@@ -282,6 +282,13 @@ def resolve(name: str | None = None, overrides: dict | None = None, where: str =
     if model == "full" and "mesh_end" not in given and given & {"particles", "de_radius", "mesh_start"}:
         # the mesh covers the string: spheres at 0, 2R, …, (N-1)2R, sphere N on the clamp
         p["mesh_end"] = 2.0 * p["de_radius"] * (p["particles"] - 1)
+    regions = {"mesh_start", "mesh_end", "hat_end", "tilde_end"}
+    if model == "partial" and not (given & regions) and given & {"particles", "de_radius"}:
+        # §2.4.4's layout scaled with the string length S = (N-1)2R (S = 10 cm for N = 11):
+        # mesh [0.4 S, 2 S], B-hat = [0.4 S, 0.8 S], B-tilde = (0.8 S, 1.2 S]; the bounds are
+        # nodes when the number of elements is a multiple of 4
+        S = 2.0 * p["de_radius"] * (p["particles"] - 1)
+        p.update(mesh_start=0.4 * S, hat_end=0.8 * S, tilde_end=1.2 * S, mesh_end=2.0 * S)
     _check_consistency(p)
     return p
 

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .assembly import logged
 from .partitioning import LayoutError
 from .problem import CoupledProblem, ModelError
 from .scenes import SceneError, build_runs, resolve
@@ -124,10 +125,11 @@ class Simulation:
         self.params = params
         self.monitor = monitor
         try:
-            self.runs = build_runs(params)
-            self.problems = [
-                CoupledProblem(r.layout, r.law, r.section, r.beam_form, r.qbar, r.qhat) for r in self.runs
-            ]
+            with logged("mpdemSetup"):
+                self.runs = build_runs(params)
+                self.problems = [
+                    CoupledProblem(r.layout, r.law, r.section, r.beam_form, r.qbar, r.qhat) for r in self.runs
+                ]
         except (LayoutError, ModelError, ValueError) as exc:
             raise SceneError(str(exc)) from None
         self.solvers = [
@@ -153,7 +155,8 @@ class Simulation:
             out.append(rr)
             t0 = time.perf_counter()
             try:
-                solver.solve(self.path, sr, on_step=(lambda _r: on_step(results)) if on_step else None)
+                with logged("mpdemSolve"):
+                    solver.solve(self.path, sr, on_step=(lambda _r: on_step(results)) if on_step else None)
             except (ConvergenceError, ContactOpeningError) as exc:
                 rr.seconds = time.perf_counter() - t0
                 results.error = exc

@@ -252,7 +252,11 @@ class Solver:
                         f"{where}; {cuts - 1} step cuts tried"
                     )
                     d_ref = float(pb.law.overlap_for_force(max(abs(load[0]), 1e-300))) if pb.Nc else 0.0
-                    opening = worst is not None and worst[1] <= 1e-3 * d_ref
+                    k = pb.last_kinematics
+                    d_med = float(np.median(k.dn)) if k is not None and np.size(k.dn) else 0.0
+                    # a contact driven towards zero overlap while the others stay loaded: the
+                    # load needs tension there (the pre-check keeps δn > 0, so it stalls)
+                    opening = worst is not None and (worst[1] <= 1e-3 * d_ref or worst[1] <= 1e-2 * d_med)
                     if opening or reason == PETSc.SNES.ConvergedReason.DIVERGED_FUNCTION_DOMAIN:
                         raise ContactOpeningError(
                             f"contact {worst[0] if worst else '?'} would open at load step {step_no + 1} "

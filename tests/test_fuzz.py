@@ -25,7 +25,7 @@ from hypothesis import strategies as st  # noqa: E402
 from mpdem_petsc.partitioning import FE_CLAMPED, FIXED  # noqa: E402
 from mpdem_petsc.scenes import SceneError, resolve  # noqa: E402
 from mpdem_petsc.simulation import Simulation  # noqa: E402
-from mpdem_petsc.solver import ContactOpeningError  # noqa: E402
+from mpdem_petsc.solver import ContactOpeningError, ConvergenceError  # noqa: E402
 
 N_EXAMPLES = int(os.environ.get("MPDEM_FUZZ_EXAMPLES", "15"))
 LOG = os.environ.get("MPDEM_FUZZ_LOG")
@@ -159,6 +159,8 @@ def test_random_valid_scenes_solve(case):
     except AssertionError as exc:
         _log("valid", "invariant", f"{model} {ov} {exc}")
         raise
+    except ConvergenceError:
+        raise  # logged above as solver_error
     except Exception as exc:
         _log("valid", "crash", f"{model} {ov} {type(exc).__name__}: {exc}")
         raise
