@@ -16,13 +16,18 @@ from petsc4py import PETSc
 class COOMatrix:
     """A PETSc AIJ matrix with a fixed COO pattern, refilled from triplet values."""
 
-    def __init__(self, rows, cols, shape, vals=None, comm=None):
+    def __init__(self, rows, cols, shape, vals=None, comm=None, local_rows=None):
+        """Global (row, col) triplets; in parallel each rank passes the triplets of the rows
+        it owns (``local_rows`` of them, a contiguous range) and PETSc does the rest."""
         self.rows = np.ascontiguousarray(rows, dtype=PETSc.IntType).ravel()
         self.cols = np.ascontiguousarray(cols, dtype=PETSc.IntType).ravel()
         self.shape = (int(shape[0]), int(shape[1]))
         comm = comm or PETSc.COMM_SELF
         A = PETSc.Mat().create(comm=comm)
-        A.setSizes(self.shape)
+        if local_rows is None or comm.getSize() == 1:
+            A.setSizes(self.shape)
+        else:
+            A.setSizes(((local_rows, self.shape[0]), (local_rows, self.shape[1])))
         A.setType(PETSc.Mat.Type.AIJ)
         A.setPreallocationCOO(self.rows, self.cols)
         self.mat = A

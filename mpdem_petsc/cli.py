@@ -12,6 +12,7 @@ kept in the results file, marked incomplete), 130 interrupted (likewise).
 
 from __future__ import annotations
 
+import os
 import signal
 import sys
 import time
@@ -20,7 +21,8 @@ USAGE = "usage: python -m mpdem_petsc [-scene NAME] [-<parameter> VALUE ...] [PE
 
 # options PETSc reads only while or after solving (viewers, monitors set at solve time),
 # or at finalize; they cannot be checked before the run
-_LATE = ("_view", "_converged_reason", "log_", "options_", "malloc", "info", "history", "objects_dump")
+_LATE = ("_view", "_converged_reason", "log_", "options_", "malloc", "info", "history", "objects_dump",
+         "sub_")  # sub_: block solvers of ASM/bjacobi read theirs at set-up, during the run
 
 
 def _is_late(name: str) -> bool:
@@ -44,8 +46,12 @@ def _print_help(name, params, out):
     out.write("scenes: beam fig4 string full partial fig8 fig9 fig10 fig12 fig12_unscaled fig13\n\n")
 
 
+_ROOT = [True]  # rank 0 prints and writes; every rank computes and returns the same code
+
+
 def _fail(msg, code=2):
-    sys.stderr.write(f"mpdem_petsc: error: {msg}\n")
+    if _ROOT[0]:
+        sys.stderr.write(f"mpdem_petsc: error: {msg}\n")
     return code
 
 
@@ -60,6 +66,10 @@ def main(argv=None) -> int:
     from .simulation import Simulation
     from .solver import ConvergenceError
 
+    _ROOT[0] = PETSc.COMM_WORLD.getRank() == 0
+    root = _ROOT[0]
+    out = sys.stdout if root else open(os.devnull, "w")
+    err = sys.stderr if root else out
     opts = PETSc.Options()
     scene_file = opts.getString("scene_file", "") or None
     scene = opts.getString("scene", "") or None
@@ -76,15 +86,15 @@ def main(argv=None) -> int:
     params["xdmf"] = opts.getBool("xdmf", False) if opts.hasName("xdmf") else False
     if opts.hasName("print_scene"):
         opts.getBool("print_scene", True)
-        sys.stdout.write(to_toml(params))
+        out.write(to_toml(params))
         return 0
     # the scene file's PETSc options, unless the command line gives them
     for key, val in params["petsc"].items():
         if not opts.hasName(key):
             opts.setValue(key, val)
     if want_help:
-        _print_help(scene, params, sys.stdout)
-    quiet = params["quiet"]
+        _print_help(scene, params, out)
+    quiet = params["quiet"] or not root
 
     def progress(run, k, rec):
         if quiet:
@@ -124,10 +134,10 @@ def main(argv=None) -> int:
             if not interrupted:
                 raise
             r = latest.get("r")
-            if r is not None and params["output"]:
+            if r is not None and params["output"] and root:
                 r.complete = False
                 _write(params["output"], r)
-            sys.stderr.write(f"mpdem_petsc: interrupted by signal {interrupted[0]}; "
+            err.write(f"mpdem_petsc: interrupted by signal {interrupted[0]}; "
                              f"{'completed steps kept in ' + params['output'] if r is not None and params['output'] else 'no file written'}\n")
             del exc
             return 130
@@ -135,22 +145,22 @@ def main(argv=None) -> int:
         for s, h in old.items():
             signal.signal(s, h)
     elapsed = time.perf_counter() - t0
-    if params["output"]:
+    if params["output"] and root:
         _write(params["output"], results)
     if results.error is not None:
         exc = results.error
         if isinstance(exc, ConvergenceError):
             hist = ", ".join(f"{v:.2e}" for v in exc.history[-6:])
-            sys.stderr.write(
+            err.write(
                 f"mpdem_petsc: solver failure: {exc}\n  SNES reason {exc.reason_name}, KSP reason {exc.ksp_reason}, "
                 f"load step {exc.step}, {exc.iterations} iterations\n  residual history (last): {hist}\n"
             )
         else:
-            sys.stderr.write(f"mpdem_petsc: solver failure: {exc}\n")
+            err.write(f"mpdem_petsc: solver failure: {exc}\n")
         if params["output"]:
-            sys.stderr.write(f"  completed steps kept in {params['output']} (marked incomplete)\n")
+            err.write(f"  completed steps kept in {params['output']} (marked incomplete)\n")
         return 3
-    _summary(results, elapsed, sys.stdout)
+    _summary(results, elapsed, out)
     sim.destroy()
     return 0
 

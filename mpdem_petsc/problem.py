@@ -61,6 +61,12 @@ from .partitioning import (
 from .projection import L2Projection, fe_dof_roles, interpolation_triplets
 
 
+def _mpi():
+    from mpi4py import MPI
+
+    return MPI
+
+
 class ModelError(ValueError):
     """A scene whose model cannot be set up (load on a constrained dof, singular layout …)."""
 
@@ -126,6 +132,8 @@ class CoupledProblem:
         self.qbar = np.asarray(qbar, dtype=float)
         self.qhat = np.asarray(qhat, dtype=float)
         self.step_fraction = step_fraction
+        self.comm = PETSc.COMM_WORLD
+        self.mpisize, self.rank = self.comm.getSize(), self.comm.getRank()
         Np, Ne = layout.n_particles, layout.n_elements
         self.Np, self.Ne = Np, Ne
         self.Nc = max(Np - 1, 0) if law is not None else 0
@@ -146,6 +154,8 @@ class CoupledProblem:
         self._build_linear_part()
         self._build_contact_maps()
         self._build_ordering()
+        self._partition()
+        self._build_local_contacts()
         self._build_storage()
         self.load = np.zeros(3)
         self.load_dofs = self._load_dofs()
@@ -291,22 +301,82 @@ class CoupledProblem:
         self.perm[order] = np.arange(self.n)
         self.pidx = self.perm[: self.nP]
 
+    def _partition(self):
+        """Each rank owns a contiguous range of the storage order, i.e. of x: a contiguous
+        run of particles and elements (PETSc's default split of the rows)."""
+        v = PETSc.Vec().createMPI(self.n, comm=self.comm)
+        self.r0, self.r1 = v.getOwnershipRange()
+        v.destroy()
+        self.nloc = self.r1 - self.r0
+
+    def _owned(self, rows):
+        return (rows >= self.r0) & (rows < self.r1)
+
+    def _build_local_contacts(self):
+        """The contact rows this rank assembles (their target rows are owned) and the particle
+        values it must gather for them (ghosts across rank boundaries)."""
+        sel_row_s = self.perm[self.sel_row]
+        self.loc = np.nonzero(self._owned(sel_row_s))[0]
+        self.lc = np.unique(self.sel_c[self.loc]) if self.Nc else np.zeros(0, np.int64)
+        self.loc_row = (sel_row_s[self.loc] - self.r0).astype(np.int64)
+        self.loc_coef = self.sel_coef[self.loc]
+        self.loc_cr = (np.searchsorted(self.lc, self.sel_c[self.loc]) * 6 + self.sel_rep[self.loc] % 6) if self.Nc \
+            else np.zeros(0, np.int64)
+        parts = np.unique(np.concatenate([self.lc, self.lc + 1]))
+        gdof = (3 * parts[:, None] + np.arange(3)).ravel()
+        self.gidx = self.perm[gdof]  # storage indices gathered on this rank
+        pos = np.searchsorted(parts, self.lc)
+        self.ia = 3 * pos[:, None] + np.arange(3)
+        self.ib = 3 * (pos + 1)[:, None] + np.arange(3)
+        if self.mpisize > 1:
+            self._gvec = PETSc.Vec().createSeq(self.gidx.size, comm=PETSc.COMM_SELF)
+            self._gis = PETSc.IS().createGeneral(self.gidx.astype(PETSc.IntType), comm=PETSc.COMM_SELF)
+            self._gscatter = None
+
+    def gather_contacts(self, X):
+        """Values of X (storage order, distributed) at the particle dofs of the local contacts."""
+        if self.mpisize == 1:
+            return X.getArray(readonly=True)[self.gidx]
+        if self._gscatter is None:
+            self._gscatter = PETSc.Scatter().create(X, self._gis, self._gvec, None)
+        self._gscatter.scatter(X, self._gvec, addv=PETSc.InsertMode.INSERT_VALUES,
+                               mode=PETSc.ScatterMode.FORWARD)
+        return self._gvec.getArray(readonly=True)
+
+    def gather_all(self, X):
+        """The whole of X (storage order) on every rank."""
+        if self.mpisize == 1:
+            return X.getArray(readonly=True).copy()
+        sc, full = PETSc.Scatter.toAll(X)
+        sc.scatter(X, full, addv=PETSc.InsertMode.INSERT_VALUES, mode=PETSc.ScatterMode.FORWARD)
+        out = full.getArray().copy()
+        sc.destroy()
+        full.destroy()
+        return out
+
+    def set_local(self, X, xs):
+        """Set the distributed X from a full storage-order array."""
+        X.setArray(np.asarray(xs, dtype=float)[self.r0 : self.r1])
+
     def _build_storage(self):
-        """Patterns and PETSc matrices in storage order; the Jacobian pattern is L's pattern
-        merged with the contact triplets, fixed for the whole scene."""
+        """Patterns and PETSc matrices in storage order, distributed by rows; the Jacobian
+        pattern is L's pattern merged with the contact triplets, fixed for the whole scene."""
         perm = self.perm
-        self.Lop = COOMatrix(perm[self.L_rows], perm[self.L_cols], (self.n, self.n), self.L_vals)
+        Lr, Lc = perm[self.L_rows], perm[self.L_cols]
+        ownL = np.nonzero(self._owned(Lr))[0]
+        self.Lop = COOMatrix(Lr[ownL], Lc[ownL], (self.n, self.n), self.L_vals[ownL], comm=self.comm,
+                             local_rows=self.nloc)
         self.L = self.Lop.mat
-        self.sel_row_s = perm[self.sel_row]
-        crow = np.repeat(self.sel_row_s, 6)
-        ccol = perm[self.contact_pdof[self.sel_c]].ravel() if self.Nc else np.zeros(0, np.int64)
-        self.Jop = COOMatrix(
-            np.concatenate([perm[self.L_rows], crow]),
-            np.concatenate([perm[self.L_cols], ccol]),
-            (self.n, self.n),
-        )
+        sel_row_s = perm[self.sel_row]
+        crow = np.repeat(sel_row_s[self.loc], 6)
+        ccol = perm[self.contact_pdof[self.sel_c[self.loc]]].ravel() if self.Nc else np.zeros(0, np.int64)
+        self.Jop = COOMatrix(np.concatenate([Lr[ownL], crow]), np.concatenate([Lc[ownL], ccol]),
+                             (self.n, self.n), comm=self.comm, local_rows=self.nloc)
+        self._nL_loc = ownL.size
         self._J_vals = np.zeros(self.Jop.rows.size)
-        self._J_vals[: self.L_vals.size] = self.L_vals  # constant part, set once
+        self._J_vals[: ownL.size] = self.L_vals[ownL]  # constant part, set once
+        # full (replicated) operators for numpy-side evaluation in tests (serial only)
+        self._Lr_full, self._Lc_full = Lr, Lc
 
     def to_storage(self, x):
         xs = np.empty(self.n)
@@ -338,8 +408,9 @@ class CoupledProblem:
 
     def set_load(self, load):
         self.load = np.asarray(load, dtype=float)
-        self.b = np.zeros(self.n)  # storage order
+        self.b = np.zeros(self.n)  # storage order, full
         self.b[self.perm[self.load_dofs]] = self.load
+        self.b_loc = self.b[self.r0 : self.r1]
 
     @property
     def is_linear(self) -> bool:
@@ -367,30 +438,28 @@ class CoupledProblem:
     def reset_base(self, x):
         """Make the logical state x the base (its contact quantities taken once, here)."""
         self.base_x = np.asarray(x, dtype=float).copy()
-        P = self.particles(self.base_x)
-        if self.Nc:
-            k = self.kinematics(P)
-            self.base_kin = np.stack([k.dn, k.dt, k.wsum, k.wdiff])
-        else:
-            self.base_kin = np.zeros((4, 0))
+        self.base_kin = self._kin_local(self.particles(self.base_x))
         self._base_linear()
 
     def set_base_overlaps(self, x, dn):
         """Base state x whose overlaps are *exactly* dn (the closed-form first guess)."""
         self.reset_base(x)
-        self.base_kin[0] = np.asarray(dn, dtype=float)
+        self.base_kin[0] = np.asarray(dn, dtype=float)[self.lc]
 
-    def _increment_kinematics(self, Pw):
-        """(δn, δt, ω^α+ω^β, ω^α-ω^β) of an increment's particle states Pw (linear in Pw)."""
+    def _kin_local(self, P):
+        """(δn, δt, ω^α+ω^β, ω^α-ω^β) of this rank's contacts from full particle states P."""
         if not self.Nc:
             return np.zeros((4, 0))
-        k = self.kinematics(Pw)
-        return np.stack([k.dn, k.dt, k.wsum, k.wdiff])
+        return np.stack(self.law.kinematics(P[self.lc], P[self.lc + 1]))
+
+    def _kin_gathered(self, g):
+        """Same, from the gathered local values g (see `gather_contacts`)."""
+        return np.stack(self.law.kinematics(g[self.ia], g[self.ib]))
 
     def rebase(self, w):
         """Fold the increment w (logical) into the base: the contact quantities accumulate the
         increment's own (small) differences, never differences of large absolute values."""
-        self.base_kin = self.base_kin + self._increment_kinematics(self.particles(w))
+        self.base_kin = self.base_kin + self._kin_local(self.particles(w))
         self.base_x = self.base_x + w
         self._base_linear()
 
@@ -403,27 +472,51 @@ class CoupledProblem:
         self.base_s = self.to_storage(self.base_x)
 
     def _base_linear(self):
-        """L·base (storage order) in extended precision: the base holds absolute displacements
-        (~10² m at 10⁶ spheres) whose constraint rows cancel to ~0; a float64 product would
-        leave a residual floor of ~1e-16·k_s·|base| per row."""
+        """L·base for the owned rows in extended precision: the base holds absolute
+        displacements (~10² m at 10⁶ spheres) whose constraint rows cancel to ~0; a float64
+        product would leave a residual floor of ~1e-16·k_s·|base| per row."""
         self.base_s = self.to_storage(self.base_x)
         if not hasattr(self, "_L_csr"):
-            ai, aj, av = self.L.getValuesCSR()
+            ai, aj, av = self.L.getValuesCSR()  # owned rows, global columns
             self._L_csr = (ai.astype(np.int64), aj.astype(np.int64), av.astype(np.longdouble))
         ai, aj, av = self._L_csr
         prod = av * self.base_s.astype(np.longdouble)[aj]
         nonempty = ai[1:] > ai[:-1]
-        out = np.zeros(self.n, dtype=np.longdouble)
+        out = np.zeros(self.nloc, dtype=np.longdouble)
         if prod.size:
             out[nonempty] = np.add.reduceat(prod, ai[:-1][nonempty])
         self.L_base = out.astype(float)
 
-    def kinematics_increment(self, Pw) -> Kinematics:
-        """Kinematics of base + increment from the increment's particle states Pw (Np, 3):
-        δn, δt and the rotation sum and difference are stored relative quantities plus the
-        increment's, so none is a difference of large absolute displacements or rotations."""
-        dn, dt, ws, wd = self.base_kin + self._increment_kinematics(Pw)
+    def kinematics_at(self, X) -> Kinematics:
+        """Kinematics of this rank's contacts at base + increment X (distributed): δn, δt and
+        the rotation sum and difference are stored relative quantities plus the increment's,
+        so none is a difference of large absolute displacements or rotations."""
+        dn, dt, ws, wd = self.base_kin + self._kin_gathered(self.gather_contacts(X))
         return Kinematics(dn, dt, ws, wd)
+
+    def _any(self, flag: bool) -> bool:
+        if self.mpisize == 1:
+            return bool(flag)
+        return bool(self.comm.tompi4py().allreduce(bool(flag), op=_mpi().LOR))
+
+    def worst_contact(self):
+        """(contact number, overlap) of the smallest overlap at the last residual, all ranks."""
+        k = self.last_kinematics
+        if k is None or not np.size(k.dn):
+            best = (np.inf, -1)
+        else:
+            i = int(np.argmin(k.dn))
+            best = (float(k.dn[i]), int(self.lc[i]) + 1)
+        if self.mpisize > 1:
+            best = self.comm.tompi4py().allreduce(best, op=_mpi().MIN)
+        return None if best[1] < 0 else (best[1], best[0])
+
+    def median_overlap(self):
+        k = self.last_kinematics
+        vals = np.asarray(k.dn) if k is not None else np.zeros(0)
+        if self.mpisize > 1:
+            vals = np.concatenate(self.comm.tompi4py().allgather(vals))
+        return float(np.median(vals)) if vals.size else 0.0
 
     def contact_forces(self, x):
         """Unweighted contact forces f^INT,ε (Nc, 6) at logical state x (eq. 62)."""
@@ -431,50 +524,54 @@ class CoupledProblem:
         return self.law.forces(k.dn, k.dt, k.wsum, k.wdiff)
 
     # ------------------------------------------------------------------ residual / Jacobian
-    def _add_contact_forces(self, xs, r, incr=True):
-        """r += scattered weighted contact forces; False (and a domain error) if δn ≤ 0."""
-        k = self.kinematics_increment(self.particles_s(xs)) if incr else self.kinematics(self.particles_s(xs))
-        self.last_kinematics = k
-        if np.any(k.dn <= 0.0):
-            return False
-        f = self.law.forces(k.dn, k.dt, k.wsum, k.wdiff)
-        r += np.bincount(self.sel_row_s, self.sel_coef * f.ravel()[self.sel_rep], minlength=self.n)
-        return True
-
     def residual(self, x):
-        """R at a logical state x, in logical order (None outside the Hertz domain)."""
+        """R at a logical state x, in logical order (None outside the Hertz domain); a
+        numpy evaluation independent of the base, for tests (serial)."""
         xs = self.to_storage(x)
-        r = self.Lop.mult(xs) - self.b
-        if self.Nc and not self._add_contact_forces(xs, r, incr=False):
-            return None
+        r = self._dense_L() @ xs - self.b
+        if self.Nc:
+            k = self.kinematics(self.particles(x))
+            if np.any(k.dn <= 0.0):
+                return None
+            f = self.law.forces(k.dn, k.dt, k.wsum, k.wdiff)
+            r += np.bincount(self.perm[self.sel_row], self.sel_coef * f.ravel()[self.sel_rep], minlength=self.n)
         return self.to_logical(r)
+
+    def _dense_L(self):
+        A = np.zeros((self.n, self.n))
+        np.add.at(A, (self._Lr_full, self._Lc_full), self.L_vals)
+        return A
 
     def formFunction(self, snes, X, F):
         self.n_function += 1
         self.L.mult(X, F)
         with F as r:
-            r += self.L_base - self.b
-            if self.Nc and not self._add_contact_forces(X.getArray(readonly=True), r):
-                # Hertz is undefined for δn ≤ 0: a domain error, never a NaN
-                set_function_domain_error(snes)
-                r[:] = np.inf
+            r += self.L_base - self.b_loc
+            if self.Nc:
+                k = self.kinematics_at(X)
+                self.last_kinematics = k
+                if self._any(np.any(k.dn <= 0.0)):
+                    # Hertz is undefined for δn ≤ 0: a domain error, never a NaN
+                    set_function_domain_error(snes)
+                    r[:] = np.inf
+                    return
+                f = self.law.forces(k.dn, k.dt, k.wsum, k.wdiff)
+                r += np.bincount(self.loc_row, self.loc_coef * f.ravel()[self.loc_cr], minlength=self.nloc)
 
-    def jacobian_values(self, xs, incr=True):
-        """COO values of the Jacobian at storage-order state xs (an increment on the base,
-        or, with ``incr=False``, a full state): the constant part, then the contacts."""
+    def jacobian_values(self, k: Kinematics):
+        """COO values of the Jacobian for this rank's rows at contact kinematics k: the
+        constant part, then the contacts."""
         vals = self._J_vals
         if self.Nc:
-            P = self.particles_s(xs)
-            k = self.kinematics_increment(P) if incr else self.kinematics(P)
             kt = self.law.tangent(k.dn, k.dt).reshape(-1, 6)
-            nL = self.L_vals.size
-            vals[nL:] = (self.sel_coef[:, None] * kt[self.sel_rep]).ravel()
+            vals[self._nL_loc :] = (self.loc_coef[:, None] * kt[self.loc_cr]).ravel()
         return vals
 
     def jacobian_dense(self, x):
-        """Dense Jacobian at logical state x, in logical order (tests, small problems)."""
+        """Dense Jacobian at logical state x, in logical order (tests, small problems, serial)."""
         J = self.create_jacobian()
-        self.Jop.fill(self.jacobian_values(self.to_storage(x), incr=False), J)
+        k = Kinematics(*self._kin_local(self.particles(x))) if self.Nc else None
+        self.Jop.fill(self.jacobian_values(k), J)
         A = self.Jop.dense(J)
         J.destroy()
         return A[np.ix_(self.perm, self.perm)]
@@ -482,7 +579,8 @@ class CoupledProblem:
     def formJacobian(self, snes, X, J, P):
         self.n_jacobian += 1
         if self.Nc or self.n_jacobian == 1:
-            self.Jop.fill(self.jacobian_values(X.getArray(readonly=True)), P)
+            k = self.kinematics_at(X) if self.Nc else None
+            self.Jop.fill(self.jacobian_values(k), P)
         if J.handle != P.handle:
             J.assemble()
 
@@ -492,12 +590,13 @@ class CoupledProblem:
         x - λY, 0 ≤ λ ≤ 1, of a backtracking line search then keeps δn > 0."""
         if not self.Nc:
             return False
-        dn = self.kinematics_increment(self.particles_s(X.getArray(readonly=True))).dn
-        Py = self.particles_s(Y.getArray(readonly=True))
-        ddn = Py[:-1, 0] - Py[1:, 0]  # x_new = x - λ y  ⇒  δn_new = δn - λ ddn
-        with np.errstate(divide="ignore", invalid="ignore"):
+        dn = self.kinematics_at(X).dn
+        ddn = self._kin_gathered(self.gather_contacts(Y))[0]  # x_new = x - λ y ⇒ δn - λ ddn
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             ratio = np.where(ddn > 0.0, self.step_fraction * dn / ddn, np.inf)
         alpha = float(np.min(ratio)) if ratio.size else np.inf
+        if self.mpisize > 1:
+            alpha = self.comm.tompi4py().allreduce(alpha, op=_mpi().MIN)
         if alpha < 1.0:
             Y.scale(alpha)
             return True

@@ -82,7 +82,7 @@ class Solver:
         self.monitor = monitor
         self.initial_overlap_factor = initial_overlap_factor
         self.accept_factor = 1e3  # a converged step must have ‖R‖ ≤ 1e3·atol (= 1e-8‖F‖)
-        self.snes = PETSc.SNES().create(comm=PETSc.COMM_SELF)
+        self.snes = PETSc.SNES().create(comm=problem.comm)
         self.snes.setOptionsPrefix(options_prefix)
         self.F = problem.create_vec()
         self.X = problem.create_vec()
@@ -97,12 +97,28 @@ class Solver:
             self.snes.setType("newtonls")
             self.snes.getLineSearch().setType("bt")
         ksp = self.snes.getKSP()
-        ksp.setType("preonly")
-        ksp.getPC().setType("lu")
-        # the unknowns are stored in spatial order (banded operators): natural-order LU
-        # fills only the band and, unlike nested dissection, meets no zero pivot at the
-        # zero diagonal of the seed moment law (interior ω rows, eq. 66)
-        ksp.getPC().setFactorOrdering("natural")
+        if problem.mpisize == 1:
+            ksp.setType("preonly")
+            ksp.getPC().setType("lu")
+            # the unknowns are stored in spatial order (banded operators): natural-order LU
+            # fills only the band and, unlike nested dissection, meets no zero pivot at the
+            # zero diagonal of the seed moment law (interior ω rows, eq. 66)
+            ksp.getPC().setFactorOrdering("natural")
+        else:
+            # no parallel direct solver in this PETSc: flexible GMRES (it monitors the true
+            # residual) with additive Schwarz (overlap 1) and LU on each rank's band (natural
+            # order; shifted, since a subdomain's first interior ω row of the seed moment law
+            # has a zero diagonal that no earlier elimination fills)
+            ksp.setType("fgmres")
+            ksp.setGMRESRestart(200)  # the shifted blocks need long Krylov memory now and then
+            ksp.setTolerances(rtol=1e-13, atol=0.0, max_it=1000)
+            ksp.getPC().setType("asm")
+            opts = PETSc.Options()
+            for key, val in (("sub_ksp_type", "preonly"), ("sub_pc_type", "lu"),
+                             ("sub_pc_factor_mat_ordering_type", "natural"),
+                             ("sub_pc_factor_shift_type", "nonzero")):
+                if not opts.hasName(options_prefix + key):
+                    opts.setValue(options_prefix + key, val)
         self.snes.setConvergenceHistory(length=1000, reset=True)
         self._configured = False
         self._shifted = False
@@ -157,7 +173,7 @@ class Solver:
             # ksponly records no final norm: evaluate the residual at the solution
             self.snes.computeFunction(self.X, self.F)
             hist = np.append(hist, self.F.norm())
-        return pb.to_logical(self.X.getArray()), reason, its, hist, float(hist[-1]), dt
+        return pb.to_logical(pb.gather_all(self.X)), reason, its, hist, float(hist[-1]), dt
 
     def _solve_to(self, load):
         """Solve a load step; on success fold the increment into the base and, when the
@@ -187,11 +203,7 @@ class Solver:
         return reason, its, hist, res, dt
 
     def _worst_contact(self):
-        k = self.problem.last_kinematics
-        if k is None or not np.size(k.dn):
-            return None
-        i = int(np.argmin(k.dn))
-        return i + 1, float(k.dn[i])
+        return self.problem.worst_contact()
 
     def solve(self, path, result: SolveResult | None = None, on_step=None) -> SolveResult:
         """Follow the load path; cut a failed step in halves up to ``max_cuts`` times."""
@@ -252,8 +264,7 @@ class Solver:
                         f"{where}; {cuts - 1} step cuts tried"
                     )
                     d_ref = float(pb.law.overlap_for_force(max(abs(load[0]), 1e-300))) if pb.Nc else 0.0
-                    k = pb.last_kinematics
-                    d_med = float(np.median(k.dn)) if k is not None and np.size(k.dn) else 0.0
+                    d_med = pb.median_overlap() if pb.Nc else 0.0
                     # a contact driven towards zero overlap while the others stay loaded: the
                     # load needs tension there (the pre-check keeps δn > 0, so it stalls)
                     opening = worst is not None and (worst[1] <= 1e-3 * d_ref or worst[1] <= 1e-2 * d_med)
