@@ -22,7 +22,7 @@ USAGE = "usage: python -m mpdem_petsc [-scene NAME] [-<parameter> VALUE ...] [PE
 # options PETSc reads only while or after solving (viewers, monitors set at solve time),
 # or at finalize; they cannot be checked before the run
 _LATE = ("_view", "_converged_reason", "log_", "options_", "malloc", "info", "history", "objects_dump",
-         "sub_")  # sub_: block solvers of ASM/bjacobi read theirs at set-up, during the run
+         "sub_", "redundant_")  # inner solvers of ASM, bjacobi, redundant: read at set-up
 
 
 def _is_late(name: str) -> bool:

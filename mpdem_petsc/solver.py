@@ -105,20 +105,22 @@ class Solver:
             # zero diagonal of the seed moment law (interior ω rows, eq. 66)
             ksp.getPC().setFactorOrdering("natural")
         else:
-            # no parallel direct solver in this PETSc: flexible GMRES (it monitors the true
-            # residual) with additive Schwarz (overlap 1) and LU on each rank's band (natural
-            # order; shifted, since a subdomain's first interior ω row of the seed moment law
-            # has a zero diagonal that no earlier elimination fills)
-            ksp.setType("fgmres")
-            ksp.setGMRESRestart(200)  # the shifted blocks need long Krylov memory now and then
-            ksp.setTolerances(rtol=1e-13, atol=0.0, max_it=1000)
-            ksp.getPC().setType("asm")
+            # no parallel direct solver in this PETSc (no MUMPS, no SuperLU_dist): the default
+            # gathers the distributed Jacobian on every rank and factors it there (PCREDUNDANT
+            # with the same natural-order LU as in serial), so parallel runs reach exactly the
+            # serial tolerance with the serial iteration counts.  The distributed residual and
+            # Jacobian assembly are parallel; the factorization is not.  A scalable alternative
+            # (measured in bench/REPORT.md): -ksp_type fgmres -ksp_gmres_restart 200 -pc_type
+            # asm -sub_pc_type lu -sub_pc_factor_mat_ordering_type natural
+            # -sub_pc_factor_shift_type nonzero (a subdomain's first interior ω row of the seed
+            # moment law has a zero diagonal, hence the shift, and FGMRES monitors the true
+            # residual of that shifted preconditioner).
+            ksp.setType("preonly")
+            ksp.getPC().setType("redundant")
             opts = PETSc.Options()
-            for key, val in (("sub_ksp_type", "preonly"), ("sub_pc_type", "lu"),
-                             ("sub_pc_factor_mat_ordering_type", "natural"),
-                             ("sub_pc_factor_shift_type", "nonzero")):
-                if not opts.hasName(options_prefix + key):
-                    opts.setValue(options_prefix + key, val)
+            key = options_prefix + "redundant_pc_factor_mat_ordering_type"
+            if not opts.hasName(key):
+                opts.setValue(key, "natural")
         self.snes.setConvergenceHistory(length=1000, reset=True)
         self._configured = False
         self._shifted = False
@@ -241,6 +243,7 @@ class Solver:
                     continue
                 ksp = self.snes.getKSP()
                 if (reason == PETSc.SNES.ConvergedReason.DIVERGED_LINEAR_SOLVE and not self._shifted
+                        and ksp.getPC().getType() == "lu"
                         and ksp.getConvergedReason() == PETSc.KSP.ConvergedReason.DIVERGED_PCSETUP_FAILED):
                     # a zero pivot of the unpivoted LU (elimination order, not a singular
                     # Jacobian): shift the factorization and let GMRES recover the exact step
