@@ -178,25 +178,26 @@ class Solver:
         return pb.to_logical(pb.gather_all(self.X)), reason, its, hist, float(hist[-1]), dt
 
     def _solve_to(self, load):
-        """Solve a load step; on success fold the increment into the base and, when the
-        residual was left above the tolerance by float64 resolution of the increment (the
-        step-size test stopped Newton), polish once from the new base."""
+        """Solve a load step and fold the increment into the base.  When Newton ends above
+        the tolerance but within the float64 resolution of its increment (the step-size test
+        stopped it, or the line search found no decrease below that floor: ‖R‖ ≤ 1e-6‖F‖),
+        the iterate is folded into the base and Newton is polished from the new base, where
+        the increment, and so its rounding, is small; at most two polish passes."""
         pb = self.problem
         start = pb.base_state()
+        atol = self.snes.getTolerances()[1]
+        floor = 1e-6 * max(float(np.linalg.norm(load)), 1e-300)
         w, reason, its, hist, res, dt = self._solve_increment(load)
+        passes = 0
+        while pb.Nc and passes < 2 and res > atol and (reason > 0 or res <= floor):
+            pb.rebase(w)
+            w, reason, its2, hist2, res, dt2 = self._solve_increment(load)
+            its, hist, dt = its + its2, np.concatenate([hist, hist2]), dt + dt2
+            passes += 1
         if reason <= 0:
             pb.restore_base(start)  # the iterates are discarded
             return reason, its, hist, res, dt
         pb.rebase(w)
-        atol = self.snes.getTolerances()[1]
-        if pb.Nc and res > atol:
-            saved = pb.base_state()
-            w2, r2, its2, hist2, res2, dt2 = self._solve_increment(load)
-            if r2 <= 0:
-                pb.restore_base(saved)
-            else:
-                pb.rebase(w2)
-                its, hist, res, dt = its + its2, np.concatenate([hist, hist2]), res2, dt + dt2
         if pb.Nc and res > self.accept_factor * atol:
             # the step-size test stopped a stagnating Newton far from a root (typically an
             # overlap driven towards zero by the pre-check): not a solution
