@@ -64,7 +64,7 @@ def main(argv=None) -> int:
 
     from .scenes import PARAMS, SceneError, resolve, to_toml
     from .simulation import Simulation
-    from .solver import ConvergenceError
+    from .solver import ContactOpeningError, ConvergenceError
 
     _ROOT[0] = PETSc.COMM_WORLD.getRank() == 0
     root = _ROOT[0]
@@ -149,6 +149,10 @@ def main(argv=None) -> int:
         _write(params["output"], results)
     if results.error is not None:
         exc = results.error
+        if isinstance(exc, ContactOpeningError):
+            # a load the model can only carry with tension: an input error (exit 2), found
+            # while solving; the completed steps are kept in the results file
+            return _fail(str(exc))
         if isinstance(exc, ConvergenceError):
             hist = ", ".join(f"{v:.2e}" for v in exc.history[-6:])
             err.write(

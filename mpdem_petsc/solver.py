@@ -275,8 +275,9 @@ class Solver:
                     if opening or reason == PETSc.SNES.ConvergedReason.DIVERGED_FUNCTION_DOMAIN:
                         raise ContactOpeningError(
                             f"contact {worst[0] if worst else '?'} would open at load step {step_no + 1} "
-                            f"(load Fx={load[0]:g} N, Fy={load[1]:g} N): the axial preload cannot carry "
-                            "this load (Hertz contacts carry no tension)"
+                            f"(target Fx={target[0]:g} N, Fy={target[1]:g} N; still at the smallest cut, "
+                            f"Fx={load[0]:g} N, Fy={load[1]:g} N): this load needs tension there "
+                            "(Hertz contacts carry none)"
                         )
                     raise ConvergenceError(
                         msg, reason=reason, step=step_no + 1, load=load, iterations=its, history=hist,

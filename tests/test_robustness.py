@@ -173,3 +173,17 @@ def test_to_toml_is_valid_toml():
     for name in SCENE_NAMES:
         data = tomllib.loads(to_toml(resolve(name)))
         assert data["model"] == resolve(name)["model"]
+
+
+def test_coupled_load_that_needs_tension_is_named(tmp_path):
+    """Full overlap of 3 spheres on one element with a stiff rod and q̂_u = 0.5: the least-
+    squares projection hands the rod's force to the spheres with weights that would pull
+    contact 2 open; the error names the contact and the step (exit 2, one line)."""
+    out = tmp_path / "o.h5"
+    p = cli("-scene", "full", "-particles", "3", "-elements", "1", "-de_E", "1e8", "-fe_E", "1e8", "-Fx", "1",
+            "-Fy", "0", "-qhat", "0.5,0,0", "-qbar", "1", "-load_steps", "1", "-quiet", "-output", str(out))
+    assert p.returncode == 2, p.stderr
+    assert p.stderr.count("\n") == 1
+    assert "contact 2 would open at load step 1" in p.stderr
+    with h5py.File(out) as h:
+        assert not h.attrs["complete"]
