@@ -133,6 +133,8 @@ class Solver:
         self.snes.setFromOptions()
         if not self.problem.is_linear:
             self.snes.setLineSearchPreCheck(self.problem.precheck)
+            self.snes.setConvergenceTest(self._converged)
+            self._fnorms = []
         self._configured = True
 
     # ------------------------------------------------------------------ initial guess
@@ -158,6 +160,31 @@ class Solver:
         else:
             pb.reset_base(x)
         return x
+
+    def _converged(self, snes, it, norms):
+        """PETSc's default test (atol, rtol, stol, NaN), plus: Newton that stagnates below
+        1e-6 of its initial residual stops at once (reported as the step-size test), since
+        that is the float64 floor of a large increment, which the polish from a new base
+        removes; iterating on costs a factorization each time for nothing."""
+        xnorm, ynorm, fnorm = norms
+        R = PETSc.SNES.ConvergedReason
+        rtol, atol, stol = snes.getTolerances()[:3]
+        if not np.isfinite(fnorm):
+            return R.DIVERGED_FUNCTION_NANORINF
+        if it == 0:
+            self._fnorms = [fnorm]
+            return R.CONVERGED_FNORM_ABS if fnorm <= atol else R.CONVERGED_ITERATING
+        self._fnorms.append(fnorm)
+        f0 = self._fnorms[0]
+        if fnorm <= atol:
+            return R.CONVERGED_FNORM_ABS
+        if fnorm <= rtol * f0:
+            return R.CONVERGED_FNORM_RELATIVE
+        if ynorm <= stol * xnorm:
+            return R.CONVERGED_SNORM_RELATIVE
+        if it >= 2 and fnorm > 0.5 * self._fnorms[-2] and fnorm < 1e-6 * f0:
+            return R.CONVERGED_SNORM_RELATIVE
+        return R.CONVERGED_ITERATING
 
     # ------------------------------------------------------------------ one step
     def _solve_increment(self, load):
