@@ -63,7 +63,9 @@ def rates(rows, k, which):
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--form", default="seed", choices=("seed", "symmetric"))
-    form = ap.parse_args().form
+    ap.add_argument("--plot", default=None, help="write the convergence figure (PNG) here")
+    args = ap.parse_args()
+    form = args.form
     ex, rows = study(form)
     rt = rates(rows, 1, "tip")
     rv, rth = rates(rows, 1, "l2"), rates(rows, 2, "l2")
@@ -72,6 +74,24 @@ def main():
     print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for i, (ne, h, tip, l2) in enumerate(rows):
         print(f"| {ne} | {tip[0]:.1e} | {tip[1]:.3e} | {rt[i]:.3f} | {tip[2]:.1e} | {l2[0]:.1e} | {l2[1]:.3e} | {rv[i]:.3f} | {l2[2]:.3e} | {rth[i]:.3f} |")
+    if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        h = np.array([r[1] for r in rows])
+        fig, ax = plt.subplots(figsize=(6, 4.2))
+        ax.loglog(h, [abs(r[2][1]) for r in rows], "o-", label="|tip v error|")
+        ax.loglog(h, [r[3][1] for r in rows], "s-", label="L2 error of v")
+        ax.loglog(h, [r[3][2] for r in rows], "^-", label="L2 error of θ")
+        ax.loglog(h, abs(rows[0][2][1]) * (h / h[0]) ** 2, "k:", label="slope 2")
+        ax.set(xlabel="element length h [m]", ylabel="error", title=f"mixed micropolar element ({form} form)")
+        ax.legend()
+        ax.grid(alpha=0.3)
+        fig.tight_layout()
+        fig.savefig(args.plot, dpi=110)
+        print(args.plot)
 
 
 if __name__ == "__main__":

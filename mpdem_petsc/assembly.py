@@ -67,13 +67,6 @@ class COOMatrix:
         self.mat.destroy()
 
 
-def vec_from(array, comm=None) -> PETSc.Vec:
-    """A sequential PETSc Vec holding a copy of ``array``."""
-    v = PETSc.Vec().createSeq(len(array), comm=comm or PETSc.COMM_SELF)
-    v.setArray(np.asarray(array, dtype=float))
-    return v
-
-
 class logged:
     """Context manager: a PETSc log event around a block (shows in -log_view and in
     `PETSc.Log.Event(name).getPerfInfo()`, which the benchmarks read)."""

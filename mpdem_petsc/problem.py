@@ -83,7 +83,7 @@ def _libpetsc():
         for path in sorted(glob.glob(pattern), key=len, reverse=True):
             try:
                 lib = ctypes.CDLL(path)
-                lib.SNESSetFunctionDomainError
+                getattr(lib, "SNESSetFunctionDomainError")
                 return lib
             except (OSError, AttributeError):
                 continue

@@ -124,7 +124,6 @@ class Solver:
         self.snes.setConvergenceHistory(length=1000, reset=True)
         self._configured = False
         self._shifted = False
-        self.setup_time = 0.0
 
     def configure(self, F_ref: float):
         """Default tolerances from the load scale, then the command line (it wins)."""
@@ -241,9 +240,7 @@ class Solver:
         result = result or SolveResult()
         if not self._configured:
             self.configure(max(float(np.linalg.norm(path[-1])), 1e-300))
-        t_setup = time.perf_counter()
         self.initial_guess(path[0])
-        self.setup_time += time.perf_counter() - t_setup
         prev_load = np.zeros(3)
         step_no = 0
         for target in path:

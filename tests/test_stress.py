@@ -6,7 +6,6 @@ import pytest
 from mpdem_petsc import solve
 from mpdem_petsc.exact import StringSolution
 from mpdem_petsc.scenes import law_of, resolve
-from mpdem_petsc.solver import ContactOpeningError
 
 
 def _check(res, Fx, Fy, N=21, **kw):
