@@ -227,11 +227,42 @@ def part_d(lines):
         lines += [f"![pareto]({f})", ""]
 
 
+def part_e(lines):
+    """Strong scaling on 1 and 2 ranks (full overlap), both parallel solvers."""
+    import shutil
+
+    mpiexec = shutil.which("mpiexec")
+    if mpiexec is None:
+        return
+    env = dict(ENV, OMPI_MCA_rmaps_base_oversubscribe="1")
+    N = 10001 if QUICK else 100001
+    base = [sys.executable, "-m", "mpdem_petsc", "-scene", "full", "-particles", str(N), "-elements",
+            str((N - 1) // 5), "-load_steps", "1", "-quiet", "-log_view"]
+    asm = ["-ksp_type", "fgmres", "-ksp_gmres_restart", "200", "-pc_type", "asm", "-sub_pc_type", "lu",
+           "-sub_pc_factor_mat_ordering_type", "natural", "-sub_pc_factor_shift_type", "nonzero"]
+    lines += [f"## e. Strong scaling (full overlap, {N} particles, whole process)", "",
+              "| ranks | solver | wall [s] | SNESSolve [s] | KSP solves | speed-up vs 1 rank LU |", "|---:|---|---:|---:|---:|---:|"]
+    ref = None
+    for ranks, name, extra in ((1, "LU", []), (2, "redundant LU (default)", []), (2, "FGMRES + ASM/LU", asm)):
+        cmd = ([mpiexec, "-n", str(ranks)] if ranks > 1 else []) + base + extra
+        t = time.perf_counter()
+        p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
+        wall = time.perf_counter() - t
+        snes = [ln.split()[3] for ln in p.stdout.splitlines() if ln.startswith("SNESSolve ")]
+        kits = [ln for ln in p.stdout.splitlines() if ln.startswith("KSPSolve ")]
+        ref = ref or wall
+        ok = "" if p.returncode == 0 else f" (exit {p.returncode})"
+        lines.append(f"| {ranks} | {name}{ok} | {wall:.2f} | {snes[0] if snes else '–'} | "
+                     f"{kits[0].split()[1] if kits else 0} | {ref / wall:.2f} |")
+        print(lines[-1], flush=True)
+    lines += ["", "Weak-scaling estimate for 10⁸ particles across nodes: see README (Parallel).", ""]
+
+
 def main():
     lines = ["# Benchmark report (`make bench`)", "",
              f"Machine: {os.cpu_count()} cores, python {sys.version.split()[0]}; generated {time.strftime('%Y-%m-%d %H:%M')}.",
              "Best of several runs where repeated.  Quote ratios, not absolute times.", ""]
-    for part in (part_a, part_b, part_c, part_d):
+    for part in (part_a, part_b, part_c, part_d, part_e):
         part(lines)
         with open(os.path.join(HERE, "REPORT.md"), "w") as f:
             f.write("\n".join(lines) + "\n")

@@ -317,12 +317,19 @@ class CoupledProblem:
         values it must gather for them (ghosts across rank boundaries)."""
         sel_row_s = self.perm[self.sel_row]
         self.loc = np.nonzero(self._owned(sel_row_s))[0]
-        self.lc = np.unique(self.sel_c[self.loc]) if self.Nc else np.zeros(0, np.int64)
+        if self.Nc:  # sel_c is non-decreasing: its distinct values without a sort
+            c = self.sel_c[self.loc]
+            self.lc = c[np.concatenate([[True], c[1:] != c[:-1]])] if c.size else c
+        else:
+            self.lc = np.zeros(0, np.int64)
         self.loc_row = (sel_row_s[self.loc] - self.r0).astype(np.int64)
         self.loc_coef = self.sel_coef[self.loc]
         self.loc_cr = (np.searchsorted(self.lc, self.sel_c[self.loc]) * 6 + self.sel_rep[self.loc] % 6) if self.Nc \
             else np.zeros(0, np.int64)
-        parts = np.unique(np.concatenate([self.lc, self.lc + 1]))
+        mark = np.zeros(self.Np + 1, dtype=bool)
+        mark[self.lc] = True
+        mark[self.lc + 1] = True
+        parts = np.nonzero(mark)[0]
         gdof = (3 * parts[:, None] + np.arange(3)).ravel()
         self.gidx = self.perm[gdof]  # storage indices gathered on this rank
         pos = np.searchsorted(parts, self.lc)
