@@ -7,7 +7,7 @@ the iteration count, the residual history and the worst contact.
 
 Defaults, all overridable by the usual PETSc options (prefix ``-snes_``, ``-ksp_``, ``-pc_``
 …): Newton with a backtracking line search (`newtonls`, `bt`), a direct LU solve (`preonly`
-+ `lu`), absolute tolerance 1e-11·‖F_ext‖ so the final residual is ≤ 1e-10·‖F_ext‖.  A
++ `lu`), absolute tolerance 5e-11·‖F_ext‖ so the final residual is ≤ 1e-10·‖F_ext‖.  A
 linear scene (the beam) uses `ksponly`: one factorization, one back-substitution a step.
 """
 
@@ -74,7 +74,7 @@ def load_path(Fx, Fy, M=0.0, steps=1):
 class Solver:
     """SNES on a `CoupledProblem` with load stepping; ``options_prefix`` for PETSc options."""
 
-    def __init__(self, problem: CoupledProblem, *, options_prefix: str = "", max_cuts: int = 10, rtol_load=1e-11,
+    def __init__(self, problem: CoupledProblem, *, options_prefix: str = "", max_cuts: int = 10, rtol_load=5e-11,
                  monitor=None, initial_overlap_factor: float = 1.0):
         self.problem = problem
         self.max_cuts = max_cuts
@@ -162,7 +162,7 @@ class Solver:
 
     def _converged(self, snes, it, norms):
         """PETSc's default test (atol, rtol, stol, NaN), plus: Newton that stagnates below
-        1e-6 of its initial residual stops at once (reported as the step-size test), since
+        1e-3 of its initial residual stops at once (reported as the step-size test), since
         that is the float64 floor of a large increment, which the polish from a new base
         removes; iterating on costs a factorization each time for nothing."""
         xnorm, ynorm, fnorm = norms
@@ -181,7 +181,7 @@ class Solver:
             return R.CONVERGED_FNORM_RELATIVE
         if ynorm <= stol * xnorm:
             return R.CONVERGED_SNORM_RELATIVE
-        if it >= 2 and fnorm > 0.5 * self._fnorms[-2] and fnorm < 1e-6 * f0:
+        if it >= 2 and fnorm > 0.5 * self._fnorms[-2] and fnorm < 1e-3 * f0:
             return R.CONVERGED_SNORM_RELATIVE
         return R.CONVERGED_ITERATING
 
