@@ -167,7 +167,7 @@ def part_c(lines):
             if scene == "full":
                 kw["elements"] = (N - 1) // 5
             if scene == "partial":
-                kw["elements"] = max(4, 4 * ((N - 1) // 20))
+                kw["elements"] = 4  # the overlap and the rod stay those of §2.4.4 (README)
             r = child(scene, kw)
             if "error" in r:
                 lines.append(f"| {scene} | {N} | {kw.get('elements', 0)} | – | – | – | – | – | – | – | failed: {r['error'][:80]} |")

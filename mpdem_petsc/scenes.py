@@ -284,11 +284,15 @@ def resolve(name: str | None = None, overrides: dict | None = None, where: str =
         p["mesh_end"] = 2.0 * p["de_radius"] * (p["particles"] - 1)
     regions = {"mesh_start", "mesh_end", "hat_end", "tilde_end"}
     if model == "partial" and not (given & regions) and given & {"particles", "de_radius"}:
-        # §2.4.4's layout scaled with the string length S = (N-1)2R (S = 10 cm for N = 11):
-        # mesh [0.4 S, 2 S], B-hat = [0.4 S, 0.8 S], B-tilde = (0.8 S, 1.2 S]; the bounds are
-        # nodes when the number of elements is a multiple of 4
-        S = 2.0 * p["de_radius"] * (p["particles"] - 1)
-        p.update(mesh_start=0.4 * S, hat_end=0.8 * S, tilde_end=1.2 * S, mesh_end=2.0 * S)
+        # §2.4.4's layout kept at the string's end, the open window B^DE growing with N:
+        # with D = 2R and the last sphere at x_N = (N-1)D (x_N = 10 D for the report's 11),
+        # mesh [x_N - 6D, x_N + 10D], B-hat = [x_N - 6D, x_N - 2D], B-tilde = (x_N - 2D, x_N + 2D];
+        # the bounds are nodes when the number of elements is a multiple of 4.  (Scaling the
+        # rod with N instead makes its bending compliance grow as N³: at 10⁵ spheres the tip
+        # would move ~10⁷ m under 10 kN, beyond what float64 equilibrium can resolve.)
+        D = 2.0 * p["de_radius"]
+        xN = D * (p["particles"] - 1)
+        p.update(mesh_start=xN - 6 * D, hat_end=xN - 2 * D, tilde_end=xN + 2 * D, mesh_end=xN + 10 * D)
     _check_consistency(p)
     return p
 
