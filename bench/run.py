@@ -2,7 +2,7 @@
 
 Writes bench/REPORT.md and the figures bench/*.png.  Quote ratios measured in one run:
 absolute times drift on shared machines.  BENCH_MAX_N (default 1000001) caps the scaling
-study; BENCH_QUICK=1 runs a reduced set.
+study; BENCH_QUICK=1 runs a reduced set; BENCH_PARTS=ae (say) runs only those parts.
 
     a. FE: error of the tip deflection against solve time over mesh refinement (exact beam)
     b. every preset: whole-process time, in-process solve, Newton iterations, where the
@@ -228,41 +228,56 @@ def part_d(lines):
 
 
 def part_e(lines):
-    """Strong scaling on 1 and 2 ranks (full overlap), both parallel solvers."""
+    """Strong scaling on 1 and 2 ranks (full overlap), both parallel solvers at 10⁵, the
+    default one at 10⁶ (ASM's Krylov counts grow with the chain length)."""
     import shutil
 
     mpiexec = shutil.which("mpiexec")
     if mpiexec is None:
         return
     env = dict(ENV, OMPI_MCA_rmaps_base_oversubscribe="1")
-    N = 10001 if QUICK else 100001
-    base = [sys.executable, "-m", "mpdem_petsc", "-scene", "full", "-particles", str(N), "-elements",
-            str((N - 1) // 5), "-load_steps", "1", "-quiet", "-log_view"]
     asm = ["-ksp_type", "fgmres", "-ksp_gmres_restart", "200", "-pc_type", "asm", "-sub_pc_type", "lu",
            "-sub_pc_factor_mat_ordering_type", "natural", "-sub_pc_factor_shift_type", "nonzero"]
-    lines += [f"## e. Strong scaling (full overlap, {N} particles, whole process)", "",
-              "| ranks | solver | wall [s] | SNESSolve [s] | KSP solves | speed-up vs 1 rank LU |", "|---:|---|---:|---:|---:|---:|"]
-    ref = None
-    for ranks, name, extra in ((1, "LU", []), (2, "redundant LU (default)", []), (2, "FGMRES + ASM/LU", asm)):
-        cmd = ([mpiexec, "-n", str(ranks)] if ranks > 1 else []) + base + extra
-        t = time.perf_counter()
-        p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
-        wall = time.perf_counter() - t
-        snes = [ln.split()[3] for ln in p.stdout.splitlines() if ln.startswith("SNESSolve ")]
-        kits = [ln for ln in p.stdout.splitlines() if ln.startswith("KSPSolve ")]
-        ref = ref or wall
-        ok = "" if p.returncode == 0 else f" (exit {p.returncode})"
-        lines.append(f"| {ranks} | {name}{ok} | {wall:.2f} | {snes[0] if snes else '–'} | "
-                     f"{kits[0].split()[1] if kits else 0} | {ref / wall:.2f} |")
-        print(lines[-1], flush=True)
-    lines += ["", "Weak-scaling estimate for 10⁸ particles across nodes: see README (Parallel).", ""]
+    lines += ["## e. Strong scaling (full overlap, whole process with -log_view)", "",
+              "| particles | ranks | solver | wall [s] | set-up [s] | solve [s] | peak RSS per rank [MB] | speed-up vs 1 rank |",
+              "|---:|---:|---|---:|---:|---:|---:|---:|"]
+    sizes = [10001] if QUICK else [100001] + ([1000001] if MAX_N >= 1000001 else [])
+    for N in sizes:
+        base = [sys.executable, "-m", "mpdem_petsc", "-scene", "full", "-particles", str(N), "-elements",
+                str((N - 1) // 5), "-load_steps", "1", "-quiet", "-log_view"]
+        runs = [(1, "LU", []), (2, "redundant LU (default)", [])]
+        if N <= 100001:
+            runs.append((2, "FGMRES + ASM/LU", asm))
+        ref = None
+        for ranks, name, extra in runs:
+            cmd = ["/usr/bin/time", "-v"] + base + extra
+            if ranks > 1:
+                cmd = [mpiexec, "-n", str(ranks)] + cmd
+            t = time.perf_counter()
+            p = subprocess.run(cmd, capture_output=True, text=True, env=env, cwd=ROOT)
+            wall = time.perf_counter() - t
+            ev = {ln.split()[0]: float(ln.split()[3]) for ln in p.stdout.splitlines()
+                  if ln.startswith(("mpdemSetup ", "mpdemSolve "))}
+            rss = max([int(ln.split(":")[1]) / 1024.0 for ln in p.stderr.splitlines()
+                       if "Maximum resident set size" in ln] or [float("nan")])
+            ref = ref or wall
+            ok = "" if p.returncode == 0 else f" (exit {p.returncode})"
+            lines.append(f"| {N} | {ranks} | {name}{ok} | {wall:.2f} | {ev.get('mpdemSetup', float('nan')):.2f} | "
+                         f"{ev.get('mpdemSolve', float('nan')):.2f} | {rss:.0f} | {ref / wall:.2f} |")
+            print(lines[-1], flush=True)
+    lines += ["", "The redundant LU factors the whole system on every rank: set-up, residual and "
+              "Jacobian assembly are distributed, the factorization is not.  Weak-scaling estimate "
+              "for 10⁸ particles across nodes: README (Parallel).", ""]
 
 
 def main():
     lines = ["# Benchmark report (`make bench`)", "",
              f"Machine: {os.cpu_count()} cores, python {sys.version.split()[0]}; generated {time.strftime('%Y-%m-%d %H:%M')}.",
              "Best of several runs where repeated.  Quote ratios, not absolute times.", ""]
-    for part in (part_a, part_b, part_c, part_d, part_e):
+    only = os.environ.get("BENCH_PARTS", "abcde")
+    for key, part in zip("abcde", (part_a, part_b, part_c, part_d, part_e)):
+        if key not in only:
+            continue
         part(lines)
         with open(os.path.join(HERE, "REPORT.md"), "w") as f:
             f.write("\n".join(lines) + "\n")

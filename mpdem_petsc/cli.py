@@ -83,9 +83,14 @@ def main(argv=None) -> int:
     except SceneError as exc:
         return _fail(str(exc))
     scene = params["scene"]
-    params["xdmf"] = opts.getBool("xdmf", False) if opts.hasName("xdmf") else False
-    if opts.hasName("print_scene"):
-        opts.getBool("print_scene", True)
+    try:
+        params["xdmf"] = opts.getBool("xdmf", False) if opts.hasName("xdmf") else False
+        print_scene = opts.getBool("print_scene", False) if opts.hasName("print_scene") else False
+    except PETSc.Error:
+        return _fail("-xdmf and -print_scene take no value or one of true/false")
+    if params["xdmf"] and not params["output"]:
+        return _fail("-xdmf writes a companion of the results file: give -output FILE.h5 too")
+    if print_scene:
         out.write(to_toml(params))
         return 0
     # the scene file's PETSc options, unless the command line gives them

@@ -79,9 +79,9 @@ def _write_results(path, results, xdmf):
 
     path = os.fspath(path)
     d = os.path.dirname(os.path.abspath(path))
-    os.makedirs(d, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=d)
     os.close(fd)
+    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes it private; a results file is not
     try:
         with h5py.File(tmp, "w") as h:
             h.attrs["scene"] = results.scene
@@ -95,7 +95,7 @@ def _write_results(path, results, xdmf):
             if runs:
                 primary = _primary(results)
                 _write_run(h, primary)
-                if results.scene == "fig8":
+                if results.parameters.get("model") == "fig8":
                     for rr in runs:
                         if rr is not primary:
                             _write_run(h, rr, steps=False)
@@ -112,6 +112,12 @@ def _write_results(path, results, xdmf):
             os.unlink(tmp)
         raise
     return path
+
+
+def _umask() -> int:
+    old = os.umask(0)
+    os.umask(old)
+    return old
 
 
 def _xyz(h):
@@ -170,6 +176,7 @@ def write_xdmf(h5path) -> str:
     out.append("</Grid></Domain></Xdmf>")
     fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(xpath) + ".", suffix=".tmp",
                                dir=os.path.dirname(os.path.abspath(xpath)))
+    os.chmod(tmp, 0o666 & ~_umask())
     with os.fdopen(fd, "w") as f:
         f.write("\n".join(out) + "\n")
     os.replace(tmp, xpath)
@@ -178,7 +185,7 @@ def write_xdmf(h5path) -> str:
 
 def _primary(results):
     runs = results.runs
-    if results.scene == "fig4":
+    if results.parameters.get("model") == "fig4":
         for rr in runs:
             if rr.name == "ne5":
                 return rr

@@ -10,6 +10,7 @@ file shows the force–displacement curves of every mesh.  Needs matplotlib (ext
 
 from __future__ import annotations
 
+import json
 import sys
 
 import numpy as np
@@ -37,7 +38,8 @@ def plot_file(path, out=None):
     out = out or path.rsplit(".", 1)[0] + ".png"
     with h5py.File(path, "r") as h:
         scene = h.attrs["scene"]
-        if scene == "fig4":
+        model = json.loads(h.attrs["parameters"]).get("model", scene)
+        if model == "fig4":
             fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
             for name in h["runs"]:
                 _curves(a1, a2, h["runs"][name], name[2:] + " el.")

@@ -19,6 +19,8 @@ Presets (§2.2.4, §2.4.3, §2.4.4):
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
@@ -81,7 +83,7 @@ class Param:
                 self.check_number(x, where)
                 return x
             if self.kind == "int":
-                if isinstance(value, float) and not value.is_integer():
+                if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
                     raise ValueError
                 x = int(str(value).strip()) if not isinstance(value, (int, float)) else int(value)
                 self.check_number(x, where)
@@ -185,7 +187,7 @@ _RUN = ("output", "quiet")
 #: the parameters each model reads; a scene file or option outside this set is an error
 MODEL_KEYS = {
     "beam": _LOADS + _FE + _RUN,
-    "fig4": _LOADS + _FE + ("meshes",) + _RUN,
+    "fig4": _LOADS + tuple(k for k in _FE if k != "elements") + ("meshes",) + _RUN,
     "string": _LOADS + _DE + _RUN,
     "full": _LOADS + _FE + _DE + ("qhat",) + _RUN,
     "partial": _LOADS + _FE + _DE + ("qhat", "hat_end", "tilde_end") + _RUN,
@@ -253,10 +255,12 @@ def resolve(name: str | None = None, overrides: dict | None = None, where: str =
     a user file's missing keys come from the preset of its model (beam, fig4, string,
     full, partial, fig8).  Overrides (options, keyword arguments) win over the file.
     """
+    file_keys = set()
     if scene_file is not None:
         path = Path(scene_file)
         model, values, petsc = load_scene_file(path)
         name = name or path.stem
+        file_keys = set(values)  # a user file's keys count as given (automatic layouts)
         _, base, base_petsc = load_scene_file(scene_file_for(model))
         values = {**base, **values}
         petsc = {**base_petsc, **petsc}
@@ -271,7 +275,7 @@ def resolve(name: str | None = None, overrides: dict | None = None, where: str =
     missing = [k for k in allowed if k not in p]
     if missing:
         raise SceneError(f"{path}: missing key(s) {', '.join(missing)} for model {model!r}")
-    given = set()
+    given = set(file_keys)
     for key, value in (overrides or {}).items():
         if key not in PARAMS:
             raise SceneError(f"{where}: unknown parameter {key!r} for scene {name!r}")
@@ -318,7 +322,28 @@ def to_toml(p: dict) -> str:
     return "\n".join(out) + "\n"
 
 
+def check_output_path(path: str) -> None:
+    """The results file must be creatable: an existing, writable folder, not a folder name."""
+    if not path:
+        return
+    target = Path(path)
+    folder = target.parent if str(target.parent) else Path(".")
+    if target.is_dir():
+        raise SceneError(f"output = {path!r} is a folder; allowed: a file path in an existing, writable folder")
+    if not folder.is_dir():
+        raise SceneError(f"output = {path!r}: folder {str(folder)!r} does not exist; allowed: a file path in an "
+                         "existing, writable folder")
+    try:  # the only sure test: create (and remove) a file there, as the writer will
+        fd, probe = tempfile.mkstemp(prefix=".mpdem_probe.", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise SceneError(f"output = {path!r}: cannot create files in folder {str(folder)!r} "
+                         f"({exc.strerror})") from None
+
+
 def _check_consistency(p: dict) -> None:
+    check_output_path(p.get("output", ""))
     model = p["model"]
     if "mesh_start" in p and not p["mesh_end"] > p["mesh_start"]:
         raise SceneError(f"mesh_end = {p['mesh_end']:g} m must be > mesh_start = {p['mesh_start']:g} m")

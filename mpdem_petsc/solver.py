@@ -295,8 +295,12 @@ class Solver:
                     d_med = pb.median_overlap() if pb.Nc else 0.0
                     # a contact driven towards zero overlap while the others stay loaded: the
                     # load needs tension there (the pre-check keeps δn > 0, so it stalls)
-                    opening = worst is not None and (worst[1] <= 1e-3 * d_ref or worst[1] <= 1e-2 * d_med)
-                    if opening or reason == PETSc.SNES.ConvergedReason.DIVERGED_FUNCTION_DOMAIN:
+                    # only where the pre-check guards the line search can a contact be said to
+                    # be driven to open; other SNES types may simply step out of the domain
+                    guarded = self.snes.getType() == "newtonls"
+                    opening = guarded and worst is not None and (
+                        worst[1] <= 1e-3 * d_ref or worst[1] <= 1e-2 * d_med)
+                    if opening:
                         raise ContactOpeningError(
                             f"contact {worst[0] if worst else '?'} would open at load step {step_no + 1} "
                             f"(target Fx={target[0]:g} N, Fy={target[1]:g} N; still at the smallest cut, "

@@ -187,3 +187,37 @@ def test_coupled_load_that_needs_tension_is_named(tmp_path):
     assert "contact 2 would open at load step 1" in p.stderr
     with h5py.File(out) as h:
         assert not h.attrs["complete"]
+
+
+@pytest.mark.parametrize("args, words", [
+    (["-scene", "fig9", "-output", "/tmp"], "is a folder"),
+    (["-scene", "fig9", "-output", "/nonexistent_dir/x.h5"], "does not exist"),
+    (["-scene", "fig9", "-output", "/proc/x.h5"], "cannot create files"),
+    (["-scene", "fig9", "-xdmf"], "give -output"),
+    (["-scene", "fig4", "-elements", "7"], "does not apply to scene 'fig4'"),
+])
+def test_output_and_option_misuse_is_refused_before_the_run(args, words):
+    p = cli(*args, "-quiet")
+    assert p.returncode == 2 and words in p.stderr and p.stderr.count("\n") == 1, p.stderr
+    assert not os.path.exists("/nonexistent_dir")
+
+
+def test_readme_scene_file_example_and_layout_by_model(tmp_path):
+    f = tmp_path / "ex.toml"
+    f.write_text('model = "partial"\n[de]\nparticles = 21\n[coupling]\nqhat = [0.0, 0.0, 0.9]\n'
+                 '[petsc]\nsnes_linesearch_type = "bt"\n')
+    p = cli("-scene_file", str(f), "-load_steps", "1", "-quiet")
+    assert p.returncode == 0, p.stderr
+    # a copy of the fig8 preset under another name keeps fig8's results layout
+    g = tmp_path / "my8.toml"
+    g.write_text((SCENE_DIR / "fig8.toml").read_text())
+    out = tmp_path / "my8.h5"
+    assert cli("-scene_file", str(g), "-load_steps", "1", "-quiet", "-output", str(out)).returncode == 0
+    with h5py.File(out) as h:
+        assert "fe" in h and "particles" in h and sorted(h["runs"]) == ["de", "fe"]
+    assert os.stat(out).st_mode & 0o044  # readable by group/others, like any results file
+
+
+def test_other_snes_types_leaving_the_domain_are_solver_failures():
+    p = cli("-scene", "fig9", "-load_steps", "1", "-quiet", "-snes_type", "nrichardson")
+    assert p.returncode == 3 and "DIVERGED_FUNCTION_DOMAIN" in p.stderr
