@@ -31,7 +31,6 @@ FREE_DE, FREE_HAT, GHOST, FIXED = 0, 1, 2, 3
 FE_PRESCRIBED, FE_FREE, FE_CLAMPED = 0, 1, 2
 # element / contact regions
 R_DE, R_HAT, R_TILDE, R_BAR = 0, 1, 2, 3
-REGION_NAMES = {R_DE: "B^DE", R_HAT: "B-hat", R_TILDE: "B-tilde", R_BAR: "B-bar"}
 
 
 class LayoutError(ValueError):

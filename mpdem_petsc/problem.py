@@ -361,10 +361,6 @@ class CoupledProblem:
         full.destroy()
         return out
 
-    def set_local(self, X, xs):
-        """Set the distributed X from a full storage-order array."""
-        X.setArray(np.asarray(xs, dtype=float)[self.r0 : self.r1])
-
     def _build_storage(self):
         """Patterns and PETSc matrices in storage order, distributed by rows; the Jacobian
         pattern is L's pattern merged with the contact triplets, fixed for the whole scene."""
@@ -427,10 +423,6 @@ class CoupledProblem:
     def particles(self, x):
         """(Np, 3) particle states of a *logical* state vector."""
         return np.asarray(x[: self.nP]).reshape(-1, 3)
-
-    def particles_s(self, xs):
-        """(Np, 3) particle states of a *storage-order* state vector."""
-        return np.asarray(xs)[self.pidx].reshape(-1, 3)
 
     def kinematics(self, P) -> Kinematics:
         """Relative kinematics of every contact from particle states P (Np, 3)."""
