@@ -196,4 +196,4 @@ def read_parameters(h5file) -> dict:
     return json.loads(h5file.attrs["parameters"])
 
 
-__all__ = ["write_results", "read_parameters", "np"]
+__all__ = ["write_results", "write_xdmf", "read_parameters"]

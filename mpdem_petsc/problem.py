@@ -162,7 +162,6 @@ class CoupledProblem:
         self.b = np.zeros(self.n)
         self.last_kinematics: Kinematics | None = None
         self.reset_base(np.zeros(self.n))
-        self.n_function = 0
         self.n_jacobian = 0
 
     # ------------------------------------------------------------------ set-up
@@ -542,7 +541,6 @@ class CoupledProblem:
         return A
 
     def formFunction(self, snes, X, F):
-        self.n_function += 1
         self.L.mult(X, F)
         with F as r:
             r += self.L_base - self.b_loc

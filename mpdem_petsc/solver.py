@@ -231,9 +231,6 @@ class Solver:
             return PETSc.SNES.ConvergedReason.DIVERGED_LOCAL_MIN, its, hist, res, dt
         return reason, its, hist, res, dt
 
-    def _worst_contact(self):
-        return self.problem.worst_contact()
-
     def solve(self, path, result: SolveResult | None = None, on_step=None) -> SolveResult:
         """Follow the load path; cut a failed step in halves up to ``max_cuts`` times."""
         pb = self.problem
@@ -280,7 +277,7 @@ class Solver:
                     continue
                 cuts += 1
                 if cuts > self.max_cuts or pb.is_linear:
-                    worst = self._worst_contact()
+                    worst = pb.worst_contact()
                     name = SNES_REASONS.get(reason, str(reason))
                     where = ""
                     if worst is not None:
