@@ -7,22 +7,31 @@ PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 OUT    ?= results
 
-# PETSc from PyPI builds from source (~12 min on 2 cores, then cached as a wheel by pip).
-# No Fortran compiler needed; BLAS/LAPACK and MPI come from Debian packages.
-export PETSC_CONFIGURE_OPTIONS ?= --with-fc=0 --with-debugging=0
+# PETSc from PyPI builds from source (~10-15 min on 2 cores, then cached as a wheel by pip).
+# BLAS/LAPACK, MPI and the parallel direct solvers (MUMPS, ScaLAPACK, SuperLU_DIST) come from
+# Debian packages: this machine reaches no other download site, so --download-* cannot work.
+# MUMPS needs Fortran (gfortran/mpifort); CUDA is switched off even where nvcc exists.
+PETSC_VERSION := 3.26.1
+export PETSC_CONFIGURE_OPTIONS ?= --with-debugging=0 --with-cuda=0 --with-hip=0 --with-fortran-bindings=0 \
+  --with-scalapack-lib=-lscalapack-openmpi \
+  --with-mumps-include=/usr/include --with-mumps-lib=[-ldmumps,-lzmumps,-lsmumps,-lcmumps,-lmumps_common,-lpord] \
+  --with-superlu_dist-include=/usr/include/superlu-dist --with-superlu_dist-lib=-lsuperlu_dist
+# the external packages the build must report (PETSc.Sys.hasExternalPackage)
+PETSC_EXTERNAL := mumps scalapack superlu_dist
 # Open MPI refuses to run as root unless told (CI runs as root)
 export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 export OMPI_MCA_rmaps_base_oversubscribe := 1
 
-SYSTEM_PACKAGES := libopenblas-dev libopenmpi-dev openmpi-bin
+SYSTEM_PACKAGES := libopenblas-dev libopenmpi-dev openmpi-bin gfortran \
+  libmumps-dev libscalapack-openmpi-dev libsuperlu-dist-dev
 
-.PHONY: install system-deps run test bench fuzz plots clean
+.PHONY: install system-deps check-petsc run test bench fuzz plots clean
 
 install: $(STAMP)
 
 system-deps:
-	@if ! command -v mpicc >/dev/null 2>&1 || ! ldconfig -p | grep -q libopenblas; then \
+	@if ! dpkg -s $(SYSTEM_PACKAGES) >/dev/null 2>&1; then \
 	  echo "installing $(SYSTEM_PACKAGES)"; \
 	  if [ "$$(id -u)" = 0 ]; then SUDO=; else SUDO=sudo; fi; \
 	  $$SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -qq $(SYSTEM_PACKAGES); \
@@ -34,7 +43,21 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install -q --upgrade pip setuptools wheel
 	$(PY) -m pip install -q numpy cython
 	$(PY) -m pip install -e '.[test,plot]'
+	$(MAKE) check-petsc
 	touch $@
+
+# pip's wheel cache ignores PETSC_CONFIGURE_OPTIONS: a PETSc wheel cached from a build without
+# MUMPS would be reused silently.  Check the build and rebuild without the cache when it lacks one.
+check-petsc:
+	@if ! $(PY) -c "import sys, petsc4py; petsc4py.init(); from petsc4py import PETSc; \
+	  sys.exit(any(not PETSc.Sys.hasExternalPackage(p) for p in '$(PETSC_EXTERNAL)'.split()))"; then \
+	  echo "PETSc lacks one of $(PETSC_EXTERNAL): rebuilding petsc and petsc4py without pip's cache"; \
+	  $(PY) -m pip install --no-cache-dir --force-reinstall --no-deps petsc==$(PETSC_VERSION) petsc4py==$(PETSC_VERSION) && \
+	  $(PY) -c "import sys, petsc4py; petsc4py.init(); from petsc4py import PETSc; \
+	    missing = [p for p in '$(PETSC_EXTERNAL)'.split() if not PETSc.Sys.hasExternalPackage(p)]; \
+	    print('PETSc external packages:', 'missing ' + ' '.join(missing) if missing else '$(PETSC_EXTERNAL)'); \
+	    sys.exit(bool(missing))"; \
+	else echo "PETSc has $(PETSC_EXTERNAL)"; fi
 
 # main job: the report's coupled presets, results in $(OUT)/, figures beside them
 run: $(STAMP)
