@@ -12,7 +12,7 @@ Assembled over particles this gives the three operators of eqs. 78-90 and 123-12
     N_Q̂D̂   ghost particles in B̃ → prescribed nodes D̂        (eq. 123)
     N_Q̂D   ghost particles in B̃ → free nodes D              (eq. 124)
 
-(the list after eq. 124 permutes these names; FORMULATION.md).  N_QD = 0 (eq. 88).
+(the list after eq. 124 permutes these names; docs/FORMULATION.md).  N_QD = 0 (eq. 88).
 
 The discrete L2 projection (eq. 81, N_QD = 0) is D̂ = M⁻¹ N_QD̂ᵀ Q, M = N_QD̂ᵀ N_QD̂.  It is a
 KSP solve with M, factored once per scene; B_D̂Q = M⁻¹N_QD̂ᵀ is never formed.

@@ -23,6 +23,7 @@ import os
 import tempfile
 import tomllib
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 
 import numpy as np
@@ -195,11 +196,13 @@ MODEL_KEYS = {
 }
 _RUN_DEFAULTS = dict(output="", quiet=False)
 
-#: the presets are scene files shipped in examples/scenes (one per name)
-SCENE_DIR = Path(__file__).resolve().parent.parent / "examples" / "scenes"
+#: the presets are scene files shipped inside the package, mpdem_petsc/presets/NAME.toml
+#: (package data, read through importlib.resources so that a wheel install finds them)
+SCENE_DIR = resources.files(__package__) / "presets"
 
 
-def scene_file_for(name: str) -> Path:
+def scene_file_for(name: str):
+    """The packaged preset file of scene ``name`` (a `Traversable`; a Path when installed)."""
     path = SCENE_DIR / f"{name}.toml"
     if name not in SCENE_NAMES or not path.is_file():
         raise SceneError(f"unknown scene {name!r}; allowed: {', '.join(SCENE_NAMES)}")
@@ -207,11 +210,13 @@ def scene_file_for(name: str) -> Path:
 
 
 def load_scene_file(path) -> tuple[str, dict, dict]:
-    """(model, parameter values, PETSc options) of a TOML scene file, keys checked."""
-    path = Path(path)
+    """(model, parameter values, PETSc options) of a TOML scene file, keys checked.
+
+    ``path`` is a file name or a `Traversable` (a packaged preset)."""
+    if isinstance(path, (str, os.PathLike)):
+        path = Path(path)
     try:
-        with open(path, "rb") as f:
-            data = tomllib.load(f)
+        data = tomllib.loads(path.read_bytes().decode("utf-8"))
     except FileNotFoundError:
         raise SceneError(f"scene file {str(path)!r} does not exist") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
@@ -251,7 +256,7 @@ def resolve(name: str | None = None, overrides: dict | None = None, where: str =
             scene_file=None) -> dict:
     """The fully resolved, validated parameters of a scene with ``overrides``.
 
-    The scene is a preset ``name`` (the file examples/scenes/NAME.toml) or ``scene_file``;
+    The scene is a preset ``name`` (the packaged file mpdem_petsc/presets/NAME.toml) or ``scene_file``;
     a user file's missing keys come from the preset of its model (beam, fig4, string,
     full, partial, fig8).  Overrides (options, keyword arguments) win over the file.
     """
