@@ -2,10 +2,21 @@
 
     python -m mpdem_petsc.plot results/fig9.h5 [more.h5 ...]    → results/fig9.png …
 
-Per file: q_x, q_y, ω along x for the particles and u, v, θ for the FE nodes (final step);
-force–displacement of particle 1 and node 1 over the load path; for coupled scenes the
-force split of particle 1 (weighted DE force and projected FE force, eq. 122).  A fig4
-file shows the force–displacement curves of every mesh.  Needs matplotlib (extra `plot`).
+`figure(path)` returns the matplotlib Figure of a results file without writing anything
+(rendered with the Agg canvas, no pyplot state); `plot_file(path)` writes it as a PNG.
+
+Per file, top row: q_x, q_y, ω of the particles and u, v, θ of the FE nodes along x (last
+recorded step; ghosts marked ×; in a partial overlap the regions B̂, B̃, B̄ shaded).  Bottom
+row: force against displacement over the load path for the loaded particle 1 and for the FE
+node the report compares it with, each labelled with its position (the first FE node is at
+x = 0 in a full overlap, at the start of the mesh, x = 4 cm, in §2.4.4's partial overlap,
+where the particle at the same position is drawn too).  Coupled full-overlap scenes (figs. 9
+and 10) get a third panel, the force split of eq. 122: particle 1's weighted DE force and
+projected FE force, which add up to the applied load.  Where a closed form exists (the
+cantilever of §2.2: beam, fig4, the rod of fig8; the glued string: string, the string of
+fig8) it is drawn as "exact".  fig4 shows the force–displacement curves of every mesh,
+ordered by the number of elements.  A file whose run did not complete (attribute
+``complete`` false) is titled "incomplete: N of M steps".  Needs matplotlib (extra `plot`).
 """
 
 from __future__ import annotations
@@ -15,85 +26,303 @@ import sys
 
 import numpy as np
 
+_REGION_STYLE = {0: ("B$^{DE}$", "tab:blue"), 1: ("B̂", "tab:green"), 2: ("B̃", "tab:orange"),
+                 3: ("B̄", "tab:gray")}  # open window, full overlap, partial overlap, continuum
+_EXACT = dict(color="k", lw=1.2, zorder=5)  # drawn over the FE curves it is compared with
 
-def _curves(ax_u, ax_v, g, label, style="-"):
-    load = g["steps/load"][()]
+
+# ---------------------------------------------------------------------- reading a file
+def planned_targets(p: dict) -> np.ndarray:
+    """The load path a scene plans (as `solver.load_path`): Fx in ``load_steps`` increments,
+    then Fy and M with Fx held (only when Fy or M is nonzero).  Shape (M, 3)."""
+    n = int(p["load_steps"])
+    Fx, Fy, M = float(p["Fx"]), float(p.get("Fy", 0.0)), float(p.get("M", 0.0))
+    k = np.arange(1, n + 1) / n
+    rows = [np.column_stack([Fx * k, 0 * k, 0 * k])]
+    if Fy != 0.0 or M != 0.0:
+        rows.append(np.column_stack([np.full(n, Fx), Fy * k, M * k]))
+    return np.vstack(rows)
+
+
+def steps_reached(load: np.ndarray, targets: np.ndarray) -> int:
+    """How many planned targets the recorded loads reached (sub-steps of a cut step are
+    recorded too, but are not targets)."""
+    load = np.asarray(load, float).reshape(-1, 3)
+    if not load.size:
+        return 0
+    tol = 1e-9 * max(float(np.abs(targets).max()), 1e-300)
+    hit = np.abs(load[:, None, :] - targets[None, :, :]).max(axis=-1) <= tol
+    return int(hit.any(axis=0).sum())
+
+
+def _read_group(g, load=None) -> dict:
+    r = {"load": g["steps/load"][()].reshape(-1, 3) if "steps" in g else load}
     if "particles" in g:
-        q = g["particles/q"][()]
-        ax_u.plot(q[:, 0, 0] * 1e3, load[:, 0] / 1e3, "o" + style, ms=3, label=f"{label} particle 1")
-        ax_v.plot(q[:, 0, 1] * 1e3, load[:, 1] / 1e3, "o" + style, ms=3, label=f"{label} particle 1")
+        for k in ("x", "role", "q", "f_de", "f_fe"):
+            r["p_" + k] = g["particles/" + k][()]
     if "fe" in g:
-        d = g["fe/d"][()]
-        ax_u.plot(d[:, 0, 0] * 1e3, load[:, 0] / 1e3, "s--", ms=3, label=f"{label} node 1")
-        ax_v.plot(d[:, 0, 1] * 1e3, load[:, 1] / 1e3, "s--", ms=3, label=f"{label} node 1")
+        for k in ("x", "d", "region"):
+            r["fe_" + k] = g["fe/" + k][()]
+    return r
 
 
-def plot_file(path, out=None):
+def read_results(path) -> dict:
+    """What the figures need from a results file, as plain arrays."""
     import h5py
-    import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    out = out or path.rsplit(".", 1)[0] + ".png"
     with h5py.File(path, "r") as h:
-        scene = h.attrs["scene"]
-        model = json.loads(h.attrs["parameters"]).get("model", scene)
-        if model == "fig4":
-            fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4))
-            for name in h["runs"]:
-                _curves(a1, a2, h["runs"][name], name[2:] + " el.")
-            a1.set(xlabel="u at x = 0 [mm]", ylabel="Fx [kN]", title="axial")
-            a2.set(xlabel="v at x = 0 [mm]", ylabel="Fy [kN]", title="transverse (Fx held)")
-            for a in (a1, a2):
-                a.legend(fontsize=7)
-                a.grid(alpha=0.3)
-            fig.suptitle("fig. 4: micropolar mixed FE, force vs displacement of node 1")
+        p = json.loads(h.attrs["parameters"])
+        out = {
+            "scene": str(h.attrs["scene"]),
+            "params": p,
+            "model": p.get("model", str(h.attrs["scene"])),
+            "complete": bool(h.attrs.get("complete", True)),
+            "error": str(h.attrs["error"]) if "error" in h.attrs else "",
+            "root": _read_group(h),
+            "runs": {},
+        }
+        if "runs" in h:
+            for name, g in h["runs"].items():
+                out["runs"][name] = _read_group(g, out["root"]["load"])
+        if out["model"] == "fig8" and "fe" in out["runs"]:
+            out["root"]["fe_load"] = out["runs"]["fe"]["load"]
+    return out
+
+
+def _status(res) -> tuple[bool, int, int]:
+    """(complete, steps reached, steps planned) over every run of the file."""
+    targets = planned_targets(res["params"])
+    model, p = res["model"], res["params"]
+    nruns = len(p.get("meshes", ())) if model == "fig4" else 2 if model == "fig8" else 1
+    loads = [r["load"] for r in res["runs"].values()] if res["runs"] else [res["root"]["load"]]
+    reached = sum(steps_reached(ld, targets) for ld in loads if ld is not None)
+    return res["complete"], reached, nruns * len(targets)
+
+
+def _title(res, what: str) -> str:
+    complete, n, m = _status(res)
+    if complete:
+        return f"{res['scene']}: {what}"
+    title = f"{res['scene']}: incomplete: {n} of {m} steps (last recorded step shown)"
+    if res["error"]:
+        err = res["error"]
+        title += "\n" + (err if len(err) <= 110 else err[:107] + "...")
+    return title
+
+
+# ---------------------------------------------------------------------- closed forms
+def _cantilever(p, load):
+    """The §2.2 cantilever under one load row.  The q̄ row scaling multiplies every u, v, θ
+    equation of the uncoupled rod, so the rod answers (Fx/q̄u, Fy/q̄v, M/q̄θ) as if unscaled."""
+    from .exact import CantileverSolution
+    from .scenes import section_of
+
+    qb = p.get("qbar", (1.0, 1.0, 1.0))
+    Fx, Fy, M = load
+    return CantileverSolution(section_of(p), p["mesh_end"] - p["mesh_start"], Fx / qb[0], Fy / qb[1],
+                              M / qb[2], p.get("beam_form", "seed"))
+
+
+def _string(p, load):
+    from .exact import StringSolution
+    from .scenes import law_of
+
+    Fx, Fy, M = load
+    return StringSolution(law_of(p), int(p["particles"]), Fx, Fy, M)
+
+
+def _beam_exact_at_start(p, loads):
+    """(u, v) of the exact cantilever at its loaded end, one row per load."""
+    sols = [_cantilever(p, ld) for ld in loads]
+    return np.array([[float(s.u(0.0)), float(s.v(0.0))] for s in sols]).reshape(-1, 2)
+
+
+def _string_exact_first(p, loads):
+    sols = [_string(p, ld) for ld in loads]
+    return np.array([[s.qx()[0], s.qy()[0]] for s in sols]).reshape(-1, 2)
+
+
+# ---------------------------------------------------------------------- drawing
+def _new_figure(figsize):
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def _cm(x) -> str:
+    return f"{x * 100:.4g} cm"
+
+
+def _fig4(res):
+    p = res["params"]
+    fig = _new_figure((11, 4.2))
+    a1, a2 = fig.subplots(1, 2)
+    runs = sorted(res["runs"].values(), key=lambda r: len(r["fe_x"]))
+    for r in runs:
+        if not len(r["load"]):
+            continue
+        ne = len(r["fe_x"]) - 1
+        d = r["fe_d"][:, 0]
+        a1.plot(d[:, 0] * 1e3, r["load"][:, 0] / 1e3, "s-", ms=3, label=f"{ne} elements")
+        a2.plot(d[:, 1] * 1e3, r["load"][:, 1] / 1e3, "s-", ms=3, label=f"{ne} elements")
+    loads = planned_targets(p)
+    ex = _beam_exact_at_start(p, np.vstack([np.zeros(3), loads]))
+    lo = np.vstack([np.zeros(3), loads])
+    a1.plot(ex[:, 0] * 1e3, lo[:, 0] / 1e3, "--", label="exact (§2.2 cantilever)", **_EXACT)
+    a2.plot(ex[:, 1] * 1e3, lo[:, 1] / 1e3, "--", label="exact (§2.2 cantilever)", **_EXACT)
+    a1.set(xlabel="u of node 1 (x = 0, loaded) [mm]", ylabel="Fx at x = 0 [kN]", title="axial")
+    a2.set(xlabel="v of node 1 (x = 0, loaded) [mm]", ylabel="Fy at x = 0 [kN]", title="transverse (Fx held)")
+    for a in (a1, a2):
+        a.legend(fontsize=8)
+        a.grid(alpha=0.3)
+    fig.suptitle(_title(res, "micropolar mixed FE (fig. 4), force vs displacement of the loaded node 1"))
+    return fig
+
+
+def _shade_regions(ax, r, p):
+    """Shade the regions of a partial overlap and name them at the top of the axes."""
+    from matplotlib.transforms import blended_transform_factory
+
+    xn, region = r["fe_x"], r["fe_region"]
+    spans = []
+    if r.get("p_x") is not None and len(r["p_x"]) and xn[0] > r["p_x"][0]:
+        spans.append((r["p_x"][0], xn[0], 0))
+    for e, reg in enumerate(region):
+        if spans and spans[-1][2] == int(reg) and spans[-1][1] == xn[e]:
+            spans[-1] = (spans[-1][0], xn[e + 1], int(reg))
         else:
-            fig, ax = plt.subplots(2, 3, figsize=(14, 7))
-            names = ["q_x / u [mm]", "q_y / v [mm]", "ω / θ [mrad]"]
-            scale = [1e3, 1e3, 1e3]
-            if "particles" in h:
-                xp = h["particles/x"][()] * 100
-                q = h["particles/q"][-1]
-                role = h["particles/role"][()]
-                for k in range(3):
-                    ax[0, k].plot(xp, q[:, k] * scale[k], "o-", ms=4, label="DE particles")
-                    gh = role == 2
-                    if gh.any():
-                        ax[0, k].plot(xp[gh], q[gh, k] * scale[k], "x", color="k", ms=8, label="ghosts")
-            if "fe" in h:
-                xn = h["fe/x"][()] * 100
-                d = h["fe/d"][-1]
-                for k in range(3):
-                    ax[0, k].plot(xn, d[:, k] * scale[k], "s--", ms=5, label="FE nodes")
+            spans.append((xn[e], xn[e + 1], int(reg)))
+    tr = blended_transform_factory(ax.transData, ax.transAxes)
+    for x0, x1, reg in spans:
+        name, color = _REGION_STYLE[reg]
+        ax.axvspan(x0 * 100, x1 * 100, color=color, alpha=0.10, lw=0)
+        ax.text(0.5 * (x0 + x1) * 100, 0.98, name, transform=tr, ha="center", va="top", fontsize=8,
+                color="0.25")
+
+
+def _profiles(axes, res):
+    r, p, model = res["root"], res["params"], res["model"]
+    names = ["q_x / u [mm]", "q_y / v [mm]", "ω / θ [mrad]"]
+    has_p = "p_x" in r and len(r["p_q"]) > 0
+    has_fe = "fe_x" in r and len(r["fe_d"]) > 0
+    if has_p:
+        xp, q, role = r["p_x"], r["p_q"][-1], r["p_role"]
+        gh = role == 2
+        for k in range(3):
+            axes[k].plot(xp * 100, q[:, k] * 1e3, "o-", ms=4, lw=0.8, label="DE particles")
+            if gh.any():
+                axes[k].plot(xp[gh] * 100, q[gh, k] * 1e3, "x", color="k", ms=8, label="ghost particles")
+        if model in ("string", "fig8"):
+            ex = _string(p, r["load"][-1])
+            cols = (ex.qx(), ex.qy(), ex.rotations())
             for k in range(3):
-                ax[0, k].set(xlabel="x [cm]", ylabel=names[k])
-                ax[0, k].legend(fontsize=7)
-                ax[0, k].grid(alpha=0.3)
-            _curves(ax[1, 0], ax[1, 1], h, "")
-            ax[1, 0].set(xlabel="axial displacement [mm]", ylabel="Fx [kN]")
-            ax[1, 1].set(xlabel="transverse displacement [mm]", ylabel="Fy [kN]")
-            for a in ax[1, :2]:
-                a.legend(fontsize=7)
-                a.grid(alpha=0.3)
-            a = ax[1, 2]
-            if "particles" in h:
-                fde = h["particles/f_de"][()][:, 0]
-                ffe = h["particles/f_fe"][()][:, 0]
-                load = h["steps/load"][()]
-                s = np.arange(load.shape[0]) + 1
-                a.plot(s, fde[:, 0] / 1e3, "o-", label="particle 1 DE (1-q̂)F_INT, x")
-                a.plot(s, ffe[:, 0] / 1e3, "s-", label="particle 1 projected FE, x")
-                a.plot(s, fde[:, 1] / 1e3, "o:", label="particle 1 DE, y")
-                a.plot(s, ffe[:, 1] / 1e3, "s:", label="particle 1 projected FE, y")
-                a.set(xlabel="load step", ylabel="force [kN]", title="force split (eq. 122)")
-                a.legend(fontsize=7)
-                a.grid(alpha=0.3)
-            fig.suptitle(f"{scene}: final state (top), load path (bottom)")
-        fig.tight_layout()
-        fig.savefig(out, dpi=110)
-        plt.close(fig)
+                axes[k].plot(xp * 100, cols[k] * 1e3, ":", label="exact string", **_EXACT)
+    if has_fe:
+        xn, d = r["fe_x"], r["fe_d"][-1]
+        for k in range(3):
+            axes[k].plot(xn * 100, d[:, k] * 1e3, "s--", ms=5, label="FE nodes")
+        if model in ("beam", "fig8"):
+            fe_load = r.get("fe_load", r["load"])
+            ex = _cantilever(p, fe_load[-1])
+            xs = np.linspace(xn[0], xn[-1], 101)
+            cols = (ex.u(xs - xn[0]), ex.v(xs - xn[0]), ex.theta(xs - xn[0]))
+            for k in range(3):
+                axes[k].plot(xs * 100, cols[k] * 1e3, "-", label="exact rod", **_EXACT)
+    if model == "partial" and "fe_x" in r:
+        for a in axes:
+            _shade_regions(a, r, p)
+    for k in range(3):
+        axes[k].set(xlabel="x [cm]", ylabel=names[k])
+        if axes[k].get_legend_handles_labels()[0]:
+            axes[k].legend(fontsize=7)
+        axes[k].grid(alpha=0.3)
+
+
+def _load_curves(a_u, a_v, res):
+    r, p, model = res["root"], res["params"], res["model"]
+    load = r["load"]
+    if "p_x" in r and load is not None and len(load):
+        xp, q = r["p_x"], r["p_q"]
+        lab = f"particle 1 (x = {_cm(xp[0])}, loaded)"
+        a_u.plot(q[:, 0, 0] * 1e3, load[:, 0] / 1e3, "o-", ms=3, label=lab)
+        a_v.plot(q[:, 0, 1] * 1e3, load[:, 1] / 1e3, "o-", ms=3, label=lab)
+        if "fe_x" in r and model != "fig8":
+            # the particle sitting on the first FE node, when that is not particle 1
+            k = np.flatnonzero(np.isclose(xp, r["fe_x"][0], rtol=0, atol=1e-9 * max(abs(xp[-1]), 1e-300)))
+            if k.size and k[0] != 0:
+                k = int(k[0])
+                lab = f"particle {k + 1} (x = {_cm(xp[k])})"
+                a_u.plot(q[:, k, 0] * 1e3, load[:, 0] / 1e3, "^-", ms=3, label=lab)
+                a_v.plot(q[:, k, 1] * 1e3, load[:, 1] / 1e3, "^-", ms=3, label=lab)
+        if model in ("string", "fig8"):
+            ex = _string_exact_first(p, load)
+            a_u.plot(ex[:, 0] * 1e3, load[:, 0] / 1e3, ":", label="exact string, particle 1", **_EXACT)
+            a_v.plot(ex[:, 1] * 1e3, load[:, 1] / 1e3, ":", label="exact string, particle 1", **_EXACT)
+    if "fe_x" in r and len(r["fe_d"]):
+        fe_load = r.get("fe_load", load)
+        xn, d = r["fe_x"], r["fe_d"]
+        alone = model in ("beam", "fig8")  # the rod carries the load itself at node 1
+        lab = f"FE node 1 (x = {_cm(xn[0])}{', loaded' if alone else ''})"
+        a_u.plot(d[:, 0, 0] * 1e3, fe_load[:, 0] / 1e3, "s--", ms=3, label=lab)
+        a_v.plot(d[:, 0, 1] * 1e3, fe_load[:, 1] / 1e3, "s--", ms=3, label=lab)
+        if alone:
+            ex = _beam_exact_at_start(p, fe_load)
+            a_u.plot(ex[:, 0] * 1e3, fe_load[:, 0] / 1e3, "-", label="exact rod, node 1", **_EXACT)
+            a_v.plot(ex[:, 1] * 1e3, fe_load[:, 1] / 1e3, "-", label="exact rod, node 1", **_EXACT)
+
+
+def _force_split(a, res):
+    r = res["root"]
+    load = r["load"]
+    if load is None or not len(load):
+        a.set(title="force split of particle 1 (eq. 122)")
+        return
+    fde, ffe = r["p_f_de"][:, 0], r["p_f_fe"][:, 0]
+    s = np.arange(1, load.shape[0] + 1)
+    a.plot(s, fde[:, 0] / 1e3, "o-", label="x: weighted DE (1-q̂)F_INT")
+    a.plot(s, ffe[:, 0] / 1e3, "s-", label="x: projected FE")
+    a.plot(s, load[:, 0] / 1e3, "k--", lw=1, label="x: applied Fx")
+    a.plot(s, fde[:, 1] / 1e3, "o:", label="y: weighted DE (1-q̂)F_INT")
+    a.plot(s, ffe[:, 1] / 1e3, "s:", label="y: projected FE")
+    a.plot(s, load[:, 1] / 1e3, "k-.", lw=1, label="y: applied Fy")
+    a.set(xlabel="load step", ylabel="force on particle 1 [kN]", title="force split of particle 1 (eq. 122)")
+
+
+def figure(path):
+    """The matplotlib Figure of the results file ``path`` (nothing is written)."""
+    res = read_results(path)
+    if res["model"] == "fig4":
+        return _fig4(res)
+    split = res["model"] == "full"  # eq. 122's two terms on particle 1; zero or absent elsewhere
+    fig = _new_figure((15, 7.5))
+    gs = fig.add_gridspec(2, 6)
+    top = [fig.add_subplot(gs[0, 2 * k: 2 * k + 2]) for k in range(3)]
+    if split:
+        bottom = [fig.add_subplot(gs[1, 2 * k: 2 * k + 2]) for k in range(3)]
+    else:
+        bottom = [fig.add_subplot(gs[1, 3 * k: 3 * k + 3]) for k in range(2)]
+    _profiles(top, res)
+    _load_curves(bottom[0], bottom[1], res)
+    bottom[0].set(xlabel="axial displacement [mm]", ylabel="Fx at x = 0 [kN]", title="axial load path")
+    bottom[1].set(xlabel="transverse displacement [mm]", ylabel="Fy at x = 0 [kN]",
+                  title="transverse load path (Fx held)")
+    if split:
+        _force_split(bottom[2], res)
+    for a in bottom:
+        if a.get_lines():
+            a.legend(fontsize=7)
+        a.grid(alpha=0.3)
+    fig.suptitle(_title(res, "final state (top), load path (bottom)"))
+    return fig
+
+
+def plot_file(path, out=None) -> str:
+    """Write the figure of ``path`` as a PNG (default: beside it, suffix .png)."""
+    out = out or str(path).rsplit(".", 1)[0] + ".png"
+    figure(path).savefig(out, dpi=110)
     return out
 
 

@@ -1,0 +1,186 @@
+"""The figures (issue 10, item 20): what each panel shows, checked on the Figure objects.
+
+Results files come from the CLI; the expected numbers come from the closed forms and the
+report (README "Verification"), not from the plotter.
+"""
+
+import os
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+
+pytest.importorskip("matplotlib")
+from mpdem_petsc import plot  # noqa: E402
+
+ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+SCENES = ("fig4", "beam", "string", "fig8", "fig9", "fig12")
+# §2.2.4 cantilever (L = 20 cm, Fx = Fy = 1 kN), README "Verification": exact loaded-end values
+# and the tip-v error -cLh²/12 of the 2- and 5-element meshes
+U_EXACT, V_EXACT = 1.839124e-04, 2.978469e-02
+V_ERR = {2: -1.824e-03, 5: -2.918e-04}
+# string of 21 spheres, Fx = 10 kN: particle 1 moves 20 δn = 9.0955 mm
+QX_STRING = 9.0955e-03
+
+
+@pytest.fixture(scope="module")
+def files(tmp_path_factory):
+    d = tmp_path_factory.mktemp("plots")
+    out = {}
+    for s in SCENES:
+        out[s] = str(d / f"{s}.h5")
+        r = subprocess.run([sys.executable, "-m", "mpdem_petsc", "-scene", s, "-quiet", "-output", out[s]],
+                           capture_output=True, text=True, env=ENV, timeout=120)
+        assert r.returncode == 0, r.stderr
+    return out
+
+
+def lines(ax):
+    return {ln.get_label(): ln for ln in ax.get_lines()}
+
+
+def legend(ax):
+    return [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+def test_partial_overlap_shows_the_loaded_particle_and_the_fe_node_where_it_is(files):
+    fig = plot.figure(files["fig12"])
+    axes = fig.get_axes()
+    assert len(axes) == 5  # three profiles, two load paths, no force split
+    with h5py.File(files["fig12"]) as h:
+        xp, xn = h["particles/x"][()], h["fe/x"][()]
+        q, d, load = h["particles/q"][()], h["fe/d"][()], h["steps/load"][()]
+    assert xp[0] == 0.0 and xn[0] == pytest.approx(0.04)  # §2.4.4: the mesh starts at 4 cm
+    for k, ax in enumerate(axes[3:5]):
+        ls = lines(ax)
+        assert set(ls) == {"particle 1 (x = 0 cm, loaded)", "particle 5 (x = 4 cm)", "FE node 1 (x = 4 cm)"}
+        np.testing.assert_allclose(ls["particle 1 (x = 0 cm, loaded)"].get_xdata(), q[:, 0, k] * 1e3)
+        np.testing.assert_allclose(ls["particle 5 (x = 4 cm)"].get_xdata(), q[:, 4, k] * 1e3)
+        np.testing.assert_allclose(ls["FE node 1 (x = 4 cm)"].get_xdata(), d[:, 0, k] * 1e3)
+        np.testing.assert_allclose(ls["FE node 1 (x = 4 cm)"].get_ydata(), load[:, k] / 1e3)
+    # the regions of the partial overlap are named on the profiles, in their order along x
+    for ax in axes[:3]:
+        assert [t.get_text() for t in ax.texts] == ["B$^{DE}$", "B̂", "B̃", "B̄"]
+        assert [t.get_position()[0] for t in ax.texts] == pytest.approx([2.0, 6.0, 10.0, 16.0])
+    assert "final state" in fig.get_suptitle()
+
+
+def test_full_overlap_force_split_adds_up_to_the_applied_load(files):
+    fig = plot.figure(files["fig9"])
+    axes = fig.get_axes()
+    assert len(axes) == 6
+    split = axes[5]
+    assert split.get_title() == "force split of particle 1 (eq. 122)"
+    ls = lines(split)
+    for c, F in (("x", "Fx"), ("y", "Fy")):
+        de = ls[f"{c}: weighted DE (1-q̂)F_INT"].get_ydata()
+        fe = ls[f"{c}: projected FE"].get_ydata()
+        applied = ls[f"{c}: applied {F}"].get_ydata()
+        np.testing.assert_allclose(de + fe, applied, rtol=1e-8, atol=1e-9 * np.abs(applied).max())
+    # the report's fig. 9 remark: ≈ 6.3 kN + ≈ 3.6 kN axial on particle 1 (README: 6.393 / 3.607)
+    assert ls["x: weighted DE (1-q̂)F_INT"].get_ydata()[-1] == pytest.approx(6.393, abs=2e-3)
+    # in a full overlap the first FE node sits under particle 1, at the load
+    assert set(lines(axes[3])) == {"particle 1 (x = 0 cm, loaded)", "FE node 1 (x = 0 cm)"}
+
+
+@pytest.mark.parametrize("scene", ["beam", "string", "fig8", "fig12"])
+def test_no_force_split_where_it_means_nothing(files, scene):
+    fig = plot.figure(files[scene])
+    assert len(fig.get_axes()) == 5
+    assert all("force split" not in a.get_title() for a in fig.get_axes())
+
+
+def test_beam_figure_has_the_exact_cantilever(files):
+    fig = plot.figure(files["beam"])
+    axial, transverse = fig.get_axes()[3:5]
+    ex_u = lines(axial)["exact rod, node 1"].get_xdata()
+    ex_v = lines(transverse)["exact rod, node 1"].get_xdata()
+    assert ex_u[-1] == pytest.approx(U_EXACT * 1e3, rel=1e-6)
+    assert ex_v[-1] == pytest.approx(V_EXACT * 1e3, rel=1e-6)
+    fe_v = lines(transverse)["FE node 1 (x = 0 cm, loaded)"].get_xdata()
+    assert fe_v[-1] - ex_v[-1] == pytest.approx(V_ERR[5] * 1e3, rel=2e-3)
+    # the profile of v: exact curve from the clamp (0) to the tip
+    prof = lines(fig.get_axes()[1])["exact rod"]
+    assert prof.get_ydata()[0] == pytest.approx(V_EXACT * 1e3, rel=1e-6) and abs(prof.get_ydata()[-1]) < 1e-12
+
+
+def test_string_and_fig8_figures_have_the_exact_string(files):
+    for scene in ("string", "fig8"):
+        axial = plot.figure(files[scene]).get_axes()[3]
+        ls = lines(axial)
+        assert ls["exact string, particle 1"].get_xdata()[-1] == pytest.approx(QX_STRING * 1e3, rel=1e-4)
+        assert ls["particle 1 (x = 0 cm, loaded)"].get_xdata()[-1] == pytest.approx(QX_STRING * 1e3, rel=1e-4)
+    # fig. 8's rod alone, q̄-scaled: its closed form with (Fx/q̄u, Fy/q̄v) (README: u1 = 9.1967 mm)
+    ls = lines(plot.figure(files["fig8"]).get_axes()[3])
+    assert ls["FE node 1 (x = 0 cm, loaded)"].get_xdata()[-1] == pytest.approx(9.1967, abs=1e-4)
+    assert ls["exact rod, node 1"].get_xdata()[-1] == pytest.approx(9.1967, abs=1e-4)  # u is exact
+
+
+def test_fig4_exact_curve_and_legend_ordered_by_elements(files):
+    fig = plot.figure(files["fig4"])
+    axial, transverse = fig.get_axes()
+    want = ["2 elements", "5 elements", "10 elements", "20 elements", "exact (§2.2 cantilever)"]
+    assert legend(axial) == want and legend(transverse) == want
+    ls = lines(transverse)
+    ex = ls["exact (§2.2 cantilever)"].get_xdata()
+    assert ex[-1] == pytest.approx(V_EXACT * 1e3, rel=1e-6)
+    for ne, err in V_ERR.items():
+        assert ls[f"{ne} elements"].get_xdata()[-1] - ex[-1] == pytest.approx(err * 1e3, rel=2e-3)
+    for ne in (2, 5, 10, 20):  # u is exact on every mesh
+        assert lines(axial)[f"{ne} elements"].get_xdata()[-1] == pytest.approx(U_EXACT * 1e3, rel=1e-6)
+
+
+def _truncate(src, dst, keep, error="solver failure: test"):
+    """A copy of a results file that stops after ``keep`` recorded steps, marked incomplete."""
+    with h5py.File(src) as a, h5py.File(dst, "w") as b:
+        S = a["steps/load"].shape[0]
+        for k, v in a.attrs.items():
+            b.attrs[k] = v
+        b.attrs["complete"] = False
+        b.attrs["error"] = error
+
+        def copy(name, obj):
+            if isinstance(obj, h5py.Dataset):
+                data = obj[()]
+                stepped = name.split("/")[0] in ("steps", "contacts") or name in (
+                    "particles/q", "particles/f_de", "particles/f_fe", "fe/d", "fe/v_mid")
+                b[name] = data[:keep] if stepped and data.shape[:1] == (S,) else data
+        a.visititems(copy)
+    return dst
+
+
+@pytest.mark.parametrize("keep", [3, 0])
+def test_incomplete_file_is_titled_incomplete(files, tmp_path, keep):
+    src = files["fig9"]
+    with h5py.File(src) as h:
+        S = h["steps/load"].shape[0]
+    assert S == 8  # 4 axial + 4 transverse steps (the preset's load_steps = 4), no cut
+    f = _truncate(src, str(tmp_path / "part.h5"), keep)
+    fig = plot.figure(f)
+    title = fig.get_suptitle()
+    assert f"incomplete: {keep} of 8 steps" in title and "final state" not in title
+    assert "solver failure: test" in title
+    out = plot.plot_file(f, str(tmp_path / "part.png"))
+    with open(out, "rb") as fh:
+        assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_complete_file_counts_all_steps(files):
+    with h5py.File(files["fig9"]) as h:
+        p = plot.json.loads(h.attrs["parameters"])
+        load = h["steps/load"][()]
+    assert plot.steps_reached(load, plot.planned_targets(p)) == 8
+    assert plot.steps_reached(load[:5], plot.planned_targets(p)) == 5
+    # a cut sub-step (half a step) is recorded but is not a planned step
+    half = 0.5 * (load[0] + load[1])
+    assert plot.steps_reached(np.vstack([load[:1], half, load[1:2]]), plot.planned_targets(p)) == 2
+
+
+def test_plot_main_writes_pngs(files, tmp_path):
+    import shutil
+
+    f = shutil.copy(files["string"], tmp_path / "s.h5")
+    assert plot.main([str(f)]) == 0
+    assert (tmp_path / "s.png").stat().st_size > 10_000
