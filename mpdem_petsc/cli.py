@@ -6,16 +6,22 @@ Scene parameters are PETSc-style options (``-name value``; ``-help`` lists those
 chosen scene with defaults and units); every other option goes to PETSc as in any PETSc
 code.  An option that neither the scene nor PETSc reads is an error before the run.
 
-Exit codes: 0 success, 2 bad input (one line on stderr), 3 solver failure (completed steps
-kept in the results file, marked incomplete), 130 interrupted (likewise).
+Exit codes: 0 success; 2 bad input (one line on stderr); 3 solver failure; 4 the results
+could not be written (full disk, quota, I/O error: one line, no temporary file left, every
+earlier file untouched); 130 interrupted by SIGINT or SIGTERM, at any time from the start
+(set-up included).  A run that does not complete (2 found while solving, 3, 130) never
+replaces an earlier ``-output NAME``: its completed load steps go to ``STEM.partial.EXT``
+(marked incomplete) and stderr says so; with no completed step nothing is written.  A complete
+run replaces NAME atomically and removes a stale ``STEM.partial.*`` (`output` module).
 """
 
 from __future__ import annotations
 
 import os
-import signal
 import sys
 import time
+
+from .interrupts import SignalGuard
 
 USAGE = "usage: python -m mpdem_petsc [-scene NAME] [-<parameter> VALUE ...] [PETSc options]"
 
@@ -56,12 +62,29 @@ def _fail(msg, code=2):
 
 
 def main(argv=None) -> int:
+    guard = SignalGuard().install()  # first of all: a signal in the set-up ends as in the solve
+    try:
+        return _main(argv, guard)
+    except BaseException:
+        if guard.signum is None:
+            raise
+        if _ROOT[0]:
+            sys.stderr.write(f"mpdem_petsc: interrupted by signal {guard.signum} before the first load step; "
+                             "nothing written\n")
+        return 130
+    finally:
+        guard.restore()
+
+
+def _main(argv, guard) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     import petsc4py
 
     petsc4py.init([sys.argv[0] if sys.argv else "mpdem_petsc"] + argv + ["-options_left", "0"])
+    guard.install()
     from petsc4py import PETSc
 
+    from .output import OutputError, check_output_names, write_results_safely
     from .scenes import PARAMS, SceneError, resolve, to_toml
     from .simulation import Simulation
     from .solver import ContactOpeningError, ConvergenceError
@@ -90,6 +113,10 @@ def main(argv=None) -> int:
         return _fail("-xdmf and -print_scene take no value or one of true/false")
     if params["xdmf"] and not params["output"]:
         return _fail("-xdmf writes a companion of the results file: give -output FILE.h5 too")
+    try:
+        check_output_names(params["output"], params["xdmf"])
+    except SceneError as exc:
+        return _fail(str(exc))
     if print_scene:
         out.write(to_toml(params))
         return 0
@@ -124,60 +151,53 @@ def main(argv=None) -> int:
         return 0
 
     latest = {}
-    interrupted = []
-
-    def on_signal(signum, frame):
-        interrupted.append(signum)
-        raise KeyboardInterrupt
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
     t0 = time.perf_counter()
     try:
-        try:
-            results = sim.solve(on_step=lambda r: latest.update(r=r))
-        except (KeyboardInterrupt, PETSc.Error) as exc:
-            if not interrupted:
-                raise
-            r = latest.get("r")
-            if r is not None and params["output"] and root:
-                r.complete = False
-                _write(params["output"], r)
-            err.write(f"mpdem_petsc: interrupted by signal {interrupted[0]}; "
-                             f"{'completed steps kept in ' + params['output'] if r is not None and params['output'] else 'no file written'}\n")
-            del exc
-            return 130
+        results = sim.solve(on_step=lambda r: latest.update(r=r))
+    except BaseException:  # a signal: KeyboardInterrupt, or PETSc.Error from a SNES callback
+        if guard.signum is None:
+            sim.destroy()
+            raise
+        results = latest.get("r")  # the completed steps, or None
+    guard.hold()  # from here a signal is only remembered: the results are written whole
+    try:
+        elapsed = time.perf_counter() - t0
+        saved, failed = None, None
+        if params["output"] and root and results is not None:
+            try:
+                saved = write_results_safely(params["output"], results, xdmf=params["xdmf"])
+            except OutputError as exc:
+                failed = _fail(str(exc), 4)
+        kept = saved.note if saved else "results not written (see above)" if failed else None
+        if params["output"] and results is None:
+            kept = f"no load step completed: nothing written, {params['output']!r} untouched"
+        if guard.signum is not None:
+            err.write(f"mpdem_petsc: interrupted by signal {guard.signum}; {kept or 'no -output given'}\n")
+            return failed or 130
+        if results.error is not None:
+            exc = results.error
+            if isinstance(exc, ContactOpeningError):
+                # a load the model can only carry with tension: an input error (exit 2), found
+                # while solving; the completed steps are kept beside the results file
+                code = _fail(f"{exc}; {kept}" if kept else str(exc))
+                return failed or code
+            if isinstance(exc, ConvergenceError):
+                hist = ", ".join(f"{v:.2e}" for v in exc.history[-6:])
+                err.write(
+                    f"mpdem_petsc: solver failure: {exc}\n  SNES reason {exc.reason_name}, KSP reason {exc.ksp_reason}, "
+                    f"load step {exc.step}, {exc.iterations} iterations\n  residual history (last): {hist}\n"
+                )
+            else:
+                err.write(f"mpdem_petsc: solver failure: {exc}\n")
+            if kept:
+                err.write(f"  {kept}\n")
+            return failed or 3
+        if failed:
+            return failed
+        _summary(results, elapsed, out)
+        return 0
     finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-    elapsed = time.perf_counter() - t0
-    if params["output"] and root:
-        _write(params["output"], results)
-    if results.error is not None:
-        exc = results.error
-        if isinstance(exc, ContactOpeningError):
-            # a load the model can only carry with tension: an input error (exit 2), found
-            # while solving; the completed steps are kept in the results file
-            return _fail(str(exc))
-        if isinstance(exc, ConvergenceError):
-            hist = ", ".join(f"{v:.2e}" for v in exc.history[-6:])
-            err.write(
-                f"mpdem_petsc: solver failure: {exc}\n  SNES reason {exc.reason_name}, KSP reason {exc.ksp_reason}, "
-                f"load step {exc.step}, {exc.iterations} iterations\n  residual history (last): {hist}\n"
-            )
-        else:
-            err.write(f"mpdem_petsc: solver failure: {exc}\n")
-        if params["output"]:
-            err.write(f"  completed steps kept in {params['output']} (marked incomplete)\n")
-        return 3
-    _summary(results, elapsed, out)
-    sim.destroy()
-    return 0
-
-
-def _write(path, results):
-    from .output import write_results
-
-    write_results(path, results, xdmf=bool(results.parameters.get("xdmf")))
+        sim.destroy()
 
 
 def _summary(results, elapsed, out):

@@ -92,7 +92,8 @@ def test_solver_failure_exit_3_keeps_completed_steps(tmp_path):
     assert p.returncode == 3, p.stderr
     assert "SNES reason DIVERGED_MAX_IT" in p.stderr and "load step 2" in p.stderr
     assert "Traceback" not in p.stderr
-    with h5py.File(out) as h:
+    assert not out.exists()  # a failed run writes its completed steps beside the name
+    with h5py.File(tmp_path / "f.partial.h5") as h:
         assert not h.attrs["complete"]
         assert h["steps/load"].shape[0] == 1
         assert np.allclose(h["steps/load"][0], [1e4, 0, 0])
@@ -123,7 +124,7 @@ def _start_long_run(out):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
-def test_interrupt_keeps_a_complete_file_marked_incomplete(tmp_path, sig):
+def test_interrupt_keeps_the_completed_steps_beside_the_file(tmp_path, sig):
     out = tmp_path / "run.h5"
     out.write_bytes(b"an existing file of the same name")
     proc = _start_long_run(out)
@@ -137,7 +138,9 @@ def test_interrupt_keeps_a_complete_file_marked_incomplete(tmp_path, sig):
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert "Traceback" not in err
-    with h5py.File(out) as h:  # a valid HDF5 file: the old one replaced only when complete
+    assert f"kept in '{tmp_path / 'run.partial.h5'}'" in err
+    assert out.read_bytes() == b"an existing file of the same name"  # replaced only by a complete run
+    with h5py.File(tmp_path / "run.partial.h5") as h:
         assert not h.attrs["complete"]
         S = h["steps/load"].shape[0]
         assert S >= 3
@@ -185,8 +188,7 @@ def test_coupled_load_that_needs_tension_is_named(tmp_path):
     assert p.returncode == 2, p.stderr
     assert p.stderr.count("\n") == 1
     assert "contact 2 would open at load step 1" in p.stderr
-    with h5py.File(out) as h:
-        assert not h.attrs["complete"]
+    assert not os.listdir(tmp_path)  # refused before the first step: nothing written
 
 
 @pytest.mark.parametrize("args, words", [
