@@ -43,7 +43,7 @@ from mpdem_petsc.simulation import Simulation
 from mpdem_petsc.output import write_results
 import numpy as np
 scene, kw = sys.argv[1], json.loads(sys.argv[3])
-t0 = time.perf_counter(); sim = Simulation(resolve(scene, dict(kw, quiet=True))); t1 = time.perf_counter()
+t0 = time.perf_counter(); sim = Simulation(resolve(scene, dict(kw, quiet=True)), options_prefix=""); t1 = time.perf_counter()
 res = sim.solve(); t2 = time.perf_counter()
 out = {"setup": t1 - t0, "solve": t2 - t1, "complete": res.complete}
 if os.environ.get("BENCH_WRITE") == "1":
@@ -53,8 +53,8 @@ out["res"] = float(max(r.residual[-1] for r in res.runs)) if res.complete else f
 out = {k: v for k, v in out.items()}
 p = res.parameters
 out["rel"] = out["res"] / float(np.hypot(p["Fx"], p["Fy"]))
-out["n"] = int(sum(r.problem.n for r in res.runs))
-out["q1"] = [float(v) for v in res.runs[0].particles_q[-1, 0]] if res.runs[0].problem.Np and res.complete else []
+out["n"] = int(sum(r.n for r in res.runs))
+out["q1"] = [float(v) for v in res.runs[0].particles_q[-1, 0]] if res.runs[0].Np and res.complete else []
 out["error"] = str(res.error)[:200] if res.error is not None else None
 out["events"] = {e: PETSc.Log.Event(e).getPerfInfo()["time"] for e in %r}
 print("BENCH" + json.dumps(out))

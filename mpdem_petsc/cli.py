@@ -4,7 +4,11 @@
 
 Scene parameters are PETSc-style options (``-name value``; ``-help`` lists those of the
 chosen scene with defaults and units); every other option goes to PETSc as in any PETSc
-code.  An option that neither the scene nor PETSc reads is an error before the run.
+code.  Options are checked twice (`options`): before the set-up, a name that is neither a
+scene parameter nor shaped like a PETSc option, and a value PETSc cannot use (unknown
+type, unreadable number), are bad input; after the run, an option PETSc never read
+(PETSc's own record, as -options_left) is bad input too, reported once the results are
+written.
 
 Exit codes: 0 success, 2 bad input (one line on stderr), 3 solver failure (completed steps
 kept in the results file, marked incomplete), 130 interrupted (likewise).
@@ -18,16 +22,6 @@ import sys
 import time
 
 USAGE = "usage: python -m mpdem_petsc [-scene NAME] [-<parameter> VALUE ...] [PETSc options]"
-
-# options PETSc reads only while or after solving (viewers, monitors set at solve time),
-# or at finalize; they cannot be checked before the run
-_LATE = ("_view", "_converged_reason", "log_", "options_", "malloc", "info", "history", "objects_dump",
-         "sub_", "redundant_")  # inner solvers of ASM, bjacobi, redundant: read at set-up
-
-
-def _is_late(name: str) -> bool:
-    return any(t in name for t in _LATE) or name in ("help", "version", "scene", "scene_file")
-
 
 def _print_help(name, params, out):
     from .scenes import MODEL_KEYS, PARAMS
@@ -59,10 +53,12 @@ def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     import petsc4py
 
+    # -options_left 0: the driver reports unused options itself (after the run, exit 2)
     petsc4py.init([sys.argv[0] if sys.argv else "mpdem_petsc"] + argv + ["-options_left", "0"])
     from petsc4py import PETSc
 
-    from .scenes import PARAMS, SceneError, resolve, to_toml
+    from . import options as petsc_options
+    from .scenes import MODEL_KEYS, PARAMS, SceneError, resolve, to_toml
     from .simulation import Simulation
     from .solver import ContactOpeningError, ConvergenceError
 
@@ -90,15 +86,31 @@ def main(argv=None) -> int:
         return _fail("-xdmf and -print_scene take no value or one of true/false")
     if params["xdmf"] and not params["output"]:
         return _fail("-xdmf writes a companion of the results file: give -output FILE.h5 too")
-    if print_scene:
-        out.write(to_toml(params))
-        return 0
-    # the scene file's PETSc options, unless the command line gives them
+    # the scene file's PETSc options, unless the command line (or PETSC_OPTIONS) gives them
     for key, val in params["petsc"].items():
         if not opts.hasName(key):
             opts.setValue(key, val)
+    scene_keys = MODEL_KEYS[params["model"]]
+    # before the set-up: names that are neither scene parameters nor PETSc options
+    msg = petsc_options.unknown_names(
+        [k for k in opts.getAll() if k not in PARAMS and k != "options_left"], scene_keys)
+    if msg:
+        return _fail(msg)
+    srcs = _sources(petsc_options, argv, params)
+    if print_scene:
+        allv = opts.getAll()
+        params["petsc"] = {k: allv[k] or "" for k in srcs}
+        out.write(to_toml(params, sources=srcs))
+        return 0
     if want_help:
         _print_help(scene, params, out)
+    else:
+        # before the set-up: values PETSc cannot use (types, numbers, enums)
+        try:
+            petsc_options.check_values("", linear=params["model"] in ("beam", "fig4"),
+                                       sources={k: f" (from {v})" for k, v in srcs.items()})
+        except petsc_options.PetscOptionError as exc:
+            return _fail(str(exc))
     quiet = params["quiet"] or not root
 
     def progress(run, k, rec):
@@ -111,15 +123,9 @@ def main(argv=None) -> int:
         )
 
     try:
-        sim = Simulation(params, monitor=progress)
+        sim = Simulation(params, monitor=progress, options_prefix="")
     except SceneError as exc:
         return _fail(str(exc))
-    unused = [k for k in opts.getAll() if not opts.used(k) and not _is_late(k)]
-    if unused:
-        return _fail(
-            "unknown option(s) " + ", ".join("-" + k for k in sorted(unused))
-            + f": not a parameter of scene {scene!r} (see -help) nor read by PETSc"
-        )
     if want_help:
         return 0
 
@@ -134,7 +140,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     try:
         try:
-            results = sim.solve(on_step=lambda r: latest.update(r=r))
+            results = sim.solve(on_step=lambda r: latest.update(r=r), write=False)
         except (KeyboardInterrupt, PETSc.Error) as exc:
             if not interrupted:
                 raise
@@ -150,13 +156,18 @@ def main(argv=None) -> int:
         for s, h in old.items():
             signal.signal(s, h)
     elapsed = time.perf_counter() - t0
+    # after the run: options PETSc never read (recorded in the results file with their use)
+    srcs = _sources(petsc_options, argv, params, sim)
+    params["petsc_options"] = petsc_options.record(srcs)
+    unknown = petsc_options.unused(srcs)
     if params["output"] and root:
         _write(params["output"], results)
     if results.error is not None:
         exc = results.error
-        if isinstance(exc, ContactOpeningError):
+        if isinstance(exc, (ContactOpeningError, SceneError)):
             # a load the model can only carry with tension: an input error (exit 2), found
-            # while solving; the completed steps are kept in the results file
+            # while solving; the completed steps are kept in the results file.  Or an option
+            # value PETSc read only while solving (e.g. -sub_pc_type at the PC's set-up).
             return _fail(str(exc))
         if isinstance(exc, ConvergenceError):
             hist = ", ".join(f"{v:.2e}" for v in exc.history[-6:])
@@ -168,10 +179,27 @@ def main(argv=None) -> int:
             err.write(f"mpdem_petsc: solver failure: {exc}\n")
         if params["output"]:
             err.write(f"  completed steps kept in {params['output']} (marked incomplete)\n")
+        if unknown:
+            err.write("  warning: option(s) " + ", ".join("-" + k for k in unknown) + " not read by PETSc\n")
         return 3
+    if unknown:
+        _summary(results, elapsed, out)
+        sim.destroy()
+        where = f"; results written to {params['output']}" if params["output"] else ""
+        return _fail("unknown option(s) " + ", ".join("-" + k for k in unknown)
+                     + f": not read by PETSc nor a parameter of scene {scene!r} (see -help){where}")
     _summary(results, elapsed, out)
     sim.destroy()
     return 0
+
+
+def _sources(petsc_options, argv, params, sim=None):
+    """Where each PETSc option came from (command line, PETSC_OPTIONS, scene file, default)."""
+    from .scenes import PARAMS
+
+    defaults = [k for s in (sim.solvers if sim else ()) for k in s.inserted_options]
+    srcs = petsc_options.sources(argv, scene_petsc=params["petsc"], defaults=defaults)
+    return {k: v for k, v in srcs.items() if k not in PARAMS and k != "options_left"}
 
 
 def _write(path, results):
@@ -185,14 +213,14 @@ def _summary(results, elapsed, out):
     for rr in results.runs:
         its = int(rr.iterations.sum())
         line = f"  [{rr.name}] SNES iterations {its}, final |R| {rr.residual[-1]:.2e}"
-        if rr.problem.Np:
+        if rr.Np:
             q = rr.particles_q[-1, 0]
             line += f"; particle 1 q = ({q[0]:.6e} m, {q[1]:.6e} m, {q[2]:.6e} rad)"
-        if rr.problem.Ne:
+        if rr.Ne:
             d = rr.fe_d[-1, 0]
             line += f"; node 1 d = ({d[0]:.6e} m, {d[1]:.6e} m, {d[2]:.6e} rad)"
         out.write(line + "\n")
-        if rr.problem.coupled:
+        if rr.coupled:
             fde, ffe = rr.particles_f_de[-1, 0], rr.particles_f_fe[-1, 0]
             out.write(
                 f"      particle 1 force split: DE (1-q^)F_INT = ({fde[0]:.1f}, {fde[1]:.1f}) N, "

@@ -34,8 +34,7 @@ def _write_run(g, rr, particles=True, fe=True, steps=True):
         s["reason"] = rr.reason
         s["residual"] = rr.residual
     lay = rr.layout
-    pb = rr.problem
-    if particles and pb.Np:
+    if particles and rr.Np:
         p = g.require_group("particles")
         p["x"] = lay.xp
         p["role"] = lay.particle_role
@@ -45,7 +44,7 @@ def _write_run(g, rr, particles=True, fe=True, steps=True):
         c = g.require_group("contacts")
         c["overlap"] = rr.overlap
         c["region"] = lay.contact_region
-    if fe and pb.Ne:
+    if fe and rr.Ne:
         f = g.require_group("fe")
         f["x"] = lay.nodes
         f["role"] = lay.node_role

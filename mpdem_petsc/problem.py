@@ -124,6 +124,7 @@ class CoupledProblem:
         qbar=(1.0, 1.0, 1.0),
         qhat=(0.0, 0.0, 0.0),
         step_fraction: float = 0.9,
+        options_prefix: str = "",
     ):
         self.layout = layout
         self.law = law
@@ -149,7 +150,7 @@ class CoupledProblem:
         self.n = self.oZ + self.nZ
         self.coupled = self.nZ > 0
         self.ks = self._stiffness_scale()
-        self.projection = L2Projection(layout, self.fe_role) if self.coupled else None
+        self.projection = L2Projection(layout, self.fe_role, options_prefix=options_prefix + "proj_") if self.coupled else None
         self._build_fe()
         self._build_linear_part()
         self._build_contact_maps()

@@ -104,7 +104,7 @@ class L2Projection:
     prescribed FE dofs ``hat_dofs``.  The KSP has options prefix ``proj_`` (default LU).
     """
 
-    def __init__(self, layout: Layout, fe_role=None):
+    def __init__(self, layout: Layout, fe_role=None, options_prefix: str = "proj_"):
         self.layout = layout
         fe_role = fe_dof_roles(layout) if fe_role is None else fe_role
         self.hat_dofs = np.nonzero(fe_role == FE_PRESCRIBED)[0]
@@ -127,7 +127,7 @@ class L2Projection:
         self.ksp.setOperators(self.M)
         self.ksp.setType("preonly")
         self.ksp.getPC().setType("lu")
-        self.ksp.setOptionsPrefix("proj_")
+        self.ksp.setOptionsPrefix(options_prefix)
         self.ksp.setFromOptions()
         with logged("mpdemProjFactor"):
             self.ksp.setUp()  # factor once per scene

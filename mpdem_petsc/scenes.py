@@ -301,8 +301,9 @@ def resolve(name: str | None = None, overrides: dict | None = None, where: str =
     return p
 
 
-def to_toml(p: dict) -> str:
-    """The resolved scene ``p`` as a TOML scene file (``-print_scene``)."""
+def to_toml(p: dict, sources: dict | None = None) -> str:
+    """The resolved scene ``p`` as a TOML scene file (``-print_scene``); ``sources`` gives
+    each PETSc option's origin, written as a comment."""
     def fmt(v):
         if isinstance(v, bool):
             return "true" if v else "false"
@@ -318,7 +319,8 @@ def to_toml(p: dict) -> str:
         out.append(f"{k} = {fmt(p[k])}")
     out += ["", "[petsc]"]
     for k, v in p.get("petsc", {}).items():
-        out.append(f'{k} = {fmt(v)}')
+        src = (sources or {}).get(k)
+        out.append(f'{k} = {fmt(v)}' + (f"  # {src}" if src else ""))
     return "\n".join(out) + "\n"
 
 

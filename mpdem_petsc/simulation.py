@@ -9,7 +9,9 @@
 
 from __future__ import annotations
 
+import itertools
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -21,86 +23,93 @@ from .scenes import SceneError, build_runs, resolve
 from .solver import ConvergenceError, ContactOpeningError, SolveResult, Solver, load_path
 
 
-@dataclass
+#: the arrays of a run, computed from the problem while it is alive, plain numpy after
+_ARRAYS = ("load", "iterations", "reason", "residual", "particles_q", "particles_f_de", "particles_f_fe",
+           "overlap", "fe_dofs", "fe_d", "fe_v_mid")
+
+
 class RunResult:
-    """Arrays of one run, one row per recorded load step (results contract, README)."""
+    """Arrays of one run, one row per recorded load step (results contract, README).
 
-    name: str
-    problem: CoupledProblem
-    solve: SolveResult
-    seconds: float = 0.0
-    _cache: dict = field(default_factory=dict)
+    While its run is solving it reads the live problem; at the end of the run (complete,
+    failed or interrupted) `freeze` computes every array into plain numpy arrays and drops
+    the problem, so the results outlive `Simulation.destroy` and the PETSc objects."""
+
+    def __init__(self, name: str, problem: CoupledProblem, solve: SolveResult, seconds: float = 0.0):
+        self.name = name
+        self.layout = problem.layout
+        self.Np, self.Ne, self.n, self.coupled = problem.Np, problem.Ne, problem.n, bool(problem.coupled)
+        self.seconds = seconds
+        self._solve = solve
+        self._problem = problem
+        self._frozen: dict | None = None
 
     @property
-    def layout(self):
-        return self.problem.layout
-
-    @property
-    def steps(self):
-        return self.solve.steps
+    def steps(self) -> list:
+        return self._solve.steps
 
     @property
     def complete(self) -> bool:
-        return self.solve.complete
+        return self._solve.complete
+
+    @property
+    def frozen(self) -> bool:
+        return self._frozen is not None
+
+    def freeze(self) -> None:
+        """Compute every array now (projected forces need the live projection) and let the
+        problem go."""
+        if self._frozen is None:
+            X = self._states()
+            self._frozen = {k: self._compute(k, X) for k in _ARRAYS}
+            self._problem = None
+
+    def _get(self, key):
+        return self._frozen[key] if self._frozen is not None else self._compute(key)
 
     def _states(self):
-        if "x" not in self._cache:
-            self._cache["x"] = np.array([s.x for s in self.steps]) if self.steps else np.zeros((0, self.problem.n))
-        return self._cache["x"]
+        return np.array([s.x for s in self.steps]) if self.steps else np.zeros((0, self.n))
 
-    @property
-    def load(self):
-        return np.array([s.load for s in self.steps]).reshape(-1, 3)
+    def _compute(self, key, X=None):
+        pb, steps, S = self._problem, self.steps, len(self.steps)
+        X = self._states() if X is None else X
+        if key == "load":
+            return np.array([s.load for s in steps], dtype=float).reshape(-1, 3)
+        if key in ("iterations", "reason"):
+            return np.array([getattr(s, key) for s in steps], dtype=np.int64)
+        if key == "residual":
+            return np.array([s.residual for s in steps], dtype=float)
+        if key == "particles_q":
+            return X[:, : pb.nP].reshape(S, pb.Np, 3)
+        if key == "particles_f_de":
+            return np.array([pb.weighted_de_force(x) for x in X]).reshape(S, pb.Np, 3)
+        if key == "particles_f_fe":
+            return np.array([pb.projected_fe_force(x) for x in X]).reshape(S, pb.Np, 3)
+        if key == "overlap":
+            q = X[:, : pb.nP].reshape(S, pb.Np, 3)
+            return q[:, :-1, 0] - q[:, 1:, 0] if pb.Np else np.zeros((S, 0))
+        if key == "fe_dofs":
+            return X[:, pb.oD : pb.oZ]
+        if key == "fe_d":
+            if not pb.Ne:
+                return np.zeros((S, 0, 3))
+            D, nn = X[:, pb.oD : pb.oZ], pb.Ne + 1
+            return np.stack([D[:, 0::4][:, :nn], D[:, 1::4][:, :nn], D[:, 2::4][:, :nn]], axis=-1)
+        if key == "fe_v_mid":
+            return X[:, pb.oD : pb.oZ][:, 3::4]
+        raise KeyError(key)
 
-    @property
-    def iterations(self):
-        return np.array([s.iterations for s in self.steps], dtype=np.int64)
-
-    @property
-    def reason(self):
-        return np.array([s.reason for s in self.steps], dtype=np.int64)
-
-    @property
-    def residual(self):
-        return np.array([s.residual for s in self.steps], dtype=float)
-
-    # particles
-    @property
-    def particles_q(self):
-        pb = self.problem
-        return self._states()[:, : pb.nP].reshape(len(self.steps), pb.Np, 3)
-
-    @property
-    def particles_f_de(self):
-        return np.array([self.problem.weighted_de_force(x) for x in self._states()]).reshape(-1, self.problem.Np, 3)
-
-    @property
-    def particles_f_fe(self):
-        return np.array([self.problem.projected_fe_force(x) for x in self._states()]).reshape(-1, self.problem.Np, 3)
-
-    @property
-    def overlap(self):
-        pb = self.problem
-        q = self.particles_q
-        return q[:, :-1, 0] - q[:, 1:, 0] if pb.Np else np.zeros((len(self.steps), 0))
-
-    # FE
-    @property
-    def fe_dofs(self):
-        pb = self.problem
-        return self._states()[:, pb.oD : pb.oZ]
-
-    @property
-    def fe_d(self):
-        D = self.fe_dofs
-        if not self.problem.Ne:
-            return np.zeros((len(self.steps), 0, 3))
-        nn = self.problem.Ne + 1
-        return np.stack([D[:, 0::4][:, :nn], D[:, 1::4][:, :nn], D[:, 2::4][:, :nn]], axis=-1)
-
-    @property
-    def fe_v_mid(self):
-        return self.fe_dofs[:, 3::4]
+    load = property(lambda self: self._get("load"), doc="(S, 3) applied (Fx, Fy, M)")
+    iterations = property(lambda self: self._get("iterations"), doc="(S,) SNES iterations")
+    reason = property(lambda self: self._get("reason"), doc="(S,) SNES converged reason")
+    residual = property(lambda self: self._get("residual"), doc="(S,) final ‖R‖ of each step")
+    particles_q = property(lambda self: self._get("particles_q"), doc="(S, Np, 3) qx, qy, ω")
+    particles_f_de = property(lambda self: self._get("particles_f_de"), doc="(S, Np, 3) weighted DE force")
+    particles_f_fe = property(lambda self: self._get("particles_f_fe"), doc="(S, Np, 3) projected FE force")
+    overlap = property(lambda self: self._get("overlap"), doc="(S, Nc) contact overlaps")
+    fe_dofs = property(lambda self: self._get("fe_dofs"), doc="(S, nD) every FE dof")
+    fe_d = property(lambda self: self._get("fe_d"), doc="(S, Nn, 3) u, v, θ of the corner nodes")
+    fe_v_mid = property(lambda self: self._get("fe_v_mid"), doc="(S, Ne) v at the middle nodes")
 
 
 @dataclass
@@ -110,6 +119,7 @@ class Results:
     runs: list[RunResult]
     complete: bool
     error: Exception | None = None
+    unused_options: list = field(default_factory=list)
 
     def run(self, name):
         for r in self.runs:
@@ -118,35 +128,102 @@ class Results:
         raise KeyError(name)
 
 
-class Simulation:
-    """All runs of one resolved scene, with their PETSc objects."""
+_PREFIXES = itertools.count(1)
 
-    def __init__(self, params: dict, monitor=None):
+
+class Simulation:
+    """All runs of one resolved scene, with their PETSc objects.
+
+    ``petsc``: PETSc options for this simulation's solvers, a dict such as
+    ``{"snes_rtol": 1e-9, "snes_monitor": True}`` (True = a flag), applied on top of the
+    scene file's ``[petsc]`` section under an options prefix of the simulation's own
+    (``mpdem_1_``, ``mpdem_2_`` …; its ``options_prefix``) and removed from the options
+    database by `destroy`; options of the global database do not reach it.  The driver
+    passes ``options_prefix=""``: its options are the command line's, already in the
+    database.  A bad option value raises `SceneError` before the set-up; an option PETSc
+    never read is reported after the run by a `UserWarning` (and in
+    ``Results.unused_options``)."""
+
+    def __init__(self, params: dict, monitor=None, *, petsc: dict | None = None, options_prefix: str | None = None):
+        from petsc4py import PETSc
+
+        from . import options as petsc_options
+
         self.params = params
         self.monitor = monitor
+        self._opts = PETSc.Options()
+        self._own_options: list[str] = []
+        if options_prefix is None:
+            self.prefix = f"mpdem_{next(_PREFIXES)}_"
+            given = {**{k.lstrip("-"): v for k, v in params.get("petsc", {}).items()},
+                     **{str(k).lstrip("-"): petsc_options.option_value(v) for k, v in (petsc or {}).items()}}
+            from .scenes import PARAMS
+
+            scene_keys = sorted(k for k in given if k in PARAMS)
+            if scene_keys:
+                raise SceneError(f"petsc: {', '.join(scene_keys)}: scene parameter(s), not PETSc options; "
+                                 "give them as keyword arguments (or in the scene dict)")
+            msg = petsc_options.unknown_names(given, ())
+            if msg:
+                raise SceneError("petsc: " + msg.replace("unknown option(s)", "unknown PETSc option(s)"))
+            for k, v in given.items():
+                self._opts.setValue(self.prefix + k, v)
+                self._own_options.append(self.prefix + k)
+            self._sources = {self.prefix + k: ("argument" if k in (petsc or {}) else "scene file") for k in given}
+        else:
+            if petsc:
+                raise ValueError("petsc options go with a simulation's own prefix (options_prefix=None)")
+            self.prefix = options_prefix
+            self._sources = None
+        if options_prefix is None:  # (the driver checks its options itself, -help aside)
+            try:
+                petsc_options.check_values(self.prefix, linear=params["model"] in ("beam", "fig4"))
+            except petsc_options.PetscOptionError as exc:
+                self._drop_options()
+                raise SceneError(str(exc)) from None
         try:
             with logged("mpdemSetup"):
                 self.runs = build_runs(params)
                 self.problems = [
-                    CoupledProblem(r.layout, r.law, r.section, r.beam_form, r.qbar, r.qhat) for r in self.runs
+                    CoupledProblem(r.layout, r.law, r.section, r.beam_form, r.qbar, r.qhat,
+                                   options_prefix=self.prefix)
+                    for r in self.runs
                 ]
         except (LayoutError, ModelError, ValueError) as exc:
+            self._drop_options()
             raise SceneError(str(exc)) from None
         self.solvers = [
-            Solver(pb, monitor=self._monitor_for(r.name), initial_overlap_factor=params.get("initial_overlap_factor", 1.0))
+            Solver(pb, options_prefix=self.prefix, monitor=self._monitor_for(r.name),
+                   initial_overlap_factor=params.get("initial_overlap_factor", 1.0))
             for r, pb in zip(self.runs, self.problems)
         ]
+        for s in self.solvers:
+            self._own_options += [k for k in s.inserted_options if k not in self._own_options]
         p = params
         self.path = load_path(p["Fx"], p["Fy"], p.get("M", 0.0), p["load_steps"])
-        for s in self.solvers:
-            s.configure(max(float(np.linalg.norm(self.path[-1])), 1e-300))
+        try:
+            for s in self.solvers:
+                s.configure(max(float(np.linalg.norm(self.path[-1])), 1e-300))
+        except PETSc.Error as exc:
+            if exc.ierr not in petsc_options.BAD_VALUE_CODES:
+                raise
+            self.destroy()
+            raise SceneError(f"PETSc option value refused: {petsc_options.petsc_message(exc)}") from None
 
     def _monitor_for(self, name):
         if self.monitor is None:
             return None
         return lambda k, rec: self.monitor(name, k, rec)
 
-    def solve(self, on_step=None) -> Results:
+    def solve(self, on_step=None, write: bool = True) -> Results:
+        """Solve every run; the results are plain arrays (they outlive `destroy`).  With the
+        scene's ``output`` set and ``write``, the results file is written (rank 0) as the
+        driver writes it; a bad option value PETSc reads only while solving ends the run
+        with ``error`` a `SceneError`."""
+        from petsc4py import PETSc
+
+        from . import options as petsc_options
+
         out = []
         results = Results(self.params["scene"], self.params, out, complete=False)
         for run, pb, solver in zip(self.runs, self.problems, self.solvers):
@@ -158,29 +235,84 @@ class Simulation:
                 with logged("mpdemSolve"):
                     solver.solve(self.path, sr, on_step=(lambda _r: on_step(results)) if on_step else None)
             except (ConvergenceError, ContactOpeningError) as exc:
-                rr.seconds = time.perf_counter() - t0
                 results.error = exc
-                return results
-            rr.seconds = time.perf_counter() - t0
-        results.complete = True
+            except PETSc.Error as exc:
+                bad = petsc_options.translate(exc)
+                if bad is None:
+                    raise
+                results.error = SceneError(str(bad))
+            finally:
+                rr.seconds = time.perf_counter() - t0
+                rr.freeze()
+            if results.error is not None:
+                break
+        else:
+            results.complete = True
+        if self._sources is not None:
+            self._report_options(results)
+        if write:
+            write_output(results)
         return results
 
+    def _report_options(self, results):
+        """The API's options: recorded with their source and use; those PETSc never read are
+        a warning (the driver reports its own, see cli)."""
+        from . import options as petsc_options
+
+        srcs = dict(self._sources)
+        srcs.update({k: "mpdem_petsc default" for k in self._own_options if k not in srcs})
+        rec = petsc_options.record(srcs, prefix=self.prefix)
+        self.params["petsc_options"] = rec
+        results.unused_options = [k for k, v in rec.items() if not v["used"] and k in
+                                  {n[len(self.prefix):] for n in self._sources}]
+        if results.unused_options and results.error is None:
+            warnings.warn("PETSc option(s) " + ", ".join(results.unused_options)
+                          + " were not read by PETSc (misspelled, or not used by the chosen solvers)",
+                          UserWarning, stacklevel=3)
+
+    def _drop_options(self):
+        for k in self._own_options:
+            if self._opts.hasName(k):
+                self._opts.delValue(k)
+        self._own_options = []
+
     def destroy(self):
-        for s in self.solvers:
+        for s in getattr(self, "solvers", ()):
             s.destroy()
-        for pb in self.problems:
+        for pb in getattr(self, "problems", ()):
             pb.destroy()
+        self.solvers, self.problems = [], []
+        self._drop_options()
 
 
-def solve(scene: str = "fig9", **overrides) -> Results:
-    """Resolve scene ``scene`` with keyword ``overrides`` and solve it (Python API).
+def write_output(results) -> str | None:
+    """Write the results file of ``results`` when its scene names one (rank 0): the one
+    place the Python API writes results."""
+    from petsc4py import PETSc
+
+    from .output import write_results
+
+    path = results.parameters.get("output")
+    if not path or PETSc.COMM_WORLD.getRank() != 0:
+        return None
+    return write_results(path, results, xdmf=bool(results.parameters.get("xdmf")))
+
+
+def solve(scene: str | None = None, *, petsc: dict | None = None, scene_file=None, **overrides) -> Results:
+    """Resolve scene ``scene`` (default fig9) or ``scene_file`` with keyword ``overrides`` and solve it
+    (Python API); ``petsc`` is a dict of PETSc options (see `Simulation`).  The results file
+    is written when ``output`` is given.  The PETSc objects are destroyed before returning;
+    the results are plain arrays.
 
     Raises `SceneError` for bad input, `ConvergenceError` / `ContactOpeningError` when the
     solve fails (the completed steps are on the exception's ``results`` attribute).
     """
-    params = resolve(scene, overrides, where="argument")
-    sim = Simulation(params)
-    res = sim.solve()
+    params = resolve(scene, overrides, where="argument", scene_file=scene_file)
+    sim = Simulation(params, petsc=petsc)
+    try:
+        res = sim.solve()
+    finally:
+        sim.destroy()
     if res.error is not None:
         res.error.results = res
         raise res.error

@@ -23,13 +23,19 @@ from .problem import CoupledProblem
 
 SNES_REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)}
 KSP_REASONS = {v: k for k, v in vars(PETSc.KSP.ConvergedReason).items() if isinstance(v, int)}
+# with the default tolerances `Solver._converged` stops Newton short of atol with this reason
+SNES_REASONS[PETSc.SNES.ConvergedReason.DIVERGED_USER] = "DIVERGED_USER (Newton stopped above the tolerance)"
 
 
 class ConvergenceError(RuntimeError):
     """The nonlinear solve of a load step failed even after step cutting."""
 
-    def __init__(self, message, *, reason, step, load, iterations, history, worst_contact=None, ksp_reason=None):
+    def __init__(self, message, *, reason, step, load, iterations, history, worst_contact=None, ksp_reason=None,
+                 linear_solver=None):
+        if linear_solver:
+            message = f"{message}; linear solver: {linear_solver}"
         super().__init__(message)
+        self.linear_solver = linear_solver
         self.reason = reason
         self.reason_name = SNES_REASONS.get(reason, str(reason))
         self.ksp_reason = ksp_reason
@@ -71,70 +77,130 @@ def load_path(Fx, Fy, M=0.0, steps=1):
     return path
 
 
+#: options that make the tolerances the user's: PETSc's own convergence test, no polish
+TOLERANCE_OPTIONS = ("snes_rtol", "snes_atol", "snes_stol", "snes_max_it")
+#: preconditioners that solve the linear system by themselves (the default KSP preonly suits
+#: them); with any other -pc_type and no -ksp_type the KSP becomes GMRES
+DIRECT_PCS = ("lu", "cholesky", "qr", "svd", "redundant")
+
+
+def default_snes(comm, options_prefix: str, linear: bool, mpisize: int | None = None) -> PETSc.SNES:
+    """A SNES with this application's default types (before the options database is read):
+    ``ksponly`` for a linear problem, else ``newtonls`` with ``bt``; KSP ``preonly`` with a
+    natural-order ``lu`` (serial) or ``redundant`` (parallel)."""
+    snes = PETSc.SNES().create(comm=comm)
+    snes.setOptionsPrefix(options_prefix)
+    if linear:
+        # K is constant: the problem assembles it once and never touches it again, so
+        # the PC sees an unchanged matrix and keeps its one factorization
+        snes.setType("ksponly")
+    else:
+        snes.setType("newtonls")
+        snes.getLineSearch().setType("bt")
+    ksp = snes.getKSP()
+    ksp.setType("preonly")
+    if (comm.getSize() if mpisize is None else mpisize) == 1:
+        ksp.getPC().setType("lu")
+        # the unknowns are stored in spatial order (banded operators): natural-order LU
+        # fills only the band and, unlike nested dissection, meets no zero pivot at the
+        # zero diagonal of the seed moment law (interior ω rows, eq. 66)
+        ksp.getPC().setFactorOrdering("natural")
+    else:
+        # no parallel direct solver in this PETSc (no MUMPS, no SuperLU_dist): the default
+        # gathers the distributed Jacobian on every rank and factors it there (PCREDUNDANT
+        # with the same natural-order LU as in serial), so parallel runs reach exactly the
+        # serial tolerance with the serial iteration counts.  The distributed residual and
+        # Jacobian assembly are parallel; the factorization is not.  A scalable alternative
+        # (measured in bench/REPORT.md): -ksp_type fgmres -ksp_gmres_restart 200 -pc_type
+        # asm -sub_pc_type lu -sub_pc_factor_mat_ordering_type natural
+        # -sub_pc_factor_shift_type nonzero (a subdomain's first interior ω row of the seed
+        # moment law has a zero diagonal, hence the shift, and FGMRES monitors the true
+        # residual of that shifted preconditioner).
+        ksp.getPC().setType("redundant")
+    return snes
+
+
 class Solver:
     """SNES on a `CoupledProblem` with load stepping; ``options_prefix`` for PETSc options."""
 
     def __init__(self, problem: CoupledProblem, *, options_prefix: str = "", max_cuts: int = 10, rtol_load=5e-11,
                  monitor=None, initial_overlap_factor: float = 1.0):
         self.problem = problem
+        self.prefix = options_prefix
         self.max_cuts = max_cuts
+        self.max_polish = 2
         self.rtol_load = rtol_load
         self.monitor = monitor
         self.initial_overlap_factor = initial_overlap_factor
-        self.accept_factor = 1e3  # a converged step must have ‖R‖ ≤ 1e3·atol (= 1e-8‖F‖)
-        self.snes = PETSc.SNES().create(comm=problem.comm)
-        self.snes.setOptionsPrefix(options_prefix)
+        self.user_tolerances: tuple = ()
+        self.ksp_switched = False
+        self.inserted_options: list[str] = []  # defaults this solver put in the database
+        self.snes = default_snes(problem.comm, options_prefix, problem.is_linear, problem.mpisize)
         self.F = problem.create_vec()
         self.X = problem.create_vec()
         self.J = problem.create_jacobian()
         self.snes.setFunction(problem.formFunction, self.F)
         self.snes.setJacobian(problem.formJacobian, self.J)
-        if problem.is_linear:
-            # K is constant: the problem assembles it once and never touches it again, so
-            # the PC sees an unchanged matrix and keeps its one factorization
-            self.snes.setType("ksponly")
-        else:
-            self.snes.setType("newtonls")
-            self.snes.getLineSearch().setType("bt")
-        ksp = self.snes.getKSP()
-        if problem.mpisize == 1:
-            ksp.setType("preonly")
-            ksp.getPC().setType("lu")
-            # the unknowns are stored in spatial order (banded operators): natural-order LU
-            # fills only the band and, unlike nested dissection, meets no zero pivot at the
-            # zero diagonal of the seed moment law (interior ω rows, eq. 66)
-            ksp.getPC().setFactorOrdering("natural")
-        else:
-            # no parallel direct solver in this PETSc (no MUMPS, no SuperLU_dist): the default
-            # gathers the distributed Jacobian on every rank and factors it there (PCREDUNDANT
-            # with the same natural-order LU as in serial), so parallel runs reach exactly the
-            # serial tolerance with the serial iteration counts.  The distributed residual and
-            # Jacobian assembly are parallel; the factorization is not.  A scalable alternative
-            # (measured in bench/REPORT.md): -ksp_type fgmres -ksp_gmres_restart 200 -pc_type
-            # asm -sub_pc_type lu -sub_pc_factor_mat_ordering_type natural
-            # -sub_pc_factor_shift_type nonzero (a subdomain's first interior ω row of the seed
-            # moment law has a zero diagonal, hence the shift, and FGMRES monitors the true
-            # residual of that shifted preconditioner).
-            ksp.setType("preonly")
-            ksp.getPC().setType("redundant")
+        if problem.mpisize > 1:
             opts = PETSc.Options()
             key = options_prefix + "redundant_pc_factor_mat_ordering_type"
             if not opts.hasName(key):
                 opts.setValue(key, "natural")
+                self.inserted_options.append(key)
         self.snes.setConvergenceHistory(length=1000, reset=True)
         self._configured = False
         self._shifted = False
 
     def configure(self, F_ref: float):
-        """Default tolerances from the load scale, then the command line (it wins)."""
+        """Default tolerances from the load scale, then the options database (it wins).
+
+        Default: a step is accepted only with ‖R‖ ≤ atol = rtol_load·‖F_ext‖ (5e-11, so
+        ≤ 1e-10‖F_ext‖ as the README promises); Newton that stops above it (stagnation at
+        the float64 floor of a large increment, the step-size or relative test) is polished
+        from a new base.  With any of -snes_rtol, -snes_atol, -snes_stol, -snes_max_it the
+        tolerances are the user's: PETSc's own convergence test decides and nothing polishes
+        beyond it."""
+        opts = PETSc.Options()
+        self.user_tolerances = tuple(k for k in TOLERANCE_OPTIONS if opts.hasName(self.prefix + k))
         atol = max(self.rtol_load * F_ref, 1e-300)
         self.snes.setTolerances(atol=atol, rtol=1e-14, max_it=50)
         self.snes.setFromOptions()
+        self._choose_ksp(opts, atol)
         if not self.problem.is_linear:
             self.snes.setLineSearchPreCheck(self.problem.precheck)
-            self.snes.setConvergenceTest(self._converged)
+            if not self.user_tolerances:
+                self.snes.setConvergenceTest(self._converged)
             self._fnorms = []
         self._configured = True
+
+    def _choose_ksp(self, opts, atol):
+        """An iterative -pc_type (not one of DIRECT_PCS) without -ksp_type: the default
+        ``preonly`` would apply the preconditioner once as if it were a solve, so the KSP
+        becomes GMRES (right-preconditioned: its residual is the true one).  Newton keeps
+        PETSc's KSP tolerances (inexact Newton); a linear scene's single solve gets
+        atol = atol_SNES/2.  The user's other -ksp_ options still win."""
+        ksp = self.snes.getKSP()
+        p = self.prefix
+        if (opts.hasName(p + "pc_type") and not opts.hasName(p + "ksp_type") and ksp.getType() == "preonly"
+                and ksp.getPC().getType() not in DIRECT_PCS):
+            ksp.setType("gmres")
+            ksp.setPCSide(PETSc.PC.Side.RIGHT)
+            if self.problem.is_linear:
+                ksp.setTolerances(rtol=1e-14, atol=0.5 * atol)
+            ksp.setFromOptions()
+            self.ksp_switched = True
+
+    def linear_solver(self) -> str:
+        """The active KSP and PC, and the KSP's last converged reason, for error messages."""
+        ksp = self.snes.getKSP()
+        reason = ksp.getConvergedReason()
+        text = f"KSP {ksp.getType()}, PC {ksp.getPC().getType()}"
+        if reason != 0:  # 0: no linear solve in the failed step
+            text += f", KSP reason {KSP_REASONS.get(reason, reason)}"
+        if ksp.getType() == "preonly" and ksp.getPC().getType() not in DIRECT_PCS:
+            text += (f" (KSP preonly applies the iterative PC {ksp.getPC().getType()} once; "
+                     f"give -{self.prefix}ksp_type gmres)")
+        return text
 
     # ------------------------------------------------------------------ initial guess
     def initial_guess(self, load):
@@ -161,10 +227,12 @@ class Solver:
         return x
 
     def _converged(self, snes, it, norms):
-        """PETSc's default test (atol, rtol, stol, NaN), plus: Newton that stagnates below
-        1e-3 of its initial residual stops at once (reported as the step-size test), since
-        that is the float64 floor of a large increment, which the polish from a new base
-        removes; iterating on costs a factorization each time for nothing."""
+        """The default tolerances' test: converged only at ‖R‖ ≤ atol.  Newton that stops
+        short of it — the relative or step-size test, or stagnation (‖R‖ decreasing by less
+        than half while already below 1e-3 of its initial value: the float64 floor of a
+        large increment, which the polish from a new base removes; iterating on costs a
+        factorization each time for nothing) — returns DIVERGED_USER ("stopped above the
+        tolerance"), never a convergence reason; `_solve_to` then polishes."""
         xnorm, ynorm, fnorm = norms
         R = PETSc.SNES.ConvergedReason
         rtol, atol, stol = snes.getTolerances()[:3]
@@ -177,12 +245,9 @@ class Solver:
         f0 = self._fnorms[0]
         if fnorm <= atol:
             return R.CONVERGED_FNORM_ABS
-        if fnorm <= rtol * f0:
-            return R.CONVERGED_FNORM_RELATIVE
-        if ynorm <= stol * xnorm:
-            return R.CONVERGED_SNORM_RELATIVE
-        if it >= 2 and fnorm > 0.5 * self._fnorms[-2] and fnorm < 1e-3 * f0:
-            return R.CONVERGED_SNORM_RELATIVE
+        if (fnorm <= rtol * f0 or ynorm <= stol * xnorm
+                or (it >= 2 and fnorm > 0.5 * self._fnorms[-2] and fnorm < 1e-3 * f0)):
+            return R.DIVERGED_USER
         return R.CONVERGED_ITERATING
 
     # ------------------------------------------------------------------ one step
@@ -204,31 +269,39 @@ class Solver:
         return pb.to_logical(pb.gather_all(self.X)), reason, its, hist, float(hist[-1]), dt
 
     def _solve_to(self, load):
-        """Solve a load step and fold the increment into the base.  When Newton ends above
-        the tolerance but within the float64 resolution of its increment (the step-size test
-        stopped it, or the line search found no decrease below that floor: ‖R‖ ≤ 1e-6‖F‖),
-        the iterate is folded into the base and Newton is polished from the new base, where
-        the increment, and so its rounding, is small; at most two polish passes."""
+        """Solve a load step and fold the increment into the base.
+
+        Default tolerances: when Newton stops above atol (`_converged`'s DIVERGED_USER) or
+        fails within the float64 resolution of its increment (‖R‖ ≤ 1e-6‖F‖, e.g. the line
+        search finds no decrease below that floor), the iterate is folded into the base and
+        Newton is polished from the new base, where the increment, and so its rounding, is
+        small; at most ``max_polish`` passes.  A linear scene's one solve (ksponly) that ends
+        above atol is polished the same way: iterative refinement, the residual evaluated
+        from the base in extended precision, the factorization reused.  The step is accepted
+        only with ‖R‖ ≤ atol,
+        and its reason is that of the last solve (a convergence reason).  With the user's
+        tolerances PETSc's test decides alone: no polish."""
         pb = self.problem
         start = pb.base_state()
         atol = self.snes.getTolerances()[1]
         floor = 1e-6 * max(float(np.linalg.norm(load)), 1e-300)
+        stopped = PETSc.SNES.ConvergedReason.DIVERGED_USER
         w, reason, its, hist, res, dt = self._solve_increment(load)
         passes = 0
-        while pb.Nc and passes < 2 and res > atol and (reason > 0 or res <= floor):
+        while (not self.user_tolerances and passes < self.max_polish and np.isfinite(res)
+               and res > atol and (reason == stopped or reason > 0 or res <= floor)):
             pb.rebase(w)
             w, reason, its2, hist2, res, dt2 = self._solve_increment(load)
             its, hist, dt = its + its2, np.concatenate([hist, hist2]), dt + dt2
             passes += 1
+        if reason > 0 and not self.user_tolerances and not res <= atol:
+            # a solve that SNES calls converged (a linear scene's ksponly, a test's stub)
+            # but that ended above the tolerance even after the polish
+            reason = stopped
         if reason <= 0:
             pb.restore_base(start)  # the iterates are discarded
             return reason, its, hist, res, dt
         pb.rebase(w)
-        if pb.Nc and res > self.accept_factor * atol:
-            # the step-size test stopped a stagnating Newton far from a root (typically an
-            # overlap driven towards zero by the pre-check): not a solution
-            pb.restore_base(start)
-            return PETSc.SNES.ConvergedReason.DIVERGED_LOCAL_MIN, its, hist, res, dt
         return reason, its, hist, res, dt
 
     def solve(self, path, result: SolveResult | None = None, on_step=None) -> SolveResult:
@@ -307,6 +380,7 @@ class Solver:
                     raise ConvergenceError(
                         msg, reason=reason, step=step_no + 1, load=load, iterations=its, history=hist,
                         worst_contact=worst, ksp_reason=KSP_REASONS.get(ksp_reason, ksp_reason),
+                        linear_solver=self.linear_solver(),
                     )
                 frac_try *= 0.5
         result.complete = True

@@ -65,10 +65,16 @@ def test_snes_test_jacobian(scene):
 
 
 def test_unknown_option_is_an_error_before_the_run():
+    """A name that is no scene parameter nor a PETSc option: refused before the run; a
+    PETSc-shaped name PETSc never reads: refused after it (tests/test_options.py)."""
     p = run("-scene", "beam", "-snes_monitr", "-elemnts", "4")
     assert p.returncode == 2
-    assert "unknown option(s) -elemnts, -snes_monitr" in p.stderr
+    assert "unknown option(s) -elemnts: neither a parameter" in p.stderr
     assert "Traceback" not in p.stderr and "step" not in p.stderr
+    p = run("-scene", "beam", "-snes_monitr", "-quiet")
+    assert p.returncode == 2
+    assert "unknown option(s) -snes_monitr: not read by PETSc" in p.stderr
+    assert "Traceback" not in p.stderr and p.stderr.count("\n") == 1
 
 
 @pytest.mark.parametrize(

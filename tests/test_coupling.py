@@ -13,9 +13,22 @@ def _solve(scene, **kw):
     return solve(scene, **kw)
 
 
+def _live(scene, **kw):
+    """A solved Simulation whose problems are still alive (for their evaluators)."""
+    sim = Simulation(resolve(scene, kw))
+    return sim, sim.solve()
+
+
 @pytest.fixture(scope="module")
-def fig9():
-    return _solve("fig9", load_steps=2)
+def fig9_live():
+    sim, res = _live("fig9", load_steps=2)
+    yield sim, res
+    sim.destroy()
+
+
+@pytest.fixture(scope="module")
+def fig9(fig9_live):
+    return fig9_live[1]
 
 
 def test_fig9_force_split_adds_up_to_the_applied_load(fig9):
@@ -32,11 +45,12 @@ def test_fig9_force_split_adds_up_to_the_applied_load(fig9):
     assert ffe[0] == pytest.approx(3.6e3, abs=0.15e3)
 
 
-def test_reduced_residual_of_eq122_vanishes(fig9):
+def test_reduced_residual_of_eq122_vanishes(fig9_live):
     """The augmented system's solution satisfies eq. 122 itself, evaluated with the KSP
     projection instead of the augmented rows."""
-    rr = fig9.runs[0]
-    RQ, RD = rr.problem.reduced_residual(rr.steps[-1].x)
+    sim, res = fig9_live
+    rr = res.runs[0]
+    RQ, RD = sim.problems[0].reduced_residual(rr.steps[-1].x)
     assert np.linalg.norm(RQ) <= 1e-10 * np.hypot(1e4, 1e4)
     assert RD.size == 0
 
@@ -73,13 +87,14 @@ def test_full_layout_roles():
 def test_partial_global_force_balance(scene):
     """Partial overlap: the clamped node is the only support, so its FE reaction balances the
     applied (Fx, Fy) to round-off (partition of unity of the projection and interpolation)."""
-    rr = _solve(scene, load_steps=2).runs[0]
-    pb = rr.problem
+    sim, res = _live(scene, load_steps=2)
+    rr, pb = res.runs[0], sim.problems[0]
     D = rr.fe_dofs[-1]
     KD = pb.fe_force(D)
     clamped = np.nonzero(pb.fe_role == FE_CLAMPED)[0]
     # equilibrium of the clamped node: K_w Ď - R_support = 0, so R_support = (K_w Ď)_clamped
     reaction = KD[clamped]
+    sim.destroy()
     assert reaction[0] + 1e4 == pytest.approx(0.0, abs=1e-9 * 1e4)
     assert reaction[1] + 1e4 == pytest.approx(0.0, abs=1e-9 * 1e4)
 

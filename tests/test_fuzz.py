@@ -92,10 +92,9 @@ def valid_scenes(draw):
     return model, ov
 
 
-def _invariants(model, p, res):
+def _invariants(model, p, res, sim):
     F = math.hypot(p["Fx"], p["Fy"])
-    for rr in res.runs:
-        pb = rr.problem
+    for rr, pb in zip(res.runs, sim.problems):
         assert np.all(rr.reason > 0)
         q = rr.particles_q
         assert np.all(np.isfinite(q)) and np.all(np.isfinite(rr.fe_dofs))
@@ -153,7 +152,7 @@ def test_random_valid_scenes_solve(case):
         if not all(np.all(np.isfinite(rr.particles_q)) and np.all(np.isfinite(rr.fe_dofs)) for rr in res.runs):
             _log("valid", "nan", f"{model} {ov}")
             raise AssertionError("non-finite state")
-        _invariants(model, p, res)
+        _invariants(model, p, res, sim)
         _log("valid", "ok")
         sim.destroy()
     except Hang:

@@ -32,6 +32,7 @@ def compare(a, b, tol_state=1e-10, tol_force=1e-9):
         assert A.attrs["complete"] and B.attrs["complete"]
         pa, pb = json.loads(A.attrs["parameters"]), json.loads(B.attrs["parameters"])
         pa.pop("output"), pb.pop("output")
+        pa.pop("petsc_options"), pb.pop("petsc_options")  # the parallel default solver differs
         assert pa == pb
         assert np.array_equal(A["steps/load"][()], B["steps/load"][()])
         names = []

@@ -1,0 +1,337 @@
+"""PETSc options of a run: where each came from, checked before the set-up and after the run.
+
+An option reaches PETSc from the environment (``PETSC_OPTIONS``), a scene file's ``[petsc]``
+section, the command line (it wins), or a Python dict (`Simulation(petsc=...)`, under the
+simulation's own prefix).  Three checks, as in any PETSc code but earlier and louder:
+
+* **before the set-up, names** (`unknown_names`): an option that is neither a scene parameter
+  nor shaped like a PETSc option (no PETSc object or global word in it, e.g. ``-elemnts``) is
+  refused at once, with the closest scene parameter as a hint;
+* **before the set-up, values** (`check_values`): every ``*snes_type``, ``*ksp_type``,
+  ``*pc_type``, ``*snes_linesearch_type`` (any prefix, ``sub_`` and ``redundant_`` too) is
+  set on a throwaway object, so PETSc's own registry decides, and the solver objects of the
+  run are configured once from the options database on throwaway copies (no matrix, no
+  set-up), so an unreadable number or enum value is found in microseconds instead of after
+  a set-up that takes 37 s at 10⁶ particles;
+* **after the run, use** (`unused`): an option PETSc never queried (``-log_veiw``,
+  ``-snes_converged_reasonn``, ``-sub_pc_typo``) is reported from PETSc's own record
+  (``PetscOptionsUsed``, the mechanism of ``-options_left``), so options read late (viewers
+  at the end of a solve, ``-mat_mumps_icntl_7`` at the factorization) are judged when they
+  have been read.
+
+`record` gives every option with its value, its source and whether PETSc used it; it goes
+into the results file's ``parameters`` (``petsc_options``) and ``-print_scene``.
+"""
+
+from __future__ import annotations
+
+import difflib
+import os
+import re
+import shlex
+
+#: options the driver itself reads (never passed on as PETSc options)
+CLI_FLAGS = ("scene", "scene_file", "print_scene", "xdmf", "help")
+
+#: first words of PETSc's global options (PetscInitialize / PetscFinalize, system, viewers)
+_GLOBAL_FIRST = {
+    "help", "version", "info", "log", "malloc", "options", "on", "start", "stop", "debugger",
+    "fp", "no", "objects", "memory", "check", "checkstack", "checkfunctionlist", "nox", "display",
+    "skip", "history", "use", "mpi", "viewer", "draw", "device", "petsc", "citations", "sys",
+    "omp", "python", "saws", "random", "bag", "vecscatter", "x", "timer", "compare", "matlab",
+    "stack", "error", "signal", "options_left", "mat", "vec", "is", "sf", "dm", "da", "ts", "tao",
+}
+#: PETSc object words: a prefixed option (``proj_ksp_type``, ``sub_pc_type``) has one of them
+_OBJECT_WORDS = {
+    "snes", "ksp", "pc", "mat", "vec", "ts", "tao", "dm", "da", "is", "sf", "ao", "pf", "viewer",
+    "draw", "petscpartitioner", "partitioner", "characteristic", "linesearch", "tsadapt",
+}
+
+#: PETSc's error codes that mean "this option value is not a PETSc value"
+ERR_UNKNOWN_TYPE = 86  # PETSC_ERR_ARG_UNKNOWN_TYPE
+ERR_MISSING_FACTOR = 92  # PETSC_ERR_MISSING_FACTOR (-pc_factor_mat_solver_type)
+ERR_ARG_WRONG = 62
+ERR_ARG_OUTOFRANGE = 63
+ERR_USER_INPUT = 95
+BAD_VALUE_CODES = (ERR_UNKNOWN_TYPE, ERR_MISSING_FACTOR, ERR_ARG_WRONG, ERR_ARG_OUTOFRANGE, ERR_USER_INPUT)
+
+
+class PetscOptionError(ValueError):
+    """A PETSc option PETSc cannot use: unknown type, unreadable value (bad input, exit 2)."""
+
+
+def looks_like_petsc(name: str) -> bool:
+    """Could ``name`` (no leading dash) be a PETSc option?  Global options start with one of
+    PETSc's global words; object options (with any prefix) contain an object word."""
+    toks = name.lower().split("_")
+    return toks[0] in _GLOBAL_FIRST or any(t in _OBJECT_WORDS for t in toks)
+
+
+def unknown_names(names, params_allowed) -> str | None:
+    """The error message for the names that are neither scene parameters nor PETSc-shaped,
+    or None.  ``params_allowed`` are the scene's parameters (for the did-you-mean hint)."""
+    bad = sorted(n for n in names if n not in CLI_FLAGS and n not in params_allowed and not looks_like_petsc(n))
+    if not bad:
+        return None
+    hints = []
+    for n in bad:
+        close = difflib.get_close_matches(n, list(params_allowed) + list(CLI_FLAGS), n=1, cutoff=0.6)
+        if close:
+            hints.append(f"-{n}: did you mean -{close[0]}?")
+    msg = "unknown option(s) " + ", ".join("-" + n for n in bad) + ": neither a parameter of the scene (see -help) nor a PETSc option"
+    if hints:
+        msg += " (" + "; ".join(hints) + ")"
+    return msg
+
+
+def option_value(v) -> str:
+    """A Python value as a PETSc option value: True/None → flag, False → "false"."""
+    if v is True or v is None:
+        return ""
+    if v is False:
+        return "false"
+    if isinstance(v, (list, tuple)):
+        return ",".join(str(x) for x in v)
+    return str(v)
+
+
+# ---------------------------------------------------------------------- values, before the set-up
+def _type_kinds():
+    from petsc4py import PETSc
+
+    def names(cls):
+        return sorted({v for k, v in vars(cls).items() if not k.startswith("_") and isinstance(v, str)})
+
+    def snes(v):
+        o = PETSc.SNES().create(comm=PETSc.COMM_SELF)
+        try:
+            o.setType(v)
+        finally:
+            o.destroy()
+
+    def linesearch(v):
+        o = PETSc.SNES().create(comm=PETSc.COMM_SELF)
+        try:
+            o.getLineSearch().setType(v)
+        finally:
+            o.destroy()
+
+    def ksp(v):
+        o = PETSc.KSP().create(comm=PETSc.COMM_SELF)
+        try:
+            o.setType(v)
+        finally:
+            o.destroy()
+
+    def pc(v):
+        o = PETSc.PC().create(comm=PETSc.COMM_SELF)
+        try:
+            o.setType(v)
+        finally:
+            o.destroy()
+
+    def _tiny(prefix="mpdem_probe_"):
+        m = PETSc.Mat().createAIJ([1, 1], nnz=1, comm=PETSc.COMM_SELF)
+        m.setOptionsPrefix(prefix)  # no -mat_view or other matrix option reaches the probe
+        m.setValue(0, 0, 1.0)
+        m.assemble()
+        return m
+
+    def ordering(v):
+        m = _tiny()
+        try:
+            for o in m.getOrdering(v):
+                o.destroy()
+        finally:
+            m.destroy()
+
+    def solver_type(v):
+        m, o = _tiny(), PETSc.PC().create(comm=PETSc.COMM_SELF)
+        try:
+            o.setOptionsPrefix("mpdem_probe_")
+            o.setType("lu")
+            o.setOperators(m)
+            o.setFactorSolverType(v)
+            o.setUp()
+        finally:
+            o.destroy()
+            m.destroy()
+
+    solvers = [v for v in names(PETSc.Mat.SolverType) if v == "petsc" or PETSc.Sys.hasExternalPackage(v)]
+    # longest suffix first: snes_linesearch_type before snes_type
+    return [
+        ("snes_linesearch_type", "SNES line search type", linesearch, names(PETSc.SNESLineSearch.Type)),
+        ("snes_type", "SNES type", snes, names(PETSc.SNES.Type)),
+        ("ksp_type", "KSP type", ksp, names(PETSc.KSP.Type)),
+        ("pc_factor_mat_ordering_type", "matrix ordering", ordering, names(PETSc.Mat.OrderingType)),
+        ("pc_factor_mat_solver_type", "factorization package", solver_type, solvers),
+        ("pc_type", "PC type", pc, names(PETSc.PC.Type)),
+    ]
+
+
+def _type_error(name, value, source):
+    from petsc4py import PETSc
+
+    for suffix, what, probe, allowed in _type_kinds():
+        if name == suffix or name.endswith("_" + suffix):
+            try:
+                probe(value)
+            except PETSc.Error as exc:
+                why = f" (PETSc: {petsc_message(exc)})" if what == "factorization package" else ""
+                return (f"option -{name} {value}{source}: unknown {what} {value!r}; "
+                        f"allowed: {', '.join(allowed)}{why}")
+            return None
+    return None
+
+
+def _dry_configure(prefix, linear):
+    """Configure throwaway copies of the run's solver objects from the options database: the
+    SNES with its KSP, PC and line search, and the projection's KSP (no matrix, no set-up)."""
+    from petsc4py import PETSc
+
+    from .solver import default_snes
+
+    snes = default_snes(PETSc.COMM_WORLD, prefix, linear)
+    proj = PETSc.KSP().create(comm=PETSc.COMM_SELF)
+    try:
+        proj.setType("preonly")
+        proj.getPC().setType("lu")
+        proj.setOptionsPrefix(prefix + "proj_")
+        snes.setFromOptions()
+        proj.setFromOptions()
+    finally:
+        snes.destroy()
+        proj.destroy()
+
+
+def petsc_message(exc) -> str:
+    """The last line of PETSc's own message of a PETSc.Error (not its traceback)."""
+    lines = [ln.split("] ", 1)[-1].strip() for ln in str(exc).splitlines()[1:]]
+    lines = [ln for ln in lines if ln and not re.match(r"^\w+\(\) at \S+:\d+$", ln)]
+    return lines[-1] if lines else f"PETSc error code {getattr(exc, 'ierr', '?')}"
+
+
+def check_values(prefix="", linear=False, sources=None) -> None:
+    """Raise `PetscOptionError` (one line naming the option) for an option value PETSc cannot
+    use.  ``sources`` maps names to a " (from ...)" suffix for the message."""
+    from petsc4py import PETSc
+
+    opts = PETSc.Options()
+    sources = sources or {}
+    names = [k for k in opts.getAll() if k.startswith(prefix)]
+    for name in names:
+        value = opts.getAll().get(name) or ""
+        msg = _type_error(name, value, sources.get(name, ""))
+        if msg:
+            raise PetscOptionError(msg)
+    try:
+        _dry_configure(prefix, linear)
+        return
+    except PETSc.Error as exc:  # throwaway objects: only an option value can fail here
+        first = exc
+    # which option is it: the one whose removal lets the configuration through
+    saved = opts.getAll()
+    for name in names:
+        val = saved[name]
+        opts.delValue(name)
+        try:
+            _dry_configure(prefix, linear)
+            ok = True
+        except PETSc.Error:
+            ok = False
+        finally:
+            opts.setValue(name, "" if val is None else val)
+        if ok:
+            raise PetscOptionError(
+                f"option -{name} {val or ''}{sources.get(name, '')}: PETSc cannot use this value "
+                f"({petsc_message(first)})"
+            ) from None
+    raise PetscOptionError(f"PETSc options: {petsc_message(first)}") from None
+
+
+def translate(exc) -> PetscOptionError | None:
+    """A `PetscOptionError` for a PETSc.Error raised by an option value PETSc read late (at a
+    PC's set-up, e.g. an inner solver's type), or None when it is another kind of error."""
+    msg = petsc_message(exc)
+    if getattr(exc, "ierr", None) not in (ERR_UNKNOWN_TYPE, ERR_MISSING_FACTOR) and not re.search(
+            r"[Uu]nknown (or unregistered )?type|Unknown option", msg):
+        return None
+    return PetscOptionError(f"PETSc option value refused: {petsc_message(exc)}")
+
+
+# ---------------------------------------------------------------------- sources and use
+def _tokens_names(tokens) -> set[str]:
+    return {t[1:] for t in tokens if t.startswith("-") and len(t) > 1 and not _is_number(t)}
+
+
+def _is_number(t) -> bool:
+    try:
+        float(t)
+        return True
+    except ValueError:
+        return False
+
+
+def sources(argv=(), scene_petsc=None, defaults=(), prefix="", argument=None) -> dict[str, str]:
+    """Name → source of every option in the database under ``prefix`` (not the driver's
+    own flags): "command line", "environment PETSC_OPTIONS", "scene file", "argument"
+    (a `Simulation`'s ``petsc`` dict), "mpdem_petsc default", else "PETSc options file"."""
+    from petsc4py import PETSc
+
+    cmd = _tokens_names(argv)
+    try:
+        env = _tokens_names(shlex.split(os.environ.get("PETSC_OPTIONS", "")))
+    except ValueError:
+        env = set()
+    scene_petsc = scene_petsc or {}
+    argument = argument or {}
+    out = {}
+    for name in PETSc.Options().getAll():
+        if not name.startswith(prefix):
+            continue
+        short = name[len(prefix):]
+        if not prefix and short in CLI_FLAGS:
+            continue
+        if prefix and short in argument:
+            src = "argument"
+        elif not prefix and name in cmd:
+            src = "command line"
+        elif not prefix and name in env:
+            src = "environment PETSC_OPTIONS"
+        elif short in scene_petsc:
+            src = "scene file"
+        elif name in defaults:
+            src = "mpdem_petsc default"
+        else:
+            src = "PETSc options file"
+        out[name] = src
+    return out
+
+
+def record(srcs: dict[str, str], prefix="") -> dict[str, dict]:
+    """Name (without ``prefix``) → {value, source, used} for the results file."""
+    from petsc4py import PETSc
+
+    opts = PETSc.Options()
+    allv = opts.getAll()
+    return {
+        name[len(prefix):]: {"value": allv.get(name) or "", "source": src, "used": bool(opts.used(name))}
+        for name, src in srcs.items() if name in allv
+    }
+
+
+#: read by PETSc only at PetscFinalize, after any check can run (PetscFinalize's options,
+#: minus those PetscInitialize reads too; by experiment, -log_view, -malloc_dump,
+#: -objects_dump, -memory_view are read at PetscInitialize and show as used)
+FINALIZE_ONLY = ("options_left", "options_view", "citations", "nox", "nox_warning", "get_total_flops",
+                 "mpidump", "x_virtual", "stack_view")
+
+
+def unused(srcs: dict[str, str]) -> list[str]:
+    """Names of the user's options in ``srcs`` that PETSc has not read (PetscOptionsUsed);
+    this application's own defaults are not the user's (a PC they replace never reads them)."""
+    from petsc4py import PETSc
+
+    opts = PETSc.Options()
+    return sorted(n for n, src in srcs.items()
+                  if src != "mpdem_petsc default" and n not in FINALIZE_ONLY and not opts.used(n))
