@@ -4,7 +4,11 @@
 
 Scene parameters are PETSc-style options (``-name value``; ``-help`` lists those of the
 chosen scene with defaults and units); every other option goes to PETSc as in any PETSc
-code.  An option that neither the scene nor PETSc reads is an error before the run.
+code.  Options are checked twice (`options`): before the set-up, a name that is neither a
+scene parameter nor shaped like a PETSc option, and a value PETSc cannot use (unknown
+type, unreadable number), are bad input; after the run, an option PETSc never read
+(PETSc's own record, as -options_left) is bad input too, reported once the results are
+written.
 
 Exit codes: 0 success; 2 bad input (one line on stderr); 3 solver failure; 4 the results
 could not be written (full disk, quota, I/O error: one line, no temporary file left, every
@@ -24,16 +28,6 @@ import time
 from .interrupts import SignalGuard
 
 USAGE = "usage: python -m mpdem_petsc [-scene NAME] [-<parameter> VALUE ...] [PETSc options]"
-
-# options PETSc reads only while or after solving (viewers, monitors set at solve time),
-# or at finalize; they cannot be checked before the run
-_LATE = ("_view", "_converged_reason", "log_", "options_", "malloc", "info", "history", "objects_dump",
-         "sub_", "redundant_")  # inner solvers of ASM, bjacobi, redundant: read at set-up
-
-
-def _is_late(name: str) -> bool:
-    return any(t in name for t in _LATE) or name in ("help", "version", "scene", "scene_file")
-
 
 def _print_help(name, params, out):
     from .scenes import MODEL_KEYS, PARAMS
@@ -80,12 +74,14 @@ def _main(argv, guard) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     import petsc4py
 
+    # -options_left 0: the driver reports unused options itself (after the run, exit 2)
     petsc4py.init([sys.argv[0] if sys.argv else "mpdem_petsc"] + argv + ["-options_left", "0"])
     guard.install()
     from petsc4py import PETSc
 
+    from . import options as petsc_options
     from .output import OutputError, check_output_names, write_results_safely
-    from .scenes import PARAMS, SceneError, resolve, to_toml
+    from .scenes import MODEL_KEYS, PARAMS, SceneError, resolve, to_toml
     from .simulation import Simulation
     from .solver import ContactOpeningError, ConvergenceError
 
@@ -117,15 +113,31 @@ def _main(argv, guard) -> int:
         check_output_names(params["output"], params["xdmf"])
     except SceneError as exc:
         return _fail(str(exc))
-    if print_scene:
-        out.write(to_toml(params))
-        return 0
-    # the scene file's PETSc options, unless the command line gives them
+    # the scene file's PETSc options, unless the command line (or PETSC_OPTIONS) gives them
     for key, val in params["petsc"].items():
         if not opts.hasName(key):
             opts.setValue(key, val)
+    scene_keys = MODEL_KEYS[params["model"]]
+    # before the set-up: names that are neither scene parameters nor PETSc options
+    msg = petsc_options.unknown_names(
+        [k for k in opts.getAll() if k not in PARAMS and k != "options_left"], scene_keys)
+    if msg:
+        return _fail(msg)
+    srcs = _sources(petsc_options, argv, params)
+    if print_scene:
+        allv = opts.getAll()
+        params["petsc"] = {k: allv[k] or "" for k in srcs}
+        out.write(to_toml(params, sources=srcs))
+        return 0
     if want_help:
         _print_help(scene, params, out)
+    else:
+        # before the set-up: values PETSc cannot use (types, numbers, enums)
+        try:
+            petsc_options.check_values("", linear=params["model"] in ("beam", "fig4"),
+                                       sources={k: f" (from {v})" for k, v in srcs.items()})
+        except petsc_options.PetscOptionError as exc:
+            return _fail(str(exc))
     quiet = params["quiet"] or not root
 
     def progress(run, k, rec):
@@ -138,22 +150,16 @@ def _main(argv, guard) -> int:
         )
 
     try:
-        sim = Simulation(params, monitor=progress)
+        sim = Simulation(params, monitor=progress, options_prefix="")
     except SceneError as exc:
         return _fail(str(exc))
-    unused = [k for k in opts.getAll() if not opts.used(k) and not _is_late(k)]
-    if unused:
-        return _fail(
-            "unknown option(s) " + ", ".join("-" + k for k in sorted(unused))
-            + f": not a parameter of scene {scene!r} (see -help) nor read by PETSc"
-        )
     if want_help:
         return 0
 
     latest = {}
     t0 = time.perf_counter()
     try:
-        results = sim.solve(on_step=lambda r: latest.update(r=r))
+        results = sim.solve(on_step=lambda r: latest.update(r=r), write=False)
     except BaseException:  # a signal: KeyboardInterrupt, or PETSc.Error from a SNES callback
         if guard.signum is None:
             sim.destroy()
@@ -162,6 +168,10 @@ def _main(argv, guard) -> int:
     guard.hold()  # from here a signal is only remembered: the results are written whole
     try:
         elapsed = time.perf_counter() - t0
+        # after the run: options PETSc never read (recorded in the results file with their use)
+        srcs = _sources(petsc_options, argv, params, sim)
+        params["petsc_options"] = petsc_options.record(srcs)
+        unknown = petsc_options.unused(srcs)
         saved, failed = None, None
         if params["output"] and root and results is not None:
             try:
@@ -176,9 +186,10 @@ def _main(argv, guard) -> int:
             return failed or 130
         if results.error is not None:
             exc = results.error
-            if isinstance(exc, ContactOpeningError):
+            if isinstance(exc, (ContactOpeningError, SceneError)):
                 # a load the model can only carry with tension: an input error (exit 2), found
-                # while solving; the completed steps are kept beside the results file
+                # while solving; the completed steps are kept beside the results file.  Or an
+                # option value PETSc read only while solving (e.g. -sub_pc_type at PC set-up).
                 code = _fail(f"{exc}; {kept}" if kept else str(exc))
                 return failed or code
             if isinstance(exc, ConvergenceError):
@@ -191,13 +202,28 @@ def _main(argv, guard) -> int:
                 err.write(f"mpdem_petsc: solver failure: {exc}\n")
             if kept:
                 err.write(f"  {kept}\n")
+            if unknown:
+                err.write("  warning: option(s) " + ", ".join("-" + k for k in unknown) + " not read by PETSc\n")
             return failed or 3
         if failed:
             return failed
         _summary(results, elapsed, out)
+        if unknown:
+            where = f"; results written to {params['output']}" if params["output"] else ""
+            return _fail("unknown option(s) " + ", ".join("-" + k for k in unknown)
+                         + f": not read by PETSc nor a parameter of scene {scene!r} (see -help){where}")
         return 0
     finally:
         sim.destroy()
+
+
+def _sources(petsc_options, argv, params, sim=None):
+    """Where each PETSc option came from (command line, PETSC_OPTIONS, scene file, default)."""
+    from .scenes import PARAMS
+
+    defaults = [k for s in (sim.solvers if sim else ()) for k in s.inserted_options]
+    srcs = petsc_options.sources(argv, scene_petsc=params["petsc"], defaults=defaults)
+    return {k: v for k, v in srcs.items() if k not in PARAMS and k != "options_left"}
 
 
 def _summary(results, elapsed, out):
@@ -205,14 +231,14 @@ def _summary(results, elapsed, out):
     for rr in results.runs:
         its = int(rr.iterations.sum())
         line = f"  [{rr.name}] SNES iterations {its}, final |R| {rr.residual[-1]:.2e}"
-        if rr.problem.Np:
+        if rr.Np:
             q = rr.particles_q[-1, 0]
             line += f"; particle 1 q = ({q[0]:.6e} m, {q[1]:.6e} m, {q[2]:.6e} rad)"
-        if rr.problem.Ne:
+        if rr.Ne:
             d = rr.fe_d[-1, 0]
             line += f"; node 1 d = ({d[0]:.6e} m, {d[1]:.6e} m, {d[2]:.6e} rad)"
         out.write(line + "\n")
-        if rr.problem.coupled:
+        if rr.coupled:
             fde, ffe = rr.particles_f_de[-1, 0], rr.particles_f_fe[-1, 0]
             out.write(
                 f"      particle 1 force split: DE (1-q^)F_INT = ({fde[0]:.1f}, {fde[1]:.1f}) N, "

@@ -316,8 +316,8 @@ def _write_run(g, rr, params, particles=True, fe=True, steps=True):
         _put(g, "steps/iterations", rr.iterations)
         _put(g, "steps/reason", rr.reason)
         _put(g, "steps/residual", rr.residual)
-    lay, pb = rr.layout, rr.problem
-    if particles and pb.Np:
+    lay = rr.layout
+    if particles and rr.Np:
         _put(g, "particles/x", lay.xp)
         _put(g, "particles/role", lay.particle_role, np.int64)
         _put(g, "particles/q", rr.particles_q)
@@ -325,7 +325,7 @@ def _write_run(g, rr, params, particles=True, fe=True, steps=True):
         _put(g, "particles/f_fe", rr.particles_f_fe)
         _put(g, "contacts/overlap", rr.overlap)
         _put(g, "contacts/region", lay.contact_region, np.int64)
-    if fe and pb.Ne:
+    if fe and rr.Ne:
         _put(g, "fe/x", lay.nodes)
         _put(g, "fe/role", lay.node_role, np.int64)
         _put(g, "fe/qtilde", lay.qtilde)
