@@ -301,3 +301,24 @@ def write_output(results) -> str | None:
     if saved.partial:
         warnings.warn(saved.note, UserWarning, stacklevel=3)
     return saved.path
+
+
+def solve(scene: str | None = None, *, petsc: dict | None = None, scene_file=None, **overrides) -> Results:
+    """Resolve scene ``scene`` (default fig9) or ``scene_file`` with keyword ``overrides`` and solve it
+    (Python API); ``petsc`` is a dict of PETSc options (see `Simulation`).  The results file
+    is written when ``output`` is given.  The PETSc objects are destroyed before returning;
+    the results are plain arrays.
+
+    Raises `SceneError` for bad input, `ConvergenceError` / `ContactOpeningError` when the
+    solve fails (the completed steps are on the exception's ``results`` attribute).
+    """
+    params = resolve(scene, overrides, where="argument", scene_file=scene_file)
+    sim = Simulation(params, petsc=petsc)
+    try:
+        res = sim.solve()
+    finally:
+        sim.destroy()
+    if res.error is not None:
+        res.error.results = res
+        raise res.error
+    return res
