@@ -124,9 +124,7 @@ def test_policy_in_process(tmp_path):
     assert s.partial and s.path == str(tmp_path / "r.partial.h5") and s.xdmf is None
     assert "2 completed load step(s) kept in" in s.note
     assert {k: v for k, v in snapshot(tmp_path).items() if k in before} == before
-    for rr in res.runs:
-        rr.solve.steps.clear()
-        rr._cache.clear()
+    res.runs = []  # a run refused before its first step: zero completed steps
     s = write_results_safely(tmp_path / "new.h5", res, xdmf=True)
     assert s.path is None and "nothing written" in s.note
     assert not (tmp_path / "new.h5").exists() and not (tmp_path / "new.partial.h5").exists()
