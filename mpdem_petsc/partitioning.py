@@ -16,7 +16,9 @@ Energy weights (docs/FORMULATION.md, eqs. 114-119 "as printed"), per component c
   * DE contacts: 1 in B^DE, (1 - q̂_c) in B̂ and B̃ (eq. 114-115);
   * FE elements: q̂_c in B̂, q̂_c + q̃_e in B̃ (eq. 119), 1 in B̄ (eq. 118);
   * every FE row additionally scaled by q̄_c (stiffness scaling of §2.4.3).
-q̃_e = (h_e A - V_e)/(h_e A), V_e the particle volume inside element e (§2.4.4).
+q̃_e = (h_e A^e - V_e)/(h_e A^e), V_e the particle volume inside element e and A^e = π r²
+the area of the *rod's* cross-section (r = ``fe_radius``, §2.4.4); a q̃ outside [0, 1] (the
+spheres inside an element fill more than its section) is a `LayoutError`.
 """
 
 from __future__ import annotations
@@ -50,13 +52,14 @@ class Layout:
     """Geometry of a scene: particle centroids, mesh nodes, region bounds, roles, weights."""
 
     xp: np.ndarray  # particle centroids (Np,)
-    radius: float
+    radius: float  # sphere radius R
     nodes: np.ndarray  # corner nodes of the mesh (Ne+1,), empty when there is no mesh
     hat_end: float | None = None
     tilde_end: float | None = None
     clamp_right: bool = True
     coupled: bool = True
     fix_last_particle: bool = False  # string alone: the last sphere is fixed
+    fe_radius: float | None = None  # radius of the rod's cross-section (q̃); None: the sphere's
     # derived
     particle_role: np.ndarray = field(init=False)
     node_role: np.ndarray = field(init=False)
@@ -159,8 +162,21 @@ class Layout:
         if tilde.size:
             a, b = self.nodes[tilde], self.nodes[tilde + 1]
             vol = sphere_volume_in_slab(xp[:, None], self.radius, a[None, :], b[None, :]).sum(axis=0)
-            hA = (b - a) * np.pi * self.radius**2
-            self.qtilde[tilde] = (hA - vol) / hA
+            r_fe = self.radius if self.fe_radius is None else float(self.fe_radius)
+            hA = (b - a) * np.pi * r_fe**2  # h^e A^e: the rod's volume over the element
+            qt = (hA - vol) / hA
+            bad = np.nonzero((qt < 0.0) | (qt > 1.0))[0]
+            if bad.size:
+                k = int(bad[np.argmin(qt[bad])])
+                e = int(tilde[k])
+                r_min = float(np.sqrt(np.max(vol / (np.pi * (b - a)))))
+                raise LayoutError(
+                    f"q-tilde = {qt[k]:.4g} in B-tilde element {e + 1} [{a[k]:g}, {b[k]:g}] m is outside [0, 1]: "
+                    f"the spheres there (de_radius = {self.radius:g} m, volume {vol[k]:.4g} m^3) exceed the rod's "
+                    f"volume h*pi*fe_radius^2 = {hA[k]:.4g} m^3 (fe_radius = {r_fe:g} m); allowed: "
+                    f"fe_radius >= {r_min:.4g} m for this layout"
+                )
+            self.qtilde[tilde] = qt
         self._check_projection_rank()
 
     def _check_projection_rank(self):

@@ -427,8 +427,8 @@ def build_runs(p: dict) -> list[Run]:
     nodes = np.linspace(p["mesh_start"], p["mesh_end"], p["elements"] + 1)
     xs = string_positions(p)
     if model == "full":
-        lay = Layout(xp=xs, radius=p["de_radius"], nodes=nodes, coupled=True)
+        lay = Layout(xp=xs, radius=p["de_radius"], nodes=nodes, coupled=True, fe_radius=p["fe_radius"])
     else:
         lay = Layout(xp=xs, radius=p["de_radius"], nodes=nodes, hat_end=p["hat_end"],
-                     tilde_end=p["tilde_end"], coupled=True)
+                     tilde_end=p["tilde_end"], coupled=True, fe_radius=p["fe_radius"])
     return [Run(model, lay, law_of(p), section_of(p), p["beam_form"], p["qbar"], p["qhat"])]
