@@ -1,9 +1,11 @@
 """`make fuzz`: ≥ 1000 random valid scenes and random invalid inputs, outcome counts.
 
 Runs tests/test_fuzz.py with MPDEM_FUZZ_EXAMPLES cases per property (default 1000), logs
-every case and prints the counts: solved with all invariants, refused with a named error
-(a contact that would open; an invalid parameter), and the failures that must be zero:
-crashes, NaN results, hangs, broken invariants, accepted invalid input.
+every case and prints the counts: solved with all invariants, refusals each verified
+independently (a contact that would open, re-proved by the dense mechanics check of
+tests/mechanics.py; an answer outside the models' validity, re-measured on an accepting
+run), invalid parameters refused by name, and the failures that must be zero: crashes, NaN
+results, hangs, broken invariants or unverified refusals, accepted invalid input.
 """
 
 import collections

@@ -18,7 +18,8 @@ PETSc is imported lazily so that ``python -m mpdem_petsc`` can hand its command 
 
 __version__ = "0.1.0"
 
-__all__ = ["solve", "resolve", "Simulation", "SceneError", "ConvergenceError", "ContactOpeningError", "__version__"]
+__all__ = ["solve", "resolve", "Simulation", "SceneError", "ConvergenceError", "ContactOpeningError", "ValidityError",
+           "__version__"]
 
 
 def __getattr__(name):
@@ -30,7 +31,7 @@ def __getattr__(name):
         from . import scenes
 
         return getattr(scenes, name)
-    if name in ("ConvergenceError", "ContactOpeningError"):
+    if name in ("ConvergenceError", "ContactOpeningError", "ValidityError"):
         from . import solver
 
         return getattr(solver, name)

@@ -83,7 +83,7 @@ def _main(argv, guard) -> int:
     from .output import OutputError, check_output_names, write_results_safely
     from .scenes import MODEL_KEYS, PARAMS, SceneError, resolve, to_toml
     from .simulation import Simulation
-    from .solver import ContactOpeningError, ConvergenceError
+    from .solver import ContactOpeningError, ConvergenceError, ValidityError
 
     _ROOT[0] = PETSc.COMM_WORLD.getRank() == 0
     root = _ROOT[0]
@@ -143,6 +143,8 @@ def _main(argv, guard) -> int:
     def progress(run, k, rec):
         if quiet:
             return
+        if rec.note:
+            sys.stderr.write(f"[{run}] {rec.note}\n")
         Fx, Fy, M = rec.load
         sys.stderr.write(
             f"[{run}] step {k:3d}  Fx={Fx:11.4e} N  Fy={Fy:11.4e} N  M={M:10.3e} N*m  "
@@ -186,10 +188,11 @@ def _main(argv, guard) -> int:
             return failed or 130
         if results.error is not None:
             exc = results.error
-            if isinstance(exc, (ContactOpeningError, SceneError)):
-                # a load the model can only carry with tension: an input error (exit 2), found
-                # while solving; the completed steps are kept beside the results file.  Or an
-                # option value PETSc read only while solving (e.g. -sub_pc_type at PC set-up).
+            if isinstance(exc, (ContactOpeningError, ValidityError, SceneError)):
+                # a load the model can only carry with tension, or an answer outside the
+                # models' validity: an input error (exit 2), found while solving; the
+                # completed steps are kept beside the results file.  Or an option value
+                # PETSc read only while solving (e.g. -sub_pc_type at PC set-up).
                 code = _fail(f"{exc}; {kept}" if kept else str(exc))
                 return failed or code
             if isinstance(exc, ConvergenceError):

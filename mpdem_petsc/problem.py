@@ -510,13 +510,6 @@ class CoupledProblem:
             best = self.comm.tompi4py().allreduce(best, op=_mpi().MIN)
         return None if best[1] < 0 else (best[1], best[0])
 
-    def median_overlap(self):
-        k = self.last_kinematics
-        vals = np.asarray(k.dn) if k is not None else np.zeros(0)
-        if self.mpisize > 1:
-            vals = np.concatenate(self.comm.tompi4py().allgather(vals))
-        return float(np.median(vals)) if vals.size else 0.0
-
     def contact_forces(self, x):
         """Unweighted contact forces f^INT,ε (Nc, 6) at logical state x (eq. 62)."""
         k = self.kinematics(self.particles(x))

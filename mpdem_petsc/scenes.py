@@ -173,6 +173,8 @@ _P = [
     # run
     Param("output", "str", "-", "results file (HDF5); none if empty"),
     Param("quiet", "bool", "-", "no progress lines on stderr"),
+    Param("allow_large_deformation", "bool", "-",
+          "accept answers outside the models' validity (overlap/R > 0.2, rotations or strains > 0.5)"),
 ]
 PARAMS = {p.name: p for p in _P}
 
@@ -184,7 +186,7 @@ _FE = ("elements", "mesh_start", "mesh_end", "fe_E", "fe_nu", "fe_radius", "fe_k
        "beam_form", "qbar")
 _DE = ("particles", "de_radius", "de_E", "de_nu", "de_B", "contact_radius", "contact_moment",
        "initial_overlap_factor")
-_RUN = ("output", "quiet")
+_RUN = ("output", "quiet", "allow_large_deformation")
 #: the parameters each model reads; a scene file or option outside this set is an error
 MODEL_KEYS = {
     "beam": _LOADS + _FE + _RUN,
@@ -194,7 +196,7 @@ MODEL_KEYS = {
     "partial": _LOADS + _FE + _DE + ("qhat", "hat_end", "tilde_end") + _RUN,
     "fig8": _LOADS + _FE + _DE + _RUN,
 }
-_RUN_DEFAULTS = dict(output="", quiet=False)
+_RUN_DEFAULTS = dict(output="", quiet=False, allow_large_deformation=False)
 
 #: the presets are scene files shipped inside the package, mpdem_petsc/presets/NAME.toml
 #: (package data, read through importlib.resources so that a wheel install finds them)

@@ -20,7 +20,7 @@ from .assembly import logged
 from .partitioning import LayoutError
 from .problem import CoupledProblem, ModelError
 from .scenes import SceneError, build_runs, resolve
-from .solver import ConvergenceError, ContactOpeningError, SolveResult, Solver, load_path
+from .solver import ConvergenceError, ContactOpeningError, SolveResult, Solver, ValidityError, load_path
 
 
 #: the arrays of a run, computed from the problem while it is alive, plain numpy after
@@ -194,7 +194,8 @@ class Simulation:
             raise SceneError(str(exc)) from None
         self.solvers = [
             Solver(pb, options_prefix=self.prefix, monitor=self._monitor_for(r.name),
-                   initial_overlap_factor=params.get("initial_overlap_factor", 1.0))
+                   initial_overlap_factor=params.get("initial_overlap_factor", 1.0),
+                   allow_large_deformation=bool(params.get("allow_large_deformation", False)))
             for r, pb in zip(self.runs, self.problems)
         ]
         for s in self.solvers:
@@ -234,7 +235,7 @@ class Simulation:
             try:
                 with logged("mpdemSolve"):
                     solver.solve(self.path, sr, on_step=(lambda _r: on_step(results)) if on_step else None)
-            except (ConvergenceError, ContactOpeningError) as exc:
+            except (ConvergenceError, ContactOpeningError, ValidityError) as exc:
                 results.error = exc
             except PETSc.Error as exc:
                 bad = petsc_options.translate(exc)
@@ -244,6 +245,9 @@ class Simulation:
             finally:
                 rr.seconds = time.perf_counter() - t0
                 rr.freeze()
+                if sr.fx_min is not None:  # the load path had to start at the admissible range
+                    self.params["admissible_Fx_min"] = sr.fx_min
+                    self.params["load_path_start_Fx"] = float(sr.steps[0].load[0]) if sr.steps else sr.fx_min
             if results.error is not None:
                 break
         else:
@@ -309,7 +313,8 @@ def solve(scene: str | None = None, *, petsc: dict | None = None, scene_file=Non
     is written when ``output`` is given.  The PETSc objects are destroyed before returning;
     the results are plain arrays.
 
-    Raises `SceneError` for bad input, `ConvergenceError` / `ContactOpeningError` when the
+    Raises `SceneError` for bad input, `ContactOpeningError` for a load that needs tension,
+    `ValidityError` for an answer outside the models' validity, `ConvergenceError` when the
     solve fails (the completed steps are on the exception's ``results`` attribute).
     """
     params = resolve(scene, overrides, where="argument", scene_file=scene_file)

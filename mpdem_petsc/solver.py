@@ -5,6 +5,13 @@ solver objects (SNES, KSP, PC, line search), the load stepping with step cutting
 convergence check, which raises `ConvergenceError` carrying the SNES reason, the load step,
 the iteration count, the residual history and the worst contact.
 
+Whether a failed load can be carried at all is decided from the mechanics, not guessed: the
+axial stage decouples and its tension-capable extension has exactly one equilibrium
+(`admissible`), so "contact k would open" (`ContactOpeningError`, bad input) is a proof that
+the load needs tension there, and every other failure is a `ConvergenceError`.  A load path
+whose first steps lie below the smallest admissible axial load starts at that load instead.
+Every accepted step is checked against the validity bounds of the models (`validity`).
+
 Defaults, all overridable by the usual PETSc options (prefix ``-snes_``, ``-ksp_``, ``-pc_``
 …): Newton with a backtracking line search (`newtonls`, `bt`), a direct LU solve (`preonly`
 + `lu`), absolute tolerance 5e-11·‖F_ext‖ so the final residual is ≤ 1e-10·‖F_ext‖.  A
@@ -19,7 +26,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from petsc4py import PETSc
 
+from .admissible import AxialFailure, AxialProblem, AxialSolution, admissible_above, smallest_admissible_fx
 from .problem import CoupledProblem
+from .validity import ValidityError, check_state, check_string_before_solving
+
+__all__ = ["Solver", "SolveResult", "StepRecord", "ConvergenceError", "ContactOpeningError", "ValidityError",
+           "load_path"]
 
 SNES_REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)}
 KSP_REASONS = {v: k for k, v in vars(PETSc.KSP.ConvergedReason).items() if isinstance(v, int)}
@@ -47,7 +59,26 @@ class ConvergenceError(RuntimeError):
 
 
 class ContactOpeningError(ValueError):
-    """A load that would open a Hertz contact (Hertz carries no tension)."""
+    """A load the model can carry only with tension in a Hertz contact (Hertz carries none):
+    the unique equilibrium of the tension-capable axial problem pulls contact ``contact``
+    (1-based) with ``tension`` N under ``load``; ``fx_min`` is the smallest admissible Fx."""
+
+    def __init__(self, message, *, contact=None, load=None, tension=None, fx_min=None, step=None):
+        super().__init__(message)
+        self.contact = contact
+        self.load = None if load is None else np.asarray(load, dtype=float).copy()
+        self.tension = tension
+        self.fx_min = fx_min
+        self.step = step
+
+
+class _Inadmissible(Exception):
+    """Internal: the first load step of a path lies below the admissible axial loads."""
+
+    def __init__(self, target, solution):
+        super().__init__()
+        self.target = target
+        self.solution = solution
 
 
 @dataclass
@@ -59,6 +90,7 @@ class StepRecord:
     residual: float
     history: np.ndarray
     seconds: float
+    note: str = ""  # e.g. why the load path starts where it does (first step only)
 
 
 @dataclass
@@ -66,6 +98,7 @@ class SolveResult:
     steps: list[StepRecord] = field(default_factory=list)
     complete: bool = False
     error: Exception | None = None
+    fx_min: float | None = None  # smallest admissible Fx, when the path had to start there
 
 
 def load_path(Fx, Fy, M=0.0, steps=1):
@@ -124,9 +157,12 @@ class Solver:
     """SNES on a `CoupledProblem` with load stepping; ``options_prefix`` for PETSc options."""
 
     def __init__(self, problem: CoupledProblem, *, options_prefix: str = "", max_cuts: int = 10, rtol_load=5e-11,
-                 monitor=None, initial_overlap_factor: float = 1.0):
+                 monitor=None, initial_overlap_factor: float = 1.0, allow_large_deformation: bool = False):
         self.problem = problem
         self.prefix = options_prefix
+        self.allow_large_deformation = allow_large_deformation
+        self._axial = None
+        self._why = ""  # why the mechanics could not decide, for the failure message
         self.max_cuts = max_cuts
         self.max_polish = 2
         self.rtol_load = rtol_load
@@ -304,17 +340,99 @@ class Solver:
         pb.rebase(w)
         return reason, its, hist, res, dt
 
+    def axial(self) -> AxialProblem:
+        """The tension-capable axial problem of this scene (built on first use)."""
+        if self._axial is None:
+            self._axial = AxialProblem(self.problem)
+        return self._axial
+
+    def _opening_error(self, sol: AxialSolution, step: int, fx_min=None, searched=True):
+        k = sol.worst
+        tension = -float(sol.force[k])
+        rng = ""
+        if searched:
+            rng = (f"; allowed: Fx >= {fx_min:.6g} N for this scene" if fx_min is not None
+                   else "; no Fx up to 1e12 N is admissible for this scene")
+        return ContactOpeningError(
+            f"contact {k + 1} would open under Fx = {sol.Fx:g} N (load step {step}): the one equilibrium of the "
+            f"axial problem with a tension-capable contact law pulls it with {tension:.4g} N "
+            f"(Hertz contacts carry no tension){rng}",
+            contact=k + 1, load=(sol.Fx, 0.0, 0.0), tension=tension, fx_min=fx_min, step=step,
+        )
+
+    def _admissible_path(self, path, exc: _Inadmissible):
+        """The load path from the smallest admissible Fx on, when the final Fx is admissible;
+        otherwise the `ContactOpeningError` of the final Fx."""
+        ax = self.axial()
+        fx_final = max(float(t[0]) for t in path)
+        final = ax.solve(fx_final, start=exc.solution.x)
+        if not final.converged:
+            self._why = f"the tension-capable axial problem did not converge at Fx = {fx_final:g} N"
+            return None
+        if not final.admissible:
+            up = admissible_above(ax, fx_final)
+            fx_min = smallest_admissible_fx(ax, fx_final, up[0], good=up[1])[0] if up else None
+            raise self._opening_error(final, 1, fx_min)
+        fx_min, sol = smallest_admissible_fx(ax, float(exc.target[0]), fx_final, good=final)
+        below = [t for t in path if t[1] == 0.0 and t[2] == 0.0 and t[0] <= fx_min]
+        new = [np.array([fx_min, 0.0, 0.0])] + [t for t in path if not any(t is b for b in below)]
+        k = exc.solution.worst
+        note = (f"load path starts at Fx = {fx_min:.6g} N, the smallest admissible axial load (below it contact "
+                f"{k + 1} would need tension: {-float(exc.solution.force[k]):.4g} N at Fx = {exc.target[0]:g} N); "
+                f"{len(below)} step(s) below it skipped")
+        return new, sol, fx_min, note
+
     def solve(self, path, result: SolveResult | None = None, on_step=None) -> SolveResult:
-        """Follow the load path; cut a failed step in halves up to ``max_cuts`` times."""
+        """Follow the load path; cut a failed step in halves up to ``max_cuts`` times.  A path
+        whose first load lies below the admissible axial loads starts at the smallest one."""
         pb = self.problem
         result = result or SolveResult()
         if not self._configured:
             self.configure(max(float(np.linalg.norm(path[-1])), 1e-300))
-        self.initial_guess(path[0])
+        path = [np.asarray(t, dtype=float) for t in path]
+        if pb.Nc and not pb.coupled and not self.allow_large_deformation:
+            check_string_before_solving(pb, max(float(t[0]) for t in path))
+        try:
+            self._follow(path, result, on_step)
+        except _Inadmissible as exc:
+            try:
+                restart = self._admissible_path(path, exc)
+            except AxialFailure as why:
+                restart = None
+                self._why = str(why)
+            if restart is None:
+                raise self._failure(exc.target, 1, 0, *self._last) from None
+            new, sol, fx_min, note = restart
+            result.fx_min = fx_min
+            self._follow(new, result, on_step, first=sol, note=note)
+        result.complete = True
+        return result
+
+    def _guess_from(self, sol: AxialSolution):
+        """The axial equilibrium ``sol`` (every overlap > 0) as the base state of step 1."""
+        self.problem.set_base_overlaps(sol.x, sol.dn)
+
+    def _failure(self, load, step, cuts, reason, its, hist, res):
+        pb = self.problem
+        worst = pb.worst_contact()
+        name = SNES_REASONS.get(reason, str(reason))
+        where = "" if worst is None else f"; worst contact {worst[0]} (overlap {worst[1]:.3e} m)"
+        ksp_reason = self.snes.getKSP().getConvergedReason()
+        return ConvergenceError(
+            f"SNES failed at load step {step} (load Fx={load[0]:g} N, Fy={load[1]:g} N, M={load[2]:g} N·m): "
+            f"{name} after {its} iterations, residual {res:.3e}{where}; {cuts} step cuts tried"
+            + (f"; {self._why}" if self._why else ""),
+            reason=reason, step=step, load=load, iterations=its, history=hist, worst_contact=worst,
+            ksp_reason=KSP_REASONS.get(ksp_reason, ksp_reason), linear_solver=self.linear_solver(),
+        )
+
+    def _follow(self, path, result, on_step, first: AxialSolution | None = None, note: str = ""):
+        pb = self.problem
+        if first is None:
+            self.initial_guess(path[0])
         prev_load = np.zeros(3)
         step_no = 0
         for target in path:
-            target = np.asarray(target, dtype=float)
             start = prev_load.copy()
             frac_done, frac_try = 0.0, 1.0
             cuts = 0
@@ -322,11 +440,18 @@ class Solver:
                 frac = min(1.0, frac_done + frac_try)
                 load = start + frac * (target - start)
                 if pb.Nc and step_no == 0:
-                    self.initial_guess(load)  # closed-form overlap of this first load
+                    if first is not None:
+                        self._guess_from(first)  # the exact axial equilibrium of this load
+                    else:
+                        self.initial_guess(load)  # closed-form overlap of this first load
                 reason, its, hist, res, dt = self._solve_to(load)
+                self._last = (reason, its, hist, res)
                 if reason > 0:
+                    if not self.allow_large_deformation:
+                        check_state(pb, pb.base_x, step=step_no + 1, load=load)
                     step_no += 1
-                    rec = StepRecord(load.copy(), pb.base_x.copy(), its, reason, res, hist, dt)
+                    rec = StepRecord(load.copy(), pb.base_x.copy(), its, reason, res, hist, dt,
+                                     note=note if step_no == 1 else "")
                     result.steps.append(rec)
                     if self.monitor:
                         self.monitor(step_no, rec)
@@ -348,44 +473,25 @@ class Solver:
                         ksp.setType("gmres")
                         ksp.setTolerances(rtol=1e-14, atol=0.0, max_it=200)
                     continue
+                if pb.Nc and cuts == 0 and target[1] == 0.0 and target[2] == 0.0:
+                    # the first failure of an axial target: can this load be carried at all?
+                    # (the transverse stage is linear at the overlaps it inherits: nothing can
+                    # open there, so its failures are solver failures)
+                    try:
+                        verdict = self.axial().solve(float(target[0]), start=None if step_no == 0 else pb.base_x)
+                    except AxialFailure as why:  # no verdict: an ordinary solver failure
+                        verdict, self._why = None, str(why)
+                    if verdict is not None and verdict.converged and not verdict.admissible:
+                        if step_no == 0 and first is None:
+                            raise _Inadmissible(target, verdict)
+                        raise self._opening_error(verdict, step_no + 1, searched=False)
                 cuts += 1
-                if cuts > self.max_cuts or pb.is_linear:
-                    worst = pb.worst_contact()
-                    name = SNES_REASONS.get(reason, str(reason))
-                    where = ""
-                    if worst is not None:
-                        where = f"; worst contact {worst[0]} (overlap {worst[1]:.3e} m)"
-                    ksp_reason = self.snes.getKSP().getConvergedReason()
-                    msg = (
-                        f"SNES failed at load step {step_no + 1} (load Fx={load[0]:g} N, Fy={load[1]:g} N, "
-                        f"M={load[2]:g} N·m): {name} after {its} iterations, residual {res:.3e}"
-                        f"{where}; {cuts - 1} step cuts tried"
-                    )
-                    d_ref = float(pb.law.overlap_for_force(max(abs(load[0]), 1e-300))) if pb.Nc else 0.0
-                    d_med = pb.median_overlap() if pb.Nc else 0.0
-                    # a contact driven towards zero overlap while the others stay loaded: the
-                    # load needs tension there (the pre-check keeps δn > 0, so it stalls)
-                    # only where the pre-check guards the line search can a contact be said to
-                    # be driven to open; other SNES types may simply step out of the domain
-                    guarded = self.snes.getType() == "newtonls"
-                    opening = guarded and worst is not None and (
-                        worst[1] <= 1e-3 * d_ref or worst[1] <= 1e-2 * d_med)
-                    if opening:
-                        raise ContactOpeningError(
-                            f"contact {worst[0] if worst else '?'} would open at load step {step_no + 1} "
-                            f"(target Fx={target[0]:g} N, Fy={target[1]:g} N; still at the smallest cut, "
-                            f"Fx={load[0]:g} N, Fy={load[1]:g} N): this load needs tension there "
-                            "(Hertz contacts carry none)"
-                        )
-                    raise ConvergenceError(
-                        msg, reason=reason, step=step_no + 1, load=load, iterations=its, history=hist,
-                        worst_contact=worst, ksp_reason=KSP_REASONS.get(ksp_reason, ksp_reason),
-                        linear_solver=self.linear_solver(),
-                    )
+                if cuts > self.max_cuts or pb.is_linear or (first is not None and step_no == 0):
+                    raise self._failure(load, step_no + 1, cuts - 1, reason, its, hist, res)
                 frac_try *= 0.5
-        result.complete = True
-        return result
 
     def destroy(self):
         for obj in (self.snes, self.F, self.X, self.J):
             obj.destroy()
+        if self._axial is not None:
+            self._axial.destroy()

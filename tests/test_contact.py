@@ -364,7 +364,7 @@ def test_coupled_problem_jacobian_finite_differences(moment_law):
                  tilde_end=0.12)
     pb = CoupledProblem(lay, law, sec, qbar=(0.0195, 0.5, 0.5), qhat=(0.5, 0.5, 0.5))
     assert pb.nZ > 0 and np.any(lay.particle_role == 2)  # coupled, with ghosts
-    res = Solver(pb).solve(load_path(FX, FY, 0.0, steps=1))
+    res = Solver(pb, allow_large_deformation=True).solve(load_path(FX, FY, 0.0, steps=1))
     x = res.steps[-1].x.copy()
     rng = np.random.default_rng(8)
     x += 0.05 * rng.standard_normal(x.size) * _state_scales(pb)
@@ -403,7 +403,7 @@ def test_snes_callbacks_jacobian_finite_differences(coupled):
         pb = CoupledProblem(lay, law, sec, qbar=(0.0195, 0.5, 0.5), qhat=(0.5, 0.5, 0.5))
     else:
         pb = string_problem(7, law)
-    res = Solver(pb).solve(load_path(FX, FY, 0.0, steps=1))
+    res = Solver(pb, allow_large_deformation=True).solve(load_path(FX, FY, 0.0, steps=1))
     x_last = res.steps[-1].x.copy()
     rng = np.random.default_rng(9)
     w = 0.05 * rng.standard_normal(pb.n) * _state_scales(pb)  # logical increment

@@ -157,7 +157,8 @@ def solve_beam(Ne, form, Fx, Fy, M, nodes=None):
     nodes = np.linspace(0.0, L, Ne + 1) if nodes is None else nodes
     lay = Layout(xp=np.zeros(0), radius=RADIUS, nodes=nodes, coupled=False)
     pb = CoupledProblem(lay, None, SEC, beam_form=form)
-    res = Solver(pb).solve(load_path(Fx, Fy, M, steps=1))
+    # the linear element against its exact linear solution, also beyond small rotations
+    res = Solver(pb, allow_large_deformation=True).solve(load_path(Fx, Fy, M, steps=1))
     assert res.complete
     _, D, _ = pb.split(res.steps[-1].x)
     return nodes, D, pb, res

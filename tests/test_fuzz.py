@@ -4,7 +4,13 @@ Random *valid* scenes (sizes, materials, q̂/q̄, loads, overlap windows) must s
 physics invariants: finite states, positive overlaps, final ‖R‖ ≤ 1e-10‖F‖, the report's
 reduced residual (eqs. 122/125-126, evaluated with the KSP projection) small, the support
 reactions balancing the loads, and on small cases the Jacobian equal to central finite
-differences.  Random *invalid* inputs must raise `SceneError` naming the parameter.
+differences.  A refusal is not a pass by itself: every "contact k would open" is re-proved
+by the independent dense mechanics check of `tests/mechanics.py` (contact k is in tension at
+the one equilibrium of the tension-capable problem, and the admissible range it states is
+right on both sides), every load path that had to start at the smallest admissible load is
+checked likewise, and every validity refusal is re-measured on the state of a run that
+accepts large deformations.  Random *invalid* inputs must raise `SceneError` naming the
+parameter.
 
 `make test` runs a short derandomized pass; `make fuzz` runs ≥ 1000 cases per property
 (MPDEM_FUZZ_EXAMPLES) and counts outcomes (MPDEM_FUZZ_LOG).
@@ -23,9 +29,11 @@ from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from mpdem_petsc.partitioning import FE_CLAMPED, FIXED  # noqa: E402
-from mpdem_petsc.scenes import SceneError, resolve  # noqa: E402
+from mpdem_petsc.scenes import SceneError, build_runs, resolve  # noqa: E402
 from mpdem_petsc.simulation import Simulation  # noqa: E402
-from mpdem_petsc.solver import ContactOpeningError, ConvergenceError  # noqa: E402
+from mpdem_petsc.solver import ContactOpeningError, ConvergenceError, ValidityError  # noqa: E402
+
+from mechanics import DenseAxial  # noqa: E402
 
 N_EXAMPLES = int(os.environ.get("MPDEM_FUZZ_EXAMPLES", "15"))
 LOG = os.environ.get("MPDEM_FUZZ_LOG")
@@ -65,6 +73,7 @@ def valid_scenes(draw):
     # every stall (Newton at ~1e-10‖F‖) and every FD-check miss at |Fy|/Fx ≥ 174 (README)
     ov["Fy"] = draw(st.floats(-100.0, 100.0)) * ov["Fx"] * draw(st.sampled_from([0.0, 1.0]))
     ov["load_steps"] = draw(st.integers(1, 3))
+    ov["allow_large_deformation"] = draw(st.booleans())
     if model == "string":
         ov["particles"] = draw(st.integers(2, 60))
         return model, ov
@@ -130,6 +139,71 @@ def _invariants(model, p, res, sim):
                 assert np.max(np.abs(fd - J[:, j])) <= 1e-4 * scale
 
 
+def _verify_opening(p, err):
+    """The refusal's claim, re-proved densely: contact k pulls at the one equilibrium of the
+    tension-capable problem under the refused Fx, with the tension stated, and the stated
+    smallest admissible Fx is admissible while a load 0.1 % below it is not."""
+    dense = DenseAxial(p)
+    Fx = float(err.load[0])
+    dn, f, r = dense.solve(Fx)
+    assert r <= 1e-9 * Fx
+    k = err.contact - 1
+    assert dn[k] < 0.0 and k == int(np.argmin(dn)), (dn, err)
+    assert -f[k] == pytest.approx(err.tension, rel=1e-6, abs=1e-9 * Fx)
+    if err.fx_min is not None:
+        assert err.fx_min > Fx
+        assert np.min(dense.solve(err.fx_min)[0]) > 0.0
+        assert np.min(dense.solve(err.fx_min / 1.001)[0]) < 0.0
+
+
+def _verify_start(p, res):
+    """A load path that starts at the smallest admissible Fx: right on both sides."""
+    fx_min = res.parameters["admissible_Fx_min"]
+    dense = DenseAxial(p)
+    assert np.min(dense.solve(fx_min)[0]) > 0.0
+    assert np.min(dense.solve(fx_min / 1.001)[0]) < 0.0
+    assert res.runs[0].load[0, 0] == fx_min
+
+
+def _measure(rr, step, quantity):
+    """The validity quantities recomputed from the results arrays (independently of
+    `validity`: v_,x from the parabola through the two corner nodes and the middle node)."""
+    pb = rr.problem
+    q = rr.particles_q[step]
+    x = pb.layout.xp
+    if quantity == "overlap/radius":
+        return np.max((q[:-1, 0] - q[1:, 0]) / pb.law.radius)
+    if quantity == "|omega|":
+        return np.max(np.abs(q[:, 2]))
+    if quantity == "|dq_y|/spacing":
+        return np.max(np.abs(q[:-1, 1] - q[1:, 1]) / np.diff(x))
+    d, vm, h = rr.fe_d[step], rr.fe_v_mid[step], np.diff(pb.layout.nodes)
+    if quantity == "|theta|":
+        return np.max(np.abs(d[:, 2]))
+    if quantity == "|v_,x|":
+        v1, v2 = d[:-1, 1], d[1:, 1]
+        return np.max(np.maximum(np.abs(-3 * v1 + 4 * vm - v2), np.abs(v1 - 4 * vm + 3 * v2)) / h)
+    return np.max(np.abs(np.diff(d[:, 0])) / h)
+
+
+def _verify_validity(model, ov, p, err):
+    """The refusal's claim, re-measured: the same scene accepting large deformations reaches
+    the refused step, and its state there exceeds the bound by the value stated."""
+    if err.step == 0:  # the string's closed form before solving
+        assert model == "string" and err.quantity == "overlap/radius"
+        law = build_runs(p)[0].law
+        assert float(law.overlap_for_force(err.load[0])) / law.radius == pytest.approx(err.value, rel=1e-12)
+        assert err.value > err.bound
+        return
+    res = Simulation(resolve(model, dict(ov, quiet=True, allow_large_deformation=True))).solve()
+    rr = res.runs[-1]
+    assert len(rr.steps) >= err.step, "the accepting run did not reach the refused step"
+    assert np.array_equal(rr.load[err.step - 1], err.load)
+    value = _measure(rr, err.step - 1, err.quantity)
+    assert value == pytest.approx(err.value, rel=1e-6)
+    assert value > err.bound
+
+
 @SETTINGS
 @given(valid_scenes())
 def test_random_valid_scenes_solve(case):
@@ -141,10 +215,16 @@ def test_random_valid_scenes_solve(case):
         sim = Simulation(p)
         res = sim.solve()
         if isinstance(res.error, ContactOpeningError):
-            # a load the coupled model can only carry with tension in some contact: a clear,
-            # named error (the loads must keep every contact closed), not a crash
+            # a load the coupled model can only carry with tension in some contact: the claim
+            # is re-proved by the independent mechanics check, not taken on trust
             assert "would open" in str(res.error) and "load step" in str(res.error)
-            _log("valid", "contact_opening", f"{model} {ov} {res.error}")
+            _verify_opening(p, res.error)
+            _log("valid", "contact_opening_verified", f"{model} {ov} {res.error}")
+            return
+        if isinstance(res.error, ValidityError):
+            assert not p["allow_large_deformation"]
+            _verify_validity(model, ov, p, res.error)
+            _log("valid", "large_deformation_verified", f"{model} {ov} {res.error}")
             return
         if res.error is not None:
             _log("valid", "solver_error", f"{model} {ov} {res.error}")
@@ -153,7 +233,11 @@ def test_random_valid_scenes_solve(case):
             _log("valid", "nan", f"{model} {ov}")
             raise AssertionError("non-finite state")
         _invariants(model, p, res, sim)
-        _log("valid", "ok")
+        if "admissible_Fx_min" in res.parameters:
+            _verify_start(p, res)
+            _log("valid", "ok_from_fx_min", f"{model} {ov}")
+        else:
+            _log("valid", "ok")
         sim.destroy()
     except Hang:
         _log("valid", "hang", f"{model} {ov}")

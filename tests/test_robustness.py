@@ -187,7 +187,7 @@ def test_coupled_load_that_needs_tension_is_named(tmp_path):
             "-Fy", "0", "-qhat", "0.5,0,0", "-qbar", "1", "-load_steps", "1", "-quiet", "-output", str(out))
     assert p.returncode == 2, p.stderr
     assert p.stderr.count("\n") == 1
-    assert "contact 2 would open at load step 1" in p.stderr
+    assert "contact 2 would open under Fx = 1 N (load step 1)" in p.stderr
     assert not os.listdir(tmp_path)  # refused before the first step: nothing written
 
 

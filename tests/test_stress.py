@@ -25,14 +25,16 @@ def test_first_guess_far_from_the_solution(factor):
     _check(solve("string", initial_overlap_factor=factor, load_steps=1, quiet=True), 1e4, 1e4)
 
 
+# 1 MN (overlap/R = 2) and B = 1e-3 (|ω| = 1.1 rad) lie outside the models' validity (the
+# run refuses them by default): the solver's robustness is tested there with the refusal off
 @pytest.mark.parametrize("F", [1.0, 1e2, 1e4, 1e6])
 def test_loads_from_1N_to_1MN(F):
-    _check(solve("string", Fx=F, Fy=F, load_steps=1, quiet=True), F, F)
+    _check(solve("string", Fx=F, Fy=F, load_steps=1, quiet=True, allow_large_deformation=F > 1e5), F, F)
 
 
 @pytest.mark.parametrize("B", [1e-3, 1.0, 1e3])
 def test_rotational_stiffness_range(B):
-    _check(solve("string", de_B=B, load_steps=1, quiet=True), 1e4, 1e4, de_B=B)
+    _check(solve("string", de_B=B, load_steps=1, quiet=True, allow_large_deformation=B < 1e-2), 1e4, 1e4, de_B=B)
 
 
 @pytest.mark.parametrize("N", [2, 3, 1000, 100000])
