@@ -432,18 +432,20 @@ class Solver:
             self.initial_guess(path[0])
         prev_load = np.zeros(3)
         step_no = 0
+        exact = first  # an exact axial equilibrium to start a load from, when known
         for target in path:
             start = prev_load.copy()
             frac_done, frac_try = 0.0, 1.0
             cuts = 0
+            retried = False
             while frac_done < 1.0:
                 frac = min(1.0, frac_done + frac_try)
                 load = start + frac * (target - start)
-                if pb.Nc and step_no == 0:
-                    if first is not None:
-                        self._guess_from(first)  # the exact axial equilibrium of this load
-                    else:
-                        self.initial_guess(load)  # closed-form overlap of this first load
+                if (pb.Nc and exact is not None and abs(exact.Fx - load[0]) <= 1e-12 * abs(load[0])
+                        and load[1] == 0.0 and load[2] == 0.0):
+                    self._guess_from(exact)  # the exact axial equilibrium of this load
+                elif pb.Nc and step_no == 0:
+                    self.initial_guess(load)  # closed-form overlap of this first load
                 reason, its, hist, res, dt = self._solve_to(load)
                 self._last = (reason, its, hist, res)
                 if reason > 0:
@@ -473,10 +475,11 @@ class Solver:
                         ksp.setType("gmres")
                         ksp.setTolerances(rtol=1e-14, atol=0.0, max_it=200)
                     continue
-                if pb.Nc and cuts == 0 and target[1] == 0.0 and target[2] == 0.0:
+                if pb.Nc and cuts == 0 and not retried and target[1] == 0.0 and target[2] == 0.0:
                     # the first failure of an axial target: can this load be carried at all?
                     # (the transverse stage is linear at the overlaps it inherits: nothing can
                     # open there, so its failures are solver failures)
+                    retried = True
                     try:
                         verdict = self.axial().solve(float(target[0]), start=None if step_no == 0 else pb.base_x)
                     except AxialFailure as why:  # no verdict: an ordinary solver failure
@@ -485,6 +488,11 @@ class Solver:
                         if step_no == 0 and first is None:
                             raise _Inadmissible(target, verdict)
                         raise self._opening_error(verdict, step_no + 1, searched=False)
+                    if verdict is not None and verdict.converged:
+                        # admissible, and its axial equilibrium is known exactly: start the
+                        # step again from it (Newton from the closed-form guess can stall)
+                        exact = verdict
+                        continue
                 cuts += 1
                 if cuts > self.max_cuts or pb.is_linear or (first is not None and step_no == 0):
                     raise self._failure(load, step_no + 1, cuts - 1, reason, its, hist, res)

@@ -44,7 +44,7 @@ SETTINGS = settings(max_examples=N_EXAMPLES, deadline=None, derandomize=LOG is N
 def _log(kind, outcome, detail=""):
     if LOG:
         with open(LOG, "a") as f:
-            f.write(json.dumps(dict(kind=kind, outcome=outcome, detail=detail[:300])) + "\n")
+            f.write(json.dumps(dict(kind=kind, outcome=outcome, detail=detail[:1500])) + "\n")
 
 
 class Hang(Exception):

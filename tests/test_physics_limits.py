@@ -293,13 +293,26 @@ def test_opening_refusal_is_proved_by_the_mechanics():
     assert ok.complete and np.all(ok.runs[0].overlap > 0)
 
 
-def test_stalled_newton_at_an_admissible_load_is_a_solver_failure():
+def test_stalled_newton_at_an_admissible_load_is_not_an_opening():
     """fig9 at 620 N (admissible: just above Fx_min = 618.8 N) with Newton cut short
     (-snes_max_it 3): the step fails, its cuts fall below Fx_min where contact 4 is driven
     towards zero overlap, and the old guess called it "contact 4 would open" (bad input,
-    exit 2).  The load is admissible (the axial problem says so): a solver failure, exit 3."""
+    exit 2).  The load is admissible, and the axial problem that says so also gives its
+    equilibrium exactly: the step is started again from it and solves (exit 0), with the
+    answer of an unhindered run."""
     p, pb, ax = _axial("fig9")
-    assert ax.solve(620.0).admissible
+    sol = ax.solve(620.0)
+    assert sol.admissible
     p = cli("-scene", "fig9", "-Fx", "620", "-Fy", "0", "-load_steps", "1", "-snes_max_it", "3", "-quiet")
+    assert p.returncode == 0 and "would open" not in p.stderr, p.stderr
+    q1 = float(re.search(r"particle 1 q = \(([0-9.e+-]+) m", p.stdout).group(1))
+    ref = solve("fig9", Fx=620.0, Fy=0.0, load_steps=1, quiet=True).runs[0].particles_q[-1, 0, 0]
+    assert q1 == pytest.approx(ref, rel=1e-6) and q1 == pytest.approx(sol.x[0], rel=1e-6)
+
+
+def test_failure_in_the_transverse_stage_is_a_solver_failure():
+    """Nothing can open under Fy (the axial state is fixed by Fx): a failed transverse step is
+    a solver failure (exit 3) naming the SNES reason, never "would open"."""
+    p = cli("-scene", "fig9", "-load_steps", "1", "-quiet", "-snes_type", "nrichardson")
     assert p.returncode == 3, p.stderr
-    assert "solver failure" in p.stderr and "DIVERGED_MAX_IT" in p.stderr and "would open" not in p.stderr
+    assert "solver failure: SNES failed at load step 2" in p.stderr and "would open" not in p.stderr

@@ -222,4 +222,5 @@ def test_readme_scene_file_example_and_layout_by_model(tmp_path):
 
 def test_other_snes_types_leaving_the_domain_are_solver_failures():
     p = cli("-scene", "fig9", "-load_steps", "1", "-quiet", "-snes_type", "nrichardson")
-    assert p.returncode == 3 and "DIVERGED_FUNCTION_DOMAIN" in p.stderr
+    # its axial step is restarted from the exact axial equilibrium; the transverse one fails
+    assert p.returncode == 3 and "solver failure" in p.stderr and "SNES reason DIVERGED_" in p.stderr
