@@ -165,19 +165,18 @@ def _verify_start(p, res):
     assert res.runs[0].load[0, 0] == fx_min
 
 
-def _measure(rr, step, quantity):
+def _measure(rr, radius, step, quantity):
     """The validity quantities recomputed from the results arrays (independently of
     `validity`: v_,x from the parabola through the two corner nodes and the middle node)."""
-    pb = rr.problem
     q = rr.particles_q[step]
-    x = pb.layout.xp
+    x = rr.layout.xp
     if quantity == "overlap/radius":
-        return np.max((q[:-1, 0] - q[1:, 0]) / pb.law.radius)
+        return np.max((q[:-1, 0] - q[1:, 0]) / radius)
     if quantity == "|omega|":
         return np.max(np.abs(q[:, 2]))
     if quantity == "|dq_y|/spacing":
         return np.max(np.abs(q[:-1, 1] - q[1:, 1]) / np.diff(x))
-    d, vm, h = rr.fe_d[step], rr.fe_v_mid[step], np.diff(pb.layout.nodes)
+    d, vm, h = rr.fe_d[step], rr.fe_v_mid[step], np.diff(rr.layout.nodes)
     if quantity == "|theta|":
         return np.max(np.abs(d[:, 2]))
     if quantity == "|v_,x|":
@@ -199,7 +198,7 @@ def _verify_validity(model, ov, p, err):
     rr = res.runs[-1]
     assert len(rr.steps) >= err.step, "the accepting run did not reach the refused step"
     assert np.array_equal(rr.load[err.step - 1], err.load)
-    value = _measure(rr, err.step - 1, err.quantity)
+    value = _measure(rr, p["de_radius"] if "de_radius" in p else 0.0, err.step - 1, err.quantity)
     assert value == pytest.approx(err.value, rel=1e-6)
     assert value > err.bound
 

@@ -136,11 +136,12 @@ def test_a_violation_mid_path_keeps_the_steps_before():
 def test_every_preset_is_within_the_bounds(scene):
     """The report's own loads (every preset, default path) stay accepted, and their largest
     values are below every bound (fig9's overlap/R = 0.136 is the closest: DECISIONS)."""
-    res = solve(scene, quiet=True)
+    sim = Simulation(resolve(scene, dict(quiet=True)))
+    res = sim.solve()
     assert res.complete
-    for rr in res.runs:
+    for pb, rr in zip(sim.problems, res.runs):
         for s in rr.steps:
-            for (name, _, bound, _, _), (value, _) in zip(QUANTITIES, measures(rr.problem, s.x)):
+            for (name, _, bound, _, _), (value, _) in zip(QUANTITIES, measures(pb, s.x)):
                 assert value < bound, (name, value)
 
 
@@ -231,9 +232,9 @@ def test_axial_stage_decouples_and_the_axial_problem_is_its_solution(scene):
     """The axial state is a function of Fx alone: it does not change while Fy is applied
     (so no contact can open in the transverse stage), and it is the solution of the
     tension-capable axial problem at Fx (every overlap > 0 there)."""
-    res = solve(scene, quiet=True)
-    rr = res.runs[0]
-    pb = rr.problem
+    sim = Simulation(resolve(scene, dict(quiet=True)))
+    rr = sim.solve().runs[0]
+    pb = sim.problems[0]
     ax = AxialProblem(pb)
     sol = ax.solve(1e4)
     assert sol.converged and sol.admissible
