@@ -236,10 +236,12 @@ def _summary(results, elapsed, out):
         line = f"  [{rr.name}] SNES iterations {its}, final |R| {rr.residual[-1]:.2e}"
         if rr.Np:
             q = rr.particles_q[-1, 0]
-            line += f"; particle 1 q = ({q[0]:.6e} m, {q[1]:.6e} m, {q[2]:.6e} rad)"
+            line += (f"; particle 1 (x = {rr.layout.xp[0]:g} m) q = ({q[0]:.6e} m, {q[1]:.6e} m, "
+                     f"{q[2]:.6e} rad)")
         if rr.Ne:
-            d = rr.fe_d[-1, 0]
-            line += f"; node 1 d = ({d[0]:.6e} m, {d[1]:.6e} m, {d[2]:.6e} rad)"
+            d = rr.fe_d[-1, 0]  # the first FE node: at the load only where the mesh starts at x = 0
+            line += (f"; FE node 1 (x = {rr.layout.nodes[0]:g} m) d = ({d[0]:.6e} m, {d[1]:.6e} m, "
+                     f"{d[2]:.6e} rad)")
         out.write(line + "\n")
         if rr.coupled:
             fde, ffe = rr.particles_f_de[-1, 0], rr.particles_f_fe[-1, 0]

@@ -76,7 +76,7 @@ def test_wheel_install_runs_the_default_scene_from_another_folder(installed):
     r = _run_installed(installed, here, "-m", "mpdem_petsc", "-scene", "fig9", "-quiet")
     assert r.returncode == 0, r.stderr
     assert r.stdout.startswith("scene fig9: ")
-    m = re.search(r"particle 1 q = \(([-+.e0-9]+) m, ([-+.e0-9]+) m, ([-+.e0-9]+) rad\)", r.stdout)
+    m = re.search(r"particle 1 \(x = [^)]*\) q = \(([-+.e0-9]+) m, ([-+.e0-9]+) m, ([-+.e0-9]+) rad\)", r.stdout)
     assert m, r.stdout
     from mpdem_petsc import solve
 

@@ -306,7 +306,7 @@ def test_stalled_newton_at_an_admissible_load_is_not_an_opening():
     assert sol.admissible
     p = cli("-scene", "fig9", "-Fx", "620", "-Fy", "0", "-load_steps", "1", "-snes_max_it", "3", "-quiet")
     assert p.returncode == 0 and "would open" not in p.stderr, p.stderr
-    q1 = float(re.search(r"particle 1 q = \(([0-9.e+-]+) m", p.stdout).group(1))
+    q1 = float(re.search(r"particle 1 \(x = [^)]*\) q = \(([0-9.e+-]+) m", p.stdout).group(1))
     ref = solve("fig9", Fx=620.0, Fy=0.0, load_steps=1, quiet=True).runs[0].particles_q[-1, 0, 0]
     assert q1 == pytest.approx(ref, rel=1e-6) and q1 == pytest.approx(sol.x[0], rel=1e-6)
 
