@@ -1,0 +1,183 @@
+"""The parameter schema of a scene: every parameter with its unit, allowed range and the
+conversion of a string, number or list to its value (`Param.convert`), and which parameters
+each model reads (`MODEL_KEYS`).
+
+A value outside its range raises `SceneError` naming the parameter, where it came from
+(option, argument, scene file key) and the allowed range: the one line the driver prints
+(README, "Bad input").  Nothing here reads a file or knows a preset.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .contact import CONTACT_MOMENTS, CONTACT_RADII
+from .element import BEAM_FORMS
+
+
+class SceneError(ValueError):
+    """A parameter outside its allowed range, an unknown scene or option, a bad file."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """One scene parameter: name, kind, SI unit, help line and allowed range (closed unless
+    ``lo_open`` / ``hi_open``; None: unbounded) or choices."""
+
+    name: str
+    kind: str  # real | int | intlist | str | triple | choice | bool
+    unit: str
+    help: str
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    choices: tuple = ()
+
+    def describe_range(self) -> str:
+        if self.kind == "choice":
+            return "one of " + ", ".join(self.choices)
+        if self.kind == "bool":
+            return "true or false"
+        if self.kind == "str":
+            return "a string"
+        lo = "-inf" if self.lo is None else f"{self.lo:g}"
+        hi = "inf" if self.hi is None else f"{self.hi:g}"
+        lb = "(" if (self.lo is None or self.lo_open) else "["
+        rb = ")" if (self.hi is None or self.hi_open) else "]"
+        what = "an integer" if self.kind in ("int", "intlist") else "a finite number"
+        if self.kind == "intlist":
+            what = "comma-separated integers, each"
+        if self.kind == "triple":
+            what = "three comma-separated finite numbers (u,v,theta), each"
+        return f"{what} in {lb}{lo}, {hi}{rb}"
+
+    def check_number(self, x, where) -> None:
+        if not math.isfinite(x):
+            raise SceneError(f"{where}: {self.name} = {x!r} is not finite; allowed: {self.describe_range()}")
+        bad = (self.lo is not None and (x < self.lo or (self.lo_open and x == self.lo))) or (
+            self.hi is not None and (x > self.hi or (self.hi_open and x == self.hi))
+        )
+        if bad:
+            raise SceneError(f"{where}: {self.name} = {x!r} is out of range; allowed: {self.describe_range()}")
+
+    def convert(self, value, where="option"):
+        """Convert a string / number / list to this parameter's type and check its range."""
+        try:
+            if self.kind == "real":
+                x = float(value)
+                self.check_number(x, where)
+                return x
+            if self.kind == "int":
+                if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
+                    raise ValueError
+                x = int(str(value).strip()) if not isinstance(value, (int, float)) else int(value)
+                self.check_number(x, where)
+                return x
+            if self.kind == "triple":
+                if isinstance(value, str):
+                    parts = [p for p in value.replace(" ", "").split(",") if p != ""]
+                else:
+                    parts = list(value) if np.ndim(value) else [value]
+                if len(parts) == 1:
+                    parts = parts * 3
+                if len(parts) != 3:
+                    raise ValueError
+                xs = tuple(float(p) for p in parts)
+                for x in xs:
+                    self.check_number(x, where)
+                return xs
+            if self.kind == "intlist":
+                parts = value.replace(" ", "").split(",") if isinstance(value, str) else list(value)
+                xs = tuple(int(str(x)) for x in parts if str(x) != "")
+                if not xs:
+                    raise ValueError
+                for x in xs:
+                    self.check_number(x, where)
+                return xs
+            if self.kind == "choice":
+                v = str(value).strip()
+                if v not in self.choices:
+                    raise SceneError(
+                        f"{where}: {self.name} = {value!r} is not allowed; allowed: {self.describe_range()}"
+                    )
+                return v
+            if self.kind == "bool":
+                if isinstance(value, bool):
+                    return value
+                v = str(value).strip().lower()
+                if v in ("1", "true", "yes", "on", ""):
+                    return True
+                if v in ("0", "false", "no", "off"):
+                    return False
+                raise ValueError
+            return str(value)
+        except SceneError:
+            raise
+        except (TypeError, ValueError):
+            raise SceneError(
+                f"{where}: {self.name} = {value!r} cannot be read; allowed: {self.describe_range()}"
+            ) from None
+
+
+_P = [
+    Param("load_steps", "int", "-", "load increments of each stage (Fx, then Fy and M)", 1, 10000),
+    Param("Fx", "real", "N", "axial end force at x = 0 (+x compresses the string)", -1e12, 1e12),
+    Param("Fy", "real", "N", "transverse end force at x = 0", -1e12, 1e12),
+    Param("M", "real", "N*m", "end moment at x = 0 (conjugate to theta)", -1e12, 1e12),
+    # FE (micropolar beam, §2.2)
+    Param("elements", "int", "-", "number of micropolar finite elements", 1, 10**8),
+    Param("mesh_start", "real", "m", "x of the first FE node", -1e6, 1e6),
+    Param("mesh_end", "real", "m", "x of the last FE node (clamped)", -1e6, 1e6),
+    Param("fe_E", "real", "Pa", "Young's modulus of the micropolar rod (eq. 59)", 0.0, 1e15, lo_open=True),
+    Param("fe_nu", "real", "-", "Poisson's ratio of the micropolar rod (eq. 59)", -1.0, 0.5, True, True),
+    Param("fe_radius", "real", "m", "radius of the rod's circular cross-section", 0.0, 1e6, lo_open=True),
+    Param("fe_kappa", "real", "-", "kappa / mu", 0.0, 1e6),
+    Param("fe_gamma", "real", "-", "gamma / (ell^2 mu)", 0.0, 1e12),
+    Param("fe_ell", "real", "m", "micropolar length scale ell", 0.0, 1e6, lo_open=True),
+    Param("beam_form", "choice", "-", "theta equation: as printed or with w_{1,2}sigma_21 kept", choices=BEAM_FORMS),
+    Param("qbar", "triple", "-", "stiffness scaling of the FE u, v, theta rows (§2.4.3)", 0.0, 1e6, lo_open=True),
+    # DE (Hertz-Mindlin string, §2.3)
+    Param("particles", "int", "-", "number of spheres in the string", 2, 10**8),
+    Param("de_radius", "real", "m", "sphere radius R", 0.0, 1e6, lo_open=True),
+    Param("de_E", "real", "Pa", "Young's modulus of the spheres (eq. 60)", 0.0, 1e15, lo_open=True),
+    Param("de_nu", "real", "-", "Poisson's ratio of the spheres (eq. 60)", -1.0, 0.5, True, True),
+    Param("de_B", "real", "-", "rotational stiffness factor B (eq. 66)", 0.0, 1e12, lo_open=True),
+    Param("contact_radius", "choice", "-", "a = dn^1/2 (seed) or a = (R0 dn)^1/2 (mindlin)", choices=CONTACT_RADII),
+    Param("contact_moment", "choice", "-", "moment law as printed (seed) or rigid-rotation invariant", choices=CONTACT_MOMENTS),
+    Param("initial_overlap_factor", "real", "-", "first guess: this factor x the closed-form overlap", 0.0, 1e6, lo_open=True),
+    # coupling (§2.4)
+    Param("qhat", "triple", "-", "energy factors q-hat (u, v, theta) in the overlap", 0.0, 1.0, hi_open=True),
+    Param("hat_end", "real", "m", "right end of the full overlap B-hat (a mesh node)", -1e6, 1e6),
+    Param("tilde_end", "real", "m", "right end of the partial overlap B-tilde (a mesh node)", -1e6, 1e6),
+    # run
+    Param("output", "str", "-", "results file (HDF5); none if empty"),
+    Param("quiet", "bool", "-", "no progress lines on stderr"),
+    Param("allow_large_deformation", "bool", "-",
+          "accept answers outside the models' validity (overlap/R > 0.2, rotations or strains > 0.5)"),
+]
+PARAMS = {p.name: p for p in _P}
+
+Param_meshes = Param("meshes", "intlist", "-", "element counts of the fig4 meshes", 1, 10**6)
+PARAMS["meshes"] = Param_meshes
+
+_LOADS = ("Fx", "Fy", "M", "load_steps")
+_FE = ("elements", "mesh_start", "mesh_end", "fe_E", "fe_nu", "fe_radius", "fe_kappa", "fe_gamma", "fe_ell",
+       "beam_form", "qbar")
+_DE = ("particles", "de_radius", "de_E", "de_nu", "de_B", "contact_radius", "contact_moment",
+       "initial_overlap_factor")
+_RUN = ("output", "quiet", "allow_large_deformation")
+#: the parameters each model reads; a scene file or option outside this set is an error
+MODEL_KEYS = {
+    "beam": _LOADS + _FE + _RUN,
+    "fig4": _LOADS + tuple(k for k in _FE if k != "elements") + ("meshes",) + _RUN,
+    "string": _LOADS + _DE + _RUN,
+    "full": _LOADS + _FE + _DE + ("qhat",) + _RUN,
+    "partial": _LOADS + _FE + _DE + ("qhat", "hat_end", "tilde_end") + _RUN,
+    "fig8": _LOADS + _FE + _DE + _RUN,
+}
+#: the run parameters a scene file need not give
+RUN_DEFAULTS = dict(output="", quiet=False, allow_large_deformation=False)

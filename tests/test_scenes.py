@@ -1,0 +1,73 @@
+"""Scene layouts as functions of N and R (§2.4.3, §2.4.4).
+
+Hand values: the report's partial overlap has N = 11 spheres of R = 0.5 cm (D = 1 cm, the
+last at x_N = 10 cm) on a mesh over [4, 20] cm with B̂ = [4, 8] cm and B̃ = (8, 12] cm
+(§2.4.4, figure 6); its full overlap has N = 21 spheres on [0, 20] cm (§2.4.3).
+"""
+
+import numpy as np
+import pytest
+
+from mpdem_petsc import layouts
+from mpdem_petsc.partitioning import GHOST, Layout
+from mpdem_petsc.scenes import SCENE_NAMES, resolve
+
+
+def test_partial_layout_is_the_reports_for_11_spheres():
+    r = layouts.partial(11, 0.005)
+    assert (r.mesh_start, r.hat_end, r.tilde_end, r.mesh_end) == pytest.approx((0.04, 0.08, 0.12, 0.20), rel=1e-14)
+    # 4 elements of 4 cm: B̂ and B̃ end on nodes; spheres 10 and 11 (9, 10 cm) are B̃'s ghosts
+    nodes = layouts.mesh(r.mesh_start, r.mesh_end, 4)
+    assert nodes == pytest.approx([0.04, 0.08, 0.12, 0.16, 0.20], rel=1e-14)
+    lay = Layout(xp=layouts.string(11, 0.005), radius=0.005, nodes=nodes, hat_end=r.hat_end, tilde_end=r.tilde_end)
+    assert list(np.flatnonzero(lay.particle_role == GHOST) + 1) == [10, 11]
+
+
+def test_partial_layout_moves_with_the_strings_end():
+    # N = 21, R = 1 cm: D = 2 cm, x_N = 40 cm → mesh [28, 60], B̂ [28, 36], B̃ (36, 44] cm
+    r = layouts.partial(21, 0.01)
+    assert (r.mesh_start, r.hat_end, r.tilde_end, r.mesh_end) == pytest.approx((0.28, 0.36, 0.44, 0.60), rel=1e-14)
+    assert r.as_params() == dict(mesh_start=r.mesh_start, hat_end=r.hat_end, tilde_end=r.tilde_end,
+                                 mesh_end=r.mesh_end)
+
+
+def test_full_layout_puts_the_last_sphere_on_the_clamp():
+    assert layouts.full(21, 0.005).mesh_end == pytest.approx(0.20, rel=1e-14)
+    r = layouts.full(5, 0.5, mesh_start=1.0)  # 5 spheres 1 m apart: x = 0 … 4 m
+    assert (r.mesh_start, r.mesh_end, r.hat_end, r.tilde_end) == (1.0, 4.0, None, None)
+    assert r.as_params() == dict(mesh_start=1.0, mesh_end=4.0)
+    assert layouts.string(5, 0.5)[-1] == r.mesh_end
+
+
+def test_string_and_mesh_geometry():
+    assert list(layouts.string(4, 0.25)) == [0.0, 0.5, 1.0, 1.5]
+    assert layouts.mesh(0.0, 0.2, 5) == pytest.approx([0.0, 0.04, 0.08, 0.12, 0.16, 0.2], abs=1e-16)
+
+
+def test_presets_are_the_layout_formulas_at_their_own_size():
+    """The preset files' bounds are `full` / `partial` at their N and R (so the automatic
+    layout leaves a preset as it is)."""
+    for name in SCENE_NAMES:
+        p = resolve(name)
+        if p["model"] == "full":
+            assert p["mesh_end"] == pytest.approx(layouts.full(p["particles"], p["de_radius"]).mesh_end, rel=1e-14)
+        if p["model"] == "partial":
+            want = layouts.partial(p["particles"], p["de_radius"]).as_params()
+            assert {k: p[k] for k in want} == pytest.approx(want, rel=1e-14), name
+
+
+@pytest.mark.parametrize("name, given, changed", [
+    ("full", {"particles": 11}, {"mesh_end": 0.10}),                 # (11 - 1) · 1 cm
+    ("full", {"de_radius": 0.01}, {"mesh_end": 0.40}),               # (21 - 1) · 2 cm
+    ("full", {"mesh_start": 0.05}, {"mesh_start": 0.05, "mesh_end": 0.20}),
+    ("full", {"particles": 11, "mesh_end": 0.3}, {"mesh_end": 0.3}),  # a given bound stands
+    ("partial", {"particles": 21}, {"mesh_start": 0.14, "hat_end": 0.18, "tilde_end": 0.22, "mesh_end": 0.30}),
+    ("partial", {"particles": 21, "hat_end": 0.1}, {"hat_end": 0.1}),  # any given bound: the file's stand
+    ("fig12", {"de_radius": 0.01}, {"mesh_start": 0.08, "hat_end": 0.16, "tilde_end": 0.24, "mesh_end": 0.40}),
+    ("fig9", {"load_steps": 2}, {}),                                  # no size given: nothing moves
+])
+def test_automatic_layout_rules(name, given, changed):
+    base, p = resolve(name), resolve(name, given)
+    for k in ("mesh_start", "mesh_end", "hat_end", "tilde_end"):
+        if k in base:
+            assert p[k] == pytest.approx(changed.get(k, base[k]), rel=1e-14), k
