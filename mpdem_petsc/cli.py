@@ -81,7 +81,7 @@ def _main(argv, guard) -> int:
 
     from . import options as petsc_options
     from .output import OutputError, check_output_names, write_results_safely
-    from .scenes import MODEL_KEYS, PARAMS, SceneError, resolve, to_toml
+    from .scenes import MODEL_KEYS, PARAMS, SceneError, check_output_path, resolve, to_toml
     from .simulation import Simulation
     from .solver import ContactOpeningError, ConvergenceError, ValidityError
 
@@ -99,6 +99,7 @@ def _main(argv, guard) -> int:
             overrides[key] = opts.getString(key, "")
     try:
         params = resolve(scene, overrides, where="option", scene_file=scene_file)
+        check_output_path(params["output"])  # (resolving creates no file; this probe does)
     except SceneError as exc:
         return _fail(str(exc))
     scene = params["scene"]

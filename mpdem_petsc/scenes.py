@@ -7,6 +7,8 @@ A scene is a flat dict of resolved parameters (SI units).  `resolve` composes th
   layouts     the automatic region bounds (`layouts.full`, `layouts.partial`)
   models      the runs of a resolved scene (`build_runs`)
 
+Resolving reads files and touches none: whether the results file can be created
+(`check_output_path`) is checked where a run starts (the driver, `Simulation`), not here.
 This module re-exports the public names of the four, so ``from mpdem_petsc.scenes import X``
 keeps working for all of them.
 """
@@ -49,7 +51,7 @@ def resolve(name: str | None = None, overrides: dict | None = None, where: str =
     a user file's missing keys come from the preset of its model (beam, fig4, string,
     full, partial, fig8).  Overrides (options, keyword arguments) win over the file.  The
     region bounds follow the string's size when a size but no bound is given
-    (`layouts.automatic`).
+    (`layouts.automatic`).  Creates no file (see `check_output_path`).
     """
     name, path, model, values, petsc, given = _scene_values(name, scene_file)
     allowed = MODEL_KEYS[model]
@@ -72,7 +74,6 @@ def resolve(name: str | None = None, overrides: dict | None = None, where: str =
 
 
 def _check_consistency(p: dict) -> None:
-    check_output_path(p.get("output", ""))
     model = p["model"]
     if "mesh_start" in p and not p["mesh_end"] > p["mesh_start"]:
         raise SceneError(f"mesh_end = {p['mesh_end']:g} m must be > mesh_start = {p['mesh_start']:g} m")
@@ -90,7 +91,11 @@ def _check_consistency(p: dict) -> None:
 
 
 def check_output_path(path: str) -> None:
-    """The results file must be creatable: an existing, writable folder, not a folder name."""
+    """The results file must be creatable: an existing, writable folder, not a folder name.
+
+    Not part of `resolve` (which creates nothing): the only sure test of a writable folder
+    creates (and removes) a probe file there, so it runs where a run starts — the driver,
+    right after resolving, and `Simulation` before its set-up."""
     if not path:
         return
     target = Path(path)

@@ -19,7 +19,7 @@ import numpy as np
 from .assembly import logged
 from .partitioning import LayoutError
 from .problem import CoupledProblem, ModelError
-from .scenes import SceneError, build_runs, resolve
+from .scenes import SceneError, build_runs, check_output_path, resolve
 from .solver import ConvergenceError, ContactOpeningError, SolveResult, Solver, ValidityError, load_path
 
 
@@ -140,7 +140,8 @@ class Simulation:
     (``mpdem_1_``, ``mpdem_2_`` …; its ``options_prefix``) and removed from the options
     database by `destroy`; options of the global database do not reach it.  The driver
     passes ``options_prefix=""``: its options are the command line's, already in the
-    database.  A bad option value raises `SceneError` before the set-up; an option PETSc
+    database.  A bad option value, or an ``output`` whose folder is missing or takes no
+    file (`scenes.check_output_path`), raises `SceneError` before the set-up; an option PETSc
     never read is reported after the run by a `UserWarning` (and in
     ``Results.unused_options``)."""
 
@@ -149,6 +150,7 @@ class Simulation:
 
         from . import options as petsc_options
 
+        check_output_path(params.get("output", ""))  # before the set-up (resolving checks no folder)
         self.params = params
         self.monitor = monitor
         self._opts = PETSc.Options()

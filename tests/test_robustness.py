@@ -195,6 +195,8 @@ def test_coupled_load_that_needs_tension_is_named(tmp_path):
     (["-scene", "fig9", "-output", "/tmp"], "is a folder"),
     (["-scene", "fig9", "-output", "/nonexistent_dir/x.h5"], "does not exist"),
     (["-scene", "fig9", "-output", "/proc/x.h5"], "cannot create files"),
+    (["-scene", "fig9", "-print_scene", "-output", "/nonexistent_dir/x.h5"], "does not exist"),
+    (["-scene", "fig9", "-help", "-output", "/proc/x.h5"], "cannot create files"),
     (["-scene", "fig9", "-xdmf"], "give -output"),
     (["-scene", "fig4", "-elements", "7"], "does not apply to scene 'fig4'"),
 ])

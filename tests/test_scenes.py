@@ -1,16 +1,20 @@
-"""Scene layouts as functions of N and R (§2.4.3, §2.4.4).
+"""Scene layouts as functions of N and R (§2.4.3, §2.4.4), and resolving without side effects.
 
 Hand values: the report's partial overlap has N = 11 spheres of R = 0.5 cm (D = 1 cm, the
 last at x_N = 10 cm) on a mesh over [4, 20] cm with B̂ = [4, 8] cm and B̃ = (8, 12] cm
 (§2.4.4, figure 6); its full overlap has N = 21 spheres on [0, 20] cm (§2.4.3).
 """
 
+import builtins
+import os
+import tempfile
+
 import numpy as np
 import pytest
 
 from mpdem_petsc import layouts
 from mpdem_petsc.partitioning import GHOST, Layout
-from mpdem_petsc.scenes import SCENE_NAMES, resolve
+from mpdem_petsc.scenes import SCENE_NAMES, SceneError, resolve
 
 
 def test_partial_layout_is_the_reports_for_11_spheres():
@@ -71,3 +75,82 @@ def test_automatic_layout_rules(name, given, changed):
     for k in ("mesh_start", "mesh_end", "hat_end", "tilde_end"):
         if k in base:
             assert p[k] == pytest.approx(changed.get(k, base[k]), rel=1e-14), k
+
+
+def _listing(root):
+    """Every file and folder under ``root`` (hidden ones included)."""
+    return sorted(os.path.relpath(os.path.join(d, n), root) for d, ds, fs in os.walk(root) for n in ds + fs)
+
+
+def test_resolving_creates_no_file(tmp_path, monkeypatch):
+    """Every preset, a user scene file and a scene with an output in a folder resolve without
+    creating anything: the file-creating calls fail if called, and the folders' listings
+    (the output's folder and the working folder) are the same after."""
+    out, cwd = tmp_path / "out", tmp_path / "cwd"
+    out.mkdir(), cwd.mkdir()
+    f = cwd / "mine.toml"
+    f.write_text('model = "partial"\n[de]\nparticles = 21\n')
+    monkeypatch.chdir(cwd)
+    before = _listing(str(tmp_path))
+    real_open = builtins.open
+
+    def refuse(*a, **k):
+        raise AssertionError(f"resolve created a file: {a!r}")
+
+    def read_only_open(file, mode="r", *a, **k):
+        if any(c in mode for c in "wax+"):
+            refuse(file, mode)
+        return real_open(file, mode, *a, **k)
+
+    for mod, attr in ((tempfile, "mkstemp"), (tempfile, "mkdtemp"), (tempfile, "NamedTemporaryFile"),
+                      (os, "open"), (os, "mkdir"), (os, "makedirs")):
+        monkeypatch.setattr(mod, attr, refuse)
+    monkeypatch.setattr(builtins, "open", read_only_open)
+    for name in SCENE_NAMES:
+        resolve(name)
+        resolve(name, {"output": str(out / f"{name}.h5")})
+        resolve(name, {"output": f"{name}.h5"})  # in the working folder
+    resolve(scene_file=f, overrides={"output": str(out / "mine.h5")})
+    # resolving no longer looks at the output folder at all: a missing one is the run's business
+    resolve("fig9", {"output": str(tmp_path / "missing" / "x.h5")})
+    monkeypatch.undo()
+    assert _listing(str(tmp_path)) == before
+
+
+@pytest.mark.parametrize("output, message", [
+    ("/nonexistent_dir/x.h5", "output = '/nonexistent_dir/x.h5': folder '/nonexistent_dir' does not exist; "
+                              "allowed: a file path in an existing, writable folder"),
+    ("/proc/x.h5", "output = '/proc/x.h5': cannot create files in folder '/proc'"),
+    ("/tmp", "output = '/tmp' is a folder; allowed: a file path in an existing, writable folder"),
+])
+def test_api_refuses_an_unusable_output_before_the_set_up(output, message, monkeypatch):
+    """The check that left `resolve` runs in `Simulation` (and so `solve`), before any model
+    is built, with the driver's message (README, "Bad input")."""
+    import mpdem_petsc.simulation as sim
+
+    def no_set_up(p):
+        raise AssertionError("set-up reached")
+
+    monkeypatch.setattr(sim, "build_runs", no_set_up)
+    p = resolve("string", {"output": output, "load_steps": 1})
+    with pytest.raises(SceneError) as exc:
+        sim.Simulation(p)
+    assert str(exc.value).startswith(message)
+    with pytest.raises(SceneError) as exc:
+        sim.solve("string", output=output, load_steps=1)
+    assert str(exc.value).startswith(message)
+    assert not os.path.exists("/nonexistent_dir")
+
+
+def test_driver_refuses_a_missing_output_folder_with_the_readme_line(tmp_path):
+    """README, "Bad input": the driver's one line, exit 2, nothing created."""
+    import subprocess
+    import sys
+
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    p = subprocess.run([sys.executable, "-m", "mpdem_petsc", "-scene", "fig9", "-output", "/nonexistent_dir/x.h5"],
+                       capture_output=True, text=True, env=env, timeout=120, cwd=tmp_path)
+    assert p.returncode == 2
+    assert p.stderr == ("mpdem_petsc: error: output = '/nonexistent_dir/x.h5': folder '/nonexistent_dir' does "
+                        "not exist; allowed: a file path in an existing, writable folder\n")
+    assert not os.listdir(tmp_path) and not os.path.exists("/nonexistent_dir")
