@@ -190,11 +190,11 @@ def test_a_step_left_above_the_tolerance_is_not_accepted():
         calls.append(load)
         return np.zeros(pb.n), R.CONVERGED_SNORM_RELATIVE, 3, np.array([1.0, 100 * atol]), 100 * atol, 0.0
 
-    s._solve_increment = stalled
+    s.solve_increment = stalled
     pb.reset_base(np.zeros(pb.n))
-    reason = s._solve_to(np.array([1.0, 0.0, 0.0]))[0]
+    reason = s.stepper.solve_to(np.array([1.0, 0.0, 0.0]))[0]
     assert reason == R.DIVERGED_USER
-    assert len(calls) == 1 + s.max_polish  # polished, then refused
+    assert len(calls) == 1 + s.stepper.max_polish  # polished, then refused
     s.destroy()
     pb.destroy()
 
