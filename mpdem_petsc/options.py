@@ -67,6 +67,13 @@ def looks_like_petsc(name: str) -> bool:
     return toks[0] in _GLOBAL_FIRST or any(t in _OBJECT_WORDS for t in toks)
 
 
+def is_object_option(name: str) -> bool:
+    """Is ``name`` (no leading dash, no prefix to strip) an option of a PETSc object (it has an
+    object word: ``snes_rtol``, ``sub_pc_type``), not a global one (``log_view``)?  These are
+    the options a run of a multi-run scene inherits (`solver.RunOptions`)."""
+    return any(t in _OBJECT_WORDS for t in name.lower().split("_"))
+
+
 def unknown_names(names, params_allowed) -> str | None:
     """The error message for the names that are neither scene parameters nor PETSc-shaped,
     or None.  ``params_allowed`` are the scene's parameters (for the did-you-mean hint)."""

@@ -20,7 +20,16 @@ from .assembly import logged
 from .partitioning import LayoutError
 from .problem import CoupledProblem, ModelError
 from .scenes import SceneError, build_runs, resolve
-from .solver import ConvergenceError, ContactOpeningError, SolveResult, Solver, ValidityError, load_path
+from .solver import (
+    ConvergenceError,
+    ContactOpeningError,
+    SolveResult,
+    Solver,
+    ValidityError,
+    check_run_options,
+    load_path,
+    run_prefixes,
+)
 
 
 #: the arrays of a run, computed from the problem while it is alive, plain numpy after
@@ -184,6 +193,7 @@ class Simulation:
         try:
             with logged("mpdemSetup"):
                 self.runs = build_runs(params)
+                self._check_run_options()
                 self.problems = [
                     CoupledProblem(r.layout, r.law, r.section, r.beam_form, r.qbar, r.qhat,
                                    options_prefix=self.prefix)
@@ -192,11 +202,13 @@ class Simulation:
         except (LayoutError, ModelError, ValueError) as exc:
             self._drop_options()
             raise SceneError(str(exc)) from None
+        runs = run_prefixes(r.name for r in self.runs)
         self.solvers = [
-            Solver(pb, options_prefix=self.prefix, monitor=self._monitor_for(r.name),
+            Solver(pb, options_prefix=self.prefix, run_prefix=rp, run_prefixes=runs,
+                   monitor=self._monitor_for(r.name),
                    initial_overlap_factor=params.get("initial_overlap_factor", 1.0),
                    allow_large_deformation=bool(params.get("allow_large_deformation", False)))
-            for r, pb in zip(self.runs, self.problems)
+            for r, pb, rp in zip(self.runs, self.problems, runs)
         ]
         for s in self.solvers:
             self._own_options += [k for k in s.inserted_options if k not in self._own_options]
@@ -210,6 +222,22 @@ class Simulation:
                 raise
             self.destroy()
             raise SceneError(f"PETSc option value refused: {petsc_options.petsc_message(exc)}") from None
+
+    def _check_run_options(self):
+        """Before the set-up, the values of the run-prefixed options of a multi-run scene
+        (``-de_snes_max_it``, fig8): the unprefixed ones are checked with the scene's prefix
+        (the driver's `cli`, or `__init__` here); -help prints instead."""
+        from petsc4py import PETSc
+
+        from . import options as petsc_options
+
+        if PETSc.Options().hasName("help"):
+            return
+        try:
+            check_run_options(self.prefix, run_prefixes(r.name for r in self.runs),
+                              linear=self.params["model"] in ("beam", "fig4"))
+        except petsc_options.PetscOptionError as exc:
+            raise SceneError(str(exc)) from None
 
     def _monitor_for(self, name):
         if self.monitor is None:
@@ -245,6 +273,8 @@ class Simulation:
             finally:
                 rr.seconds = time.perf_counter() - t0
                 rr.freeze()
+                for s in self.solvers:  # copies of unprefixed options out, their use recorded
+                    s.release_options()
                 if sr.fx_min is not None:  # the load path had to start at the admissible range
                     self.params["admissible_Fx_min"] = sr.fx_min
                     self.params["load_path_start_Fx"] = float(sr.steps[0].load[0]) if sr.steps else sr.fx_min

@@ -1,4 +1,4 @@
-"""The SNES of one run: the PETSc solver objects and their defaults.
+"""The SNES of one run: PETSc solver objects, their defaults and the options prefix of the run.
 
 The problem (`problem.CoupledProblem`) owns residual and Jacobian; `Solver` owns the PETSc
 solver objects (SNES, KSP, PC, line search) and their set-up; the load path, step cutting,
@@ -9,6 +9,11 @@ Defaults, all overridable by the usual PETSc options (prefix ``-snes_``, ``-ksp_
 …): Newton with a backtracking line search (`newtonls`, `bt`), a direct LU solve (`preonly`
 + `lu`), absolute tolerance 5e-11·‖F_ext‖ so the final residual is ≤ 1e-10·‖F_ext‖.  A
 linear scene (the beam) uses `ksponly`: one factorization, one back-substitution a step.
+
+Options prefix: the API's prefix (``mpdem_<n>_``, empty for the driver) followed, in a scene
+of several runs (fig8's ``de`` and ``fe``, fig4's ``ne2`` …), by the run's name and ``_``:
+``-fe_ksp_type gmres`` reaches run fe alone.  An option without a run prefix applies to
+every run that does not give its own (`RunOptions`).
 """
 
 from __future__ import annotations
@@ -31,7 +36,7 @@ from .problem import CoupledProblem
 from .stepper import LoadStepper, SolveResult, StepRecord, load_path
 
 __all__ = ["Solver", "SolveResult", "StepRecord", "ConvergenceError", "ContactOpeningError", "ValidityError",
-           "load_path", "default_snes", "SNES_REASONS",
+           "load_path", "default_snes", "RunOptions", "run_prefixes", "check_run_options", "SNES_REASONS",
            "KSP_REASONS", "DIRECT_PCS", "TOLERANCE_OPTIONS"]
 
 #: options that make the tolerances the user's: PETSc's own convergence test, no polish
@@ -74,16 +79,99 @@ def default_snes(comm, options_prefix: str, linear: bool, mpisize: int | None = 
     return snes
 
 
+# ---------------------------------------------------------------------- per-run options
+def run_prefixes(names) -> list[str]:
+    """The run part of the options prefix of each run: none for a scene of one run (its
+    options are unprefixed, as in any PETSc code), ``NAME_`` for each of several."""
+    names = list(names)
+    return [f"{n}_" for n in names] if len(names) > 1 else ["" for _ in names]
+
+
+def _object_option(name: str) -> bool:
+    from .options import is_object_option
+
+    return is_object_option(name)
+
+
+class RunOptions:
+    """The PETSc options of one run of a multi-run scene, prefix ``base + run``.
+
+    `inherit` copies every PETSc object option under ``base`` that no run of the scene claims
+    (its name does not start with one of ``runs``) to ``base + run + name``, unless the run
+    gives that option itself: so ``-snes_max_it 0`` reaches every run, ``-de_snes_max_it 1``
+    run de alone, and wins there over ``-snes_max_it``.  `release` removes the copies; a copy
+    PETSc read marks its original read (PetscOptionsUsed), so the after-run check of unused
+    options judges the options the user gave.  A scene of one run (``run`` empty) copies
+    nothing: its options are read where they are."""
+
+    def __init__(self, base: str = "", run: str = "", runs=()):
+        self.base = base
+        self.run = run
+        self.runs = tuple(runs) or ((run,) if run else ())
+        self.copies: dict[str, str] = {}  # copy → original
+
+    @property
+    def prefix(self) -> str:
+        return self.base + self.run
+
+    def inherit(self) -> None:
+        if not self.run:
+            return
+        opts = PETSc.Options()
+        allv = opts.getAll()
+        for name, value in allv.items():
+            if not name.startswith(self.base):
+                continue
+            rest = name[len(self.base):]
+            if any(rest.startswith(r) for r in self.runs) or not _object_option(rest):
+                continue
+            copy = self.prefix + rest
+            if copy not in allv:
+                opts.setValue(copy, value)
+                self.copies[copy] = name
+
+    def release(self, record_use: bool = True) -> None:
+        opts = PETSc.Options()
+        present = opts.getAll()  # (not hasName: PetscOptionsHasName marks an option used)
+        for copy, original in self.copies.items():
+            if copy not in present:
+                continue
+            if record_use and opts.used(copy) and original in present:
+                opts.getString(original, "")  # PETSc read it for this run: marks the original used
+            opts.delValue(copy)
+        self.copies = {}
+
+
+def check_run_options(base: str, prefixes, linear: bool) -> None:
+    """Before the set-up: the values of the run-prefixed options (with what each run
+    inherits) on throwaway solver objects, as `options.check_values` does for ``base``;
+    raises `options.PetscOptionError` naming the option."""
+    from .options import check_values
+
+    for rp in prefixes:
+        if not rp:
+            continue
+        run = RunOptions(base, rp, prefixes)
+        run.inherit()
+        try:
+            check_values(base + rp, linear=linear)
+        finally:
+            run.release(record_use=False)
+
+
 # ---------------------------------------------------------------------- the solver
 class Solver:
-    """SNES on a `CoupledProblem`; ``options_prefix`` for PETSc options.  `solve` follows a
-    load path with a `LoadStepper` (``max_cuts`` and the keyword arguments after
-    ``rtol_load`` are its policy)."""
+    """SNES on a `CoupledProblem`; ``options_prefix`` (the API's) + ``run_prefix`` (a run of a
+    multi-run scene, one of ``run_prefixes``) for PETSc options.  `solve` follows a load path
+    with a `LoadStepper` (the keyword arguments after ``run_prefixes`` are its policy)."""
 
-    def __init__(self, problem: CoupledProblem, *, options_prefix: str = "", max_cuts: int = 10, rtol_load=5e-11,
-                 monitor=None, initial_overlap_factor: float = 1.0, allow_large_deformation: bool = False):
+    def __init__(self, problem: CoupledProblem, *, options_prefix: str = "", run_prefix: str = "",
+                 run_prefixes=(), max_cuts: int = 10, rtol_load=5e-11, monitor=None,
+                 initial_overlap_factor: float = 1.0, allow_large_deformation: bool = False):
         self.problem = problem
-        self.prefix = options_prefix
+        self.options = RunOptions(options_prefix, run_prefix, run_prefixes)
+        self.options.inherit()
+        self.prefix = self.options.prefix
         self.rtol_load = rtol_load
         self.user_tolerances: tuple = ()
         self.ksp_switched = False
@@ -215,9 +303,15 @@ class Solver:
         """Follow the load path (`LoadStepper.run`), configured first if not yet."""
         if not self._configured:
             self.configure(max(float(np.linalg.norm(path[-1])), 1e-300))
+        self.options.inherit()  # the late-read options of the run (viewers) after a release
         return self.stepper.run(path, result, on_step)
 
+    def release_options(self) -> None:
+        """The run's copies of the unprefixed options leave the database (their use kept)."""
+        self.options.release()
+
     def destroy(self):
+        self.release_options()
         for obj in (self.snes, self.F, self.X, self.J):
             obj.destroy()
         self.stepper.destroy()
