@@ -212,6 +212,7 @@ class Solver:
         self.snes.setTolerances(atol=atol, rtol=1e-14, max_it=50)
         self.snes.setFromOptions()
         self._choose_ksp(opts, atol)
+        self._name_field_splits()
         if not self.problem.is_linear:
             self.snes.setLineSearchPreCheck(self.problem.precheck)
             if not self.user_tolerances:
@@ -235,6 +236,15 @@ class Solver:
                 ksp.setTolerances(rtol=1e-14, atol=0.5 * atol)
             ksp.setFromOptions()
             self.ksp_switched = True
+
+    def _name_field_splits(self):
+        """``-pc_type fieldsplit``: the splits are the problem's fields P (particles), D (FE
+        dofs) and Z (forces on the prescribed nodes), those that are not empty, by name, so
+        ``-fieldsplit_P_pc_type lu`` … configure them (PCFieldSplitSetIS)."""
+        pc = self.snes.getKSP().getPC()
+        if pc.getType() != "fieldsplit" or not hasattr(self.problem, "dofmap"):
+            return
+        pc.setFieldSplitIS(*self.problem.dofmap.field_is().items())
 
     def linear_solver(self) -> str:
         """The active KSP and PC, and the KSP's last converged reason, for error messages."""

@@ -149,3 +149,58 @@ def test_bad_value_of_a_run_option_is_refused_before_the_problems_are_built(monk
     p = cli("-scene", "fig8", "-load_steps", "1", "-quiet", "-fe_snes_max_it", "x", code=2)
     assert p.stderr.startswith("mpdem_petsc: error: option -fe_snes_max_it x: PETSc cannot use this value")
     assert p.stderr.count("\n") == 1 and "Traceback" not in p.stderr
+
+
+# ----------------------------------------------------------------------------- fieldsplit
+class _FieldsFromThePermutation:
+    """The owned storage rows of the fields P, D, Z from the problem's logical layout
+    x = [P, Ď, Z] and its storage permutation: a stand-in for the problem's dof map
+    (`problem.dofmap.field_is()`) while the problem has none."""
+
+    def __init__(self, pb):
+        self.pb = pb
+
+    def field_is(self):
+        pb = self.pb
+        out = {}
+        for name, lo, hi in (("P", 0, pb.nP), ("D", pb.oD, pb.oZ), ("Z", pb.oZ, pb.n)):
+            rows = np.sort(pb.perm[lo:hi])
+            rows = rows[(rows >= pb.r0) & (rows < pb.r1)]
+            if hi > lo:
+                out[name] = PETSc.IS().createGeneral(rows.astype(PETSc.IntType), comm=pb.comm)
+        return out
+
+
+def test_fieldsplit_splits_are_the_named_fields(monkeypatch):
+    """-pc_type fieldsplit: the splits are the fields P, D, Z by name, their options
+    (-fieldsplit_P_pc_type …) are read, and the answer is the LU run's (before: PETSc's
+    default split by block size found one field and PCSetUp failed)."""
+    real = simulation.CoupledProblem
+
+    def with_dofmap(*a, **k):
+        pb = real(*a, **k)
+        if not hasattr(pb, "dofmap"):
+            pb.dofmap = _FieldsFromThePermutation(pb)
+        return pb
+
+    monkeypatch.setattr(simulation, "CoupledProblem", with_dofmap)
+    petsc = {"pc_type": "fieldsplit", "pc_fieldsplit_type": "multiplicative"}
+    for f in "PDZ":
+        petsc[f"fieldsplit_{f}_pc_type"] = "lu"
+        petsc[f"fieldsplit_{f}_pc_factor_mat_ordering_type"] = "natural"
+    sim = Simulation(resolve("fig9", dict(load_steps=1)), petsc=petsc)
+    try:
+        res = sim.solve(write=False)
+        ksp = sim.solvers[0].snes.getKSP()
+        subs = ksp.getPC().getFieldSplitSubKSP()
+        assert ksp.getType() == "gmres"  # an iterative PC without -ksp_type
+        assert [k.getOptionsPrefix() for k in subs] == [sim.prefix + f"fieldsplit_{f}_" for f in "PDZ"]
+        assert [k.getPC().getType() for k in subs] == ["lu"] * 3
+        sizes = [k.getOperators()[0].getSize()[0] for k in subs]
+    finally:
+        sim.destroy()
+    assert res.complete and res.unused_options == []
+    rr = res.runs[0]
+    assert sizes[0] == 3 * rr.Np and sizes[1] == 4 * rr.Ne + 3 and sum(sizes) == rr.n
+    ref = solve("fig9", load_steps=1).runs[0].particles_q[-1]
+    assert np.max(np.abs(rr.particles_q[-1] - ref)) <= 1e-8 * np.max(np.abs(ref))
