@@ -91,39 +91,42 @@ class AxialProblem:
         self.max_it = max_it
         law = pb.law
         self.c = (4.0 / 3.0) * law.E0 * np.sqrt(law.R0)
-        n = pb.n
-        fe_u = np.nonzero(dof_field(pb.nD) == 0)[0] if pb.nD else np.zeros(0, np.int64)
-        hat_u = fe_u[np.isin(fe_u, pb.hat_dofs)]
-        A = np.concatenate([3 * np.arange(pb.Np), pb.oD + fe_u, pb.oZ + pb.zidx[hat_u]]).astype(np.int64)
-        A = A[np.argsort(pb.perm[A], kind="stable")]  # spatial storage order: banded, natural LU
+        dm, cmap = pb.dofmap, pb.contact_map
+        n = dm.n
+        fe_u = np.nonzero(dof_field(dm.nD) == 0)[0] if dm.nD else np.zeros(0, np.int64)
+        hat_u = fe_u[np.isin(fe_u, dm.hat_dofs)]
+        A = np.concatenate([3 * np.arange(dm.Np), dm.fe_index(fe_u), dm.z_index_of_fe(hat_u)]).astype(np.int64)
+        A = A[np.argsort(dm.perm[A], kind="stable")]  # spatial storage order: banded, natural LU
         self.A = A
         amap = np.full(n, -1, dtype=np.int64)
         amap[A] = np.arange(A.size)
         self.amap = amap
         self.nA = A.size
         # the linear rows restricted to the axial dofs; the decoupling means nothing is lost
-        r, c, v = amap[pb.L_rows], amap[pb.L_cols], pb.L_vals
+        L = pb.L_triplets
+        r, c, v = amap[L.rows], amap[L.cols], L.vals
         cross = ((r >= 0) != (c >= 0)) & (v != 0.0)
         if np.any(cross):
             raise RuntimeError("the axial rows of the coupled system are not decoupled (internal error)")
         keep = (r >= 0) & (c >= 0)
         self.Lr, self.Lc, self.Lv = r[keep], c[keep], v[keep]
-        # contact f_x rows: +f_x on α (local row 0), -f_x on β (local row 3)
-        loc = pb.sel_rep % 6
-        s = np.nonzero((loc == 0) | (loc == 3))[0]
-        self.crow = amap[pb.sel_row[s]]
+        # contact f_x entries: +f_x on α (component 0), -f_x on β (component 3)
+        comp = cmap.component
+        s = np.nonzero((comp == 0) | (comp == 3))[0]
+        self.crow = amap[cmap.row[s]]
         if np.any(self.crow < 0):
             raise RuntimeError("an axial contact force lands outside the axial rows (internal error)")
-        self.ccoef = pb.sel_coef[s] * np.where(loc[s] == 0, 1.0, -1.0)
-        self.cc = pb.sel_c[s]
-        self.ia = amap[3 * np.arange(pb.Nc)]  # q_x of sphere α of every contact
-        self.ib = amap[3 * np.arange(1, pb.Nc + 1)]
+        self.ccoef = cmap.weight[s] * np.where(comp[s] == 0, 1.0, -1.0)
+        self.cc = cmap.contact[s]
+        self.ia = amap[cmap.dofs[:, 0]]  # q_x of sphere α of every contact
+        self.ib = amap[cmap.dofs[:, 3]]  # q_x of sphere β
         self.w = pb.layout.contact_weights(pb.qhat)[:, 0] if pb.Nc else np.zeros(0)
         # energy of the rod: ½ Uᵀ K_w U over the u dofs
-        if pb.Ne:
-            kr, kc, kv = pb.K_rows, pb.K_cols, pb.K_vals
-            ku = (dof_field(pb.nD)[kr] == 0) & (dof_field(pb.nD)[kc] == 0)
-            self.Kr, self.Kc, self.Kv = amap[pb.oD + kr[ku]], amap[pb.oD + kc[ku]], kv[ku]
+        if dm.Ne:
+            K = pb.K_triplets
+            fld = dof_field(dm.nD)
+            ku = (fld[K.rows] == 0) & (fld[K.cols] == 0)
+            self.Kr, self.Kc, self.Kv = amap[dm.fe_index(K.rows[ku])], amap[dm.fe_index(K.cols[ku])], K.vals[ku]
         else:
             self.Kr = self.Kc = np.zeros(0, np.int64)
             self.Kv = np.zeros(0)

@@ -73,8 +73,9 @@ def measures(pb, x, rank=0, size=1):
     """The worst value and its 1-based location of every quantity of `QUANTITIES` over this
     rank's share of the logical state ``x`` of problem ``pb``: a list of (value, index)."""
     out = []
-    P = np.asarray(x[: pb.nP]).reshape(-1, 3)
-    Np, Ne = pb.Np, pb.Ne
+    dm = pb.dofmap
+    P = dm.particles(x)
+    Np, Ne = dm.Np, dm.Ne
     # contacts
     a, b = _share(pb.Nc, rank, size)
     if pb.Nc:
@@ -92,7 +93,7 @@ def measures(pb, x, rank=0, size=1):
     out.append(_worst(chord, a))
     # FE: corner-node θ, v_,x at both ends of every element, u_,x per element
     if Ne:
-        D = np.asarray(x[pb.oD : pb.oZ])
+        D = dm.block(x, "D")
         na, nb = _share(Ne + 1, rank, size)
         out.append(_worst(np.abs(D[4 * np.arange(na, nb) + 2]), na))
         ea, eb = _share(Ne, rank, size)

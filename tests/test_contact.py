@@ -20,6 +20,8 @@ from mpdem_petsc.partitioning import Layout
 from mpdem_petsc.problem import CoupledProblem
 from mpdem_petsc.solver import Solver, load_path
 
+from dense import dense_jacobian, dense_residual
+
 E, NU, R, B = 29e9, 0.25, 0.005, 50.0
 FX, FY = 1e4, 1e4
 VARIANTS = list(itertools.product(("seed", "mindlin"), ("seed", "consistent")))
@@ -327,12 +329,12 @@ def _state_scales(pb):
 
 
 def _check_problem_jacobian(pb, x):
-    r = pb.residual(x)
+    r = dense_residual(pb, x)
     assert r is not None
-    J = pb.jacobian_dense(x)
+    J = dense_jacobian(pb, x)
     # central differences: truncation ~ (step/δn)² ≈ 1e-8, round-off ~ eps·|terms of R|/step
     steps = 1e-4 * _state_scales(pb)
-    Jfd = fd_jacobian(pb.residual, x, steps)
+    Jfd = fd_jacobian(lambda z: dense_residual(pb, z), x, steps)
     colmax = np.max(np.abs(J), axis=0)
     assert np.all(colmax > 0.0)  # no empty column: every unknown enters some equation
     err = np.max(np.abs(J - Jfd), axis=0) / colmax
@@ -409,13 +411,13 @@ def test_snes_callbacks_jacobian_finite_differences(coupled):
     w = 0.05 * rng.standard_normal(pb.n) * _state_scales(pb)  # logical increment
     for frac in (1.0, 1e-3):  # the same full state by both routes, near and far
         r_snes = pb.to_logical(_snes_residual(pb, pb.to_storage(frac * w)))
-        r_full = pb.residual(x_last + frac * w)
+        r_full = dense_residual(pb, x_last + frac * w)
         scale = np.max(np.abs(r_full))
         assert scale > 1e-2 * frac * FX  # the increment does load the residual
         np.testing.assert_allclose(r_snes, r_full, rtol=0, atol=1e-9 * scale)
     ws = pb.to_storage(w)
     J = _snes_jacobian(pb, ws)  # storage order
-    np.testing.assert_allclose(J[np.ix_(pb.perm, pb.perm)], pb.jacobian_dense(x_last + w), rtol=0,
+    np.testing.assert_allclose(J[np.ix_(pb.perm, pb.perm)], dense_jacobian(pb, x_last + w), rtol=0,
                                atol=1e-9 * np.max(np.abs(J)))
     steps = 1e-4 * pb.to_storage(_state_scales(pb))
     Jfd = fd_jacobian(lambda z: _snes_residual(pb, z), ws, steps)

@@ -8,6 +8,8 @@ from mpdem_petsc.problem import CoupledProblem
 from mpdem_petsc.scenes import build_runs, resolve
 from mpdem_petsc.simulation import Simulation, solve
 
+from dense import dense_residual
+
 
 def _solve(scene, **kw):
     return solve(scene, **kw)
@@ -137,7 +139,7 @@ def test_patch_test_partial_overlap():
     volume fraction q̃ = 7/12 of §2.4.4 it fails by exactly f/12."""
     pb, x, f, lay = _partial_patch()
     x[pb.oD + pb.hat_dofs] = pb.projection.project(x[: pb.nP])
-    r = pb.residual(x)
+    r = dense_residual(pb, x)
     # eliminate Z: the Z rows read k_s M Z - G = 0, so put Z = M⁻¹G / k_s and recompute
     G = -r[pb.oZ :]
     from mpdem_petsc.projection import L2Projection  # noqa: F401  (same M as pb.projection)
@@ -146,7 +148,7 @@ def test_patch_test_partial_overlap():
     M._rhs.setArray(G)
     M.ksp.solve(M._rhs, M._sol)
     x[pb.oZ :] = M._sol.getArray() / pb.ks
-    r = pb.residual(x)
+    r = dense_residual(pb, x)
     P_res = r[: pb.nP].reshape(-1, 3)
     free = (lay.particle_role == FREE_DE) | (lay.particle_role == FREE_HAT)
     qt = lay.qtilde[1]

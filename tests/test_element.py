@@ -25,6 +25,8 @@ from mpdem_petsc.partitioning import Layout
 from mpdem_petsc.problem import CoupledProblem
 from mpdem_petsc.solver import Solver, load_path
 
+from dense import dense_jacobian, dense_residual
+
 FORMS = ("seed", "symmetric")
 E, NU, RADIUS = 10e9, 0.3, 0.005
 L = 0.2
@@ -503,8 +505,8 @@ def test_beam_jacobian_finite_differences(form):
     Ne = 5
     nodes, D, pb, res = solve_beam(Ne, form, FX, FY, 2.0)
     x = res.steps[-1].x.copy()
-    J = pb.jacobian_dense(x)
-    r0 = pb.residual(x)
+    J = dense_jacobian(pb, x)
+    r0 = dense_residual(pb, x)
     assert np.linalg.norm(r0) <= 1e-9 * np.linalg.norm([FX, FY])  # x solves the last step
     n = x.size
     typ = np.where(np.arange(n) % 4 == 2, 1e-2, 1e-3)  # rad for θ, m for u, v
@@ -512,7 +514,7 @@ def test_beam_jacobian_finite_differences(form):
     for j in range(n):
         dx = np.zeros(n)
         dx[j] = typ[j]
-        Jfd[:, j] = (pb.residual(x + dx) - pb.residual(x - dx)) / (2 * typ[j])
+        Jfd[:, j] = (dense_residual(pb, x + dx) - dense_residual(pb, x - dx)) / (2 * typ[j])
     for j in range(n):
         colscale = np.max(np.abs(J[:, j]))
         assert colscale > 0.0

@@ -34,6 +34,7 @@ from mpdem_petsc.simulation import Simulation  # noqa: E402
 from mpdem_petsc.solver import ContactOpeningError, ConvergenceError, ValidityError  # noqa: E402
 
 from mechanics import DenseAxial  # noqa: E402
+from dense import dense_jacobian, dense_residual  # noqa: E402
 
 N_EXAMPLES = int(os.environ.get("MPDEM_FUZZ_EXAMPLES", "15"))
 LOG = os.environ.get("MPDEM_FUZZ_LOG")
@@ -122,7 +123,7 @@ def _invariants(model, p, res, sim):
             assert KD[clamped[0]] == pytest.approx(-p["Fx"], rel=1e-7, abs=1e-7 * F)
             assert KD[clamped[1]] == pytest.approx(-p["Fy"], rel=1e-7, abs=1e-7 * F)
         if pb.n <= 250:
-            J = pb.jacobian_dense(x)
+            J = dense_jacobian(pb, x)
             # FD steps on the scale of the smallest overlap (rotations: overlap / R)
             h = 1e-4 * float(np.min(rr.overlap[-1]))
             eps = np.full(pb.n, h)
@@ -131,7 +132,7 @@ def _invariants(model, p, res, sim):
             for j in k:
                 e = np.zeros(pb.n)
                 e[j] = eps[j]
-                rp, rm = pb.residual(x + e), pb.residual(x - e)
+                rp, rm = dense_residual(pb, x + e), dense_residual(pb, x - e)
                 if rp is None or rm is None:
                     continue
                 fd = (rp - rm) / (2 * eps[j])

@@ -1,0 +1,190 @@
+"""Where every contact force goes: the nonlinear rows F_w^DE(P) of the augmented system.
+
+Contact ε (0 ≤ ε < Nc) joins sphere α = ε and sphere β = ε + 1; its force vector
+f_ε = (f_x^α, f_y^α, f_ω^α, f_x^β, f_y^β, f_ω^β) (eq. 62, `contact.HertzMindlin.forces`)
+acts on the six particle dofs ``ContactMap.dofs[ε]``.  Weighted by the contact's energy
+weight w (1 in B^DE, 1 - q̂_c in B̂ and B̃; eqs. 114-115), it lands in these rows of x = [P, Ď, Z]:
+
+    free particle dof q         + w f            (F_w^DE,Q of R^Q, eq. 122 / 125)
+    ghost particle dof q̂        + w N f  on each free FE dof D it interpolates   (N_Q̂Dᵀ F_w^DE,Q̂, eq. 126)
+                                - w N f  on the Z row of each D̂ dof               (-N_Q̂D̂ᵀ F_w^DE,Q̂, Z rows)
+    fixed particle dof          nowhere (its row is k_s P)
+
+`ContactMap` lists these contributions as *entries* (one per contact component and target
+row); `LocalContacts` is the share of the entries a rank assembles (target rows it owns)
+with the particle values it reads.  Residual rows: ``bincount(row, weight·f.ravel()[force_index])``;
+Jacobian rows: weight × the 6 tangent entries of that force component.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .partitioning import FE_FREE, FE_PRESCRIBED
+
+
+@dataclass
+class Kinematics:
+    """Relative kinematics of contacts (eqs. 60-61): normal overlap δn, tangential
+    displacement δt, rotation sum ω^α+ω^β and difference ω^α-ω^β."""
+
+    dn: np.ndarray
+    dt: np.ndarray
+    wsum: np.ndarray
+    wdiff: np.ndarray
+
+
+def contact_kinematics(law, P) -> Kinematics:
+    """Kinematics of every contact from the (Np, 3) particle states P (serial, absolute)."""
+    return Kinematics(*law.kinematics(P[:-1], P[1:]))
+
+
+@dataclass(frozen=True)
+class ContactMap:
+    """Every contribution of a contact force to the residual, in logical numbering.
+
+    Entry t adds ``weight[t] * f[contact[t], component[t]]`` to row ``row[t]`` of x = [P, Ď, Z];
+    entries are sorted by contact, then component, then target (``force_index`` increasing).
+    """
+
+    #: (Nc, 6) the logical particle dofs of α's then β's (q_x, q_y, ω): the columns of a
+    #: contact's tangent, and the dofs its force acts on
+    dofs: np.ndarray
+    #: (T,) the contact of each entry (non-decreasing)
+    contact: np.ndarray
+    #: (T,) which of the six components of f_ε (0-2 on α, 3-5 on β)
+    component: np.ndarray
+    #: (T,) the logical row the entry adds to (a free particle dof, a free FE dof or a Z row)
+    row: np.ndarray
+    #: (T,) energy weight of the contact (eqs. 114-115) × the target coefficient (1, ±N)
+    weight: np.ndarray
+
+    @property
+    def Nc(self) -> int:
+        return self.dofs.shape[0]
+
+    @property
+    def force_index(self) -> np.ndarray:
+        """(T,) index of each entry's force component in ``f.ravel()`` for f of shape (Nc, 6)."""
+        return 6 * self.contact + self.component
+
+    @property
+    def column_dofs(self) -> np.ndarray:
+        """(T, 6) logical particle dofs of the tangent row of every entry."""
+        return self.dofs[self.contact]
+
+
+def _targets(dm, G):
+    """(particle dof, logical row, coefficient) of every place a particle dof's force goes
+    (module docstring); G: the ghost interpolation triplets N_Q̂D̂, N_Q̂D."""
+    free = dm.free_particle_dofs()
+    tp, tr, tw = [free], [free], [np.ones(free.size)]
+    if dm.Ne and G.rows.size:
+        role = dm.fe_role[G.cols]
+        m = role == FE_FREE
+        tp.append(G.rows[m])
+        tr.append(dm.fe_index(G.cols[m]))
+        tw.append(G.vals[m])
+        m = role == FE_PRESCRIBED
+        tp.append(G.rows[m])
+        tr.append(dm.z_index_of_fe(G.cols[m]))
+        tw.append(-G.vals[m])
+    tp, tr, tw = np.concatenate(tp), np.concatenate(tr), np.concatenate(tw)
+    order = np.argsort(tp, kind="stable")
+    return tp[order], tr[order], tw[order]
+
+
+def build_contact_map(dm, Nc: int, contact_weights, G) -> ContactMap:
+    """The `ContactMap` of ``Nc`` contacts with (Nc, 3) energy weights ``contact_weights``
+    (`Layout.contact_weights`) and the ghost interpolation G."""
+    if not Nc:
+        e = np.zeros(0, np.int64)
+        return ContactMap(np.zeros((0, 6), np.int64), e, e, e, np.zeros(0))
+    c = np.arange(Nc)
+    dofs = np.concatenate([3 * c[:, None] + np.arange(3), 3 * (c[:, None] + 1) + np.arange(3)], axis=1)
+    tp, tr, tw = _targets(dm, G)
+    counts = np.bincount(tp, minlength=dm.nP)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    pc = dofs.ravel()
+    nt = counts[pc]  # targets of every (contact, component)
+    rep = np.repeat(np.arange(pc.size), nt)  # its force index, once per target
+    within = np.arange(rep.size) - np.repeat(np.cumsum(nt) - nt, nt)
+    tidx = starts[pc[rep]] + within
+    contact, component = rep // 6, rep % 6
+    weight = tw[tidx] * contact_weights[contact, component % 3]
+    return ContactMap(dofs, contact, component, tr[tidx], weight)
+
+
+@dataclass(frozen=True)
+class LocalContacts:
+    """The entries of a `ContactMap` this rank assembles (their target rows are owned) and
+    the particle values it reads for them (its own and other ranks' rows)."""
+
+    #: (Tl,) indices into the ContactMap's entries
+    entries: np.ndarray
+    #: (nl,) global numbers of the contacts these entries need, increasing
+    contacts: np.ndarray
+    #: (Tl,) target row of each entry, local storage index (storage row - r0)
+    row: np.ndarray
+    #: (Tl,) weight of each entry (ContactMap.weight[entries])
+    weight: np.ndarray
+    #: (Tl,) index of each entry's force component in ``f.ravel()`` for the local forces
+    #: f (nl, 6) of ``contacts``
+    force_index: np.ndarray
+    #: (ng,) storage indices of the particle dofs the contacts read (a `dofmap.Gather`)
+    gathered: np.ndarray
+    #: (nl, 3) positions in the gathered values of sphere α's (q_x, q_y, ω), per contact
+    alpha: np.ndarray
+    #: (nl, 3) the same for sphere β
+    beta: np.ndarray
+    #: number of rows this rank owns (length of its residual)
+    nloc: int
+
+    def kinematics_gathered(self, law, g) -> np.ndarray:
+        """(4, nl) (δn, δt, ω^α+ω^β, ω^α-ω^β) from gathered values g."""
+        return np.stack(law.kinematics(g[self.alpha], g[self.beta]))
+
+    def kinematics_full(self, law, P) -> np.ndarray:
+        """(4, nl) the same from the full (Np, 3) particle states P."""
+        if not self.contacts.size:
+            return np.zeros((4, 0))
+        return np.stack(law.kinematics(P[self.contacts], P[self.contacts + 1]))
+
+    def residual(self, f) -> np.ndarray:
+        """The owned rows' contact part Σ weight·f of local forces f (nl, 6)."""
+        return np.bincount(self.row, self.weight * f.ravel()[self.force_index], minlength=self.nloc)
+
+    def jacobian_values(self, kt) -> np.ndarray:
+        """COO values of the contact rows (`jacobian_pattern` order) from the local
+        tangents kt (nl, 6, 6)."""
+        return (self.weight[:, None] * kt.reshape(-1, 6)[self.force_index]).ravel()
+
+
+def localize(cmap: ContactMap, dm) -> LocalContacts:
+    """This rank's `LocalContacts` of ``cmap`` under the ownership of ``dm``."""
+    row_s = dm.perm[cmap.row]
+    loc = np.nonzero(dm.owned(row_s))[0]
+    c = cmap.contact[loc]
+    # contact is non-decreasing: its distinct values without a sort
+    lc = c[np.concatenate([[True], c[1:] != c[:-1]])] if c.size else c
+    force_index = np.searchsorted(lc, c) * 6 + cmap.component[loc]
+    mark = np.zeros(dm.Np + 1, dtype=bool)
+    mark[lc] = True
+    mark[lc + 1] = True
+    parts = np.nonzero(mark)[0]
+    gdof = (3 * parts[:, None] + np.arange(3)).ravel()
+    pos = np.searchsorted(parts, lc)
+    return LocalContacts(entries=loc, contacts=lc, row=(row_s[loc] - dm.r0).astype(np.int64),
+                         weight=cmap.weight[loc], force_index=force_index, gathered=dm.perm[gdof],
+                         alpha=3 * pos[:, None] + np.arange(3), beta=3 * (pos + 1)[:, None] + np.arange(3),
+                         nloc=dm.nloc)
+
+
+def jacobian_pattern(cmap: ContactMap, local: LocalContacts, dm):
+    """Storage (rows, cols) of the contact rows of the Jacobian on this rank: each entry's
+    row, once per column of its contact's six particle dofs."""
+    rows = np.repeat(dm.perm[cmap.row][local.entries], 6)
+    cols = dm.perm[cmap.column_dofs[local.entries]].ravel() if cmap.Nc else np.zeros(0, np.int64)
+    return rows, cols

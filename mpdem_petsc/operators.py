@@ -1,0 +1,203 @@
+"""The linear operators of the coupled system as COO triplets (plain functions, numpy only).
+
+Each builder returns a `Triplets` (rows, cols, vals) of all its contributions at once;
+repeated (row, col) pairs are summed when assembled (`assembly.COOMatrix`).  Field-local
+numbering unless said otherwise: particle dof 3p + c (c = q_x, q_y, ω), FE dof of
+`element.element_dofs`, compact D̂ index of `DofMap.zidx`; `constraint_triplets` is in the
+logical numbering of the augmented unknowns x = [P, Ď, Z] (`dofmap`).
+
+    fe_stiffness_triplets      K_w: element stiffness (eqs. 54-58) × energy weights
+                               (eqs. 118-119) × row scaling q̄ (§2.4.3)
+    interpolation_triplets     N at particle centroids (eqs. 74-77): N_QD̂, N_Q̂D̂, N_Q̂D
+                               (eqs. 78, 123-124)
+    projection_triplets        N_QD̂ with compact D̂ columns (eq. 81)
+    normal_matrix_triplets     M = N_QD̂ᵀ N_QD̂ (eqs. 81, 89-90)
+    constraint_triplets        L, the linear rows of the augmented system (problem docstring):
+                               supports, ghost rows (eq. 78), K_w on the free FE rows, the
+                               projection rows (eq. 81) and the Z rows (B_D̂Qᵀ of eq. 122)
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .element import LOCAL_FIELD, element_dofs, element_stiffness, shape_u, shape_v
+from .partitioning import FE_CLAMPED, FE_FREE, FE_PRESCRIBED, FIXED, FREE_HAT, GHOST, R_HAT, R_TILDE, Layout
+
+_EMPTY_I = np.zeros(0, dtype=np.int64)
+
+
+class Triplets(NamedTuple):
+    """COO triplets of a sparse operator: A[rows[k], cols[k]] += vals[k]."""
+
+    rows: np.ndarray
+    cols: np.ndarray
+    vals: np.ndarray
+
+    @classmethod
+    def empty(cls) -> "Triplets":
+        return cls(_EMPTY_I, _EMPTY_I, np.zeros(0))
+
+    def select(self, mask) -> "Triplets":
+        return Triplets(self.rows[mask], self.cols[mask], self.vals[mask])
+
+    def dense(self, shape) -> np.ndarray:
+        """The operator as a dense array (tests, small problems)."""
+        A = np.zeros(shape)
+        np.add.at(A, (self.rows, self.cols), self.vals)
+        return A
+
+
+def stiffness_scale(law, section, layout: Layout) -> float:
+    """k_s, the stiffness that makes every constraint row a force: E·R of the spheres, else
+    EA/h̄ of the rod, else 1."""
+    if law is not None and layout.n_particles:
+        return float(law.E * law.radius)
+    if section is not None and layout.n_elements:
+        return float(section.EA / np.mean(layout.h))
+    return 1.0
+
+
+def fe_stiffness_triplets(layout: Layout, section, beam_form: str, qhat, qbar) -> Triplets:
+    """K_w: the element stiffness of eqs. 54-58 times the energy weight of its region
+    (q̂_c in B̂, q̂_c + q̃_e in B̃, 1 in B̄; eqs. 118-119) and the row scaling q̄_c, per field
+    c of the row.  Entries that are exactly zero (q̂ = 0 in B̂) are not kept."""
+    Ne = layout.n_elements
+    if not Ne:
+        return Triplets.empty()
+    ke = element_stiffness(section, layout.h, beam_form)
+    ew = layout.element_weights(np.asarray(qhat, dtype=float)) * np.asarray(qbar, dtype=float)[None, :]
+    kw = ew[:, LOCAL_FIELD][:, :, None] * ke
+    dofs = element_dofs(Ne)
+    rows = np.broadcast_to(dofs[:, :, None], kw.shape).ravel()
+    cols = np.broadcast_to(dofs[:, None, :], kw.shape).ravel()
+    vals = kw.ravel()
+    keep = vals != 0.0  # q̂ = 0 in B̂: those element rows are not assembled at all
+    return Triplets(rows[keep], cols[keep], vals[keep])
+
+
+def interpolation_triplets(layout: Layout, roles=(FREE_HAT, GHOST)) -> Triplets:
+    """COO triplets (particle dof, FE dof, N) of the FE interpolation at particle centroids
+    (eqs. 74-77): q^α = N^α d^e with ξ(x^α) = (2/h)[x^α - (x1+x2)/2].
+
+    Free particles in B̂ are interpolated by the B̂ element holding them, ghosts by the B̃
+    element holding them (a centroid on a shared node takes its own region's element).
+    """
+    nodes = layout.nodes
+    rows, cols, vals = [], [], []
+    for role, region in ((FREE_HAT, R_HAT), (GHOST, R_TILDE)):
+        if role not in roles:
+            continue
+        pid = np.nonzero(layout.particle_role == role)[0]
+        els = np.nonzero(layout.element_region == region)[0]
+        if pid.size == 0 or els.size == 0:
+            continue
+        x = layout.xp[pid]
+        e = np.searchsorted(nodes, x, side="right") - 1
+        e = np.clip(e, els[0], els[-1])
+        h = nodes[e + 1] - nodes[e]
+        xi = (2.0 / h) * (x - 0.5 * (nodes[e] + nodes[e + 1]))
+        Nu = shape_u(xi)  # (n, 2)  N^u = N^θ
+        Nv = shape_v(xi)  # (n, 3)  corner 1, corner 2, middle
+        base = 4 * e
+        # q_x ← u1, u2 ; q_y ← v1, v2, v3 ; ω ← θ1, θ2
+        rows += [3 * pid, 3 * pid, 3 * pid + 1, 3 * pid + 1, 3 * pid + 1, 3 * pid + 2, 3 * pid + 2]
+        cols += [base, base + 4, base + 1, base + 5, base + 3, base + 2, base + 6]
+        vals += [Nu[:, 0], Nu[:, 1], Nv[:, 0], Nv[:, 1], Nv[:, 2], Nu[:, 0], Nu[:, 1]]
+    if not rows:
+        return Triplets.empty()
+    rows = np.concatenate(rows).astype(np.int64)
+    cols = np.concatenate(cols).astype(np.int64)
+    vals = np.concatenate(vals)
+    keep = vals != 0.0
+    return Triplets(rows[keep], cols[keep], vals[keep])
+
+
+def projection_triplets(layout: Layout, zidx: np.ndarray) -> Triplets:
+    """N_QD̂ (eq. 81): the interpolation at the free particles of B̂, columns the compact D̂
+    index ``zidx`` of the FE dof; clamped columns are dropped (neither D̂ nor projected)."""
+    r, c, v = interpolation_triplets(layout, roles=(FREE_HAT,))
+    keep = zidx[c] >= 0
+    return Triplets(r[keep], zidx[c[keep]], v[keep])
+
+
+def normal_matrix_triplets(rows, cols, vals) -> Triplets:
+    """Triplets of NᵀN from those of N (each row of N has at most 3 nonzeros)."""
+    order = np.argsort(rows, kind="stable")
+    r, c, v = rows[order], cols[order], vals[order]
+    # pair every entry with every entry of the same row
+    start = np.searchsorted(r, r, side="left")
+    stop = np.searchsorted(r, r, side="right")
+    width = int(np.max(stop - start)) if r.size else 0
+    I, J, V = [], [], []
+    for k in range(width):  # at most 3 passes
+        j = start + k
+        ok = j < stop
+        I.append(c[ok])
+        J.append(c[j[ok]])
+        V.append(v[ok] * v[j[ok]])
+    if not I:
+        return Triplets.empty()
+    return Triplets(np.concatenate(I), np.concatenate(J), np.concatenate(V))
+
+
+# ---------------------------------------------------------------------- the linear rows L
+def _t(r, c, v) -> Triplets:
+    r = np.asarray(r, dtype=np.int64).ravel()
+    return Triplets(r, np.asarray(c, dtype=np.int64).ravel(),
+                    np.broadcast_to(np.asarray(v, dtype=float), r.shape).ravel())
+
+
+def support_rows(dm, ks: float) -> list[Triplets]:
+    """k_s P on fixed particle dofs (a sphere on the clamp, the string's last sphere)."""
+    fixed = np.nonzero(dm.pdof_role == FIXED)[0]
+    return [_t(fixed, fixed, ks)]
+
+
+def ghost_rows(dm, ks: float, G: Triplets) -> list[Triplets]:
+    """Eq. 78: k_s (P - N_Q̂D̂ D̂ - N_Q̂D D) on the ghost particle dofs (G: their interpolation)."""
+    ghost = np.nonzero(dm.pdof_role == GHOST)[0]
+    out = [_t(ghost, ghost, ks)]
+    if dm.Ne:
+        out.append(_t(G.rows, dm.fe_index(G.cols), -ks * G.vals))
+    return out
+
+
+def fe_rows(dm, ks: float, K: Triplets) -> list[Triplets]:
+    """k_s Ď on the clamped FE dofs, (K_w Ď) on the free ones (the FE part of eq. 126)."""
+    if not dm.Ne:
+        return []
+    clamped = np.nonzero(dm.fe_role == FE_CLAMPED)[0]
+    free = dm.fe_role[K.rows] == FE_FREE
+    return [_t(dm.fe_index(clamped), dm.fe_index(clamped), ks),
+            _t(dm.fe_index(K.rows[free]), dm.fe_index(K.cols[free]), K.vals[free])]
+
+
+def projection_rows(dm, ks: float, K: Triplets, N: Triplets, M: Triplets) -> list[Triplets]:
+    """The B_D̂Q = M⁻¹N_QD̂ᵀ part of eq. 122 without forming it (N: `projection_triplets`,
+    M: `normal_matrix_triplets`):
+
+        free particle rows  + k_s N_QD̂ Z                   (B_D̂Qᵀ F^INT,D̂ in R^Q)
+        D̂ rows              k_s (M D̂ - N_QD̂ᵀ P)             (eq. 81: D̂ = M⁻¹ N_QD̂ᵀ Q)
+        Z rows              k_s M Z - (K_w Ď)_D̂              (Z = k_s⁻¹ M⁻¹ F^INT,D̂)
+    """
+    if not dm.coupled:
+        return []
+    hat = dm.fe_role[K.rows] == FE_PRESCRIBED
+    return [_t(N.rows, dm.z_index(N.cols), ks * N.vals),
+            _t(dm.fe_index(dm.hat_dofs[M.rows]), dm.fe_index(dm.hat_dofs[M.cols]), ks * M.vals),
+            _t(dm.fe_index(dm.hat_dofs[N.cols]), N.rows, -ks * N.vals),
+            _t(dm.z_index(M.rows), dm.z_index(M.cols), ks * M.vals),
+            _t(dm.z_index_of_fe(K.rows[hat]), dm.fe_index(K.cols[hat]), -K.vals[hat])]
+
+
+def constraint_triplets(dm, ks: float, K: Triplets, G: Triplets, N: Triplets, M: Triplets) -> Triplets:
+    """L, every linear row of the augmented system (logical numbering; problem docstring):
+    `support_rows`, `ghost_rows` (eq. 78), `fe_rows`, `projection_rows` (eqs. 81, 122).
+    The nonlinear rows F_w^DE(P) are added by the contact map (`contactmap`)."""
+    parts = support_rows(dm, ks) + ghost_rows(dm, ks, G) + fe_rows(dm, ks, K) + projection_rows(dm, ks, K, N, M)
+    if not parts:
+        return Triplets.empty()
+    return Triplets(*(np.concatenate(a) for a in zip(*parts)))

@@ -1,0 +1,100 @@
+"""The SNES unknown is an increment on a base state kept in relative quantities.
+
+The float64 fact this exists for: at 10⁶ spheres the tip moves by ~10⁶ overlaps, so the
+absolute displacements are ~10⁶ δn and an overlap formed as their difference,
+δn = q_x^α - q_x^β, keeps only ~16 - 6 = 10 significant digits (resolved to ~1e-10
+relative); the residual, a δn^{3/2} of those differences, then stalls ~1e-10 above zero
+and Newton cannot reach the 5e-11 tolerance.  Likewise the constraint rows (k_s P - k_s N D
+…) of absolute values ~10² m cancel to ~0, and a float64 product leaves a floor of
+~1e-16·k_s·|base| per row.
+
+So `IncrementalState` keeps
+
+    base_x     the logical base state (absolute, replicated)
+    base_kin   (4, nl) the contact quantities (δn, δt, ω^α+ω^β, ω^α-ω^β) of the base, for this
+               rank's contacts, stored directly: taken once from base_x (`reset`), given
+               exactly (`set_overlaps`, the closed-form first guess) or accumulated from the
+               increments' own small differences (`rebase`), never recomputed from base_x
+    L_base     L·base for the owned rows, summed in extended precision (np.longdouble)
+
+and the residual at base + w uses δn = δn_base + (w_α - w_β) (as accurate as the increment)
+and L(base + w) = L_base + L w.  `snapshot`/`restore` undo a failed solve.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .contactmap import Kinematics, LocalContacts
+
+
+class IncrementalState:
+    """Base state + increment for the contacts of one rank (module docstring).
+
+    ``dm``: the `DofMap`; ``contacts``: this rank's `LocalContacts`; ``law``: the contact law
+    (None without contacts); ``L``: the assembled linear rows (PETSc Mat, storage order);
+    ``gather``: the `dofmap.Gather` of ``contacts.gathered``."""
+
+    def __init__(self, dm, contacts: LocalContacts, law, L, gather):
+        self.dm = dm
+        self.contacts = contacts
+        self.law = law
+        self.gather = gather
+        ai, aj, av = L.getValuesCSR()  # owned rows, global columns
+        self._L_csr = (ai.astype(np.int64), aj.astype(np.int64), av.astype(np.longdouble))
+        self.reset(np.zeros(dm.n))
+
+    # ------------------------------------------------------------------ the base
+    def _kin(self, x) -> np.ndarray:
+        """(4, nl) contact quantities of this rank's contacts at the logical state x."""
+        if self.law is None:
+            return np.zeros((4, 0))
+        return self.contacts.kinematics_full(self.law, self.dm.particles(x))
+
+    def reset(self, x):
+        """Make the logical state x the base (its contact quantities taken once, here)."""
+        self.base_x = np.asarray(x, dtype=float).copy()
+        self.base_kin = self._kin(self.base_x)
+        self._linear()
+
+    def set_overlaps(self, x, dn):
+        """Base state x whose overlaps are *exactly* dn (Nc,) (the closed-form first guess)."""
+        self.reset(x)
+        self.base_kin[0] = np.asarray(dn, dtype=float)[self.contacts.contacts]
+
+    def rebase(self, w):
+        """Fold the increment w (logical) into the base: the contact quantities accumulate the
+        increment's own (small) differences, never differences of large absolute values."""
+        self.base_kin = self.base_kin + self._kin(w)
+        self.base_x = self.base_x + w
+        self._linear()
+
+    def snapshot(self):
+        """A copy of the base (to restore after a failed solve)."""
+        return (self.base_x.copy(), self.base_kin.copy(), self.L_base.copy())
+
+    def restore(self, state):
+        self.base_x, self.base_kin, self.L_base = (a.copy() for a in state)
+        self.base_s = self.dm.to_storage(self.base_x)
+
+    def _linear(self):
+        """L·base for the owned rows in extended precision (module docstring)."""
+        self.base_s = self.dm.to_storage(self.base_x)
+        ai, aj, av = self._L_csr
+        prod = av * self.base_s.astype(np.longdouble)[aj]
+        nonempty = ai[1:] > ai[:-1]
+        out = np.zeros(self.dm.nloc, dtype=np.longdouble)
+        if prod.size:
+            out[nonempty] = np.add.reduceat(prod, ai[:-1][nonempty])
+        self.L_base = out.astype(float)
+
+    # ------------------------------------------------------------------ base + increment
+    def increment_kinematics(self, Y) -> np.ndarray:
+        """(4, nl) contact quantities of an increment Y alone (storage order, distributed)."""
+        return self.contacts.kinematics_gathered(self.law, self.gather(Y))
+
+    def kinematics(self, X) -> Kinematics:
+        """Kinematics of this rank's contacts at base + increment X (distributed): each is a
+        stored relative quantity plus the increment's, none a difference of large values."""
+        dn, dt, ws, wd = self.base_kin + self.increment_kinematics(X)
+        return Kinematics(dn, dt, ws, wd)

@@ -1,0 +1,42 @@
+"""Dense evaluators of a `CoupledProblem` for the tests (serial, small problems).
+
+They evaluate the augmented system at a *full* logical state with numpy, independently of
+the base/increment scheme the SNES callbacks use (`mpdem_petsc.precision`)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mpdem_petsc.contactmap import Kinematics, contact_kinematics
+
+
+def dense_L(pb) -> np.ndarray:
+    """The linear rows L as a dense matrix, storage order."""
+    A = np.zeros((pb.n, pb.n))
+    L = pb.L_triplets
+    np.add.at(A, (pb.perm[L.rows], pb.perm[L.cols]), L.vals)
+    return A
+
+
+def dense_residual(pb, x):
+    """R at a logical state x, in logical order (None outside the Hertz domain)."""
+    xs = pb.to_storage(x)
+    r = dense_L(pb) @ xs - pb.b
+    if pb.Nc:
+        k = contact_kinematics(pb.law, pb.particles(x))
+        if np.any(k.dn <= 0.0):
+            return None
+        f = pb.law.forces(k.dn, k.dt, k.wsum, k.wdiff)
+        cmap = pb.contact_map
+        r += np.bincount(pb.perm[cmap.row], cmap.weight * f.ravel()[cmap.force_index], minlength=pb.n)
+    return pb.to_logical(r)
+
+
+def dense_jacobian(pb, x) -> np.ndarray:
+    """The Jacobian the SNES callbacks assemble, at logical state x, dense, logical order."""
+    J = pb.create_jacobian()
+    k = Kinematics(*pb.contacts.kinematics_full(pb.law, pb.particles(x))) if pb.Nc else None
+    pb.Jop.fill(pb.jacobian_values(k), J)
+    A = pb.Jop.dense(J)
+    J.destroy()
+    return A[np.ix_(pb.perm, pb.perm)]
