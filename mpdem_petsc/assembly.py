@@ -53,16 +53,6 @@ class COOMatrix:
         Y.destroy()
         return y
 
-    def dense(self, mat=None):
-        """The matrix as a dense numpy array (tests, small problems)."""
-        A = mat or self.mat
-        m, n = A.getSize()
-        out = np.zeros((m, n))
-        ai, aj, av = A.getValuesCSR()
-        rows = np.repeat(np.arange(m), np.diff(ai))
-        out[rows, aj] = av
-        return out
-
     def destroy(self):
         self.mat.destroy()
 

@@ -40,15 +40,6 @@ class Triplets(NamedTuple):
     def empty(cls) -> "Triplets":
         return cls(_EMPTY_I, _EMPTY_I, np.zeros(0))
 
-    def select(self, mask) -> "Triplets":
-        return Triplets(self.rows[mask], self.cols[mask], self.vals[mask])
-
-    def dense(self, shape) -> np.ndarray:
-        """The operator as a dense array (tests, small problems)."""
-        A = np.zeros(shape)
-        np.add.at(A, (self.rows, self.cols), self.vals)
-        return A
-
 
 def stiffness_scale(law, section, layout: Layout) -> float:
     """k_s, the stiffness that makes every constraint row a force: E·R of the spheres, else

@@ -10,12 +10,26 @@ import numpy as np
 from mpdem_petsc.contactmap import Kinematics, contact_kinematics
 
 
+def dense_triplets(t, shape) -> np.ndarray:
+    """A dense array from COO triplets (rows, cols, vals); repeated entries are summed."""
+    A = np.zeros(shape)
+    np.add.at(A, (t[0], t[1]), t[2])
+    return A
+
+
+def dense_mat(A) -> np.ndarray:
+    """A serial PETSc AIJ matrix as a dense array."""
+    m, n = A.getSize()
+    out = np.zeros((m, n))
+    ai, aj, av = A.getValuesCSR()
+    out[np.repeat(np.arange(m), np.diff(ai)), aj] = av
+    return out
+
+
 def dense_L(pb) -> np.ndarray:
     """The linear rows L as a dense matrix, storage order."""
-    A = np.zeros((pb.n, pb.n))
     L = pb.L_triplets
-    np.add.at(A, (pb.perm[L.rows], pb.perm[L.cols]), L.vals)
-    return A
+    return dense_triplets((pb.perm[L.rows], pb.perm[L.cols], L.vals), (pb.n, pb.n))
 
 
 def dense_residual(pb, x):
@@ -37,6 +51,6 @@ def dense_jacobian(pb, x) -> np.ndarray:
     J = pb.create_jacobian()
     k = Kinematics(*pb.contacts.kinematics_full(pb.law, pb.particles(x))) if pb.Nc else None
     pb.Jop.fill(pb.jacobian_values(k), J)
-    A = pb.Jop.dense(J)
+    A = dense_mat(J)
     J.destroy()
     return A[np.ix_(pb.perm, pb.perm)]
