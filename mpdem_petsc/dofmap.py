@@ -222,7 +222,8 @@ class DofMap:
 
     def apply_fieldsplit(self, pc: PETSc.PC) -> bool:
         """Give a ``fieldsplit`` PC the named splits P, D, Z (options ``-fieldsplit_P_*`` …);
-        does nothing (False) for another PC type or a single non-empty field."""
+        does nothing (False) for another PC type or a single non-empty field.  Call it once
+        per PC, after its type is set and before its set-up (PCFieldSplitSetIS appends)."""
         fields = self.field_is()
         if pc.getType() != PETSc.PC.Type.FIELDSPLIT or len(fields) < 2:
             return False

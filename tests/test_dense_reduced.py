@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from mpdem_petsc import solve
+from mpdem_petsc.dofmap import fe_dof_roles
 from mpdem_petsc.element import LOCAL_FIELD, element_dofs, element_stiffness
+from mpdem_petsc.operators import interpolation_triplets
 from mpdem_petsc.partitioning import FE_FREE, FE_PRESCRIBED, FREE_DE, FREE_HAT, GHOST
-from mpdem_petsc.projection import fe_dof_roles, interpolation_triplets
 from mpdem_petsc.scenes import build_runs, resolve
 
 
