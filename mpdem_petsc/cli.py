@@ -71,6 +71,8 @@ def main(argv=None) -> int:
 
 
 def _main(argv, guard) -> int:
+    """The driver's three phases: scene and option checks (no set-up yet), the run, the
+    report (results file, messages, exit code)."""
     argv = list(sys.argv[1:] if argv is None else argv)
     import petsc4py
 
@@ -79,30 +81,58 @@ def _main(argv, guard) -> int:
     guard.install()
     from petsc4py import PETSc
 
-    from . import options as petsc_options
-    from .output import OutputError, check_output_names, write_results_safely
-    from .scenes import MODEL_KEYS, PARAMS, SceneError, check_output_path, resolve, to_toml
+    from .scenes import SceneError
     from .simulation import Simulation
-    from .solver import ContactOpeningError, ConvergenceError, ValidityError
 
     _ROOT[0] = PETSc.COMM_WORLD.getRank() == 0
     root = _ROOT[0]
     out = sys.stdout if root else open(os.devnull, "w")
     err = sys.stderr if root else out
     opts = PETSc.Options()
+    want_help = opts.hasName("help")
+    params = _prepare(opts, argv, out, want_help)
+    if isinstance(params, int):
+        return params
+    try:
+        sim = Simulation(params, monitor=_progress(params["quiet"] or not root), options_prefix="")
+    except SceneError as exc:
+        return _fail(str(exc))
+    if want_help:
+        return 0
+    latest = {}
+    t0 = time.perf_counter()
+    try:
+        results = sim.solve(on_step=lambda r: latest.update(r=r), write=False)
+    except BaseException:  # a signal: KeyboardInterrupt, or PETSc.Error from a SNES callback
+        if guard.signum is None:
+            sim.destroy()
+            raise
+        results = latest.get("r")  # the completed steps, or None
+    guard.hold()  # from here a signal is only remembered: the results are written whole
+    try:
+        return _report(params, sim, results, time.perf_counter() - t0, argv, guard, out, err)
+    finally:
+        sim.destroy()
+
+
+def _prepare(opts, argv, out, want_help):
+    """Resolve the scene from the options and check everything that can be checked before
+    the set-up: parameters, output names, option names and values.  Returns the resolved
+    parameters, or the exit code (-print_scene, bad input)."""
+    from petsc4py import PETSc
+
+    from . import options as petsc_options
+    from .output import check_output_names
+    from .scenes import MODEL_KEYS, PARAMS, SceneError, check_output_path, resolve, to_toml
+
     scene_file = opts.getString("scene_file", "") or None
     scene = opts.getString("scene", "") or None
-    want_help = opts.hasName("help")
-    overrides = {}
-    for key in PARAMS:
-        if opts.hasName(key):
-            overrides[key] = opts.getString(key, "")
+    overrides = {key: opts.getString(key, "") for key in PARAMS if opts.hasName(key)}
     try:
         params = resolve(scene, overrides, where="option", scene_file=scene_file)
         check_output_path(params["output"])  # (resolving creates no file; this probe does)
     except SceneError as exc:
         return _fail(str(exc))
-    scene = params["scene"]
     try:
         params["xdmf"] = opts.getBool("xdmf", False) if opts.hasName("xdmf") else False
         print_scene = opts.getBool("print_scene", False) if opts.hasName("print_scene") else False
@@ -118,10 +148,9 @@ def _main(argv, guard) -> int:
     for key, val in params["petsc"].items():
         if not opts.hasName(key):
             opts.setValue(key, val)
-    scene_keys = MODEL_KEYS[params["model"]]
     # before the set-up: names that are neither scene parameters nor PETSc options
     msg = petsc_options.unknown_names(
-        [k for k in opts.getAll() if k not in PARAMS and k != "options_left"], scene_keys)
+        [k for k in opts.getAll() if k not in PARAMS and k != "options_left"], MODEL_KEYS[params["model"]])
     if msg:
         return _fail(msg)
     srcs = _sources(petsc_options, argv, params)
@@ -131,15 +160,19 @@ def _main(argv, guard) -> int:
         out.write(to_toml(params, sources=srcs))
         return 0
     if want_help:
-        _print_help(scene, params, out)
-    else:
-        # before the set-up: values PETSc cannot use (types, numbers, enums)
-        try:
-            petsc_options.check_values("", linear=params["model"] in ("beam", "fig4"),
-                                       sources={k: f" (from {v})" for k, v in srcs.items()})
-        except petsc_options.PetscOptionError as exc:
-            return _fail(str(exc))
-    quiet = params["quiet"] or not root
+        _print_help(params["scene"], params, out)
+        return params
+    # before the set-up: values PETSc cannot use (types, numbers, enums)
+    try:
+        petsc_options.check_values("", linear=params["model"] in ("beam", "fig4"),
+                                   sources={k: f" (from {v})" for k, v in srcs.items()})
+    except petsc_options.PetscOptionError as exc:
+        return _fail(str(exc))
+    return params
+
+
+def _progress(quiet):
+    """The per-step progress line on stderr (none with -quiet or on ranks other than 0)."""
 
     def progress(run, k, rec):
         if quiet:
@@ -152,73 +185,66 @@ def _main(argv, guard) -> int:
             f"SNES its {rec.iterations:2d}  |R|={rec.residual:9.3e}  {rec.seconds * 1e3:8.2f} ms\n"
         )
 
-    try:
-        sim = Simulation(params, monitor=progress, options_prefix="")
-    except SceneError as exc:
-        return _fail(str(exc))
-    if want_help:
-        return 0
+    return progress
 
-    latest = {}
-    t0 = time.perf_counter()
-    try:
-        results = sim.solve(on_step=lambda r: latest.update(r=r), write=False)
-    except BaseException:  # a signal: KeyboardInterrupt, or PETSc.Error from a SNES callback
-        if guard.signum is None:
-            sim.destroy()
-            raise
-        results = latest.get("r")  # the completed steps, or None
-    guard.hold()  # from here a signal is only remembered: the results are written whole
-    try:
-        elapsed = time.perf_counter() - t0
-        # after the run: options PETSc never read (recorded in the results file with their use)
-        srcs = _sources(petsc_options, argv, params, sim)
-        params["petsc_options"] = petsc_options.record(srcs)
-        unknown = petsc_options.unused(srcs)
-        saved, failed = None, None
-        if params["output"] and root and results is not None:
-            try:
-                saved = write_results_safely(params["output"], results, xdmf=params["xdmf"])
-            except OutputError as exc:
-                failed = _fail(str(exc), 4)
-        kept = saved.note if saved else "results not written (see above)" if failed else None
-        if params["output"] and results is None:
-            kept = f"no load step completed: nothing written, {params['output']!r} untouched"
-        if guard.signum is not None:
-            err.write(f"mpdem_petsc: interrupted by signal {guard.signum}; {kept or 'no -output given'}\n")
-            return failed or 130
-        if results.error is not None:
-            exc = results.error
-            if isinstance(exc, (ContactOpeningError, ValidityError, SceneError)):
-                # a load the model can only carry with tension, or an answer outside the
-                # models' validity: an input error (exit 2), found while solving; the
-                # completed steps are kept beside the results file.  Or an option value
-                # PETSc read only while solving (e.g. -sub_pc_type at PC set-up).
-                code = _fail(f"{exc}; {kept}" if kept else str(exc))
-                return failed or code
-            if isinstance(exc, ConvergenceError):
-                hist = ", ".join(f"{v:.2e}" for v in exc.history[-6:])
-                err.write(
-                    f"mpdem_petsc: solver failure: {exc}\n  SNES reason {exc.reason_name}, KSP reason {exc.ksp_reason}, "
-                    f"load step {exc.step}, {exc.iterations} iterations\n  residual history (last): {hist}\n"
-                )
-            else:
-                err.write(f"mpdem_petsc: solver failure: {exc}\n")
-            if kept:
-                err.write(f"  {kept}\n")
-            if unknown:
-                err.write("  warning: option(s) " + ", ".join("-" + k for k in unknown) + " not read by PETSc\n")
-            return failed or 3
-        if failed:
-            return failed
-        _summary(results, elapsed, out)
-        if unknown:
-            where = f"; results written to {params['output']}" if params["output"] else ""
-            return _fail("unknown option(s) " + ", ".join("-" + k for k in unknown)
-                         + f": not read by PETSc nor a parameter of scene {scene!r} (see -help){where}")
-        return 0
-    finally:
-        sim.destroy()
+
+def _report(params, sim, results, elapsed, argv, guard, out, err) -> int:
+    """After the run: record the options, write the results (complete or partial policy of
+    `output`), say what happened and return the exit code."""
+    from . import options as petsc_options
+    from .output import OutputError, write_results_safely
+
+    # options PETSc never read (recorded in the results file with their use)
+    srcs = _sources(petsc_options, argv, params, sim)
+    params["petsc_options"] = petsc_options.record(srcs)
+    unknown = petsc_options.unused(srcs)
+    saved, failed = None, None
+    if params["output"] and _ROOT[0] and results is not None:
+        try:
+            saved = write_results_safely(params["output"], results, xdmf=params["xdmf"])
+        except OutputError as exc:
+            failed = _fail(str(exc), 4)
+    kept = saved.note if saved else "results not written (see above)" if failed else None
+    if params["output"] and results is None:
+        kept = f"no load step completed: nothing written, {params['output']!r} untouched"
+    if guard.signum is not None:
+        err.write(f"mpdem_petsc: interrupted by signal {guard.signum}; {kept or 'no -output given'}\n")
+        return failed or 130
+    if results.error is not None:
+        code = _report_failure(results.error, kept, unknown, err)
+        return failed or code
+    if failed:
+        return failed
+    _summary(results, elapsed, out)
+    if unknown:
+        where = f"; results written to {params['output']}" if params["output"] else ""
+        return _fail("unknown option(s) " + ", ".join("-" + k for k in unknown)
+                     + f": not read by PETSc nor a parameter of scene {params['scene']!r} (see -help){where}")
+    return 0
+
+
+def _report_failure(exc, kept, unknown, err) -> int:
+    """Exit 2 for a load that needs tension, an answer outside the models' validity or an
+    option value PETSc read only while solving (bad input found while solving); exit 3 for
+    a solver failure, with its SNES/KSP reasons and residual history."""
+    from .scenes import SceneError
+    from .solver import ContactOpeningError, ConvergenceError, ValidityError
+
+    if isinstance(exc, (ContactOpeningError, ValidityError, SceneError)):
+        return _fail(f"{exc}; {kept}" if kept else str(exc))
+    if isinstance(exc, ConvergenceError):
+        hist = ", ".join(f"{v:.2e}" for v in exc.history[-6:])
+        err.write(
+            f"mpdem_petsc: solver failure: {exc}\n  SNES reason {exc.reason_name}, KSP reason {exc.ksp_reason}, "
+            f"load step {exc.step}, {exc.iterations} iterations\n  residual history (last): {hist}\n"
+        )
+    else:
+        err.write(f"mpdem_petsc: solver failure: {exc}\n")
+    if kept:
+        err.write(f"  {kept}\n")
+    if unknown:
+        err.write("  warning: option(s) " + ", ".join("-" + k for k in unknown) + " not read by PETSc\n")
+    return 3
 
 
 def _sources(petsc_options, argv, params, sim=None):

@@ -1,0 +1,117 @@
+"""An extended-precision reference solution, to measure how accurate a float64 answer is.
+
+`refine(problem, x)` takes a converged state x of a `CoupledProblem` (serial) and improves it
+by Newton iterations whose *residual* is evaluated in np.longdouble (x86-64: 64-bit mantissa,
+ε = 1.1e-19) from positions kept in np.longdouble: the linear rows L·x are summed in extended
+precision, and the contact kinematics and forces (eqs. 60-62, 66, written out again here in
+extended precision, independently of `contact.HertzMindlin`) are formed from the extended
+positions.  The correction is solved with the float64 Jacobian (LU): it only has to be good
+enough for the iteration to contract, while the residual decides the fixed point.  The
+result is the equilibrium of the augmented system (eqs. 122, 125-126) to ~1e-19·cond
+instead of ~1e-16·cond.
+
+`field_errors(problem, x, ref)` is the error of x in every field, each relative to that
+field's largest magnitude: (qx, qy, ω) of the particles and (u, v, θ, v_mid) of the FE dofs.
+The benchmark reports it at 10⁴ … 10⁶ particles, the tests at 10⁴.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from petsc4py import PETSc
+
+LD = np.longdouble
+
+
+def _forces(law, P):
+    """(Nc, 6) contact forces in extended precision from extended positions P (Np, 3)."""
+    qa, qb = P[:-1], P[1:]
+    R, nu, E = LD(law.radius), LD(law.nu), LD(law.E)
+    dn = qa[:, 0] - qb[:, 0]
+    ws = qa[:, 2] + qb[:, 2]
+    dt = qa[:, 1] - qb[:, 1] + R * ws
+    E0 = E / (2 * (1 - nu * nu))
+    R0 = R / 2
+    mu = E / (2 * (1 + nu))
+    k0 = 4 * mu / (2 - nu)
+    k_roll = LD(law.B) * k0 * R * R * np.sqrt(R)
+    a = np.sqrt(dn) if law.radius_law == "seed" else np.sqrt(R0 * dn)
+    fx = LD(4) / 3 * E0 * np.sqrt(R0) * dn * np.sqrt(dn)
+    fy = k0 * a * dt
+    if law.moment_law == "seed":
+        fwa = k_roll * ws + R * fy
+        fwb = -fwa
+    else:
+        roll = k_roll * (qa[:, 2] - qb[:, 2])
+        fwa, fwb = roll + R * fy, -roll + R * fy
+    return np.stack([fx, fy, fwa, -fx, -fy, fwb], axis=1)
+
+
+def residual(problem, x) -> np.ndarray:
+    """R(x) of the augmented system in extended precision, logical order (x: logical)."""
+    dm = problem.dofmap
+    L = problem.L_triplets
+    x = np.asarray(x, dtype=LD)
+    r = np.zeros(dm.n, dtype=LD)
+    np.add.at(r, L.rows, L.vals.astype(LD) * x[L.cols])
+    r[problem.load_dofs] -= np.asarray(problem.load, dtype=LD)
+    if problem.Nc:
+        cm = problem.contact_map
+        f = _forces(problem.law, dm.particles(x))
+        np.add.at(r, cm.row, cm.weight.astype(LD) * f.ravel()[cm.force_index])
+    return r
+
+
+def refine(problem, x, iterations: int = 4, tol: float = 1e-15):
+    """The extended-precision equilibrium near the logical state x (module docstring).
+    Serial only; the problem's load must be the one x was solved for.  Returns
+    (x_ref as np.longdouble, the residual norms of the iterations)."""
+    if problem.comm.getSize() != 1:
+        raise RuntimeError("the extended-precision reference runs on one rank")
+    dm = problem.dofmap
+    xr = np.array(x, dtype=LD)
+    J = problem.create_jacobian()
+    ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
+    ksp.setType("preonly")
+    ksp.getPC().setType("lu")
+    ksp.getPC().setFactorOrdering("natural")
+    rhs, dx = J.createVecLeft(), J.createVecRight()
+    norms = []
+    scale = max(float(np.linalg.norm(problem.load)), 1e-300)
+    try:
+        for _ in range(iterations):
+            r = residual(problem, xr)
+            norms.append(float(np.sqrt(np.sum(r * r))))
+            if norms[-1] <= tol * scale:
+                break
+            problem.reset_base(xr.astype(float))  # the Jacobian at the current iterate
+            X = problem.create_vec()
+            X.set(0.0)
+            problem.formJacobian(None, X, J, J)
+            X.destroy()
+            ksp.setOperators(J)
+            rhs.setArray(dm.to_storage(r.astype(float)))
+            ksp.solve(rhs, dx)
+            xr -= dm.to_logical(dx.getArray()).astype(LD)
+    finally:
+        for obj in (ksp, J, rhs, dx):
+            obj.destroy()
+    return xr, norms
+
+
+FIELDS = ("qx", "qy", "omega", "u", "v", "theta", "v_mid")
+
+
+def field_errors(problem, x, ref) -> dict:
+    """max |x - ref| over each field, relative to the field's largest |ref| (0 if empty)."""
+    dm = problem.dofmap
+    e = (np.asarray(x, dtype=LD) - np.asarray(ref, dtype=LD)).astype(float)
+    ref = np.asarray(ref, dtype=LD).astype(float)
+    out = {}
+    P, Pr = dm.particles(e), dm.particles(ref)
+    D, Dr = e[dm.oD : dm.oZ], ref[dm.oD : dm.oZ]
+    parts = [(P[:, c], Pr[:, c]) for c in range(3)] + [(D[c::4], Dr[c::4]) for c in range(4)]
+    for name, (a, b) in zip(FIELDS, parts):
+        big = float(np.max(np.abs(b))) if b.size else 0.0
+        out[name] = float(np.max(np.abs(a))) / big if big > 0 else 0.0
+    return out
