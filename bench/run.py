@@ -270,12 +270,41 @@ def part_e(lines):
               "for 10⁸ particles across nodes: README (Parallel).", ""]
 
 
+def part_f(lines):
+    """Accuracy against the extended-precision reference (bench/accuracy.py)."""
+    sizes = (10001, 100001) if QUICK else (10001, 100001, 1000001)
+    lines += ["## f. Accuracy against an extended-precision reference", "",
+              "Default solve, one load step a stage, then `mpdem_petsc.reference.refine` (Newton with the "
+              "residual in np.longdouble).  Error: max over each field, relative to the field's largest "
+              "magnitude.  ‖R‖: the float64 answer's residual evaluated in extended precision, and the "
+              "reference's.", "",
+              "| scene | N | qx | qy | ω | u | v | θ | ‖R‖ answer / ‖F‖ | ‖R‖ reference / ‖F‖ |",
+              "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for scene in ("full", "partial", "string"):
+        for N in sizes:
+            p = subprocess.run([sys.executable, os.path.join(HERE, "accuracy.py"), scene, str(N)],
+                               capture_output=True, text=True, env=ENV, cwd=ROOT)
+            got = [ln for ln in p.stdout.splitlines() if ln.startswith("ACCURACY")]
+            if not got:
+                lines.append(f"| {scene} | {N} | failed: {(p.stderr.strip().splitlines() or ['?'])[-1]} |")
+                continue
+            r = json.loads(got[0][8:])
+            if "errors" not in r:
+                lines.append(f"| {scene} | {N} | {r.get('error')} |")
+                continue
+            e = r["errors"]
+            cells = " | ".join(f"{e[k]:.1e}" for k in ("qx", "qy", "omega", "u", "v", "theta"))
+            lines.append(f"| {scene} | {N} | {cells} | {r['residual_answer'] / r['F']:.1e} | "
+                         f"{r['residual_reference'] / r['F']:.1e} |")
+    lines.append("")
+
+
 def main():
     lines = ["# Benchmark report (`make bench`)", "",
              f"Machine: {os.cpu_count()} cores, python {sys.version.split()[0]}; generated {time.strftime('%Y-%m-%d %H:%M')}.",
              "Best of several runs where repeated.  Quote ratios, not absolute times.", ""]
-    only = os.environ.get("BENCH_PARTS", "abcde")
-    for key, part in zip("abcde", (part_a, part_b, part_c, part_d, part_e)):
+    only = os.environ.get("BENCH_PARTS", "abcdef")
+    for key, part in zip("abcdef", (part_a, part_b, part_c, part_d, part_e, part_f)):
         if key not in only:
             continue
         part(lines)

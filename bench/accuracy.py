@@ -1,0 +1,49 @@
+"""Accuracy of the default solve against the extended-precision reference (`make bench`, part f).
+
+    python bench/accuracy.py SCENE N     prints one line "ACCURACY {json}"
+
+The scene is solved with its defaults and one load step a stage; `mpdem_petsc.reference`
+refines the answer with the residual in np.longdouble; the error of every field relative to
+its largest magnitude, the float64 answer's own residual and the reference's are reported.
+"""
+
+import json
+import sys
+import time
+
+import numpy as np
+import petsc4py
+
+petsc4py.init([])
+
+from mpdem_petsc.reference import field_errors, refine  # noqa: E402
+from mpdem_petsc.scenes import resolve  # noqa: E402
+from mpdem_petsc.simulation import Simulation  # noqa: E402
+
+
+def main(scene, N):
+    # the scaling scenes' default loads rotate the far end of a 10⁶-sphere string by 0.6 rad,
+    # beyond the validity bound (0.5 rad): a numerical benchmark, so accepted explicitly
+    kw = dict(particles=N, load_steps=1, allow_large_deformation=True)
+    if scene == "full":
+        kw["elements"] = (N - 1) // 5
+    sim = Simulation(resolve(scene, kw), options_prefix="")
+    t = time.perf_counter()
+    res = sim.solve(write=False)
+    solve_s = time.perf_counter() - t
+    if res.error is not None:
+        print("ACCURACY" + json.dumps(dict(scene=scene, N=N, error=str(res.error))))
+        return
+    pb = sim.problems[0]
+    x = res.runs[0].steps[-1].x
+    t = time.perf_counter()
+    ref, norms = refine(pb, x)
+    out = dict(scene=scene, N=N, solve_s=solve_s, refine_s=time.perf_counter() - t,
+               F=float(np.linalg.norm(pb.load)), residual_answer=norms[0], residual_reference=norms[-1],
+               errors=field_errors(pb, x, ref))
+    sim.destroy()
+    print("ACCURACY" + json.dumps(out))
+
+
+if __name__ == "__main__":
+    main(sys.argv[1], int(sys.argv[2]))
