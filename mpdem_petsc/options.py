@@ -109,33 +109,22 @@ def _type_kinds():
     def names(cls):
         return sorted({v for k, v in vars(cls).items() if not k.startswith("_") and isinstance(v, str)})
 
-    def snes(v):
-        o = PETSc.SNES().create(comm=PETSc.COMM_SELF)
-        try:
-            o.setType(v)
-        finally:
-            o.destroy()
+    def probe(cls, set_type):
+        """A check that builds a throwaway ``cls`` object and gives it the type (PETSc decides)."""
 
-    def linesearch(v):
-        o = PETSc.SNES().create(comm=PETSc.COMM_SELF)
-        try:
-            o.getLineSearch().setType(v)
-        finally:
-            o.destroy()
+        def check(v):
+            o = cls().create(comm=PETSc.COMM_SELF)
+            try:
+                set_type(o, v)
+            finally:
+                o.destroy()
 
-    def ksp(v):
-        o = PETSc.KSP().create(comm=PETSc.COMM_SELF)
-        try:
-            o.setType(v)
-        finally:
-            o.destroy()
+        return check
 
-    def pc(v):
-        o = PETSc.PC().create(comm=PETSc.COMM_SELF)
-        try:
-            o.setType(v)
-        finally:
-            o.destroy()
+    snes = probe(PETSc.SNES, lambda o, v: o.setType(v))
+    linesearch = probe(PETSc.SNES, lambda o, v: o.getLineSearch().setType(v))
+    ksp = probe(PETSc.KSP, lambda o, v: o.setType(v))
+    pc = probe(PETSc.PC, lambda o, v: o.setType(v))
 
     def _tiny(prefix="mpdem_probe_"):
         m = PETSc.Mat().createAIJ([1, 1], nnz=1, comm=PETSc.COMM_SELF)

@@ -421,26 +421,21 @@ def _xdmf_text(h, groups, ref) -> str:
         for k in range(S):
             out.append(f'<Grid Name="{run} step {k + 1}" GridType="Collection" CollectionType="Spatial">')
             out.append(f'<Time Value="{float(lam[k])!r}"/>')
-            if base + "particles" in h:
-                n = h[base + "particles/x"].shape[0]
-                out.append(f'<Grid Name="particles" GridType="Uniform">'
-                           f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}"/>'
-                           f'<Geometry GeometryType="XYZ">{item(xg + "particles_xyz", f"{n} 3")}</Geometry>')
-                out.append(attr("displacement", "Vector", slab(xg + "particles_displacement", S, k, n, 3)))
-                out.append(attr("rotation", "Scalar", slab(base + "particles/q", S, k, n, 3, 2)))
-                for f in ("de", "fe"):
-                    out.append(attr(f"force_{f}", "Vector", slab(xg + f"particles_force_{f}", S, k, n, 3)))
-                    out.append(attr(f"moment_{f}", "Scalar", slab(base + f"particles/f_{f}", S, k, n, 3, 2)))
-                out.append(attr("role", "Scalar", item(base + "particles/role", n, "Int")))
-                out.append("</Grid>")
-            if base + "fe" in h:
-                n = h[base + "fe/x"].shape[0]
-                out.append(f'<Grid Name="mesh" GridType="Uniform">'
-                           f'<Topology TopologyType="Polyline" NodesPerElement="{n}" NumberOfElements="1"/>'
-                           f'<Geometry GeometryType="XYZ">{item(xg + "fe_xyz", f"{n} 3")}</Geometry>')
-                out.append(attr("displacement", "Vector", slab(xg + "fe_displacement", S, k, n, 3)))
-                out.append(attr("rotation", "Scalar", slab(base + "fe/d", S, k, n, 3, 2)))
-                out.append(attr("role", "Scalar", item(base + "fe/role", n, "Int")))
+            for part, q in (("particles", "particles/q"), ("fe", "fe/d")):
+                if base + part not in h:
+                    continue
+                n = h[base + part + "/x"].shape[0]
+                topo = (f'<Topology TopologyType="Polyvertex" NumberOfElements="{n}"/>' if part == "particles"
+                        else f'<Topology TopologyType="Polyline" NodesPerElement="{n}" NumberOfElements="1"/>')
+                out.append(f'<Grid Name="{"particles" if part == "particles" else "mesh"}" GridType="Uniform">'
+                           f'{topo}<Geometry GeometryType="XYZ">{item(xg + part + "_xyz", f"{n} 3")}</Geometry>')
+                out.append(attr("displacement", "Vector", slab(xg + part + "_displacement", S, k, n, 3)))
+                out.append(attr("rotation", "Scalar", slab(base + q, S, k, n, 3, 2)))
+                if part == "particles":
+                    for f in ("de", "fe"):
+                        out.append(attr(f"force_{f}", "Vector", slab(xg + f"particles_force_{f}", S, k, n, 3)))
+                        out.append(attr(f"moment_{f}", "Scalar", slab(base + f"particles/f_{f}", S, k, n, 3, 2)))
+                out.append(attr("role", "Scalar", item(base + part + "/role", n, "Int")))
                 out.append("</Grid>")
             out.append("</Grid>")
         out.append("</Grid>")
