@@ -10,6 +10,19 @@ Defaults, all overridable by the usual PETSc options (prefix ``-snes_``, ``-ksp_
 + `lu`), absolute tolerance 5e-11·‖F_ext‖ so the final residual is ≤ 1e-10·‖F_ext‖.  A
 linear scene (the beam) uses `ksponly`: one factorization, one back-substitution a step.
 
+Jacobian reuse (default, `Solver._converged`): a Newton iteration costs a Jacobian and an LU
+factorization, a chord iteration with the current factorization a residual and two
+triangular solves (about a sixth of it at 10⁵).  So the factorization of the last Jacobian
+is kept for the next load step's first iteration (the Euler predictor δx = J⁻¹ΔF of the
+previous tangent) and for the polish passes (the state barely moves), and kept on while it
+contracts ‖R‖ by at least ``REUSE_RATIO`` per iteration; an iteration that contracts less
+takes a fresh Jacobian for the next one.  Newton stops for the polish as soon as ‖R‖ ≤
+``EARLY_POLISH``·‖R₀‖: below that the float64 resolution of a large increment, not the
+linearization, limits it, and a polish pass from the new base with the current
+factorization is cheaper than another Newton iteration.  Any of `LAG_OPTIONS`
+(``-snes_lag_jacobian 1`` for a fresh Jacobian at every iteration), the user's tolerances or
+another SNES type than ``newtonls`` turn this off: then PETSc's own lagging applies.
+
 Options prefix: the API's prefix (``mpdem_<n>_``, empty for the driver) followed, in a scene
 of several runs (fig8's ``de`` and ``fe``, fig4's ``ne2`` …), by the run's name and ``_``:
 ``-fe_ksp_type gmres`` reaches run fe alone.  An option without a run prefix applies to
@@ -37,10 +50,41 @@ from .stepper import LoadStepper, SolveResult, StepRecord, load_path
 
 __all__ = ["Solver", "SolveResult", "StepRecord", "ConvergenceError", "ContactOpeningError", "ValidityError",
            "load_path", "default_snes", "RunOptions", "run_prefixes", "check_run_options", "SNES_REASONS",
-           "KSP_REASONS", "DIRECT_PCS", "TOLERANCE_OPTIONS"]
+           "KSP_REASONS", "DIRECT_PCS", "TOLERANCE_OPTIONS", "LAG_OPTIONS", "REUSE_RATIO", "EARLY_POLISH",
+           "set_lag_jacobian"]
 
 #: options that make the tolerances the user's: PETSc's own convergence test, no polish
 TOLERANCE_OPTIONS = ("snes_rtol", "snes_atol", "snes_stol", "snes_max_it")
+#: options that make the Jacobian's lagging the user's (PETSc's, no reuse of our own)
+LAG_OPTIONS = ("snes_lag_jacobian", "snes_lag_jacobian_persists", "snes_lag_preconditioner",
+               "snes_lag_preconditioner_persists")
+#: a reused factorization is kept while each iteration divides ‖R‖ by at least 1/REUSE_RATIO
+REUSE_RATIO = 0.1
+#: a step's Newton stops for the polish once ‖R‖ ≤ EARLY_POLISH·‖R₀‖
+EARLY_POLISH = 1e-6
+
+_LIB = None
+
+
+def set_lag_jacobian(snes: PETSc.SNES, lag: int) -> bool:
+    """SNESSetLagJacobian (not wrapped by petsc4py): -1 reuses the current Jacobian and its
+    factorization at the next iteration, 1 computes one at every iteration.  False when the
+    PETSc library cannot be reached from here (then nothing is reused)."""
+    global _LIB
+    if _LIB is None:
+        import ctypes
+
+        from .problem import _libpetsc
+
+        lib = _libpetsc()
+        if lib:
+            pint = ctypes.c_int64 if np.dtype(PETSc.IntType).itemsize == 8 else ctypes.c_int32
+            lib.SNESSetLagJacobian.argtypes = [ctypes.c_void_p, pint]
+            lib.SNESSetLagJacobian.restype = ctypes.c_int
+        _LIB = lib or False
+    if not _LIB:
+        return False
+    return _LIB.SNESSetLagJacobian(snes.handle, int(lag)) == 0
 
 
 def default_snes(comm, options_prefix: str, linear: bool, mpisize: int | None = None) -> PETSc.SNES:
@@ -181,7 +225,7 @@ class Solver:
         self.X = problem.create_vec()
         self.J = problem.create_jacobian()
         self.snes.setFunction(problem.formFunction, self.F)
-        self.snes.setJacobian(problem.formJacobian, self.J)
+        self.snes.setJacobian(self._jacobian, self.J)
         if problem.mpisize > 1:
             opts = PETSc.Options()
             key = self.prefix + "redundant_pc_factor_mat_ordering_type"
@@ -192,6 +236,15 @@ class Solver:
         self._configured = False
         self._shifted = False
         self._fnorms: list[float] = []
+        # Jacobian reuse (module docstring)
+        self.reuse_jacobian = False  # the default reuse is on (configure)
+        self.reuse_next = False  # the stepper: the next solve may start with the current factorization
+        self.fresh_only = False  # the stepper: this solve takes a fresh Jacobian at every iteration
+        self.early_polish = False  # the stepper: this solve stops for the polish at EARLY_POLISH·‖R₀‖
+        self.n_jacobian = 0  # Jacobian evaluations (each one a numeric factorization with LU)
+        self.reused_iterations = 0  # iterations of the last solve with a reused Jacobian
+        self.reused_passes = 0  # the same over the stepper's passes of the current step
+        self._nj_seen = 0
         self.stepper = LoadStepper(self, max_cuts=max_cuts, monitor=monitor,
                                    initial_overlap_factor=initial_overlap_factor,
                                    allow_large_deformation=allow_large_deformation)
@@ -218,6 +271,9 @@ class Solver:
             if not self.user_tolerances:
                 self.snes.setConvergenceTest(self._converged)
             self._fnorms = []
+            user_lag = any(opts.hasName(self.prefix + k) for k in LAG_OPTIONS)
+            self.reuse_jacobian = (not self.user_tolerances and not user_lag
+                                   and self.snes.getType() == "newtonls" and set_lag_jacobian(self.snes, 1))
         self._configured = True
 
     def _choose_ksp(self, opts, atol):
@@ -250,29 +306,51 @@ class Solver:
         """The active KSP and PC, and the KSP's last converged reason, for error messages."""
         return linear_solver_text(self.snes.getKSP(), self.prefix)
 
+    def _jacobian(self, snes, X, J, P):
+        self.n_jacobian += 1
+        self.problem.formJacobian(snes, X, J, P)
+
     def _converged(self, snes, it, norms):
         """The default tolerances' test: converged only at ‖R‖ ≤ atol.  Newton that stops
         short of it — the relative or step-size test, or stagnation (‖R‖ decreasing by less
         than half while already below 1e-3 of its initial value: the float64 floor of a
         large increment, which the polish from a new base removes; iterating on costs a
-        factorization each time for nothing) — returns DIVERGED_USER ("stopped above the
-        tolerance"), never a convergence reason; the stepper then polishes."""
+        factorization each time for nothing), or with the Jacobian reuse ‖R‖ ≤
+        EARLY_POLISH·‖R₀‖ in a step's first solve — returns DIVERGED_USER ("stopped above
+        the tolerance"), never a convergence reason; the stepper then polishes.  With the
+        reuse it also chooses the next iteration's Jacobian (`_next_jacobian`)."""
         xnorm, ynorm, fnorm = norms
         R = PETSc.SNES.ConvergedReason
         rtol, atol, stol = snes.getTolerances()[:3]
+        reused = self.n_jacobian == self._nj_seen  # no Jacobian since the last test
+        self._nj_seen = self.n_jacobian
         if not np.isfinite(fnorm):
             return R.DIVERGED_FUNCTION_NANORINF
         if it == 0:
             self._fnorms = [fnorm]
-            return R.CONVERGED_FNORM_ABS if fnorm <= atol else R.CONVERGED_ITERATING
+            self.reused_iterations = 0
+            if fnorm <= atol:
+                return R.CONVERGED_FNORM_ABS
+            self._next_jacobian(snes, reuse=self.reuse_next)
+            return R.CONVERGED_ITERATING
         self._fnorms.append(fnorm)
-        f0 = self._fnorms[0]
+        self.reused_iterations += reused
+        f0, ratio = self._fnorms[0], fnorm / self._fnorms[-2]
         if fnorm <= atol:
             return R.CONVERGED_FNORM_ABS
         if (fnorm <= rtol * f0 or ynorm <= stol * xnorm
-                or (it >= 2 and fnorm > 0.5 * self._fnorms[-2] and fnorm < 1e-3 * f0)):
+                or (it >= 2 and fnorm > 0.5 * self._fnorms[-2] and fnorm < 1e-3 * f0)
+                or (self.reuse_jacobian and self.early_polish and fnorm <= EARLY_POLISH * f0)):
             return R.DIVERGED_USER
+        # a reused factorization that still contracts well is kept; a fresh one is Newton's
+        self._next_jacobian(snes, reuse=reused and ratio <= REUSE_RATIO)
         return R.CONVERGED_ITERATING
+
+    def _next_jacobian(self, snes, reuse: bool):
+        """The next iteration's Jacobian (reuse on): the current one, with its
+        factorization (PETSc's lag -1), or a fresh one (lag 1)."""
+        if self.reuse_jacobian:
+            set_lag_jacobian(snes, -1 if reuse and not self.fresh_only and self.n_jacobian else 1)
 
     def shift_after_zero_pivot(self, reason) -> bool:
         """A failed linear solve at a zero pivot of the unpivoted LU (the elimination order,
@@ -284,6 +362,7 @@ class Solver:
                 or ksp.getConvergedReason() != PETSc.KSP.ConvergedReason.DIVERGED_PCSETUP_FAILED):
             return False
         self._shifted = True
+        self.reuse_next = False  # the shifted factorization is a new one
         ksp.getPC().setFactorShift(shift_type=PETSc.Mat.FactorShiftType.NONZERO)
         if ksp.getType() == "preonly":
             ksp.setType("gmres")

@@ -15,6 +15,11 @@ step, and the passes that take a step to the tolerance.
 * **Polish / rebase** (`LoadStepper.solve_to`): the converged increment is folded into the
   problem's base state; with the default tolerances Newton that stops above atol is
   polished from that new base (at most ``max_polish`` passes).
+* **Jacobian reuse** (with the solver's default reuse, `solver` module docstring): a step
+  after an accepted one starts with the factorization of the last Jacobian (the Euler
+  predictor from the previous tangent), the polish passes go on with the current one, and a
+  step that fails after reusing one is solved again with a fresh Jacobian at every
+  iteration before it counts as failed (no cut, no verdict).
 
 The SNES itself (types, tolerances, the convergence test, the zero-pivot fallback) is the
 `solver.Solver`'s; this module only drives it.
@@ -51,6 +56,7 @@ class StepRecord:
     history: np.ndarray
     seconds: float
     note: str = ""  # e.g. why the load path starts where it does (first step only)
+    jacobians: int = 0  # Jacobian evaluations (numeric factorizations) of the step, failures included
 
 
 @dataclass
@@ -80,6 +86,7 @@ class _Walk:
     exact: AxialSolution | None
     step_no: int = 0
     prev_load: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    jacobians: int = 0  # the solver's Jacobian count at the last accepted step
 
 
 @dataclass
@@ -122,6 +129,7 @@ class LoadStepper:
         self.why = ""  # why the mechanics could not decide, for the failure message
         self._axial = None
         self._last = None
+        self._trusted = False  # the solver's factorization is of an accepted state's neighbourhood
 
     # ------------------------------------------------------------------ initial guess
     def initial_guess(self, load):
@@ -154,6 +162,9 @@ class LoadStepper:
             pb.set_base_overlaps(exact.x, exact.dn)  # every overlap > 0
         elif pb.Nc and walk.step_no == 0:
             self.initial_guess(load)
+        else:
+            return
+        self._trusted = False  # a new start: its own Jacobian
 
     # ------------------------------------------------------------------ polish / rebase
     def solve_to(self, load):
@@ -168,30 +179,59 @@ class LoadStepper:
         refinement, the residual evaluated from the base in extended precision, the
         factorization reused.  The step is accepted only with ‖R‖ ≤ atol, and its reason is
         that of the last solve (a convergence reason).  With the user's tolerances PETSc's
-        test decides alone: no polish.  Returns (reason, iterations, history, ‖R‖, seconds)."""
+        test decides alone: no polish.  With the Jacobian reuse, a step that fails after
+        reusing a factorization is solved once more from the same base with a fresh Jacobian
+        at every iteration.  Returns (reason, iterations, history, ‖R‖, seconds)."""
         pb, solver = self.problem, self.solver
         start = pb.base_state()
+        solver.reuse_next = self._trusted
+        reason, its, hist, res, dt, w = self._passes(load)
+        if reason <= 0 and solver.reused_passes:
+            # a reused factorization may have misled the line search: the same load, Newton
+            pb.restore_base(start)
+            solver.fresh_only, solver.reuse_next = True, False
+            try:
+                reason, its2, hist2, res, dt2, w = self._passes(load)
+            finally:
+                solver.fresh_only = False
+            its, hist, dt = its + its2, np.concatenate([hist, hist2]), dt + dt2
+        if reason <= 0:
+            pb.restore_base(start)  # the iterates are discarded
+            self._trusted = False
+            return reason, its, hist, res, dt
+        pb.rebase(w)
+        self._trusted = True
+        return reason, its, hist, res, dt
+
+    def _passes(self, load):
+        """The first solve of a load step from the current base, then the polish passes
+        (`solve_to`).  Returns (reason, iterations, history, ‖R‖, seconds, last increment);
+        the base holds the earlier passes' increments."""
+        pb, solver = self.problem, self.solver
         atol = solver.snes.getTolerances()[1]
         floor = 1e-6 * max(float(np.linalg.norm(load)), 1e-300)
         stopped = PETSc.SNES.ConvergedReason.DIVERGED_USER
         user = bool(solver.user_tolerances)
-        w, reason, its, hist, res, dt = solver.solve_increment(load)
+        solver.early_polish = True
+        try:
+            w, reason, its, hist, res, dt = solver.solve_increment(load)
+        finally:
+            solver.early_polish = False
+        solver.reused_passes = solver.reused_iterations
         passes = 0
         while (not user and passes < self.max_polish and np.isfinite(res)
                and res > atol and (reason == stopped or reason > 0 or res <= floor)):
             pb.rebase(w)
+            solver.reuse_next = True  # the state barely moves: the current factorization
             w, reason, its2, hist2, res, dt2 = solver.solve_increment(load)
+            solver.reused_passes += solver.reused_iterations
             its, hist, dt = its + its2, np.concatenate([hist, hist2]), dt + dt2
             passes += 1
         if reason > 0 and not user and not res <= atol:
             # a solve that SNES calls converged (a linear scene's ksponly, a test's stub)
             # but that ended above the tolerance even after the polish
             reason = stopped
-        if reason <= 0:
-            pb.restore_base(start)  # the iterates are discarded
-            return reason, its, hist, res, dt
-        pb.rebase(w)
-        return reason, its, hist, res, dt
+        return reason, its, hist, res, dt, w
 
     # ------------------------------------------------------------------ admissible start
     def axial(self) -> AxialProblem:
@@ -253,7 +293,7 @@ class LoadStepper:
     def _follow(self, path, result, on_step, first: AxialSolution | None = None, note: str = ""):
         if first is None:
             self.initial_guess(path[0])
-        walk = _Walk(first=first, note=note, exact=first)
+        walk = _Walk(first=first, note=note, exact=first, jacobians=self.solver.n_jacobian)
         for target in path:
             seg = _Segment(walk.prev_load.copy(), target)
             while seg.frac_done < 1.0:
@@ -262,8 +302,10 @@ class LoadStepper:
                 reason, its, hist, res, dt = self.solve_to(load)
                 self._last = (reason, its, hist, res)
                 if reason > 0:
-                    self._accept(walk, load, StepRecord(load.copy(), None, its, reason, res, hist, dt),
-                                 result, on_step)
+                    rec = StepRecord(load.copy(), None, its, reason, res, hist, dt,
+                                     jacobians=self.solver.n_jacobian - walk.jacobians)
+                    walk.jacobians = self.solver.n_jacobian
+                    self._accept(walk, load, rec, result, on_step)
                     seg.advance(frac)
                 else:
                     self._after_failure(walk, seg, load)

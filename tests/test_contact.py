@@ -428,27 +428,46 @@ def test_snes_callbacks_jacobian_finite_differences(coupled):
 # =======================================================================================
 # 6. Newton converges quadratically, with the residuals Newton's theory predicts
 # =======================================================================================
+def _newton_iterates(d, n):
+    """The scalar Newton iterates of g(δ) = C δ^{3/2} - Fx from δ = d: (|g|, δ) of each."""
+    C = 4 / 3 * E0 * np.sqrt(R0)
+    res, ds = [], []
+    for _ in range(n):
+        g = C * d**1.5 - FX
+        res.append(abs(g))
+        ds.append(d)
+        d -= g / (1.5 * C * np.sqrt(d))
+    return np.array(res), np.array(ds)
+
+
+def _string_two_steps(petsc=None):
+    """The 9-sphere string, Fx then Fy in two increments each, with PETSc options ``petsc``."""
+    from petsc4py import PETSc
+
+    opts = PETSc.Options()
+    for k, v in (petsc or {}).items():
+        opts.setValue("tq_" + k, v)
+    try:
+        pb = string_problem(9, law_of("seed", "seed"))
+        s = Solver(pb, options_prefix="tq_")
+        res = s.solve(load_path(FX, FY, 0.0, steps=2))
+    finally:
+        for k in petsc or {}:
+            opts.delValue("tq_" + k)
+    return pb, s, res
+
+
 def test_newton_quadratic_convergence():
     """Fx in two increments: step 2 starts at δ0 = δn(Fx/2) on every contact.  All contacts stay
     equal, and the only nonzero residual is g(δ) = C δ^{3/2} - Fx on sphere 1 (C = 4/3 E0√R0),
     so SNES's residual norms are the Newton iterates of this scalar equation, and
-    r_{k+1}/r_k² → g''/(2g'²) = 1/(6 Fx)."""
-    N = 9
-    law = law_of("seed", "seed")
-    pb = string_problem(N, law)
-    res = Solver(pb).solve(load_path(FX, FY, 0.0, steps=2))
-    assert res.complete
+    r_{k+1}/r_k² → g''/(2g'²) = 1/(6 Fx).  Run with -snes_lag_jacobian 1 (PETSc's lag, which
+    wins over the default reuse of factorizations): a fresh Jacobian at every iteration."""
+    pb, s, res = _string_two_steps({"snes_lag_jacobian": 1})
+    assert res.complete and not s.reuse_jacobian
     hist = np.asarray(res.steps[1].history)
     np.testing.assert_allclose(res.steps[1].load, [FX, 0, 0])
-    # scalar Newton prediction
-    C = 4 / 3 * E0 * np.sqrt(R0)
-    d = overlap(FX / 2)
-    pred = []
-    for _ in range(hist.size):
-        g = C * d**1.5 - FX
-        pred.append(abs(g))
-        d -= g / (1.5 * C * np.sqrt(d))
-    pred = np.array(pred)
+    pred = _newton_iterates(overlap(FX / 2), hist.size)[0]  # scalar Newton prediction
     floor = 1e-8 * FX  # below this the residual is round-off
     use = pred > floor
     assert use.sum() >= 4
@@ -461,4 +480,38 @@ def test_newton_quadratic_convergence():
     assert r[-1] / r[-2] ** 2 == pytest.approx(1 / (6 * FX), rel=0.02)
     # the Fy step is linear in (qy, ω) at fixed δn: exact tangent → one Newton iteration
     for step in res.steps[2:]:
-        assert step.iterations == 1
+        assert step.iterations == 1 and step.jacobians == 1
+    s.destroy()
+    pb.destroy()
+
+
+def test_reused_factorization_contracts_as_the_chord_theory_predicts():
+    """The default reuse on the string of the previous test.  Step 2 (Fx) is Newton from
+    δn(Fx/2) (its residuals the scalar Newton iterates, fresh Jacobians) until ‖R‖ ≤ 1e-6‖R₀‖,
+    then a polish with the last factorization.  The Fy steps take no Jacobian at all: they
+    reuse that one, evaluated at the Newton iterate δ_J ≠ δ* (the converged overlap).  Fy is
+    carried by the tangential springs k_t = k0·a(δn) ∝ √δn (a = √(Rδn)), linear at fixed δn,
+    so a chord step with k_t(δ_J) leaves 1 - k_t(δ*)/k_t(δ_J) = 1 - √(δ*/δ_J) of the
+    residual, at every iteration (before: 1 Newton iteration and 1 Jacobian per step)."""
+    pb, s, res = _string_two_steps()
+    assert res.complete and s.reuse_jacobian
+    ax = res.steps[1]
+    nj = ax.jacobians
+    pred, ds = _newton_iterates(overlap(FX / 2), nj + 1)
+    newton = np.asarray(ax.history[: nj + 1])
+    np.testing.assert_allclose(newton, pred, rtol=1e-6)  # Newton's own iterates
+    assert newton[-1] <= 1e-6 * newton[0] < newton[-2]  # stopped for the polish at 1e-6‖R₀‖
+    assert ax.history[-1] <= 5e-11 * np.hypot(FX, FY)
+    d_star, d_J = overlap(FX), ds[nj - 1]  # the last Jacobian's overlap
+    rho = 1 - np.sqrt(d_star / d_J)
+    assert 1e-5 < rho < 1e-2
+    for step in res.steps[2:]:
+        assert step.jacobians == 0 and step.iterations >= 2
+        h = np.asarray(step.history)
+        ratios = h[1:] / h[:-1]
+        chord = ratios[ratios < 0.5]  # (the polish restarts from the same state: ratio ≈ 1)
+        assert chord.size == step.iterations
+        np.testing.assert_allclose(chord, rho, rtol=1e-4)
+        assert h[-1] <= 5e-11 * np.hypot(FX, FY)
+    s.destroy()
+    pb.destroy()
