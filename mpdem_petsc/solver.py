@@ -61,7 +61,7 @@ LAG_OPTIONS = ("snes_lag_jacobian", "snes_lag_jacobian_persists", "snes_lag_prec
 #: a reused factorization is kept while each iteration divides ‖R‖ by at least 1/REUSE_RATIO
 REUSE_RATIO = 0.1
 #: a step's Newton stops for the polish once ‖R‖ ≤ EARLY_POLISH·‖R₀‖
-EARLY_POLISH = 1e-6
+EARLY_POLISH = 1e-5
 
 _LIB = None
 

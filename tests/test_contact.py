@@ -18,7 +18,7 @@ from mpdem_petsc.element import MicropolarSection, dof_field
 from mpdem_petsc.exact import StringSolution
 from mpdem_petsc.partitioning import Layout
 from mpdem_petsc.problem import CoupledProblem
-from mpdem_petsc.solver import Solver, load_path
+from mpdem_petsc.solver import EARLY_POLISH, Solver, load_path
 
 from dense import dense_jacobian, dense_residual
 
@@ -487,7 +487,7 @@ def test_newton_quadratic_convergence():
 
 def test_reused_factorization_contracts_as_the_chord_theory_predicts():
     """The default reuse on the string of the previous test.  Step 2 (Fx) is Newton from
-    δn(Fx/2) (its residuals the scalar Newton iterates, fresh Jacobians) until ‖R‖ ≤ 1e-6‖R₀‖,
+    δn(Fx/2) (its residuals the scalar Newton iterates, fresh Jacobians) until ‖R‖ ≤ 1e-5‖R₀‖,
     then a polish with the last factorization.  The Fy steps take no Jacobian at all: they
     reuse that one, evaluated at the Newton iterate δ_J ≠ δ* (the converged overlap).  Fy is
     carried by the tangential springs k_t = k0·a(δn) ∝ √δn (a = √(Rδn)), linear at fixed δn,
@@ -500,7 +500,7 @@ def test_reused_factorization_contracts_as_the_chord_theory_predicts():
     pred, ds = _newton_iterates(overlap(FX / 2), nj + 1)
     newton = np.asarray(ax.history[: nj + 1])
     np.testing.assert_allclose(newton, pred, rtol=1e-6)  # Newton's own iterates
-    assert newton[-1] <= 1e-6 * newton[0] < newton[-2]  # stopped for the polish at 1e-6‖R₀‖
+    assert newton[-1] <= EARLY_POLISH * newton[0] < newton[-2]  # stopped for the polish there
     assert ax.history[-1] <= 5e-11 * np.hypot(FX, FY)
     d_star, d_J = overlap(FX), ds[nj - 1]  # the last Jacobian's overlap
     rho = 1 - np.sqrt(d_star / d_J)
