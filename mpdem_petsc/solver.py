@@ -319,6 +319,12 @@ class Solver:
         EARLY_POLISH·‖R₀‖ in a step's first solve — returns DIVERGED_USER ("stopped above
         the tolerance"), never a convergence reason; the stepper then polishes.  With the
         reuse it also chooses the next iteration's Jacobian (`_next_jacobian`)."""
+        reason = self._test(snes, it, norms)
+        if reason != PETSc.SNES.ConvergedReason.CONVERGED_ITERATING and self.reuse_jacobian:
+            set_lag_jacobian(snes, 1)  # the solve ends: -snes_view shows PETSc's default again
+        return reason
+
+    def _test(self, snes, it, norms):
         xnorm, ynorm, fnorm = norms
         R = PETSc.SNES.ConvergedReason
         rtol, atol, stol = snes.getTolerances()[:3]

@@ -118,3 +118,25 @@ def test_a_step_failing_after_a_reuse_is_solved_again_with_newton():
     assert its >= 2 and hist[:2].tolist() == [1.0, 0.9]
     s.destroy()
     sim.destroy()
+
+
+def test_snes_view_shows_no_lag_after_a_default_solve(tmp_path):
+    """The reuse sets PETSc's lag iteration by iteration; a solve ends with PETSc's default
+    (lag 1) again, so -snes_view, printed at the end of each solve, tells no tale of a lag
+    the user never asked for (before: "Jacobian is never rebuilt").  The user's lag shows."""
+    import os
+    import subprocess
+    import sys
+
+    def view(*extra):
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+        env.pop("PETSC_OPTIONS", None)
+        p = subprocess.run([sys.executable, "-m", "mpdem_petsc", "-scene", "full", "-load_steps", "1", "-quiet",
+                            "-snes_view", "-output", str(tmp_path / "v.h5"), *extra],
+                           capture_output=True, text=True, env=env, timeout=120)
+        assert p.returncode == 0, p.stderr
+        return p.stdout
+
+    out = view()
+    assert out.count("SNES Object") >= 2 and "rebuilt" not in out
+    assert "Jacobian is rebuilt every 3 SNES iterations" in view("-snes_lag_jacobian", "3")
