@@ -37,7 +37,11 @@ import numpy as np
 CONTACT_RADII = ("seed", "mindlin")
 CONTACT_MOMENTS = ("seed", "consistent")
 
-_DN = np.array([1.0, 0.0, 0.0, -1.0, 0.0, 0.0])
+#: row (force component) and column (particle dof of α then β) of each of the 28 tangent
+#: entries that are not identically zero (`HertzMindlin.tangent_entries`): f_x^α on (q_x^α,
+#: q_x^β), f_y^α and f_ω^α on all six, then the same for β
+TANGENT_ROW = np.repeat(np.arange(6), [2, 6, 6, 2, 6, 6])
+TANGENT_COL = np.concatenate([[0, 3], np.arange(6), np.arange(6)] * 2)
 
 
 @dataclass(frozen=True)
@@ -125,28 +129,49 @@ class HertzMindlin:
             f[:, 5] = -roll + R * fy
         return f
 
-    def tangent(self, dn, dt):
-        """Consistent tangent ∂f^INT,ε/∂q^ε, shape (Nc, 6, 6) (eqs. 63-65, mended)."""
+    def tangent_entries(self, dn, dt, out=None):
+        """The entries of the consistent tangent ∂f^INT,ε/∂q^ε (eqs. 63-65, mended) that are not
+        identically zero, shape (28, Nc): row k is entry (`TANGENT_ROW`[k], `TANGENT_COL`[k])
+        of every contact (f_x depends on δn alone: 2 columns; f_y and f_ω on all 6).  The
+        Jacobian is assembled from these; `tangent` is the same numbers as a (Nc, 6, 6)."""
         R = self.radius
         dn = np.asarray(dn, dtype=float)
+        dt = np.asarray(dt, dtype=float)
         sq = np.sqrt(dn)
         a = self.contact_radius(dn)
         da = (0.5 / sq) if self.radius_law == "seed" else (0.5 * np.sqrt(self.R0) / sq)
-        dfx = 2.0 * self.E0 * np.sqrt(self.R0) * sq  # ∂f_x/∂δn (63)
-        k = np.zeros((dn.size, 6, 6))
-        k[:, 0, :] = dfx[:, None] * _DN
-        row_y = self.k0 * ((da * dt)[:, None] * _DN + a[:, None] * self.dt_dq)  # (64) mended
-        k[:, 1, :] = row_y
-        k[:, 3, :] = -k[:, 0, :]
-        k[:, 4, :] = -row_y
+        k = np.empty((28, dn.size)) if out is None else out
+        dfx = np.multiply(2.0 * self.E0 * np.sqrt(self.R0), sq, out=k[0])  # ∂f_x/∂δn (63)
+        np.negative(dfx, out=k[1])
+        # ∂f_y/∂q = k0 (da δt ∂δn/∂q + a ∂δt/∂q), ∂δn/∂q = [1,0,0,-1,0,0], ∂δt/∂q = [0,1,R,0,-1,R]
+        y0 = np.multiply(self.k0, da * dt, out=k[2])
+        y1 = np.multiply(self.k0, a, out=k[3])
+        y2 = np.multiply(self.k0, a * R, out=k[4])
+        np.negative(y0, out=k[5])
+        np.negative(y1, out=k[6])
+        k[7] = y2
+        # ∂f_ω/∂q = k_r ∂(ω sum or difference)/∂q + R ∂f_y/∂q (65)
+        kr = self.k_roll
+        np.multiply(R, k[2:8], out=k[8:14])
+        ry2 = k[10].copy()
+        k[10] += kr
+        k[13] = ry2 + kr if self.moment_law == "seed" else (-kr) + ry2
+        np.negative(k[0:2], out=k[14:16])  # β: -f_x
+        np.negative(k[2:8], out=k[16:22])  # β: -f_y
         if self.moment_law == "seed":
-            roll = self.k_roll * np.array([0.0, 0.0, 1.0, 0.0, 0.0, 1.0])
-            k[:, 2, :] = roll + R * row_y  # (65)
-            k[:, 5, :] = -k[:, 2, :]
-        else:
-            roll = self.k_roll * np.array([0.0, 0.0, 1.0, 0.0, 0.0, -1.0])
-            k[:, 2, :] = roll + R * row_y
-            k[:, 5, :] = -roll + R * row_y
+            np.negative(k[8:14], out=k[22:28])  # β: -f_ω
+        else:  # f_ω^β = -k_r(ω^α - ω^β) + R f_y
+            k[22:28] = k[8:14]
+            k[24] = (-kr) + ry2
+            k[27] = kr + ry2
+        return k
+
+    def tangent(self, dn, dt):
+        """Consistent tangent ∂f^INT,ε/∂q^ε, shape (Nc, 6, 6) (eqs. 63-65, mended): the
+        `tangent_entries` in place, zeros elsewhere."""
+        e = self.tangent_entries(dn, dt)
+        k = np.zeros((e.shape[1], 6, 6))
+        k[:, TANGENT_ROW, TANGENT_COL] = e.T
         return k
 
     def kinematics(self, qa, qb):

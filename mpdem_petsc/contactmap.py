@@ -13,7 +13,7 @@ weight w (1 in B^DE, 1 - q̂_c in B̂ and B̃; eqs. 114-115), it lands in these 
 `ContactMap` lists these contributions as *entries* (one per contact component and target
 row); `LocalContacts` is the share of the entries a rank assembles (target rows it owns)
 with the particle values it reads.  Residual rows: ``bincount(row, weight·f.ravel()[force_index])``;
-Jacobian rows: weight × the 6 tangent entries of that force component.
+Jacobian rows: weight × the tangent entries of that force component (`ContactJacobian`).
 """
 
 from __future__ import annotations
@@ -22,7 +22,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .contact import TANGENT_COL, TANGENT_ROW
 from .partitioning import FE_FREE, FE_PRESCRIBED
+
+#: the rows of the (28, nl) tangent entries of each force component (TANGENT_ROW is sorted)
+_SPANS = [(int(np.searchsorted(TANGENT_ROW, c)), int(np.searchsorted(TANGENT_ROW, c, side="right")))
+          for c in range(6)]
 
 
 @dataclass
@@ -156,11 +161,6 @@ class LocalContacts:
         """The owned rows' contact part Σ weight·f of local forces f (nl, 6)."""
         return np.bincount(self.row, self.weight * f.ravel()[self.force_index], minlength=self.nloc)
 
-    def jacobian_values(self, kt) -> np.ndarray:
-        """COO values of the contact rows (`jacobian_pattern` order) from the local
-        tangents kt (nl, 6, 6)."""
-        return (self.weight[:, None] * kt.reshape(-1, 6)[self.force_index]).ravel()
-
 
 def localize(cmap: ContactMap, dm) -> LocalContacts:
     """This rank's `LocalContacts` of ``cmap`` under the ownership of ``dm``."""
@@ -182,9 +182,66 @@ def localize(cmap: ContactMap, dm) -> LocalContacts:
                          nloc=dm.nloc)
 
 
-def jacobian_pattern(cmap: ContactMap, local: LocalContacts, dm):
-    """Storage (rows, cols) of the contact rows of the Jacobian on this rank: each entry's
-    row, once per column of its contact's six particle dofs."""
-    rows = np.repeat(dm.perm[cmap.row][local.entries], 6)
-    cols = dm.perm[cmap.column_dofs[local.entries]].ravel() if cmap.Nc else np.zeros(0, np.int64)
-    return rows, cols
+class ContactJacobian:
+    """Where this rank's contact tangents go in the Jacobian: its contact rows, as
+    contributions to a CSR pattern (`assembly.csr_pattern`) and, once the pattern is made,
+    their slots in its value array.
+
+    Tangent entries are the 28 that are not identically zero (`contact.TANGENT_ROW`,
+    `TANGENT_COL`), stored (28, nl) for the nl local contacts.  A *direct* entry of the map
+    (its force component lands on the particle dof itself: a free particle, coefficient 1)
+    adds ``w · k[e, c]`` to (its row, dof column e); there is at most one per (contact,
+    component), so the 28 × nl of them are one array of slots (`assembly` spare slot where
+    none: a fixed particle's components, another rank's rows).  The others (a ghost's force
+    carried to FE and Z rows with ±N) are listed one by one with their weight."""
+
+    def __init__(self, cmap: ContactMap, local: LocalContacts, dm):
+        nl = local.contacts.size
+        self.nl = nl
+        lc, comp = np.divmod(local.force_index, 6)
+        direct = cmap.row[local.entries] < dm.nP
+        d_row = np.full((6, nl), -1, dtype=np.int64)
+        d_row[comp[direct], lc[direct]] = local.row[direct]
+        #: (6, nl) weight of the direct entry of each (component, contact); 0 where none
+        self.weight = np.zeros((6, nl))
+        self.weight[comp[direct], lc[direct]] = local.weight[direct]
+        colP = dm.perm[cmap.dofs[local.contacts]].T if nl else np.zeros((6, 0), np.int64)  # (6, nl)
+        rows = d_row[TANGENT_ROW]
+        self._valid = np.flatnonzero(rows >= 0)
+        self._rows = rows.ravel()[self._valid]  # local storage rows
+        self._cols = colP[TANGENT_COL].ravel()[self._valid]  # storage columns
+        del rows
+        # the other entries, one tangent row each: entry t × its component's 2 or 6 columns
+        g = np.flatnonzero(~direct)
+        gr, gc, gs, gw = [], [], [], []
+        for c in range(6):
+            t = g[comp[g] == c]
+            ks = np.flatnonzero(TANGENT_ROW == c)
+            gr.append(np.repeat(local.row[t], ks.size))
+            gc.append(colP[TANGENT_COL[ks][None, :], lc[t][:, None]].ravel())
+            gs.append((ks[None, :] * nl + lc[t][:, None]).ravel())
+            gw.append(np.repeat(local.weight[t], ks.size))
+        self._grows, self._gcols = np.concatenate(gr), np.concatenate(gc)
+        self._gsrc, self._gweight = np.concatenate(gs), np.concatenate(gw)
+        self.slots = None
+        self.gslots = None
+
+    def contributions(self):
+        """(rows, cols) blocks of the contact rows: local storage rows, storage columns."""
+        return [(self._rows, self._cols), (self._grows, self._gcols)]
+
+    def bind(self, slots, gslots, spare: int):
+        """The slots of `contributions` in the pattern (``spare``: a slot nothing reads)."""
+        self.slots = np.full(28 * self.nl, spare, dtype=slots.dtype)
+        self.slots[self._valid] = slots
+        self.gslots = np.asarray(gslots)
+        del self._valid, self._rows, self._cols, self._grows, self._gcols
+
+    def add_to(self, values: np.ndarray, k: np.ndarray):
+        """values[slot] += weight × tangent entries, for the (28, nl) entries k (k is
+        overwritten: the direct weights are applied in place)."""
+        if self.gslots.size:
+            np.add.at(values, self.gslots, self._gweight * k.ravel()[self._gsrc])
+        for c, (a, b) in enumerate(_SPANS):
+            k[a:b] *= self.weight[c]
+        np.add.at(values, self.slots, k.ravel())

@@ -1,17 +1,18 @@
 """The linear operators of the coupled system as COO triplets (plain functions, numpy only).
 
 Each builder returns a `Triplets` (rows, cols, vals) of all its contributions at once;
-repeated (row, col) pairs are summed when assembled (`assembly.COOMatrix`).  Field-local
+repeated (row, col) pairs are summed when assembled (`assembly.csr_pattern`).  Field-local
 numbering unless said otherwise: particle dof 3p + c (c = q_x, q_y, ω), FE dof of
 `element.element_dofs`, compact D̂ index of `DofMap.zidx`; `constraint_triplets` is in the
 logical numbering of the augmented unknowns x = [P, Ď, Z] (`dofmap`).
 
-    fe_stiffness_triplets      K_w: element stiffness (eqs. 54-58) × energy weights
-                               (eqs. 118-119) × row scaling q̄ (§2.4.3)
+    fe_stiffness_blocks        K_w: element stiffness (eqs. 54-58) × energy weights
+                               (eqs. 118-119) × row scaling q̄ (§2.4.3), per element
+    fe_stiffness_triplets      the same as triplets
     interpolation_triplets     N at particle centroids (eqs. 74-77): N_QD̂, N_Q̂D̂, N_Q̂D
                                (eqs. 78, 123-124)
     projection_triplets        N_QD̂ with compact D̂ columns (eq. 81)
-    normal_matrix_triplets     M = N_QD̂ᵀ N_QD̂ (eqs. 81, 89-90)
+    normal_matrix_triplets     M = N_QD̂ᵀ N_QD̂ (eqs. 81, 89-90), runs of equal entries summed
     constraint_triplets        L, the linear rows of the augmented system (problem docstring):
                                supports, ghost rows (eq. 78), K_w on the free FE rows, the
                                projection rows (eq. 81) and the Z rows (B_D̂Qᵀ of eq. 122)
@@ -51,22 +52,32 @@ def stiffness_scale(law, section, layout: Layout) -> float:
     return 1.0
 
 
-def fe_stiffness_triplets(layout: Layout, section, beam_form: str, qhat, qbar) -> Triplets:
-    """K_w: the element stiffness of eqs. 54-58 times the energy weight of its region
-    (q̂_c in B̂, q̂_c + q̃_e in B̃, 1 in B̄; eqs. 118-119) and the row scaling q̄_c, per field
-    c of the row.  Entries that are exactly zero (q̂ = 0 in B̂) are not kept."""
+def fe_stiffness_blocks(layout: Layout, section, beam_form: str, qhat, qbar):
+    """K_w element by element: (dofs (Ne, 7), kw (Ne, 7, 7)), the element stiffness of eqs.
+    54-58 times the energy weight of its region (q̂_c in B̂, q̂_c + q̃_e in B̃, 1 in B̄; eqs.
+    118-119) and the row scaling q̄_c, per field c of the row."""
     Ne = layout.n_elements
-    if not Ne:
-        return Triplets.empty()
     ke = element_stiffness(section, layout.h, beam_form)
     ew = layout.element_weights(np.asarray(qhat, dtype=float)) * np.asarray(qbar, dtype=float)[None, :]
-    kw = ew[:, LOCAL_FIELD][:, :, None] * ke
-    dofs = element_dofs(Ne)
+    return element_dofs(Ne), ew[:, LOCAL_FIELD][:, :, None] * ke
+
+
+def blocks_to_triplets(dofs, kw) -> Triplets:
+    """The triplets of element blocks (dofs (Ne, 7), kw (Ne, 7, 7)); entries that are exactly
+    zero (q̂ = 0 in B̂: those element rows are not assembled at all) are not kept."""
     rows = np.broadcast_to(dofs[:, :, None], kw.shape).ravel()
     cols = np.broadcast_to(dofs[:, None, :], kw.shape).ravel()
     vals = kw.ravel()
-    keep = vals != 0.0  # q̂ = 0 in B̂: those element rows are not assembled at all
+    keep = vals != 0.0
     return Triplets(rows[keep], cols[keep], vals[keep])
+
+
+def fe_stiffness_triplets(layout: Layout, section, beam_form: str, qhat, qbar) -> Triplets:
+    """K_w (`fe_stiffness_blocks`) as triplets; entries that are exactly zero (q̂ = 0 in B̂)
+    are not kept."""
+    if not layout.n_elements:
+        return Triplets.empty()
+    return blocks_to_triplets(*fe_stiffness_blocks(layout, section, beam_form, qhat, qbar))
 
 
 def interpolation_triplets(layout: Layout, roles=(FREE_HAT, GHOST)) -> Triplets:
@@ -115,23 +126,46 @@ def projection_triplets(layout: Layout, zidx: np.ndarray) -> Triplets:
 
 
 def normal_matrix_triplets(rows, cols, vals) -> Triplets:
-    """Triplets of NᵀN from those of N (each row of N has at most 3 nonzeros)."""
-    order = np.argsort(rows, kind="stable")
-    r, c, v = rows[order], cols[order], vals[order]
-    # pair every entry with every entry of the same row
-    start = np.searchsorted(r, r, side="left")
-    stop = np.searchsorted(r, r, side="right")
-    width = int(np.max(stop - start)) if r.size else 0
-    I, J, V = [], [], []
-    for k in range(width):  # at most 3 passes
-        j = start + k
-        ok = j < stop
-        I.append(c[ok])
-        J.append(c[j[ok]])
-        V.append(v[ok] * v[j[ok]])
-    if not I:
+    """Triplets of NᵀN from those of N (each row of N has at most a few nonzeros).
+
+    Every row contributes the products of its entries pairwise.  The pairs are generated
+    grouped by (row mod 3, position in the row, pass) and in row order within a group, so
+    for N of `projection_triplets` (rows 3p + c of particles along the rod) the pairs of
+    consecutive particles in one element are adjacent and equal: they are summed here, and
+    the result has about two triplets per element entry instead of one per particle pair."""
+    rows = np.asarray(rows)
+    if not rows.size:
         return Triplets.empty()
-    return Triplets(np.concatenate(I), np.concatenate(J), np.concatenate(V))
+    order = np.argsort(rows, kind="stable")
+    r, c, v = rows[order], np.asarray(cols)[order], np.asarray(vals, dtype=float)[order]
+    # first entry of each row, and each entry's position in its row
+    first = np.empty(r.size, dtype=bool)
+    first[0] = True
+    np.not_equal(r[1:], r[:-1], out=first[1:])
+    start = np.flatnonzero(first)
+    count = np.diff(np.append(start, r.size))
+    width = int(np.max(count))
+    start_of = np.repeat(start, count)
+    pos = np.arange(r.size) - start_of
+    stop_of = start_of + np.repeat(count, count)
+    group = (r % 3) * width + pos
+    g_order = np.argsort(group.astype(np.int16 if group.max() < 2**15 else np.int64), kind="stable")
+    I, J, V = [], [], []
+    for k in range(width):  # at most a few passes: entry i with the k-th entry of its row
+        j = start_of[g_order] + k
+        ok = j < stop_of[g_order]
+        i = g_order[ok]
+        j = j[ok]
+        I.append(c[i])
+        J.append(c[j])
+        V.append(v[i] * v[j])
+    I, J, V = np.concatenate(I), np.concatenate(J), np.concatenate(V)
+    # sum runs of equal (I, J)
+    new = np.empty(I.size, dtype=bool)
+    new[0] = True
+    new[1:] = (I[1:] != I[:-1]) | (J[1:] != J[:-1])
+    starts = np.flatnonzero(new)
+    return Triplets(I[starts], J[starts], np.add.reduceat(V, starts))
 
 
 # ---------------------------------------------------------------------- the linear rows L
@@ -184,11 +218,16 @@ def projection_rows(dm, ks: float, K: Triplets, N: Triplets, M: Triplets) -> lis
             _t(dm.z_index_of_fe(K.rows[hat]), dm.fe_index(K.cols[hat]), -K.vals[hat])]
 
 
+def constraint_parts(dm, ks: float, K: Triplets, G: Triplets, N: Triplets, M: Triplets) -> list[Triplets]:
+    """The blocks of `constraint_triplets` (logical numbering), unconcatenated."""
+    return support_rows(dm, ks) + ghost_rows(dm, ks, G) + fe_rows(dm, ks, K) + projection_rows(dm, ks, K, N, M)
+
+
 def constraint_triplets(dm, ks: float, K: Triplets, G: Triplets, N: Triplets, M: Triplets) -> Triplets:
     """L, every linear row of the augmented system (logical numbering; problem docstring):
     `support_rows`, `ghost_rows` (eq. 78), `fe_rows`, `projection_rows` (eqs. 81, 122).
     The nonlinear rows F_w^DE(P) are added by the contact map (`contactmap`)."""
-    parts = support_rows(dm, ks) + ghost_rows(dm, ks, G) + fe_rows(dm, ks, K) + projection_rows(dm, ks, K, N, M)
+    parts = constraint_parts(dm, ks, K, G, N, M)
     if not parts:
         return Triplets.empty()
     return Triplets(*(np.concatenate(a) for a in zip(*parts)))

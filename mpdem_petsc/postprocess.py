@@ -18,8 +18,13 @@ from .partitioning import FE_FREE
 
 
 def fe_force(pb, D) -> np.ndarray:
-    """K_w Ď: the weighted, q̄-scaled FE internal force (rows of every FE dof)."""
-    return pb.K.mult(D) if pb.Ne else np.zeros(0)
+    """K_w Ď: the weighted, q̄-scaled FE internal force (rows of every FE dof), element by
+    element (`problem.CoupledProblem.K_blocks`)."""
+    if not pb.Ne:
+        return np.zeros(0)
+    dofs, kw = pb.K_blocks
+    fe = np.einsum("eab,eb->ea", kw, np.asarray(D, dtype=float)[dofs])
+    return np.bincount(dofs.ravel(), weights=fe.ravel(), minlength=pb.nD)
 
 
 def contact_forces(pb, x) -> np.ndarray:

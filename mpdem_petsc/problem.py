@@ -51,15 +51,17 @@ import numpy as np
 from petsc4py import PETSc
 
 from . import postprocess
-from .assembly import COOMatrix
+from .assembly import AIJ, csr_pattern, sub_pattern
 from .contact import HertzMindlin
-from .contactmap import Kinematics, build_contact_map, jacobian_pattern, localize
+from .contactmap import ContactJacobian, Kinematics, build_contact_map, localize
 from .dofmap import DofMap, ModelError
 from .element import MicropolarSection
 from .operators import (
     Triplets,
+    blocks_to_triplets,
+    constraint_parts,
     constraint_triplets,
-    fe_stiffness_triplets,
+    fe_stiffness_blocks,
     interpolation_triplets,
     stiffness_scale,
 )
@@ -144,12 +146,9 @@ class CoupledProblem:
         self.projection = L2Projection(layout, dm.fe_role, options_prefix=options_prefix + "proj_") \
             if dm.coupled else None
         # operators (logical numbering)
-        self.K_triplets = fe_stiffness_triplets(layout, section, beam_form, self.qhat, self.qbar)
-        self.K = COOMatrix(*self.K_triplets[:2], (dm.nD, dm.nD), self.K_triplets.vals) if dm.Ne else None
+        #: K_w element by element (dofs (Ne, 7), kw (Ne, 7, 7)); `K_triplets` as triplets
+        self.K_blocks = fe_stiffness_blocks(layout, section, beam_form, self.qhat, self.qbar) if dm.Ne else None
         self.G_ghost = interpolation_triplets(layout, roles=(GHOST,)) if dm.Ne else Triplets.empty()
-        N, M = (self.projection.N_triplets, self.projection.M_triplets) if dm.coupled \
-            else (Triplets.empty(), Triplets.empty())
-        self.L_triplets = constraint_triplets(dm, self.ks, self.K_triplets, self.G_ghost, N, M)
         weights = layout.contact_weights(self.qhat) if self.Nc else np.zeros((0, 3))
         self.contact_map = build_contact_map(dm, self.Nc, weights, self.G_ghost)
         self.contacts = localize(self.contact_map, dm)  # this rank's share
@@ -162,22 +161,93 @@ class CoupledProblem:
         self.state = IncrementalState(dm, self.contacts, law, self.L, self._gather)
         self.n_jacobian = 0
 
+    def _projection_triplets(self):
+        return (self.projection.N_triplets, self.projection.M_triplets) if self.dofmap.coupled \
+            else (Triplets.empty(), Triplets.empty())
+
+    @property
+    def K_triplets(self) -> Triplets:
+        """K_w as triplets (logical FE numbering), made on each use (`K_blocks` is kept)."""
+        return blocks_to_triplets(*self.K_blocks) if self.K_blocks is not None else Triplets.empty()
+
+    @property
+    def L_triplets(self) -> Triplets:
+        """L, the linear rows, as triplets in logical numbering (`operators.constraint_triplets`),
+        made on each use: the problem keeps L assembled only (storage order, owned rows)."""
+        return constraint_triplets(self.dofmap, self.ks, self.K_triplets, self.G_ghost, *self._projection_triplets())
+
     def _build_storage(self):
-        """L and the Jacobian in storage order, distributed by rows (each rank passes its
-        owned rows' triplets); the Jacobian pattern is L's merged with the contact rows,
-        fixed for the whole scene: preallocated once, refilled in place."""
-        dm, L = self.dofmap, self.L_triplets
-        Lr, Lc = dm.perm[L.rows], dm.perm[L.cols]
-        own = np.nonzero(dm.owned(Lr))[0]
+        """L and the Jacobian in storage order, distributed by rows (each rank its owned
+        rows).  One CSR pattern (`assembly.csr_pattern`) of every contribution: L's blocks
+        (`operators.constraint_parts`) and the contact rows (`ContactJacobian`).  It is the
+        Jacobian's, fixed for the whole scene; L's is the part L reaches (`sub_pattern`).  L
+        is assembled once; a Jacobian's values start as L's and only its contact slots are
+        refilled (`fill_jacobian`)."""
+        dm = self.dofmap
+        perm, r0, r1 = dm.perm, dm.r0, dm.r1
+        parallel = self.mpisize > 1
+        blocks, vals = [], []
+        for t in constraint_parts(dm, self.ks, self.K_triplets, self.G_ghost, *self._projection_triplets()):
+            r, c, v = perm[t.rows], perm[t.cols], t.vals
+            if parallel:
+                own = (r >= r0) & (r < r1)
+                r, c, v = r[own] - r0, c[own], v[own]
+            blocks.append((r, c))
+            vals.append(v)
+        nL = sum(r.size for r, _ in blocks)
+        self.cjac = ContactJacobian(self.contact_map, self.contacts, dm) if self.Nc else None
+        if self.cjac is not None:
+            blocks += self.cjac.contributions()
+        pat = csr_pattern(blocks, dm.nloc, r0)
+        del blocks
+        Lpat, self._L_pos = sub_pattern(pat, pat.slot[:nL])
+        Lv = np.bincount(Lpat.slot, weights=np.concatenate(vals) if vals else np.zeros(0), minlength=Lpat.nnz)
+        del vals
         shape = (dm.n, dm.n)
-        self.Lop = COOMatrix(Lr[own], Lc[own], shape, L.vals[own], comm=self.comm, local_rows=dm.nloc)
+        self.Lop = AIJ(Lpat.indptr, Lpat.indices, Lv, shape, comm=self.comm, row0=r0)
         self.L = self.Lop.mat
-        crow, ccol = jacobian_pattern(self.contact_map, self.contacts, dm)
-        self.Jop = COOMatrix(np.concatenate([Lr[own], crow]), np.concatenate([Lc[own], ccol]), shape,
-                             comm=self.comm, local_rows=dm.nloc)
-        self._nL_loc = own.size
-        self._J_vals = np.zeros(self.Jop.rows.size)
-        self._J_vals[: own.size] = L.vals[own]  # constant part, set once
+        self._J_pattern = (pat.indptr, pat.indices)
+        nnz = pat.nnz
+        self._J_zero = self._J_overlap = None
+        if self.cjac is not None:
+            cs = pat.slot[nL:]
+            nd = self.cjac.contributions()[0][0].size
+            self.cjac.bind(cs[:nd], cs[nd:], spare=nnz)
+            # the contact slots: zeroed before each refill, or reset to L's value where L has one
+            mark = np.zeros(nnz, dtype=np.int8)
+            mark[cs] = 1
+            mark[self._L_pos] += 2
+            self._J_zero = np.flatnonzero(mark == 1).astype(cs.dtype)
+            ov = np.flatnonzero(mark == 3)
+            self._J_overlap = (ov, Lv[np.searchsorted(self._L_pos, ov)]) if ov.size else None
+        self._jacobians: list = []
+
+    def create_jacobian(self) -> PETSc.Mat:
+        """A new Jacobian matrix (the pattern of every contribution) holding L; `fill_jacobian`
+        (and so `formJacobian`) refills its contact slots in place."""
+        indptr, indices = self._J_pattern
+        nnz = indices.size
+        buf = np.zeros(nnz + 1)  # + a spare slot for contributions that go nowhere
+        buf[self._L_pos] = self.Lop.values
+        A = AIJ(indptr, indices, buf[:nnz], (self.dofmap.n, self.dofmap.n), comm=self.comm, row0=self.dofmap.r0)
+        self._jacobians = [j for j in self._jacobians if j[0].handle]
+        self._jacobians.append((A.mat, A, buf))
+        return A.mat
+
+    def fill_jacobian(self, k: Kinematics, P: PETSc.Mat):
+        """The Jacobian at contact kinematics k into P (a matrix of `create_jacobian`): its
+        contact slots from the tangent entries, in place."""
+        for mat, A, buf in self._jacobians:
+            if mat.handle and mat.handle == P.handle:
+                break
+        else:
+            raise ValueError("formJacobian: the matrix was not made by this problem's create_jacobian")
+        buf[self._J_zero] = 0.0
+        buf[-1] = 0.0
+        if self._J_overlap is not None:
+            buf[self._J_overlap[0]] = self._J_overlap[1]
+        self.cjac.add_to(buf, self.law.tangent_entries(k.dn, k.dt))
+        A.refresh(P)
 
     # ------------------------------------------------------------------ the frozen interface
     # dof layout (`dofmap`)
@@ -243,11 +313,6 @@ class CoupledProblem:
     def create_vec(self) -> PETSc.Vec:
         return self.L.createVecRight()
 
-    def create_jacobian(self) -> PETSc.Mat:
-        J = self.Jop.duplicate()
-        self.Jop.fill(self._J_vals, J)
-        return J
-
     def set_load(self, load):
         self.load = np.asarray(load, dtype=float)
         self.b = np.zeros(self.dofmap.n)  # storage order, full
@@ -280,19 +345,12 @@ class CoupledProblem:
                 f = self.law.forces(k.dn, k.dt, k.wsum, k.wdiff)
                 r += self.contacts.residual(f)
 
-    def jacobian_values(self, k: Kinematics | None):
-        """COO values of the Jacobian for this rank's rows at contact kinematics k: the
-        constant part, then the contacts."""
-        vals = self._J_vals
-        if self.Nc:
-            vals[self._nL_loc :] = self.contacts.jacobian_values(self.law.tangent(k.dn, k.dt))
-        return vals
-
     def formJacobian(self, snes, X, J, P):
+        """P (a matrix of `create_jacobian`): L, and the contact tangents at base + X.  A
+        linear problem's P already holds L, which never changes."""
         self.n_jacobian += 1
-        if self.Nc or self.n_jacobian == 1:
-            k = self.state.kinematics(X) if self.Nc else None
-            self.Jop.fill(self.jacobian_values(k), P)
+        if self.Nc:
+            self.fill_jacobian(self.state.kinematics(X), P)
         if J.handle != P.handle:
             J.assemble()
 
@@ -342,10 +400,10 @@ class CoupledProblem:
 
     def destroy(self):
         self.Lop.destroy()
-        self.Jop.destroy()
+        for mat, _, _ in self._jacobians:
+            mat.destroy()  # (a no-op for those their owner destroyed)
+        self._jacobians = []
         self._gather.destroy()
         self.dofmap.destroy()
-        if self.K is not None:
-            self.K.destroy()
         if self.projection is not None:
             self.projection.destroy()

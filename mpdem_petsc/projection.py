@@ -16,7 +16,7 @@ Assembled over particles this gives the three operators of eqs. 78-90 and 123-12
 
 The operators are built as triplets in `operators` (`interpolation_triplets`,
 `projection_triplets`, `normal_matrix_triplets`); this module owns the projection's PETSc
-objects.  The discrete L2 projection (eq. 81, N_QD = 0) is D̂ = M⁻¹ N_QD̂ᵀ Q, M = N_QD̂ᵀ N_QD̂.  It is a
+objects (M assembled as a PETSc matrix for its factorization; N applied with numpy).  The discrete L2 projection (eq. 81, N_QD = 0) is D̂ = M⁻¹ N_QD̂ᵀ Q, M = N_QD̂ᵀ N_QD̂.  It is a
 KSP solve with M, factored once per scene; B_D̂Q = M⁻¹N_QD̂ᵀ is never formed.
 """
 
@@ -25,7 +25,7 @@ from __future__ import annotations
 import numpy as np
 from petsc4py import PETSc
 
-from .assembly import COOMatrix, logged
+from .assembly import assemble_aij, logged
 from .dofmap import fe_dof_roles
 from .operators import interpolation_triplets, normal_matrix_triplets, projection_triplets
 from .partitioning import FE_PRESCRIBED, Layout
@@ -52,11 +52,8 @@ class L2Projection:
         nP = 3 * layout.n_particles
         nH = self.hat_dofs.size
         self.shape = (nP, nH)
-        self._Nop = COOMatrix(self.N_rows, self.N_cols, self.shape, self.N_vals)
-        self.N = self._Nop.mat
         self.M_triplets = normal_matrix_triplets(self.N_rows, self.N_cols, self.N_vals)
-        mr, mc, mv = self.M_triplets
-        self._Mop = COOMatrix(mr, mc, (nH, nH), mv)
+        self._Mop = assemble_aij(self.M_triplets, (nH, nH))
         self.M = self._Mop.mat
         self.ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
         self.ksp.setOperators(self.M)
@@ -68,12 +65,20 @@ class L2Projection:
             self.ksp.setUp()  # factor once per scene
         self._rhs = self.M.createVecLeft()
         self._sol = self.M.createVecRight()
-        self._q = self.N.createVecLeft()
+
+    def N_T(self, q) -> np.ndarray:
+        """N_QD̂ᵀ q (compact D̂) of particle dofs q (3 Np)."""
+        q = np.asarray(q, dtype=float)
+        return np.bincount(self.N_cols, weights=self.N_vals * q[self.N_rows], minlength=self.shape[1])
+
+    def N_mult(self, z) -> np.ndarray:
+        """N_QD̂ z (particle dofs) of compact D̂ values z."""
+        z = np.asarray(z, dtype=float)
+        return np.bincount(self.N_rows, weights=self.N_vals * z[self.N_cols], minlength=self.shape[0])
 
     def project(self, q):
         """D̂ (compact, ordered as ``hat_dofs``) from the particle dofs q (3 Np)."""
-        self._q.setArray(q)
-        self.N.multTranspose(self._q, self._rhs)
+        self._rhs.setArray(self.N_T(q))
         self.ksp.solve(self._rhs, self._sol)
         self._check()
         return self._sol.getArray().copy()
@@ -83,8 +88,7 @@ class L2Projection:
         self._rhs.setArray(g)
         self.ksp.solve(self._rhs, self._sol)
         self._check()
-        self.N.mult(self._sol, self._q)
-        return self._q.getArray().copy()
+        return self.N_mult(self._sol.getArray())
 
     def _check(self):
         reason = self.ksp.getConvergedReason()
@@ -92,5 +96,5 @@ class L2Projection:
             raise RuntimeError(f"L2 projection solve failed: KSP reason {reason}")
 
     def destroy(self):
-        for obj in (self.ksp, self.M, self.N, self._rhs, self._sol, self._q):
+        for obj in (self.ksp, self.M, self._rhs, self._sol):
             obj.destroy()

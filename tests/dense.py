@@ -49,8 +49,8 @@ def dense_residual(pb, x):
 def dense_jacobian(pb, x) -> np.ndarray:
     """The Jacobian the SNES callbacks assemble, at logical state x, dense, logical order."""
     J = pb.create_jacobian()
-    k = Kinematics(*pb.contacts.kinematics_full(pb.law, pb.particles(x))) if pb.Nc else None
-    pb.Jop.fill(pb.jacobian_values(k), J)
+    if pb.Nc:
+        pb.fill_jacobian(Kinematics(*pb.contacts.kinematics_full(pb.law, pb.particles(x))), J)
     A = dense_mat(J)
     J.destroy()
     return A[np.ix_(pb.perm, pb.perm)]
