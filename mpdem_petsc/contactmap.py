@@ -200,17 +200,20 @@ class ContactJacobian:
         self.nl = nl
         lc, comp = np.divmod(local.force_index, 6)
         direct = cmap.row[local.entries] < dm.nP
-        d_row = np.full((6, nl), -1, dtype=np.int64)
+        idt = np.int32 if dm.n < np.iinfo(np.int32).max else np.int64
+        d_row = np.full((6, nl), -1, dtype=idt)
         d_row[comp[direct], lc[direct]] = local.row[direct]
         #: (6, nl) weight of the direct entry of each (component, contact); 0 where none
         self.weight = np.zeros((6, nl))
         self.weight[comp[direct], lc[direct]] = local.weight[direct]
-        colP = dm.perm[cmap.dofs[local.contacts]].T if nl else np.zeros((6, 0), np.int64)  # (6, nl)
-        rows = d_row[TANGENT_ROW]
-        self._valid = np.flatnonzero(rows >= 0)
-        self._rows = rows.ravel()[self._valid]  # local storage rows
-        self._cols = colP[TANGENT_COL].ravel()[self._valid]  # storage columns
-        del rows
+        colP = np.ascontiguousarray(dm.perm[cmap.dofs[local.contacts]].T, dtype=idt)  # (6, nl)
+        rows = d_row[TANGENT_ROW].ravel()
+        #: the (k, contact) that have a direct entry (None: all of them)
+        self._valid = None if d_row.min(initial=0) >= 0 else np.flatnonzero(rows >= 0)
+        cols = colP[TANGENT_COL].ravel()
+        self._rows = rows if self._valid is None else rows[self._valid]  # local storage rows
+        self._cols = cols if self._valid is None else cols[self._valid]  # storage columns
+        del rows, cols
         # the other entries, one tangent row each: entry t × its component's 2 or 6 columns
         g = np.flatnonzero(~direct)
         gr, gc, gs, gw = [], [], [], []
@@ -232,8 +235,11 @@ class ContactJacobian:
 
     def bind(self, slots, gslots, spare: int):
         """The slots of `contributions` in the pattern (``spare``: a slot nothing reads)."""
-        self.slots = np.full(28 * self.nl, spare, dtype=slots.dtype)
-        self.slots[self._valid] = slots
+        if self._valid is None:
+            self.slots = np.asarray(slots)
+        else:
+            self.slots = np.full(28 * self.nl, spare, dtype=slots.dtype)
+            self.slots[self._valid] = slots
         self.gslots = np.asarray(gslots)
         del self._valid, self._rows, self._cols, self._grows, self._gcols
 

@@ -12,7 +12,8 @@ logical numbering of the augmented unknowns x = [P, Ď, Z] (`dofmap`).
     interpolation_triplets     N at particle centroids (eqs. 74-77): N_QD̂, N_Q̂D̂, N_Q̂D
                                (eqs. 78, 123-124)
     projection_triplets        N_QD̂ with compact D̂ columns (eq. 81)
-    normal_matrix_triplets     M = N_QD̂ᵀ N_QD̂ (eqs. 81, 89-90), runs of equal entries summed
+    normal_matrix_triplets     NᵀN of any N given as triplets
+    projection_normal_triplets M = N_QD̂ᵀ N_QD̂ (eqs. 81, 89-90), summed element by element
     constraint_triplets        L, the linear rows of the augmented system (problem docstring):
                                supports, ghost rows (eq. 78), K_w on the free FE rows, the
                                projection rows (eq. 81) and the Z rows (B_D̂Qᵀ of eq. 122)
@@ -80,6 +81,29 @@ def fe_stiffness_triplets(layout: Layout, section, beam_form: str, qhat, qbar) -
     return blocks_to_triplets(*fe_stiffness_blocks(layout, section, beam_form, qhat, qbar))
 
 
+def interpolation_points(layout: Layout, role: int, region: int):
+    """(pid, e, N^u (n, 2), N^v (n, 3)) of the particles of ``role`` interpolated by the
+    elements of ``region`` (eqs. 74-77): the element e holding each centroid x^α and the
+    shape functions at ξ(x^α) = (2/h)[x^α - (x1+x2)/2] (N^θ = N^u).  None when there are
+    none."""
+    nodes = layout.nodes
+    pid = np.nonzero(layout.particle_role == role)[0]
+    els = np.nonzero(layout.element_region == region)[0]
+    if pid.size == 0 or els.size == 0:
+        return None
+    x = layout.xp[pid]
+    e = np.searchsorted(nodes, x, side="right") - 1
+    e = np.clip(e, els[0], els[-1])
+    h = nodes[e + 1] - nodes[e]
+    xi = (2.0 / h) * (x - 0.5 * (nodes[e] + nodes[e + 1]))
+    return pid, e, shape_u(xi), shape_v(xi)
+
+
+#: the interpolation rows of a particle, per field: (particle dof c, local FE dofs of the
+#: element (`element_dofs` order: u1 v1 θ1 v3 u2 v2 θ2), shape function (u/θ or v) columns)
+_INTERP = ((0, (0, 4), "u", (0, 1)), (1, (1, 5, 3), "v", (0, 1, 2)), (2, (2, 6), "u", (0, 1)))
+
+
 def interpolation_triplets(layout: Layout, roles=(FREE_HAT, GHOST)) -> Triplets:
     """COO triplets (particle dof, FE dof, N) of the FE interpolation at particle centroids
     (eqs. 74-77): q^α = N^α d^e with ξ(x^α) = (2/h)[x^α - (x1+x2)/2].
@@ -87,27 +111,20 @@ def interpolation_triplets(layout: Layout, roles=(FREE_HAT, GHOST)) -> Triplets:
     Free particles in B̂ are interpolated by the B̂ element holding them, ghosts by the B̃
     element holding them (a centroid on a shared node takes its own region's element).
     """
-    nodes = layout.nodes
     rows, cols, vals = [], [], []
     for role, region in ((FREE_HAT, R_HAT), (GHOST, R_TILDE)):
-        if role not in roles:
+        pts = interpolation_points(layout, role, region) if role in roles else None
+        if pts is None:
             continue
-        pid = np.nonzero(layout.particle_role == role)[0]
-        els = np.nonzero(layout.element_region == region)[0]
-        if pid.size == 0 or els.size == 0:
-            continue
-        x = layout.xp[pid]
-        e = np.searchsorted(nodes, x, side="right") - 1
-        e = np.clip(e, els[0], els[-1])
-        h = nodes[e + 1] - nodes[e]
-        xi = (2.0 / h) * (x - 0.5 * (nodes[e] + nodes[e + 1]))
-        Nu = shape_u(xi)  # (n, 2)  N^u = N^θ
-        Nv = shape_v(xi)  # (n, 3)  corner 1, corner 2, middle
+        pid, e, Nu, Nv = pts
         base = 4 * e
         # q_x ← u1, u2 ; q_y ← v1, v2, v3 ; ω ← θ1, θ2
-        rows += [3 * pid, 3 * pid, 3 * pid + 1, 3 * pid + 1, 3 * pid + 1, 3 * pid + 2, 3 * pid + 2]
-        cols += [base, base + 4, base + 1, base + 5, base + 3, base + 2, base + 6]
-        vals += [Nu[:, 0], Nu[:, 1], Nv[:, 0], Nv[:, 1], Nv[:, 2], Nu[:, 0], Nu[:, 1]]
+        for c, dofs, kind, col in _INTERP:
+            S = Nu if kind == "u" else Nv
+            for d, k in zip(dofs, col):
+                rows.append(3 * pid + c)
+                cols.append(base + d)
+                vals.append(S[:, k])
     if not rows:
         return Triplets.empty()
     rows = np.concatenate(rows).astype(np.int64)
@@ -126,46 +143,50 @@ def projection_triplets(layout: Layout, zidx: np.ndarray) -> Triplets:
 
 
 def normal_matrix_triplets(rows, cols, vals) -> Triplets:
-    """Triplets of NᵀN from those of N (each row of N has at most a few nonzeros).
-
-    Every row contributes the products of its entries pairwise.  The pairs are generated
-    grouped by (row mod 3, position in the row, pass) and in row order within a group, so
-    for N of `projection_triplets` (rows 3p + c of particles along the rod) the pairs of
-    consecutive particles in one element are adjacent and equal: they are summed here, and
-    the result has about two triplets per element entry instead of one per particle pair."""
-    rows = np.asarray(rows)
-    if not rows.size:
-        return Triplets.empty()
+    """Triplets of NᵀN from those of N (each row of N has at most 3 nonzeros); a pair per
+    row and pair of its entries (repeated pairs are summed when assembled)."""
     order = np.argsort(rows, kind="stable")
-    r, c, v = rows[order], np.asarray(cols)[order], np.asarray(vals, dtype=float)[order]
-    # first entry of each row, and each entry's position in its row
-    first = np.empty(r.size, dtype=bool)
-    first[0] = True
-    np.not_equal(r[1:], r[:-1], out=first[1:])
-    start = np.flatnonzero(first)
-    count = np.diff(np.append(start, r.size))
-    width = int(np.max(count))
-    start_of = np.repeat(start, count)
-    pos = np.arange(r.size) - start_of
-    stop_of = start_of + np.repeat(count, count)
-    group = (r % 3) * width + pos
-    g_order = np.argsort(group.astype(np.int16 if group.max() < 2**15 else np.int64), kind="stable")
+    r, c, v = rows[order], cols[order], vals[order]
+    # pair every entry with every entry of the same row
+    start = np.searchsorted(r, r, side="left")
+    stop = np.searchsorted(r, r, side="right")
+    width = int(np.max(stop - start)) if r.size else 0
     I, J, V = [], [], []
-    for k in range(width):  # at most a few passes: entry i with the k-th entry of its row
-        j = start_of[g_order] + k
-        ok = j < stop_of[g_order]
-        i = g_order[ok]
-        j = j[ok]
-        I.append(c[i])
-        J.append(c[j])
-        V.append(v[i] * v[j])
-    I, J, V = np.concatenate(I), np.concatenate(J), np.concatenate(V)
-    # sum runs of equal (I, J)
-    new = np.empty(I.size, dtype=bool)
-    new[0] = True
-    new[1:] = (I[1:] != I[:-1]) | (J[1:] != J[:-1])
-    starts = np.flatnonzero(new)
-    return Triplets(I[starts], J[starts], np.add.reduceat(V, starts))
+    for k in range(width):  # at most 3 passes
+        j = start + k
+        ok = j < stop
+        I.append(c[ok])
+        J.append(c[j[ok]])
+        V.append(v[ok] * v[j[ok]])
+    if not I:
+        return Triplets.empty()
+    return Triplets(np.concatenate(I), np.concatenate(J), np.concatenate(V))
+
+
+def projection_normal_triplets(layout: Layout, zidx: np.ndarray) -> Triplets:
+    """M = N_QD̂ᵀ N_QD̂ (eqs. 81, 89-90) element by element: for each B̂ element and field,
+    the sums over the free particles it holds of the products of their shape functions
+    (the same matrix as ``normal_matrix_triplets(*projection_triplets(layout, zidx))``, about
+    17 triplets per element instead of 17 per particle).  Rows and columns are the compact
+    D̂ index ``zidx``; clamped dofs are dropped."""
+    pts = interpolation_points(layout, FREE_HAT, R_HAT)
+    if pts is None:
+        return Triplets.empty()
+    _, e, Nu, Nv = pts
+    # runs of particles in one element (centroids are ordered along x: one run per element)
+    start = np.flatnonzero(np.concatenate([[True], e[1:] != e[:-1]]))
+    base = 4 * e[start]
+    rows, cols, vals = [], [], []
+    for _, dofs, kind, col in _INTERP:
+        S = Nu if kind == "u" else Nv
+        for a, ka in zip(dofs, col):
+            for b, kb in zip(dofs, col):
+                rows.append(zidx[base + a])
+                cols.append(zidx[base + b])
+                vals.append(np.add.reduceat(S[:, ka] * S[:, kb], start))
+    rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+    keep = (rows >= 0) & (cols >= 0) & (vals != 0.0)
+    return Triplets(rows[keep], cols[keep], vals[keep])
 
 
 # ---------------------------------------------------------------------- the linear rows L

@@ -184,7 +184,8 @@ class CoupledProblem:
         is assembled once; a Jacobian's values start as L's and only its contact slots are
         refilled (`fill_jacobian`)."""
         dm = self.dofmap
-        perm, r0, r1 = dm.perm, dm.r0, dm.r1
+        r0, r1 = dm.r0, dm.r1
+        perm = dm.perm.astype(PETSc.IntType)  # storage indices are PETSc's: half the bytes
         parallel = self.mpisize > 1
         blocks, vals = [], []
         for t in constraint_parts(dm, self.ks, self.K_triplets, self.G_ghost, *self._projection_triplets()):

@@ -15,8 +15,9 @@ Assembled over particles this gives the three operators of eqs. 78-90 and 123-12
 (the list after eq. 124 permutes these names; docs/FORMULATION.md).  N_QD = 0 (eq. 88).
 
 The operators are built as triplets in `operators` (`interpolation_triplets`,
-`projection_triplets`, `normal_matrix_triplets`); this module owns the projection's PETSc
-objects (M assembled as a PETSc matrix for its factorization; N applied with numpy).  The discrete L2 projection (eq. 81, N_QD = 0) is D̂ = M⁻¹ N_QD̂ᵀ Q, M = N_QD̂ᵀ N_QD̂.  It is a
+`projection_triplets`, `projection_normal_triplets`); this module owns the projection's PETSc
+objects (M assembled for its factorization; N is applied with numpy).  The discrete L2
+projection (eq. 81, N_QD = 0) is D̂ = M⁻¹ N_QD̂ᵀ Q, M = N_QD̂ᵀ N_QD̂.  It is a
 KSP solve with M, factored once per scene; B_D̂Q = M⁻¹N_QD̂ᵀ is never formed.
 """
 
@@ -27,7 +28,7 @@ from petsc4py import PETSc
 
 from .assembly import assemble_aij, logged
 from .dofmap import fe_dof_roles
-from .operators import interpolation_triplets, normal_matrix_triplets, projection_triplets
+from .operators import interpolation_triplets, normal_matrix_triplets, projection_normal_triplets, projection_triplets
 from .partitioning import FE_PRESCRIBED, Layout
 
 __all__ = ["L2Projection", "fe_dof_roles", "interpolation_triplets", "normal_matrix_triplets"]  # re-exported
@@ -52,7 +53,7 @@ class L2Projection:
         nP = 3 * layout.n_particles
         nH = self.hat_dofs.size
         self.shape = (nP, nH)
-        self.M_triplets = normal_matrix_triplets(self.N_rows, self.N_cols, self.N_vals)
+        self.M_triplets = projection_normal_triplets(layout, zidx)
         self._Mop = assemble_aij(self.M_triplets, (nH, nH))
         self.M = self._Mop.mat
         self.ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
