@@ -33,6 +33,9 @@ class Pattern(NamedTuple):
     indptr: np.ndarray  # (nrows + 1,) PETSc.IntType
     indices: np.ndarray  # (nnz,) PETSc.IntType, increasing within each row
     slot: np.ndarray  # (T,) int32 (int64 when nnz does not fit)
+    #: with ``csr_pattern(..., tail=t0)``: the contributions t ≥ t0 (numbered t - t0) in
+    #: increasing slot order (ties in contribution order)
+    tail: np.ndarray | None = None
 
     @property
     def nnz(self) -> int:
@@ -58,17 +61,19 @@ def _chunks(n: int):
         yield a, min(a + _CHUNK, n)
 
 
-def csr_pattern(blocks, nrows: int, row0: int = 0) -> Pattern:
+def csr_pattern(blocks, nrows: int, row0: int = 0, tail: int | None = None) -> Pattern:
     """The CSR pattern of contributions given as blocks ``(rows, cols)`` of integer arrays:
     rows local (0 ≤ row < nrows, i.e. global row - row0), columns global.  The slots of
-    the contributions are in block order.  One in-place sort of T 64-bit keys (T = all
+    the contributions are in block order; ``tail`` (a contribution number t0): also the
+    order by slot of the contributions from t0 on (`Pattern.tail`).  One in-place sort of T 64-bit keys (T = all
     contributions), the other passes chunk by chunk; ~12 bytes per contribution besides
     the inputs while it runs."""
     blocks = [(np.asarray(r).ravel(), np.asarray(c).ravel()) for r, c in blocks]
     nrows, row0 = int(nrows), int(row0)
     T = sum(r.size for r, _ in blocks)
     if T == 0:
-        return Pattern(np.zeros(nrows + 1, PETSc.IntType), np.zeros(0, PETSc.IntType), np.zeros(0, np.int32))
+        e = np.zeros(0, np.int32)
+        return Pattern(np.zeros(nrows + 1, PETSc.IntType), np.zeros(0, PETSc.IntType), e, None if tail is None else e)
     # band offsets col - row (global): the key is row * W + (col - row - lo), W the band width
     lo, hi = None, None
     for r, c in blocks:
@@ -118,10 +123,12 @@ def csr_pattern(blocks, nrows: int, row0: int = 0) -> Pattern:
     # one pass over the sorted keys: the slot of every contribution, the unique keys
     idt = _index_dtype(T + 1)
     slot = np.empty(T, dtype=idt)
-    cols, counts = [], np.zeros(nrows, dtype=np.int64)
+    cols, counts, tails = [], np.zeros(nrows, dtype=np.int64), []
     last, nnz = -1, 0
     for a, b in _chunks(T):
         k, idx = decode(a, b)
+        if tail is not None:
+            tails.append((idx[idx >= tail] - tail).astype(idt))
         new = np.empty(k.size, dtype=bool)
         new[0] = k[0] != last
         np.not_equal(k[1:], k[:-1], out=new[1:])
@@ -141,7 +148,8 @@ def csr_pattern(blocks, nrows: int, row0: int = 0) -> Pattern:
         slot = slot.astype(np.int32)
     indptr = np.zeros(nrows + 1, dtype=PETSc.IntType)
     np.cumsum(counts, out=indptr[1:])
-    return Pattern(indptr, np.concatenate(cols), slot)
+    return Pattern(indptr, np.concatenate(cols), slot,
+                   None if tail is None else np.concatenate(tails) if tails else np.zeros(0, idt))
 
 
 def sub_pattern(pattern: Pattern, slots) -> tuple[Pattern, np.ndarray]:

@@ -185,15 +185,18 @@ def localize(cmap: ContactMap, dm) -> LocalContacts:
 class ContactJacobian:
     """Where this rank's contact tangents go in the Jacobian: its contact rows, as
     contributions to a CSR pattern (`assembly.csr_pattern`) and, once the pattern is made,
-    their slots in its value array.
+    which value goes to which slot of its value array.
 
     Tangent entries are the 28 that are not identically zero (`contact.TANGENT_ROW`,
     `TANGENT_COL`), stored (28, nl) for the nl local contacts.  A *direct* entry of the map
     (its force component lands on the particle dof itself: a free particle, coefficient 1)
     adds ``w · k[e, c]`` to (its row, dof column e); there is at most one per (contact,
-    component), so the 28 × nl of them are one array of slots (`assembly` spare slot where
-    none: a fixed particle's components, another rank's rows).  The others (a ghost's force
-    carried to FE and Z rows with ±N) are listed one by one with their weight."""
+    component), so these are the (28, nl) entries times the (6, nl) direct weights in place.
+    The others (a ghost's force carried to FE and Z rows with ±N) are listed one by one with
+    their weight.  `write` puts them in slot order: each contact slot is assigned its first
+    value (a gather from the entries, then a scatter in increasing slot order) and the
+    second of a slot two contacts share (a particle's own 3×3 block) is added; nothing is
+    zeroed first and nothing is scattered at random."""
 
     def __init__(self, cmap: ContactMap, local: LocalContacts, dm):
         nl = local.contacts.size
@@ -208,7 +211,7 @@ class ContactJacobian:
         self.weight[comp[direct], lc[direct]] = local.weight[direct]
         colP = np.ascontiguousarray(dm.perm[cmap.dofs[local.contacts]].T, dtype=idt)  # (6, nl)
         rows = d_row[TANGENT_ROW].ravel()
-        #: the (k, contact) that have a direct entry (None: all of them)
+        # the (k, contact) that have a direct entry (None: all of them)
         self._valid = None if d_row.min(initial=0) >= 0 else np.flatnonzero(rows >= 0)
         cols = colP[TANGENT_COL].ravel()
         self._rows = rows if self._valid is None else rows[self._valid]  # local storage rows
@@ -225,29 +228,56 @@ class ContactJacobian:
             gs.append((ks[None, :] * nl + lc[t][:, None]).ravel())
             gw.append(np.repeat(local.weight[t], ks.size))
         self._grows, self._gcols = np.concatenate(gr), np.concatenate(gc)
-        self._gsrc, self._gweight = np.concatenate(gs), np.concatenate(gw)
-        self.slots = None
-        self.gslots = None
+        #: the ghost values: weight × unweighted entry ``gsrc`` of the (28, nl) entries
+        self.gsrc, self.gweight = np.concatenate(gs), np.concatenate(gw)
+        self.n_direct = self._rows.size
 
     def contributions(self):
         """(rows, cols) blocks of the contact rows: local storage rows, storage columns."""
         return [(self._rows, self._cols), (self._grows, self._gcols)]
 
-    def bind(self, slots, gslots, spare: int):
-        """The slots of `contributions` in the pattern (``spare``: a slot nothing reads)."""
-        if self._valid is None:
-            self.slots = np.asarray(slots)
-        else:
-            self.slots = np.full(28 * self.nl, spare, dtype=slots.dtype)
-            self.slots[self._valid] = slots
-        self.gslots = np.asarray(gslots)
+    def bind(self, slots, order):
+        """The slots of `contributions` (in their order) and that order sorted by slot
+        (`assembly.Pattern.tail`)."""
+        nd = self.n_direct
+        src = order.astype(np.int64)
+        d = src < nd
+        if self._valid is not None:
+            src[d] = self._valid[src[d]]
+        src[~d] += 28 * self.nl - nd  # the ghost values follow the entries
+        ss = slots[order].astype(np.intp)  # numpy indexes with intp (others: converted each use)
+        first = np.empty(ss.size, dtype=bool)
+        first[:1] = True
+        np.not_equal(ss[1:], ss[:-1], out=first[1:])
+        start = np.flatnonzero(first)
+        count = np.diff(np.append(start, ss.size))
+        one, two = start[count == 1], start[count >= 2]
+        #: slots with one value, and that value
+        self.slot1, self.src1 = ss[one], src[one]
+        #: slots with two values (a particle's own 3×3 block, from its two contacts)
+        self.slot2, self.src2a, self.src2b = ss[two], src[two], src[two + 1]
+        # any further values (a ghost's FE row gathers many): added one by one
+        first[two + 1] = True
+        more = np.flatnonzero(~first)
+        self.slot3, self.src3 = ss[more], src[more]
         del self._valid, self._rows, self._cols, self._grows, self._gcols
 
-    def add_to(self, values: np.ndarray, k: np.ndarray):
-        """values[slot] += weight × tangent entries, for the (28, nl) entries k (k is
-        overwritten: the direct weights are applied in place)."""
-        if self.gslots.size:
-            np.add.at(values, self.gslots, self._gweight * k.ravel()[self._gsrc])
+    def values(self, law, kin) -> np.ndarray:
+        """The values `write` reads at contact kinematics kin: the (28, nl) tangent entries
+        times the direct weights, then the ghost values."""
+        nl = self.nl
+        v = np.empty(28 * nl + self.gsrc.size)
+        k = law.tangent_entries(kin.dn, kin.dt, out=v[: 28 * nl].reshape(28, nl))
+        if self.gsrc.size:
+            np.multiply(self.gweight, v[self.gsrc], out=v[28 * nl :])
         for c, (a, b) in enumerate(_SPANS):
             k[a:b] *= self.weight[c]
-        np.add.at(values, self.slots, k.ravel())
+        return v
+
+    def write(self, out: np.ndarray, v: np.ndarray):
+        """Every contact slot of the value array ``out`` from the values v (`values`)."""
+        out[self.slot1] = v[self.src1]
+        if self.slot2.size:
+            out[self.slot2] = v[self.src2a] + v[self.src2b]
+        if self.slot3.size:
+            np.add.at(out, self.slot3, v[self.src3])

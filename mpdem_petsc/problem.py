@@ -199,7 +199,7 @@ class CoupledProblem:
         self.cjac = ContactJacobian(self.contact_map, self.contacts, dm) if self.Nc else None
         if self.cjac is not None:
             blocks += self.cjac.contributions()
-        pat = csr_pattern(blocks, dm.nloc, r0)
+        pat = csr_pattern(blocks, dm.nloc, r0, tail=nL)
         del blocks
         Lpat, self._L_pos = sub_pattern(pat, pat.slot[:nL])
         Lv = np.bincount(Lpat.slot, weights=np.concatenate(vals) if vals else np.zeros(0), minlength=Lpat.nnz)
@@ -208,18 +208,14 @@ class CoupledProblem:
         self.Lop = AIJ(Lpat.indptr, Lpat.indices, Lv, shape, comm=self.comm, row0=r0)
         self.L = self.Lop.mat
         self._J_pattern = (pat.indptr, pat.indices)
-        nnz = pat.nnz
-        self._J_zero = self._J_overlap = None
+        self._J_overlap = None
         if self.cjac is not None:
-            cs = pat.slot[nL:]
-            nd = self.cjac.contributions()[0][0].size
-            self.cjac.bind(cs[:nd], cs[nd:], spare=nnz)
-            # the contact slots: zeroed before each refill, or reset to L's value where L has one
-            mark = np.zeros(nnz, dtype=np.int8)
-            mark[cs] = 1
-            mark[self._L_pos] += 2
-            self._J_zero = np.flatnonzero(mark == 1).astype(cs.dtype)
-            ov = np.flatnonzero(mark == 3)
+            self.cjac.bind(pat.slot[nL:], pat.tail)
+            # a contact slot where L has a value too (none in the scenes: contact forces land
+            # on free particle, free FE and Z rows, L's particle columns are elsewhere)
+            inL = np.zeros(pat.nnz, dtype=bool)
+            inL[self._L_pos] = True
+            ov = self.cjac.slot1[inL[self.cjac.slot1]]
             self._J_overlap = (ov, Lv[np.searchsorted(self._L_pos, ov)]) if ov.size else None
         self._jacobians: list = []
 
@@ -228,9 +224,9 @@ class CoupledProblem:
         (and so `formJacobian`) refills its contact slots in place."""
         indptr, indices = self._J_pattern
         nnz = indices.size
-        buf = np.zeros(nnz + 1)  # + a spare slot for contributions that go nowhere
+        buf = np.zeros(nnz)
         buf[self._L_pos] = self.Lop.values
-        A = AIJ(indptr, indices, buf[:nnz], (self.dofmap.n, self.dofmap.n), comm=self.comm, row0=self.dofmap.r0)
+        A = AIJ(indptr, indices, buf, (self.dofmap.n, self.dofmap.n), comm=self.comm, row0=self.dofmap.r0)
         self._jacobians = [j for j in self._jacobians if j[0].handle]
         self._jacobians.append((A.mat, A, buf))
         return A.mat
@@ -243,11 +239,9 @@ class CoupledProblem:
                 break
         else:
             raise ValueError("formJacobian: the matrix was not made by this problem's create_jacobian")
-        buf[self._J_zero] = 0.0
-        buf[-1] = 0.0
+        self.cjac.write(buf, self.cjac.values(self.law, k))
         if self._J_overlap is not None:
-            buf[self._J_overlap[0]] = self._J_overlap[1]
-        self.cjac.add_to(buf, self.law.tangent_entries(k.dn, k.dt))
+            buf[self._J_overlap[0]] += self._J_overlap[1]
         A.refresh(P)
 
     # ------------------------------------------------------------------ the frozen interface
