@@ -65,10 +65,14 @@ def csr_pattern(blocks, nrows: int, row0: int = 0, tail: int | None = None) -> P
     """The CSR pattern of contributions given as blocks ``(rows, cols)`` of integer arrays:
     rows local (0 ≤ row < nrows, i.e. global row - row0), columns global.  The slots of
     the contributions are in block order; ``tail`` (a contribution number t0): also the
-    order by slot of the contributions from t0 on (`Pattern.tail`).  One in-place sort of T 64-bit keys (T = all
-    contributions), the other passes chunk by chunk; ~12 bytes per contribution besides
-    the inputs while it runs."""
+    order by slot of the contributions from t0 on (`Pattern.tail`).  One in-place sort of
+    T 64-bit keys (T = all contributions), the other passes chunk by chunk; ~12 bytes per
+    contribution while it runs.  A list of blocks is emptied: each block is dropped once
+    encoded (pass the only reference to let its memory go)."""
+    given = blocks
     blocks = [(np.asarray(r).ravel(), np.asarray(c).ravel()) for r, c in blocks]
+    if isinstance(given, list):
+        given.clear()  # the blocks are dropped as soon as they are encoded
     nrows, row0 = int(nrows), int(row0)
     T = sum(r.size for r, _ in blocks)
     if T == 0:
@@ -99,13 +103,15 @@ def csr_pattern(blocks, nrows: int, row0: int = 0, tail: int | None = None) -> P
         # the contribution number rides in the low bits: a plain (SIMD) sort is the argsort
         packed = np.empty(T, dtype=np.uint64)
         o = 0
-        for r, c in blocks:
+        while blocks:
+            r, c = blocks.pop(0)
             for a, b in _chunks(r.size):
                 k = keys(r[a:b], c[a:b])
                 k <<= ib
                 k |= np.arange(o + a, o + b, dtype=np.int64)
                 packed[o + a : o + b] = k.view(np.uint64)
             o += r.size
+            del r, c
         packed.sort()
         mask = np.uint64((1 << ib) - 1)
 
@@ -158,7 +164,7 @@ def sub_pattern(pattern: Pattern, slots) -> tuple[Pattern, np.ndarray]:
     ``pattern``) of its entries."""
     mark = np.zeros(pattern.nnz, dtype=bool)
     mark[slots] = True
-    pos = np.flatnonzero(mark)
+    pos = np.flatnonzero(mark).astype(_index_dtype(pattern.nnz + 1))
     idt = _index_dtype(pos.size + 1)
     rank = np.empty(pattern.nnz + 1, dtype=idt)
     rank[0] = 0

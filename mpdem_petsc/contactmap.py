@@ -25,6 +25,12 @@ import numpy as np
 from .contact import TANGENT_COL, TANGENT_ROW
 from .partitioning import FE_FREE, FE_PRESCRIBED
 
+
+def _chunks(n: int, size: int = 1 << 16):
+    for a in range(0, n, size):
+        yield a, min(a + size, n)
+
+
 #: the rows of the (28, nl) tangent entries of each force component (TANGENT_ROW is sorted)
 _SPANS = [(int(np.searchsorted(TANGENT_ROW, c)), int(np.searchsorted(TANGENT_ROW, c, side="right")))
           for c in range(6)]
@@ -104,11 +110,13 @@ def _targets(dm, G):
 def build_contact_map(dm, Nc: int, contact_weights, G) -> ContactMap:
     """The `ContactMap` of ``Nc`` contacts with (Nc, 3) energy weights ``contact_weights``
     (`Layout.contact_weights`) and the ghost interpolation G."""
+    idt = np.int32 if dm.n < np.iinfo(np.int32).max else np.int64
     if not Nc:
-        e = np.zeros(0, np.int64)
-        return ContactMap(np.zeros((0, 6), np.int64), e, e, e, np.zeros(0))
-    c = np.arange(Nc)
-    dofs = np.concatenate([3 * c[:, None] + np.arange(3), 3 * (c[:, None] + 1) + np.arange(3)], axis=1)
+        e = np.zeros(0, idt)
+        return ContactMap(np.zeros((0, 6), idt), e, np.zeros(0, np.int8), e, np.zeros(0))
+    c = np.arange(Nc, dtype=idt)
+    dofs = np.concatenate([3 * c[:, None] + np.arange(3, dtype=idt), 3 * (c[:, None] + 1) + np.arange(3, dtype=idt)],
+                          axis=1)
     tp, tr, tw = _targets(dm, G)
     counts = np.bincount(tp, minlength=dm.nP)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
@@ -117,9 +125,9 @@ def build_contact_map(dm, Nc: int, contact_weights, G) -> ContactMap:
     rep = np.repeat(np.arange(pc.size), nt)  # its force index, once per target
     within = np.arange(rep.size) - np.repeat(np.cumsum(nt) - nt, nt)
     tidx = starts[pc[rep]] + within
-    contact, component = rep // 6, rep % 6
+    contact, component = np.divmod(rep, 6)
     weight = tw[tidx] * contact_weights[contact, component % 3]
-    return ContactMap(dofs, contact, component, tr[tidx], weight)
+    return ContactMap(dofs, contact.astype(idt), component.astype(np.int8), tr[tidx].astype(idt), weight)
 
 
 @dataclass(frozen=True)
@@ -141,15 +149,34 @@ class LocalContacts:
     #: (ng,) storage indices of the particle dofs the contacts read (a `dofmap.Gather`)
     gathered: np.ndarray
     #: (nl, 3) positions in the gathered values of sphere α's (q_x, q_y, ω), per contact
-    alpha: np.ndarray
+    #: (None when `consecutive`: see `alpha`)
+    alpha_index: np.ndarray | None
     #: (nl, 3) the same for sphere β
-    beta: np.ndarray
+    beta_index: np.ndarray | None
     #: number of rows this rank owns (length of its residual)
     nloc: int
+    #: the gathered values are the particles contacts[0] … contacts[-1] + 1 in order (so α's
+    #: and β's values are two overlapping slices, no index arrays needed)
+    consecutive: bool = False
+
+    @property
+    def alpha(self) -> np.ndarray:
+        """(nl, 3) positions in the gathered values of sphere α's (q_x, q_y, ω), per contact."""
+        if self.alpha_index is not None:
+            return self.alpha_index
+        return 3 * np.arange(self.contacts.size)[:, None] + np.arange(3)
+
+    @property
+    def beta(self) -> np.ndarray:
+        """(nl, 3) the same for sphere β."""
+        return self.beta_index if self.beta_index is not None else self.alpha + 3
 
     def kinematics_gathered(self, law, g) -> np.ndarray:
         """(4, nl) (δn, δt, ω^α+ω^β, ω^α-ω^β) from gathered values g."""
-        return np.stack(law.kinematics(g[self.alpha], g[self.beta]))
+        if self.consecutive:
+            g3 = np.asarray(g).reshape(-1, 3)
+            return np.stack(law.kinematics(g3[:-1], g3[1:]))
+        return np.stack(law.kinematics(g[self.alpha_index], g[self.beta_index]))
 
     def kinematics_full(self, law, P) -> np.ndarray:
         """(4, nl) the same from the full (Np, 3) particle states P."""
@@ -163,23 +190,34 @@ class LocalContacts:
 
 
 def localize(cmap: ContactMap, dm) -> LocalContacts:
-    """This rank's `LocalContacts` of ``cmap`` under the ownership of ``dm``."""
+    """This rank's `LocalContacts` of ``cmap`` under the ownership of ``dm`` (the map's own
+    arrays where the rank has all its entries)."""
     row_s = dm.perm[cmap.row]
-    loc = np.nonzero(dm.owned(row_s))[0]
-    c = cmap.contact[loc]
+    own = dm.owned(row_s)
+    everything = bool(own.all())
+    loc = np.arange(own.size, dtype=cmap.contact.dtype) if everything else np.flatnonzero(own).astype(cmap.contact.dtype)
+    c = cmap.contact if everything else cmap.contact[loc]
     # contact is non-decreasing: its distinct values without a sort
     lc = c[np.concatenate([[True], c[1:] != c[:-1]])] if c.size else c
-    force_index = np.searchsorted(lc, c) * 6 + cmap.component[loc]
+    force_index = (np.searchsorted(lc, c) * 6).astype(np.intp)
+    force_index += cmap.component if everything else cmap.component[loc]
     mark = np.zeros(dm.Np + 1, dtype=bool)
     mark[lc] = True
     mark[lc + 1] = True
     parts = np.nonzero(mark)[0]
     gdof = (3 * parts[:, None] + np.arange(3)).ravel()
     pos = np.searchsorted(parts, lc)
-    return LocalContacts(entries=loc, contacts=lc, row=(row_s[loc] - dm.r0).astype(np.int64),
-                         weight=cmap.weight[loc], force_index=force_index, gathered=dm.perm[gdof],
-                         alpha=3 * pos[:, None] + np.arange(3), beta=3 * (pos + 1)[:, None] + np.arange(3),
-                         nloc=dm.nloc)
+    consecutive = bool(lc.size and parts.size == lc.size + 1 and np.array_equal(pos, np.arange(lc.size)))
+    row = (row_s if everything else row_s[loc]).astype(np.intp)
+    row -= dm.r0
+    del row_s
+    idx3 = np.arange(3, dtype=pos.dtype)
+    return LocalContacts(entries=loc, contacts=lc, row=row,
+                         weight=cmap.weight if everything else cmap.weight[loc], force_index=force_index,
+                         gathered=dm.perm[gdof],
+                         alpha_index=None if consecutive else 3 * pos[:, None] + idx3,
+                         beta_index=None if consecutive else 3 * (pos + 1)[:, None] + idx3,
+                         nloc=dm.nloc, consecutive=consecutive)
 
 
 class ContactJacobian:
@@ -233,8 +271,11 @@ class ContactJacobian:
         self.n_direct = self._rows.size
 
     def contributions(self):
-        """(rows, cols) blocks of the contact rows: local storage rows, storage columns."""
-        return [(self._rows, self._cols), (self._grows, self._gcols)]
+        """(rows, cols) blocks of the contact rows: local storage rows, storage columns (handed
+        over: asked once)."""
+        out = [(self._rows, self._cols), (self._grows, self._gcols)]
+        del self._rows, self._cols, self._grows, self._gcols
+        return out
 
     def bind(self, slots, order):
         """The slots of `contributions` (in their order) and that order sorted by slot
@@ -245,14 +286,16 @@ class ContactJacobian:
         if self._valid is not None:
             src[d] = self._valid[src[d]]
         src[~d] += 28 * self.nl - nd  # the ghost values follow the entries
-        ss = slots[order].astype(np.intp)  # numpy indexes with intp (others: converted each use)
+        ss = slots[order]
         first = np.empty(ss.size, dtype=bool)
         first[:1] = True
         np.not_equal(ss[1:], ss[:-1], out=first[1:])
         start = np.flatnonzero(first)
         count = np.diff(np.append(start, ss.size))
         one, two = start[count == 1], start[count >= 2]
-        #: slots with one value, and that value
+        idt = slots.dtype
+        src = src.astype(idt)
+        #: slots with one value, and that value (increasing slots)
         self.slot1, self.src1 = ss[one], src[one]
         #: slots with two values (a particle's own 3×3 block, from its two contacts)
         self.slot2, self.src2a, self.src2b = ss[two], src[two], src[two + 1]
@@ -260,7 +303,7 @@ class ContactJacobian:
         first[two + 1] = True
         more = np.flatnonzero(~first)
         self.slot3, self.src3 = ss[more], src[more]
-        del self._valid, self._rows, self._cols, self._grows, self._gcols
+        del self._valid
 
     def values(self, law, kin) -> np.ndarray:
         """The values `write` reads at contact kinematics kin: the (28, nl) tangent entries
@@ -275,9 +318,12 @@ class ContactJacobian:
         return v
 
     def write(self, out: np.ndarray, v: np.ndarray):
-        """Every contact slot of the value array ``out`` from the values v (`values`)."""
-        out[self.slot1] = v[self.src1]
-        if self.slot2.size:
-            out[self.slot2] = v[self.src2a] + v[self.src2b]
+        """Every contact slot of the value array ``out`` from the values v (`values`), chunk
+        by chunk (the indices are stored in 32 bits; numpy indexes with 64: each chunk's
+        conversion stays in cache)."""
+        for a, b in _chunks(self.slot1.size):
+            out[self.slot1[a:b]] = v[self.src1[a:b]]
+        for a, b in _chunks(self.slot2.size):
+            out[self.slot2[a:b]] = v[self.src2a[a:b]] + v[self.src2b[a:b]]
         if self.slot3.size:
             np.add.at(out, self.slot3, v[self.src3])

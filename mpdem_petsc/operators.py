@@ -196,59 +196,63 @@ def _t(r, c, v) -> Triplets:
                     np.broadcast_to(np.asarray(v, dtype=float), r.shape).ravel())
 
 
-def support_rows(dm, ks: float) -> list[Triplets]:
+# Each builder yields its blocks one at a time, so a caller that converts and drops each block
+# holds one block's arrays at a time.
+def support_rows(dm, ks: float):
     """k_s P on fixed particle dofs (a sphere on the clamp, the string's last sphere)."""
     fixed = np.nonzero(dm.pdof_role == FIXED)[0]
-    return [_t(fixed, fixed, ks)]
+    yield _t(fixed, fixed, ks)
 
 
-def ghost_rows(dm, ks: float, G: Triplets) -> list[Triplets]:
+def ghost_rows(dm, ks: float, G: Triplets):
     """Eq. 78: k_s (P - N_Q̂D̂ D̂ - N_Q̂D D) on the ghost particle dofs (G: their interpolation)."""
     ghost = np.nonzero(dm.pdof_role == GHOST)[0]
-    out = [_t(ghost, ghost, ks)]
+    yield _t(ghost, ghost, ks)
     if dm.Ne:
-        out.append(_t(G.rows, dm.fe_index(G.cols), -ks * G.vals))
-    return out
+        yield _t(G.rows, dm.fe_index(G.cols), -ks * G.vals)
 
 
-def fe_rows(dm, ks: float, K: Triplets) -> list[Triplets]:
+def fe_rows(dm, ks: float, K: Triplets):
     """k_s Ď on the clamped FE dofs, (K_w Ď) on the free ones (the FE part of eq. 126)."""
     if not dm.Ne:
-        return []
+        return
     clamped = np.nonzero(dm.fe_role == FE_CLAMPED)[0]
+    yield _t(dm.fe_index(clamped), dm.fe_index(clamped), ks)
     free = dm.fe_role[K.rows] == FE_FREE
-    return [_t(dm.fe_index(clamped), dm.fe_index(clamped), ks),
-            _t(dm.fe_index(K.rows[free]), dm.fe_index(K.cols[free]), K.vals[free])]
+    yield _t(dm.fe_index(K.rows[free]), dm.fe_index(K.cols[free]), K.vals[free])
 
 
-def projection_rows(dm, ks: float, K: Triplets, N: Triplets, M: Triplets) -> list[Triplets]:
+def projection_rows(dm, ks: float, K: Triplets, N: Triplets, M: Triplets):
     """The B_D̂Q = M⁻¹N_QD̂ᵀ part of eq. 122 without forming it (N: `projection_triplets`,
-    M: `normal_matrix_triplets`):
+    M: `projection_normal_triplets`):
 
         free particle rows  + k_s N_QD̂ Z                   (B_D̂Qᵀ F^INT,D̂ in R^Q)
         D̂ rows              k_s (M D̂ - N_QD̂ᵀ P)             (eq. 81: D̂ = M⁻¹ N_QD̂ᵀ Q)
         Z rows              k_s M Z - (K_w Ď)_D̂              (Z = k_s⁻¹ M⁻¹ F^INT,D̂)
     """
     if not dm.coupled:
-        return []
+        return
+    yield _t(N.rows, dm.z_index(N.cols), ks * N.vals)
+    yield _t(dm.fe_index(dm.hat_dofs[M.rows]), dm.fe_index(dm.hat_dofs[M.cols]), ks * M.vals)
+    yield _t(dm.fe_index(dm.hat_dofs[N.cols]), N.rows, -ks * N.vals)
+    yield _t(dm.z_index(M.rows), dm.z_index(M.cols), ks * M.vals)
     hat = dm.fe_role[K.rows] == FE_PRESCRIBED
-    return [_t(N.rows, dm.z_index(N.cols), ks * N.vals),
-            _t(dm.fe_index(dm.hat_dofs[M.rows]), dm.fe_index(dm.hat_dofs[M.cols]), ks * M.vals),
-            _t(dm.fe_index(dm.hat_dofs[N.cols]), N.rows, -ks * N.vals),
-            _t(dm.z_index(M.rows), dm.z_index(M.cols), ks * M.vals),
-            _t(dm.z_index_of_fe(K.rows[hat]), dm.fe_index(K.cols[hat]), -K.vals[hat])]
+    yield _t(dm.z_index_of_fe(K.rows[hat]), dm.fe_index(K.cols[hat]), -K.vals[hat])
 
 
-def constraint_parts(dm, ks: float, K: Triplets, G: Triplets, N: Triplets, M: Triplets) -> list[Triplets]:
-    """The blocks of `constraint_triplets` (logical numbering), unconcatenated."""
-    return support_rows(dm, ks) + ghost_rows(dm, ks, G) + fe_rows(dm, ks, K) + projection_rows(dm, ks, K, N, M)
+def constraint_parts(dm, ks: float, K: Triplets, G: Triplets, N: Triplets, M: Triplets):
+    """The blocks of `constraint_triplets` (logical numbering), one at a time."""
+    yield from support_rows(dm, ks)
+    yield from ghost_rows(dm, ks, G)
+    yield from fe_rows(dm, ks, K)
+    yield from projection_rows(dm, ks, K, N, M)
 
 
 def constraint_triplets(dm, ks: float, K: Triplets, G: Triplets, N: Triplets, M: Triplets) -> Triplets:
     """L, every linear row of the augmented system (logical numbering; problem docstring):
     `support_rows`, `ghost_rows` (eq. 78), `fe_rows`, `projection_rows` (eqs. 81, 122).
     The nonlinear rows F_w^DE(P) are added by the contact map (`contactmap`)."""
-    parts = constraint_parts(dm, ks, K, G, N, M)
+    parts = list(constraint_parts(dm, ks, K, G, N, M))
     if not parts:
         return Triplets.empty()
     return Triplets(*(np.concatenate(a) for a in zip(*parts)))

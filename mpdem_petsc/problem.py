@@ -154,6 +154,8 @@ class CoupledProblem:
         self.contacts = localize(self.contact_map, dm)  # this rank's share
         self._gather = dm.gather(self.contacts.gathered)
         self._build_storage()
+        if self.projection is not None:
+            self.projection.forget_triplets()
         self.load = np.zeros(3)
         self.load_dofs = dm.load_dofs()
         self.b = np.zeros(dm.n)
@@ -190,11 +192,13 @@ class CoupledProblem:
         blocks, vals = [], []
         for t in constraint_parts(dm, self.ks, self.K_triplets, self.G_ghost, *self._projection_triplets()):
             r, c, v = perm[t.rows], perm[t.cols], t.vals
+            del t  # (one block of logical triplets at a time)
             if parallel:
                 own = (r >= r0) & (r < r1)
                 r, c, v = r[own] - r0, c[own], v[own]
             blocks.append((r, c))
             vals.append(v)
+        del perm
         nL = sum(r.size for r, _ in blocks)
         self.cjac = ContactJacobian(self.contact_map, self.contacts, dm) if self.Nc else None
         if self.cjac is not None:
@@ -215,7 +219,9 @@ class CoupledProblem:
             # on free particle, free FE and Z rows, L's particle columns are elsewhere)
             inL = np.zeros(pat.nnz, dtype=bool)
             inL[self._L_pos] = True
-            ov = self.cjac.slot1[inL[self.cjac.slot1]]
+            cs = np.concatenate([self.cjac.slot1, self.cjac.slot2])
+            ov = np.sort(cs[inL[cs]])
+            del inL, cs
             self._J_overlap = (ov, Lv[np.searchsorted(self._L_pos, ov)]) if ov.size else None
         self._jacobians: list = []
 

@@ -16,7 +16,7 @@ Assembled over particles this gives the three operators of eqs. 78-90 and 123-12
 
 The operators are built as triplets in `operators` (`interpolation_triplets`,
 `projection_triplets`, `projection_normal_triplets`); this module owns the projection's PETSc
-objects (M assembled for its factorization; N is applied with numpy).  The discrete L2
+objects (N and M assembled once, made again as triplets on demand).  The discrete L2
 projection (eq. 81, N_QD = 0) is D̂ = M⁻¹ N_QD̂ᵀ Q, M = N_QD̂ᵀ N_QD̂.  It is a
 KSP solve with M, factored once per scene; B_D̂Q = M⁻¹N_QD̂ᵀ is never formed.
 """
@@ -28,7 +28,13 @@ from petsc4py import PETSc
 
 from .assembly import assemble_aij, logged
 from .dofmap import fe_dof_roles
-from .operators import interpolation_triplets, normal_matrix_triplets, projection_normal_triplets, projection_triplets
+from .operators import (
+    Triplets,
+    interpolation_triplets,
+    normal_matrix_triplets,
+    projection_normal_triplets,
+    projection_triplets,
+)
 from .partitioning import FE_PRESCRIBED, Layout
 
 __all__ = ["L2Projection", "fe_dof_roles", "interpolation_triplets", "normal_matrix_triplets"]  # re-exported
@@ -46,14 +52,15 @@ class L2Projection:
         fe_role = fe_dof_roles(layout) if fe_role is None else fe_role
         self.hat_dofs = np.nonzero(fe_role == FE_PRESCRIBED)[0]
         n_fe = fe_role.size
-        zidx = np.full(n_fe, -1, dtype=np.int64)
-        zidx[self.hat_dofs] = np.arange(self.hat_dofs.size)
-        self.N_triplets = projection_triplets(layout, zidx)  # drops clamped columns
-        self.N_rows, self.N_cols, self.N_vals = self.N_triplets
+        self.zidx = np.full(n_fe, -1, dtype=np.int64)
+        self.zidx[self.hat_dofs] = np.arange(self.hat_dofs.size)
         nP = 3 * layout.n_particles
         nH = self.hat_dofs.size
         self.shape = (nP, nH)
-        self.M_triplets = projection_normal_triplets(layout, zidx)
+        self._cache = {}
+        self._cache = {"N": self.N_triplets, "M": self.M_triplets}  # until `forget_triplets`
+        self._Nop = assemble_aij(self.N_triplets, self.shape)
+        self.N = self._Nop.mat
         self._Mop = assemble_aij(self.M_triplets, (nH, nH))
         self.M = self._Mop.mat
         self.ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
@@ -66,20 +73,27 @@ class L2Projection:
             self.ksp.setUp()  # factor once per scene
         self._rhs = self.M.createVecLeft()
         self._sol = self.M.createVecRight()
+        self._q = self.N.createVecLeft()
 
-    def N_T(self, q) -> np.ndarray:
-        """N_QD̂ᵀ q (compact D̂) of particle dofs q (3 Np)."""
-        q = np.asarray(q, dtype=float)
-        return np.bincount(self.N_cols, weights=self.N_vals * q[self.N_rows], minlength=self.shape[1])
+    @property
+    def N_triplets(self) -> Triplets:
+        """N_QD̂ as triplets (`operators.projection_triplets`; made again on each use once
+        `forget_triplets` is called)."""
+        return self._cache.get("N") or projection_triplets(self.layout, self.zidx)  # drops clamped columns
 
-    def N_mult(self, z) -> np.ndarray:
-        """N_QD̂ z (particle dofs) of compact D̂ values z."""
-        z = np.asarray(z, dtype=float)
-        return np.bincount(self.N_rows, weights=self.N_vals * z[self.N_cols], minlength=self.shape[0])
+    @property
+    def M_triplets(self) -> Triplets:
+        """M as triplets (`operators.projection_normal_triplets`; as `N_triplets`)."""
+        return self._cache.get("M") or projection_normal_triplets(self.layout, self.zidx)
+
+    def forget_triplets(self):
+        """Keep no triplets (the problem's set-up is done with them): N and M stay assembled."""
+        self._cache = {}
 
     def project(self, q):
         """D̂ (compact, ordered as ``hat_dofs``) from the particle dofs q (3 Np)."""
-        self._rhs.setArray(self.N_T(q))
+        self._q.setArray(q)
+        self.N.multTranspose(self._q, self._rhs)
         self.ksp.solve(self._rhs, self._sol)
         self._check()
         return self._sol.getArray().copy()
@@ -89,7 +103,8 @@ class L2Projection:
         self._rhs.setArray(g)
         self.ksp.solve(self._rhs, self._sol)
         self._check()
-        return self.N_mult(self._sol.getArray())
+        self.N.mult(self._sol, self._q)
+        return self._q.getArray().copy()
 
     def _check(self):
         reason = self.ksp.getConvergedReason()
@@ -97,5 +112,5 @@ class L2Projection:
             raise RuntimeError(f"L2 projection solve failed: KSP reason {reason}")
 
     def destroy(self):
-        for obj in (self.ksp, self.M, self._rhs, self._sol):
+        for obj in (self.ksp, self.M, self.N, self._rhs, self._sol, self._q):
             obj.destroy()
