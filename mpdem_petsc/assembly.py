@@ -27,15 +27,26 @@ from petsc4py import PETSc
 
 
 class Pattern(NamedTuple):
-    """A sorted, duplicate-free CSR pattern of ``nrows`` (local) rows and the slot of each of
-    the contributions it was built from (``indices[slot[t]]`` is contribution t's column)."""
+    """A sorted, duplicate-free CSR pattern of ``nrows`` (local) rows, and what
+    `csr_pattern` was asked to keep of the contributions it was built from."""
 
     indptr: np.ndarray  # (nrows + 1,) PETSc.IntType
     indices: np.ndarray  # (nnz,) PETSc.IntType, increasing within each row
-    slot: np.ndarray  # (T,) int32 (int64 when nnz does not fit)
-    #: with ``csr_pattern(..., tail=t0)``: the contributions t ≥ t0 (numbered t - t0) in
-    #: increasing slot order (ties in contribution order)
-    tail: np.ndarray | None = None
+    #: the contributions t ≥ ``keep_from`` (numbered t - keep_from) in increasing slot order
+    #: (ties in contribution order) …
+    order: np.ndarray | None = None
+    #: … and their slots (positions in ``indices``), non-decreasing
+    order_slot: np.ndarray | None = None
+    #: (nnz,) per slot, the sum of the ``values`` of its contributions (0 where none)
+    summed: np.ndarray | None = None
+    #: (nnz,) per slot, whether a contribution with a value reaches it
+    covered: np.ndarray | None = None
+
+    def slots(self) -> np.ndarray:
+        """The slot of each kept contribution, in contribution order."""
+        out = np.empty_like(self.order_slot)
+        out[self.order] = self.order_slot
+        return out
 
     @property
     def nnz(self) -> int:
@@ -44,6 +55,14 @@ class Pattern(NamedTuple):
     @property
     def nrows(self) -> int:
         return int(self.indptr.size - 1)
+
+    def part(self, mask) -> tuple["Pattern", np.ndarray]:
+        """The pattern of the slots where ``mask`` (nnz,) holds, and their positions here."""
+        pos = np.flatnonzero(mask).astype(_index_dtype(self.nnz + 1))
+        rank = np.zeros(self.nnz + 1, dtype=_index_dtype(pos.size + 1))
+        np.cumsum(mask, out=rank[1:])
+        indptr = rank[self.indptr].astype(PETSc.IntType)
+        return Pattern(indptr, self.indices[pos]), pos
 
 
 def _index_dtype(n: int):
@@ -61,23 +80,33 @@ def _chunks(n: int):
         yield a, min(a + _CHUNK, n)
 
 
-def csr_pattern(blocks, nrows: int, row0: int = 0, tail: int | None = None) -> Pattern:
+def csr_pattern(blocks, nrows: int, row0: int = 0, values=None, keep_from: int | None = None) -> Pattern:
     """The CSR pattern of contributions given as blocks ``(rows, cols)`` of integer arrays:
-    rows local (0 ≤ row < nrows, i.e. global row - row0), columns global.  The slots of
-    the contributions are in block order; ``tail`` (a contribution number t0): also the
-    order by slot of the contributions from t0 on (`Pattern.tail`).  One in-place sort of
-    T 64-bit keys (T = all contributions), the other passes chunk by chunk; ~12 bytes per
-    contribution while it runs.  A list of blocks is emptied: each block is dropped once
-    encoded (pass the only reference to let its memory go)."""
+    rows local (0 ≤ row < nrows, i.e. global row - row0), columns global; contributions are
+    numbered in block order.  Kept: with ``keep_from``, the contributions from there on in
+    slot order and their slots (`Pattern.order`, `Pattern.order_slot`); with ``values``
+    (one per contribution 0 … len(values) - 1) the sum of the values in each slot and which
+    slots they reach (`Pattern.summed`, `Pattern.covered`; sums in contribution order).
+
+    One in-place sort of T 64-bit keys (T = all contributions: row and band offset col - row
+    above, the contribution number in the low bits, so the sort is the argsort), then one
+    pass over the sorted keys chunk by chunk; ~8 bytes per contribution while it runs.  A
+    list of blocks is emptied: each block is dropped once encoded (pass the only reference
+    to let its memory go)."""
     given = blocks
     blocks = [(np.asarray(r).ravel(), np.asarray(c).ravel()) for r, c in blocks]
     if isinstance(given, list):
-        given.clear()  # the blocks are dropped as soon as they are encoded
+        given.clear()
     nrows, row0 = int(nrows), int(row0)
     T = sum(r.size for r, _ in blocks)
+    nv = 0 if values is None else int(np.size(values))
+    idt = _index_dtype(T + 1)
+    keep = keep_from is not None
     if T == 0:
-        e = np.zeros(0, np.int32)
-        return Pattern(np.zeros(nrows + 1, PETSc.IntType), np.zeros(0, PETSc.IntType), e, None if tail is None else e)
+        e = np.zeros(0, idt)
+        return Pattern(np.zeros(nrows + 1, PETSc.IntType), np.zeros(0, PETSc.IntType), e if keep else None,
+                       e if keep else None, None if values is None else np.zeros(0),
+                       None if values is None else np.zeros(0, bool))
     # band offsets col - row (global): the key is row * W + (col - row - lo), W the band width
     lo, hi = None, None
     for r, c in blocks:
@@ -120,59 +149,58 @@ def csr_pattern(blocks, nrows: int, row0: int = 0, tail: int | None = None) -> P
             return (ch >> np.uint64(ib)).view(np.int64), (ch & mask).view(np.int64)
     else:  # keys too long to carry the contribution number: a stable argsort
         key = np.concatenate([keys(r, c) for r, c in blocks])
-        order = np.argsort(key, kind="stable")
-        key = key[order]
+        blocks.clear()
+        korder = np.argsort(key, kind="stable")
+        key = key[korder]
 
         def decode(a, b):
-            return key[a:b], order[a:b]
+            return key[a:b], korder[a:b]
 
-    # one pass over the sorted keys: the slot of every contribution, the unique keys
-    idt = _index_dtype(T + 1)
-    slot = np.empty(T, dtype=idt)
-    cols, counts, tails = [], np.zeros(nrows, dtype=np.int64), []
+    # one pass over the sorted keys: slots, unique keys, sums
+    cols, counts, orders, oslots = [], np.zeros(nrows, dtype=np.int64), [], []
+    summed, covered = ([], []) if values is not None else (None, None)
     last, nnz = -1, 0
     for a, b in _chunks(T):
         k, idx = decode(a, b)
-        if tail is not None:
-            tails.append((idx[idx >= tail] - tail).astype(idt))
         new = np.empty(k.size, dtype=bool)
         new[0] = k[0] != last
         np.not_equal(k[1:], k[:-1], out=new[1:])
-        rank = np.cumsum(new, dtype=idt)
-        rank += nnz - 1
-        slot[idx] = rank
-        nnz = int(rank[-1]) + 1
+        rank = np.cumsum(new, dtype=idt)  # slot - (nnz - 1) of each contribution here
+        if keep:
+            sel = idx >= keep_from
+            orders.append((idx[sel] - keep_from).astype(idt))
+            oslots.append(rank[sel] + (nnz - 1))
+        span = int(rank[-1]) + (0 if new[0] else 1)  # slots touched here (the first may carry on)
+        if values is not None:
+            v = idx < nv
+            r0 = rank[v] - (0 if not new[0] else 1)  # 0 = the first slot touched here
+            s = np.bincount(r0, weights=values[idx[v]], minlength=span)
+            c = np.zeros(span, dtype=bool)
+            c[r0] = True
+            if not new[0]:  # the first slot continues the last one seen
+                summed[-1][-1] += s[0]
+                covered[-1][-1] |= c[0]
+                s, c = s[1:], c[1:]
+            if s.size:
+                summed.append(s)
+                covered.append(c)
+        nnz += int(rank[-1])
         last = int(k[-1])
         u = k[new]
-        rows = u // W
-        cols.append((u - rows * W + rows + shift).astype(PETSc.IntType))
-        # rows are sorted: count them by runs
-        run = np.flatnonzero(np.diff(rows)) + 1
-        starts = np.concatenate([[0], run])
-        counts[rows[starts]] += np.diff(np.append(starts, rows.size))
-    if nnz < np.iinfo(np.int32).max and idt is not np.int32:
-        slot = slot.astype(np.int32)
+        if u.size:
+            rows = u // W
+            cols.append((u - rows * W + rows + shift).astype(PETSc.IntType))
+            # rows are sorted: count them by runs
+            starts = np.concatenate([[0], np.flatnonzero(np.diff(rows)) + 1])
+            counts[rows[starts]] += np.diff(np.append(starts, rows.size))
     indptr = np.zeros(nrows + 1, dtype=PETSc.IntType)
     np.cumsum(counts, out=indptr[1:])
-    return Pattern(indptr, np.concatenate(cols), slot,
-                   None if tail is None else np.concatenate(tails) if tails else np.zeros(0, idt))
-
-
-def sub_pattern(pattern: Pattern, slots) -> tuple[Pattern, np.ndarray]:
-    """The pattern of the part of ``pattern`` that ``slots`` (some contributions' slots)
-    reaches, with those contributions' slots in it, and the positions (slots of
-    ``pattern``) of its entries."""
-    mark = np.zeros(pattern.nnz, dtype=bool)
-    mark[slots] = True
-    pos = np.flatnonzero(mark).astype(_index_dtype(pattern.nnz + 1))
-    idt = _index_dtype(pos.size + 1)
-    rank = np.empty(pattern.nnz + 1, dtype=idt)
-    rank[0] = 0
-    np.cumsum(mark, dtype=idt, out=rank[1:])
-    indptr = rank[pattern.indptr].astype(PETSc.IntType)
-    sub = rank[1:][slots]
-    sub -= 1
-    return Pattern(indptr, pattern.indices[pos], sub), pos
+    sdt = _index_dtype(nnz + 1)
+    return Pattern(indptr, np.concatenate(cols),
+                   np.concatenate(orders) if keep else None,
+                   np.concatenate(oslots).astype(sdt, copy=False) if keep else None,
+                   None if values is None else np.concatenate(summed),
+                   None if values is None else np.concatenate(covered))
 
 
 class AIJ:
@@ -227,9 +255,9 @@ class AIJ:
 def assemble_aij(triplets, shape, comm=None) -> AIJ:
     """An `AIJ` (serial, all rows) of COO triplets (rows, cols, vals); duplicates summed."""
     r, c, v = triplets
-    pat = csr_pattern([(r, c)], int(shape[0]))
-    vals = np.bincount(pat.slot, weights=np.asarray(v, dtype=float), minlength=pat.nnz)
-    return AIJ(pat.indptr, pat.indices, vals, shape, comm=comm or PETSc.COMM_SELF)
+    v = np.asarray(v, dtype=float)
+    pat = csr_pattern([(r, c)], int(shape[0]), values=v)
+    return AIJ(pat.indptr, pat.indices, pat.summed, shape, comm=comm or PETSc.COMM_SELF)
 
 
 class COOMatrix:

@@ -117,6 +117,14 @@ def build_contact_map(dm, Nc: int, contact_weights, G) -> ContactMap:
     c = np.arange(Nc, dtype=idt)
     dofs = np.concatenate([3 * c[:, None] + np.arange(3, dtype=idt), 3 * (c[:, None] + 1) + np.arange(3, dtype=idt)],
                           axis=1)
+    if not (dm.Ne and G.rows.size):  # no ghosts: a free particle dof's force goes to its own row
+        free = np.zeros(dm.nP, dtype=bool)
+        free[dm.free_particle_dofs()] = True
+        pc = dofs.ravel()
+        rep = np.flatnonzero(free[pc])
+        contact, component = np.divmod(rep, 6)
+        weight = contact_weights[contact, component % 3]
+        return ContactMap(dofs, contact.astype(idt), component.astype(np.int8), pc[rep].astype(idt), weight)
     tp, tr, tw = _targets(dm, G)
     counts = np.bincount(tp, minlength=dm.nP)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
@@ -277,24 +285,21 @@ class ContactJacobian:
         del self._rows, self._cols, self._grows, self._gcols
         return out
 
-    def bind(self, slots, order):
-        """The slots of `contributions` (in their order) and that order sorted by slot
-        (`assembly.Pattern.tail`)."""
+    def bind(self, order, ss):
+        """The contributions (`contributions`, numbered in their order) sorted by slot, and
+        their slots (`assembly.Pattern.order`, `order_slot`)."""
         nd = self.n_direct
-        src = order.astype(np.int64)
+        src = order.copy()
         d = src < nd
         if self._valid is not None:
             src[d] = self._valid[src[d]]
         src[~d] += 28 * self.nl - nd  # the ghost values follow the entries
-        ss = slots[order]
         first = np.empty(ss.size, dtype=bool)
         first[:1] = True
         np.not_equal(ss[1:], ss[:-1], out=first[1:])
         start = np.flatnonzero(first)
         count = np.diff(np.append(start, ss.size))
         one, two = start[count == 1], start[count >= 2]
-        idt = slots.dtype
-        src = src.astype(idt)
         #: slots with one value, and that value (increasing slots)
         self.slot1, self.src1 = ss[one], src[one]
         #: slots with two values (a particle's own 3×3 block, from its two contacts)

@@ -51,7 +51,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from . import postprocess
-from .assembly import AIJ, csr_pattern, sub_pattern
+from .assembly import AIJ, csr_pattern
 from .contact import HertzMindlin
 from .contactmap import ContactJacobian, Kinematics, build_contact_map, localize
 from .dofmap import DofMap, ModelError
@@ -182,7 +182,7 @@ class CoupledProblem:
         """L and the Jacobian in storage order, distributed by rows (each rank its owned
         rows).  One CSR pattern (`assembly.csr_pattern`) of every contribution: L's blocks
         (`operators.constraint_parts`) and the contact rows (`ContactJacobian`).  It is the
-        Jacobian's, fixed for the whole scene; L's is the part L reaches (`sub_pattern`).  L
+        Jacobian's, fixed for the whole scene; L's is the part L reaches (`Pattern.part`).  L
         is assembled once; a Jacobian's values start as L's and only its contact slots are
         refilled (`fill_jacobian`)."""
         dm = self.dofmap
@@ -203,18 +203,18 @@ class CoupledProblem:
         self.cjac = ContactJacobian(self.contact_map, self.contacts, dm) if self.Nc else None
         if self.cjac is not None:
             blocks += self.cjac.contributions()
-        pat = csr_pattern(blocks, dm.nloc, r0, tail=nL)
-        del blocks
-        Lpat, self._L_pos = sub_pattern(pat, pat.slot[:nL])
-        Lv = np.bincount(Lpat.slot, weights=np.concatenate(vals) if vals else np.zeros(0), minlength=Lpat.nnz)
-        del vals
+        vals = np.concatenate(vals) if vals else np.zeros(0)
+        pat = csr_pattern(blocks, dm.nloc, r0, values=vals, keep_from=nL)
+        del blocks, vals
+        Lpat, self._L_pos = pat.part(pat.covered)
+        Lv = pat.summed[self._L_pos]
         shape = (dm.n, dm.n)
         self.Lop = AIJ(Lpat.indptr, Lpat.indices, Lv, shape, comm=self.comm, row0=r0)
         self.L = self.Lop.mat
         self._J_pattern = (pat.indptr, pat.indices)
         self._J_overlap = None
         if self.cjac is not None:
-            self.cjac.bind(pat.slot[nL:], pat.tail)
+            self.cjac.bind(pat.order, pat.order_slot)
             # a contact slot where L has a value too (none in the scenes: contact forces land
             # on free particle, free FE and Z rows, L's particle columns are elsewhere)
             inL = np.zeros(pat.nnz, dtype=bool)
