@@ -206,34 +206,43 @@ class CoupledProblem:
         vals = np.concatenate(vals) if vals else np.zeros(0)
         pat = csr_pattern(blocks, dm.nloc, r0, values=vals, keep_from=nL)
         del blocks, vals
-        Lpat, self._L_pos = pat.part(pat.covered)
-        Lv = pat.summed[self._L_pos]
+        Lpat, pos = pat.part(pat.covered)
+        Lv = pat.summed[pos]
         shape = (dm.n, dm.n)
         self.Lop = AIJ(Lpat.indptr, Lpat.indices, Lv, shape, comm=self.comm, row0=r0)
         self.L = self.Lop.mat
         self._J_pattern = (pat.indptr, pat.indices)
+        #: the values of a new Jacobian (L's where it has them, 0 elsewhere): handed to the
+        #: first `create_jacobian`; later ones start from a copy of the first's L part
+        self._J_template = pat.summed
         self._J_overlap = None
         if self.cjac is not None:
             self.cjac.bind(pat.order, pat.order_slot)
             # a contact slot where L has a value too (none in the scenes: contact forces land
             # on free particle, free FE and Z rows, L's particle columns are elsewhere)
-            inL = np.zeros(pat.nnz, dtype=bool)
-            inL[self._L_pos] = True
             cs = np.concatenate([self.cjac.slot1, self.cjac.slot2])
-            ov = np.sort(cs[inL[cs]])
-            del inL, cs
-            self._J_overlap = (ov, Lv[np.searchsorted(self._L_pos, ov)]) if ov.size else None
+            ov = np.sort(cs[pat.covered[cs]])
+            del cs
+            self._J_overlap = (ov, pat.summed[ov].copy()) if ov.size else None
+        del pat, pos
         self._jacobians: list = []
 
     def create_jacobian(self) -> PETSc.Mat:
         """A new Jacobian matrix (the pattern of every contribution) holding L; `fill_jacobian`
         (and so `formJacobian`) refills its contact slots in place."""
         indptr, indices = self._J_pattern
-        nnz = indices.size
-        buf = np.zeros(nnz)
-        buf[self._L_pos] = self.Lop.values
+        if self._J_template is not None:
+            buf, self._J_template = self._J_template, None
+        else:  # the first one's values with its contact slots reset
+            buf = self._jacobians[0][2].copy()
+            if self.cjac is not None:
+                buf[self.cjac.slot1] = 0.0
+                buf[self.cjac.slot2] = 0.0
+                if self._J_overlap is not None:
+                    buf[self._J_overlap[0]] = self._J_overlap[1]
         A = AIJ(indptr, indices, buf, (self.dofmap.n, self.dofmap.n), comm=self.comm, row0=self.dofmap.r0)
-        self._jacobians = [j for j in self._jacobians if j[0].handle]
+        # (the first stays: its values are the others' template)
+        self._jacobians = self._jacobians[:1] + [j for j in self._jacobians[1:] if j[0].handle]
         self._jacobians.append((A.mat, A, buf))
         return A.mat
 

@@ -21,7 +21,7 @@ from mpdem_petsc.operators import normal_matrix_triplets, projection_normal_trip
 from mpdem_petsc.partitioning import R_HAT, Layout
 from mpdem_petsc.problem import CoupledProblem
 
-from dense import dense_jacobian, dense_mat, dense_triplets
+from dense import dense_L, dense_jacobian, dense_mat, dense_triplets
 
 R = 0.005
 LAW = HertzMindlin(E=29e9, nu=0.25, radius=R, B=50.0, radius_law="mindlin", moment_law="consistent")
@@ -223,4 +223,23 @@ def test_fe_force_is_the_assembled_stiffness_times_the_dofs():
     D = np.random.default_rng(8).standard_normal(pb.nD)
     K = dense_triplets(pb.K_triplets, (pb.nD, pb.nD))
     np.testing.assert_allclose(pb.fe_force(D), K @ D, rtol=1e-12, atol=1e-12 * np.max(np.abs(K @ D)))
+    pb.destroy()
+
+
+@pytest.mark.parametrize("make", [partial_problem, string_problem])
+def test_every_new_jacobian_starts_as_L(make):
+    """The first Jacobian takes the set-up's values, later ones copy the first's L part: a
+    Jacobian made after another was filled is L (dense, storage order), its contact slots 0."""
+    pb = make()
+    A = pb.create_jacobian()
+    np.testing.assert_array_equal(dense_mat(A), dense_L(pb))
+    X = pb.create_vec()
+    X.set(0.0)
+    pb.reset_base(generic_state(pb, 9))
+    pb.formJacobian(None, X, A, A)
+    B = pb.create_jacobian()
+    np.testing.assert_array_equal(dense_mat(B), dense_L(pb))
+    assert np.any(dense_mat(A) != dense_L(pb))
+    for o in (A, B, X):
+        o.destroy()
     pb.destroy()
