@@ -142,6 +142,7 @@ def csr_pattern(blocks, nrows: int, row0: int = 0, values=None, keep_from: int |
             o += r.size
             del r, c
         packed.sort()
+        del blocks
         mask = np.uint64((1 << ib) - 1)
 
         def decode(a, b):
@@ -156,51 +157,55 @@ def csr_pattern(blocks, nrows: int, row0: int = 0, values=None, keep_from: int |
         def decode(a, b):
             return key[a:b], korder[a:b]
 
-    # one pass over the sorted keys: slots, unique keys, sums
-    cols, counts, orders, oslots = [], np.zeros(nrows, dtype=np.int64), [], []
-    summed, covered = ([], []) if values is not None else (None, None)
-    last, nnz = -1, 0
+    # the number of distinct keys first, so every output is allocated once at its size
+    nnz = 0
+    last = -1
+    for a, b in _chunks(T):
+        k = decode(a, b)[0]
+        nnz += int(k[0] != last) + int(np.count_nonzero(k[1:] != k[:-1]))
+        last = int(k[-1])
+    sdt = _index_dtype(nnz + 1)
+    indices = np.empty(nnz, dtype=PETSc.IntType)
+    counts = np.zeros(nrows, dtype=np.int64)
+    nk = T - keep_from if keep else 0
+    order_out = np.empty(nk, dtype=idt) if keep else None
+    oslot_out = np.empty(nk, dtype=sdt) if keep else None
+    summed = np.zeros(nnz) if values is not None else None
+    covered = np.zeros(nnz, dtype=bool) if values is not None else None
+    # one pass over the sorted keys: unique keys, kept contributions, sums
+    last, u0, o0 = -1, 0, 0  # last key, distinct keys so far, kept contributions so far
     for a, b in _chunks(T):
         k, idx = decode(a, b)
         new = np.empty(k.size, dtype=bool)
         new[0] = k[0] != last
         np.not_equal(k[1:], k[:-1], out=new[1:])
-        rank = np.cumsum(new, dtype=idt)  # slot - (nnz - 1) of each contribution here
+        rank = np.cumsum(new, dtype=sdt)
+        rank += u0 - 1  # the slot of each contribution here
         if keep:
             sel = idx >= keep_from
-            orders.append((idx[sel] - keep_from).astype(idt))
-            oslots.append(rank[sel] + (nnz - 1))
-        span = int(rank[-1]) + (0 if new[0] else 1)  # slots touched here (the first may carry on)
+            m = int(np.count_nonzero(sel))
+            np.subtract(idx[sel], keep_from, out=order_out[o0 : o0 + m], casting="unsafe")
+            oslot_out[o0 : o0 + m] = rank[sel]
+            o0 += m
         if values is not None:
             v = idx < nv
-            r0 = rank[v] - (0 if not new[0] else 1)  # 0 = the first slot touched here
-            s = np.bincount(r0, weights=values[idx[v]], minlength=span)
-            c = np.zeros(span, dtype=bool)
-            c[r0] = True
-            if not new[0]:  # the first slot continues the last one seen
-                summed[-1][-1] += s[0]
-                covered[-1][-1] |= c[0]
-                s, c = s[1:], c[1:]
-            if s.size:
-                summed.append(s)
-                covered.append(c)
-        nnz += int(rank[-1])
-        last = int(k[-1])
+            first = int(rank[0])
+            summed[first : int(rank[-1]) + 1] += np.bincount(rank[v] - first, weights=values[idx[v]],
+                                                            minlength=int(rank[-1]) + 1 - first)
+            covered[rank[v]] = True
         u = k[new]
         if u.size:
             rows = u // W
-            cols.append((u - rows * W + rows + shift).astype(PETSc.IntType))
+            np.add(u - rows * W, rows + shift, out=indices[u0 : u0 + u.size], casting="unsafe")
             # rows are sorted: count them by runs
             starts = np.concatenate([[0], np.flatnonzero(np.diff(rows)) + 1])
             counts[rows[starts]] += np.diff(np.append(starts, rows.size))
+        u0 += u.size
+        last = int(k[-1])
+    del decode
     indptr = np.zeros(nrows + 1, dtype=PETSc.IntType)
     np.cumsum(counts, out=indptr[1:])
-    sdt = _index_dtype(nnz + 1)
-    return Pattern(indptr, np.concatenate(cols),
-                   np.concatenate(orders) if keep else None,
-                   np.concatenate(oslots).astype(sdt, copy=False) if keep else None,
-                   None if values is None else np.concatenate(summed),
-                   None if values is None else np.concatenate(covered))
+    return Pattern(indptr, indices, order_out, oslot_out, summed, covered)
 
 
 class AIJ:

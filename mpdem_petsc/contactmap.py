@@ -290,25 +290,32 @@ class ContactJacobian:
         their slots (`assembly.Pattern.order`, `order_slot`)."""
         nd = self.n_direct
         src = order.copy()
-        d = src < nd
-        if self._valid is not None:
-            src[d] = self._valid[src[d]]
-        src[~d] += 28 * self.nl - nd  # the ghost values follow the entries
+        if self._valid is not None or nd < src.size:
+            d = src < nd
+            if self._valid is not None:
+                src[d] = self._valid[src[d]]
+            src[~d] += 28 * self.nl - nd  # the ghost values follow the entries
+            del d
+        del self._valid
+        # runs of equal slots (ss is sorted): one, two or more values
         first = np.empty(ss.size, dtype=bool)
         first[:1] = True
         np.not_equal(ss[1:], ss[:-1], out=first[1:])
-        start = np.flatnonzero(first)
-        count = np.diff(np.append(start, ss.size))
-        one, two = start[count == 1], start[count >= 2]
+        nxt = np.zeros(ss.size, dtype=bool)  # a run's second value
+        nxt[1:] = first[:-1] & ~first[1:]
+        last = np.empty(ss.size, dtype=bool)  # a run's last value
+        last[-1:] = True
+        last[:-1] = first[1:]
+        single = first & last
         #: slots with one value, and that value (increasing slots)
-        self.slot1, self.src1 = ss[one], src[one]
+        self.slot1, self.src1 = ss[single], src[single]
+        del single
+        pair = np.roll(nxt, -1)  # the first of a run of two or more
         #: slots with two values (a particle's own 3×3 block, from its two contacts)
-        self.slot2, self.src2a, self.src2b = ss[two], src[two], src[two + 1]
+        self.slot2, self.src2a, self.src2b = ss[pair], src[pair], src[nxt]
         # any further values (a ghost's FE row gathers many): added one by one
-        first[two + 1] = True
-        more = np.flatnonzero(~first)
+        more = ~(first | nxt)
         self.slot3, self.src3 = ss[more], src[more]
-        del self._valid
 
     def values(self, law, kin) -> np.ndarray:
         """The values `write` reads at contact kinematics kin: the (28, nl) tangent entries

@@ -206,8 +206,21 @@ class CoupledProblem:
         vals = np.concatenate(vals) if vals else np.zeros(0)
         pat = csr_pattern(blocks, dm.nloc, r0, values=vals, keep_from=nL)
         del blocks, vals
+        self._J_overlap = None
+        if self.cjac is not None:
+            order, oslot = pat.order, pat.order_slot
+            pat = pat._replace(order=None, order_slot=None)
+            self.cjac.bind(order, oslot)
+            del order, oslot
+            # a contact slot where L has a value too (none in the scenes: contact forces land
+            # on free particle, free FE and Z rows, L's particle columns are elsewhere)
+            cs = np.concatenate([self.cjac.slot1, self.cjac.slot2])
+            ov = np.sort(cs[pat.covered[cs]])
+            del cs
+            self._J_overlap = (ov, pat.summed[ov].copy()) if ov.size else None
         Lpat, pos = pat.part(pat.covered)
         Lv = pat.summed[pos]
+        del pos
         shape = (dm.n, dm.n)
         self.Lop = AIJ(Lpat.indptr, Lpat.indices, Lv, shape, comm=self.comm, row0=r0)
         self.L = self.Lop.mat
@@ -215,16 +228,7 @@ class CoupledProblem:
         #: the values of a new Jacobian (L's where it has them, 0 elsewhere): handed to the
         #: first `create_jacobian`; later ones start from a copy of the first's L part
         self._J_template = pat.summed
-        self._J_overlap = None
-        if self.cjac is not None:
-            self.cjac.bind(pat.order, pat.order_slot)
-            # a contact slot where L has a value too (none in the scenes: contact forces land
-            # on free particle, free FE and Z rows, L's particle columns are elsewhere)
-            cs = np.concatenate([self.cjac.slot1, self.cjac.slot2])
-            ov = np.sort(cs[pat.covered[cs]])
-            del cs
-            self._J_overlap = (ov, pat.summed[ov].copy()) if ov.size else None
-        del pat, pos
+        del pat
         self._jacobians: list = []
 
     def create_jacobian(self) -> PETSc.Mat:
