@@ -80,6 +80,28 @@ def _chunks(n: int):
         yield a, min(a + _CHUNK, n)
 
 
+class _ArrayBlock:
+    """A block of contributions given as arrays (rows, cols); `csr_pattern` also takes any
+    object with ``size``, ``band()`` (min and max of col - row) and ``chunks(size)`` (the
+    (rows, cols) in order, a piece at a time), so a block need not exist as arrays."""
+
+    def __init__(self, rows, cols):
+        self.rows, self.cols = np.asarray(rows).ravel(), np.asarray(cols).ravel()
+        self.size = self.rows.size
+
+    def band(self):
+        lo, hi = None, None
+        for a, b in _chunks(self.size):
+            d = self.cols[a:b] - self.rows[a:b]
+            lo = int(d.min()) if lo is None else min(lo, int(d.min()))
+            hi = int(d.max()) if hi is None else max(hi, int(d.max()))
+        return lo, hi
+
+    def chunks(self, size):
+        for a in range(0, self.size, size):
+            yield self.rows[a : a + size], self.cols[a : a + size]
+
+
 def csr_pattern(blocks, nrows: int, row0: int = 0, values=None, keep_from: int | None = None) -> Pattern:
     """The CSR pattern of contributions given as blocks ``(rows, cols)`` of integer arrays:
     rows local (0 ≤ row < nrows, i.e. global row - row0), columns global; contributions are
@@ -94,11 +116,11 @@ def csr_pattern(blocks, nrows: int, row0: int = 0, values=None, keep_from: int |
     list of blocks is emptied: each block is dropped once encoded (pass the only reference
     to let its memory go)."""
     given = blocks
-    blocks = [(np.asarray(r).ravel(), np.asarray(c).ravel()) for r, c in blocks]
+    blocks = [b if hasattr(b, "chunks") else _ArrayBlock(*b) for b in blocks]
     if isinstance(given, list):
         given.clear()
     nrows, row0 = int(nrows), int(row0)
-    T = sum(r.size for r, _ in blocks)
+    T = sum(b.size for b in blocks)
     nv = 0 if values is None else int(np.size(values))
     idt = _index_dtype(T + 1)
     keep = keep_from is not None
@@ -108,15 +130,9 @@ def csr_pattern(blocks, nrows: int, row0: int = 0, values=None, keep_from: int |
                        e if keep else None, None if values is None else np.zeros(0),
                        None if values is None else np.zeros(0, bool))
     # band offsets col - row (global): the key is row * W + (col - row - lo), W the band width
-    lo, hi = None, None
-    for r, c in blocks:
-        for a, b in _chunks(r.size):
-            d = c[a:b] - r[a:b]
-            dlo, dhi = int(d.min()), int(d.max())
-            lo = dlo if lo is None else min(lo, dlo)
-            hi = dhi if hi is None else max(hi, dhi)
-    lo -= row0
-    hi -= row0
+    bands = [b.band() for b in blocks if b.size]
+    lo = min(x[0] for x in bands) - row0
+    hi = max(x[1] for x in bands) - row0
     W = hi - lo + 1
     ib = max(T - 1, 1).bit_length()
     shift = lo + row0  # key = row * (W - 1) + col - shift
@@ -133,14 +149,14 @@ def csr_pattern(blocks, nrows: int, row0: int = 0, values=None, keep_from: int |
         packed = np.empty(T, dtype=np.uint64)
         o = 0
         while blocks:
-            r, c = blocks.pop(0)
-            for a, b in _chunks(r.size):
-                k = keys(r[a:b], c[a:b])
+            blk = blocks.pop(0)
+            for r, c in blk.chunks(_CHUNK):
+                k = keys(r, c)
                 k <<= ib
-                k |= np.arange(o + a, o + b, dtype=np.int64)
-                packed[o + a : o + b] = k.view(np.uint64)
-            o += r.size
-            del r, c
+                k |= np.arange(o, o + r.size, dtype=np.int64)
+                packed[o : o + r.size] = k.view(np.uint64)
+                o += r.size
+            del blk
         packed.sort()
         del blocks
         mask = np.uint64((1 << ib) - 1)
@@ -149,7 +165,7 @@ def csr_pattern(blocks, nrows: int, row0: int = 0, values=None, keep_from: int |
             ch = packed[a:b]
             return (ch >> np.uint64(ib)).view(np.int64), (ch & mask).view(np.int64)
     else:  # keys too long to carry the contribution number: a stable argsort
-        key = np.concatenate([keys(r, c) for r, c in blocks])
+        key = np.concatenate([keys(r, c) for blk in blocks for r, c in blk.chunks(_CHUNK)])
         blocks.clear()
         korder = np.argsort(key, kind="stable")
         key = key[korder]

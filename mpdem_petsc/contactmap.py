@@ -228,6 +228,36 @@ def localize(cmap: ContactMap, dm) -> LocalContacts:
                          nloc=dm.nloc, consecutive=consecutive)
 
 
+class _DirectBlock:
+    """The direct contact contributions as a lazy block of `assembly.csr_pattern`: entry k of
+    contact c, k-major (the (28, nl) order of the tangent entries), those with a row only."""
+
+    def __init__(self, d_row, colP, size):
+        self.d_row, self.colP, self.size = d_row, colP, int(size)
+
+    def band(self):
+        """(min, max) of col - row over the contributions (per tangent entry, its two dofs)."""
+        lo, hi = None, None
+        for k in range(28):
+            r, c = self.d_row[TANGENT_ROW[k]], self.colP[TANGENT_COL[k]]
+            ok = r >= 0
+            if ok.any():
+                d = c[ok] - r[ok]
+                lo = int(d.min()) if lo is None else min(lo, int(d.min()))
+                hi = int(d.max()) if hi is None else max(hi, int(d.max()))
+        return lo, hi
+
+    def chunks(self, size):
+        """(rows, cols) of the contributions, in order, at most ``size`` at a time."""
+        nl = self.d_row.shape[1]
+        for k in range(28):
+            r, c = self.d_row[TANGENT_ROW[k]], self.colP[TANGENT_COL[k]]
+            for a in range(0, nl, size):
+                rr, cc = r[a : a + size], c[a : a + size]
+                ok = rr >= 0
+                yield (rr, cc) if ok.all() else (rr[ok], cc[ok])
+
+
 class ContactJacobian:
     """Where this rank's contact tangents go in the Jacobian: its contact rows, as
     contributions to a CSR pattern (`assembly.csr_pattern`) and, once the pattern is made,
@@ -256,13 +286,11 @@ class ContactJacobian:
         self.weight = np.zeros((6, nl))
         self.weight[comp[direct], lc[direct]] = local.weight[direct]
         colP = np.ascontiguousarray(dm.perm[cmap.dofs[local.contacts]].T, dtype=idt)  # (6, nl)
-        rows = d_row[TANGENT_ROW].ravel()
-        # the (k, contact) that have a direct entry (None: all of them)
-        self._valid = None if d_row.min(initial=0) >= 0 else np.flatnonzero(rows >= 0)
-        cols = colP[TANGENT_COL].ravel()
-        self._rows = rows if self._valid is None else rows[self._valid]  # local storage rows
-        self._cols = cols if self._valid is None else cols[self._valid]  # storage columns
-        del rows, cols
+        # the (k, contact) without a direct entry (a fixed or ghost particle's components,
+        # another rank's rows), flat in the (28, nl) entries: few, so kept as a list
+        missing = [np.flatnonzero(d_row[c] < 0) for c in range(6)]
+        self._missing = np.sort(np.concatenate([k * nl + missing[TANGENT_ROW[k]] for k in range(28)]))
+        self._d_row, self._colP = d_row, colP  # (until `contributions` has generated them)
         # the other entries, one tangent row each: entry t × its component's 2 or 6 columns
         g = np.flatnonzero(~direct)
         gr, gc, gs, gw = [], [], [], []
@@ -276,13 +304,14 @@ class ContactJacobian:
         self._grows, self._gcols = np.concatenate(gr), np.concatenate(gc)
         #: the ghost values: weight × unweighted entry ``gsrc`` of the (28, nl) entries
         self.gsrc, self.gweight = np.concatenate(gs), np.concatenate(gw)
-        self.n_direct = self._rows.size
+        self.n_direct = 28 * nl - self._missing.size
 
     def contributions(self):
-        """(rows, cols) blocks of the contact rows: local storage rows, storage columns (handed
-        over: asked once)."""
-        out = [(self._rows, self._cols), (self._grows, self._gcols)]
-        del self._rows, self._cols, self._grows, self._gcols
+        """The blocks of the contact rows for `assembly.csr_pattern` (local storage rows,
+        storage columns): the direct entries, generated chunk by chunk (`_DirectBlock`),
+        then the others (handed over: asked once)."""
+        out = [_DirectBlock(self._d_row, self._colP, self.n_direct), (self._grows, self._gcols)]
+        del self._d_row, self._colP, self._grows, self._gcols
         return out
 
     def bind(self, order, ss):
@@ -290,13 +319,15 @@ class ContactJacobian:
         their slots (`assembly.Pattern.order`, `order_slot`)."""
         nd = self.n_direct
         src = order.copy()
-        if self._valid is not None or nd < src.size:
-            d = src < nd
-            if self._valid is not None:
-                src[d] = self._valid[src[d]]
-            src[~d] += 28 * self.nl - nd  # the ghost values follow the entries
-            del d
-        del self._valid
+        if self._missing.size or nd < src.size:
+            m = self._missing - np.arange(self._missing.size)
+            for a, b in _chunks(src.size):
+                s = src[a:b]
+                d = s < nd
+                if m.size:  # the j-th direct contribution is entry j + #missing before it
+                    s[d] += np.searchsorted(m, s[d], side="right").astype(s.dtype)
+                s[~d] += 28 * self.nl - nd  # the ghost values follow the entries
+        del self._missing
         # runs of equal slots (ss is sorted): one, two or more values
         first = np.empty(ss.size, dtype=bool)
         first[:1] = True
