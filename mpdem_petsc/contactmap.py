@@ -26,6 +26,10 @@ from .contact import TANGENT_COL, TANGENT_ROW
 from .partitioning import FE_FREE, FE_PRESCRIBED
 
 
+#: contacts per block of the Jacobian's refill (their 28 entries stay in cache: ~1 MB)
+_BLOCK = 4096
+
+
 def _chunks(n: int, size: int = 1 << 16):
     for a in range(0, n, size):
         yield a, min(a + size, n)
@@ -261,7 +265,7 @@ class _DirectBlock:
 class ContactJacobian:
     """Where this rank's contact tangents go in the Jacobian: its contact rows, as
     contributions to a CSR pattern (`assembly.csr_pattern`) and, once the pattern is made,
-    which value goes to which slot of its value array.
+    which value goes to which slot of its value array (`fill`).
 
     Tangent entries are the 28 that are not identically zero (`contact.TANGENT_ROW`,
     `TANGENT_COL`), stored (28, nl) for the nl local contacts.  A *direct* entry of the map
@@ -269,10 +273,11 @@ class ContactJacobian:
     adds ``w · k[e, c]`` to (its row, dof column e); there is at most one per (contact,
     component), so these are the (28, nl) entries times the (6, nl) direct weights in place.
     The others (a ghost's force carried to FE and Z rows with ±N) are listed one by one with
-    their weight.  `write` puts them in slot order: each contact slot is assigned its first
-    value (a gather from the entries, then a scatter in increasing slot order) and the
-    second of a slot two contacts share (a particle's own 3×3 block) is added; nothing is
-    zeroed first and nothing is scattered at random."""
+    their weight.  `fill` works a block of contacts at a time (their entries stay in cache)
+    and puts the values in slot order: each contact slot is assigned its value, or the sum of
+    the two values of a slot two contacts share (a particle's own 3×3 block), gathered from the
+    block's entries and scattered into increasing slots; nothing is zeroed first and nothing
+    is scattered at random."""
 
     def __init__(self, cmap: ContactMap, local: LocalContacts, dm):
         nl = local.contacts.size
@@ -338,35 +343,91 @@ class ContactJacobian:
         last[-1:] = True
         last[:-1] = first[1:]
         single = first & last
-        #: slots with one value, and that value (increasing slots)
-        self.slot1, self.src1 = ss[single], src[single]
+        slot1, src1 = ss[single], src[single]
         del single
         pair = np.roll(nxt, -1)  # the first of a run of two or more
-        #: slots with two values (a particle's own 3×3 block, from its two contacts)
-        self.slot2, self.src2a, self.src2b = ss[pair], src[pair], src[nxt]
-        # any further values (a ghost's FE row gathers many): added one by one
-        more = ~(first | nxt)
-        self.slot3, self.src3 = ss[more], src[more]
+        slot2, src2a, src2b = ss[pair], src[pair], src[nxt]
+        more = ~(first | nxt)  # any further values (a ghost's FE row gathers many)
+        slot3, src3 = ss[more], src[more]
+        del first, nxt, last, pair, more, ss, src
+        nl, NE, B = self.nl, 28 * self.nl, _BLOCK
+        self.block = B
+        # direct values by blocks of B contacts (the entries of a block stay in cache): a
+        # block's window is its contacts and the one before (a pair's two contacts)
+        d1 = src1 < NE
+        c1 = src1[d1] % nl
+        blk1 = c1 // B
+        loc1 = (src1[d1] // nl) * (B + 1) + (c1 - np.maximum(blk1 * B - 1, 0))
+        d2 = (src2a < NE) & (src2b < NE)
+        ca, cb = src2a[d2] % nl, src2b[d2] % nl
+        d2[np.flatnonzero(d2)[np.abs(ca - cb) > 1]] = False  # (not one particle's two contacts)
+        ca, cb = src2a[d2] % nl, src2b[d2] % nl
+        blk2 = np.maximum(ca, cb) // B
+        w2 = np.maximum(blk2 * B - 1, 0)
+        loc2a = (src2a[d2] // nl) * (B + 1) + (ca - w2)
+        loc2b = (src2b[d2] // nl) * (B + 1) + (cb - w2)
+        nb = (nl + B - 1) // B
+        o1 = np.argsort(blk1, kind="stable")
+        o2 = np.argsort(blk2, kind="stable")
+        #: per block of contacts: the slots with one value and with two (a particle's own
+        #: 3×3 block, from its two contacts), and where those values are in the block's entries
+        self.slot1 = slot1[d1][o1]
+        self.src1 = loc1[o1].astype(slot1.dtype)
+        self.bound1 = np.searchsorted(blk1[o1], np.arange(nb + 1))
+        self.slot2 = slot2[d2][o2]
+        self.src2a, self.src2b = loc2a[o2].astype(slot1.dtype), loc2b[o2].astype(slot1.dtype)
+        self.bound2 = np.searchsorted(blk2[o2], np.arange(nb + 1))
+        # the rest (ghost values; anything unusual): from the global value list of `_values`
+        rest = [(slot1[~d1], src1[~d1], None), (slot2[~d2], src2a[~d2], src2b[~d2]), (slot3, src3, "add")]
+        self.rest = [(s_, a_, b_) for s_, a_, b_ in rest if s_.size]
+        self._all_entries = any(np.any(a_ < NE) or (isinstance(b_, np.ndarray) and np.any(b_ < NE))
+                                for _, a_, b_ in self.rest)
 
-    def values(self, law, kin) -> np.ndarray:
-        """The values `write` reads at contact kinematics kin: the (28, nl) tangent entries
-        times the direct weights, then the ghost values."""
+    def _values(self, law, kin) -> np.ndarray:
+        """The values the `rest` reads: the (28, nl) weighted entries (only when some of the
+        rest is direct) then the ghost values (weight × unweighted entry)."""
         nl = self.nl
-        v = np.empty(28 * nl + self.gsrc.size)
-        k = law.tangent_entries(kin.dn, kin.dt, out=v[: 28 * nl].reshape(28, nl))
-        if self.gsrc.size:
-            np.multiply(self.gweight, v[self.gsrc], out=v[28 * nl :])
-        for c, (a, b) in enumerate(_SPANS):
-            k[a:b] *= self.weight[c]
-        return v
+        if self._all_entries:
+            v = np.empty(28 * nl + self.gsrc.size)
+            k = law.tangent_entries(kin.dn, kin.dt, out=v[: 28 * nl].reshape(28, nl))
+            if self.gsrc.size:
+                np.multiply(self.gweight, v[self.gsrc], out=v[28 * nl :])
+            for c, (a, b) in enumerate(_SPANS):
+                k[a:b] *= self.weight[c]
+            return v
+        # only ghost values: the entries of the ghosts' contacts (offset by the 28 nl entries)
+        cg, inv = np.unique(self.gsrc % nl, return_inverse=True)
+        kg = law.tangent_entries(kin.dn[cg], kin.dt[cg])
+        return self.gweight * kg[self.gsrc // nl, inv]
 
-    def write(self, out: np.ndarray, v: np.ndarray):
-        """Every contact slot of the value array ``out`` from the values v (`values`), chunk
-        by chunk (the indices are stored in 32 bits; numpy indexes with 64: each chunk's
-        conversion stays in cache)."""
-        for a, b in _chunks(self.slot1.size):
-            out[self.slot1[a:b]] = v[self.src1[a:b]]
-        for a, b in _chunks(self.slot2.size):
-            out[self.slot2[a:b]] = v[self.src2a[a:b]] + v[self.src2b[a:b]]
-        if self.slot3.size:
-            np.add.at(out, self.slot3, v[self.src3])
+    def fill(self, out: np.ndarray, law, kin):
+        """Every contact slot of the value array ``out`` at contact kinematics kin, a block of
+        contacts at a time: its tangent entries (`contact.HertzMindlin.tangent_entries`) times
+        the direct weights, gathered into increasing slots."""
+        nl, B = self.nl, self.block
+        kb = np.empty((28, B + 1))
+        flat = kb.ravel()
+        for b in range(len(self.bound1) - 1):
+            w0, c1 = max(b * B - 1, 0), min((b + 1) * B, nl)
+            k = law.tangent_entries(kin.dn[w0:c1], kin.dt[w0:c1], out=kb[:, : c1 - w0])
+            for c, (a, e) in enumerate(_SPANS):
+                k[a:e] *= self.weight[c, w0:c1]
+            i, j = self.bound1[b], self.bound1[b + 1]
+            out[self.slot1[i:j]] = flat[self.src1[i:j]]
+            i, j = self.bound2[b], self.bound2[b + 1]
+            if j > i:
+                out[self.slot2[i:j]] = flat[self.src2a[i:j]] + flat[self.src2b[i:j]]
+        if self.rest:
+            v = self._values(law, kin)
+            off = 0 if self._all_entries else 28 * nl
+            for s_, a_, b_ in self.rest:
+                if b_ is None:
+                    out[s_] = v[a_ - off]
+                elif isinstance(b_, str):
+                    np.add.at(out, s_, v[a_ - off])
+                else:
+                    out[s_] = v[a_ - off] + v[b_ - off]
+
+    def slots(self) -> np.ndarray:
+        """Every contact slot (each once)."""
+        return np.concatenate([self.slot1, self.slot2] + [s_ for s_, _, b_ in self.rest if not isinstance(b_, str)])

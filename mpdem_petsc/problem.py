@@ -214,7 +214,7 @@ class CoupledProblem:
             del order, oslot
             # a contact slot where L has a value too (none in the scenes: contact forces land
             # on free particle, free FE and Z rows, L's particle columns are elsewhere)
-            cs = np.concatenate([self.cjac.slot1, self.cjac.slot2])
+            cs = self.cjac.slots()
             ov = np.sort(cs[pat.covered[cs]])
             del cs
             self._J_overlap = (ov, pat.summed[ov].copy()) if ov.size else None
@@ -240,8 +240,7 @@ class CoupledProblem:
         else:  # the first one's values with its contact slots reset
             buf = self._jacobians[0][2].copy()
             if self.cjac is not None:
-                buf[self.cjac.slot1] = 0.0
-                buf[self.cjac.slot2] = 0.0
+                buf[self.cjac.slots()] = 0.0
                 if self._J_overlap is not None:
                     buf[self._J_overlap[0]] = self._J_overlap[1]
         A = AIJ(indptr, indices, buf, (self.dofmap.n, self.dofmap.n), comm=self.comm, row0=self.dofmap.r0)
@@ -258,7 +257,7 @@ class CoupledProblem:
                 break
         else:
             raise ValueError("formJacobian: the matrix was not made by this problem's create_jacobian")
-        self.cjac.write(buf, self.cjac.values(self.law, k))
+        self.cjac.fill(buf, self.law, k)
         if self._J_overlap is not None:
             buf[self._J_overlap[0]] += self._J_overlap[1]
         A.refresh(P)

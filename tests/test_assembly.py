@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
-from mpdem_petsc import assembly
+from mpdem_petsc import assembly, contactmap
 from mpdem_petsc.assembly import csr_pattern
 from mpdem_petsc.contact import TANGENT_COL, TANGENT_ROW, HertzMindlin
 from mpdem_petsc.contactmap import Kinematics
@@ -243,3 +243,20 @@ def test_every_new_jacobian_starts_as_L(make):
     for o in (A, B, X):
         o.destroy()
     pb.destroy()
+
+
+@pytest.mark.parametrize("block", [1, 2, 3])
+@pytest.mark.parametrize("make", [partial_problem, string_problem])
+def test_jacobian_refill_by_blocks_of_contacts(monkeypatch, make, block):
+    """The refill works blocks of contacts (a particle's two contacts may lie in two
+    blocks): the same Jacobian, bit for bit, with blocks of 1, 2, 3 contacts as with one."""
+    x = None
+    out = []
+    for b in (block, 1 << 20):
+        monkeypatch.setattr(contactmap, "_BLOCK", b)
+        pb = make()
+        x = generic_state(pb, 11) if x is None else x
+        out.append(dense_jacobian(pb, x))
+        assert pb.cjac.block == b
+        pb.destroy()
+    np.testing.assert_array_equal(out[0], out[1])
