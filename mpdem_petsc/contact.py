@@ -111,22 +111,26 @@ class HertzMindlin:
 
         ``wsum`` = ω^α + ω^β and ``wdiff`` = ω^α - ω^β per contact.  δn must be > 0.
         """
+        return self.force_rows(dn, dt, wsum, wdiff).T.copy()
+
+    def force_rows(self, dn, dt, wsum, wdiff):
+        """The same forces as rows, shape (6, Nc) (each component contiguous)."""
         R = self.radius
         fx = self.normal_force(dn)
         fy = self.k0 * self.contact_radius(dn) * dt
-        f = np.empty((np.size(dn), 6))
-        f[:, 0] = fx
-        f[:, 1] = fy
-        f[:, 3] = -fx
-        f[:, 4] = -fy
+        f = np.empty((6, np.size(dn)))
+        f[0] = fx
+        f[1] = fy
+        np.negative(fx, out=f[3])
+        np.negative(fy, out=f[4])
         if self.moment_law == "seed":
             fw = self.k_roll * wsum + R * fy
-            f[:, 2] = fw
-            f[:, 5] = -fw
+            f[2] = fw
+            np.negative(fw, out=f[5])
         else:
             roll = self.k_roll * wdiff
-            f[:, 2] = roll + R * fy
-            f[:, 5] = -roll + R * fy
+            f[2] = roll + R * fy
+            f[5] = -roll + R * fy
         return f
 
     def tangent_entries(self, dn, dt, out=None):

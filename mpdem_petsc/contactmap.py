@@ -296,6 +296,9 @@ class ContactJacobian:
         missing = [np.flatnonzero(d_row[c] < 0) for c in range(6)]
         self._missing = np.sort(np.concatenate([k * nl + missing[TANGENT_ROW[k]] for k in range(28)]))
         self._d_row, self._colP = d_row, colP  # (until `contributions` has generated them)
+        # the residual's direct part: per component, the rows (and the contacts that have one)
+        self._res_direct = [(d_row[c], None) if not missing[c].size else
+                            (d_row[c][d_row[c] >= 0], np.flatnonzero(d_row[c] >= 0)) for c in range(6)]
         # the other entries, one tangent row each: entry t × its component's 2 or 6 columns
         g = np.flatnonzero(~direct)
         gr, gc, gs, gw = [], [], [], []
@@ -310,6 +313,25 @@ class ContactJacobian:
         #: the ghost values: weight × unweighted entry ``gsrc`` of the (28, nl) entries
         self.gsrc, self.gweight = np.concatenate(gs), np.concatenate(gw)
         self.n_direct = 28 * nl - self._missing.size
+        # the residual's other part: entry t adds weight · f[comp, contact] to its row
+        self._res_ghost = (local.row[g], local.weight[g], comp[g] * nl + lc[g]) if g.size else None
+        self.nloc = local.nloc
+
+    def residual(self, law, kin) -> np.ndarray:
+        """The owned rows' contact part Σ weight·f at contact kinematics kin (the same sums as
+        `LocalContacts.residual`, in the same order: a row's contributions are added
+        together, then returned), forces as (6, nl) rows."""
+        f = law.force_rows(kin.dn, kin.dt, kin.wsum, kin.wdiff)
+        out = np.zeros(self.nloc)
+        for c, (rows, has) in enumerate(self._res_direct):
+            if has is None:
+                out[rows] += self.weight[c] * f[c]
+            elif rows.size:
+                out[rows] += self.weight[c, has] * f[c, has]
+        if self._res_ghost is not None:
+            rows, w, fi = self._res_ghost
+            out += np.bincount(rows, w * f.ravel()[fi], minlength=self.nloc)
+        return out
 
     def contributions(self):
         """The blocks of the contact rows for `assembly.csr_pattern` (local storage rows,

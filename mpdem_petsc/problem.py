@@ -355,8 +355,7 @@ class CoupledProblem:
                     set_function_domain_error(snes)
                     r[:] = np.inf
                     return
-                f = self.law.forces(k.dn, k.dt, k.wsum, k.wdiff)
-                r += self.contacts.residual(f)
+                r += self.cjac.residual(self.law, k)
 
     def formJacobian(self, snes, X, J, P):
         """P (a matrix of `create_jacobian`): L, and the contact tangents at base + X.  A

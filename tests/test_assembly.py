@@ -260,3 +260,16 @@ def test_jacobian_refill_by_blocks_of_contacts(monkeypatch, make, block):
         assert pb.cjac.block == b
         pb.destroy()
     np.testing.assert_array_equal(out[0], out[1])
+
+
+@pytest.mark.parametrize("make", [partial_problem, string_problem])
+def test_contact_residual_by_components_is_the_entry_sum(make):
+    """The residual's contact part from the per-component rows (forces as (6, nl) rows) is,
+    bit for bit, the sum over the map's entries (`LocalContacts.residual`)."""
+    pb = make()
+    x = generic_state(pb, 12)
+    k = Kinematics(*pb.contacts.kinematics_full(pb.law, pb.particles(x)))
+    f = pb.law.forces(k.dn, k.dt, k.wsum, k.wdiff)
+    np.testing.assert_array_equal(f, pb.law.force_rows(k.dn, k.dt, k.wsum, k.wdiff).T)
+    np.testing.assert_array_equal(pb.cjac.residual(pb.law, k), pb.contacts.residual(f))
+    pb.destroy()
