@@ -2,12 +2,12 @@
 refilled in place.
 
 Every operator is given as the (row, col) of all its contributions, computed with numpy for
-all elements / particles / contacts at once.  `csr_pattern` sorts them once (one in-place
-sort of 64-bit keys that carry the contribution number in their low bits: row and band
-offset col - row above, so no argsort and no second pass) into the sorted, duplicate-free
-CSR pattern and the *slot* (position in the CSR value array) of every contribution.  The
-values are then ``bincount(slot, vals)`` (duplicates summed, as FE assembly needs) or, for a
-part refilled many times, ``np.add.at(values, slot, vals)`` on that part alone.
+all elements / particles / contacts at once (arrays, or a lazy block that generates them a
+chunk at a time).  `csr_pattern` sorts them once: one in-place sort of 64-bit keys that
+carry the contribution number in their low bits (row and band offset col - row above), so
+the sort is the argsort; one pass over the sorted keys then gives the sorted, duplicate-free
+CSR pattern, the sum of the values that fall in each slot (duplicates summed, as FE
+assembly needs) and, for a part refilled many times, its contributions in slot order.
 
 `AIJ` makes the PETSc matrix of such a pattern.  In serial it is created with
 ``MatCreateSeqAIJWithArrays`` on the numpy arrays themselves: PETSc keeps no copy, a write
@@ -229,8 +229,7 @@ class AIJ:
 
     Serial: the Mat is made on the arrays (no copy); write into `values`, then `refresh`.
     Parallel: each rank's rows, COO-preallocated once with the duplicate-free keys; `refresh`
-    copies `values` in.  ``values`` may be a view of a longer buffer (a spare slot at its
-    end for contributions that go nowhere)."""
+    copies `values` in."""
 
     def __init__(self, indptr, indices, values, shape, comm=None, row0: int = 0):
         comm = comm or PETSc.COMM_SELF
