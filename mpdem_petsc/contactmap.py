@@ -374,31 +374,42 @@ class ContactJacobian:
         del first, nxt, last, pair, more, ss, src
         nl, NE, B = self.nl, 28 * self.nl, _BLOCK
         self.block = B
-        # direct values by blocks of B contacts (the entries of a block stay in cache): a
-        # block's window is its contacts and the one before (a pair's two contacts)
-        d1 = src1 < NE
-        c1 = src1[d1] % nl
-        blk1 = c1 // B
-        loc1 = (src1[d1] // nl) * (B + 1) + (c1 - np.maximum(blk1 * B - 1, 0))
-        d2 = (src2a < NE) & (src2b < NE)
-        ca, cb = src2a[d2] % nl, src2b[d2] % nl
-        d2[np.flatnonzero(d2)[np.abs(ca - cb) > 1]] = False  # (not one particle's two contacts)
-        ca, cb = src2a[d2] % nl, src2b[d2] % nl
-        blk2 = np.maximum(ca, cb) // B
-        w2 = np.maximum(blk2 * B - 1, 0)
-        loc2a = (src2a[d2] // nl) * (B + 1) + (ca - w2)
-        loc2b = (src2b[d2] // nl) * (B + 1) + (cb - w2)
-        nb = (nl + B - 1) // B
-        o1 = np.argsort(blk1, kind="stable")
-        o2 = np.argsort(blk2, kind="stable")
-        #: per block of contacts: the slots with one value and with two (a particle's own
-        #: 3×3 block, from its two contacts), and where those values are in the block's entries
-        self.slot1 = slot1[d1][o1]
-        self.src1 = loc1[o1].astype(slot1.dtype)
-        self.bound1 = np.searchsorted(blk1[o1], np.arange(nb + 1))
-        self.slot2 = slot2[d2][o2]
-        self.src2a, self.src2b = loc2a[o2].astype(slot1.dtype), loc2b[o2].astype(slot1.dtype)
-        self.bound2 = np.searchsorted(blk2[o2], np.arange(nb + 1))
+        # direct values by blocks of B particle rows: a direct value of entry k of contact c
+        # is in the row of particle c (α: k < 14) or c + 1 (β), so block b (particles bB …
+        # (b+1)B - 1, in increasing slots) reads the entries of contacts bB - 1 … (b+1)B - 1
+        # only (its window, column c - bB + 1), which stay in cache
+        nb = (nl + B) // B
+
+        def blocked(src):
+            k, c = np.divmod(src, nl)
+            blk = (c + (k >= 14)) // B
+            col = c - blk * B + 1
+            ok = (src < NE) & (col >= 0) & (col <= B)
+            return blk, k * (B + 1) + col, ok
+
+        blk1, loc1, d1 = blocked(src1)
+        blk2, loc2a, d2 = blocked(src2a)
+        blk2b, loc2b, d2b = blocked(src2b)
+        d2 &= d2b & (blk2b == blk2)
+        del blk2b, d2b
+        #: per block: the slots with one value and with two (a particle's own 3×3 block, from
+        #: its two contacts), and where those values are in the block's entries
+        self.slot1, self.src1 = slot1[d1], loc1[d1].astype(slot1.dtype)
+        self.slot2 = slot2[d2]
+        self.src2a, self.src2b = loc2a[d2].astype(slot1.dtype), loc2b[d2].astype(slot1.dtype)
+        blk1, blk2 = blk1[d1], blk2[d2]
+        del loc1, loc2a, loc2b
+        # blocks are non-decreasing in slot order when the particles are in storage order
+        # (they are, `dofmap.spatial_order`); otherwise sorted here, slots staying in order
+        if np.any(np.diff(blk1) < 0):
+            o = np.argsort(blk1, kind="stable")
+            self.slot1, self.src1, blk1 = self.slot1[o], self.src1[o], blk1[o]
+        if np.any(np.diff(blk2) < 0):
+            o = np.argsort(blk2, kind="stable")
+            self.slot2, self.src2a, self.src2b, blk2 = self.slot2[o], self.src2a[o], self.src2b[o], blk2[o]
+        self.bound1 = np.searchsorted(blk1, np.arange(nb + 1))
+        self.bound2 = np.searchsorted(blk2, np.arange(nb + 1))
+        del blk1, blk2
         # the rest (ghost values; anything unusual): from the global value list of `_values`
         rest = [(slot1[~d1], src1[~d1], None), (slot2[~d2], src2a[~d2], src2b[~d2]), (slot3, src3, "add")]
         self.rest = [(s_, a_, b_) for s_, a_, b_ in rest if s_.size]
@@ -431,7 +442,8 @@ class ContactJacobian:
         flat = kb.ravel()
         for b in range(len(self.bound1) - 1):
             w0, c1 = max(b * B - 1, 0), min((b + 1) * B, nl)
-            k = law.tangent_entries(kin.dn[w0:c1], kin.dt[w0:c1], out=kb[:, : c1 - w0])
+            j0 = w0 - (b * B - 1)  # block 0 has no contact before it: column 0 unused
+            k = law.tangent_entries(kin.dn[w0:c1], kin.dt[w0:c1], out=kb[:, j0 : j0 + c1 - w0])
             for c, (a, e) in enumerate(_SPANS):
                 k[a:e] *= self.weight[c, w0:c1]
             i, j = self.bound1[b], self.bound1[b + 1]
