@@ -298,7 +298,7 @@ class ContactJacobian:
         self._d_row, self._colP = d_row, colP  # (until `contributions` has generated them)
         # the residual's direct part: per component, the rows (and the contacts that have one)
         self._res_direct = [(d_row[c], None) if not missing[c].size else
-                            (d_row[c][d_row[c] >= 0], np.flatnonzero(d_row[c] >= 0)) for c in range(6)]
+                            (d_row[c][d_row[c] >= 0], np.flatnonzero(d_row[c] >= 0).astype(idt)) for c in range(6)]
         # the other entries, one tangent row each: entry t × its component's 2 or 6 columns
         g = np.flatnonzero(~direct)
         gr, gc, gs, gw = [], [], [], []
