@@ -26,6 +26,8 @@ from .contact import TANGENT_COL, TANGENT_ROW
 from .partitioning import FE_FREE, FE_PRESCRIBED
 
 
+#: up to this many missing direct entries are counted one by one (else a binary search)
+_FEW_MISSING = 16
 #: contacts per block of the Jacobian's refill (their 28 entries stay in cache: ~1 MB)
 _BLOCK = 4096
 
@@ -347,13 +349,21 @@ class ContactJacobian:
         nd = self.n_direct
         src = order.copy()
         if self._missing.size or nd < src.size:
+            # the j-th direct contribution is entry j + #missing before it; the ghost values
+            # follow the 28 nl entries
             m = self._missing - np.arange(self._missing.size)
             for a, b in _chunks(src.size):
                 s = src[a:b]
                 d = s < nd
-                if m.size:  # the j-th direct contribution is entry j + #missing before it
+                if m.size > _FEW_MISSING:
                     s[d] += np.searchsorted(m, s[d], side="right").astype(s.dtype)
-                s[~d] += 28 * self.nl - nd  # the ghost values follow the entries
+                elif m.size:  # a few (a fixed end, a rank boundary): one pass each
+                    sd = s[d]
+                    inc = np.zeros_like(sd)
+                    for mi in m:
+                        inc += sd >= mi
+                    s[d] = sd + inc
+                s[~d] += 28 * self.nl - nd
         del self._missing
         # runs of equal slots (ss is sorted): one, two or more values
         first = np.empty(ss.size, dtype=bool)

@@ -273,3 +273,17 @@ def test_contact_residual_by_components_is_the_entry_sum(make):
     np.testing.assert_array_equal(f, pb.law.force_rows(k.dn, k.dt, k.wsum, k.wdiff).T)
     np.testing.assert_array_equal(pb.cjac.residual(pb.law, k), pb.contacts.residual(f))
     pb.destroy()
+
+
+@pytest.mark.parametrize("make", [partial_problem, string_problem])
+def test_missing_direct_entries_counted_either_way(monkeypatch, make):
+    """The contributions skip the missing direct entries (a fixed or ghost particle's
+    components); counted one by one or by a binary search, the same Jacobian bit for bit."""
+    out = []
+    for few in (0, 1 << 20):
+        monkeypatch.setattr(contactmap, "_FEW_MISSING", few)
+        pb = make()
+        assert pb.cjac.n_direct < 28 * pb.cjac.nl  # there are missing entries
+        out.append(dense_jacobian(pb, generic_state(pb, 13)))
+        pb.destroy()
+    np.testing.assert_array_equal(out[0], out[1])
