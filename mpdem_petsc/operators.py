@@ -1,17 +1,19 @@
 """The linear operators of the coupled system as COO triplets (plain functions, numpy only).
 
 Each builder returns a `Triplets` (rows, cols, vals) of all its contributions at once;
-repeated (row, col) pairs are summed when assembled (`assembly.COOMatrix`).  Field-local
+repeated (row, col) pairs are summed when assembled (`assembly.csr_pattern`).  Field-local
 numbering unless said otherwise: particle dof 3p + c (c = q_x, q_y, ω), FE dof of
 `element.element_dofs`, compact D̂ index of `DofMap.zidx`; `constraint_triplets` is in the
 logical numbering of the augmented unknowns x = [P, Ď, Z] (`dofmap`).
 
-    fe_stiffness_triplets      K_w: element stiffness (eqs. 54-58) × energy weights
-                               (eqs. 118-119) × row scaling q̄ (§2.4.3)
+    fe_stiffness_blocks        K_w: element stiffness (eqs. 54-58) × energy weights
+                               (eqs. 118-119) × row scaling q̄ (§2.4.3), per element
+    fe_stiffness_triplets      the same as triplets
     interpolation_triplets     N at particle centroids (eqs. 74-77): N_QD̂, N_Q̂D̂, N_Q̂D
                                (eqs. 78, 123-124)
     projection_triplets        N_QD̂ with compact D̂ columns (eq. 81)
-    normal_matrix_triplets     M = N_QD̂ᵀ N_QD̂ (eqs. 81, 89-90)
+    normal_matrix_triplets     NᵀN of any N given as triplets
+    projection_normal_triplets M = N_QD̂ᵀ N_QD̂ (eqs. 81, 89-90), summed element by element
     constraint_triplets        L, the linear rows of the augmented system (problem docstring):
                                supports, ghost rows (eq. 78), K_w on the free FE rows, the
                                projection rows (eq. 81) and the Z rows (B_D̂Qᵀ of eq. 122)
@@ -51,22 +53,55 @@ def stiffness_scale(law, section, layout: Layout) -> float:
     return 1.0
 
 
-def fe_stiffness_triplets(layout: Layout, section, beam_form: str, qhat, qbar) -> Triplets:
-    """K_w: the element stiffness of eqs. 54-58 times the energy weight of its region
-    (q̂_c in B̂, q̂_c + q̃_e in B̃, 1 in B̄; eqs. 118-119) and the row scaling q̄_c, per field
-    c of the row.  Entries that are exactly zero (q̂ = 0 in B̂) are not kept."""
+def fe_stiffness_blocks(layout: Layout, section, beam_form: str, qhat, qbar):
+    """K_w element by element: (dofs (Ne, 7), kw (Ne, 7, 7)), the element stiffness of eqs.
+    54-58 times the energy weight of its region (q̂_c in B̂, q̂_c + q̃_e in B̃, 1 in B̄; eqs.
+    118-119) and the row scaling q̄_c, per field c of the row."""
     Ne = layout.n_elements
-    if not Ne:
-        return Triplets.empty()
     ke = element_stiffness(section, layout.h, beam_form)
     ew = layout.element_weights(np.asarray(qhat, dtype=float)) * np.asarray(qbar, dtype=float)[None, :]
-    kw = ew[:, LOCAL_FIELD][:, :, None] * ke
-    dofs = element_dofs(Ne)
+    return element_dofs(Ne), ew[:, LOCAL_FIELD][:, :, None] * ke
+
+
+def blocks_to_triplets(dofs, kw) -> Triplets:
+    """The triplets of element blocks (dofs (Ne, 7), kw (Ne, 7, 7)); entries that are exactly
+    zero (q̂ = 0 in B̂: those element rows are not assembled at all) are not kept."""
     rows = np.broadcast_to(dofs[:, :, None], kw.shape).ravel()
     cols = np.broadcast_to(dofs[:, None, :], kw.shape).ravel()
     vals = kw.ravel()
-    keep = vals != 0.0  # q̂ = 0 in B̂: those element rows are not assembled at all
+    keep = vals != 0.0
     return Triplets(rows[keep], cols[keep], vals[keep])
+
+
+def fe_stiffness_triplets(layout: Layout, section, beam_form: str, qhat, qbar) -> Triplets:
+    """K_w (`fe_stiffness_blocks`) as triplets; entries that are exactly zero (q̂ = 0 in B̂)
+    are not kept."""
+    if not layout.n_elements:
+        return Triplets.empty()
+    return blocks_to_triplets(*fe_stiffness_blocks(layout, section, beam_form, qhat, qbar))
+
+
+def interpolation_points(layout: Layout, role: int, region: int):
+    """(pid, e, N^u (n, 2), N^v (n, 3)) of the particles of ``role`` interpolated by the
+    elements of ``region`` (eqs. 74-77): the element e holding each centroid x^α and the
+    shape functions at ξ(x^α) = (2/h)[x^α - (x1+x2)/2] (N^θ = N^u).  None when there are
+    none."""
+    nodes = layout.nodes
+    pid = np.nonzero(layout.particle_role == role)[0]
+    els = np.nonzero(layout.element_region == region)[0]
+    if pid.size == 0 or els.size == 0:
+        return None
+    x = layout.xp[pid]
+    e = np.searchsorted(nodes, x, side="right") - 1
+    e = np.clip(e, els[0], els[-1])
+    h = nodes[e + 1] - nodes[e]
+    xi = (2.0 / h) * (x - 0.5 * (nodes[e] + nodes[e + 1]))
+    return pid, e, shape_u(xi), shape_v(xi)
+
+
+#: the interpolation rows of a particle, per field: (particle dof c, local FE dofs of the
+#: element (`element_dofs` order: u1 v1 θ1 v3 u2 v2 θ2), shape function (u/θ or v) columns)
+_INTERP = ((0, (0, 4), "u", (0, 1)), (1, (1, 5, 3), "v", (0, 1, 2)), (2, (2, 6), "u", (0, 1)))
 
 
 def interpolation_triplets(layout: Layout, roles=(FREE_HAT, GHOST)) -> Triplets:
@@ -76,27 +111,20 @@ def interpolation_triplets(layout: Layout, roles=(FREE_HAT, GHOST)) -> Triplets:
     Free particles in B̂ are interpolated by the B̂ element holding them, ghosts by the B̃
     element holding them (a centroid on a shared node takes its own region's element).
     """
-    nodes = layout.nodes
     rows, cols, vals = [], [], []
     for role, region in ((FREE_HAT, R_HAT), (GHOST, R_TILDE)):
-        if role not in roles:
+        pts = interpolation_points(layout, role, region) if role in roles else None
+        if pts is None:
             continue
-        pid = np.nonzero(layout.particle_role == role)[0]
-        els = np.nonzero(layout.element_region == region)[0]
-        if pid.size == 0 or els.size == 0:
-            continue
-        x = layout.xp[pid]
-        e = np.searchsorted(nodes, x, side="right") - 1
-        e = np.clip(e, els[0], els[-1])
-        h = nodes[e + 1] - nodes[e]
-        xi = (2.0 / h) * (x - 0.5 * (nodes[e] + nodes[e + 1]))
-        Nu = shape_u(xi)  # (n, 2)  N^u = N^θ
-        Nv = shape_v(xi)  # (n, 3)  corner 1, corner 2, middle
+        pid, e, Nu, Nv = pts
         base = 4 * e
         # q_x ← u1, u2 ; q_y ← v1, v2, v3 ; ω ← θ1, θ2
-        rows += [3 * pid, 3 * pid, 3 * pid + 1, 3 * pid + 1, 3 * pid + 1, 3 * pid + 2, 3 * pid + 2]
-        cols += [base, base + 4, base + 1, base + 5, base + 3, base + 2, base + 6]
-        vals += [Nu[:, 0], Nu[:, 1], Nv[:, 0], Nv[:, 1], Nv[:, 2], Nu[:, 0], Nu[:, 1]]
+        for c, dofs, kind, col in _INTERP:
+            S = Nu if kind == "u" else Nv
+            for d, k in zip(dofs, col):
+                rows.append(3 * pid + c)
+                cols.append(base + d)
+                vals.append(S[:, k])
     if not rows:
         return Triplets.empty()
     rows = np.concatenate(rows).astype(np.int64)
@@ -115,7 +143,8 @@ def projection_triplets(layout: Layout, zidx: np.ndarray) -> Triplets:
 
 
 def normal_matrix_triplets(rows, cols, vals) -> Triplets:
-    """Triplets of NᵀN from those of N (each row of N has at most 3 nonzeros)."""
+    """Triplets of NᵀN from those of N (each row of N has at most 3 nonzeros); a pair per
+    row and pair of its entries (repeated pairs are summed when assembled)."""
     order = np.argsort(rows, kind="stable")
     r, c, v = rows[order], cols[order], vals[order]
     # pair every entry with every entry of the same row
@@ -134,6 +163,32 @@ def normal_matrix_triplets(rows, cols, vals) -> Triplets:
     return Triplets(np.concatenate(I), np.concatenate(J), np.concatenate(V))
 
 
+def projection_normal_triplets(layout: Layout, zidx: np.ndarray) -> Triplets:
+    """M = N_QD̂ᵀ N_QD̂ (eqs. 81, 89-90) element by element: for each B̂ element and field,
+    the sums over the free particles it holds of the products of their shape functions
+    (the same matrix as ``normal_matrix_triplets(*projection_triplets(layout, zidx))``, about
+    17 triplets per element instead of 17 per particle).  Rows and columns are the compact
+    D̂ index ``zidx``; clamped dofs are dropped."""
+    pts = interpolation_points(layout, FREE_HAT, R_HAT)
+    if pts is None:
+        return Triplets.empty()
+    _, e, Nu, Nv = pts
+    # runs of particles in one element (centroids are ordered along x: one run per element)
+    start = np.flatnonzero(np.concatenate([[True], e[1:] != e[:-1]]))
+    base = 4 * e[start]
+    rows, cols, vals = [], [], []
+    for _, dofs, kind, col in _INTERP:
+        S = Nu if kind == "u" else Nv
+        for a, ka in zip(dofs, col):
+            for b, kb in zip(dofs, col):
+                rows.append(zidx[base + a])
+                cols.append(zidx[base + b])
+                vals.append(np.add.reduceat(S[:, ka] * S[:, kb], start))
+    rows, cols, vals = np.concatenate(rows), np.concatenate(cols), np.concatenate(vals)
+    keep = (rows >= 0) & (cols >= 0) & (vals != 0.0)
+    return Triplets(rows[keep], cols[keep], vals[keep])
+
+
 # ---------------------------------------------------------------------- the linear rows L
 def _t(r, c, v) -> Triplets:
     r = np.asarray(r, dtype=np.int64).ravel()
@@ -141,54 +196,63 @@ def _t(r, c, v) -> Triplets:
                     np.broadcast_to(np.asarray(v, dtype=float), r.shape).ravel())
 
 
-def support_rows(dm, ks: float) -> list[Triplets]:
+# Each builder yields its blocks one at a time, so a caller that converts and drops each block
+# holds one block's arrays at a time.
+def support_rows(dm, ks: float):
     """k_s P on fixed particle dofs (a sphere on the clamp, the string's last sphere)."""
     fixed = np.nonzero(dm.pdof_role == FIXED)[0]
-    return [_t(fixed, fixed, ks)]
+    yield _t(fixed, fixed, ks)
 
 
-def ghost_rows(dm, ks: float, G: Triplets) -> list[Triplets]:
+def ghost_rows(dm, ks: float, G: Triplets):
     """Eq. 78: k_s (P - N_Q̂D̂ D̂ - N_Q̂D D) on the ghost particle dofs (G: their interpolation)."""
     ghost = np.nonzero(dm.pdof_role == GHOST)[0]
-    out = [_t(ghost, ghost, ks)]
+    yield _t(ghost, ghost, ks)
     if dm.Ne:
-        out.append(_t(G.rows, dm.fe_index(G.cols), -ks * G.vals))
-    return out
+        yield _t(G.rows, dm.fe_index(G.cols), -ks * G.vals)
 
 
-def fe_rows(dm, ks: float, K: Triplets) -> list[Triplets]:
+def fe_rows(dm, ks: float, K: Triplets):
     """k_s Ď on the clamped FE dofs, (K_w Ď) on the free ones (the FE part of eq. 126)."""
     if not dm.Ne:
-        return []
+        return
     clamped = np.nonzero(dm.fe_role == FE_CLAMPED)[0]
+    yield _t(dm.fe_index(clamped), dm.fe_index(clamped), ks)
     free = dm.fe_role[K.rows] == FE_FREE
-    return [_t(dm.fe_index(clamped), dm.fe_index(clamped), ks),
-            _t(dm.fe_index(K.rows[free]), dm.fe_index(K.cols[free]), K.vals[free])]
+    yield _t(dm.fe_index(K.rows[free]), dm.fe_index(K.cols[free]), K.vals[free])
 
 
-def projection_rows(dm, ks: float, K: Triplets, N: Triplets, M: Triplets) -> list[Triplets]:
+def projection_rows(dm, ks: float, K: Triplets, N: Triplets, M: Triplets):
     """The B_D̂Q = M⁻¹N_QD̂ᵀ part of eq. 122 without forming it (N: `projection_triplets`,
-    M: `normal_matrix_triplets`):
+    M: `projection_normal_triplets`):
 
         free particle rows  + k_s N_QD̂ Z                   (B_D̂Qᵀ F^INT,D̂ in R^Q)
         D̂ rows              k_s (M D̂ - N_QD̂ᵀ P)             (eq. 81: D̂ = M⁻¹ N_QD̂ᵀ Q)
         Z rows              k_s M Z - (K_w Ď)_D̂              (Z = k_s⁻¹ M⁻¹ F^INT,D̂)
     """
     if not dm.coupled:
-        return []
+        return
+    yield _t(N.rows, dm.z_index(N.cols), ks * N.vals)
+    yield _t(dm.fe_index(dm.hat_dofs[M.rows]), dm.fe_index(dm.hat_dofs[M.cols]), ks * M.vals)
+    yield _t(dm.fe_index(dm.hat_dofs[N.cols]), N.rows, -ks * N.vals)
+    yield _t(dm.z_index(M.rows), dm.z_index(M.cols), ks * M.vals)
     hat = dm.fe_role[K.rows] == FE_PRESCRIBED
-    return [_t(N.rows, dm.z_index(N.cols), ks * N.vals),
-            _t(dm.fe_index(dm.hat_dofs[M.rows]), dm.fe_index(dm.hat_dofs[M.cols]), ks * M.vals),
-            _t(dm.fe_index(dm.hat_dofs[N.cols]), N.rows, -ks * N.vals),
-            _t(dm.z_index(M.rows), dm.z_index(M.cols), ks * M.vals),
-            _t(dm.z_index_of_fe(K.rows[hat]), dm.fe_index(K.cols[hat]), -K.vals[hat])]
+    yield _t(dm.z_index_of_fe(K.rows[hat]), dm.fe_index(K.cols[hat]), -K.vals[hat])
+
+
+def constraint_parts(dm, ks: float, K: Triplets, G: Triplets, N: Triplets, M: Triplets):
+    """The blocks of `constraint_triplets` (logical numbering), one at a time."""
+    yield from support_rows(dm, ks)
+    yield from ghost_rows(dm, ks, G)
+    yield from fe_rows(dm, ks, K)
+    yield from projection_rows(dm, ks, K, N, M)
 
 
 def constraint_triplets(dm, ks: float, K: Triplets, G: Triplets, N: Triplets, M: Triplets) -> Triplets:
     """L, every linear row of the augmented system (logical numbering; problem docstring):
     `support_rows`, `ghost_rows` (eq. 78), `fe_rows`, `projection_rows` (eqs. 81, 122).
     The nonlinear rows F_w^DE(P) are added by the contact map (`contactmap`)."""
-    parts = support_rows(dm, ks) + ghost_rows(dm, ks, G) + fe_rows(dm, ks, K) + projection_rows(dm, ks, K, N, M)
+    parts = list(constraint_parts(dm, ks, K, G, N, M))
     if not parts:
         return Triplets.empty()
     return Triplets(*(np.concatenate(a) for a in zip(*parts)))

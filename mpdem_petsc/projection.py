@@ -15,8 +15,9 @@ Assembled over particles this gives the three operators of eqs. 78-90 and 123-12
 (the list after eq. 124 permutes these names; docs/FORMULATION.md).  N_QD = 0 (eq. 88).
 
 The operators are built as triplets in `operators` (`interpolation_triplets`,
-`projection_triplets`, `normal_matrix_triplets`); this module owns the projection's PETSc
-objects.  The discrete L2 projection (eq. 81, N_QD = 0) is D̂ = M⁻¹ N_QD̂ᵀ Q, M = N_QD̂ᵀ N_QD̂.  It is a
+`projection_triplets`, `projection_normal_triplets`); this module owns the projection's PETSc
+objects (N and M assembled once, made again as triplets on demand).  The discrete L2
+projection (eq. 81, N_QD = 0) is D̂ = M⁻¹ N_QD̂ᵀ Q, M = N_QD̂ᵀ N_QD̂.  It is a
 KSP solve with M, factored once per scene; B_D̂Q = M⁻¹N_QD̂ᵀ is never formed.
 """
 
@@ -25,9 +26,15 @@ from __future__ import annotations
 import numpy as np
 from petsc4py import PETSc
 
-from .assembly import COOMatrix, logged
+from .assembly import assemble_aij, logged
 from .dofmap import fe_dof_roles
-from .operators import interpolation_triplets, normal_matrix_triplets, projection_triplets
+from .operators import (
+    Triplets,
+    interpolation_triplets,
+    normal_matrix_triplets,
+    projection_normal_triplets,
+    projection_triplets,
+)
 from .partitioning import FE_PRESCRIBED, Layout
 
 __all__ = ["L2Projection", "fe_dof_roles", "interpolation_triplets", "normal_matrix_triplets"]  # re-exported
@@ -45,18 +52,16 @@ class L2Projection:
         fe_role = fe_dof_roles(layout) if fe_role is None else fe_role
         self.hat_dofs = np.nonzero(fe_role == FE_PRESCRIBED)[0]
         n_fe = fe_role.size
-        zidx = np.full(n_fe, -1, dtype=np.int64)
-        zidx[self.hat_dofs] = np.arange(self.hat_dofs.size)
-        self.N_triplets = projection_triplets(layout, zidx)  # drops clamped columns
-        self.N_rows, self.N_cols, self.N_vals = self.N_triplets
+        self.zidx = np.full(n_fe, -1, dtype=np.int64)
+        self.zidx[self.hat_dofs] = np.arange(self.hat_dofs.size)
         nP = 3 * layout.n_particles
         nH = self.hat_dofs.size
         self.shape = (nP, nH)
-        self._Nop = COOMatrix(self.N_rows, self.N_cols, self.shape, self.N_vals)
+        self._cache = {}
+        self._cache = {"N": self.N_triplets, "M": self.M_triplets}  # until `forget_triplets`
+        self._Nop = assemble_aij(self.N_triplets, self.shape)
         self.N = self._Nop.mat
-        self.M_triplets = normal_matrix_triplets(self.N_rows, self.N_cols, self.N_vals)
-        mr, mc, mv = self.M_triplets
-        self._Mop = COOMatrix(mr, mc, (nH, nH), mv)
+        self._Mop = assemble_aij(self.M_triplets, (nH, nH))
         self.M = self._Mop.mat
         self.ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
         self.ksp.setOperators(self.M)
@@ -69,6 +74,21 @@ class L2Projection:
         self._rhs = self.M.createVecLeft()
         self._sol = self.M.createVecRight()
         self._q = self.N.createVecLeft()
+
+    @property
+    def N_triplets(self) -> Triplets:
+        """N_QD̂ as triplets (`operators.projection_triplets`; made again on each use once
+        `forget_triplets` is called)."""
+        return self._cache.get("N") or projection_triplets(self.layout, self.zidx)  # drops clamped columns
+
+    @property
+    def M_triplets(self) -> Triplets:
+        """M as triplets (`operators.projection_normal_triplets`; as `N_triplets`)."""
+        return self._cache.get("M") or projection_normal_triplets(self.layout, self.zidx)
+
+    def forget_triplets(self):
+        """Keep no triplets (the problem's set-up is done with them): N and M stay assembled."""
+        self._cache = {}
 
     def project(self, q):
         """D̂ (compact, ordered as ``hat_dofs``) from the particle dofs q (3 Np)."""
