@@ -37,10 +37,14 @@ class Pattern(NamedTuple):
     order: np.ndarray | None = None
     #: … and their slots (positions in ``indices``), non-decreasing
     order_slot: np.ndarray | None = None
-    #: (nnz,) per slot, the sum of the ``values`` of its contributions (0 where none)
+    #: (nnz,) per slot, the sum of the ``values`` of its contributions (0 where none),
+    #: correctly rounded from an extended-precision sum …
     summed: np.ndarray | None = None
     #: (nnz,) per slot, whether a contribution with a value reaches it
     covered: np.ndarray | None = None
+    #: … and what that rounding lost: summed + summed_lo is the slot's sum to ~1e-19
+    #: relative (np.longdouble), so an operator can be applied with its exact entries
+    summed_lo: np.ndarray | None = None
 
     def slots(self) -> np.ndarray:
         """The slot of each kept contribution, in contribution order."""
@@ -187,7 +191,9 @@ def csr_pattern(blocks, nrows: int, row0: int = 0, values=None, keep_from: int |
     order_out = np.empty(nk, dtype=idt) if keep else None
     oslot_out = np.empty(nk, dtype=sdt) if keep else None
     summed = np.zeros(nnz) if values is not None else None
+    summed_lo = np.zeros(nnz) if values is not None else None
     covered = np.zeros(nnz, dtype=bool) if values is not None else None
+    sums = _SlotSums(summed, summed_lo)
     # one pass over the sorted keys: unique keys, kept contributions, sums
     last, u0, o0 = -1, 0, 0  # last key, distinct keys so far, kept contributions so far
     for a, b in _chunks(T):
@@ -205,9 +211,7 @@ def csr_pattern(blocks, nrows: int, row0: int = 0, values=None, keep_from: int |
             o0 += m
         if values is not None:
             v = idx < nv
-            first = int(rank[0])
-            summed[first : int(rank[-1]) + 1] += np.bincount(rank[v] - first, weights=values[idx[v]],
-                                                            minlength=int(rank[-1]) + 1 - first)
+            sums.add(rank[v], values[idx[v]])
             covered[rank[v]] = True
         u = k[new]
         if u.size:
@@ -219,9 +223,50 @@ def csr_pattern(blocks, nrows: int, row0: int = 0, values=None, keep_from: int |
         u0 += u.size
         last = int(k[-1])
     del decode
+    sums.flush()
     indptr = np.zeros(nrows + 1, dtype=PETSc.IntType)
     np.cumsum(counts, out=indptr[1:])
-    return Pattern(indptr, indices, order_out, oslot_out, summed, covered)
+    return Pattern(indptr, indices, order_out, oslot_out, summed, covered, summed_lo)
+
+
+class _SlotSums:
+    """Sums of the contributions of each slot in np.longdouble, written as a float64 pair
+    (hi, lo): hi the rounded sum, lo = sum - hi.  Contributions come chunk by chunk in slot
+    order, so each slot's terms are one run; the last run of a chunk may go on in the next
+    and is held (in extended precision) until a later slot appears.
+
+    Why: an FE row's entries are sums of element contributions (k_e + k_e', …) whose exact
+    values make the rows of L annihilate a rigid translation exactly; rounded to float64
+    they leave ~1e-16·|L| per entry, which times positions of ~10² m is a spurious force
+    whose sum along a 10⁶-sphere chain moves the answer by far more than its own rounding
+    (`precision.IncrementalState`, docs/DECISIONS.md A7)."""
+
+    def __init__(self, hi, lo):
+        self.hi, self.lo = hi, lo
+        self.slot, self.value = -1, np.longdouble(0)
+
+    def _write(self, slots, seg):
+        h = seg.astype(float)
+        self.hi[slots] = h
+        self.lo[slots] = (seg - h).astype(float)
+
+    def add(self, slots, vals):
+        if not slots.size:
+            return
+        starts = np.flatnonzero(np.concatenate([[True], slots[1:] != slots[:-1]]))
+        seg = np.add.reduceat(vals.astype(np.longdouble), starts)
+        first = slots[starts]
+        if first[0] == self.slot:
+            seg[0] += self.value
+        elif self.slot >= 0:
+            self._write(np.array([self.slot]), np.array([self.value]))
+        self._write(first[:-1], seg[:-1])
+        self.slot, self.value = int(first[-1]), seg[-1]
+
+    def flush(self):
+        if self.slot >= 0:
+            self._write(np.array([self.slot]), np.array([self.value]))
+            self.slot = -1
 
 
 class AIJ:
@@ -244,7 +289,9 @@ class AIJ:
             A.setSizes(((nloc, shape[0]), (nloc, shape[1])))
             A.setType(PETSc.Mat.Type.AIJ)
             rows = np.repeat(np.arange(row0, row0 + nloc, dtype=PETSc.IntType), np.diff(indptr))
-            A.setPreallocationCOO(rows, indices)
+            # (PETSc may reorder the index arrays it is given in place, e.g. the diagonal
+            # block's columns first: it gets a copy, the pattern stays sorted)
+            A.setPreallocationCOO(rows, indices.copy())
             del rows
             self.mat = A
             self.refresh()
@@ -297,7 +344,7 @@ class COOMatrix:
         else:
             A.setSizes(((local_rows, self.shape[0]), (local_rows, self.shape[1])))
         A.setType(PETSc.Mat.Type.AIJ)
-        A.setPreallocationCOO(self.rows, self.cols)
+        A.setPreallocationCOO(self.rows.copy(), self.cols.copy())  # (PETSc may reorder them)
         self.mat = A
         self.fill(np.zeros(self.rows.size) if vals is None else vals)
 

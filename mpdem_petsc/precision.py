@@ -15,10 +15,18 @@ So `IncrementalState` keeps
                rank's contacts, stored directly: taken once from base_x (`reset`), given
                exactly (`set_overlaps`, the closed-form first guess) or accumulated from the
                increments' own small differences (`rebase`), never recomputed from base_x
-    L_base     L·base for the owned rows, summed in extended precision (np.longdouble)
+    L_base     L·base for the owned rows, in extended precision (np.longdouble), from L's
+               *exact* entries: each entry of L is a sum of element contributions, and
+               its float64 rounding (~1e-16·|L|) times the base (~10² m at 10⁶ spheres)
+               would be a spurious force of ~1e-16·|L||base| per row whose sum along the
+               chain moves the answer (10⁵: 2.3e-9 relative, 10⁶: 5e-5); so L is kept
+               as the rounded entries (what PETSc holds) plus what the rounding lost
+               (`assembly._SlotSums`), and the base's rows are formed from both and never
+               rounded before the residual's own sum (`linear_residual`)
 
 and the residual at base + w uses δn = δn_base + (w_α - w_β) (as accurate as the increment)
-and L(base + w) = L_base + L w.  `snapshot`/`restore` undo a failed solve.
+and L(base + w) = L_base + L w, the increment's L w in float64 (w is small).
+`snapshot`/`restore` undo a failed solve.
 """
 
 from __future__ import annotations
@@ -32,16 +40,19 @@ class IncrementalState:
     """Base state + increment for the contacts of one rank (module docstring).
 
     ``dm``: the `DofMap`; ``contacts``: this rank's `LocalContacts`; ``law``: the contact law
-    (None without contacts); ``L``: the assembled linear rows (PETSc Mat, storage order);
-    ``gather``: the `dofmap.Gather` of ``contacts.gathered``."""
+    (None without contacts); ``L_exact``: the linear rows owned here as CSR (indptr,
+    global storage columns, rounded entries, their rounding errors); ``gather``: the
+    `dofmap.Gather` of ``contacts.gathered``."""
 
-    def __init__(self, dm, contacts: LocalContacts, law, L, gather):
+    #: rows of L·base formed at a time (bounds the extended-precision temporaries)
+    ROWS_PER_CHUNK = 1 << 15
+
+    def __init__(self, dm, contacts: LocalContacts, law, L_exact, gather):
         self.dm = dm
         self.contacts = contacts
         self.law = law
         self.gather = gather
-        ai, aj, av = L.getValuesCSR()  # owned rows, global columns
-        self._L_csr = (ai.astype(np.int64), aj.astype(np.int64), av.astype(np.longdouble))
+        self._L_exact = L_exact
         self.reset(np.zeros(dm.n))
 
     # ------------------------------------------------------------------ the base
@@ -78,15 +89,30 @@ class IncrementalState:
         self.base_s = self.dm.to_storage(self.base_x)
 
     def _linear(self):
-        """L·base for the owned rows in extended precision (module docstring)."""
+        """L·base for the owned rows in extended precision from L's exact entries (module
+        docstring), a block of rows at a time."""
         self.base_s = self.dm.to_storage(self.base_x)
-        ai, aj, av = self._L_csr
-        prod = av * self.base_s.astype(np.longdouble)[aj]
-        nonempty = ai[1:] > ai[:-1]
+        ai, aj, hi, lo = self._L_exact
+        base = self.base_s.astype(np.longdouble)
         out = np.zeros(self.dm.nloc, dtype=np.longdouble)
-        if prod.size:
-            out[nonempty] = np.add.reduceat(prod, ai[:-1][nonempty])
-        self.L_base = out.astype(float)
+        for r0 in range(0, self.dm.nloc, self.ROWS_PER_CHUNK):
+            r1 = min(r0 + self.ROWS_PER_CHUNK, self.dm.nloc)
+            a, b = int(ai[r0]), int(ai[r1])
+            if a == b:
+                continue
+            prod = hi[a:b].astype(np.longdouble)
+            prod += lo[a:b]
+            prod *= base[aj[a:b]]
+            starts = ai[r0:r1] - a
+            nonempty = ai[r0 + 1 : r1 + 1] > ai[r0:r1]
+            out[r0:r1][nonempty] = np.add.reduceat(prod, starts[nonempty])
+        self.L_base = out
+
+    def linear_residual(self, r, b):
+        """r ← L(base + w) - b in place, r holding L·w (float64, w small): added to the
+        extended L·base before the one rounding, so the base's rows (~|L||base|, cancelling
+        to ~0) leave no float64 noise in the residual."""
+        r[:] = ((self.L_base + r) - b).astype(float)
 
     # ------------------------------------------------------------------ base + increment
     def increment_kinematics(self, Y) -> np.ndarray:

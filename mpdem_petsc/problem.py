@@ -160,7 +160,7 @@ class CoupledProblem:
         self.load_dofs = dm.load_dofs()
         self.b = np.zeros(dm.n)
         self.last_kinematics: Kinematics | None = None
-        self.state = IncrementalState(dm, self.contacts, law, self.L, self._gather)
+        self.state = IncrementalState(dm, self.contacts, law, self.L_exact, self._gather)
         self.n_jacobian = 0
 
     def _projection_triplets(self):
@@ -220,6 +220,8 @@ class CoupledProblem:
             self._J_overlap = (ov, pat.summed[ov].copy()) if ov.size else None
         Lpat, pos = pat.part(pat.covered)
         Lv = pat.summed[pos]
+        #: L's owned rows with their exact entries (float64 pair, `assembly._SlotSums`)
+        self.L_exact = (Lpat.indptr, Lpat.indices, Lv, pat.summed_lo[pos])
         del pos
         shape = (dm.n, dm.n)
         self.Lop = AIJ(Lpat.indptr, Lpat.indices, Lv, shape, comm=self.comm, row0=r0)
@@ -346,7 +348,7 @@ class CoupledProblem:
         """F = L (base + X) - b + F_w^DE(base + X), owned rows, storage order."""
         self.L.mult(X, F)
         with F as r:
-            r += self.state.L_base - self.b_loc
+            self.state.linear_residual(r, self.b_loc)
             if self.Nc:
                 k = self.state.kinematics(X)
                 self.last_kinematics = k

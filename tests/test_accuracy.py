@@ -1,7 +1,10 @@
 """Accuracy of the default solve against an extended-precision reference (issue: fast and
 accurate at scale).  `mpdem_petsc.reference.refine` re-solves the augmented system with its
 residual in np.longdouble, from the default answer; every field of the default answer must
-be within 1e-8 of it, relative to the field's largest magnitude."""
+be within 1e-8 of it, relative to the field's largest magnitude (the issue's target), and
+at 10⁴ within N·ε: float64 round-off of one part in ε per contact accumulated coherently
+along the chain of N spheres (measured: ≤ 6e-15 at 10⁴, 3e-13 at 10⁵; 1.2e-10 at 10⁴ while
+L·base used L's rounded entries, docs/DECISIONS.md A7)."""
 
 import numpy as np
 import pytest
@@ -31,7 +34,7 @@ def test_default_solve_within_1e_8_of_the_extended_precision_reference(scene, kw
     assert norms[-1] < 1e-2 * norms[0] and norms[-1] < 1e-11 * F
     err = field_errors(pb, x, ref)
     assert set(err) == set(FIELDS)
-    assert max(err.values()) <= 1e-8, err
+    assert max(err.values()) <= min(1e-8, pb.Np * np.finfo(float).eps), err
     sim.destroy()
 
 

@@ -87,6 +87,39 @@ def test_csr_pattern_is_the_sorted_unique_pattern_with_its_sums(monkeypatch, chu
         np.testing.assert_allclose(pat.summed, [sum(ref[k]) for k in keys], rtol=1e-14, atol=1e-14)
 
 
+@pytest.mark.parametrize("chunk,key_bits", [(1 << 17, 64), (3, 64), (1, 64), (7, 24)])
+def test_csr_pattern_sums_are_exact_to_extended_precision(monkeypatch, chunk, key_bits):
+    """summed + summed_lo is each slot's exact sum (fractions.Fraction) to the extended
+    precision of its terms (2⁻⁶³·Σ|terms| a term), also where a slot's run of terms crosses
+    chunk boundaries; summed alone is within an ulp of it.  Terms spread over 16 decades and
+    a cancelling pair (1 + 2⁻⁴⁰, -1) make float64 sums lose digits: what summed_lo keeps."""
+    from fractions import Fraction
+
+    monkeypatch.setattr(assembly, "_CHUNK", chunk)
+    monkeypatch.setattr(assembly, "_KEY_BITS", key_bits)
+    rng = np.random.default_rng(7 * chunk + key_bits)
+    lost = 0.0
+    for trial in range(20):
+        n = int(rng.integers(1, 6))
+        m = int(rng.integers(1, 60))
+        r, c = rng.integers(0, n, m), rng.integers(0, n, m)
+        vals = rng.standard_normal(m) * 10.0 ** rng.integers(-8, 8, m)
+        if m >= 2:
+            vals[:2] = 1.0 + 2.0**-40, -1.0
+            r[1], c[1] = r[0], c[0]
+        pat = csr_pattern([(r, c)], n, values=vals)
+        rows = np.repeat(np.arange(n), np.diff(pat.indptr))
+        for s_, (i, j) in enumerate(zip(rows, pat.indices)):
+            terms = vals[(r == i) & (c == j)]
+            exact = sum((Fraction(float(t)) for t in terms), Fraction(0))
+            total = Fraction(float(pat.summed[s_])) + Fraction(float(pat.summed_lo[s_]))
+            bound = 2.0**-63 * terms.size * float(np.sum(np.abs(terms)))
+            assert abs(float(total - exact)) <= bound, (terms, pat.summed[s_], pat.summed_lo[s_])
+            assert abs(float(pat.summed[s_]) - float(exact)) <= np.spacing(abs(float(exact))) + bound
+            lost = max(lost, abs(float(Fraction(float(np.sum(terms))) - exact)) / (float(np.sum(np.abs(terms))) or 1))
+    assert lost > 1e-17  # float64 sums of these terms do lose digits: the test can fail
+
+
 def test_pattern_part_is_the_covered_rows():
     rng = np.random.default_rng(3)
     r, c = rng.integers(0, 20, 300), rng.integers(0, 20, 300)

@@ -72,3 +72,54 @@ def test_scalable_solver_option_reaches_the_same_answer(tmp_path):
                             "-pc_type", "asm", "-sub_pc_type", "lu", "-sub_pc_factor_mat_ordering_type", "natural",
                             "-sub_pc_factor_shift_type", "nonzero", "-ksp_rtol", "1e-13"], nproc=2)
     compare(tmp_path / "p.h5", tmp_path / "s.h5", tol_state=1e-9, tol_force=1e-8)
+
+
+_PATTERN_SCRIPT = r"""
+import numpy as np, petsc4py
+petsc4py.init([])
+from petsc4py import PETSc
+from mpdem_petsc.scenes import resolve
+from mpdem_petsc.simulation import Simulation
+sim = Simulation(resolve("full", dict(particles=101, elements=20, load_steps=1, quiet=True)), options_prefix="")
+pb = sim.problems[0]
+dm = pb.dofmap
+T = pb.L_triplets  # the raw contributions, logical numbering
+r, c = dm.perm[T.rows], dm.perm[T.cols]
+own = (r >= dm.r0) & (r < dm.r1)
+truth = np.zeros((dm.nloc, dm.n))
+np.add.at(truth, (r[own] - dm.r0, c[own]), T.vals[own])
+def dense(indptr, indices, vals):
+    A = np.zeros((dm.nloc, dm.n))
+    A[np.repeat(np.arange(dm.nloc), np.diff(indptr)), indices] = vals
+    return A
+ip, ind, hi, lo = pb.L_exact
+scale = np.max(np.abs(truth))
+errs = [np.max(np.abs(dense(ip, ind, hi) - truth)) / scale, np.max(np.abs(dense(*pb.L.getValuesCSR()) - truth)) / scale]
+x = np.zeros(pb.n); x[0:pb.nP:3] = 1e-5 * np.arange(pb.Np - 1, -1, -1)
+pb.reset_base(x)
+X = pb.create_vec(); X.set(0.0)
+mats = [pb.create_jacobian() for _ in range(3)]
+for J in mats:
+    pb.formJacobian(None, X, J, J)
+first = dense(*mats[0].getValuesCSR())
+errs += [np.max(np.abs(dense(*J.getValuesCSR()) - first)) / np.max(np.abs(first)) for J in mats[1:]]
+worst = PETSc.COMM_WORLD.tompi4py().allreduce(max(errs), op=__import__("mpi4py.MPI").MPI.MAX)
+if PETSc.COMM_WORLD.rank == 0:
+    print("ERRS", worst, flush=True)
+"""
+
+
+def test_every_parallel_operator_holds_its_own_entries(tmp_path):
+    """On 2 ranks: the pattern the problem keeps of L (its exact entries for L·base), PETSc's
+    L, and every Jacobian made after the first (on the same pattern arrays) hold the
+    contributions' own sums in their own columns.  (PETSc may reorder the index arrays it is
+    given; a reordered pattern paired L's entries with other columns on rank 1.)"""
+    script = tmp_path / "pattern.py"
+    script.write_text(_PATTERN_SCRIPT)
+    here = os.path.dirname(os.path.abspath(__file__))
+    env = dict(ENV, PYTHONPATH=os.pathsep.join([os.path.dirname(here), os.environ.get("PYTHONPATH", "")]))
+    p = subprocess.run([MPIEXEC, "-n", "2", sys.executable, str(script)], capture_output=True, text=True,
+                       env=env, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    errs = [float(ln.split()[1]) for ln in p.stdout.splitlines() if ln.startswith("ERRS")]
+    assert len(errs) == 1 and errs[0] <= 1e-15, p.stdout

@@ -91,3 +91,29 @@ def test_worst_contact_and_median_overlap_of_the_last_residual():
     X.destroy()
     F.destroy()
     pb.destroy()
+
+
+def test_linear_rows_of_the_base_use_the_exact_entries_of_L():
+    """L·base is formed from L's exact entries (sums of element contributions): at a base of
+    10³ m (a far-travelled chain) it equals the contributions' own sum in extended precision
+    to ~1e-18·|L||x| a row, while L's float64-rounded entries alone leave ~1e-16·|L||x|: a
+    spurious force that, summed along a long chain, moves the answer (docs/DECISIONS.md A7)."""
+    from mpdem_petsc.element import MicropolarSection
+
+    LD = np.longdouble
+    lay = Layout(xp=2 * R * np.arange(41), radius=R, nodes=np.linspace(0.0, 0.4, 9))
+    pb = CoupledProblem(lay, LAW, MicropolarSection(E=10e9, nu=0.3, radius=R), qhat=(0.3, 0.3, 0.3))
+    rng = np.random.default_rng(5)
+    x = 1e3 * (1.0 + 1e-3 * rng.standard_normal(pb.n))
+    pb.reset_base(x)
+    T = pb.L_triplets
+    exact = np.zeros(pb.n, dtype=LD)
+    np.add.at(exact, T.rows, T.vals.astype(LD) * x.astype(LD)[T.cols])
+    exact_s = np.empty(pb.n, dtype=LD)
+    exact_s[pb.perm] = exact  # storage order, kept extended
+    exact = exact_s
+    scale = pb.ks * 1e3
+    assert np.max(np.abs(pb.L_base - exact)) <= 1e-18 * scale
+    rounded = dense_L(pb).astype(LD) @ pb.to_storage(x).astype(LD)
+    assert np.max(np.abs(rounded - exact)) > 1e-17 * scale  # what the exact entries avoid
+    pb.destroy()
