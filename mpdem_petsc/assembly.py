@@ -254,14 +254,33 @@ class _SlotSums:
         if not slots.size:
             return
         starts = np.flatnonzero(np.concatenate([[True], slots[1:] != slots[:-1]]))
-        seg = np.add.reduceat(vals.astype(np.longdouble), starts)
+        lens = np.diff(np.append(starts, slots.size))
         first = slots[starts]
+        # the last run may go on in the next chunk: it is held, in extended precision
+        tail = np.sum(vals[int(starts[-1]) :].astype(np.longdouble))
         if first[0] == self.slot:
-            seg[0] += self.value
+            if starts.size == 1:  # the whole chunk continues the held run
+                self.value += tail
+                return
+            head = np.sum(vals[: int(lens[0])].astype(np.longdouble))
+            self._write(np.array([self.slot]), np.array([self.value + head]))
+            starts, lens, first = starts[1:], lens[1:], first[1:]
         elif self.slot >= 0:
             self._write(np.array([self.slot]), np.array([self.value]))
-        self._write(first[:-1], seg[:-1])
-        self.slot, self.value = int(first[-1]), seg[-1]
+        starts, lens, first = starts[:-1], lens[:-1], first[:-1]
+        if starts.size:
+            # a slot of one term is exact as it is; only runs of several are summed
+            one = lens == 1
+            self.hi[first[one]] = vals[starts[one]]
+            self.lo[first[one]] = 0.0
+            if not np.all(one):
+                many = ~one
+                o = int(starts[0])
+                take = np.repeat(many, lens)
+                sub = vals[o : o + take.size][take].astype(np.longdouble)
+                sub_starts = np.concatenate([[0], np.cumsum(lens[many])[:-1]])
+                self._write(first[many], np.add.reduceat(sub, sub_starts))
+        self.slot, self.value = int(slots[-1]), tail
 
     def flush(self):
         if self.slot >= 0:

@@ -70,10 +70,30 @@ def main(argv=None) -> int:
         guard.restore()
 
 
+#: environment variables an MPI launcher sets in the processes it starts
+_LAUNCHED = ("OMPI_COMM_WORLD_SIZE", "PMIX_RANK", "PMI_RANK", "PMI_SIZE", "HYDRA_CONTROL_FD")
+#: Open MPI components a single process needs: itself (no network transport to probe)
+_SINGLETON_MCA = {"OMPI_MCA_pml": "ob1", "OMPI_MCA_btl": "self"}
+
+
+def singleton_mpi_defaults(environ=os.environ) -> dict:
+    """Defaults for a run without ``mpiexec``: Open MPI then initialises only its ``self``
+    transport instead of probing every network component it was built with (InfiniBand,
+    OFI, PSM, TCP), which took ~0.25 s of a ~0.7 s start on the test machine.  A value the
+    user set wins, a launched process is left alone, other MPIs ignore OMPI_ variables.
+    Returns what was set."""
+    if any(k in environ for k in _LAUNCHED):
+        return {}
+    added = {k: v for k, v in _SINGLETON_MCA.items() if k not in environ}
+    environ.update(added)
+    return added
+
+
 def _main(argv, guard) -> int:
     """The driver's three phases: scene and option checks (no set-up yet), the run, the
     report (results file, messages, exit code)."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    singleton_mpi_defaults()
     import petsc4py
 
     # -options_left 0: the driver reports unused options itself (after the run, exit 2)

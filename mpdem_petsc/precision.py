@@ -15,18 +15,24 @@ So `IncrementalState` keeps
                rank's contacts, stored directly: taken once from base_x (`reset`), given
                exactly (`set_overlaps`, the closed-form first guess) or accumulated from the
                increments' own small differences (`rebase`), never recomputed from base_x
-    L_base     L·base for the owned rows, in extended precision (np.longdouble), from L's
-               *exact* entries: each entry of L is a sum of element contributions, and
-               its float64 rounding (~1e-16·|L|) times the base (~10² m at 10⁶ spheres)
-               would be a spurious force of ~1e-16·|L||base| per row whose sum along the
-               chain moves the answer (10⁵: 2.3e-9 relative, 10⁶: 5e-5); so L is kept
-               as the rounded entries (what PETSc holds) plus what the rounding lost
-               (`assembly._SlotSums`), and the base's rows are formed from both and never
-               rounded before the residual's own sum (`linear_residual`)
+    L_base     L·base for the owned rows as a float64 pair (L_hi + L_lo, ~1e-19 relative),
+               from L's *exact* entries: each entry of L is a sum of element
+               contributions, and its float64 rounding (~1e-16·|L|) times the base (~10² m
+               at 10⁶ spheres) would be a spurious force of ~1e-16·|L||base| per row whose
+               sum along the chain moves the answer (10⁵: 2.3e-9 relative, 10⁶: 5e-5); so
+               L is kept as the rounded entries (what PETSc holds) plus what the rounding
+               lost (`assembly._SlotSums`).  A base far from the last (`reset`,
+               `set_overlaps`, a large increment) is formed from both in np.longdouble; a
+               small increment w (‖w‖∞ ≤ `INCREMENTAL`·‖base‖∞, the polish passes) adds
+               its float64 L·w (rounded entries by PETSc, plus the lost parts' few
+               terms, so no bias), whose rounding (~1e-16·|L||w|) is then below the
+               extended pass's own, to the pair with an error-free sum
 
 and the residual at base + w uses δn = δn_base + (w_α - w_β) (as accurate as the increment)
-and L(base + w) = L_base + L w, the increment's L w in float64 (w is small).
-`snapshot`/`restore` undo a failed solve.
+and L(base + w) = L_hi + L_lo + L w, the increment's L w in float64 (w is small), summed
+so the cancellation of L_hi against L w is exact (`linear_residual`).  Both the contact
+quantities and L_base follow the accumulated sum of the increments; base_x, the float64
+state reported, is its rounding.  `snapshot`/`restore` undo a failed solve.
 """
 
 from __future__ import annotations
@@ -36,23 +42,39 @@ import numpy as np
 from .contactmap import Kinematics, LocalContacts
 
 
+def _two_sum(a, b):
+    """(s, e): s = fl(a + b) and s + e = a + b exactly (Knuth's TwoSum, elementwise)."""
+    s = a + b
+    bb = s - a
+    e = (a - (s - bb)) + (b - bb)
+    return s, e
+
+
 class IncrementalState:
     """Base state + increment for the contacts of one rank (module docstring).
 
     ``dm``: the `DofMap`; ``contacts``: this rank's `LocalContacts`; ``law``: the contact law
     (None without contacts); ``L_exact``: the linear rows owned here as CSR (indptr,
-    global storage columns, rounded entries, their rounding errors); ``gather``: the
-    `dofmap.Gather` of ``contacts.gathered``."""
+    global storage columns, rounded entries, their rounding errors); ``L``: the PETSc Mat
+    of the rounded entries; ``gather``: the `dofmap.Gather` of ``contacts.gathered``."""
 
     #: rows of L·base formed at a time (bounds the extended-precision temporaries)
     ROWS_PER_CHUNK = 1 << 15
+    #: an increment this small against the base updates L·base by its float64 L·w
+    INCREMENTAL = 1e-3
 
-    def __init__(self, dm, contacts: LocalContacts, law, L_exact, gather):
+    def __init__(self, dm, contacts: LocalContacts, law, L_exact, L, gather):
         self.dm = dm
         self.contacts = contacts
         self.law = law
         self.gather = gather
         self._L_exact = L_exact
+        self._L = L
+        # the few entries whose float64 rounding lost something (~5 % at 10⁴), as triplets
+        ai, aj, _, lo = L_exact
+        k = np.flatnonzero(lo)
+        self._lo = (np.searchsorted(ai, k, side="right") - 1, aj[k], lo[k])
+        self._w, self._Lw = L.createVecRight(), L.createVecLeft()
         self.reset(np.zeros(dm.n))
 
     # ------------------------------------------------------------------ the base
@@ -76,22 +98,47 @@ class IncrementalState:
     def rebase(self, w):
         """Fold the increment w (logical) into the base: the contact quantities accumulate the
         increment's own (small) differences, never differences of large absolute values."""
+        w = np.asarray(w, dtype=float)
+        small = np.max(np.abs(w), initial=0.0) <= self.INCREMENTAL * np.max(np.abs(self.base_x), initial=0.0)
         self.base_kin = self.base_kin + self._kin(w)
         self.base_x = self.base_x + w
-        self._linear()
+        if small:
+            self._increment_linear(w)
+        else:
+            self._linear()
 
     def snapshot(self):
         """A copy of the base (to restore after a failed solve)."""
-        return (self.base_x.copy(), self.base_kin.copy(), self.L_base.copy())
+        return (self.base_x.copy(), self.base_kin.copy(), self.L_hi.copy(), self.L_lo.copy())
 
     def restore(self, state):
-        self.base_x, self.base_kin, self.L_base = (a.copy() for a in state)
+        self.base_x, self.base_kin, self.L_hi, self.L_lo = (a.copy() for a in state)
         self.base_s = self.dm.to_storage(self.base_x)
+
+    @property
+    def L_base(self) -> np.ndarray:
+        """L·base (owned rows) in extended precision."""
+        return self.L_hi.astype(np.longdouble) + self.L_lo
+
+    def _increment_linear(self, w):
+        """L·base += L·w for a small increment w (module docstring): float64 product,
+        error-free sum into the pair."""
+        self.base_s = self.dm.to_storage(self.base_x)
+        r0, r1 = self.dm.r0, self.dm.r1
+        self._w.setArray(self.dm.to_storage(w)[r0:r1])
+        self._L.mult(self._w, self._Lw)
+        rows, cols, lo = self._lo
+        Lw = self._Lw.getArray() + np.bincount(rows, weights=lo * self.dm.to_storage(w)[cols], minlength=self.dm.nloc)
+        s, e = _two_sum(self.L_hi, Lw)
+        self.L_hi, self.L_lo = _two_sum(s, self.L_lo + e)
 
     def _linear(self):
         """L·base for the owned rows in extended precision from L's exact entries (module
-        docstring), a block of rows at a time."""
+        docstring), a block of rows at a time; none at a zero base."""
         self.base_s = self.dm.to_storage(self.base_x)
+        if not np.any(self.base_s):
+            self.L_hi, self.L_lo = np.zeros(self.dm.nloc), np.zeros(self.dm.nloc)
+            return
         ai, aj, hi, lo = self._L_exact
         base = self.base_s.astype(np.longdouble)
         out = np.zeros(self.dm.nloc, dtype=np.longdouble)
@@ -106,13 +153,20 @@ class IncrementalState:
             starts = ai[r0:r1] - a
             nonempty = ai[r0 + 1 : r1 + 1] > ai[r0:r1]
             out[r0:r1][nonempty] = np.add.reduceat(prod, starts[nonempty])
-        self.L_base = out
+        self.L_hi = out.astype(float)
+        self.L_lo = (out - self.L_hi).astype(float)
 
     def linear_residual(self, r, b):
-        """r ← L(base + w) - b in place, r holding L·w (float64, w small): added to the
-        extended L·base before the one rounding, so the base's rows (~|L||base|, cancelling
-        to ~0) leave no float64 noise in the residual."""
-        r[:] = ((self.L_base + r) - b).astype(float)
+        """r ← L(base + w) - b in place, r holding L·w (float64): L_hi + L·w first (near
+        equilibrium they cancel, and a sum that cancels is exact), then L_lo and b, so the
+        base's rows (~|L||base|) leave no float64 noise in the residual."""
+        r += self.L_hi
+        r += self.L_lo
+        r -= b
+
+    def destroy(self):
+        self._w.destroy()
+        self._Lw.destroy()
 
     # ------------------------------------------------------------------ base + increment
     def increment_kinematics(self, Y) -> np.ndarray:

@@ -160,7 +160,7 @@ class CoupledProblem:
         self.load_dofs = dm.load_dofs()
         self.b = np.zeros(dm.n)
         self.last_kinematics: Kinematics | None = None
-        self.state = IncrementalState(dm, self.contacts, law, self.L_exact, self._gather)
+        self.state = IncrementalState(dm, self.contacts, law, self.L_exact, self.L, self._gather)
         self.n_jacobian = 0
 
     def _projection_triplets(self):
@@ -413,6 +413,7 @@ class CoupledProblem:
         return float(np.median(dn)) if dn.size else None
 
     def destroy(self):
+        self.state.destroy()
         self.Lop.destroy()
         for mat, _, _ in self._jacobians:
             mat.destroy()  # (a no-op for those their owner destroyed)

@@ -135,3 +135,18 @@ def test_coupled_contract(tmp_path):
         assert h["contacts/overlap"].shape == (S, 10)
         assert h["fe/qtilde"][1] == pytest.approx(7 / 12)
         assert np.all(h["contacts/overlap"][()] > 0)
+
+
+def test_singleton_mpi_defaults_leave_launched_runs_and_the_users_settings_alone():
+    """A run without mpiexec asks Open MPI for its self transport only (a faster start);
+    a process started by a launcher, and any MCA value the user set, are left as they are."""
+    from mpdem_petsc.cli import singleton_mpi_defaults
+
+    env = {"PATH": "/bin"}
+    assert singleton_mpi_defaults(env) == {"OMPI_MCA_pml": "ob1", "OMPI_MCA_btl": "self"}
+    assert env["OMPI_MCA_btl"] == "self"
+    env = {"OMPI_MCA_btl": "self,vader,tcp"}
+    assert singleton_mpi_defaults(env) == {"OMPI_MCA_pml": "ob1"} and env["OMPI_MCA_btl"] == "self,vader,tcp"
+    for launcher in ("OMPI_COMM_WORLD_SIZE", "PMIX_RANK", "PMI_RANK"):
+        env = {launcher: "2"}
+        assert singleton_mpi_defaults(env) == {} and env == {launcher: "2"}
