@@ -1,10 +1,12 @@
-"""Accuracy of the default solve against the extended-precision reference (`make bench`, part f).
+"""Accuracy of a solve against the extended-precision reference (`make bench`, parts d, f).
 
-    python bench/accuracy.py SCENE N     prints one line "ACCURACY {json}"
+    python bench/accuracy.py SCENE N [PETSc options ...]   prints one line "ACCURACY {json}"
 
-The scene is solved with its defaults and one load step a stage; `mpdem_petsc.reference`
-refines the answer with the residual in np.longdouble; the error of every field relative to
-its largest magnitude, the float64 answer's own residual and the reference's are reported.
+The scene is solved with its defaults (or the given PETSc options: a solver choice, a
+tolerance) and one load step a stage; `mpdem_petsc.reference` refines the answer with the
+residual in np.longdouble; the error of every field relative to its largest magnitude, the
+float64 answer's own residual and the reference's, the solve time and the iteration counts
+are reported.
 """
 
 import json
@@ -14,7 +16,7 @@ import time
 import numpy as np
 import petsc4py
 
-petsc4py.init([])
+petsc4py.init(sys.argv[:1] + sys.argv[3:])
 
 from mpdem_petsc.reference import field_errors, refine  # noqa: E402
 from mpdem_petsc.scenes import resolve  # noqa: E402
@@ -32,15 +34,17 @@ def main(scene, N):
     res = sim.solve(write=False)
     solve_s = time.perf_counter() - t
     if res.error is not None:
-        print("ACCURACY" + json.dumps(dict(scene=scene, N=N, error=str(res.error))))
+        print("ACCURACY" + json.dumps(dict(scene=scene, N=N, error=str(res.error)[:200])))
         return
     pb = sim.problems[0]
-    x = res.runs[0].steps[-1].x
+    steps = res.runs[0].steps
+    x = steps[-1].x
     t = time.perf_counter()
     ref, norms = refine(pb, x)
     out = dict(scene=scene, N=N, solve_s=solve_s, refine_s=time.perf_counter() - t,
                F=float(np.linalg.norm(pb.load)), residual_answer=norms[0], residual_reference=norms[-1],
-               errors=field_errors(pb, x, ref))
+               its=int(sum(s.iterations for s in steps)), jacobians=int(sum(s.jacobians for s in steps)),
+               step_residual=float(max(s.residual for s in steps)), errors=field_errors(pb, x, ref))
     sim.destroy()
     print("ACCURACY" + json.dumps(out))
 

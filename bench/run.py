@@ -11,7 +11,11 @@ study; BENCH_QUICK=1 runs a reduced set; BENCH_PARTS=ae (say) runs only those pa
     c. scaling of string, full, partial for N = 10², …, 10⁶ (time per Newton iteration, per
        particle, peak memory, iterations, final residual)
     d. solver choices on the coupled problem: LU, GMRES + ILU / ASM, matrix-free operator,
-       SNES tolerance against error against time (Pareto front, default marked)
+       MUMPS, SNES tolerances: error of the whole answer against the extended-precision
+       reference against time (Pareto front, default marked)
+    e. strong scaling on 1 and 2 ranks
+    f. accuracy of the default solve against the extended-precision reference, 10⁴ … 10⁶
+    g. where the time and memory go at 10⁴, 10⁵, 10⁶ (wall, peak RSS, PETSc phases)
 """
 
 import json
@@ -186,43 +190,71 @@ def part_c(lines):
         lines += ["", f"![scaling]({f})", ""]
 
 
+def accuracy_child(scene, N, petsc=()):
+    """bench/accuracy.py in a fresh interpreter: solve, refine, errors (JSON) or None."""
+    p = subprocess.run([sys.executable, os.path.join(HERE, "accuracy.py"), scene, str(N), *petsc],
+                       capture_output=True, text=True, env=ENV, cwd=ROOT)
+    got = [ln for ln in p.stdout.splitlines() if ln.startswith("ACCURACY")]
+    if not got:
+        return dict(error=(p.stderr.strip().splitlines() or ["?"])[-1][:120])
+    return json.loads(got[0][8:])
+
+
 def part_d(lines):
+    """Solver choices and tolerances: solve time against the error of the whole answer (max
+    over every field, relative to the field's magnitude) against the extended-precision
+    reference; the Pareto front, the default marked."""
     N = 1001 if QUICK else 10001
-    kw = dict(particles=N, elements=(N - 1) // 5, load_steps=1)
-    ref = child("full", kw, petsc=("-snes_atol", "1e-9", "-snes_rtol", "0"), timed=False)
-    q_ref = np.array(ref["q1"])
+    F = float(np.hypot(1e4, 1e4))
     configs = [
-        ("LU (default)", ()),
+        ("LU, default tolerances", ()),
+        ("LU, Newton (Jacobian every iteration)", ("-snes_lag_jacobian", "1")),
         ("GMRES + ILU(0)", ("-ksp_type", "gmres", "-pc_type", "ilu", "-ksp_rtol", "1e-12")),
         ("GMRES + ASM/LU", ("-ksp_type", "gmres", "-pc_type", "asm", "-sub_pc_type", "lu", "-ksp_rtol", "1e-12")),
         ("GMRES + Jacobi", ("-ksp_type", "gmres", "-pc_type", "jacobi", "-ksp_rtol", "1e-12", "-ksp_max_it", "2000")),
         ("matrix-free op. + LU PC", ("-snes_mf_operator", "-ksp_type", "gmres", "-ksp_rtol", "1e-10")),
-        ("LU, Jacobian lagged 2", ("-snes_lag_jacobian", "2", "-snes_max_it", "100")),
+        ("MUMPS LU", ("-pc_factor_mat_solver_type", "mumps")),
     ]
-    for tol in (1e-4, 1e-6, 1e-8, 1e-11):
-        configs.append((f"LU, atol {tol:g}·‖F‖", ("-snes_atol", f"{tol * np.hypot(1e4, 1e4):g}", "-snes_stol", "0")))
-    lines += [f"## d. Solver choices (full overlap, {N} particles)", "",
-              "| solver | solve [s] | Newton its | ‖R‖/‖F‖ | error of q_x(particle 1) |", "|---|---:|---:|---:|---:|"]
+    for tol in (1e-4, 1e-6, 1e-8, 1e-10, 1e-12):
+        configs.append((f"LU, atol {tol:g}·‖F‖", ("-snes_atol", f"{tol * F:g}", "-snes_rtol", "0", "-snes_stol", "0")))
+    lines += [f"## d. Solver choices (full overlap, {N} particles, one load step a stage)", "",
+              "Error: max over every field (qx, qy, ω of every particle; u, v, θ of every node) of the "
+              "difference to the extended-precision reference, relative to the field's largest magnitude.", "",
+              "| solver | solve [s] | Newton its | Jacobians | ‖R‖ step / ‖F‖ | error (max over fields) |",
+              "|---|---:|---:|---:|---:|---:|"]
     pts = []
     for name, opts in configs:
-        r = min((child("full", kw, petsc=opts, timed=False) for _ in range(2)), key=lambda d: d.get("solve", 1e9))
-        if "error" in r or not r.get("complete"):
-            lines.append(f"| {name} | – | – | – | failed: {r.get('error', 'incomplete')[:60]} |")
+        runs = [accuracy_child("full", N, opts) for _ in range(2)]
+        r = min(runs, key=lambda d: d.get("solve_s", 1e9))
+        if "errors" not in r:
+            lines.append(f"| {name} | – | – | – | – | failed: {str(r.get('error'))[:70]} |")
+            print(lines[-1], flush=True)
             continue
-        err = abs(r["q1"][0] - q_ref[0]) / abs(q_ref[0])
-        lines.append(f"| {name} | {r['solve']:.3f} | {r['its']} | {r['rel']:.1e} | {err:.1e} |")
-        pts.append((name, r["solve"], max(err, 1e-17)))
+        err = max(r["errors"].values())
+        lines.append(f"| {name} | {r['solve_s']:.3f} | {r['its']} | {r['jacobians']} | "
+                     f"{r['step_residual'] / r['F']:.1e} | {err:.1e} |")
+        pts.append((name, r["solve_s"], max(err, 1e-17)))
         print(lines[-1], flush=True)
 
     def draw(ax):
+        front = sorted(pts, key=lambda p: p[1])
+        best, pareto = np.inf, []
+        for p in front:
+            if p[2] < best:
+                best = p[2]
+                pareto.append(p)
+        ax.loglog([p[1] for p in pareto], [p[2] for p in pareto], "-", color="0.7", label="Pareto front")
         for name, t, e in pts:
-            ax.loglog(t, e, "*" if name.startswith("LU (default)") else "o", ms=12 if "default" in name else 6)
+            d = name.startswith("LU, default")
+            ax.loglog(t, e, "*" if d else "o", ms=13 if d else 6, color="C3" if d else "C0")
             ax.annotate(name, (t, e), fontsize=6)
-        ax.set(xlabel="solve time [s]", ylabel="relative error of particle-1 q_x", title="error vs cost (default: star)")
+        ax.set(xlabel="solve time [s]", ylabel="max field error vs reference",
+               title="error vs cost (default: star)")
+        ax.legend(fontsize=7)
         ax.grid(alpha=.3)
 
     f = plot("pareto.png", draw)
-    lines += ["", "The reference is LU with atol 1e-9 N.  Errors at round-off level are shown as 1e-17.", ""]
+    lines += ["", "Errors at round-off level are shown as 1e-17 in the plot.", ""]
     if f:
         lines += [f"![pareto]({f})", ""]
 
@@ -282,20 +314,83 @@ def part_f(lines):
               "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for scene in ("full", "partial", "string"):
         for N in sizes:
-            p = subprocess.run([sys.executable, os.path.join(HERE, "accuracy.py"), scene, str(N)],
-                               capture_output=True, text=True, env=ENV, cwd=ROOT)
-            got = [ln for ln in p.stdout.splitlines() if ln.startswith("ACCURACY")]
-            if not got:
-                lines.append(f"| {scene} | {N} | failed: {(p.stderr.strip().splitlines() or ['?'])[-1]} |")
-                continue
-            r = json.loads(got[0][8:])
+            r = accuracy_child(scene, N)
             if "errors" not in r:
-                lines.append(f"| {scene} | {N} | {r.get('error')} |")
+                lines.append(f"| {scene} | {N} | failed: {r.get('error')} |")
                 continue
             e = r["errors"]
             cells = " | ".join(f"{e[k]:.1e}" for k in ("qx", "qy", "omega", "u", "v", "theta"))
             lines.append(f"| {scene} | {N} | {cells} | {r['residual_answer'] / r['F']:.1e} | "
                          f"{r['residual_reference'] / r['F']:.1e} |")
+            print(lines[-1], flush=True)
+    lines.append("")
+
+
+PHASES = (("set-up", ("mpdemSetup",)), ("Jacobian", ("SNESJacobianEval",)),
+          ("LU", ("MatLUFactorNum", "MatLUFactorSym")), ("solves", ("MatSolve",)),
+          ("residual", ("SNESFunctionEval",)), ("output", ("mpdemOutput",)))
+
+
+def cli_phases(scene, N, load_steps=1):
+    """The CLI in a fresh process with -log_view and an output file: wall time, peak RSS and
+    the PETSc events of each phase (s), the Jacobian count and the iteration count."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        cmd = ["/usr/bin/time", "-v", sys.executable, "-m", "mpdem_petsc", "-scene", scene, "-particles", str(N),
+               "-quiet", "-allow_large_deformation", "-log_view", f":{d}/lv.txt", "-output", f"{d}/r.h5"]
+        if load_steps:
+            cmd += ["-load_steps", str(load_steps)]
+        if scene == "full":
+            cmd += ["-elements", str((N - 1) // 5)]
+        t = time.perf_counter()
+        p = subprocess.run(cmd, capture_output=True, text=True, env=ENV, cwd=ROOT)
+        wall = time.perf_counter() - t
+        if p.returncode != 0:
+            return dict(error=(p.stderr.strip().splitlines() or ["?"])[0][:100])
+        ev = {}
+        with open(f"{d}/lv.txt") as f:
+            for ln in f:
+                w = ln.split()
+                if len(w) > 4 and w[0] in {e for _, es in PHASES for e in es} | {"mpdemSolve"}:
+                    ev[w[0]] = (int(w[1]), float(w[3]))
+    rss = max([int(ln.split(":")[1]) / 1024.0 for ln in p.stderr.splitlines() if "Maximum resident set size" in ln]
+              or [float("nan")])
+    return dict(wall=wall, rss=rss, ev=ev)
+
+
+def part_g(lines):
+    """Where the time and memory go at 10⁴, 10⁵, 10⁶ particles (issue targets)."""
+    sizes = [N for N in (10001, 100001, 1000001) if N <= MAX_N]
+    lines += ["## g. Where the time goes at scale (whole process, one load step a stage)", "",
+              "Wall: the whole `python -m mpdem_petsc` process (interpreter, MPI and PETSc start, "
+              "set-up, solve, HDF5 output).  Phases: PETSc events from `-log_view` (s); LU is numeric + "
+              "symbolic; Jacobians: numeric factorizations of J.", "",
+              "| scene | N | wall [s] | peak RSS [MB] | " + " | ".join(n for n, _ in PHASES) +
+              " | Jacobians | µs per particle |",
+              "|---|---:|---:|---:|" + "---:|" * len(PHASES) + "---:|---:|"]
+    data = {}
+    for scene in ("full", "partial", "string"):
+        for N in sizes:
+            r = cli_phases(scene, N)
+            if "error" in r:
+                lines.append(f"| {scene} | {N} | failed: {r['error']} |")
+                print(lines[-1], flush=True)
+                continue
+            cells = " | ".join(f"{sum(r['ev'].get(e, (0, 0.0))[1] for e in es):.2f}" for _, es in PHASES)
+            jac = r["ev"].get("MatLUFactorNum", (0, 0))[0]
+            lines.append(f"| {scene} | {N} | {r['wall']:.2f} | {r['rss']:.0f} | {cells} | {jac} | "
+                         f"{r['wall'] / N * 1e6:.1f} |")
+            data.setdefault(scene, []).append((N, r["wall"] / N * 1e6))
+            print(lines[-1], flush=True)
+    if 1000001 in sizes:
+        r1 = cli_phases("full", 1000001, load_steps=0)  # the scene's default load steps
+        if "error" not in r1:
+            lines += ["", f"Full overlap at 10⁶ with the scene's default load steps: wall {r1['wall']:.1f} s, "
+                      f"peak {r1['rss']:.0f} MB, {r1['ev'].get('MatLUFactorNum', (0, 0))[0]} Jacobians."]
+    for scene, v in data.items():
+        if len(v) > 1:
+            lines.append(f"- {scene}: time per particle 10⁶ / 10⁴ = {v[-1][1] / v[0][1]:.2f}")
     lines.append("")
 
 
@@ -303,8 +398,8 @@ def main():
     lines = ["# Benchmark report (`make bench`)", "",
              f"Machine: {os.cpu_count()} cores, python {sys.version.split()[0]}; generated {time.strftime('%Y-%m-%d %H:%M')}.",
              "Best of several runs where repeated.  Quote ratios, not absolute times.", ""]
-    only = os.environ.get("BENCH_PARTS", "abcdef")
-    for key, part in zip("abcdef", (part_a, part_b, part_c, part_d, part_e, part_f)):
+    only = os.environ.get("BENCH_PARTS", "abcdefg")
+    for key, part in zip("abcdefg", (part_a, part_b, part_c, part_d, part_e, part_f, part_g)):
         if key not in only:
             continue
         part(lines)
