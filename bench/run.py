@@ -196,7 +196,8 @@ def accuracy_child(scene, N, petsc=()):
                        capture_output=True, text=True, env=ENV, cwd=ROOT)
     got = [ln for ln in p.stdout.splitlines() if ln.startswith("ACCURACY")]
     if not got:
-        return dict(error=(p.stderr.strip().splitlines() or ["?"])[-1][:120])
+        last = (p.stderr.strip().splitlines() or ["?"])[-1]
+        return dict(error=last.split("): ")[-1][:120])  # the SNES reason, not the load
     return json.loads(got[0][8:])
 
 
@@ -227,7 +228,7 @@ def part_d(lines):
         runs = [accuracy_child("full", N, opts) for _ in range(2)]
         r = min(runs, key=lambda d: d.get("solve_s", 1e9))
         if "errors" not in r:
-            lines.append(f"| {name} | – | – | – | – | failed: {str(r.get('error'))[:70]} |")
+            lines.append(f"| {name} | – | – | – | – | failed: {str(r.get('error'))[:90]} |")
             print(lines[-1], flush=True)
             continue
         err = max(r["errors"].values())
