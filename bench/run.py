@@ -167,7 +167,9 @@ def part_c(lines):
         for N in (101, 1001, 10001, 100001, 1000001):
             if N > MAX_N:
                 continue
-            kw = dict(particles=N, load_steps=1)
+            # (at 10⁶ the default loads rotate the far end by 0.63 rad, beyond the validity
+            # bound: a numerical benchmark, so accepted explicitly)
+            kw = dict(particles=N, load_steps=1, allow_large_deformation=True)
             if scene == "full":
                 kw["elements"] = (N - 1) // 5
             if scene == "partial":
@@ -277,7 +279,7 @@ def part_e(lines):
     sizes = [10001] if QUICK else [100001] + ([1000001] if MAX_N >= 1000001 else [])
     for N in sizes:
         base = [sys.executable, "-m", "mpdem_petsc", "-scene", "full", "-particles", str(N), "-elements",
-                str((N - 1) // 5), "-load_steps", "1", "-quiet", "-log_view"]
+                str((N - 1) // 5), "-load_steps", "1", "-quiet", "-log_view", "-allow_large_deformation"]
         runs = [(1, "LU", []), (2, "redundant LU (default)", [])]
         if N <= 100001:
             runs.append((2, "FGMRES + ASM/LU", asm))
