@@ -15,6 +15,13 @@ inside the package, mpdem_petsc/presets/NAME.toml, found through importlib.resou
   fig12_unscaled  fig12 with q̄ = 1
   fig13           fig12 with q̂ = (0, 0, 0.9)
 
+A scene file may take the materials of other scene files with ``include = "FILE.toml"`` (or a
+list; relative to the including file): the keys of `INCLUDED_KEYS` that the including model
+reads — the rod's material, section and q̄, the spheres' — not their geometry, loads or run
+settings.  The including file's own keys win over the included ones, later includes over
+earlier ones.  This is how a calibrated continuum (``python -m mpdem_petsc.calibrate
+-fit_output FILE.toml``) enters other scenes.
+
 `load_scene_file` checks the keys (not the values: `Param.convert` does, in `resolve`);
 `to_toml` writes a resolved scene back (``-print_scene``).  Reading only: nothing here
 creates a file.
@@ -47,8 +54,33 @@ def scene_file_for(name: str):
     return path
 
 
-def load_scene_file(path) -> tuple[str, dict, dict]:
-    """(model, parameter values, PETSc options) of a TOML scene file, keys checked.
+#: what ``include`` takes from another scene file: the materials of the rod and the spheres
+INCLUDED_KEYS = ("fe_E", "fe_nu", "fe_radius", "fe_kappa", "fe_gamma", "fe_ell", "beam_form", "qbar",
+                 "de_radius", "de_E", "de_nu", "de_B", "contact_radius", "contact_moment")
+
+
+def _included(path, names, model, seen) -> dict:
+    """The `INCLUDED_KEYS` values (that ``model`` reads) of the files ``names`` included by
+    ``path``, later files winning."""
+    if isinstance(names, str):
+        names = [names]
+    if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+        raise SceneError(f"{path}: include = {names!r}; allowed: a file name or a list of file names")
+    if not isinstance(path, Path):
+        raise SceneError(f"{path}: a packaged preset cannot include other files")
+    out = {}
+    for name in names:
+        target = (path.parent / name).resolve()
+        if target in seen:
+            raise SceneError(f"{path}: include = {name!r} includes itself (a cycle through {str(target)!r})")
+        _, values, _ = load_scene_file(target, seen | {target})
+        out.update({k: v for k, v in values.items() if k in INCLUDED_KEYS and k in MODEL_KEYS[model]})
+    return out
+
+
+def load_scene_file(path, _seen=frozenset()) -> tuple[str, dict, dict]:
+    """(model, parameter values, PETSc options) of a TOML scene file, keys checked, its
+    ``include`` files' materials merged under its own keys.
 
     ``path`` is a file name or a `Traversable` (a packaged preset)."""
     if isinstance(path, (str, os.PathLike)):
@@ -64,6 +96,7 @@ def load_scene_file(path) -> tuple[str, dict, dict]:
         raise SceneError(
             f"{path}: key 'model' = {model!r} is not allowed; allowed: one of {', '.join(MODEL_KEYS)}"
         )
+    include = data.pop("include", None)
     values, petsc = {}, {}
     for key, val in data.items():
         if isinstance(val, dict):
@@ -81,6 +114,9 @@ def load_scene_file(path) -> tuple[str, dict, dict]:
     for k, (v, where) in values.items():
         if k not in allowed:
             raise SceneError(f"{where}: unknown key {k!r} for model {model!r}; allowed: {', '.join(allowed)}")
+    if include is not None:
+        me = path.resolve() if isinstance(path, Path) else path
+        values = {**_included(path, include, model, _seen | {me}), **values}
     return model, values, petsc
 
 
