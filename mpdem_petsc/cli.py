@@ -43,7 +43,7 @@ def _print_help(name, params, out):
     out.write("  -scene_file FILE.toml     load the scene from a TOML file (options override it)\n")
     out.write("  -print_scene              print the resolved scene as TOML and exit\n")
     out.write("  -xdmf                     also write an XDMF companion of -output for ParaView\n")
-    out.write("scenes: beam fig4 string full partial fig8 fig9 fig10 fig12 fig12_unscaled fig13\n\n")
+    out.write("scenes: beam fig4 string full partial fig8 fig9 fig10 fig12 fig12_unscaled fig13 window\n\n")
 
 
 _ROOT = [True]  # rank 0 prints and writes; every rank computes and returns the same code

@@ -93,3 +93,60 @@ def automatic(p: dict, given: set) -> dict:
     if model == "partial" and not (given & REGION_KEYS) and given & {"particles", "de_radius"}:
         return partial(p["particles"], p["de_radius"]).as_params()
     return {}
+
+
+@dataclass(frozen=True)
+class Window:
+    """The window layout: ``particles`` spheres from x = 0, the regions and the mesh nodes."""
+
+    particles: int
+    regions: Regions
+    nodes: np.ndarray
+
+
+def window(W: int, N_total: int, R: float, spacings: int = 4, overlap_elements: int = 1,
+           continuum_elements: int = 2) -> Window:
+    """A DE window of W spheres at the loaded end of the rod that replaces an all-particle
+    string of N_total spheres (issue 16), with §2.4.4's overlap between them.  D = 2R, the
+    overlap's elements of length h = spacings·D, n = overlap_elements of them in B̂ and in B̃:
+
+        B^DE  spheres 1 … W at x = 0 … (W - 1)D
+        B̂     [W D, W D + n h]           free spheres, on the nodes' L2 projection
+        B̃     (hat_end, hat_end + n h]   ghosts up to its middle, x_N = tilde_end - n h/2
+        B̄     (tilde_end, (N_total - 1)D]  ``continuum_elements`` equal elements to the clamp,
+                                          where the all-particle string's last sphere is fixed
+
+    so N = W + n·spacings + ⌊n·spacings/2⌋ + 1 spheres.  W = 4, N_total = 21, spacings 4, one
+    element each, 2 continuum elements is the report's partial overlap (`partial` at N = 11).
+    The continuum's elements may be longer than the overlap's (a coarse B̄ is where the
+    coupled model saves its cost)."""
+    D = 2.0 * R
+    h = spacings * D
+    start = W * D
+    hat_end = start + overlap_elements * h
+    tilde_end = hat_end + overlap_elements * h
+    clamp = D * (N_total - 1)
+    n = overlap_elements * spacings
+    nodes = np.concatenate([start + h * np.arange(2 * overlap_elements), np.linspace(tilde_end, clamp,
+                                                                                      continuum_elements + 1)])
+    return Window(particles=W + n + n // 2 + 1, nodes=nodes,
+                  regions=Regions(mesh_start=start, mesh_end=clamp, hat_end=hat_end, tilde_end=tilde_end))
+
+
+def window_of(p: dict) -> Window:
+    """`window` with the parameters of a resolved window scene ``p``."""
+    return window(p["window"], p["total_particles"], p["de_radius"], p["overlap_spacings"], p["overlap_elements"],
+                  p["continuum_elements"])
+
+
+def check_window(p: dict) -> None:
+    """The clamp (the all-particle string's last sphere) must lie beyond the overlap:
+    total_particles - 1 > window + 2·overlap_elements·overlap_spacings (`SceneError`)."""
+    from .schema import SceneError
+
+    need = p["window"] + 2 * p["overlap_elements"] * p["overlap_spacings"] + 2
+    if p["total_particles"] < need:
+        raise SceneError(
+            f"total_particles = {p['total_particles']} leaves no continuum after window = {p['window']} and the "
+            f"overlap (2 x {p['overlap_elements']} elements of {p['overlap_spacings']} spacings); allowed: "
+            f"total_particles >= {need} (window + 2*overlap_elements*overlap_spacings + 2)")

@@ -7,6 +7,8 @@
   fig8         both alone, no coupling: runs "de" and "fe"
   full         coupled, full overlap (eq. 122), one run "full"
   partial      coupled, partial overlap (eqs. 125-126), one run "partial"
+  window       coupled, partial overlap: a DE window at the loaded end of a continuum that ends
+               at a long string's clamp (`layouts.window`), one run "window"
 """
 
 from __future__ import annotations
@@ -80,6 +82,13 @@ def _coupled(p) -> Run:
     return Run(p["model"], lay, law_of(p), section_of(p), p["beam_form"], p["qbar"], p["qhat"])
 
 
+def _window(p) -> Run:
+    w = layouts.window_of(p)
+    lay = Layout(xp=layouts.string(w.particles, p["de_radius"]), radius=p["de_radius"], nodes=w.nodes, coupled=True,
+                 fe_radius=p["fe_radius"], hat_end=w.regions.hat_end, tilde_end=w.regions.tilde_end)
+    return Run("window", lay, law_of(p), section_of(p), p["beam_form"], p["qbar"], p["qhat"])
+
+
 def build_runs(p: dict) -> list[Run]:
     """The runs of the resolved scene ``p`` (module docstring), in the order they are solved."""
     model = p["model"]
@@ -91,4 +100,6 @@ def build_runs(p: dict) -> list[Run]:
         return [_string(p, "string")]
     if model == "fig8":
         return [_string(p, "de"), _rod(p, "fe")]
+    if model == "window":
+        return [_window(p)]
     return [_coupled(p)]

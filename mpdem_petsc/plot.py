@@ -231,7 +231,7 @@ def _profiles(axes, res):
             cols = (ex.u(xs - xn[0]), ex.v(xs - xn[0]), ex.theta(xs - xn[0]))
             for k in range(3):
                 axes[k].plot(xs * 100, cols[k] * 1e3, "-", label="exact rod", **_EXACT)
-    if model == "partial" and "fe_x" in r:
+    if model in ("partial", "window") and "fe_x" in r:
         for a in axes:
             _shade_regions(a, r, p)
     for k in range(3):

@@ -14,6 +14,8 @@ inside the package, mpdem_petsc/presets/NAME.toml, found through importlib.resou
   partial / fig12 partial overlap, eqs. 125-126, q̂ = 0, q̄ = (0.0195, 0.8, 0.85)
   fig12_unscaled  fig12 with q̄ = 1
   fig13           fig12 with q̂ = (0, 0, 0.9)
+  window          a DE window of 20 spheres at the loaded end of a 201-sphere string, then the
+                  §2.4.4 overlap and the continuum up to the string's clamp (issue 16)
 
 A scene file may take the materials of other scene files with ``include = "FILE.toml"`` (or a
 list; relative to the including file): the keys of `INCLUDED_KEYS` that the including model
@@ -38,7 +40,7 @@ from .schema import MODEL_KEYS, SceneError
 
 SCENE_NAMES = (
     "beam", "fig4", "string", "full", "partial",
-    "fig8", "fig9", "fig10", "fig12", "fig12_unscaled", "fig13",
+    "fig8", "fig9", "fig10", "fig12", "fig12_unscaled", "fig13", "window",
 )
 
 #: the presets are scene files shipped inside the package, mpdem_petsc/presets/NAME.toml

@@ -77,11 +77,13 @@ def _check_consistency(p: dict) -> None:
     model = p["model"]
     if "mesh_start" in p and not p["mesh_end"] > p["mesh_start"]:
         raise SceneError(f"mesh_end = {p['mesh_end']:g} m must be > mesh_start = {p['mesh_start']:g} m")
-    if model in ("string", "full", "partial", "fig8") and p["Fx"] <= 0.0:
+    if model in ("string", "full", "partial", "fig8", "window") and p["Fx"] <= 0.0:
         raise SceneError(
             f"Fx = {p['Fx']:g} N would open contact 1 at load step 1; allowed: Fx > 0 "
             "(Hertz contacts carry no tension and the axial preload carries the transverse load)"
         )
+    if model == "window":
+        layouts.check_window(p)
     if model == "partial":
         if not (p["mesh_start"] < p["hat_end"] <= p["tilde_end"] <= p["mesh_end"]):
             raise SceneError(

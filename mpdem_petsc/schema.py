@@ -153,6 +153,13 @@ _P = [
     Param("qhat", "triple", "-", "energy factors q-hat (u, v, theta) in the overlap", 0.0, 1.0, hi_open=True),
     Param("hat_end", "real", "m", "right end of the full overlap B-hat (a mesh node)", -1e6, 1e6),
     Param("tilde_end", "real", "m", "right end of the partial overlap B-tilde (a mesh node)", -1e6, 1e6),
+    # the window layout (issue 16): a DE window at the loaded end of a long string's continuum
+    Param("window", "int", "-", "spheres of the open DE window B^DE at the loaded end", 1, 10**8),
+    Param("total_particles", "int", "-", "spheres of the all-particle string the window replaces (clamp at its end)",
+          2, 10**8),
+    Param("overlap_spacings", "int", "-", "length of an overlap element, in sphere spacings 2R", 2, 10**6),
+    Param("overlap_elements", "int", "-", "elements of B-hat and of B-tilde each", 1, 10**6),
+    Param("continuum_elements", "int", "-", "equal elements of the pure continuum B-bar up to the clamp", 1, 10**8),
     # run
     Param("output", "str", "-", "results file (HDF5); none if empty"),
     Param("quiet", "bool", "-", "no progress lines on stderr"),
@@ -178,6 +185,9 @@ MODEL_KEYS = {
     "full": _LOADS + _FE + _DE + ("qhat",) + _RUN,
     "partial": _LOADS + _FE + _DE + ("qhat", "hat_end", "tilde_end") + _RUN,
     "fig8": _LOADS + _FE + _DE + _RUN,
+    "window": _LOADS + tuple(k for k in _FE if k not in ("elements", "mesh_start", "mesh_end"))
+    + tuple(k for k in _DE if k != "particles") + ("qhat", "window", "total_particles", "overlap_spacings",
+                                                   "overlap_elements", "continuum_elements") + _RUN,
 }
 #: the run parameters a scene file need not give
 RUN_DEFAULTS = dict(output="", quiet=False, allow_large_deformation=False)

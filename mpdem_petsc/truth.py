@@ -1,0 +1,137 @@
+"""The coupled model against the all-particle truth (issue 16).
+
+The truth is a string of N_total spheres solved entirely as particles (scene model string,
+the last sphere fixed); the coupled model is a window scene (`layouts.window`: W spheres at
+the loaded end, the §2.4.4 overlap, the rod up to the string's clamp) or the full overlap of
+the same string (model full, §2.4.3: the mesh under every sphere, the report's benchmark for
+nearly homogeneous deformation).  Both are solved through `simulation.Simulation` under the
+same load path; the errors are those of the final step (the report's loads), per component c:
+
+  window     e_c = max_{i ≤ W} |q_c,i − q*_c,i| / max_{i ≤ W} |q*_c,i|        c = qx, qy, ω
+  continuum  e_c = max_{x_j ∈ B̄} |F_c(x_j) − q*_c,j| / max_{x_j ∈ B̄} |q*_c,j|  F = (u, v, θ)
+
+with q* the truth's spheres, F the rod's field at the truth's centroids x_j in the pure
+continuum B̄ = (tilde_end, clamp) of the window layout (`fields.fe_field_at`).  The window's
+displacement error is max(e_qx, e_qy), its rotation error e_ω.  Run times are wall-clock
+set-up + solve of each model in this process (`Answer.seconds`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import layouts
+from .fields import fe_field_at
+from .schema import MODEL_KEYS
+
+_DE_KEYS = MODEL_KEYS["string"]
+_FULL_KEYS = MODEL_KEYS["full"]
+
+
+@dataclass
+class Answer:
+    """The final state of one model: particles' (q_x, q_y, ω), the rod's nodes and dofs."""
+
+    q: np.ndarray
+    xp: np.ndarray
+    nodes: np.ndarray
+    fe_dofs: np.ndarray
+    seconds: float
+    unknowns: int
+    iterations: int
+
+
+def solve_scene(scene: str, overrides: dict) -> Answer:
+    """Resolve ``scene`` with ``overrides`` (quiet, no results file) and solve it; raises the
+    run's error."""
+    from .scenes import resolve
+    from .simulation import Simulation
+
+    t0 = time.perf_counter()
+    sim = Simulation(resolve(scene, dict(overrides, quiet=True, output=""), where="argument"))
+    try:
+        res = sim.solve(write=False)
+    finally:
+        sim.destroy()
+    seconds = time.perf_counter() - t0
+    if res.error is not None:
+        raise res.error
+    rr = res.runs[0]
+    return Answer(q=rr.particles_q[-1], xp=rr.layout.xp.copy(), nodes=rr.layout.nodes.copy(), fe_dofs=rr.fe_dofs[-1],
+                  seconds=seconds, unknowns=int(rr.n), iterations=int(rr.iterations.sum()))
+
+
+def truth_of(p: dict) -> Answer:
+    """The all-particle string of the resolved window scene ``p``: total_particles spheres."""
+    kw = {k: p[k] for k in _DE_KEYS if k in p and k not in ("output", "quiet")}
+    return solve_scene("string", dict(kw, particles=p["total_particles"]))
+
+
+def full_overlap_of(p: dict) -> Answer:
+    """The full overlap (model full) of the window scene's string: the mesh under all
+    total_particles spheres, elements of the window's overlap length (the last one shorter
+    when the string's length is no multiple of it)."""
+    kw = {k: p[k] for k in _FULL_KEYS if k in p and k not in ("output", "quiet", "elements", "mesh_start",
+                                                               "mesh_end", "particles")}
+    n = p["total_particles"]
+    kw.update(particles=n, elements=max(1, -(-(n - 1) // p["overlap_spacings"])), mesh_start=0.0)
+    return solve_scene("full", kw)
+
+
+def window_errors(q, q_truth, W: int) -> dict:
+    """e_qx, e_qy, e_omega over spheres 1 … W (module docstring), and their maxima."""
+    d = np.abs(q[:W] - q_truth[:W]).max(axis=0)
+    m = np.abs(q_truth[:W]).max(axis=0)
+    e = np.where(m > 0, d / np.where(m > 0, m, 1.0), d)
+    out = dict(qx=float(e[0]), qy=float(e[1]), omega=float(e[2]))
+    out.update(displacement=max(out["qx"], out["qy"]), rotation=out["omega"])
+    return out
+
+
+def continuum_errors(nodes, fe_dofs, x_truth, q_truth, x_from: float) -> dict:
+    """e_u, e_v, e_theta of the rod against the truth's spheres at x > ``x_from`` (B̄)."""
+    sel = (x_truth > x_from + 1e-9 * max(1.0, abs(x_from))) & (x_truth <= nodes[-1] * (1 + 1e-12))
+    F = fe_field_at(nodes, fe_dofs, x_truth[sel])[0]
+    qt = q_truth[sel]
+    d = np.abs(F - qt).max(axis=0)
+    m = np.abs(qt).max(axis=0)
+    e = np.where(m > 0, d / np.where(m > 0, m, 1.0), d)
+    out = dict(u=float(e[0]), v=float(e[1]), theta=float(e[2]))
+    out.update(displacement=max(out["u"], out["v"]), rotation=out["theta"])
+    return out
+
+
+@dataclass
+class Comparison:
+    """One coupled model against the truth: its errors, run times and sizes."""
+
+    model: str  # window | full
+    params: dict
+    window: dict
+    continuum: dict
+    seconds: float
+    seconds_truth: float
+    unknowns: int
+    unknowns_truth: int
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def speedup(self) -> float:
+        return self.seconds_truth / self.seconds
+
+
+def compare(p: dict, truth: Answer | None = None, model: str = "window") -> Comparison:
+    """The window scene ``p`` (resolved), or its full-overlap equivalent (``model = "full"``),
+    against ``truth`` (solved here when None)."""
+    truth = truth or truth_of(p)
+    ans = solve_scene("window", {k: p[k] for k in MODEL_KEYS["window"] if k not in ("output", "quiet")}) \
+        if model == "window" else full_overlap_of(p)
+    w = layouts.window_of(p)
+    return Comparison(
+        model=model, params=p, window=window_errors(ans.q, truth.q, p["window"]),
+        continuum=continuum_errors(ans.nodes, ans.fe_dofs, truth.xp, truth.q, w.regions.tilde_end),
+        seconds=ans.seconds, seconds_truth=truth.seconds, unknowns=ans.unknowns, unknowns_truth=truth.unknowns,
+        extra=dict(iterations=ans.iterations, particles=int(ans.q.shape[0]), elements=int(ans.nodes.size - 1)))
