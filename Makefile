@@ -26,7 +26,7 @@ export OMPI_MCA_rmaps_base_oversubscribe := 1
 SYSTEM_PACKAGES := libopenblas-dev libopenmpi-dev openmpi-bin gfortran \
   libmumps-dev libscalapack-openmpi-dev libsuperlu-dist-dev
 
-.PHONY: install system-deps check-petsc run test bench fuzz plots clean
+.PHONY: install system-deps check-petsc run test bench bench-truth fuzz plots clean
 
 install: $(STAMP)
 
@@ -71,6 +71,11 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) bench/run.py
+	$(PY) bench/truth.py
+
+# bench part g alone (calibration and truth comparison, issue 16): its section of bench/REPORT.md
+bench-truth: $(STAMP)
+	$(PY) bench/truth.py
 
 fuzz: $(STAMP)
 	$(PY) bench/fuzz.py

@@ -171,7 +171,7 @@ def check_fit_input(p, fit, fit_lower, fit_upper, fit_steps, fit_target, fit_wei
     hi = hi0 if hi is None else hi
     for k, lab in enumerate(fs.labels):
         for name, b in (("fit_lower", lo[k]), ("fit_upper", hi[k])):
-            bad = b < fs.lowest[k] or (fs.open_low[k] and b == fs.lowest[k]) or b > 1e15
+            bad = b < fs.lowest[k] or (fs.open_low[k] and b == fs.lowest[k]) or b > fs.highest
             if bad:
                 raise SceneError(f"{where}: {name} = {b:g} for {lab} is out of range; allowed: {fs.describe(k)}")
         if lo[k] > hi[k]:
@@ -291,6 +291,11 @@ def fit_response(p, x, q, *, fit, bounds, fit_steps, fit_target, weights, tao=No
     pb.lower, pb.upper = bounds_s
     cal = _outcome(pb, out, hand, lower, upper, r_hand, fixed, fit_steps, fit_target, weights)
     cal.unused_options = unused
+    if unused and options_prefix is None:
+        import warnings
+
+        warnings.warn("TAO option(s) " + ", ".join(unused) + " were not read by TAO (misspelled, or not used by "
+                      "the chosen type)", UserWarning, stacklevel=3)
     return cal
 
 

@@ -61,16 +61,18 @@ class FitSet:
     units: tuple
     lowest: tuple  # smallest allowed bound of each (closed unless in ``open_low``)
     open_low: tuple
+    highest: float  # largest allowed bound (the scene's range of q̄; 1e15 for the moduli)
 
     def describe(self, k) -> str:
         lb = "(" if self.open_low[k] else "["
-        return f"{lb}{self.lowest[k]:g}, 1e+15]"
+        return f"{lb}{self.lowest[k]:g}, {self.highest:g}]"
 
 
 FIT_SETS = {
-    "qbar": FitSet("qbar", ("qbar_u", "qbar_v", "qbar_theta"), ("-", "-", "-"), (0.0, 0.0, 0.0), (True, True, True)),
+    "qbar": FitSet("qbar", ("qbar_u", "qbar_v", "qbar_theta"), ("-", "-", "-"), (0.0, 0.0, 0.0), (True, True, True),
+                   1e6),
     "moduli": FitSet("moduli", ("lambda", "mu", "kappa", "gamma"), ("Pa", "Pa", "Pa", "N"),
-                     (0.0, 0.0, 0.0, 0.0), (False, True, False, False)),
+                     (0.0, 0.0, 0.0, 0.0), (False, True, False, False), 1e15),
 }
 
 

@@ -95,7 +95,7 @@ def test_the_fitted_scene_file_runs_and_other_scenes_include_it(tmp_path):
 @pytest.mark.parametrize("kw, msg", [
     (dict(fit="stiffness"), "fit = 'stiffness' is not allowed; allowed: one of qbar, moduli"),
     (dict(fit_lower="1,1,1", fit_upper="2,0.5,2"), "fit_lower = 1 > fit_upper = 0.5 for qbar_v; allowed"),
-    (dict(fit_lower="0,1,1"), r"fit_lower = 0 for qbar_u is out of range; allowed: \(0, 1e\+15\]"),
+    (dict(fit_lower="0,1,1"), r"fit_lower = 0 for qbar_u is out of range; allowed: \(0, 1e\+06\]"),
     (dict(fit_lower="1,1"), "fit_lower = '1,1' cannot be read; allowed: 3 comma-separated"),
     (dict(fit_weights=(0, 0, 0)), "fit_weights .* allowed: three numbers >= 0, not all 0"),
     (dict(fit_target="middle"), "fit_target = 'middle' is not allowed; allowed: one of field, tip"),
@@ -145,3 +145,9 @@ def test_fe_field_at_points_is_the_elements_interpolation():
     assert F == pytest.approx(np.stack([u(x), v(x), th(x)], axis=-1), rel=1e-14, abs=1e-15)
     with pytest.raises(ValueError, match="outside the mesh"):
         fe_field_at(nodes, D, [0.31])
+
+
+def test_a_tao_option_tao_never_read_is_a_warning_in_the_api():
+    with pytest.warns(UserWarning, match="tao_max_itt"):
+        cal = calibrate("fig8", load_steps=1, tao={"tao_max_itt": 3})
+    assert cal.unused_options == ["tao_max_itt"] and cal.converged

@@ -1,0 +1,350 @@
+"""Bench part g: calibration of the continuum and the coupled model against the truth (issue 16).
+
+    python bench/truth.py            writes section "g." of bench/REPORT.md and bench/truth_*.png
+    BENCH_QUICK=1 python bench/truth.py      N_total up to 10⁴ only
+    BENCH_MAX_N=100001 python bench/truth.py caps the cost study
+
+`part_g(lines)` appends the section to a report being built (bench/run.py can call it as one
+more part); run alone, this file replaces its own section of bench/REPORT.md (or appends it).
+
+  1. the fits (`mpdem_petsc.calibrate`): q̄ on fig8, q̄ on fig8 with κ = 0, the moduli
+  2. the truth comparison at N_total = 201: W ∈ {5, 10, 20, 50, 100}, overlap elements of 4 and
+     2 spacings (the continuum meshed alike), q̂ ∈ {0, ½}, three continua, and the full overlap
+  3. the cost: N_total = 10³ … 10⁶ (runs above 2·10⁵ spheres under flock /tmp/big.lock), the
+     truth's time against the window model's at its window error; the speed-up at 10⁶
+  4. the plots: window error against W; error against run time (the Pareto front)
+
+Each N_total is measured in a child process (JSON on stdout): the truth, then every coupled
+model of the list, best of ``REPEAT`` runs for the small ones.  Errors: `mpdem_petsc.truth`.
+"""
+
+import json
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+sys.path.insert(0, ROOT)
+ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+           PYTHONPATH=ROOT + os.pathsep + os.environ.get("PYTHONPATH", ""))
+QUICK = os.environ.get("BENCH_QUICK") == "1"
+MAX_N = int(os.environ.get("BENCH_MAX_N", "10001" if QUICK else "1000001"))
+BIG = 200_000  # above this many spheres a run takes the machine's big-run lock
+HEADING = "## g. Calibration and truth comparison (issue 16)"
+WS = (5, 10, 20, 50, 100)
+
+
+# ---------------------------------------------------------------------- child: one N_total
+def child(N, configs, repeat):
+    import petsc4py
+
+    petsc4py.init([])
+    from mpdem_petsc import truth as tr
+    from mpdem_petsc.scenes import resolve
+
+    def best(fn):
+        out = None
+        for _ in range(repeat):
+            a = fn()
+            out = a if out is None or a.seconds < out.seconds else out
+        return out
+
+    base = resolve("window", dict(total_particles=N, allow_large_deformation=True))
+    truth = best(lambda: tr.truth_of(base))
+    rows = []
+    for cfg in configs:
+        kw = dict(cfg["scene"], total_particles=N, allow_large_deformation=True)
+        p = resolve("window", kw)
+        try:
+            c = min((tr.compare(p, truth, model=cfg.get("model", "window")) for _ in range(repeat)),
+                    key=lambda c: c.seconds)
+        except Exception as exc:  # a refusal or failure is a row of its own
+            rows.append(dict(cfg, error=str(exc).splitlines()[0][:120]))
+            continue
+        rows.append(dict(cfg, window=c.window, continuum=c.continuum, seconds=c.seconds, unknowns=c.unknowns,
+                         **c.extra))
+    print("TRUTH" + json.dumps(dict(N=N, truth_seconds=truth.seconds, truth_unknowns=truth.unknowns,
+                                    truth_iterations=truth.iterations, rows=rows)))
+
+
+def measure(N, configs, repeat=3):
+    cmd = [sys.executable, os.path.abspath(__file__), "--child", str(N), json.dumps(configs), str(repeat)]
+    cmd = ["/usr/bin/time", "-v"] + cmd
+    if N > BIG:
+        cmd = ["flock", "/tmp/big.lock"] + cmd
+    t = time.perf_counter()
+    p = subprocess.run(cmd, capture_output=True, text=True, env=ENV, cwd=ROOT)
+    got = [ln for ln in p.stdout.splitlines() if ln.startswith("TRUTH")]
+    if not got:
+        return dict(N=N, error=(p.stderr.strip().splitlines() or ["?"])[-1], wall=time.perf_counter() - t)
+    out = json.loads(got[0][5:])
+    for ln in p.stderr.splitlines():
+        if "Maximum resident set size" in ln:
+            out["rss_mb"] = int(ln.split(":")[1]) / 1024.0
+    return out
+
+
+# ---------------------------------------------------------------------- parent
+def fits():
+    """The three calibrations (and their time)."""
+    from mpdem_petsc.calibrate import calibrate
+
+    out = {}
+    for name, kw in (("q̄ fit", {}), ("q̄ fit, κ = 0", dict(fe_kappa=0.0)), ("moduli fit", dict(fit="moduli"))):
+        t = time.perf_counter()
+        cal = calibrate("fig8", **kw)
+        out[name] = (cal, time.perf_counter() - t)
+    return out
+
+
+def continua(cals):
+    """The rods compared: fig8's hand-tuned one and the calibrated ones (scene overrides)."""
+    c = {"hand-tuned": dict(qbar=(0.077, 5.5, 1.0))}
+    for name in ("q̄ fit", "q̄ fit, κ = 0"):
+        cal = cals[name][0]
+        c[name] = dict(qbar=[float(v) for v in cal.values], **({"fe_kappa": 0.0} if "κ" in name else {}))
+    return c
+
+
+def matrix_configs(rods, N=201):
+    cfgs = []
+    for rod, kw in rods.items():
+        for qh in (0.0, 0.5):
+            for s in (4, 2):
+                for W in WS:
+                    scene = dict(kw, window=W, qhat=[qh] * 3, overlap_spacings=s,
+                                 continuum_elements=max(1, (N - 1 - W - 2 * s) // s))
+                    cfgs.append(dict(rod=rod, qhat=qh, s=s, W=W, scene=scene))
+                cfgs.append(dict(rod=rod, qhat=qh, s=s, W=20, model="full",
+                                 scene=dict(kw, window=20, qhat=[qh] * 3, overlap_spacings=s)))
+    return cfgs
+
+
+def cost_configs(rods, N):
+    """The cost study: windows of 5, 20, 100 spheres on a coarse continuum (16 elements: exact for
+    the κ = 0 rod) and, up to 10⁵, on one meshed like the overlap; for the κ = 0 rod and W = 20
+    also q̂ = ½, 2 spacings an element, and the full overlap (q̂ = 0 and ½, up to 10⁵ spheres)."""
+    cfgs = []
+
+    def add(rod, W, ne, qh=0.0, s=4, model="window"):
+        scene = dict(rods[rod], window=W, qhat=[qh] * 3, overlap_spacings=s, continuum_elements=max(1, ne))
+        cfgs.append(dict(rod=rod, qhat=qh, s=s, W=W, ne=ne, model=model, scene=scene))
+
+    for rod in ("q̄ fit, κ = 0", "hand-tuned"):
+        for W in (5, 20, 100):
+            for ne in (16,) + (((N - 1 - W - 8) // 4,) if N <= 100001 else ()):
+                add(rod, W, ne)
+    k0 = "q̄ fit, κ = 0"
+    add(k0, 20, 16, qh=0.5)
+    add(k0, 20, 16, s=2)
+    if N <= 100001:
+        for qh in (0.0, 0.5):
+            add(k0, 20, (N - 1) // 4, qh=qh, model="full")
+    return cfgs
+
+
+def fmt(x):
+    return "–" if x is None else f"{x:.2e}"
+
+
+def section_fits(lines, cals):
+    lines += ["### g1. The fits (fig8: the string alone and the rod alone, Fx = Fy = 10 kN, stage ends, "
+              "displacements weighted)", "",
+              "| fit | TAO | iterations | FE solves | time [s] | fitted | misfit ‖r‖ | hand-tuned ‖r‖ | "
+              "(EA, GA, DI) / scene moduli |", "|---|---|---:|---:|---:|---|---:|---:|---|"]
+    for name, (cal, t) in cals.items():
+        vals = ", ".join(f"{lab} {v:.5g}" for lab, v in zip(cal.labels, cal.values))
+        notes = "".join(f"; {x} held" for x in cal.insensitive) + "".join(f"; {x} on a bound" for x in cal.at_bound)
+        lines.append(f"| {name} | {cal.tao.tao_type} {cal.tao.reason_name} | {cal.tao.iterations} | "
+                     f"{cal.evaluations} | {t:.2f} | {vals}{notes} | {cal.residual:.3e} | {cal.residual_hand:.3e} | "
+                     + ", ".join(f"{r:.4g}" for r in cal.ratios) + " |")
+    lines += ["", "‖r‖: RMS relative misfit of u and v over the 21 spheres at the two stage ends; hand-tuned: "
+              "fig8's rod as printed, q̄ = (0.077, 5.5, 1.0).  The moduli with q̄ = 1 cannot fit: the string is "
+              "25× stiffer in shear than in compression, a rod with eq. 59's moduli never is (docs/TRUTH.md §1).", ""]
+
+
+def section_matrix(lines, m):
+    lines += [f"### g2. Window and continuum errors, N_total = {m['N']} (final load step)", "",
+              f"Truth: the string of {m['N']} spheres, {m['truth_seconds'] * 1e3:.1f} ms, {m['truth_unknowns']} "
+              "unknowns.  e: max over the window's spheres (continuum: the truth's spheres in B̄) of the "
+              "difference, relative to the truth's largest value there.  s: overlap element length in spacings "
+              "(the continuum meshed alike).", "",
+              "| rod | q̂ | s | W | window e_qx | e_qy | e_ω | continuum e_u | e_v | e_θ | time [ms] | speed-up |",
+              "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in m["rows"]:
+        W = "full overlap" if r.get("model") == "full" else r["W"]
+        if "error" in r:
+            lines.append(f"| {r['rod']} | {r['qhat']:g} | {r['s']} | {W} | {r['error']} |")
+            continue
+        w, c = r["window"], r["continuum"]
+        lines.append(f"| {r['rod']} | {r['qhat']:g} | {r['s']} | {W} | {fmt(w['qx'])} | {fmt(w['qy'])} | "
+                     f"{fmt(w['omega'])} | {fmt(c['u'])} | {fmt(c['v'])} | {fmt(c['theta'])} | "
+                     f"{r['seconds'] * 1e3:.1f} | {m['truth_seconds'] / r['seconds']:.2f} |")
+    lines.append("")
+
+
+def section_cost(lines, costs):
+    lines += ["### g3. Cost against the truth", "",
+              "| N_total | truth [s] | truth unknowns | peak RSS [MB] | rod | W | B̄ elements | coupled [ms] | "
+              "unknowns | window e_qx | e_qy | e_ω | speed-up |", "|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for m in costs:
+        if "error" in m:
+            lines.append(f"| {m['N']} | failed: {m['error'][:100]} |")
+            continue
+        for r in m["rows"]:
+            head = f"| {m['N']} | {m['truth_seconds']:.3f} | {m['truth_unknowns']} | {m.get('rss_mb', float('nan')):.0f} "
+            if "error" in r:
+                lines.append(head + f"| {r['rod']}, q̂ = {r['qhat']:g}, s = {r['s']} | {r['W']} | {r['ne']} | "
+                             f"{r['error']} |")
+                continue
+            w = r["window"]
+            what = f"{r['rod']}, q̂ = {r['qhat']:g}, s = {r['s']}"
+            W, ne = ("full overlap", r.get("elements", "")) if r.get("model") == "full" else (r["W"], r["ne"])
+            lines.append(head + f"| {what} | {W} | {ne} | {r['seconds'] * 1e3:.1f} | {r['unknowns']} | "
+                         f"{fmt(w['qx'])} | {fmt(w['qy'])} | {fmt(w['omega'])} | "
+                         f"{m['truth_seconds'] / r['seconds']:.1f} |")
+    lines.append("")
+
+
+def headline(costs):
+    """At the largest N_total: the fastest coupled model at window displacement error ≤ 1 %, and
+    the fastest with W = 20 (the goal's window), with their speed-ups over the truth."""
+    m = [c for c in costs if "rows" in c]
+    if not m:
+        return None
+    m = max(m, key=lambda c: c["N"])
+    ok = [r for r in m["rows"] if "window" in r and r["window"]["displacement"] <= 0.01]
+    out = dict(N=m["N"], truth=m["truth_seconds"], best=None, w20=None)
+    if ok:
+        out["best"] = min(ok, key=lambda r: r["seconds"])
+        w20 = [r for r in ok if r["W"] == 20 and r.get("model") != "full"]
+        out["w20"] = min(w20, key=lambda r: r["seconds"]) if w20 else None
+    return out
+
+
+def plot(name, draw, figsize=(7.5, 4.6)):
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return None
+    fig, axes = plt.subplots(1, 2, figsize=figsize)
+    draw(axes)
+    fig.tight_layout()
+    fig.savefig(os.path.join(HERE, name), dpi=110)
+    plt.close(fig)
+    return name
+
+
+def plots(m, costs):
+    rows = [r for r in m["rows"] if "window" in r and r.get("model") != "full"]
+    keys = sorted({(r["rod"], r["qhat"], r["s"]) for r in rows})
+
+    def by_w(axes):
+        for k, a in zip(("displacement", "rotation"), axes):
+            for key in keys:
+                sel = sorted((r for r in rows if (r["rod"], r["qhat"], r["s"]) == key), key=lambda r: r["W"])
+                a.loglog([r["W"] for r in sel], [max(r["window"][k], 1e-16) for r in sel], "o-", ms=3,
+                         label=f"{key[0]}, q̂={key[1]:g}, s={key[2]}")
+            a.axhline(0.01, color="k", lw=0.8, ls=":")
+            a.set(xlabel="window W [spheres]", ylabel=f"window {k} error", title=f"N_total = {m['N']}")
+            a.grid(alpha=0.3)
+        axes[0].legend(fontsize=5)
+
+    f1 = plot("truth_window_error.png", by_w)
+
+    floor = 1e-12
+
+    def pareto(axes):
+        for a, mm in zip(axes, [c for c in costs if "rows" in c][-2:]):
+            pts = [(r["seconds"], max(r["window"]["displacement"], floor), r) for r in mm["rows"] if "window" in r]
+            styles = (("window, q̄ fit κ = 0", "o", lambda r: r["rod"] != "hand-tuned" and r.get("model") != "full"),
+                      ("window, hand-tuned", "s", lambda r: r["rod"] == "hand-tuned"),
+                      ("full overlap", "^", lambda r: r.get("model") == "full"))
+            for label, mk, pick in styles:
+                sel = [(t, e) for t, e, r in pts if pick(r)]
+                if sel:
+                    a.loglog(*zip(*sel), mk, ms=4, label=label)
+            front, best = [], np.inf
+            for t, e, _ in sorted(pts, key=lambda x: x[:2]):
+                if e < best * (1 - 1e-6):
+                    front.append((t, e))
+                    best = e
+            front.append((mm["truth_seconds"], floor))
+            a.step(*zip(*front), where="post", color="k", lw=0.8, label="Pareto front")
+            a.loglog([mm["truth_seconds"]], [floor], "*", ms=12, label="truth")
+            a.axhline(0.01, color="k", lw=0.8, ls=":")
+            a.set(xlabel="run time [s]", ylabel=f"window displacement error (≤ {floor:g}: exact)",
+                  title=f"N_total = {mm['N']}")
+            a.grid(alpha=0.3)
+            a.legend(fontsize=6)
+
+    f2 = plot("truth_pareto.png", pareto)
+    return [f for f in (f1, f2) if f]
+
+
+def part_g(lines):
+    t0 = time.perf_counter()
+    lines += [HEADING, "", "Commands: `python -m mpdem_petsc.calibrate` (the fits), `python bench/truth.py` "
+              "(this section).  Derivations and why: docs/TRUTH.md, decisions T1–T8.", ""]
+    cals = fits()
+    section_fits(lines, cals)
+    rods = continua(cals)
+    m = measure(201, matrix_configs(rods), repeat=3)
+    if "error" in m:
+        lines += [f"truth comparison failed: {m['error']}", ""]
+        return
+    section_matrix(lines, m)
+    sizes = [n for n in (1001, 10001, 100001, 1000001) if n <= MAX_N]
+    costs = []
+    for N in sizes:
+        costs.append(measure(N, cost_configs(rods, N), repeat=1 if N > BIG else 3))
+        print(f"N_total {N}: done", flush=True)
+    section_cost(lines, costs)
+    h = headline(costs)
+    for key, what in (("w20", "W = 20"), ("best", "fastest")):
+        r = h and h[key]
+        if r:
+            lines += [f"**Speed-up at N_total = {h['N']}, {what}**, window displacement error ≤ 1 %: "
+                      f"{h['truth'] / r['seconds']:.0f}× ({r['rod']}, q̂ = {r['qhat']:g}, s = {r['s']}, W = {r['W']}, "
+                      f"{r['ne']} B̄ elements: {r['seconds'] * 1e3:.1f} ms against the truth's {h['truth']:.2f} s; "
+                      f"window e_qx {r['window']['qx']:.1e}, e_qy {r['window']['qy']:.1e}, e_ω "
+                      f"{r['window']['omega']:.2f}).", ""]
+        elif h:
+            lines += [f"At N_total = {h['N']} no coupled model ({what}) reached a window displacement error ≤ 1 %.", ""]
+    for f in plots(m, costs):
+        lines += [f"![{f}]({f})", ""]
+    lines += [f"(section measured in {time.perf_counter() - t0:.0f} s)", ""]
+
+
+def main():
+    lines = []
+    part_g(lines)
+    path = os.path.join(HERE, "REPORT.md")
+    old = open(path).read() if os.path.exists(path) else "# Benchmark report (`make bench`)\n"
+    if HEADING in old:
+        head, rest = old.split(HEADING, 1)
+        nxt = rest.find("\n## ")
+        tail = rest[nxt + 1:] if nxt >= 0 else ""
+        new = head + "\n".join(lines) + ("\n" + tail if tail else "")
+    else:
+        new = old.rstrip("\n") + "\n\n" + "\n".join(lines)
+    with open(path, "w") as f:
+        f.write(new.rstrip("\n") + "\n")
+    print("wrote section g of bench/REPORT.md")
+
+
+if __name__ == "__main__":
+    if len(sys.argv) > 1 and sys.argv[1] == "--child":
+        child(int(sys.argv[2]), json.loads(sys.argv[3]), int(sys.argv[4]))
+    else:
+        import petsc4py
+
+        petsc4py.init([])
+        main()
