@@ -1,6 +1,7 @@
 """Bench part g: calibration of the continuum and the coupled model against the truth (issue 16).
 
     python bench/truth.py            writes section "g." of bench/REPORT.md and bench/truth_*.png
+    python bench/truth.py --plots    the figures again from the numbers of the last run (truth_data.json)
     BENCH_QUICK=1 python bench/truth.py      N_total up to 10⁴ only
     BENCH_MAX_N=100001 python bench/truth.py caps the cost study
 
@@ -190,13 +191,15 @@ def section_matrix(lines, m):
 def section_cost(lines, costs):
     lines += ["### g3. Cost against the truth", "",
               "| N_total | truth [s] | truth unknowns | peak RSS [MB] | rod | W | B̄ elements | coupled [ms] | "
-              "unknowns | window e_qx | e_qy | e_ω | speed-up |", "|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+              "unknowns | window e_qx | e_qy | e_ω | speed-up |",
+              "|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for m in costs:
         if "error" in m:
             lines.append(f"| {m['N']} | failed: {m['error'][:100]} |")
             continue
         for r in m["rows"]:
-            head = f"| {m['N']} | {m['truth_seconds']:.3f} | {m['truth_unknowns']} | {m.get('rss_mb', float('nan')):.0f} "
+            rss = m.get("rss_mb", float("nan"))
+            head = f"| {m['N']} | {m['truth_seconds']:.3f} | {m['truth_unknowns']} | {rss:.0f} "
             if "error" in r:
                 lines.append(head + f"| {r['rod']}, q̂ = {r['qhat']:g}, s = {r['s']} | {r['W']} | {r['ne']} | "
                              f"{r['error']} |")
@@ -246,11 +249,14 @@ def plots(m, costs):
     rows = [r for r in m["rows"] if "window" in r and r.get("model") != "full"]
     keys = sorted({(r["rod"], r["qhat"], r["s"]) for r in rows})
 
+    colors = {rod: f"C{i}" for i, rod in enumerate(sorted({k[0] for k in keys}))}
+
     def by_w(axes):
         for k, a in zip(("displacement", "rotation"), axes):
             for key in keys:
                 sel = sorted((r for r in rows if (r["rod"], r["qhat"], r["s"]) == key), key=lambda r: r["W"])
-                a.loglog([r["W"] for r in sel], [max(r["window"][k], 1e-16) for r in sel], "o-", ms=3,
+                a.loglog([r["W"] for r in sel], [max(r["window"][k], 1e-16) for r in sel],
+                         "-" if key[1] == 0 else "--", marker="o" if key[2] == 4 else "s", ms=3, color=colors[key[0]],
                          label=f"{key[0]}, q̂={key[1]:g}, s={key[2]}")
             a.axhline(0.01, color="k", lw=0.8, ls=":")
             a.set(xlabel="window W [spheres]", ylabel=f"window {k} error", title=f"N_total = {m['N']}")
@@ -285,7 +291,7 @@ def plots(m, costs):
             a.grid(alpha=0.3)
             a.legend(fontsize=6)
 
-    f2 = plot("truth_pareto.png", pareto)
+    f2 = plot("truth_pareto.png", pareto) if [c for c in costs if "rows" in c] else None
     return [f for f in (f1, f2) if f]
 
 
@@ -318,6 +324,8 @@ def part_g(lines):
                       f"{r['window']['omega']:.2f}).", ""]
         elif h:
             lines += [f"At N_total = {h['N']} no coupled model ({what}) reached a window displacement error ≤ 1 %.", ""]
+    with open(os.path.join(HERE, "truth_data.json"), "w") as f:  # the measured numbers, for re-plotting
+        json.dump(dict(matrix=m, costs=costs), f)
     for f in plots(m, costs):
         lines += [f"![{f}]({f})", ""]
     lines += [f"(section measured in {time.perf_counter() - t0:.0f} s)", ""]
@@ -341,7 +349,11 @@ def main():
 
 
 if __name__ == "__main__":
-    if len(sys.argv) > 1 and sys.argv[1] == "--child":
+    if len(sys.argv) > 1 and sys.argv[1] == "--plots":  # the figures again from truth_data.json
+        with open(os.path.join(HERE, "truth_data.json")) as f:
+            d = json.load(f)
+        print(plots(d["matrix"], d["costs"]))
+    elif len(sys.argv) > 1 and sys.argv[1] == "--child":
         child(int(sys.argv[2]), json.loads(sys.argv[3]), int(sys.argv[4]))
     else:
         import petsc4py

@@ -125,7 +125,8 @@ class Calibration:
 
         head = ["# Calibrated continuum: python -m mpdem_petsc.calibrate", "#"]
         head += ["# " + ln.strip() for ln in self.summary()]
-        head += ["#", "# Run it (the string alone and the fitted rod alone): python -m mpdem_petsc -scene_file THIS.toml",
+        head += ["#", "# Run it (the string alone and the fitted rod alone):",
+                 "#   python -m mpdem_petsc -scene_file THIS.toml",
                  '# Take its rod and spheres into another scene file: include = "THIS.toml"', ""]
         body = to_toml({**self.scene_params(), "petsc": {}}).splitlines()[1:]
         return "\n".join(head + body) + "\n"
