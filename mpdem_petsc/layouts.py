@@ -13,6 +13,10 @@ end, mesh_end; the load acts at x = 0 (sphere 1, or the beam's first node).
                                                                     gives mesh 4–20 cm, B̂ [4, 8],
                                                                     B̃ (8, 12] cm)
 
+  `window`     a DE window of W spheres at the loaded end of the continuum that replaces a
+               string of N_total spheres: §2.4.4's overlap after it, the rod up to the clamp at
+               x = (N_total − 1) D (issue 16)
+
 `automatic` decides when a scene takes `full`'s or `partial`'s bounds instead of its file's
 (a size was given but no bound); `resolve` applies it.  The presets' bounds are these
 formulas at their own N and R, so a preset is unchanged by them.
