@@ -1,0 +1,252 @@
+"""Mass and rotary inertia of the coupled system and the kinetic-energy partition (report eqs.
+42-48, 91-92, 103-113).  Plain numpy builders, no PETSc.
+
+DE (eq. 91: "M^Q is a mass and rotary inertia matrix (not given in section 2.3)").  Sphere α
+of radius R and density ρ_DE carries, on its dofs (q_x, q_y, ω),
+
+    m = ρ_DE (4/3) π R³,   I_p = (2/5) m R²                     (a diagonal mass by nature)
+
+FE (eqs. 42-48; Q = 0 for the circular section, so m^{uθ} = m^{θu} = 0).  Element e of
+length h, area A, second moment I, density ρ_FE, in the nodal order [u1, v1, θ1, v3, u2, v2, θ2]:
+
+    m^{uu,e}  = ∫ ρA Nᵘᵀ Nᵘ dx    = ρAh/6  [[2, 1], [1, 2]]                    (42)
+    m^{vv,e}  = ∫ ρA Nᵛᵀ Nᵛ dx    = ρAh/30 [[4, -1, 2], [-1, 4, 2], [2, 2, 16]] (43; corner 1, corner 2, middle)
+    m^{θθ1,e} = ∫ ρI Nᶿᵀ Nᶿ dx    = ρIh/6  [[2, 1], [1, 2]]                    (44, 47)
+    m^{θθ2,e} = ∫ ρA j Nᶿᵀ Nᶿ dx  = ρAjh/6 [[2, 1], [1, 2]]                    (48)
+
+Eq. 48 prints ρ j without the area; it is read with A, as the stiffness blocks of the same
+equation (γA, κA) and as units demand: ρ j A per unit length is a rotary inertia per length
+(kg·m).  j is the micro-inertia of the micropolar continuum (m²); we take j = ℓ²/10, the
+(2/5)R² of a sphere of diameter ℓ (the report's ℓ = 1 cm is the grain diameter 2R), so a
+continuum of the spheres' density carries their rotary inertia per unit mass
+(docs/DECISIONS.md D2).  The lumped variant (``-fe_mass lumped``) takes row sums: h/2, h/2 for
+u and θ, h/6, h/6, 2h/3 for v (all positive, Simpson's weights).
+
+Partition of the kinetic energy (eqs. 110-113, regions of `partitioning`), one weight per
+particle and per element:
+
+    particles   1 in B^DE (M^{DE,Q}),  1 - r̂ in B̂ (M̂^Q, eq. 111) and for the ghosts in B̃
+                (M^Q̂, eq. 110)
+    elements    r̂ in B̂ (M̂^D̂ = r̂⟨m⟩, eq. 112),  r̂ + r̃_e in B̃ (M̃ = r̂⟨m⟩ + r̃^e m, eq.
+                112-113),  1 in B̄ (M̄^D, eq. 113)
+
+with the homogenized ⟨m^e⟩ taken as the FE element mass m^e (the issue's reading) and r̃^e the
+volume fraction of element e outside the ghost spheres (the same number as q̃_e, eq. 119).
+The weighted masses are `MassModel`: a (Np, 3) particle mass per dof and the (Ne, 7, 7)
+weighted element blocks; T = ½ Σ m_p v_p² + ½ Σ_e v_eᵀ m_e v_e is its kinetic energy
+(`energy`).
+
+The coupled equations of motion (eqs. 108-109) carry these masses through the same B
+operators as the forces.  In the augmented system of `problem` (x = [P, Ď, Z]) that means:
+the inertial force of every particle dof goes where its contact force goes
+(`contactmap._targets`: a free dof to its own row, a ghost dof through N_Q̂Dᵀ to the free FE
+rows and through -N_Q̂D̂ᵀ to the Z rows), and the FE inertial force M_w Ď̈ goes where K_w Ď
+goes (free FE rows +, prescribed rows to their Z row with -, clamped rows nowhere).
+`augmented_mass_triplets` is that operator M_aug; eliminating the linear rows gives back the
+reduced masses of eqs. 108-109 with their cross terms B_D̂Qᵀ M^D̂ B_D̂Q … (never formed).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .element import MicropolarSection, element_dofs
+from .operators import Triplets
+from .partitioning import FE_FREE, FE_PRESCRIBED, FIXED, FREE_DE, FREE_HAT, GHOST, R_BAR, R_DE, R_HAT, \
+    R_TILDE, Layout
+
+FE_MASSES = ("consistent", "lumped")
+
+_M2 = np.array([[2.0, 1.0], [1.0, 2.0]]) / 6.0
+_MVV = np.array([[4.0, -1.0, 2.0], [-1.0, 4.0, 2.0], [2.0, 2.0, 16.0]]) / 30.0
+#: local (nodal-order) dofs of the u, v (corner 1, corner 2, middle) and θ blocks
+_U, _V, _T = (0, 4), (1, 5, 3), (2, 6)
+
+
+def sphere_mass(radius: float, rho: float) -> tuple[float, float]:
+    """(m, I_p) of a sphere: m = ρ (4/3) π R³, I_p = (2/5) m R² (kg, kg·m²)."""
+    m = rho * 4.0 / 3.0 * np.pi * radius**3
+    return float(m), float(0.4 * m * radius**2)
+
+
+def micro_inertia(section: MicropolarSection) -> float:
+    """j = ℓ²/10 (m²): the (2/5)R² per unit mass of a sphere of diameter ℓ (module docstring)."""
+    return float(section.ell**2 / 10.0)
+
+
+def element_mass(section: MicropolarSection, h, rho: float, lumped: bool = False) -> np.ndarray:
+    """Element mass m^e of eqs. 42-48 (Q = 0), (Ne, 7, 7) in the nodal dof order; ``lumped``:
+    its row sums on the diagonal."""
+    h = np.atleast_1d(np.asarray(h, dtype=float))
+    A, I, j = section.area, section.inertia, micro_inertia(section)
+    me = np.zeros((h.size, 7, 7))
+    hh = h[:, None, None]
+    for dofs, block, per_length in ((_U, _M2, rho * A), (_V, _MVV, rho * A), (_T, _M2, rho * (I + A * j))):
+        idx = np.array(dofs)
+        me[:, idx[:, None], idx[None, :]] = per_length * hh * block
+    if lumped:
+        rows = me.sum(axis=2)
+        me = np.zeros_like(me)
+        k = np.arange(7)
+        me[:, k, k] = rows
+    return me
+
+
+def element_mass_quadrature(section: MicropolarSection, h, rho: float, npoints: int = 3) -> np.ndarray:
+    """The same m^e by Gauss quadrature of eqs. 42-48 (an independent route, for the tests)."""
+    from .element import shape_u, shape_v
+
+    h = np.atleast_1d(np.asarray(h, dtype=float))
+    xg, wg = np.polynomial.legendre.leggauss(npoints)
+    A, I, j = section.area, section.inertia, micro_inertia(section)
+    me = np.zeros((h.size, 7, 7))
+    for xi, w in zip(xg, wg):
+        jac = (0.5 * h * w)[:, None, None]
+        for dofs, N, per_length in ((_U, shape_u(xi), rho * A), (_V, shape_v(xi), rho * A),
+                                    (_T, shape_u(xi), rho * (I + A * j))):
+            idx = np.array(dofs)
+            me[:, idx[:, None], idx[None, :]] += jac * per_length * np.outer(N, N)[None]
+    return me
+
+
+def particle_mass_weights(layout: Layout, rhat: float) -> np.ndarray:
+    """(Np,) kinetic-energy weight of each particle (eqs. 110-111): 1 in B^DE, 1 - r̂ for the
+    free particles in B̂ and the ghosts in B̃, 0 for a fixed particle (it does not move)."""
+    role = layout.particle_role
+    w = np.ones(role.size)
+    w[(role == FREE_HAT) | (role == GHOST)] = 1.0 - rhat
+    w[role == FIXED] = 0.0
+    return w
+
+
+def element_mass_weights(layout: Layout, rhat: float) -> np.ndarray:
+    """(Ne,) kinetic-energy weight of each element (eqs. 112-113): r̂ in B̂, r̂ + r̃_e in B̃
+    (r̃_e = q̃_e, the volume fraction outside the ghosts), 1 in B̄."""
+    reg = layout.element_region
+    w = np.ones(reg.size)
+    w[reg == R_HAT] = rhat
+    tilde = reg == R_TILDE
+    w[tilde] = rhat + layout.qtilde[tilde]
+    return w
+
+
+@dataclass
+class MassModel:
+    """The partitioned masses of a scene: ``particle`` (Np, 3) the weighted mass of every
+    particle dof (m, m, I_p times its weight), ``dofs`` (Ne, 7) and ``blocks`` (Ne, 7, 7) the
+    weighted element masses, and the unweighted ones for reference."""
+
+    layout: Layout
+    particle: np.ndarray
+    dofs: np.ndarray
+    blocks: np.ndarray
+    particle_unweighted: np.ndarray
+    blocks_unweighted: np.ndarray
+
+    @property
+    def nP(self) -> int:
+        return self.particle.size
+
+    @property
+    def nD(self) -> int:
+        return 4 * self.dofs.shape[0] + 3 if self.dofs.shape[0] else 0
+
+    def fe_times(self, V) -> np.ndarray:
+        """M_w V for an FE vector V (nD,), element by element."""
+        if not self.nD:
+            return np.zeros(0)
+        f = np.einsum("eab,eb->ea", self.blocks, np.asarray(V, dtype=float)[self.dofs])
+        return np.bincount(self.dofs.ravel(), weights=f.ravel(), minlength=self.nD)
+
+    def times(self, v_logical, nP: int, nD: int) -> np.ndarray:
+        """The physical mass times a logical velocity (P and Ď blocks; Z gets 0)."""
+        out = np.zeros(np.size(v_logical))
+        out[:nP] = self.particle.ravel() * v_logical[:nP]
+        if nD:
+            out[nP:nP + nD] = self.fe_times(v_logical[nP:nP + nD])
+        return out
+
+    def total(self) -> dict:
+        """Total translational mass (u and v) and rotary inertia (θ) of the partition (kg, kg,
+        kg·m²): Σ weighted particle masses + Σ weighted element masses (a rigid motion's)."""
+        out = {}
+        for c, (name, loc) in enumerate((("u", _U), ("v", _V), ("theta", _T))):
+            idx = np.array(loc)
+            fe = float(self.blocks[:, idx[:, None], idx[None, :]].sum()) if self.blocks.size else 0.0
+            out[name] = float(self.particle[:, c].sum()) + fe
+        return out
+
+
+def mass_model(layout: Layout, radius: float | None, rho_de: float, section: MicropolarSection | None,
+               rho_fe: float, rhat: float = 0.0, lumped: bool = False) -> MassModel:
+    """The `MassModel` of a layout: spheres of ``radius`` and density ``rho_de``, the rod of
+    ``section`` and density ``rho_fe`` (consistent or ``lumped`` element mass), kinetic-energy
+    factor ``rhat`` (r̂, eqs. 110-113)."""
+    Np, Ne = layout.n_particles, layout.n_elements
+    mp = np.zeros((Np, 3))
+    if Np:
+        m, Ip = sphere_mass(radius, rho_de)
+        mp[:] = (m, m, Ip)
+    me = element_mass(section, layout.h, rho_fe, lumped) if Ne else np.zeros((0, 7, 7))
+    wp = particle_mass_weights(layout, rhat) if Np else np.zeros(0)
+    we = element_mass_weights(layout, rhat) if Ne else np.zeros(0)
+    return MassModel(layout, mp * wp[:, None], element_dofs(Ne), me * we[:, None, None], mp, me)
+
+
+def augmented_mass_triplets(dm, mass: MassModel, G: Triplets) -> Triplets:
+    """M_aug in the logical numbering of x = [P, Ď, Z] (module docstring): the inertial force
+    of each particle dof at the rows its contact force reaches (``contactmap._targets``),
+    M_w Ď̈ at the rows K_w Ď reaches.  Rows without mass (ghost, fixed, prescribed, clamped)
+    get none: they are the algebraic constraints of the augmented system."""
+    from .contactmap import _targets
+
+    rows, cols, vals = [], [], []
+    if dm.Np:
+        mp = mass.particle.ravel()
+        if dm.Ne and G.rows.size:
+            tp, tr, tw = _targets(dm, G)
+        else:
+            tp = dm.free_particle_dofs()
+            tr, tw = tp, np.ones(tp.size)
+        keep = mp[tp] != 0.0
+        rows.append(tr[keep])
+        cols.append(tp[keep])
+        vals.append((tw * mp[tp])[keep])
+    if dm.Ne:
+        r = np.broadcast_to(mass.dofs[:, :, None], mass.blocks.shape).ravel()
+        c = np.broadcast_to(mass.dofs[:, None, :], mass.blocks.shape).ravel()
+        v = mass.blocks.ravel()
+        nz = v != 0.0
+        r, c, v = r[nz], c[nz], v[nz]
+        role = dm.fe_role[r]
+        free = role == FE_FREE
+        rows.append(dm.fe_index(r[free]))
+        cols.append(dm.fe_index(c[free]))
+        vals.append(v[free])
+        hat = role == FE_PRESCRIBED
+        rows.append(dm.z_index_of_fe(r[hat]))
+        cols.append(dm.fe_index(c[hat]))
+        vals.append(-v[hat])
+        # clamped rows get nothing (algebraic rows k_s Ď)
+    if not rows:
+        return Triplets.empty()
+    return Triplets(np.concatenate(rows).astype(np.int64), np.concatenate(cols).astype(np.int64),
+                    np.concatenate(vals))
+
+
+def particle_regions(layout: Layout) -> np.ndarray:
+    """(Np,) region of each particle's kinetic energy: B^DE, B̂ (free and fixed), B̃ (ghosts)."""
+    role = layout.particle_role
+    reg = np.full(role.size, R_DE, dtype=np.int64)
+    reg[(role == FREE_HAT) | (role == FIXED)] = R_HAT
+    reg[role == GHOST] = R_TILDE
+    if not layout.n_elements:
+        reg[:] = R_DE
+    return reg
+
+
+__all__ = ["FE_MASSES", "sphere_mass", "micro_inertia", "element_mass", "element_mass_quadrature",
+           "particle_mass_weights", "element_mass_weights", "MassModel", "mass_model", "augmented_mass_triplets",
+           "particle_regions", "R_BAR", "FREE_DE"]
