@@ -177,6 +177,11 @@ def _progress(quiet):
     def progress(run, k, rec):
         if quiet:
             return
+        if hasattr(rec, "time"):  # a dynamic run's line (`integrator.TimeRecord`)
+            sys.stderr.write(
+                f"[{run}] step {rec.step:6d}  t={rec.time:11.4e} s  dt={rec.dt:9.3e} s  Newton its {rec.iterations:4d}"
+                f"  energy balance error {rec.balance:9.2e}  {rec.seconds:8.2f} s\n")
+            return
         if rec.note:
             sys.stderr.write(f"[{run}] {rec.note}\n")
         Fx, Fy, M = rec.load
@@ -256,7 +261,26 @@ def _sources(petsc_options, argv, params, sim=None):
     return {k: v for k, v in srcs.items() if k not in PARAMS and k != "options_left"}
 
 
+def _summary_dynamic(results, elapsed, out):
+    out.write(f"scene {results.scene}: dynamics in {elapsed:.2f} s\n")
+    for rr in results.runs:
+        if not rr.frames:
+            continue
+        last = rr.frames[-1]
+        bal = rr.balance[-1]
+        out.write(f"  [{rr.name}] {rr.integrator}: {rr.steps_taken} time steps of {rr.dt:.4g} s to t = {last.time:.6g} s"
+                  f" ({rr.stop_reason}); {len(rr.frames)} frames stored\n")
+        out.write(f"      energies at the end: kinetic {last.kinetic.sum():.6e} J, potential {last.potential.sum():.6e} J, "
+                  f"external work {last.work.sum():.6e} J, dissipated {last.dissipated.sum():.6e} J; "
+                  f"balance T+U+D-W {bal:+.3e} J\n")
+        if rr.Np:
+            q = rr.particles_q[-1, 0]
+            out.write(f"      particle 1 (x = {rr.layout.xp[0]:g} m) q = ({q[0]:.6e} m, {q[1]:.6e} m, {q[2]:.6e} rad)\n")
+
+
 def _summary(results, elapsed, out):
+    if getattr(results, "dynamic", False):
+        return _summary_dynamic(results, elapsed, out)
     out.write(f"scene {results.scene}: {sum(len(r.steps) for r in results.runs)} load steps in {elapsed * 1e3:.1f} ms\n")
     for rr in results.runs:
         its = int(rr.iterations.sum())

@@ -11,6 +11,8 @@ Layout (README "Results file (HDF5)", one table; later versions extend it, never
     /particles/role (Np,)   /contacts/overlap (S,Nc)  /contacts/region (Nc,)
     /runs/<name>/...  the same groups for every run of a multi-run scene (fig4, fig8)
     /xdmf/<run>/...   with -xdmf only: point coordinates and (u, v, 0) vectors for ParaView
+    a dynamic run (-dynamics): /time, the states and rates, /energy/... (`dynresults`); its
+                      XDMF has one grid per stored time
 
 Every dataset has an attribute ``units`` (one entry per component where it has components,
 e.g. ``"m, m, rad"``) and ``description``; a dataset with a component axis (the last) has
@@ -87,6 +89,20 @@ META = {
     "xdmf/fe_xyz": ("m, m, m", "x, y, z", "corner-node coordinates for ParaView"),
     "xdmf/fe_displacement": ("m, m, m", "u, v, 0", "corner-node displacement vector for ParaView"),
 }
+_DYN_XDMF = {
+    "xdmf/particles_velocity": ("m/s, m/s, m/s", "vx, vy, 0", "particle velocity vector for ParaView"),
+    "xdmf/fe_velocity": ("m/s, m/s, m/s", "u_dot, v_dot, 0", "corner-node velocity vector for ParaView"),
+}
+META.update(_DYN_XDMF)
+
+
+def _dynamic_meta():
+    from .dynresults import META as dyn
+
+    META.update(dyn)
+
+
+_dynamic_meta()
 _NAMES = {"particles/role": PARTICLE_ROLES, "fe/role": NODE_ROLES, "fe/region": REGIONS, "contacts/region": REGIONS}
 
 
@@ -273,8 +289,9 @@ def _put(g, rel, data, dtype=None, group=None):
     """Dataset ``rel`` of META (``group/name``) under ``g`` (or directly in ``group``), with
     its attributes."""
     units, comps, desc = META[rel]
-    grp, name = rel.split("/")
-    ds = (group if group is not None else g.require_group(grp)).create_dataset(name, data=np.asarray(data, dtype=dtype))
+    grp, name = rel.split("/") if "/" in rel else ("", rel)
+    where = group if group is not None else (g.require_group(grp) if grp else g)
+    ds = where.create_dataset(name, data=np.asarray(data, dtype=dtype))
     ds.attrs["units"] = units
     ds.attrs["description"] = desc
     if comps:
@@ -309,6 +326,11 @@ def load_factor(load, target, load_steps) -> np.ndarray:
 
 
 def _write_run(g, rr, params, particles=True, fe=True, steps=True):
+    if getattr(rr, "dynamic", False):
+        from .dynresults import write_run
+
+        write_run(g, rr, _put)
+        return
     if steps:
         _put(g, "steps/load", rr.load)
         target = (params.get("Fx", 0.0), params.get("Fy", 0.0), params.get("M", 0.0))
@@ -381,23 +403,30 @@ def _xdmf_arrays(h, g, base):
     def vec3(a):
         return np.concatenate([a[..., :2], np.zeros(a.shape[:-1] + (1,))], axis=-1)
 
+    dynamic = base + "time" in h
     if base + "particles" in h:
         x = h[base + "particles/x"][()]
         _put(h, "xdmf/particles_xyz", np.stack([x, 0 * x, 0 * x], axis=1), group=g)
         _put(h, "xdmf/particles_displacement", vec3(h[base + "particles/q"][()]), group=g)
-        _put(h, "xdmf/particles_force_de", vec3(h[base + "particles/f_de"][()]), group=g)
-        _put(h, "xdmf/particles_force_fe", vec3(h[base + "particles/f_fe"][()]), group=g)
+        if dynamic:
+            _put(h, "xdmf/particles_velocity", vec3(h[base + "particles/v"][()]), group=g)
+        else:
+            _put(h, "xdmf/particles_force_de", vec3(h[base + "particles/f_de"][()]), group=g)
+            _put(h, "xdmf/particles_force_fe", vec3(h[base + "particles/f_fe"][()]), group=g)
     if base + "fe" in h:
         x = h[base + "fe/x"][()]
         _put(h, "xdmf/fe_xyz", np.stack([x, 0 * x, 0 * x], axis=1), group=g)
         _put(h, "xdmf/fe_displacement", vec3(h[base + "fe/d"][()]), group=g)
+        if dynamic:
+            _put(h, "xdmf/fe_velocity", vec3(h[base + "fe/v"][()]), group=g)
 
 
 def _xdmf_text(h, groups, ref) -> str:
     """XDMF 3: per run a temporal collection (Time = /steps/load_factor), per step the
     particle cloud (Polyvertex: displacement (qx, qy, 0), rotation ω, the forces (fx, fy, 0)
     and moments of f_de and f_fe, role) and the FE mesh (Polyline through the corner nodes:
-    displacement (u, v, 0), rotation θ, role).  Every DataItem has Precision 8."""
+    displacement (u, v, 0), rotation θ, role).  Every DataItem has Precision 8.  A dynamic
+    run: one grid per stored time (Time = /time), velocities instead of forces."""
     def item(path, dims, number="Float"):
         return f'<DataItem Dimensions="{dims}" NumberType="{number}" Precision="8" Format="HDF">{ref}:{path}</DataItem>'
 
@@ -414,7 +443,8 @@ def _xdmf_text(h, groups, ref) -> str:
 
     out = ['<?xml version="1.0"?>', '<Xdmf Version="3.0">', "<Domain>"]
     for run, base in groups.items():
-        lam = h[base + "steps/load_factor"][()]
+        dynamic = base + "time" in h
+        lam = h[base + "time"][()] if dynamic else h[base + "steps/load_factor"][()]
         S = lam.size
         xg = f"/xdmf/{run}/"
         out.append(f'<Grid Name="{run}" GridType="Collection" CollectionType="Temporal">')
@@ -431,7 +461,9 @@ def _xdmf_text(h, groups, ref) -> str:
                            f'{topo}<Geometry GeometryType="XYZ">{item(xg + part + "_xyz", f"{n} 3")}</Geometry>')
                 out.append(attr("displacement", "Vector", slab(xg + part + "_displacement", S, k, n, 3)))
                 out.append(attr("rotation", "Scalar", slab(base + q, S, k, n, 3, 2)))
-                if part == "particles":
+                if dynamic:
+                    out.append(attr("velocity", "Vector", slab(xg + part + "_velocity", S, k, n, 3)))
+                if part == "particles" and not dynamic:
                     for f in ("de", "fe"):
                         out.append(attr(f"force_{f}", "Vector", slab(xg + f"particles_force_{f}", S, k, n, 3)))
                         out.append(attr(f"moment_{f}", "Scalar", slab(base + f"particles/f_{f}", S, k, n, 3, 2)))

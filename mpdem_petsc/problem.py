@@ -123,6 +123,10 @@ class CoupledProblem:
     line-search pre-check, built from a `DofMap`, the `operators`, a `ContactMap` and an
     `IncrementalState`."""
 
+    #: dynamics (`dynamics`): an overlap δn ≤ 0 is an open contact (its law carries nothing,
+    #: `opening.OpeningHertzMindlin`), not a domain error
+    allow_opening = False
+
     def __init__(
         self,
         layout: Layout,
@@ -249,6 +253,19 @@ class CoupledProblem:
         self._jacobians.append((A.mat, A, buf))
         return A.mat
 
+    def jacobian_values(self, P: PETSc.Mat) -> np.ndarray:
+        """The value array (CSR order, owned rows) of a matrix of `create_jacobian`: what
+        `fill_jacobian` writes (the dynamics adds its mass operator to a copy)."""
+        for mat, _, buf in self._jacobians:
+            if mat.handle and mat.handle == P.handle:
+                return buf
+        raise ValueError("jacobian_values: the matrix was not made by this problem's create_jacobian")
+
+    @property
+    def jacobian_pattern(self):
+        """(indptr, indices) of the Jacobian's CSR pattern, owned rows (global columns)."""
+        return self._J_pattern
+
     def fill_jacobian(self, k: Kinematics, P: PETSc.Mat):
         """The Jacobian at contact kinematics k into P (a matrix of `create_jacobian`): its
         contact slots from the tangent entries, in place."""
@@ -350,7 +367,7 @@ class CoupledProblem:
             if self.Nc:
                 k = self.state.kinematics(X)
                 self.last_kinematics = k
-                if self._any(np.any(k.dn <= 0.0)):
+                if not self.allow_opening and self._any(np.any(k.dn <= 0.0)):
                     # Hertz is undefined for δn ≤ 0: a domain error, never a NaN
                     set_function_domain_error(snes)
                     r[:] = np.inf

@@ -22,7 +22,7 @@ from pathlib import Path
 from . import layouts
 from .models import Run, build_runs, law_of, section_of, string_positions
 from .scenefile import SCENE_DIR, SCENE_NAMES, load_scene_file, scene_file_for, scene_parameters, to_toml
-from .schema import MODEL_KEYS, PARAMS, RUN_DEFAULTS, Param, SceneError
+from .schema import DYNAMICS_DEFAULTS, MODEL_KEYS, PARAMS, RUN_DEFAULTS, Param, SceneError
 
 __all__ = ["resolve", "check_output_path", "SceneError", "Param", "PARAMS", "MODEL_KEYS", "RUN_DEFAULTS",
            "SCENE_NAMES", "SCENE_DIR", "scene_file_for", "load_scene_file", "scene_parameters", "to_toml",
@@ -56,6 +56,7 @@ def resolve(name: str | None = None, overrides: dict | None = None, where: str =
     name, path, model, values, petsc, given = _scene_values(name, scene_file)
     allowed = MODEL_KEYS[model]
     p = dict(RUN_DEFAULTS, model=model, scene=name, scene_file=str(path), petsc=petsc)
+    p.update({k: v for k, v in DYNAMICS_DEFAULTS.items() if k in allowed})
     for k, (v, w) in values.items():
         p[k] = PARAMS[k].convert(v, w)
     missing = [k for k in allowed if k not in p]
@@ -69,15 +70,58 @@ def resolve(name: str | None = None, overrides: dict | None = None, where: str =
         p[key] = PARAMS[key].convert(value, where)
         given.add(key)
     p.update(layouts.automatic(p, given))
+    _check_dynamics(p, given, where)
     _check_consistency(p)
     return p
+
+
+def _extent(p) -> tuple[float, float]:
+    """[x_min, x_max] of a scene's spheres and mesh (from its parameters)."""
+    lo, hi = [], []
+    if "particles" in p:
+        lo.append(0.0)
+        hi.append(2.0 * p["de_radius"] * (p["particles"] - 1))
+    if "mesh_start" in p:
+        lo.append(p["mesh_start"])
+        hi.append(p["mesh_end"])
+    return min(lo), max(hi)
+
+
+def _check_dynamics(p: dict, given: set, where: str) -> None:
+    """The time-integration parameters: only with ``dynamics`` (a value other than the
+    default without it is bad input), a packet inside the scene (its centre a quarter
+    along the open string or rod unless given), a ramp with a duration, relaxation with
+    damping, a preload with Fx > 0."""
+    if "dynamics" not in p:
+        return
+    if not p["dynamics"]:
+        for k in DYNAMICS_DEFAULTS:
+            if k != "dynamics" and k in given and k in p and p[k] != DYNAMICS_DEFAULTS[k]:
+                raise SceneError(f"{where}: {k} = {p[k]!r} applies to time integration only: give dynamics "
+                                 f"(-dynamics) too, or leave {k} at its default {DYNAMICS_DEFAULTS[k]!r}")
+        return
+    lo, hi = _extent(p)
+    if p["pulse"] != "none":
+        if "pulse_center" not in given:
+            end = p.get("mesh_start", hi) if p["model"] == "partial" else hi
+            p["pulse_center"] = lo + 0.25 * (end - lo)
+        if not lo <= p["pulse_center"] <= hi:
+            raise SceneError(f"{where}: pulse_center = {p['pulse_center']:g} m lies outside the scene; allowed: "
+                             f"a position in [{lo:g}, {hi:g}] m")
+    if p["load_history"] == "ramp" and not p["load_time"] > 0.0:
+        raise SceneError(f"{where}: load_time = {p['load_time']:g} s with load_history = 'ramp'; allowed: "
+                         "load_time > 0 (the ramp's duration)")
+    if p["relax_tol"] > 0.0 and not p["damping"] > 0.0:
+        raise SceneError(f"{where}: relax_tol = {p['relax_tol']:g} (dynamic relaxation) needs damping > 0; "
+                         "allowed: -damping a with a > 0 (1/s)")
 
 
 def _check_consistency(p: dict) -> None:
     model = p["model"]
     if "mesh_start" in p and not p["mesh_end"] > p["mesh_start"]:
         raise SceneError(f"mesh_end = {p['mesh_end']:g} m must be > mesh_start = {p['mesh_start']:g} m")
-    if model in ("string", "full", "partial", "fig8") and p["Fx"] <= 0.0:
+    no_preload = p.get("dynamics") and not p.get("preload")  # in time a contact may open
+    if model in ("string", "full", "partial", "fig8") and p["Fx"] <= 0.0 and not no_preload:
         raise SceneError(
             f"Fx = {p['Fx']:g} N would open contact 1 at load step 1; allowed: Fx > 0 "
             "(Hertz contacts carry no tension and the axial preload carries the transverse load)"

@@ -153,6 +153,28 @@ _P = [
     Param("qhat", "triple", "-", "energy factors q-hat (u, v, theta) in the overlap", 0.0, 1.0, hi_open=True),
     Param("hat_end", "real", "m", "right end of the full overlap B-hat (a mesh node)", -1e6, 1e6),
     Param("tilde_end", "real", "m", "right end of the partial overlap B-tilde (a mesh node)", -1e6, 1e6),
+    # dynamics (issue 14)
+    Param("dynamics", "bool", "-", "integrate in time with PETSc TS (-ts_type alpha2|basicsymplectic, -ts_dt ...)"),
+    Param("preload", "bool", "-", "start at rest from the static solution under Fx (Fx then held)"),
+    Param("load_history", "choice", "-", "the end loads in time: a step at t = 0 or a ramp over load_time",
+          choices=("step", "ramp")),
+    Param("load_time", "real", "s", "duration of the load ramp", 0.0, 1e6),
+    Param("pulse", "choice", "-", "initial right-going wave packet on u, v or theta (none: no packet)",
+          choices=("none", "u", "v", "theta")),
+    Param("pulse_amplitude", "real", "m/s", "peak velocity of the packet (rad/s for theta)", -1e6, 1e6),
+    Param("pulse_center", "real", "m", "centre x0 of the packet (default: a quarter along the open string/rod)",
+          -1e6, 1e6),
+    Param("pulse_width", "real", "m", "Gaussian sigma of the packet (0: five cells)", 0.0, 1e6),
+    Param("pulse_wavelength", "real", "m", "carrier wavelength of the packet (0: a plain Gaussian)", 0.0, 1e6),
+    Param("damping", "real", "1/s", "mass-proportional Rayleigh damping a (eqs. 91, 105)", 0.0, 1e12),
+    Param("relax_tol", "real", "-", "dynamic relaxation: stop at |R| <= relax_tol |F_ext| with T decayed (0: off)",
+          0.0, 1.0, hi_open=True),
+    Param("output_every", "int", "-", "store every k-th time step (0: about 200 frames)", 0, 10**9),
+    Param("de_rho", "real", "kg/m^3", "density of the spheres", 0.0, 1e6, lo_open=True),
+    Param("fe_rho", "real", "kg/m^3", "density of the micropolar rod", 0.0, 1e6, lo_open=True),
+    Param("fe_mass", "choice", "-", "FE mass matrix (eqs. 42-48): consistent or row-sum lumped",
+          choices=("consistent", "lumped")),
+    Param("rhat", "real", "-", "kinetic-energy factor r-hat of the overlap (eqs. 110-113)", 0.0, 1.0),
     # run
     Param("output", "str", "-", "results file (HDF5); none if empty"),
     Param("quiet", "bool", "-", "no progress lines on stderr"),
@@ -170,14 +192,24 @@ _FE = ("elements", "mesh_start", "mesh_end", "fe_E", "fe_nu", "fe_radius", "fe_k
 _DE = ("particles", "de_radius", "de_E", "de_nu", "de_B", "contact_radius", "contact_moment",
        "initial_overlap_factor")
 _RUN = ("output", "quiet", "allow_large_deformation")
+#: time integration (issue 14): every model, the densities and masses of the models it has
+_DYN = ("dynamics", "preload", "load_history", "load_time", "pulse", "pulse_amplitude", "pulse_center",
+        "pulse_width", "pulse_wavelength", "damping", "relax_tol", "output_every")
+_DYN_DE, _DYN_FE, _DYN_C = ("de_rho",), ("fe_rho", "fe_mass"), ("rhat",)
 #: the parameters each model reads; a scene file or option outside this set is an error
 MODEL_KEYS = {
-    "beam": _LOADS + _FE + _RUN,
-    "fig4": _LOADS + tuple(k for k in _FE if k != "elements") + ("meshes",) + _RUN,
-    "string": _LOADS + _DE + _RUN,
-    "full": _LOADS + _FE + _DE + ("qhat",) + _RUN,
-    "partial": _LOADS + _FE + _DE + ("qhat", "hat_end", "tilde_end") + _RUN,
-    "fig8": _LOADS + _FE + _DE + _RUN,
+    "beam": _LOADS + _FE + _RUN + _DYN + _DYN_FE,
+    "fig4": _LOADS + tuple(k for k in _FE if k != "elements") + ("meshes",) + _RUN + _DYN + _DYN_FE,
+    "string": _LOADS + _DE + _RUN + _DYN + _DYN_DE,
+    "full": _LOADS + _FE + _DE + ("qhat",) + _RUN + _DYN + _DYN_DE + _DYN_FE + _DYN_C,
+    "partial": _LOADS + _FE + _DE + ("qhat", "hat_end", "tilde_end") + _RUN + _DYN + _DYN_DE + _DYN_FE + _DYN_C,
+    "fig8": _LOADS + _FE + _DE + _RUN + _DYN + _DYN_DE + _DYN_FE,
 }
 #: the run parameters a scene file need not give
 RUN_DEFAULTS = dict(output="", quiet=False, allow_large_deformation=False)
+#: the time-integration parameters a scene file need not give (pulse_center: `scenes` puts
+#: the packet a quarter along the open string or rod unless it is given)
+DYNAMICS_DEFAULTS = dict(dynamics=False, preload=False, load_history="step", load_time=0.0, pulse="none",
+                         pulse_amplitude=0.1, pulse_center=0.0, pulse_width=0.0, pulse_wavelength=0.0,
+                         damping=0.0, relax_tol=0.0, output_every=0, de_rho=2500.0, fe_rho=2500.0,
+                         fe_mass="consistent", rhat=0.0)

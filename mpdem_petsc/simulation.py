@@ -129,6 +129,7 @@ class Results:
     complete: bool
     error: Exception | None = None
     unused_options: list = field(default_factory=list)
+    dynamic: bool = False
 
     def run(self, name):
         for r in self.runs:
@@ -255,6 +256,13 @@ class Simulation:
 
         from . import options as petsc_options
 
+        if self.params.get("dynamics"):
+            results = self._solve_dynamics(on_step)
+            if self._sources is not None:
+                self._report_options(results)
+            if write:
+                write_output(results)
+            return results
         out = []
         results = Results(self.params["scene"], self.params, out, complete=False)
         for run, pb, solver in zip(self.runs, self.problems, self.solvers):
@@ -288,6 +296,44 @@ class Simulation:
             self._report_options(results)
         if write:
             write_output(results)
+        return results
+
+    def _solve_dynamics(self, on_step=None) -> Results:
+        """``-dynamics``: every run integrated in time (`integrator.TimeIntegrator`), its
+        preload solved first by its static solver; the results are `dynresults` frames."""
+        from petsc4py import PETSc
+
+        from . import options as petsc_options
+        from .integrator import TimeIntegrator
+
+        out = []
+        results = Results(self.params["scene"], self.params, out, complete=False)
+        results.dynamic = True
+        for run, pb, solver in zip(self.runs, self.problems, self.solvers):
+            integ = None
+            try:
+                integ = TimeIntegrator(pb, solver, self.params, name=run.name,
+                                       monitor=self._monitor_for(run.name),
+                                       on_frame=(lambda _r: on_step(results)) if on_step else None)
+                out.append(integ.result)
+                with logged("mpdemDynamics"):
+                    integ.run()
+            except (ConvergenceError, ContactOpeningError, ValidityError, SceneError) as exc:
+                results.error = exc
+            except PETSc.Error as exc:
+                bad = petsc_options.translate(exc)
+                if bad is None:
+                    raise
+                results.error = SceneError(str(bad))
+            finally:
+                if integ is not None:
+                    integ.destroy()
+                for s in self.solvers:
+                    s.release_options()
+            if results.error is not None:
+                break
+        else:
+            results.complete = True
         return results
 
     def _report_options(self, results):

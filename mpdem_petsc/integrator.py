@@ -1,0 +1,340 @@
+"""A dynamic run of one model: the initial state, the PETSc TS, its record and its stops.
+
+    initial state   the static solution under Fx (``-preload``, the run's static `Solver`)
+                    or the undeformed scene, plus the wave packet (``-pulse``, `driving`)
+    TS              options prefix = the run's (the static solver's): ``-ts_type``
+                    (default ``alpha2``: implicit generalized-α, TSALPHA2 with I2Function /
+                    I2Jacobian; ``basicsymplectic``: explicit velocity Verlet, `explicit`),
+                    ``-ts_dt`` (default: half the axial transit time of the smallest cell, or
+                    0.9 of the explicit stable step), ``-ts_max_time`` (default: one crossing
+                    of the scene by the slowest axial wave), ``-ts_max_steps``,
+                    ``-ts_alpha_radius`` (PETSc's default 1: the trapezoidal rule),
+                    ``-ts_monitor`` …; the SNES of each implicit step has this
+                    application's defaults (Newton + bt, LU; a linear scene: Newton without line
+                    search, one factorization for the run)
+                    and reads ``-snes_*``, ``-ksp_*``, ``-pc_*`` like the static solver
+    record          frames every ``-output_every`` steps (0: about 200 in all) and the last
+                    (`dynresults.Frame`); external work and dissipation every step (`energy`)
+    stops           the final time or step count; dynamic relaxation (``-relax_tol`` r with
+                    ``-damping`` > 0): ‖R‖ ≤ r‖F_ext‖ (the report's reduced residual, eqs.
+                    122, 125-126) and T ≤ r·max T; a failed step (exit 3, `ConvergenceError`)
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from petsc4py import PETSc
+
+from . import driving
+from .diagnosis import ConvergenceError
+from .dynamics import TS_TYPES, DynamicProblem, alpha2_params
+from .dynresults import DynamicRunResult, Frame
+from .energy import Energies, EnergyBook
+from .mass import mass_model
+from .schema import SceneError
+from .stepper import SolveResult, load_path
+
+TS_REASONS = {v: k for k, v in vars(PETSc.TS.ConvergedReason).items() if isinstance(v, int)}
+
+
+class TimeRecord:
+    """What the progress line shows (`cli`): time, step size, Newton iterations since the
+    last line, relative energy balance error, wall seconds."""
+
+    def __init__(self, step, time_, dt, iterations, balance, seconds, note=""):
+        self.step, self.time, self.dt, self.iterations = step, time_, dt, iterations
+        self.balance, self.seconds, self.note = balance, seconds, note
+
+
+class TimeIntegrator:
+    """The dynamic run of one `CoupledProblem` ``pb`` (its static ``solver`` makes the preload)
+    with the resolved scene parameters ``p`` (module docstring)."""
+
+    def __init__(self, pb, solver, p: dict, *, name: str = "", monitor=None, on_frame=None):
+        self.pb, self.solver, self.p, self.name = pb, solver, p, name
+        self.prefix = solver.prefix
+        self.monitor, self.on_frame = monitor, on_frame
+        lay = pb.layout
+        radius = pb.law.radius if pb.law is not None else None
+        self.mass = mass_model(lay, radius, p.get("de_rho", 2500.0), pb.section, p.get("fe_rho", 2500.0),
+                               p.get("rhat", 0.0), p.get("fe_mass", "consistent") == "lumped")
+        self.history = driving.LoadHistory((p["Fx"], p["Fy"], p.get("M", 0.0)), p["load_history"],
+                                           p["load_time"], p["preload"])
+        self.damping = float(p.get("damping", 0.0))
+        self.dp = DynamicProblem(pb, self.mass, self.damping, self.history)
+        self.energies = Energies(lay, self.mass, pb.law, pb.qhat, pb.K_blocks)
+        load_model = 0 if pb.Np else 1
+        self.book = EnergyBook(pb.nP, pb.load_dofs, load_model)
+        self.result = DynamicRunResult(name, lay, pb.nP, pb.nD, pb.coupled)
+        self.ts = None
+        self.explicit = None
+        self._vecs = []
+
+    # ------------------------------------------------------------------ initial state
+    def initial_state(self):
+        """Base state (the preload's static solution, or the undeformed scene) and the TS's
+        initial displacement and velocity (the packet) as PETSc vectors (U, V)."""
+        pb, p = self.pb, self.p
+        if p["preload"]:
+            self.solver.solve(load_path(p["Fx"], 0.0, 0.0, p["load_steps"]), SolveResult())
+        else:
+            pb.reset_base(np.zeros(pb.n))
+        self.x_base = pb.base_x.copy()
+        self.overlap = self._reference_overlap()
+        u0, v0 = np.zeros(pb.n), np.zeros(pb.n)
+        if p["pulse"] != "none":
+            width = p["pulse_width"] or 5.0 * driving.spacing(pb.layout)
+            u0, v0, self.result.speeds = driving.pulse_state(
+                pb, self.mass, p.get("fe_rho", 2500.0), p["pulse"], p["pulse_amplitude"], p["pulse_center"], width,
+                p["pulse_wavelength"], self.overlap)
+        U, V = pb.create_vec(), pb.create_vec()
+        r0, r1 = pb.r0, pb.r1
+        U.setArray(pb.to_storage(u0)[r0:r1])
+        V.setArray(pb.to_storage(v0)[r0:r1])
+        self._vecs += [U, V]
+        self.dp.set_time(0.0)
+        return U, V
+
+    def _reference_overlap(self) -> float:
+        pb = self.pb
+        if not pb.Nc:
+            return 0.0
+        if self.p["preload"]:
+            dn = pb.state.base_kin[0]
+            med = float(np.median(dn)) if dn.size else 0.0
+            if pb.mpisize > 1:
+                med = pb.comm.tompi4py().allreduce(med) / pb.mpisize
+            return med
+        m = self.mass.particle_unweighted[0, 0]
+        return driving.reference_overlap(pb.law, max(abs(self.p["Fx"]), abs(self.p["Fy"])),
+                                         abs(self.p["pulse_amplitude"]) if self.p["pulse"] != "none" else 0.0, m)
+
+    # ------------------------------------------------------------------ time scales
+    def time_scales(self) -> tuple[float, float]:
+        """(dt, final time) defaults: half the axial transit time of the smallest cell, one
+        crossing of the scene by the slowest axial wave."""
+        pb = self.pb
+        c_de, c_fe = driving.wave_speeds(pb, self.mass, self.p.get("fe_rho", 2500.0), 0, 1.0, self.overlap)
+        speeds = [c for c in (c_de, c_fe) if c]
+        if not speeds:
+            raise SceneError("no wave speed: the scene has no stiffness at rest (give -preload or a load)")
+        h = driving.spacing(pb.layout)
+        lo, hi = driving.extent(pb.layout)
+        return 0.5 * h / max(speeds), (hi - lo) / min(speeds)
+
+    # ------------------------------------------------------------------ the TS
+    def _ts_type(self) -> str:
+        opts = PETSc.Options()
+        kind = opts.getString(self.prefix + "ts_type", "alpha2") if opts.hasName(self.prefix + "ts_type") \
+            else "alpha2"
+        if kind not in TS_TYPES:
+            raise SceneError(f"option -{self.prefix}ts_type {kind}: not a time integrator of this application; "
+                             "allowed: alpha2 (implicit generalized-alpha, the default) or basicsymplectic "
+                             "(explicit velocity Verlet)")
+        return kind
+
+    def _configure_snes(self, snes):
+        pb = self.pb
+        snes.setType("newtonls")
+        # a linear scene: Newton's first step is the answer; no line search, and its matrix,
+        # unchanged, keeps one factorization for the whole run (`DynamicProblem.I2Jacobian`).
+        # (Not ksponly: TSALPHA2 takes the new rates from the last residual evaluation, which
+        # ksponly makes at the initial guess.)
+        snes.getLineSearch().setType("basic" if pb.is_linear else "bt")
+        ksp = snes.getKSP()
+        ksp.setType("preonly")
+        if pb.mpisize == 1:
+            ksp.getPC().setType("lu")
+            ksp.getPC().setFactorOrdering("natural")
+        else:
+            ksp.getPC().setType("redundant")
+        scale = max(float(np.linalg.norm(self.history.target)), self._inertia_scale(), 1e-300)
+        snes.setTolerances(rtol=1e-10, atol=1e-13 * scale, stol=1e-14, max_it=50)
+        snes.setConvergenceHistory(length=200, reset=True)
+
+    def _inertia_scale(self) -> float:
+        """A force scale of the packet: mass·velocity/time step (N)."""
+        if self.p["pulse"] == "none":
+            return 0.0
+        m = float(np.max(self.mass.particle_unweighted)) if self.pb.Np else float(
+            np.max(np.abs(self.mass.blocks_unweighted)))
+        return m * abs(self.p["pulse_amplitude"]) / self._dt0
+
+    def make_ts(self, U, V):
+        """The TS of the module docstring, configured from the options database."""
+        pb = self.pb
+        kind = self._ts_type()
+        self.kind = kind
+        dt0, t_end = self.time_scales()
+        ts = PETSc.TS().create(comm=pb.comm)
+        self.ts = ts
+        ts.setOptionsPrefix(self.prefix)
+        ts.setType(kind)
+        ts.setProblemType(PETSc.TS.ProblemType.NONLINEAR)
+        ts.setTime(0.0)
+        ts.setMaxTime(t_end)
+        ts.setMaxSteps(10**9)
+        ts.setExactFinalTime(PETSc.TS.ExactFinalTime.STEPOVER)
+        ts.setErrorIfStepFails(False)
+        if kind == "alpha2":
+            self._dt0 = dt0
+            self._configure_snes(ts.getSNES())
+            F = pb.create_vec()
+            self._vecs.append(F)
+            ts.setI2Function(self.dp.I2Function, F)
+            ts.setI2Jacobian(self.dp.I2Jacobian, self.dp.J, self.dp.J)
+            ts.setSolution2(U, V)
+            ts.setTimeStep(dt0)
+            self.X = U
+        else:
+            from .explicit import ExplicitVerlet
+
+            self.explicit = ExplicitVerlet(self.dp)
+            self._dt0 = self.explicit.stable_dt(self.damping) * 0.9
+            self.X = self.explicit.setup(ts, U, V)
+            ts.setTimeStep(self._dt0)
+        ts.setMonitor(self._monitor)
+        ts.setFromOptions()
+        if ts.getType() != kind:  # (a -ts_type in the database under another spelling)
+            raise SceneError(f"option -{self.prefix}ts_type: allowed alpha2 or basicsymplectic, got {ts.getType()}")
+        if self.explicit is not None:
+            self.explicit.check_dt(ts.getTimeStep(), self.prefix)
+            self.result.dt_stable = self.explicit.dt_stable
+        self.alpha = alpha2_params(ts) if kind == "alpha2" else (0.5, 0.5, 0.5, 0.0)
+        self.result.integrator = kind
+        self.result.dt = ts.getTimeStep()
+        n_est = int(np.ceil(min(ts.getMaxTime() / max(ts.getTimeStep(), 1e-300), ts.getMaxSteps())))
+        every = int(self.p.get("output_every", 0)) or max(1, n_est // 200)
+        self.every = every
+        self.progress_every = max(1, min(200, n_est // 10))
+        return ts
+
+    # ------------------------------------------------------------------ monitor
+    def _state(self, X):
+        pb = self.pb
+        if self.explicit is not None:
+            U, V = self.explicit.split(X)
+        else:
+            U, V = self.ts.getSolution2()
+        u = pb.to_logical(pb.gather_all(U))
+        v = pb.to_logical(pb.gather_all(V))
+        return self.x_base + u, v, U
+
+    def _frame(self, t, x, v, U):
+        pb = self.pb
+        kin = None
+        if U is not None and pb.Nc and pb.mpisize == 1:
+            k = pb.state.kinematics(U)
+            kin = (k.dn, k.dt, k.wsum, k.wdiff)
+        nd = pb.oZ
+        return Frame(float(t), x[:nd].copy(), v[:nd].copy(), self.energies.kinetic(v),
+                     self.energies.potential(x, kin), self.book.work.copy(), self.book.dissipated.copy(),
+                     int(self.ts.getSNESIterations()) if self.explicit is None else 0)
+
+    def _monitor(self, ts, k, t, X):
+        x, v, U = self._state(X)
+        last = ts.getConvergedReason() != 0 or t >= ts.getMaxTime() or k >= ts.getMaxSteps()
+        if k == 0:
+            self._t0 = time.perf_counter()
+            self._prev = (t, x, v)
+            self._store(self._frame(t, x, v, U))
+            f0 = self.result.frames[0]
+            self._E0 = float(f0.kinetic.sum() + f0.potential.sum())
+            self._T0 = float(f0.kinetic.sum())
+            self._Tmax = self._T0
+            self._its_line = 0
+            return
+        tp, xp, vp = self._prev
+        af = self.alpha[1]
+        self.book.step(xp, x, vp, v, self.history(tp + af * (t - tp)), af, self.damping, self.mass, self.pb.nD)
+        self._prev = (t, x, v)
+        self.result.steps_taken = k
+        frame = None
+        if k % self.every == 0 or last:
+            frame = self._frame(t, x, v, U)
+            self._store(frame)
+        if self.p.get("relax_tol", 0.0) > 0.0 and (k % 10 == 0 or last):
+            frame = frame or self._frame(t, x, v, U)
+            if self._relaxed(t, x, frame) and frame is not self.result.frames[-1]:
+                self._store(frame)
+        if self.monitor is not None and (k % self.progress_every == 0 or last):
+            frame = frame or self._frame(t, x, v, U)
+            its = frame.iterations - self._its_line
+            self._its_line = frame.iterations
+            self.monitor(k, TimeRecord(k, t, ts.getTimeStep(), its, self._balance(frame),
+                                    time.perf_counter() - self._t0))
+
+    def _store(self, frame):
+        self.result.frames.append(frame)
+        if self.on_frame is not None:
+            self.on_frame(self.result)
+
+    def _balance(self, f) -> float:
+        """|T + U + D - W - (T + U)(0)| relative to the energy put in (T(0), |W|, max T)."""
+        e = float(f.kinetic.sum() + f.potential.sum() + f.dissipated.sum() - f.work.sum()) - self._E0
+        scale = max(self._T0, abs(float(f.work.sum())), self._Tmax, 1e-300)
+        return abs(e) / scale
+
+    def _relaxed(self, t, x, frame) -> bool:
+        """Dynamic relaxation's stop (module docstring); sets the TS's reason when met."""
+        from .postprocess import reduced_residual
+
+        T = float(frame.kinetic.sum())
+        self._Tmax = max(self._Tmax, T)
+        F = self.history(t)
+        self.pb.set_load(F)
+        self.dp._load_now = F
+        RQ, RD = reduced_residual(self.pb, np.concatenate([x, np.zeros(self.pb.nZ)]))
+        r = float(np.sqrt(RQ @ RQ + RD @ RD))
+        tol = self.p["relax_tol"]
+        if r <= tol * max(float(np.linalg.norm(F)), 1e-300) and T <= tol * self._Tmax:
+            self.ts.setConvergedReason(PETSc.TS.ConvergedReason.CONVERGED_USER)
+            self.result.stop_reason = f"relaxed: |R| = {r:.3e} N, T = {T:.3e} J at t = {t:.6g} s"
+            return True
+        return False
+
+    # ------------------------------------------------------------------ run
+    def run(self) -> DynamicRunResult:
+        t0 = time.perf_counter()
+        U, V = self.initial_state()
+        ts = self.make_ts(U, V)
+        try:
+            ts.solve(self.X)
+        finally:
+            self.result.seconds = time.perf_counter() - t0
+        reason = ts.getConvergedReason()
+        if reason < 0:
+            raise self._failure(reason)
+        self.result.complete = True
+        if not self.result.stop_reason:
+            self.result.stop_reason = TS_REASONS.get(reason, str(reason))
+        return self.result
+
+    def _failure(self, reason):
+        ts = self.ts
+        snes = ts.getSNES()
+        hist = np.array(snes.getConvergenceHistory()[0], dtype=float) if self.explicit is None else np.zeros(0)
+        t = ts.getTime()
+        k = ts.getStepNumber()
+        return ConvergenceError(
+            f"time step {k + 1} from t = {t:.6g} s (dt = {ts.getTimeStep():.3g} s) failed: TS reason "
+            f"{TS_REASONS.get(reason, reason)}", reason=snes.getConvergedReason(), step=k + 1,
+            load=self.history(t), iterations=snes.getIterationNumber(), history=hist,
+            ksp_reason=snes.getKSP().getConvergedReason())
+
+    def destroy(self):
+        if self.ts is not None:
+            self.ts.destroy()
+            self.ts = None
+        if self.explicit is not None:
+            self.explicit.destroy()
+            self.explicit = None
+        for v in self._vecs:
+            v.destroy()
+        self._vecs = []
+        self.dp.destroy()
+
+
+__all__ = ["TimeIntegrator", "TimeRecord", "TS_REASONS"]
