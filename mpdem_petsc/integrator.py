@@ -196,6 +196,7 @@ class TimeIntegrator:
             self.X = self.explicit.setup(ts, U, V)
             ts.setTimeStep(self._dt0)
         ts.setMonitor(self._monitor)
+        ts.setPostStep(self._post_step)
         ts.setFromOptions()
         if ts.getType() != kind:  # (a -ts_type in the database under another spelling)
             raise SceneError(f"option -{self.prefix}ts_type: allowed alpha2 or basicsymplectic, got {ts.getType()}")
@@ -235,8 +236,9 @@ class TimeIntegrator:
 
     def _monitor(self, ts, k, t, X):
         x, v, U = self._state(X)
-        last = ts.getConvergedReason() != 0 or t >= ts.getMaxTime() or k >= ts.getMaxSteps()
+        last = ts.getConvergedReason() != 0  # (TSSolve monitors the last step after its loop)
         if k == 0:
+            self._stop = False
             self._t0 = time.perf_counter()
             self._prev = (t, x, v)
             self._store(self._frame(t, x, v, U))
@@ -255,10 +257,9 @@ class TimeIntegrator:
         if k % self.every == 0 or last:
             frame = self._frame(t, x, v, U)
             self._store(frame)
-        if self.p.get("relax_tol", 0.0) > 0.0 and (k % 10 == 0 or last):
+        if self.p.get("relax_tol", 0.0) > 0.0 and not self._stop and (k % 10 == 0 or last):
             frame = frame or self._frame(t, x, v, U)
-            if self._relaxed(t, x, frame) and frame is not self.result.frames[-1]:
-                self._store(frame)
+            self._relaxed(t, x, frame)
         if self.monitor is not None and (k % self.progress_every == 0 or last):
             frame = frame or self._frame(t, x, v, U)
             its = frame.iterations - self._its_line
@@ -290,10 +291,14 @@ class TimeIntegrator:
         r = float(np.sqrt(RQ @ RQ + RD @ RD))
         tol = self.p["relax_tol"]
         if r <= tol * max(float(np.linalg.norm(F)), 1e-300) and T <= tol * self._Tmax:
-            self.ts.setConvergedReason(PETSc.TS.ConvergedReason.CONVERGED_USER)
+            self._stop = True  # TSSolve resets a reason set in a monitor: the post-step sets it
             self.result.stop_reason = f"relaxed: |R| = {r:.3e} N, T = {T:.3e} J at t = {t:.6g} s"
             return True
         return False
+
+    def _post_step(self, ts):
+        if self._stop:
+            ts.setConvergedReason(PETSc.TS.ConvergedReason.CONVERGED_USER)
 
     # ------------------------------------------------------------------ run
     def run(self) -> DynamicRunResult:
@@ -308,7 +313,7 @@ class TimeIntegrator:
         if reason < 0:
             raise self._failure(reason)
         self.result.complete = True
-        if not self.result.stop_reason:
+        if reason != PETSc.TS.ConvergedReason.CONVERGED_USER or not self.result.stop_reason:
             self.result.stop_reason = TS_REASONS.get(reason, str(reason))
         return self.result
 
