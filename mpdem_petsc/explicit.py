@@ -22,7 +22,9 @@ with the projection it is banded, like the static Jacobian.
 Stable step: velocity Verlet (central differences) is stable for Δt ≤ (2/ω_max)(√(1+ξ²) - ξ),
 ξ = a/(2ω_max) the mass-proportional damping ratio of the fastest mode.  ω_max² is the
 largest |eigenvalue| of A⁻¹K_T on the constraint manifold, by power iteration at the initial
-state (the contact and element frequencies of the assembled, coupled system); the Hertz
+state (the contact and element frequencies of the assembled, coupled system), plus 1 % for
+the iteration's approach from below (on the string it finds 0.998 of the infinite chain's
+largest transverse/rotation frequency); the Hertz
 contacts stiffen under compression, so the default step is 0.9 of it and a larger
 ``-ts_dt`` is refused before the run.
 """
@@ -152,7 +154,8 @@ class ExplicitVerlet:
                 break
         x.destroy()
         y.destroy()
-        omega = float(np.sqrt(max(lam, 1e-300)))
+        # the power iteration approaches ω_max from below: 1 % margin
+        omega = float(np.sqrt(max(lam, 1e-300))) * 1.01
         self.omega_max = omega
         xi = damping / (2.0 * omega)
         self.dt_stable = float(2.0 / omega * (np.sqrt(1.0 + xi * xi) - xi))

@@ -185,3 +185,47 @@ def test_driver_refuses_an_explicit_step_above_the_stable_one():
     assert p.returncode == 2, p.stderr
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and "stable time step" in lines[0] and "ts_dt" in lines[0]
+
+
+def test_explicit_stable_step_is_set_by_the_largest_frequency():
+    """The power iteration's ω_max (with its 1 % margin) of the preloaded string (consistent
+    moment law) lies within 2 % above the largest frequency of the infinite chain's
+    transverse/rotation branch (the quartic of the issue; the axial 2√(k_n/m) is far below)."""
+    from mpdem_petsc.driving import de_transverse_omega
+    from mpdem_petsc.explicit import ExplicitVerlet
+    from mpdem_petsc.mass import sphere_mass
+
+    pb, solver, dp = _preloaded("string", contact_moment="consistent", particles=41)
+    ex = ExplicitVerlet(dp)
+    dt = ex.stable_dt(0.0)
+    law = pb.law
+    m, Ip = sphere_mass(law.radius, 2500.0)
+    dn = float(np.median(pb.state.base_kin[0]))
+    q = np.linspace(1e-3, np.pi, 4001) / (2 * law.radius)
+    w_max = de_transverse_omega(law, m, Ip, dn, q)[1].max()
+    assert 1.0 <= ex.omega_max / w_max <= 1.02
+    assert dt == pytest.approx(2.0 / ex.omega_max, rel=1e-15)
+    ex.stable_dt(1e5)  # mass-proportional damping: (2/ω)(√(1+ξ²) - ξ), ξ = a/(2ω)
+    xi = 1e5 / (2 * ex.omega_max)
+    assert ex.dt_stable == pytest.approx(2 / ex.omega_max * (np.sqrt(1 + xi * xi) - xi), rel=1e-12)
+    ex.destroy()
+    dp.destroy()
+    solver.destroy()
+    pb.destroy()
+
+
+@pytest.mark.parametrize("scene", ["string", "partial"])
+def test_explicit_velocity_verlet_agrees_with_the_implicit_integrator(scene):
+    """The same packet integrated by velocity Verlet (at 0.9 of its stable step) and by
+    generalized-α at a small step: the same velocities (both second order)."""
+    kw = dict(particles=31, preload=True, Fy=0.0, load_steps=1, pulse="u", pulse_amplitude=0.05,
+              pulse_width=0.02, output_every=100000)
+    T = 6e-5
+    ex = dyn(scene, petsc={"ts_type": "basicsymplectic", "ts_max_time": T}, **kw).runs[0]
+    im = dyn(scene, petsc={"ts_time_step": ex.dt, "ts_max_time": T}, **kw).runs[0]
+    assert ex.integrator == "basicsymplectic" and ex.dt == pytest.approx(0.9 * ex.dt_stable, rel=1e-12)
+    assert ex.time[-1] == pytest.approx(im.time[-1], rel=1e-12)
+    vi, ve = im.particles_v[-1], ex.particles_v[-1]
+    assert np.max(np.abs(ve - vi)) <= 1e-3 * np.max(np.abs(vi))
+    if scene == "partial":
+        assert np.max(np.abs(ex.fe_v[-1] - im.fe_v[-1])) <= 1e-3 * np.max(np.abs(vi))
