@@ -13,6 +13,8 @@ geometry datasets /particles/x, /particles/role, /fe/x, /fe/role, /fe/region, /f
     /energy/DE/kinetic_by_region, potential_by_region (T,4), same for FE  regions de, hat,
                                                                        tilde, bar
     /energy/balance (T,)             J        T + U + D - W_ext - (T + U)(t = 0)
+    /energy/potential_excess (T,), by model, by region (T,4)   J  the elastic energy above the
+                                     initial state's tangent plane: a wave's potential energy
     /steps_dynamic/iterations (T,)            Newton iterations of the TS up to each stored time
 
 `freeze` keeps plain numpy (the frames themselves are plain).
@@ -36,6 +38,9 @@ META = {
     "energy/external_work": ("J", None, "work of the end loads since t = 0 (stage rule of the integrator)"),
     "energy/dissipated": ("J", None, "energy taken by the mass-proportional damping since t = 0"),
     "energy/balance": ("J", None, "T + U + D - W_ext minus its value at t = 0 (zero for exact balance)"),
+    "energy/potential_excess": ("J", None, "elastic energy above the tangent plane of the initial (preloaded) "
+                                "state: a wave's potential energy (contacts and elements, weighted)"),
+    "energy/potential_excess_by_region": ("J", "de, hat, tilde, bar", "potential_excess per region"),
     "energy/kinetic_by_region": ("J", "de, hat, tilde, bar", "kinetic energy per region"),
     "energy/potential_by_region": ("J", "de, hat, tilde, bar", "potential energy per region"),
     "steps_dynamic/iterations": ("-", None, "cumulative Newton iterations of the time integrator"),
@@ -55,6 +60,7 @@ class Frame:
     work: np.ndarray
     dissipated: np.ndarray
     iterations: int = 0
+    excess: np.ndarray | None = None  # (2, 4) elastic energy above the preload's tangent plane
 
 
 class DynamicRunResult:
@@ -67,7 +73,8 @@ class DynamicRunResult:
         self.Np, self.Ne = layout.n_particles, layout.n_elements
         self.frames: list[Frame] = []
         self.complete = False
-        self.seconds = 0.0
+        self.seconds = 0.0  # the run: preload, set-up of the TS, the time steps
+        self.ts_seconds = 0.0  # the time steps alone (TSSolve)
         self.steps_taken = 0
         self.stop_reason = ""
         self.dt = None
@@ -122,7 +129,7 @@ class DynamicRunResult:
 
     def energy(self, kind: str, model: str | None = None, by_region: bool = False) -> np.ndarray:
         """kind ∈ kinetic, potential, external_work, dissipated; model None (sum), DE or FE."""
-        attr = {"external_work": "work"}.get(kind, kind)
+        attr = {"external_work": "work", "potential_excess": "excess"}.get(kind, kind)
         a = np.array([getattr(f, attr) for f in self.frames]) if self.frames else np.zeros((0, 2, 4))
         if attr in ("work", "dissipated"):
             return a.sum(axis=1) if model is None else a[:, MODELS.index(model)]
@@ -161,20 +168,21 @@ def write_run(g, rr, put):
         put(g, "fe/v", rr.fe_v)
         put(g, "fe/v_mid", rr.fe_v_mid)
         put(g, "fe/vdot_mid", rr.fe_vdot_mid)
-    for kind in ("kinetic", "potential", "external_work", "dissipated"):
+    for kind in ("kinetic", "potential", "external_work", "dissipated", "potential_excess"):
         put(g, f"energy/{kind}", rr.energy(kind))
         for model in MODELS:
             ds = g.require_group("energy").require_group(model).create_dataset(kind, data=rr.energy(kind, model))
             ds.attrs["units"] = "J"
             ds.attrs["description"] = f"{META['energy/' + kind][2]}: the {model} part"
     for model in MODELS:
-        for kind in ("kinetic", "potential"):
+        for kind in ("kinetic", "potential", "potential_excess"):
             ds = g["energy"][model].create_dataset(f"{kind}_by_region", data=rr.energy(kind, model, by_region=True))
             ds.attrs["units"] = "J"
             ds.attrs["components"] = "de, hat, tilde, bar"
             ds.attrs["description"] = f"{kind} energy of the {model} model per region"
     put(g, "energy/kinetic_by_region", rr.energy("kinetic", by_region=True))
     put(g, "energy/potential_by_region", rr.energy("potential", by_region=True))
+    put(g, "energy/potential_excess_by_region", rr.energy("potential_excess", by_region=True))
     put(g, "energy/balance", rr.balance)
     put(g, "steps_dynamic/iterations", rr.iterations)
     g.attrs["integrator"] = rr.integrator

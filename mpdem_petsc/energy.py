@@ -47,6 +47,34 @@ class Energies:
         self.c_weight = layout.contact_weights(qhat) if self.Np > 1 else np.zeros((0, 3))
         self.e_region = layout.element_region
         self.K_blocks = K_blocks
+        self._ref = None
+
+    def set_reference(self, x0, kinematics0=None):
+        """The state the excess energies are measured from (the preloaded one)."""
+        x0 = np.asarray(x0, dtype=float).copy()
+        self._ref = (x0, self._kin(x0, kinematics0))
+
+    def _kin(self, x, kinematics):
+        if kinematics is not None or not (self.Np > 1 and self.law is not None):
+            return kinematics
+        P = np.asarray(x[: self.nP]).reshape(-1, 3)
+        return self.law.kinematics(P[:-1], P[1:])
+
+    def potential_excess(self, x, kinematics=None) -> np.ndarray:
+        """(2, 4) elastic energy above the tangent plane at the reference state (`set_reference`):
+        the energy of a wave on a preload, local to contacts and elements (their sum is
+        U - U₀ minus the work of the reference forces, i.e. of the preload)."""
+        out = np.zeros((2, N_REGIONS))
+        x = np.asarray(x, dtype=float)
+        x0, kin0 = self._ref
+        if self.Np > 1 and self.law is not None:
+            parts = self.law.excess_parts(self._kin(x, kinematics), kin0)
+            out[0] = self._by_region(np.einsum("cn,nc->n", parts, self.c_weight), self.c_region)
+        if self.Ne:
+            dofs, kw = self.K_blocks
+            d = (x - x0)[self.nP : self.nP + self.nD][dofs]
+            out[1] = self._by_region(0.5 * np.einsum("ea,eab,eb->e", d, kw, d), self.e_region)
+        return out
 
     def _by_region(self, values, region) -> np.ndarray:
         return np.bincount(region, weights=values, minlength=N_REGIONS)[:N_REGIONS]

@@ -79,9 +79,12 @@ class TimeIntegrator:
         pb, p = self.pb, self.p
         if p["preload"]:
             self.solver.solve(load_path(p["Fx"], 0.0, 0.0, p["load_steps"]), SolveResult())
+            self.solver.snes.getKSP().reset()  # its factorization is not needed again: memory
         else:
             pb.reset_base(np.zeros(pb.n))
         self.x_base = pb.base_x.copy()
+        kin0 = tuple(pb.state.base_kin) if pb.Nc and pb.mpisize == 1 else None
+        self.energies.set_reference(self.x_base, kin0)
         self.overlap = self._reference_overlap()
         u0, v0 = np.zeros(pb.n), np.zeros(pb.n)
         if p["pulse"] != "none":
@@ -232,7 +235,8 @@ class TimeIntegrator:
         nd = pb.oZ
         return Frame(float(t), x[:nd].copy(), v[:nd].copy(), self.energies.kinetic(v),
                      self.energies.potential(x, kin), self.book.work.copy(), self.book.dissipated.copy(),
-                     int(self.ts.getSNESIterations()) if self.explicit is None else 0)
+                     int(self.ts.getSNESIterations()) if self.explicit is None else 0,
+                     excess=self.energies.potential_excess(x, kin))
 
     def _monitor(self, ts, k, t, X):
         x, v, U = self._state(X)
@@ -305,10 +309,12 @@ class TimeIntegrator:
         t0 = time.perf_counter()
         U, V = self.initial_state()
         ts = self.make_ts(U, V)
+        t1 = time.perf_counter()
         try:
             ts.solve(self.X)
         finally:
-            self.result.seconds = time.perf_counter() - t0
+            t2 = time.perf_counter()
+            self.result.seconds, self.result.ts_seconds = t2 - t0, t2 - t1
         reason = ts.getConvergedReason()
         if reason < 0:
             raise self._failure(reason)

@@ -66,5 +66,25 @@ class OpeningHertzMindlin(HertzMindlin):
         out[2] = np.where(closed, 0.5 * self.k_roll * w * w, 0.0)
         return out
 
+    def excess_parts(self, kin, ref) -> np.ndarray:
+        """(3, Nc) energies above the tangent plane at the reference kinematics ``ref`` (the
+        preloaded state): E(s) - E(s₀) - ∇E(s₀)·(s - s₀) for each part, s = (δn, δt, w) — the
+        elastic energy a wave carries on top of a preload (quadratic for a small wave)."""
+        dn, dt, ws, wd = (np.asarray(a, dtype=float) for a in kin)
+        dn0, dt0, ws0, wd0 = (np.asarray(a, dtype=float) for a in ref)
+        e, e0 = self.energy_parts(dn, dt, ws, wd), self.energy_parts(dn0, dt0, ws0, wd0)
+        d0 = np.maximum(dn0, 0.0)
+        closed0 = dn0 > 0.0
+        w, w0 = (ws, ws0) if self.moment_law == "seed" else (wd, wd0)
+        sq = np.sqrt(np.where(closed0, d0, 1.0))
+        da = np.where(closed0, (0.5 / sq) if self.radius_law == "seed" else (0.5 * np.sqrt(self.R0) / sq), 0.0)
+        grad_n = (4.0 / 3.0) * self.E0 * np.sqrt(self.R0) * d0**1.5
+        kt0 = self.k0 * self.contact_radius(d0)
+        out = e - e0
+        out[0] -= grad_n * (dn - dn0)
+        out[1] -= 0.5 * self.k0 * da * dt0**2 * (dn - dn0) + kt0 * dt0 * (dt - dt0)
+        out[2] -= np.where(closed0, self.k_roll * w0, 0.0) * (w - w0)
+        return out
+
 
 __all__ = ["OpeningHertzMindlin"]

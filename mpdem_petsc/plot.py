@@ -292,7 +292,16 @@ def _force_split(a, res):
 
 
 def figure(path):
-    """The matplotlib Figure of the results file ``path`` (nothing is written)."""
+    """The matplotlib Figure of the results file ``path`` (nothing is written); a dynamic
+    file's is `plot_dynamics.figure`."""
+    import h5py
+
+    with h5py.File(path, "r") as h:
+        dynamic = "time" in h
+    if dynamic:
+        from .plot_dynamics import figure as dynamic_figure
+
+        return dynamic_figure(path)
     res = read_results(path)
     if res["model"] == "fig4":
         return _fig4(res)

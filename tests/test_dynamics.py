@@ -229,3 +229,53 @@ def test_explicit_velocity_verlet_agrees_with_the_implicit_integrator(scene):
     assert np.max(np.abs(ve - vi)) <= 1e-3 * np.max(np.abs(vi))
     if scene == "partial":
         assert np.max(np.abs(ex.fe_v[-1] - im.fe_v[-1])) <= 1e-3 * np.max(np.abs(vi))
+
+
+def test_excess_energy_is_the_second_order_remainder():
+    """E(s₀ + εd) - E(s₀) - ∇E(s₀)·εd = ½ε² dᵀ∇²E d + O(ε³) for each contact part (the
+    second differences of `energy_parts` give ∇²E)."""
+    from mpdem_petsc.opening import OpeningHertzMindlin
+
+    law = OpeningHertzMindlin.of(build_runs(resolve("string", dict(contact_moment="consistent")))[0].law)
+    rng = np.random.default_rng(3)
+    s0 = np.array([4e-4, 1e-5, 2e-4, -1e-4])[:, None] * (1 + 0.1 * rng.random((4, 5)))
+    d = np.array([1e-6, 3e-6, 1e-5, 2e-5])[:, None] * rng.standard_normal((4, 5))
+    for eps in (1.0, 0.5):
+        ex = law.excess_parts(s0 + eps * d, s0)
+        h = 1e-2 * eps  # ∇²E along d by central second differences
+        second = (law.energy_parts(*(s0 + h * d)) - 2 * law.energy_parts(*s0) + law.energy_parts(*(s0 - h * d))) / h**2
+        assert np.allclose(ex, 0.5 * eps**2 * second, rtol=2e-3 * eps, atol=1e-30)
+
+
+def test_wave_energy_is_conserved_through_the_partial_overlap():
+    """On a preload, T + (elastic energy above the preload's tangent plane) is the energy of the
+    motion: conserved (ρ∞ = 1) while the preload's work moves ~10³ times more energy between
+    the models; and shared by the regions as the packet enters the overlap."""
+    res = dyn("partial", petsc={"ts_max_time": 1.6e-3}, particles=101, preload=True, Fy=0.0, load_steps=1,
+              pulse="u", pulse_width=0.05, output_every=5)
+    rr = res.runs[0]
+    wave = rr.energy("kinetic") + rr.energy("potential_excess")
+    assert np.max(np.abs(wave - wave[0])) <= 1e-5 * wave[0]
+    assert np.max(np.abs(rr.energy("external_work"))) > 100 * wave[0]
+    by_region = rr.energy("kinetic", by_region=True) + rr.energy("potential_excess", by_region=True)
+    assert np.allclose(by_region.sum(axis=1), wave, rtol=1e-12)
+    assert by_region[0, 0] == pytest.approx(wave[0], rel=1e-6)  # it starts in B^DE
+    assert np.max(by_region[:, 3]) > 0.3 * wave[0]  # and reaches the pure continuum
+
+
+def test_dynamic_figure(tmp_path):
+    """The figure of a dynamic file: the x–t picture (spheres, then the FE nodes beyond them),
+    its overlap zoom, the energies and the regions; `plot.figure` picks it."""
+    pytest.importorskip("matplotlib")
+    from mpdem_petsc import plot, plot_dynamics
+
+    out = tmp_path / "d.h5"
+    dyn("partial", petsc={"ts_max_steps": 40}, preload=True, Fy=0.0, load_steps=1, pulse="u", pulse_center=0.05,
+        output_every=2, output=str(out))
+    r = plot_dynamics.read(out)
+    x, f = plot_dynamics.line_field(r, 0)
+    assert np.all(np.diff(x) > 0) and x[-1] == r["fe_x"][-1] and f.shape == (r["t"].size, x.size)
+    fig = plot.figure(out)
+    assert len(fig.axes) == 5  # x–t + colour bar, zoom, energies, regions
+    png = plot.plot_file(out)
+    assert os.path.getsize(png) > 10_000

@@ -1,0 +1,160 @@
+"""Figures of a dynamic results file (-dynamics): the x–t picture and the energies.
+
+    x–t       a space–time colour map of the velocity along the string and the rod (the
+              packet's component: vx for u, vy for v, ω for theta): the spheres where there
+              are spheres, the FE corner nodes beyond them; the region bounds as lines
+    energies  kinetic energy and elastic energy above the preload's tangent plane (the
+              energy of the motion, `energy.Energies.potential_excess`) of each model, their
+              sum, the dissipated energy, against time
+    regions   the energy of the motion (T + U above the preload) per region (B^DE, B̂, B̃,
+              B̄): how a packet enters, crosses and leaves the overlap
+
+`python -m mpdem_petsc.plot FILE.h5` draws these for a dynamic file (`plot.figure`).
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+
+_COMPONENT = {"u": (0, "axial velocity", "m/s"), "v": (1, "transverse velocity", "m/s"),
+              "theta": (2, "rotation rate", "rad/s")}
+_REGIONS = ("B^DE", "B-hat", "B-tilde", "B-bar")
+
+
+def read(path) -> dict:
+    """The arrays the figures need from a dynamic results file."""
+    import h5py
+
+    with h5py.File(path, "r") as h:
+        if "time" not in h:
+            raise ValueError(f"{path}: not a dynamic results file (no /time)")
+        r = {"params": json.loads(h.attrs["parameters"]), "scene": h.attrs["scene"], "t": h["time"][()],
+             "complete": bool(h.attrs["complete"])}
+        for key, ds in (("p_x", "particles/x"), ("p_v", "particles/v"), ("fe_x", "fe/x"), ("fe_v", "fe/v"),
+                        ("fe_region", "fe/region")):
+            r[key] = h[ds][()] if ds in h else None
+        e = h["energy"]
+        for model in ("DE", "FE"):
+            for kind in ("kinetic", "potential", "external_work", "dissipated", "potential_excess"):
+                r[f"{model}_{kind}"] = e[model][kind][()]
+        r["kinetic_by_region"] = e["kinetic_by_region"][()]
+        r["excess_by_region"] = e["potential_excess_by_region"][()]
+        r["balance"] = e["balance"][()]
+    return r
+
+
+def line_field(r, comp: int):
+    """(x, field (T, n)): the spheres' values, then the FE nodes beyond the last sphere."""
+    xs, fs = [], []
+    if r["p_x"] is not None:
+        xs.append(r["p_x"])
+        fs.append(r["p_v"][:, :, comp])
+    if r["fe_x"] is not None:
+        beyond = r["fe_x"] > (r["p_x"][-1] if r["p_x"] is not None else -np.inf)
+        xs.append(r["fe_x"][beyond])
+        fs.append(r["fe_v"][:, beyond, comp])
+    return np.concatenate(xs), np.concatenate(fs, axis=1)
+
+
+def _bounds(r):
+    """x of the region bounds (mesh start, B̂/B̃ and B̃/B̄ nodes) that lie inside the picture."""
+    p = r["params"]
+    out = []
+    if r["fe_x"] is not None and r["p_x"] is not None:
+        for k in ("mesh_start", "hat_end", "tilde_end"):
+            if p.get(k) is not None and p["model"] in ("full", "partial"):
+                out.append(float(p[k]))
+    return sorted(set(out))
+
+
+def draw_xt(ax, r, comp=None):
+    """The x–t picture on ``ax``; returns the image (for a colour bar)."""
+    comp = _COMPONENT.get(r["params"].get("pulse", "u"), _COMPONENT["u"]) if comp is None else comp
+    x, f = line_field(r, comp[0])
+    t = r["t"]
+    lim = float(np.max(np.abs(f))) or 1.0
+    im = ax.pcolormesh(x * 100, t * 1e3, f, cmap="RdBu_r", vmin=-lim, vmax=lim, shading="nearest",
+                       rasterized=True)
+    for xb in _bounds(r):
+        ax.axvline(xb * 100, color="0.3", lw=0.8, ls="--")
+    ax.set(xlabel="x [cm]", ylabel="t [ms]", title=f"{comp[1]} along the string and rod [{comp[2]}]")
+    return im
+
+
+def draw_energies(ax, r):
+    """The wave's energies per model (kinetic, elastic above the preload's tangent plane), the
+    work of the loads beyond the preload's and the dissipation; their balance."""
+    t = r["t"] * 1e3
+    total = np.zeros_like(t)
+    for model, c in (("DE", "C0"), ("FE", "C1")):
+        T, U = r[f"{model}_kinetic"], r[f"{model}_potential_excess"]
+        total += T + U
+        if np.any(T) or np.any(U):
+            ax.plot(t, T, color=c, label=f"kinetic {model}")
+            ax.plot(t, U, color=c, ls="--", label=f"elastic {model} (above the preload)")
+    ax.plot(t, total, "k", lw=1.2, label="wave energy T + U")
+    diss = r["DE_dissipated"] + r["FE_dissipated"]
+    if np.any(diss):
+        ax.plot(t, diss, "k:", lw=1, label="dissipated")
+    ax.set(xlabel="t [ms]", ylabel="energy [J]", title="energies of the motion")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+
+
+def draw_regions(ax, r):
+    t = r["t"] * 1e3
+    e = r["kinetic_by_region"] + r["excess_by_region"]
+    for k, name in enumerate(_REGIONS):
+        if np.any(e[:, k]):
+            ax.plot(t, e[:, k], label=name)
+    ax.set(xlabel="t [ms]", ylabel="energy [J]", title="energy of the motion by region")
+    ax.legend(fontsize=7)
+    ax.grid(alpha=0.3)
+
+
+def overlap_window(r):
+    """(x0, x1, t0, t1) [m, s] around the overlap of a coupled scene (as wide again before
+    it) and the first visit of the motion's energy to the mesh regions; or None."""
+    b = _bounds(r)
+    if not b or r["fe_x"] is None:
+        return None
+    width = r["fe_x"][-1] - b[0]
+    e = (r["kinetic_by_region"] + r["excess_by_region"])[:, 1:].sum(axis=1)
+    t = r["t"]
+    on = np.nonzero(e > 0.02 * e.max())[0] if e.max() > 0 else np.zeros(0, int)
+    if on.size:
+        k1 = on[0] + int(np.argmax(np.diff(on) > 1)) if np.any(np.diff(on) > 1) else on[-1]
+        pad = 0.3 * (t[k1] - t[on[0]]) + 1e-30
+        t0, t1 = max(t[0], t[on[0]] - pad), min(t[-1], t[k1] + pad)
+    else:
+        t0, t1 = t[0], t[-1]
+    return b[0] - width, r["fe_x"][-1], t0, t1
+
+
+def figure(path, figsize=(14, 4.2), zoom: bool = True):
+    """The matplotlib Figure of a dynamic results file (nothing is written); with ``zoom`` and
+    a coupled scene, a second x–t picture of the overlap."""
+    from .plot import _new_figure
+
+    r = read(path)
+    win = overlap_window(r) if zoom else None
+    fig = _new_figure(figsize)
+    axes = fig.subplots(1, 4 if win else 3, width_ratios=[1.3, 1.1, 1, 1] if win else [1.3, 1, 1])
+    im = draw_xt(axes[0], r)
+    fig.colorbar(im, ax=axes[0], shrink=0.9)
+    if win:
+        draw_xt(axes[1], r)
+        axes[1].set_xlim(win[0] * 100, win[1] * 100)
+        axes[1].set_ylim(win[2] * 1e3, win[3] * 1e3)
+        axes[1].set_title("the overlap (B-hat, B-tilde) and B-bar")
+    draw_energies(axes[-2], r)
+    draw_regions(axes[-1], r)
+    p = r["params"]
+    fig.suptitle(f"{r['scene']}: dynamics ({p.get('pulse', 'none')} packet"
+                 f"{', preloaded' if p.get('preload') else ''})" + ("" if r["complete"] else " — INCOMPLETE"))
+    return fig
+
+
+__all__ = ["read", "line_field", "draw_xt", "draw_energies", "draw_regions", "overlap_window", "figure"]
