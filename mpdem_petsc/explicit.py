@@ -132,9 +132,9 @@ class ExplicitVerlet:
             pb.fill_jacobian(pb.state.kinematics(zero), K)
             zero.destroy()
         x, y = pb.create_vec(), pb.create_vec()
-        rng = np.random.default_rng(12345 + pb.rank)
+        start = pb.to_storage(np.random.default_rng(12345).standard_normal(pb.n))  # the same on any ranks
         with x as a:
-            a[:] = rng.standard_normal(a.size)
+            a[:] = start[pb.r0 : pb.r1]
             a[self.z_local] = 0.0
         lam, history = 0.0, []
         for _ in range(iterations):

@@ -15,7 +15,8 @@
                     and reads ``-snes_*``, ``-ksp_*``, ``-pc_*`` like the static solver
     record          frames every ``-output_every`` steps (0: about 200 in all) and the last
                     (`dynresults.Frame`); external work and dissipation every step (`energy`)
-    stops           the final time or step count; dynamic relaxation (``-relax_tol`` r with
+    stops           the final time or step count; a stored state outside the models' validity
+                    (`validity`, exit 2; ``-allow_large_deformation`` accepts it); dynamic relaxation (``-relax_tol`` r with
                     ``-damping`` > 0): ‖R‖ ≤ r‖F_ext‖ (the report's reduced residual, eqs.
                     122, 125-126) and T ≤ r·max T; a failed step (exit 3, `ConvergenceError`)
 """
@@ -71,6 +72,7 @@ class TimeIntegrator:
         self.ts = None
         self.explicit = None
         self._vecs = []
+        self._error = None
 
     # ------------------------------------------------------------------ initial state
     def initial_state(self):
@@ -242,7 +244,7 @@ class TimeIntegrator:
         x, v, U = self._state(X)
         last = ts.getConvergedReason() != 0  # (TSSolve monitors the last step after its loop)
         if k == 0:
-            self._stop = False
+            self._stop, self._error = False, None
             self._t0 = time.perf_counter()
             self._prev = (t, x, v)
             self._store(self._frame(t, x, v, U))
@@ -261,6 +263,7 @@ class TimeIntegrator:
         if k % self.every == 0 or last:
             frame = self._frame(t, x, v, U)
             self._store(frame)
+            self._check_validity(k, t, x)
         if self.p.get("relax_tol", 0.0) > 0.0 and not self._stop and (k % 10 == 0 or last):
             frame = frame or self._frame(t, x, v, U)
             self._relaxed(t, x, frame)
@@ -270,6 +273,22 @@ class TimeIntegrator:
             self._its_line = frame.iterations
             self.monitor(k, TimeRecord(k, t, ts.getTimeStep(), its, self._balance(frame),
                                     time.perf_counter() - self._t0))
+
+    def _check_validity(self, k, t, x):
+        """A stored state outside the models' validity (`validity`) ends the run (exit 2) unless
+        -allow_large_deformation; raised after TSSolve returns (an exception inside a TS
+        callback would come back as a bare PETSc error)."""
+        from .validity import ValidityError, check_state
+
+        if self.p.get("allow_large_deformation") or self._error is not None:
+            return
+        try:
+            check_state(self.pb, x, step=k, load=self.history(t))
+        except ValidityError as exc:
+            self._error = ValidityError(str(exc).replace(f"load step {k} ", f"time step {k} at t = {t:.6g} s "),
+                                        quantity=exc.quantity, value=exc.value, bound=exc.bound, index=exc.index,
+                                        step=k, load=exc.load)
+            self._stop = True
 
     def _store(self, frame):
         self.result.frames.append(frame)
@@ -316,6 +335,8 @@ class TimeIntegrator:
             t2 = time.perf_counter()
             self.result.seconds, self.result.ts_seconds = t2 - t0, t2 - t1
         reason = ts.getConvergedReason()
+        if self._error is not None:
+            raise self._error
         if reason < 0:
             raise self._failure(reason)
         self.result.complete = True

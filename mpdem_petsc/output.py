@@ -121,14 +121,15 @@ class Saved:
     steps: int
     target: str
     removed: list = field(default_factory=list)
+    what: str = "load step"  # a dynamic run's are stored times
 
     @property
     def note(self) -> str:
         """One sentence for stderr about where the completed steps went."""
         if self.path is None:
-            return f"no load step completed: nothing written, {self.target!r} untouched"
+            return f"no {self.what} completed: nothing written, {self.target!r} untouched"
         if self.partial:
-            return (f"{self.steps} completed load step(s) kept in {self.path!r} (marked incomplete); "
+            return (f"{self.steps} completed {self.what}(s) kept in {self.path!r} (marked incomplete); "
                     f"{self.target!r} untouched")
         return f"results written to {self.path!r}"
 
@@ -180,8 +181,9 @@ def write_results_safely(path, results, xdmf: bool = False) -> Saved:
     names = output_names(path)
     steps = sum(len(rr.steps) for rr in results.runs)
     complete = bool(results.complete) and results.error is None
+    what = "stored time" if getattr(results, "dynamic", False) else "load step"
     if PETSc.COMM_WORLD.getRank() != 0 or (not complete and steps == 0):
-        return Saved(None, None, not complete, steps, names["h5"])
+        return Saved(None, None, not complete, steps, names["h5"], what=what)
     h5 = names["h5"] if complete else names["partial"]
     xd = (names["xdmf"] if complete else names["partial_xdmf"]) if xdmf else None
     _write_files(h5, xd, results, complete)
@@ -194,7 +196,7 @@ def write_results_safely(path, results, xdmf: bool = False) -> Saved:
                     removed.append(stale)
             except OSError:
                 pass  # a stale partial that cannot be removed is harmless beside a complete file
-    return Saved(h5, xd, not complete, steps, names["h5"], removed)
+    return Saved(h5, xd, not complete, steps, names["h5"], removed, what)
 
 
 def write_results(path, results, xdmf: bool = False) -> str:

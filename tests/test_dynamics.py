@@ -30,6 +30,7 @@ def dyn(scene, petsc=None, **kw):
     finally:
         sim.destroy()
     if res.error is not None:
+        res.error.results = res
         raise res.error
     return res
 
@@ -279,3 +280,14 @@ def test_dynamic_figure(tmp_path):
     assert len(fig.axes) == 5  # x–t + colour bar, zoom, energies, regions
     png = plot.plot_file(out)
     assert os.path.getsize(png) > 10_000
+
+
+def test_a_state_outside_the_validity_ends_the_run():
+    """A stored state outside the models' validity (here |ω| > 0.5 rad) is bad input, named
+    with its time step; the frames before it are kept."""
+    from mpdem_petsc.validity import ValidityError
+
+    with pytest.raises(ValidityError, match=r"\|omega\| = .* time step \d+ at t = ") as err:
+        dyn("string", particles=31, preload=True, Fy=0.0, load_steps=1, pulse="theta", pulse_amplitude=2e4,
+            output_every=1)
+    assert err.value.results.runs[0].frames

@@ -72,3 +72,16 @@ def test_scalable_solver_option_reaches_the_same_answer(tmp_path):
                             "-pc_type", "asm", "-sub_pc_type", "lu", "-sub_pc_factor_mat_ordering_type", "natural",
                             "-sub_pc_factor_shift_type", "nonzero", "-ksp_rtol", "1e-13"], nproc=2)
     compare(tmp_path / "p.h5", tmp_path / "s.h5", tol_state=1e-9, tol_force=1e-8)
+
+
+def test_dynamics_on_two_ranks_gives_the_serial_trajectory(tmp_path):
+    """-dynamics (implicit, the partial overlap under a packet): the same frames on 2 ranks."""
+    args = ["-scene", "partial", "-particles", "61", "-dynamics", "-preload", "-pulse", "u", "-Fy", "0",
+            "-load_steps", "1", "-ts_max_steps", "60", "-output_every", "20"]
+    run(tmp_path / "s.h5", args)
+    run(tmp_path / "p.h5", args, nproc=2)
+    with h5py.File(tmp_path / "s.h5") as A, h5py.File(tmp_path / "p.h5") as B:
+        assert np.array_equal(A["time"][()], B["time"][()])
+        for name in ("particles/q", "particles/v", "fe/d", "fe/v", "energy/kinetic", "energy/potential_excess"):
+            x, y = A[name][()], B[name][()]
+            assert np.max(np.abs(x - y)) <= 1e-10 * np.max(np.abs(y)), name
