@@ -84,4 +84,6 @@ def test_dynamics_on_two_ranks_gives_the_serial_trajectory(tmp_path):
         assert np.array_equal(A["time"][()], B["time"][()])
         for name in ("particles/q", "particles/v", "fe/d", "fe/v", "energy/kinetic", "energy/potential_excess"):
             x, y = A[name][()], B[name][()]
-            assert np.max(np.abs(x - y)) <= 1e-10 * np.max(np.abs(y)), name
+            # the rates are the Newmark differences of states within Newton's tolerance: / Δt
+            tol = 1e-10 if name.endswith(("q", "d")) else 1e-8
+            assert np.max(np.abs(x - y)) <= tol * np.max(np.abs(y)), name
