@@ -31,22 +31,14 @@ from petsc4py import PETSc
 from . import driving
 from .diagnosis import ConvergenceError
 from .dynamics import TS_TYPES, DynamicProblem, alpha2_params
-from .dynresults import DynamicRunResult, Frame
+from .dynresults import DynamicRunResult
+from .recorder import Recorder, TimeRecord
 from .energy import Energies, EnergyBook
 from .mass import mass_model
 from .schema import SceneError
 from .stepper import SolveResult, load_path
 
 TS_REASONS = {v: k for k, v in vars(PETSc.TS.ConvergedReason).items() if isinstance(v, int)}
-
-
-class TimeRecord:
-    """What the progress line shows (`cli`): time, step size, Newton iterations since the
-    last line, relative energy balance error, wall seconds."""
-
-    def __init__(self, step, time_, dt, iterations, balance, seconds, note=""):
-        self.step, self.time, self.dt, self.iterations = step, time_, dt, iterations
-        self.balance, self.seconds, self.note = balance, seconds, note
 
 
 class TimeIntegrator:
@@ -72,7 +64,7 @@ class TimeIntegrator:
         self.ts = None
         self.explicit = None
         self._vecs = []
-        self._error = None
+        self.recorder = None
 
     # ------------------------------------------------------------------ initial state
     def initial_state(self):
@@ -200,8 +192,6 @@ class TimeIntegrator:
             self._dt0 = self.explicit.stable_dt(self.damping) * 0.9
             self.X = self.explicit.setup(ts, U, V)
             ts.setTimeStep(self._dt0)
-        ts.setMonitor(self._monitor)
-        ts.setPostStep(self._post_step)
         ts.setFromOptions()
         if ts.getType() != kind:  # (a -ts_type in the database under another spelling)
             raise SceneError(f"option -{self.prefix}ts_type: allowed alpha2 or basicsymplectic, got {ts.getType()}")
@@ -213,116 +203,12 @@ class TimeIntegrator:
         self.result.dt = ts.getTimeStep()
         n_est = int(np.ceil(min(ts.getMaxTime() / max(ts.getTimeStep(), 1e-300), ts.getMaxSteps())))
         every = int(self.p.get("output_every", 0)) or max(1, n_est // 200)
-        self.every = every
-        self.progress_every = max(1, min(200, n_est // 10))
+        self.recorder = Recorder(self, every, max(1, min(200, n_est // 10)))
+        ts.setMonitor(self.recorder.monitor_step)
+        ts.setPostStep(self.recorder.post_step)
         return ts
 
     # ------------------------------------------------------------------ monitor
-    def _state(self, X):
-        pb = self.pb
-        if self.explicit is not None:
-            U, V = self.explicit.split(X)
-        else:
-            U, V = self.ts.getSolution2()
-        u = pb.to_logical(pb.gather_all(U))
-        v = pb.to_logical(pb.gather_all(V))
-        return self.x_base + u, v, U
-
-    def _frame(self, t, x, v, U):
-        pb = self.pb
-        kin = None
-        if U is not None and pb.Nc and pb.mpisize == 1:
-            k = pb.state.kinematics(U)
-            kin = (k.dn, k.dt, k.wsum, k.wdiff)
-        nd = pb.oZ
-        return Frame(float(t), x[:nd].copy(), v[:nd].copy(), self.energies.kinetic(v),
-                     self.energies.potential(x, kin), self.book.work.copy(), self.book.dissipated.copy(),
-                     int(self.ts.getSNESIterations()) if self.explicit is None else 0,
-                     excess=self.energies.potential_excess(x, kin))
-
-    def _monitor(self, ts, k, t, X):
-        x, v, U = self._state(X)
-        last = ts.getConvergedReason() != 0  # (TSSolve monitors the last step after its loop)
-        if k == 0:
-            self._stop, self._error = False, None
-            self._t0 = time.perf_counter()
-            self._prev = (t, x, v)
-            self._store(self._frame(t, x, v, U))
-            f0 = self.result.frames[0]
-            self._E0 = float(f0.kinetic.sum() + f0.potential.sum())
-            self._T0 = float(f0.kinetic.sum())
-            self._Tmax = self._T0
-            self._its_line = 0
-            return
-        tp, xp, vp = self._prev
-        af = self.alpha[1]
-        self.book.step(xp, x, vp, v, self.history(tp + af * (t - tp)), af, self.damping, self.mass, self.pb.nD)
-        self._prev = (t, x, v)
-        self.result.steps_taken = k
-        frame = None
-        if k % self.every == 0 or last:
-            frame = self._frame(t, x, v, U)
-            self._store(frame)
-            self._check_validity(k, t, x)
-        if self.p.get("relax_tol", 0.0) > 0.0 and not self._stop and (k % 10 == 0 or last):
-            frame = frame or self._frame(t, x, v, U)
-            self._relaxed(t, x, frame)
-        if self.monitor is not None and (k % self.progress_every == 0 or last):
-            frame = frame or self._frame(t, x, v, U)
-            its = frame.iterations - self._its_line
-            self._its_line = frame.iterations
-            self.monitor(k, TimeRecord(k, t, ts.getTimeStep(), its, self._balance(frame),
-                                    time.perf_counter() - self._t0))
-
-    def _check_validity(self, k, t, x):
-        """A stored state outside the models' validity (`validity`) ends the run (exit 2) unless
-        -allow_large_deformation; raised after TSSolve returns (an exception inside a TS
-        callback would come back as a bare PETSc error)."""
-        from .validity import ValidityError, check_state
-
-        if self.p.get("allow_large_deformation") or self._error is not None:
-            return
-        try:
-            check_state(self.pb, x, step=k, load=self.history(t))
-        except ValidityError as exc:
-            self._error = ValidityError(str(exc).replace(f"load step {k} ", f"time step {k} at t = {t:.6g} s "),
-                                        quantity=exc.quantity, value=exc.value, bound=exc.bound, index=exc.index,
-                                        step=k, load=exc.load)
-            self._stop = True
-
-    def _store(self, frame):
-        self.result.frames.append(frame)
-        if self.on_frame is not None:
-            self.on_frame(self.result)
-
-    def _balance(self, f) -> float:
-        """|T + U + D - W - (T + U)(0)| relative to the energy put in (T(0), |W|, max T)."""
-        e = float(f.kinetic.sum() + f.potential.sum() + f.dissipated.sum() - f.work.sum()) - self._E0
-        scale = max(self._T0, abs(float(f.work.sum())), self._Tmax, 1e-300)
-        return abs(e) / scale
-
-    def _relaxed(self, t, x, frame) -> bool:
-        """Dynamic relaxation's stop (module docstring); sets the TS's reason when met."""
-        from .postprocess import reduced_residual
-
-        T = float(frame.kinetic.sum())
-        self._Tmax = max(self._Tmax, T)
-        F = self.history(t)
-        self.pb.set_load(F)
-        self.dp._load_now = F
-        RQ, RD = reduced_residual(self.pb, np.concatenate([x, np.zeros(self.pb.nZ)]))
-        r = float(np.sqrt(RQ @ RQ + RD @ RD))
-        tol = self.p["relax_tol"]
-        if r <= tol * max(float(np.linalg.norm(F)), 1e-300) and T <= tol * self._Tmax:
-            self._stop = True  # TSSolve resets a reason set in a monitor: the post-step sets it
-            self.result.stop_reason = f"relaxed: |R| = {r:.3e} N, T = {T:.3e} J at t = {t:.6g} s"
-            return True
-        return False
-
-    def _post_step(self, ts):
-        if self._stop:
-            ts.setConvergedReason(PETSc.TS.ConvergedReason.CONVERGED_USER)
-
     # ------------------------------------------------------------------ run
     def run(self) -> DynamicRunResult:
         t0 = time.perf_counter()
@@ -335,8 +221,8 @@ class TimeIntegrator:
             t2 = time.perf_counter()
             self.result.seconds, self.result.ts_seconds = t2 - t0, t2 - t1
         reason = ts.getConvergedReason()
-        if self._error is not None:
-            raise self._error
+        if self.recorder.error is not None:
+            raise self.recorder.error
         if reason < 0:
             raise self._failure(reason)
         self.result.complete = True
