@@ -94,8 +94,12 @@ def part_g(lines):
             if N > MAX_N:
                 continue
             steps = 20 if N < 100001 else 6 if N < 1000001 else 3
-            for name, petsc in (("implicit", ["-ts_max_steps", str(steps)]),
-                                ("explicit", ["-ts_type", "basicsymplectic", "-ts_max_steps", str(5 * steps)])):
+            runs = [("implicit", ["-ts_max_steps", str(steps)]),
+                    ("explicit", ["-ts_type", "basicsymplectic", "-ts_max_steps", str(5 * steps)])]
+            if scene == "string":
+                runs.insert(1, ("implicit, Jacobian lagged 5", ["-ts_max_steps", str(steps), "-snes_lag_jacobian", "5",
+                                                               "-snes_lag_jacobian_persists", "-snes_max_it", "100"]))
+            for name, petsc in runs:
                 kw = dict(particles=N, preload=True, Fy=0.0, load_steps=1, pulse="u", output_every=10**9)
                 r = child(scene, kw, petsc)
                 if r.get("error"):
@@ -147,11 +151,13 @@ def part_h(lines):
             print(rows[-1][:2], r.get("speed"), r.get("error"), flush=True)
     r = child("string", kw, ["-ts_type", "basicsymplectic", "-ts_max_time", f"{T:.6g}"], speed=True)
     rows.append(("explicit (0.9 stable)", r.get("dt", np.nan) * c0 / d if "dt" in r else np.nan, r))
-    ref = min((x for x in rows if "speed" in x[2]), key=lambda x: (x[0] != "implicit ρ∞ = 1", x[1]))[2]["speed"]
+    ref_row = min((x for x in rows if "speed" in x[2]), key=lambda x: x[1])  # the smallest step
+    ref = ref_row[2]["speed"]
     lines += ["## h. Dynamics: step size against pulse-speed accuracy", "",
               f"The 401-sphere string preloaded by 10 kN, a packet of 0.01 m/s and σ = 10 d; c₀ = d√(k_n/m) = "
-              f"{c0:.2f} m/s.  Error: the speed of the packet's peak against the smallest implicit step's "
-              f"({ref:.3f} m/s; its own departure from c₀, {ref / c0 - 1:+.2e}, is the spatial dispersion).", "",
+              f"{c0:.2f} m/s.  Error: the speed of the packet's peak against that of the smallest step, "
+              f"{ref_row[0]}'s ({ref:.3f} m/s; its own departure from c₀, {ref / c0 - 1:+.2e}, is the "
+              "spatial dispersion of the chain).", "",
               "| integrator | Δt / (d/c₀) | Δt [s] | steps | time steps [s] | peak speed [m/s] | error |",
               "|---|---:|---:|---:|---:|---:|---:|"]
     for name, frac, r in rows:
@@ -166,16 +172,34 @@ def part_h(lines):
               "far below what the axial packet needs.", ""]
 
 
+def _sections(path) -> dict:
+    """The lines of each part ("## g." …) of an existing report."""
+    if not os.path.isfile(path):
+        return {}
+    out, key = {}, None
+    for ln in open(path).read().splitlines():
+        if ln.startswith("## ") and ln[3:5] in ("g.", "h."):
+            key = ln[3]
+            out[key] = []
+        if key:
+            out[key].append(ln)
+    return out
+
+
 def main():
     lines = ["# Dynamics benchmark (`make bench-dynamics`)", "",
              f"Machine: {os.cpu_count()} cores, python {sys.version.split()[0]}; generated "
              f"{time.strftime('%Y-%m-%d %H:%M')}.  Quote ratios, not absolute times.", ""]
     only = os.environ.get("BENCH_PARTS", "gh")
+    path = os.path.join(HERE, "DYNAMICS.md")
+    old = _sections(path)
     for key, part in (("g", part_g), ("h", part_h)):
         if key in only:
             part(lines)
-            with open(os.path.join(HERE, "DYNAMICS.md"), "w") as f:
-                f.write("\n".join(lines) + "\n")
+        elif key in old:  # a part not run this time keeps its last report
+            lines += old[key]
+        with open(path, "w") as f:
+            f.write("\n".join(lines) + "\n")
     print("wrote bench/DYNAMICS.md")
 
 
