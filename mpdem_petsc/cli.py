@@ -241,7 +241,7 @@ def _report_failure(exc, kept, unknown, err) -> int:
         hist = ", ".join(f"{v:.2e}" for v in exc.history[-6:])
         err.write(
             f"mpdem_petsc: solver failure: {exc}\n  SNES reason {exc.reason_name}, KSP reason {exc.ksp_reason}, "
-            f"load step {exc.step}, {exc.iterations} iterations\n  residual history (last): {hist}\n"
+            f"{getattr(exc, 'step_kind', 'load step')} {exc.step}, {exc.iterations} iterations\n  residual history (last): {hist}\n"
         )
     else:
         err.write(f"mpdem_petsc: solver failure: {exc}\n")

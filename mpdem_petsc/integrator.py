@@ -236,11 +236,16 @@ class TimeIntegrator:
         hist = np.array(snes.getConvergenceHistory()[0], dtype=float) if self.explicit is None else np.zeros(0)
         t = ts.getTime()
         k = ts.getStepNumber()
-        return ConvergenceError(
+        from .diagnosis import KSP_REASONS
+
+        kr = snes.getKSP().getConvergedReason()
+        exc = ConvergenceError(
             f"time step {k + 1} from t = {t:.6g} s (dt = {ts.getTimeStep():.3g} s) failed: TS reason "
             f"{TS_REASONS.get(reason, reason)}", reason=snes.getConvergedReason(), step=k + 1,
             load=self.history(t), iterations=snes.getIterationNumber(), history=hist,
-            ksp_reason=snes.getKSP().getConvergedReason())
+            ksp_reason=KSP_REASONS.get(kr, kr))
+        exc.step_kind = "time step"
+        return exc
 
     def destroy(self):
         if self.ts is not None:

@@ -67,6 +67,8 @@ class Recorder:
                      excess=self.energies.potential_excess(x, kin))
 
     def monitor_step(self, ts, k, t, X):
+        if k == 0 and self.result.frames:  # TSSolve's call after a failed first step
+            return
         x, v, U = self._state(X)
         last = ts.getConvergedReason() != 0  # (TSSolve monitors the last step after its loop)
         if k == 0:

@@ -291,3 +291,18 @@ def test_a_state_outside_the_validity_ends_the_run():
         dyn("string", particles=31, preload=True, Fy=0.0, load_steps=1, pulse="theta", pulse_amplitude=2e4,
             output_every=1)
     assert err.value.results.runs[0].frames
+
+
+def test_a_failed_time_step_is_a_solver_failure(tmp_path):
+    """A time step whose Newton fails (here: one iteration allowed) ends with exit 3, the TS
+    and SNES reasons and the time step named; the initial frame goes to the partial file."""
+    out = tmp_path / "f.h5"
+    p = subprocess.run([sys.executable, "-m", "mpdem_petsc", "-scene", "string", "-dynamics", "-Fx", "0", "-Fy", "0",
+                        "-pulse", "u", "-pulse_center", "0", "-quiet", "-snes_max_it", "1", "-snes_rtol", "1e-30",
+                        "-snes_atol", "1e-30", "-output", str(out)], capture_output=True, text=True, env=ENV,
+                       timeout=120)
+    assert p.returncode == 3, p.stderr
+    assert "DIVERGED_NONLINEAR_SOLVE" in p.stderr and "time step 1" in p.stderr
+    with h5py.File(tmp_path / "f.partial.h5") as h:
+        assert not h.attrs["complete"] and h["time"].shape == (1,)
+    assert not out.exists()
