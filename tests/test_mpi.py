@@ -123,3 +123,18 @@ def test_every_parallel_operator_holds_its_own_entries(tmp_path):
     assert p.returncode == 0, p.stderr[-2000:]
     errs = [float(ln.split()[1]) for ln in p.stdout.splitlines() if ln.startswith("ERRS")]
     assert len(errs) == 1 and errs[0] <= 1e-15, p.stdout
+
+
+def test_dynamics_on_two_ranks_gives_the_serial_trajectory(tmp_path):
+    """-dynamics (implicit, the partial overlap under a packet): the same frames on 2 ranks."""
+    args = ["-scene", "partial", "-particles", "61", "-dynamics", "-preload", "-pulse", "u", "-Fy", "0",
+            "-load_steps", "1", "-ts_max_steps", "60", "-output_every", "20"]
+    run(tmp_path / "s.h5", args)
+    run(tmp_path / "p.h5", args, nproc=2)
+    with h5py.File(tmp_path / "s.h5") as A, h5py.File(tmp_path / "p.h5") as B:
+        assert np.array_equal(A["time"][()], B["time"][()])
+        for name in ("particles/q", "particles/v", "fe/d", "fe/v", "energy/kinetic", "energy/potential_excess"):
+            x, y = A[name][()], B[name][()]
+            # the rates are the Newmark differences of states within Newton's tolerance: / Δt
+            tol = 1e-10 if name.endswith(("q", "d")) else 1e-8
+            assert np.max(np.abs(x - y)) <= tol * np.max(np.abs(y)), name
