@@ -37,6 +37,22 @@ _ARRAYS = ("load", "iterations", "reason", "residual", "particles_q", "particles
            "overlap", "fe_dofs", "fe_d", "fe_v_mid")
 
 
+def _run_error(exc: Exception, ours: tuple):
+    """The error a failed run records in its results: one of ``ours`` as it is, a PETSc
+    error that names a bad option value as a `SceneError`; None: not a run's failure (the
+    caller re-raises)."""
+    from petsc4py import PETSc
+
+    from . import options as petsc_options
+
+    if isinstance(exc, ours):
+        return exc
+    if isinstance(exc, PETSc.Error):
+        bad = petsc_options.translate(exc)
+        return None if bad is None else SceneError(str(bad))
+    return None
+
+
 class RunResult:
     """Arrays of one run, one row per recorded load step (results contract, README).
 
@@ -252,10 +268,6 @@ class Simulation:
         scene's ``output`` set and ``write``, the results file is written (rank 0) as the
         driver writes it; a bad option value PETSc reads only while solving ends the run
         with ``error`` a `SceneError`."""
-        from petsc4py import PETSc
-
-        from . import options as petsc_options
-
         if self.params.get("dynamics"):
             results = self._solve_dynamics(on_step)
             if self._sources is not None:
@@ -273,13 +285,10 @@ class Simulation:
             try:
                 with logged("mpdemSolve"):
                     solver.solve(self.path, sr, on_step=(lambda _r: on_step(results)) if on_step else None)
-            except (ConvergenceError, ContactOpeningError, ValidityError) as exc:
-                results.error = exc
-            except PETSc.Error as exc:
-                bad = petsc_options.translate(exc)
-                if bad is None:
+            except Exception as exc:
+                results.error = _run_error(exc, (ConvergenceError, ContactOpeningError, ValidityError))
+                if results.error is None:
                     raise
-                results.error = SceneError(str(bad))
             finally:
                 rr.seconds = time.perf_counter() - t0
                 rr.freeze()
@@ -301,9 +310,6 @@ class Simulation:
     def _solve_dynamics(self, on_step=None) -> Results:
         """``-dynamics``: every run integrated in time (`integrator.TimeIntegrator`), its
         preload solved first by its static solver; the results are `dynresults` frames."""
-        from petsc4py import PETSc
-
-        from . import options as petsc_options
         from .integrator import TimeIntegrator
 
         out = []
@@ -318,13 +324,10 @@ class Simulation:
                 out.append(integ.result)
                 with logged("mpdemDynamics"):
                     integ.run()
-            except (ConvergenceError, ContactOpeningError, ValidityError, SceneError) as exc:
-                results.error = exc
-            except PETSc.Error as exc:
-                bad = petsc_options.translate(exc)
-                if bad is None:
+            except Exception as exc:
+                results.error = _run_error(exc, (ConvergenceError, ContactOpeningError, ValidityError, SceneError))
+                if results.error is None:
                     raise
-                results.error = SceneError(str(bad))
             finally:
                 if integ is not None:
                     integ.destroy()
