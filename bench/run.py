@@ -397,17 +397,43 @@ def part_g(lines):
     lines.append("")
 
 
+def _sections(text: str) -> dict:
+    """A report's sections by their letter ("## c. …" → "c"), each with its text."""
+    out, key = {}, None
+    for ln in text.splitlines():
+        if ln.startswith("## ") and len(ln) > 4 and ln[4] == ".":
+            key = ln[3]
+            out[key] = []
+        if key is not None:
+            out[key].append(ln)
+    return {k: "\n".join(v).rstrip() + "\n" for k, v in out.items()}
+
+
+def _write(parts_done: dict):
+    """REPORT.md with the sections run now, the others (other parts, bench/truth.py's h,
+    the other bench files' sections) kept from the last report, in letter order."""
+    path = os.path.join(HERE, "REPORT.md")
+    old = _sections(open(path).read()) if os.path.exists(path) else {}
+    old.update(parts_done)
+    head = ["# Benchmark report (`make bench`)", "",
+            f"Machine: {os.cpu_count()} cores, python {sys.version.split()[0]}; each section says when it was "
+            "measured (`BENCH_PARTS=ce` reruns parts c and e and keeps the others).",
+            "Best of several runs where repeated.  Quote ratios, not absolute times.", ""]
+    with open(path, "w") as f:
+        f.write("\n".join(head) + "\n" + "\n".join(old[k] for k in sorted(old)))
+
+
 def main():
-    lines = ["# Benchmark report (`make bench`)", "",
-             f"Machine: {os.cpu_count()} cores, python {sys.version.split()[0]}; generated {time.strftime('%Y-%m-%d %H:%M')}.",
-             "Best of several runs where repeated.  Quote ratios, not absolute times.", ""]
     only = os.environ.get("BENCH_PARTS", "abcdefg")
+    done = {}
     for key, part in zip("abcdefg", (part_a, part_b, part_c, part_d, part_e, part_f, part_g)):
         if key not in only:
             continue
+        lines = []
         part(lines)
-        with open(os.path.join(HERE, "REPORT.md"), "w") as f:
-            f.write("\n".join(lines) + "\n")
+        lines += [f"_(section measured {time.strftime('%Y-%m-%d %H:%M')})_", ""]
+        done[key] = "\n".join(lines).rstrip() + "\n"
+        _write(done)
     print("wrote bench/REPORT.md")
 
 

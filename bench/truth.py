@@ -1,6 +1,6 @@
 """Bench part h: calibration of the continuum and the coupled model against the truth (issue 16).
 
-    python bench/truth.py            writes section "g." of bench/REPORT.md and bench/truth_*.png
+    python bench/truth.py            writes section "h." of bench/REPORT.md and bench/truth_*.png
     python bench/truth.py --plots    the figures again from the numbers of the last run (truth_data.json)
     BENCH_QUICK=1 python bench/truth.py      N_total up to 10⁴ only
     BENCH_MAX_N=100001 python bench/truth.py caps the cost study
