@@ -89,6 +89,16 @@ def singleton_mpi_defaults(environ=os.environ) -> dict:
     return added
 
 
+def _quiet_broken_pipe():
+    """A closed pipe (``… | head``) ends the process the Unix way (SIGPIPE, shell status 141)
+    instead of PETSc's "Caught signal number 13" report and an MPI abort.  Nothing is
+    written then, as after any interruption: an earlier results file stays as it was."""
+    import signal
+
+    if hasattr(signal, "SIGPIPE"):
+        signal.signal(signal.SIGPIPE, signal.SIG_DFL)
+
+
 def _main(argv, guard) -> int:
     """The driver's three phases: scene and option checks (no set-up yet), the run, the
     report (results file, messages, exit code)."""
@@ -99,6 +109,7 @@ def _main(argv, guard) -> int:
     # -options_left 0: the driver reports unused options itself (after the run, exit 2)
     petsc4py.init([sys.argv[0] if sys.argv else "mpdem_petsc"] + argv + ["-options_left", "0"])
     guard.install()
+    _quiet_broken_pipe()
     from petsc4py import PETSc
 
     from .scenes import SceneError
@@ -145,6 +156,10 @@ def _prepare(opts, argv, out, want_help):
     from .output import check_output_names
     from .scenes import MODEL_KEYS, PARAMS, SceneError, check_output_path, resolve, to_toml
 
+    stray = petsc_options.stray_arguments(argv)
+    if stray:
+        return _fail(f"argument {stray[0]!r} is neither an option nor an option's value (options start "
+                     f"with '-', one value each: e.g. -scene fig12)")
     scene_file = opts.getString("scene_file", "") or None
     scene = opts.getString("scene", "") or None
     overrides = {key: opts.getString(key, "") for key in PARAMS if opts.hasName(key)}
@@ -173,6 +188,11 @@ def _prepare(opts, argv, out, want_help):
         [k for k in opts.getAll() if k not in PARAMS and k != "options_left"], MODEL_KEYS[params["model"]])
     if msg:
         return _fail(msg)
+    if not params.get("dynamics"):
+        ts = sorted(k for k in opts.getAll() if k.startswith("ts_") or "_ts_" in k)
+        if ts:
+            return _fail(f"-{ts[0]}: the TS (time integrator) options are read only with -dynamics; "
+                         "add -dynamics or drop them")
     srcs = _sources(petsc_options, argv, params)
     if print_scene:
         allv = opts.getAll()

@@ -86,14 +86,21 @@ def automatic(p: dict, given: set) -> dict:
     """The region bounds that follow the string's size, for a scene ``p`` whose parameters
     ``given`` were set by the user (options, arguments, a user scene file's keys):
 
-    * full: a given N, R or mesh_start without a given mesh_end → `full` (mesh_end = x_N);
+    * full: a given N, R or mesh_start without a given mesh_end → `full` (mesh_end = x_N),
+      and without a given element count the scene's element length is kept (the number of
+      elements follows the string: the preset's 5 elements under 10⁵ spheres would couple
+      20,000 spheres per element and fill the LU factor densely);
     * partial: a given N or R without any given bound → `partial` (all four bounds);
     * otherwise nothing (the file's bounds, or the user's, stand).
 
     Returns the parameters to update (possibly none)."""
     model = p["model"]
     if model == "full" and "mesh_end" not in given and given & {"particles", "de_radius", "mesh_start"}:
-        return full(p["particles"], p["de_radius"], p["mesh_start"]).as_params()
+        out = full(p["particles"], p["de_radius"], p["mesh_start"]).as_params()
+        if "elements" not in given:
+            h = (p["mesh_end"] - p["mesh_start"]) / p["elements"]  # the scene's element length
+            out["elements"] = max(1, int(round((out["mesh_end"] - out["mesh_start"]) / h)))
+        return out
     if model == "partial" and not (given & REGION_KEYS) and given & {"particles", "de_radius"}:
         return partial(p["particles"], p["de_radius"]).as_params()
     return {}

@@ -256,6 +256,21 @@ def translate(exc) -> PetscOptionError | None:
 
 
 # ---------------------------------------------------------------------- sources and use
+def stray_arguments(tokens) -> list[str]:
+    """The command-line words that are neither an option (``-name``) nor the one value that
+    may follow it, as PETSc reads them: ``-scene fig9 foo`` → ["foo"], ``fig12`` → ["fig12"]
+    (PETSc would ignore them silently)."""
+    stray, value_ok = [], False
+    for t in tokens:
+        if t.startswith("-") and len(t) > 1 and not _is_number(t):
+            value_ok = True
+        elif value_ok:
+            value_ok = False
+        else:
+            stray.append(t)
+    return stray
+
+
 def _tokens_names(tokens) -> set[str]:
     return {t[1:] for t in tokens if t.startswith("-") and len(t) > 1 and not _is_number(t)}
 

@@ -22,6 +22,7 @@ ordered by the number of elements.  A file whose run did not complete (attribute
 from __future__ import annotations
 
 import json
+import os
 import sys
 
 import numpy as np
@@ -345,6 +346,20 @@ def main(argv=None):
     except ImportError:
         sys.stderr.write("mpdem_petsc.plot: error: matplotlib is not installed (pip install '.[plot]')\n")
         return 2
+    import h5py
+
+    for path in argv:
+        if not os.path.isfile(path):
+            sys.stderr.write(f"mpdem_petsc.plot: error: {path}: no such file\n")
+            return 2
+        ours = h5py.is_hdf5(path)
+        if ours:
+            with h5py.File(path, "r") as f:
+                ours = "parameters" in f.attrs
+        if not ours:
+            sys.stderr.write(f"mpdem_petsc.plot: error: {path}: not a results file of mpdem_petsc "
+                             "(HDF5 with a 'parameters' attribute)\n")
+            return 2
     for path in argv:
         print(plot_file(path))
     return 0

@@ -22,6 +22,25 @@ class SceneError(ValueError):
     """A parameter outside its allowed range, an unknown scene or option, a bad file."""
 
 
+def _whole(value) -> int:
+    """An integer from an int, an integral float or a string ("100001", "1e5", "1.0e6": a
+    count written in the benchmark's notation is accepted when it is a whole number)."""
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, float):
+        if not value.is_integer():
+            raise ValueError
+        return int(value)
+    text = str(value).strip()
+    try:
+        return int(text)
+    except ValueError:
+        x = float(text)  # ValueError if not a number
+        if not (np.isfinite(x) and x.is_integer()) or abs(x) > 2**53:
+            raise ValueError from None
+        return int(x)
+
+
 @dataclass(frozen=True)
 class Param:
     """One scene parameter: name, kind, SI unit, help line and allowed range (closed unless
@@ -74,7 +93,7 @@ class Param:
             if self.kind == "int":
                 if isinstance(value, bool) or (isinstance(value, float) and not value.is_integer()):
                     raise ValueError
-                x = int(str(value).strip()) if not isinstance(value, (int, float)) else int(value)
+                x = _whole(value)
                 self.check_number(x, where)
                 return x
             if self.kind == "triple":
@@ -92,7 +111,7 @@ class Param:
                 return xs
             if self.kind == "intlist":
                 parts = value.replace(" ", "").split(",") if isinstance(value, str) else list(value)
-                xs = tuple(int(str(x)) for x in parts if str(x) != "")
+                xs = tuple(_whole(x) for x in parts if str(x) != "")
                 if not xs:
                     raise ValueError
                 for x in xs:

@@ -150,3 +150,66 @@ def test_singleton_mpi_defaults_leave_launched_runs_and_the_users_settings_alone
     for launcher in ("OMPI_COMM_WORLD_SIZE", "PMIX_RANK", "PMI_RANK"):
         env = {launcher: "2"}
         assert singleton_mpi_defaults(env) == {} and env == {launcher: "2"}
+
+
+@pytest.mark.parametrize("args, word", [(("fig12",), "fig12"), (("-scene", "fig9", "foo"), "foo"),
+                                        (("-scene", "fig9", "-quiet", "1", "2"), "2")])
+def test_a_stray_argument_is_refused(args, word):
+    """PETSc ignores a word that is neither an option nor its value; the driver names it
+    (exit 2) instead of running another scene than the user meant."""
+    p = run(*args, check=2)
+    assert p.stderr.count("\n") == 1 and repr(word) in p.stderr and "Traceback" not in p.stderr
+
+
+def test_negative_values_and_flags_are_not_stray():
+    from mpdem_petsc.options import stray_arguments
+
+    assert stray_arguments(["-scene", "fig9", "-Fy", "-5", "-quiet", "-log_view", ":x.txt"]) == []
+    assert stray_arguments(["-quiet", "a", "b"]) == ["b"]
+
+
+def test_ts_options_without_dynamics_are_refused_before_the_set_up():
+    p = run("-scene", "fig9", "-ts_type", "foo", "-quiet", check=2)
+    assert "-ts_type" in p.stderr and "-dynamics" in p.stderr and p.stderr.count("\n") == 1
+
+
+def test_counts_in_exponent_notation():
+    """-particles 1e3 is the integer 1000 (the benchmarks' notation); 1.5 is not a count."""
+    from mpdem_petsc.scenes import resolve
+
+    assert resolve("string", {"particles": "1e3"})["particles"] == 1000
+    p = run("-scene", "string", "-particles", "1.5", check=2)
+    assert "particles" in p.stderr and "cannot be read" in p.stderr
+
+
+def test_full_overlap_keeps_its_element_length_when_the_string_grows():
+    """-particles N alone: the preset's element spans 4 sphere spacings, so N = 101 gets 25
+    elements (a fixed 5 would put 20 spheres in each and, at 10⁵, fill the LU densely)."""
+    from mpdem_petsc.scenes import resolve
+
+    p = resolve("full", {"particles": 101})
+    assert p["elements"] == 25 and p["mesh_end"] == pytest.approx(1.0)
+    assert resolve("full", {"particles": 101, "elements": 10})["elements"] == 10
+
+
+def test_a_closed_pipe_ends_the_run_quietly():
+    """`… | head`: the process ends by SIGPIPE (no PETSc signal report, no MPI abort)."""
+    p = subprocess.Popen([sys.executable, "-m", "mpdem_petsc", "-scene", "fig9", "-snes_monitor"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=ENV)
+    p.stdout.readline()
+    p.stdout.close()
+    err = p.stderr.read().decode()
+    assert p.wait(timeout=120) in (-13, 0) and "PETSC ERROR" not in err and "MPI_ABORT" not in err
+
+
+@pytest.mark.parametrize("content", [None, b"not hdf5", "hdf5"])
+def test_plot_refuses_what_is_not_a_results_file(tmp_path, content):
+    path = tmp_path / "x.h5"
+    if content == "hdf5":
+        with h5py.File(path, "w") as f:
+            f["a"] = [1]
+    elif content is not None:
+        path.write_bytes(content)
+    p = subprocess.run([sys.executable, "-m", "mpdem_petsc.plot", str(path)], capture_output=True, text=True,
+                       env=ENV, timeout=60)
+    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "Traceback" not in p.stderr
