@@ -262,7 +262,6 @@ def fit_response(p, x, q, *, fit, bounds, fit_steps, fit_target, weights, tao=No
     misfit = cb.Misfit.of(np.asarray(x, float), np.asarray(q, float), np.array(targets), fit_target, weights)
     hand = cb.initial_values(fit, p)
     pb = cb.CalibrationProblem.of(fit, p, misfit, lower, upper)
-    bounds_s = (pb.lower.copy(), pb.upper.copy())
     s0 = pb.scaled(np.clip(hand, lower, upper))
     prefix = f"calib_{next(_PREFIXES)}_" if options_prefix is None else options_prefix
     opts = PETSc.Options()
@@ -272,24 +271,14 @@ def fit_response(p, x, q, *, fit, bounds, fit_steps, fit_target, weights, tao=No
             r_hand = misfit.residual(*pb.fe_dofs(None))
             J0 = pb.jacobian_of_scaled(s0)
             fixed = _insensitive(J0)
-            lo, hi = pb.lower.copy(), pb.upper.copy()
-            lo[fixed], hi[fixed] = s0[fixed], s0[fixed]
-            pb.lower, pb.upper = lo, hi
-            out = minimize(pb.residual_of_scaled, pb.jacobian_of_scaled, s0, lo, hi, J0.shape[0], prefix)
+            out = _minimize_free(pb, s0, fixed, J0.shape[0], prefix, minimize)
         except ValueError as exc:  # a mesh that does not cover the string
             raise SceneError(str(exc)) from None
-        except PETSc.Error as exc:
-            if exc.__cause__ is not None:  # raised in a callback (a solve of the rod): that error
-                raise exc.__cause__ from None
-            from .options import petsc_message
-
-            raise SceneError(f"TAO options: PETSc refused them ({petsc_message(exc)})") from None
         unused = [k[len(prefix):] for k in given if not opts.used(k)]
     finally:
         for k in inserted:
             if opts.hasName(k):
                 opts.delValue(k)
-    pb.lower, pb.upper = bounds_s
     cal = _outcome(pb, out, hand, lower, upper, r_hand, fixed, fit_steps, fit_target, weights)
     cal.unused_options = unused
     if unused and options_prefix is None:
@@ -298,6 +287,27 @@ def fit_response(p, x, q, *, fit, bounds, fit_steps, fit_target, weights, tao=No
         warnings.warn("TAO option(s) " + ", ".join(unused) + " were not read by TAO (misspelled, or not used by "
                       "the chosen type)", UserWarning, stacklevel=3)
     return cal
+
+
+def _minimize_free(pb, s0, fixed, m, prefix, minimize):
+    """TAO over the free variables only: a held parameter (index in ``fixed``) keeps its start
+    value and is none of TAO's variables (a zero-width box of it would stop pounders).  The
+    outcome's s is the full vector."""
+    free = np.setdiff1d(np.flatnonzero(pb.upper > pb.lower), fixed)  # lower = upper: held as well
+    labels = cb.FIT_SETS[pb.fit].labels
+    if not free.size:
+        raise SceneError("nothing to fit: every one of " + ", ".join(labels) + " is held (fit_lower = fit_upper, or "
+                         "no effect under this load path and fit_weights); allowed: at least one free parameter")
+
+    def full(z):
+        s = s0.copy()
+        s[free] = z
+        return s
+
+    out = minimize(lambda z: pb.residual_of_scaled(full(z)), lambda z: pb.jacobian_of_scaled(full(z), free),
+                   s0[free], pb.lower[free], pb.upper[free], m, prefix, labels=[labels[k] for k in free])
+    out.s = full(out.s)
+    return out
 
 
 def _insensitive(J) -> np.ndarray:
@@ -405,6 +415,10 @@ def main(argv=None) -> int:
             return _fail(str(exc))
         if isinstance(exc, ConvergenceError):
             return _fail(f"solver failure: {exc}", 3)
+        from .taofit import TaoFailure
+
+        if isinstance(exc, TaoFailure):
+            return _fail(str(exc), 3)
         raise
     sys.stdout.write("\n".join(cal.summary()) + "\n")
     if not cal.converged:

@@ -261,11 +261,12 @@ class CalibrationProblem:
     def residual_of_scaled(self, s) -> np.ndarray:
         return self.misfit.residual(*self.fe_dofs(self.values(s)))
 
-    def jacobian_of_scaled(self, s) -> np.ndarray:
-        """∂r/∂s by central differences (one-sided next to a bound), step 1e-5·max(|s_k|, 1)."""
+    def jacobian_of_scaled(self, s, columns=None) -> np.ndarray:
+        """∂r/∂s by central differences (one-sided next to a bound), step 1e-5·max(|s_k|, 1);
+        only the ``columns`` given (default: all)."""
         s = np.clip(np.asarray(s, float), self.lower, self.upper)
         cols = []
-        for k in range(s.size):
+        for k in range(s.size) if columns is None else columns:
             h = 1e-5 * max(abs(s[k]), 1.0)
             hi, lo = min(s[k] + h, self.upper[k]), max(s[k] - h, self.lower[k])
             if hi == lo:  # a fixed parameter (lower = upper)

@@ -46,6 +46,7 @@ class TaoOutcome:
     reason_name: str
     iterations: int
     tao_type: str
+    variables: int  # how many TAO solved for (a held parameter is none of them)
 
     @property
     def converged(self) -> bool:
@@ -60,10 +61,31 @@ def reason_name(reason: int) -> str:
     return names.get(int(reason), str(reason))
 
 
-def minimize(residual, jacobian, s0, lower, upper, m: int, prefix: str) -> TaoOutcome:
+class TaoFailure(RuntimeError):
+    """TAO stopped on a PETSc error inside its solve that no option of the user caused."""
+
+
+def pounders_start(s0, lower, upper, delta, labels) -> np.ndarray:
+    """The start of pounders, which needs its first simplex s0 + δ·e_k inside the upper bounds
+    (PETSc: "X0 + delta > upper bound"): s0 moved down to upper − δ where it is closer to it;
+    `SceneError` naming -tao_pounders_delta when a box is narrower than δ."""
+    width = np.asarray(upper, float) - np.asarray(lower, float)
+    for k in np.flatnonzero(width < delta):
+        raise SceneError(f"option -tao_pounders_delta = {delta:g} is wider than the box of {labels[k]} in TAO's "
+                         f"scaled variables ({width[k]:.3g}); allowed: tao_pounders_delta <= {width[k]:.3g}, "
+                         "or wider fit_lower/fit_upper")
+    return np.maximum(np.minimum(s0, upper - delta), lower)
+
+
+def minimize(residual, jacobian, s0, lower, upper, m: int, prefix: str, labels=None) -> TaoOutcome:
     """Fit s (starting at ``s0``, within [lower, upper]) to min ½‖residual(s)‖²; ``residual(s)``
-    returns r (m,), ``jacobian(s)`` J (m, n).  TAO reads its options under ``prefix``."""
+    returns r (m,), ``jacobian(s)`` J (m, n).  TAO reads its options under ``prefix``; ``labels``
+    name the variables in messages.  Raises `SceneError` for options PETSc refuses (or a
+    pounders step wider than the box), `TaoFailure` for a PETSc error inside the solve (an
+    error of a callback propagates as itself)."""
     from petsc4py import PETSc
+
+    from .options import petsc_message
 
     n = len(s0)
     comm = PETSc.COMM_SELF
@@ -74,8 +96,15 @@ def minimize(residual, jacobian, s0, lower, upper, m: int, prefix: str) -> TaoOu
     try:
         tao.setOptionsPrefix(prefix)
         tao.setType("brgn")
-        tao.setFromOptions()
+        try:
+            tao.setFromOptions()
+        except PETSc.Error as exc:
+            raise SceneError(f"TAO options: PETSc refused them ({petsc_message(exc)})") from None
         kind = tao.getType()
+        x0 = np.clip(s0, lower, upper)
+        if kind == "pounders":
+            delta = PETSc.Options().getReal(prefix + "tao_pounders_delta", 0.1)
+            x0 = pounders_start(x0, lower, upper, delta, labels or [f"variable {k}" for k in range(n)])
 
         def form_residual(_tao, X, F):
             F.setArray(residual(X.getArray(readonly=True).copy()))
@@ -98,12 +127,18 @@ def minimize(residual, jacobian, s0, lower, upper, m: int, prefix: str) -> TaoOu
         lo.setArray(lower)
         hi.setArray(upper)
         tao.setVariableBounds(lo, hi)
-        x.setArray(np.clip(s0, lower, upper))
+        x.setArray(x0)
         tao.setSolution(x)
-        tao.solve()
+        try:
+            tao.solve()
+        except PETSc.Error as exc:
+            if exc.__cause__ is not None:  # raised in a callback (a solve of the rod): that error
+                raise exc.__cause__ from None
+            raise TaoFailure(f"TAO {kind} stopped on a PETSc error ({petsc_message(exc)})") from None
         reason = int(tao.getConvergedReason())
         return TaoOutcome(s=np.clip(x.getArray().copy(), lower, upper), reason=reason,
-                          reason_name=reason_name(reason), iterations=int(tao.getIterationNumber()), tao_type=kind)
+                          reason_name=reason_name(reason), iterations=int(tao.getIterationNumber()), tao_type=kind,
+                          variables=n)
     finally:
         for o in (tao, x, R, lo, hi, J):
             o.destroy()

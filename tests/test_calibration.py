@@ -151,3 +151,31 @@ def test_a_tao_option_tao_never_read_is_a_warning_in_the_api():
     with pytest.warns(UserWarning, match="tao_max_itt"):
         cal = calibrate("fig8", load_steps=1, tao={"tao_max_itt": 3})
     assert cal.unused_options == ["tao_max_itt"] and cal.converged
+
+
+@pytest.mark.parametrize("tao_type", ["brgn", "pounders", "blmvm"])
+def test_every_tao_type_the_readme_names_fits_the_fig8_qbar(tao_type):
+    """q̄_θ has no effect without an end moment: it is held, so not one of TAO's variables (a
+    zero-width box of it stopped pounders, whose trust region must fit inside the bounds).
+    Every type reaches the closed form q̄_u = Fx·D/(EA·δn) of the axial fit."""
+    p = resolve("fig8")
+    cal = calibrate("fig8", fit="qbar", tao={"tao_type": tao_type})
+    assert cal.converged and cal.tao.tao_type == tao_type
+    assert cal.tao.variables == 2 and cal.insensitive == ["qbar_theta"] and cal.values[2] == 1.0
+    dn = StringSolution(law_of(p), p["particles"], p["Fx"]).overlap
+    assert cal.values[0] == pytest.approx(p["Fx"] * 2 * p["de_radius"] / (section_of(p).EA * dn), rel=1e-6)
+
+
+def test_cli_pounders_fits_the_qbar_with_its_own_options():
+    for args in (["-tao_pounders_delta", "0.01"], ["-fit_upper", "10,10,10"]):
+        p = subprocess.run([sys.executable, "-m", "mpdem_petsc.calibrate", "-load_steps", "1", "-tao_type", "pounders",
+                            *args], capture_output=True, text=True, env=ENV, timeout=120)
+        assert p.returncode == 0, (args, p.stderr)
+        assert "TAO pounders CONVERGED" in p.stdout, p.stdout
+
+
+def test_a_pounders_trust_region_wider_than_the_box_names_the_option():
+    """The user's box of q̄_u, [0.077, 0.078], is in TAO's variables p_ref/q̄ narrower than
+    pounders's initial step 0.1: the message names -tao_pounders_delta and the width."""
+    with pytest.raises(SceneError, match=r"tao_pounders_delta = 0.1 .* qbar_u .*allowed: tao_pounders_delta <= 0.0128"):
+        calibrate("fig8", load_steps=1, fit_lower="0.077,1,1", fit_upper="0.078,10,10", tao={"tao_type": "pounders"})
