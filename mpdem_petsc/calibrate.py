@@ -6,7 +6,7 @@
     >>> from mpdem_petsc.calibrate import calibrate
     >>> cal = calibrate("fig8", fit="moduli", tao={"tao_type": "blmvm"})
     >>> cal.values, cal.residual, cal.residual_hand
-    >>> open("moduli.toml", "w").write(cal.to_toml())
+    >>> cal.write_toml("moduli.toml")
 
 The fit itself is `calibration` (misfit, parameter sets, the FE response) and `taofit` (TAO).
 Options: every parameter of the scene (model fig8: the string alone and the rod alone), and
@@ -119,17 +119,26 @@ class Calibration:
             out.append(f"  note: {lab} ends on a bound")
         return out
 
-    def to_toml(self) -> str:
-        """The fitted scene as a TOML scene file (model fig8), the fit's report as comments."""
+    def to_toml(self, path=None) -> str:
+        """The fitted scene as a TOML scene file (model fig8), the fit's report as comments;
+        ``path``: where it will be written (named in the comments that say how to use it)."""
+        import os
+
         from .scenefile import to_toml
 
+        run, name = (str(path), os.path.basename(str(path))) if path else ("FILE.toml", "FILE.toml")
         head = ["# Calibrated continuum: python -m mpdem_petsc.calibrate", "#"]
         head += ["# " + ln.strip() for ln in self.summary()]
         head += ["#", "# Run it (the string alone and the fitted rod alone):",
-                 "#   python -m mpdem_petsc -scene_file THIS.toml",
-                 '# Take its rod and spheres into another scene file: include = "THIS.toml"', ""]
+                 f"#   python -m mpdem_petsc -scene_file {run}",
+                 "# Take its rod and spheres into another scene file (in the same folder):",
+                 f'# include = "{name}"', ""]
         body = to_toml({**self.scene_params(), "petsc": {}}).splitlines()[1:]
         return "\n".join(head + body) + "\n"
+
+    def write_toml(self, path) -> None:
+        """`to_toml` written to ``path`` atomically (an earlier file is replaced whole or not at all)."""
+        write_text_atomically(path, self.to_toml(path))
 
 
 # ---------------------------------------------------------------------- input checks
@@ -426,7 +435,7 @@ def main(argv=None) -> int:
                      "nothing written", 3)
     if path:
         try:
-            write_text_atomically(path, cal.to_toml())
+            cal.write_toml(path)
         except OSError as exc:
             return _fail(f"cannot write {path!r}: {exc.strerror or exc}; nothing written", 4)
         sys.stdout.write(f"wrote {path}\n")

@@ -179,3 +179,15 @@ def test_a_pounders_trust_region_wider_than_the_box_names_the_option():
     pounders's initial step 0.1: the message names -tao_pounders_delta and the width."""
     with pytest.raises(SceneError, match=r"tao_pounders_delta = 0.1 .* qbar_u .*allowed: tao_pounders_delta <= 0.0128"):
         calibrate("fig8", load_steps=1, fit_lower="0.077,1,1", fit_upper="0.078,10,10", tao={"tao_type": "pounders"})
+
+
+def test_the_written_scene_file_names_itself_in_its_comments(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "mpdem_petsc.calibrate", "-load_steps", "1", "-fe_kappa", "0",
+                        "-fit_output", "k0.toml"], capture_output=True, text=True, env=ENV, timeout=120, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    text = (tmp_path / "k0.toml").read_text()
+    assert "#   python -m mpdem_petsc -scene_file k0.toml\n" in text and '# include = "k0.toml"' in text
+    assert "THIS" not in text
+    cal = calibrate("fig8", load_steps=1)
+    cal.write_toml(tmp_path / "api.toml")
+    assert "-scene_file " + str(tmp_path / "api.toml") in (tmp_path / "api.toml").read_text()
