@@ -14,6 +14,12 @@ with q* the truth's spheres, F the rod's field at the truth's centroids x_j in t
 continuum B̄ = (tilde_end, clamp) of the window layout (`fields.fe_field_at`).  The window's
 displacement error is max(e_qx, e_qy), its rotation error e_ω.  Run times are wall-clock
 set-up + solve of each model in this process (`Answer.seconds`).
+
+    python -m mpdem_petsc.truth -scene_file window_k0.toml     # a window scene file (or -scene window)
+    python -m mpdem_petsc.truth -window 20 -total_particles 201 -model full
+
+prints both errors and the run times of a window scene (any parameter of model window as an
+option, ``-model full`` for its full overlap); exit 2 for bad input, 3 for a failed solve.
 """
 
 from __future__ import annotations
@@ -135,3 +141,61 @@ def compare(p: dict, truth: Answer | None = None, model: str = "window") -> Comp
         continuum=continuum_errors(ans.nodes, ans.fe_dofs, truth.xp, truth.q, w.regions.tilde_end),
         seconds=ans.seconds, seconds_truth=truth.seconds, unknowns=ans.unknowns, unknowns_truth=truth.unknowns,
         extra=dict(iterations=ans.iterations, particles=int(ans.q.shape[0]), elements=int(ans.nodes.size - 1)))
+
+
+# ---------------------------------------------------------------------- the CLI
+def report(c: Comparison) -> list[str]:
+    """The lines `main` prints for the comparison ``c``."""
+    p, w, b = c.params, c.window, c.continuum
+    return [f"truth: string of {p['total_particles']} spheres, {c.unknowns_truth} unknowns, {c.seconds_truth:.3g} s",
+            f"{c.model} model: {c.extra['particles']} spheres, {c.extra['elements']} elements, {c.unknowns} unknowns, "
+            f"{c.seconds:.3g} s (speed-up {c.speedup:.3g})",
+            f"window (spheres 1-{p['window']}) error: displacement {w['displacement']:.3e} (q_x {w['qx']:.3e}, "
+            f"q_y {w['qy']:.3e}), rotation {w['rotation']:.3e}",
+            f"continuum error: displacement {b['displacement']:.3e} (u {b['u']:.3e}, v {b['v']:.3e}), "
+            f"rotation {b['rotation']:.3e}"]
+
+
+def main(argv=None) -> int:
+    import sys
+
+    import petsc4py
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    petsc4py.init([sys.argv[0] if sys.argv else "truth"] + argv + ["-options_left", "0"])
+    from petsc4py import PETSc
+
+    from .diagnosis import ConvergenceError
+    from .options import looks_like_petsc
+    from .schema import PARAMS, SceneError
+    from .scenes import resolve
+
+    def fail(msg, code=2):
+        sys.stderr.write(f"mpdem_petsc.truth: error: {msg}\n")
+        return code
+
+    opts = PETSc.Options()
+    get = lambda k: opts.getString(k, "") if opts.hasName(k) else None  # noqa: E731
+    for k in opts.getAll():
+        if k not in ("options_left", "scene", "scene_file", "model") and k not in PARAMS and not looks_like_petsc(k):
+            return fail(f"unknown option -{k}: neither -scene, -scene_file, -model nor a parameter of model window")
+    model = get("model") or "window"
+    overrides = {k: opts.getString(k, "") for k in PARAMS if opts.hasName(k)}
+    try:
+        if model not in ("window", "full"):
+            raise SceneError(f"option -model {model}: not allowed; allowed: one of window, full")
+        scene_file = get("scene_file")
+        p = resolve(get("scene") or (None if scene_file else "window"), overrides, scene_file=scene_file)
+        if p["model"] != "window":
+            raise SceneError(f"scene {p['scene']!r} has model {p['model']!r}; allowed: a scene of model window")
+        c = compare(p, model=model)
+    except SceneError as exc:
+        return fail(str(exc))
+    except ConvergenceError as exc:
+        return fail(f"solver failure: {exc}", 3)
+    sys.stdout.write("\n".join(report(c)) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

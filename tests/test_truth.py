@@ -103,3 +103,35 @@ def test_truth_comparison_201_spheres_window_20(calibrated, spacings):
         assert c.window["qx"] < 1e-9  # q̃ = ½: the uniform state is the answer
     else:
         assert 0.0 < c.window["qx"] <= bound, (c.window["qx"], bound)
+
+
+def _readme_section():
+    text = open(os.path.join(os.path.dirname(__file__), "..", "README.md"), encoding="utf-8").read()
+    section = text.split("## Calibration and truth comparison", 1)[1].split("\n## ", 1)[0]
+    return " ".join(section.split())  # wrapped lines joined
+
+
+def test_the_readme_command_sequence_gives_the_calibrated_window_error_it_quotes(tmp_path):
+    """calibrate with κ = 0 → scene file → window scene including it → `mpdem_petsc.truth`:
+    the printed error is `truth.compare`'s on the same file, the README quotes it, and it is
+    the goal's < 1 % (the hand-tuned rod's, by its bending, > 1: 100 %)."""
+    run = lambda *a: subprocess.run([sys.executable, "-m", *a], capture_output=True, text=True, env=ENV,  # noqa: E731
+                                    timeout=120, cwd=tmp_path)
+    p = run("mpdem_petsc.calibrate", "-fe_kappa", "0", "-fit_output", "k0.toml")
+    assert p.returncode == 0, p.stderr
+    (tmp_path / "window_k0.toml").write_text('model = "window"\ninclude = "k0.toml"\n')
+    got = {}
+    for name, args in (("calibrated", ["-scene_file", "window_k0.toml"]),
+                       ("hand", ["-window", "20", "-total_particles", "201"])):
+        p = run("mpdem_petsc.truth", *args)
+        assert p.returncode == 0, p.stderr
+        got[name] = float(p.stdout.split("error: displacement ")[1].split()[0])
+    c = tr.compare(resolve(scene_file=tmp_path / "window_k0.toml"))
+    assert c.params["fe_kappa"] == 0.0 and got["calibrated"] == pytest.approx(c.window["displacement"], rel=1e-3)
+    assert got["calibrated"] < 1e-2 < 1.0 < got["hand"]
+    readme = _readme_section()
+    assert f"window displacement error {got['calibrated']:.3e}" in readme
+    assert f"hand-tuned rod: {got['hand']:.3e}" in readme
+    assert f"({100 * got['calibrated']:.2f} %, the commands above)" in readme
+    p = run("mpdem_petsc.truth", "-model", "foo")
+    assert p.returncode == 2 and "-model foo: not allowed; allowed: one of window, full" in p.stderr
