@@ -191,3 +191,16 @@ def test_the_written_scene_file_names_itself_in_its_comments(tmp_path):
     cal = calibrate("fig8", load_steps=1)
     cal.write_toml(tmp_path / "api.toml")
     assert "-scene_file " + str(tmp_path / "api.toml") in (tmp_path / "api.toml").read_text()
+
+
+def test_the_readme_quotes_the_fits_as_the_code_gives_them():
+    """The hand-tuned q̄ below the fit by 1 − q̄_hand/q̄_fit, and the moduli fit's iterations
+    (blmvm, deterministic given the FE solves), as the README's section states them."""
+    text = open(os.path.join(os.path.dirname(__file__), "..", "README.md"), encoding="utf-8").read()
+    section = " ".join(text.split("## Calibration and truth comparison", 1)[1].split("\n## ", 1)[0].split())
+    cal = calibrate("fig8")
+    below = 100 * (1 - cal.hand / cal.values)
+    assert f"are {below[0]:.1f} % (q̄_u) and {below[1]:.1f} % (q̄_v) below the fit" in section
+    assert f"q̄ = ({cal.values[0]:.4g}, {cal.values[1]:.4g}, 1)" in section
+    mod = calibrate("fig8", fit="moduli", tao={"tao_type": "blmvm"})
+    assert mod.converged and f"moduli (blmvm, {mod.tao.iterations} iterations)" in section
