@@ -151,3 +151,56 @@ def test_a_tao_option_tao_never_read_is_a_warning_in_the_api():
     with pytest.warns(UserWarning, match="tao_max_itt"):
         cal = calibrate("fig8", load_steps=1, tao={"tao_max_itt": 3})
     assert cal.unused_options == ["tao_max_itt"] and cal.converged
+
+
+@pytest.mark.parametrize("tao_type", ["brgn", "pounders", "blmvm"])
+def test_every_tao_type_the_readme_names_fits_the_fig8_qbar(tao_type):
+    """q̄_θ has no effect without an end moment: it is held, so not one of TAO's variables (a
+    zero-width box of it stopped pounders, whose trust region must fit inside the bounds).
+    Every type reaches the closed form q̄_u = Fx·D/(EA·δn) of the axial fit."""
+    p = resolve("fig8")
+    cal = calibrate("fig8", fit="qbar", tao={"tao_type": tao_type})
+    assert cal.converged and cal.tao.tao_type == tao_type
+    assert cal.tao.variables == 2 and cal.insensitive == ["qbar_theta"] and cal.values[2] == 1.0
+    dn = StringSolution(law_of(p), p["particles"], p["Fx"]).overlap
+    assert cal.values[0] == pytest.approx(p["Fx"] * 2 * p["de_radius"] / (section_of(p).EA * dn), rel=1e-6)
+
+
+def test_cli_pounders_fits_the_qbar_with_its_own_options():
+    for args in (["-tao_pounders_delta", "0.01"], ["-fit_upper", "10,10,10"]):
+        p = subprocess.run([sys.executable, "-m", "mpdem_petsc.calibrate", "-load_steps", "1", "-tao_type", "pounders",
+                            *args], capture_output=True, text=True, env=ENV, timeout=120)
+        assert p.returncode == 0, (args, p.stderr)
+        assert "TAO pounders CONVERGED" in p.stdout, p.stdout
+
+
+def test_a_pounders_trust_region_wider_than_the_box_names_the_option():
+    """The user's box of q̄_u, [0.077, 0.078], is in TAO's variables p_ref/q̄ narrower than
+    pounders's initial step 0.1: the message names -tao_pounders_delta and the width."""
+    with pytest.raises(SceneError, match=r"tao_pounders_delta = 0.1 .* qbar_u .*allowed: tao_pounders_delta <= 0.0128"):
+        calibrate("fig8", load_steps=1, fit_lower="0.077,1,1", fit_upper="0.078,10,10", tao={"tao_type": "pounders"})
+
+
+def test_the_written_scene_file_names_itself_in_its_comments(tmp_path):
+    p = subprocess.run([sys.executable, "-m", "mpdem_petsc.calibrate", "-load_steps", "1", "-fe_kappa", "0",
+                        "-fit_output", "k0.toml"], capture_output=True, text=True, env=ENV, timeout=120, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    text = (tmp_path / "k0.toml").read_text()
+    assert "#   python -m mpdem_petsc -scene_file k0.toml\n" in text and '# include = "k0.toml"' in text
+    assert "THIS" not in text
+    cal = calibrate("fig8", load_steps=1)
+    cal.write_toml(tmp_path / "api.toml")
+    assert "-scene_file " + str(tmp_path / "api.toml") in (tmp_path / "api.toml").read_text()
+
+
+def test_the_readme_quotes_the_fits_as_the_code_gives_them():
+    """The hand-tuned q̄ below the fit by 1 − q̄_hand/q̄_fit, and the moduli fit's iterations
+    (blmvm, deterministic given the FE solves), as the README's section states them."""
+    text = open(os.path.join(os.path.dirname(__file__), "..", "README.md"), encoding="utf-8").read()
+    section = " ".join(text.split("## Calibration and truth comparison", 1)[1].split("\n## ", 1)[0].split())
+    cal = calibrate("fig8")
+    below = 100 * (1 - cal.hand / cal.values)
+    assert f"are {below[0]:.1f} % (q̄_u) and {below[1]:.1f} % (q̄_v) below the fit" in section
+    assert f"q̄ = ({cal.values[0]:.4g}, {cal.values[1]:.4g}, 1)" in section
+    mod = calibrate("fig8", fit="moduli", tao={"tao_type": "blmvm"})
+    assert mod.converged and f"moduli (blmvm, {mod.tao.iterations} iterations)" in section
