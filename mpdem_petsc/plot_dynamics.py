@@ -93,13 +93,15 @@ def draw_energies(ax, r):
         total += T + U
         if np.any(T) or np.any(U):
             ax.plot(t, T, color=c, label=f"kinetic {model}")
-            ax.plot(t, U, color=c, ls="--", label=f"elastic {model} (above the preload)")
-    ax.plot(t, total, "k", lw=1.2, label="wave energy T + U")
+            ax.plot(t, U, color=c, ls="--", label=f"elastic {model}")
+    ax.plot(t, total, "k", lw=1.2, label="T + U")
     diss = r["DE_dissipated"] + r["FE_dissipated"]
     if np.any(diss):
         ax.plot(t, diss, "k:", lw=1, label="dissipated")
-    ax.set(xlabel="t [ms]", ylabel="energy [J]", title="energies of the motion")
-    ax.legend(fontsize=7)
+    ax.set(xlabel="t [ms]", ylabel="energy [J]",
+           title="energies of the motion\n(elastic: above the preload's tangent plane)")
+    ax.set_ylim(top=1.4 * max(float(np.max(total)), 1e-300))  # room above the total for the legend
+    ax.legend(fontsize=6, loc="upper center", ncol=3, framealpha=0.9)
     ax.grid(alpha=0.3)
 
 
@@ -109,7 +111,7 @@ def draw_regions(ax, r):
     for k, name in enumerate(_REGIONS):
         if np.any(e[:, k]):
             ax.plot(t, e[:, k], label=name)
-    ax.set(xlabel="t [ms]", ylabel="energy [J]", title="energy of the motion by region")
+    ax.set(xlabel="t [ms]", ylabel="energy [J]", title="by region")
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
 
