@@ -21,7 +21,7 @@ from .admissible import AxialFailure, AxialSolution
 from .validity import ValidityError, check_state
 
 __all__ = ["ConvergenceError", "ContactOpeningError", "ValidityError", "InadmissibleStart", "SNES_REASONS",
-           "KSP_REASONS", "DIRECT_PCS", "linear_solver_text", "opening_error", "nonpositive_fx_error",
+           "KSP_REASONS", "DIRECT_PCS", "is_direct", "linear_solver_text", "opening_error", "nonpositive_fx_error",
            "convergence_error", "judge_axial_failure", "check_accepted"]
 
 SNES_REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)}
@@ -32,6 +32,14 @@ SNES_REASONS[PETSc.SNES.ConvergedReason.DIVERGED_USER] = "DIVERGED_USER (Newton 
 #: preconditioners that solve the linear system by themselves (the default KSP preonly suits
 #: them); with any other -pc_type and no -ksp_type the KSP becomes GMRES
 DIRECT_PCS = ("lu", "cholesky", "qr", "svd", "redundant")
+
+
+def is_direct(pc: PETSc.PC) -> bool:
+    """Is ``pc`` a direct solve: one of DIRECT_PCS, or the substructured direct solve of
+    `spike` (a python PC)?"""
+    from .spike import is_spike
+
+    return pc.getType() in DIRECT_PCS or is_spike(pc)
 
 
 class ConvergenceError(RuntimeError):
@@ -85,7 +93,7 @@ def linear_solver_text(ksp: PETSc.KSP, prefix: str) -> str:
     text = f"KSP {ksp.getType()}, PC {pc}"
     if reason != 0:  # 0: no linear solve in the failed step
         text += f", KSP reason {KSP_REASONS.get(reason, reason)}"
-    if ksp.getType() == "preonly" and pc not in DIRECT_PCS:
+    if ksp.getType() == "preonly" and not is_direct(ksp.getPC()):
         text += f" (KSP preonly applies the iterative PC {pc} once; give -{prefix}ksp_type gmres)"
     return text
 

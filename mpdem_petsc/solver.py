@@ -7,7 +7,7 @@ failure's verdict and message the `diagnosis` module's (its errors are importabl
 
 Defaults, all overridable by the usual PETSc options (prefix ``-snes_``, ``-ksp_``, ``-pc_``
 …): Newton with a backtracking line search (`newtonls`, `bt`), a direct LU solve (`preonly`
-+ `lu`), absolute tolerance 5e-11·‖F_ext‖ so the final residual is ≤ 1e-10·‖F_ext‖.  A
++ `lu`; in parallel the substructured direct solve of `spike`), absolute tolerance 5e-11·‖F_ext‖ so the final residual is ≤ 1e-10·‖F_ext‖.  A
 linear scene (the beam) uses `ksponly`: one factorization, one back-substitution a step.
 
 Jacobian reuse (default, `Solver._converged`): a Newton iteration costs a Jacobian and an LU
@@ -38,6 +38,7 @@ from petsc4py import PETSc
 
 from .diagnosis import (
     DIRECT_PCS,
+    is_direct,
     KSP_REASONS,
     SNES_REASONS,
     ContactOpeningError,
@@ -90,7 +91,8 @@ def set_lag_jacobian(snes: PETSc.SNES, lag: int) -> bool:
 def default_snes(comm, options_prefix: str, linear: bool, mpisize: int | None = None) -> PETSc.SNES:
     """A SNES with this application's default types (before the options database is read):
     ``ksponly`` for a linear problem, else ``newtonls`` with ``bt``; KSP ``preonly`` with a
-    natural-order ``lu`` (serial) or ``redundant`` (parallel)."""
+    natural-order ``lu`` (serial) or the substructured direct solve `spike.SpikePC`
+    (parallel, a python PC)."""
     snes = PETSc.SNES().create(comm=comm)
     snes.setOptionsPrefix(options_prefix)
     if linear:
@@ -109,17 +111,16 @@ def default_snes(comm, options_prefix: str, linear: bool, mpisize: int | None = 
         # zero diagonal of the seed moment law (interior ω rows, eq. 66)
         ksp.getPC().setFactorOrdering("natural")
     else:
-        # no parallel direct solver in this PETSc (no MUMPS, no SuperLU_dist): the default
-        # gathers the distributed Jacobian on every rank and factors it there (PCREDUNDANT
-        # with the same natural-order LU as in serial), so parallel runs reach exactly the
-        # serial tolerance with the serial iteration counts.  The distributed residual and
-        # Jacobian assembly are parallel; the factorization is not.  A scalable alternative
-        # (measured in bench/REPORT.md): -ksp_type fgmres -ksp_gmres_restart 200 -pc_type
-        # asm -sub_pc_type lu -sub_pc_factor_mat_ordering_type natural
-        # -sub_pc_factor_shift_type nonzero (a subdomain's first interior ω row of the seed
-        # moment law has a zero diagonal, hence the shift, and FGMRES monitors the true
-        # residual of that shifted preconditioner).
-        ksp.getPC().setType("redundant")
+        # the substructured direct solve (`spike`): each rank factors its own band with the
+        # same natural-order LU, the few unknowns between neighbouring ranks are solved
+        # together; exact, so parallel runs keep the serial iteration counts.  The former
+        # default, every rank factoring the whole matrix, stays available as -pc_type
+        # redundant (natural order inserted by `Solver`); a matrix the substructuring cannot
+        # split (too few rows per rank) falls back on it by itself.
+        from .spike import SpikePC
+
+        ksp.getPC().setType("python")
+        ksp.getPC().setPythonContext(SpikePC())
     return snes
 
 
@@ -285,7 +286,7 @@ class Solver:
         ksp = self.snes.getKSP()
         p = self.prefix
         if (opts.hasName(p + "pc_type") and not opts.hasName(p + "ksp_type") and ksp.getType() == "preonly"
-                and ksp.getPC().getType() not in DIRECT_PCS):
+                and not is_direct(ksp.getPC())):
             ksp.setType("gmres")
             ksp.setPCSide(PETSc.PC.Side.RIGHT)
             if self.problem.is_linear:
