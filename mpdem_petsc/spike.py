@@ -106,6 +106,7 @@ class _GatherLU:
 
     def setUp(self, P) -> bool:
         self.sub = P.createSubMatrices(self.iset, self.iset, submats=self.sub)
+        self.sub[0].assemble()  # (MAT_REUSE_MATRIX leaves the object state: the LU would not refactor)
         self.lu.setUp()
         return self.lu.getFailedReason() == 0
 

@@ -1,4 +1,6 @@
-"""Parallel runs give the serial answer (issue 7): `mpiexec -n 2` against one process."""
+"""Parallel runs give the serial answer (issues 7, 13): `mpiexec -n 2` and `-n 4` (oversubscribed)
+against one process, with the default substructured direct solve (`spike`) and with the
+redundant LU."""
 
 import json
 import os
@@ -63,6 +65,29 @@ def test_1e5_full_overlap_on_two_ranks(tmp_path):
     run(tmp_path / "s.h5", args)
     run(tmp_path / "p.h5", args, nproc=2)
     compare(tmp_path / "p.h5", tmp_path / "s.h5")
+
+
+FULL_1E4 = ["-scene", "full", "-particles", "10001", "-elements", "2000", "-load_steps", "1"]
+
+
+@pytest.fixture(scope="module")
+def serial_1e4(tmp_path_factory):
+    out = tmp_path_factory.mktemp("serial") / "s.h5"
+    run(out, FULL_1E4)
+    return out
+
+
+@pytest.mark.parametrize("nproc,extra", [
+    (4, []),  # the default: the substructured direct solve on 4 ranks
+    (3, ["-pc_type", "python", "-pc_python_type", "mpdem_petsc.spike.SpikePC"]),  # chosen by name
+    (2, ["-pc_type", "redundant"]),  # the former default, every rank factoring everything
+])
+def test_1e4_full_overlap_on_more_ranks(tmp_path, serial_1e4, nproc, extra):
+    p = run(tmp_path / "p.h5", FULL_1E4 + extra + ["-ksp_view"], nproc=nproc)
+    compare(tmp_path / "p.h5", serial_1e4)
+    assert "type: preonly" in p.stdout  # a direct solve keeps KSP preonly
+    if not extra or "python" in extra:
+        assert f"substructured direct solve on {nproc} ranks" in p.stdout
 
 
 def test_scalable_solver_option_reaches_the_same_answer(tmp_path):
