@@ -12,10 +12,11 @@ assembly needs) and, for a part refilled many times, its contributions in slot o
 `AIJ` makes the PETSc matrix of such a pattern.  In serial it is created with
 ``MatCreateSeqAIJWithArrays`` on the numpy arrays themselves: PETSc keeps no copy, a write
 into `AIJ.values` followed by `AIJ.refresh` (MatAssembly: the object state changes, so a PC
-refactors) is the whole refill.  In parallel (an MPIAIJ copies) each rank gives the pattern
-of its own rows once (``MatSetPreallocationCOO`` of the duplicate-free keys) and `refresh`
-copies the values in (``MatSetValuesCOO``).  There is no Python loop over elements,
-particles or contacts, and no pattern is built twice.
+refactors) is the whole refill.  In parallel (an MPIAIJ copies) each rank gives the CSR of
+its own rows once (``MatCreateMPIAIJWithArrays``) and `refresh` copies the values in
+(``MatUpdateMPIAIJWithArray``, a row-by-row copy: no COO maps, which cost 16 bytes an
+entry).  There is no Python loop over elements, particles or contacts, and no pattern is
+built twice.
 """
 
 from __future__ import annotations
@@ -228,8 +229,9 @@ class AIJ:
     """A PETSc AIJ matrix of a `Pattern`'s rows whose values are the numpy array `values`.
 
     Serial: the Mat is made on the arrays (no copy); write into `values`, then `refresh`.
-    Parallel: each rank's rows, COO-preallocated once with the duplicate-free keys; `refresh`
-    copies `values` in."""
+    Parallel: each rank's rows are given as CSR once (``MatCreateMPIAIJWithArrays``: PETSc
+    splits them into its diagonal and off-diagonal blocks, no COO maps); `refresh` copies
+    `values` in row by row (``MatUpdateMPIAIJWithArray``)."""
 
     def __init__(self, indptr, indices, values, shape, comm=None, row0: int = 0):
         comm = comm or PETSc.COMM_SELF
@@ -238,16 +240,10 @@ class AIJ:
         nloc = indptr.size - 1
         if self.serial:
             self.mat = PETSc.Mat().createAIJWithArrays(shape, (indptr, indices, values), comm=comm)
-            self.mat.assemble()
         else:
-            A = PETSc.Mat().create(comm=comm)
-            A.setSizes(((nloc, shape[0]), (nloc, shape[1])))
-            A.setType(PETSc.Mat.Type.AIJ)
-            rows = np.repeat(np.arange(row0, row0 + nloc, dtype=PETSc.IntType), np.diff(indptr))
-            A.setPreallocationCOO(rows, indices)
-            del rows
-            self.mat = A
-            self.refresh()
+            self.mat = PETSc.Mat().createAIJWithArrays(((nloc, shape[0]), (nloc, shape[1])),
+                                                       (indptr, indices, values), comm=comm)
+        self.mat.assemble()
 
     def refresh(self, mat: PETSc.Mat | None = None):
         """The values are new: tell PETSc (serial) or copy them in (parallel)."""
@@ -255,7 +251,7 @@ class AIJ:
         if self.serial:
             A.assemble()
         else:
-            A.setValuesCOO(self.values, addv=PETSc.InsertMode.INSERT_VALUES)
+            _update_mpiaij(A, self.values)
 
     def mult(self, x) -> np.ndarray:
         """y = A x for a numpy x (serial)."""
@@ -270,6 +266,27 @@ class AIJ:
 
     def destroy(self):
         self.mat.destroy()
+
+
+_UPDATE = None
+
+
+def _update_mpiaij(mat: PETSc.Mat, values: np.ndarray):
+    """MatUpdateMPIAIJWithArray (not wrapped by petsc4py): new values of a matrix made by
+    MatCreateMPIAIJWithArrays, in its CSR order."""
+    global _UPDATE
+    if _UPDATE is None:
+        import ctypes
+
+        from .problem import _libpetsc
+
+        lib = _libpetsc()
+        lib.MatUpdateMPIAIJWithArray.argtypes = [ctypes.c_void_p, ctypes.c_void_p]
+        lib.MatUpdateMPIAIJWithArray.restype = ctypes.c_int
+        _UPDATE = lib.MatUpdateMPIAIJWithArray
+    v = np.ascontiguousarray(values, dtype=PETSc.ScalarType)
+    if _UPDATE(mat.handle, v.ctypes.data):
+        raise PETSc.Error(1)
 
 
 def assemble_aij(triplets, shape, comm=None) -> AIJ:

@@ -49,6 +49,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from . import seqaij
+from .assembly import logged
 from .substructure import Substructure
 
 __all__ = ["SpikePC", "is_spike", "shifted_pivots", "WINDOW", "SHIFT_TOL", "GAMMA"]
@@ -162,21 +163,25 @@ class SpikePC:
                 self.reason = "one rank: the serial LU"
                 self.fallback = _SerialLU(P)
             else:
-                self.sub, self.reason = Substructure.build(P)
+                with logged("spikeAnalysis"):
+                    self.sub, self.reason = Substructure.build(P)
                 if self.sub is None:
                     self.fallback = _GatherLU(P)
         if self.fallback is not None:
             if not self.fallback.setUp(P):
                 pc.setFailedReason(PETSc.PC.FailedReason.FACTOR_NUMERIC_ZEROPIVOT)
             return
-        self._refill(P)
-        ok = self._factor()
-        if ok and not self.verified:
-            ok = self.verified = self._verify()
-        if not self.sub.comm.allreduce(bool(ok), op=_mpi().LAND):
-            self._give_up(pc, P, "a local factorization failed its check")
-            return
-        self._schur()
+        with logged("spikeRefill"):
+            self._refill(P)
+        with logged("spikeFactor"):
+            ok = self._factor()
+            if ok and not self.verified:
+                ok = self.verified = self._verify()
+        with logged("spikeSchur"):
+            if not self.sub.comm.allreduce(bool(ok), op=_mpi().LAND):
+                self._give_up(pc, P, "a local factorization failed its check")
+                return
+            self._schur()
 
     def _give_up(self, pc, P, why):
         self.reason = why
@@ -188,7 +193,8 @@ class SpikePC:
     def _refill(self, P: PETSc.Mat):
         """M's values from this Jacobian; a new M when a leading pivot needs a new shift."""
         sub = self.sub
-        ad_vals = seqaij.csr(P.getDiagonalBlock())[2]
+        ad = seqaij.csr(P.getDiagonalBlock())
+        ad_vals = ad[2]
         self.bvals = sub.boundary_values(P)
         null = _mpi().PROC_NULL
         self.rvals = sub.comm.sendrecv(self.bvals[sub.send_src], dest=sub.rank + 1 if sub.rank + 1 < sub.size else null,
@@ -196,13 +202,12 @@ class SpikePC:
         if self.rvals is None:
             self.rvals = np.zeros(0)
         w = min(WINDOW, sub.nI)
-        B = sub.window_block(ad_vals, w, w)
-        rowmax = np.array([np.abs(ad_vals[sub.ia[a]:sub.ia[a + 1]]).max(initial=0.0) for a in sub.interior[:w]])
+        B, rowmax = sub.window_block(ad, w)
         new = shifted_pivots(B, rowmax, self.shifts)
         if self.M is None or new:
             self.shifts = sorted(self.shifts + new)
             self.delta = rowmax[self.shifts]
-            self._new_matrix()
+            self._new_matrix(ad)
         self.layout.fill(self.vals, ad_vals)
         self._fill_patches()
         if self.gamma is None:
@@ -212,9 +217,10 @@ class SpikePC:
         np.add.at(self.S_own, (sub.S_d.row, sub.S_d.col), ad_vals[sub.S_d.src])
         np.add.at(self.S_own, (sub.S_b.row, sub.S_b.col), self.bvals[sub.S_b.src])
 
-    def _new_matrix(self):
+    def _new_matrix(self, ad):
         self._destroy_local()
-        lay = self.layout = self.sub.layout(self.shifts)
+        with logged("spikeLayout"):
+            lay = self.layout = self.sub.layout(ad, self.shifts)
         self.vals = np.zeros(lay.indices.size)
         self.M = PETSc.Mat().createAIJWithArrays((lay.n, lay.n), (lay.indptr, lay.indices, self.vals),
                                                  comm=PETSc.COMM_SELF)
@@ -286,7 +292,7 @@ class SpikePC:
         r = self.M.createVecLeft()
         self.M.mult(self.sol, r)
         ip = self.layout.indptr
-        norm_m = np.max(np.abs(self.vals)) * np.max(np.diff(ip))  # ≥ ‖M‖∞
+        norm_m = max(self.vals.max(), -self.vals.min()) * np.max(np.diff(ip))  # ≥ ‖M‖∞
         x = self.sol.getArray(readonly=True)
         err = np.max(np.abs(r.getArray() - b)) / (norm_m * np.max(np.abs(x)) + np.max(np.abs(b)))
         r.destroy()

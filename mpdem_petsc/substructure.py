@@ -204,15 +204,13 @@ class Substructure:
     def _sources(self, ia, ja):
         """The entries of M outside the diagonal block, and the own entries of S."""
         p, r0, r1, nI = self.rank, self.r0, self.r1, self.nI
-        self.ia = np.asarray(ia, dtype=np.int64).copy()
-        self.ja = np.asarray(ja, dtype=np.int64).copy()
         # own separator rows: their entries in own separator columns go to S
         g_rows = self.own_g
-        ks = [np.arange(self.ia[a], self.ia[a + 1]) for a in g_rows]
+        ks = [np.arange(ia[a], ia[a + 1]) for a in g_rows]
         ks = np.concatenate(ks + [np.zeros(0, np.int64)])
-        rows_k = np.repeat(g_rows, np.diff(self.ia)[g_rows])
-        gg = self.is_g[self.ja[ks]]
-        self.S_d = SEntries(ks[gg], self.sep_number(r0 + rows_k[gg]), self.sep_number(r0 + self.ja[ks[gg]]))
+        rows_k = np.repeat(g_rows, np.diff(ia)[g_rows])
+        gg = self.is_g[ja[ks]]
+        self.S_d = SEntries(ks[gg], self.sep_number(r0 + rows_k[gg]), self.sep_number(r0 + ja[ks[gg]]))
         # boundary rows: entries in other ranks' columns, in `boundary_values` order
         b_rows = np.concatenate([np.full(c.size, r, np.int64) for r, c in zip(self.brows, self.bcols)]
                                 + [np.zeros(0, np.int64)])
@@ -246,24 +244,27 @@ class Substructure:
         return np.concatenate(vals + [np.zeros(0)])
 
     # ------------------------------------------------------------------ the local matrix
-    def window_block(self, Ad_vals: np.ndarray, h: int, w: int) -> np.ndarray:
-        """The dense panel of M's first h rows and w columns (interior, local order)."""
-        B = np.zeros((h, w))
-        for i in range(h):
+    def window_block(self, ad, w: int) -> tuple[np.ndarray, np.ndarray]:
+        """The dense leading w × w block of M (interior, local order) from the diagonal
+        block's CSR ``ad`` = (ia, ja, values), and the largest entry of each of its rows."""
+        ia, ja, vals = ad
+        B, rowmax = np.zeros((w, w)), np.zeros(w)
+        for i in range(w):
             a = self.interior[i]
-            k = np.arange(self.ia[a], self.ia[a + 1])
-            c = self.lpos[self.ja[k]]
+            k = np.arange(ia[a], ia[a + 1])
+            rowmax[i] = np.abs(vals[k]).max(initial=0.0)
+            c = self.lpos[ja[k]]
             keep = c < w
-            B[i, c[keep]] = Ad_vals[k[keep]]
-        return B
+            B[i, c[keep]] = vals[k[keep]]
+        return B, rowmax
 
-    def layout(self, fixes=()) -> Layout:
+    def layout(self, ad, fixes=()) -> Layout:
         """M's CSR in the local order with one augmentation unknown z_j after G for each
         interior row ``fixes[j]`` (M position) whose pivot `spike` shifts: entries (k, z_j)
         and (z_j, k) (values −δ_j, +δ_j) and γ on (z_j, z_j).  A row's diagonal-block entries
         are taken in increasing column order (decreasing in Ad on a reversed rank); the rows
         that touch G or z are sorted one by one."""
-        ia, ja, nI, nG = self.ia, self.ja, self.nI, self.nG
+        (ia, ja, _), nI, nG = ad, self.nI, self.nG
         fixes = np.asarray(fixes, dtype=np.int64)
         nz = fixes.size
         nM = nI + nG + nz
