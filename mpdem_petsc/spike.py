@@ -34,8 +34,9 @@ shifted, M' = A_II + δ e_k e_kᵀ (δ = the row's largest entry), after which t
 on as from a free end, and the shift is undone exactly by one more unknown z = e_kᵀx placed
 after G, with the row δe_kᵀx − δz = 0 and −δe_k z added to row k: z joins the separator
 system (its −δ goes to S like A_GG), so only M', never A_II, is inverted.  The leading
-`WINDOW` pivots of each local block are simulated densely to find those rows (|pivot| <
-`SHIFT_TOL` × the row's largest entry); the first factorization of each local matrix is
+pivots of each local block, up to `WINDOW` past its first (nearly) zero diagonal, are
+simulated densely to find those rows (|pivot| < `SHIFT_TOL` × the row's largest entry);
+pivots beyond are the chain's; the first factorization of each local matrix is
 checked for backward stability.  Γ = diag(γ) keeps the trailing pivots safe: γ_i starts at
 `GAMMA` × row i's largest entry and is raised to 4 ∑_j |X_ij| (Γ − X diagonally dominant)
 when the trailing block's LU grows by more than `GROWTH`.  A problem that does not have this shape (too few rows per rank, not
@@ -151,7 +152,7 @@ class SpikePC:
         self.fallback = None  # _GatherLU, or _SerialLU on one rank
         self.M = self.lu = self.rhs = self.sol = None
         self.shifts: list[int] = []  # interior rows (M positions) with a shifted pivot
-        self.gamma = None
+        self.gamma = self.window = None
         self.verified = False
         self.factorizations = 0
 
@@ -201,7 +202,7 @@ class SpikePC:
                                        source=sub.rank - 1 if sub.rank > 0 else null)
         if self.rvals is None:
             self.rvals = np.zeros(0)
-        w = min(WINDOW, sub.nI)
+        w = self._window(P)
         B, rowmax = sub.window_block(ad, w)
         new = shifted_pivots(B, rowmax, self.shifts)
         if self.M is None or new:
@@ -216,6 +217,16 @@ class SpikePC:
         self.S_own = np.zeros((sub.nGt, sub.nGt))
         np.add.at(self.S_own, (sub.S_d.row, sub.S_d.col), ad_vals[sub.S_d.src])
         np.add.at(self.S_own, (sub.S_b.row, sub.S_b.col), self.bvals[sub.S_b.src])
+
+    def _window(self, P: PETSc.Mat) -> int:
+        """How many leading pivots to simulate: `WINDOW` past the first (nearly) zero diagonal
+        of the local order (an ω row), at most 4 `WINDOW`."""
+        if self.window is None:
+            d = np.abs(P.getDiagonalBlock().getDiagonal().getArray()[self.sub.interior])
+            small = np.flatnonzero(d <= 1e-6 * d.max(initial=0.0))
+            first = int(small[0]) if small.size else 0
+            self.window = min(self.sub.nI, max(WINDOW, min(first + WINDOW // 2, 4 * WINDOW)))
+        return self.window
 
     def _new_matrix(self, ad):
         self._destroy_local()
