@@ -9,7 +9,8 @@ ceiling, and the weak-scaling estimate for 10⁸ particles.
 whole process (``python -m mpdem_petsc``, full overlap, one load step, ``-log_view``), the
 configurations of one size run back to back and the best of the repetitions is kept, so the
 ratios compare runs under the same load.  Peak memory is the largest ``Maximum resident set
-size`` of ``/usr/bin/time -v`` over the ranks.
+size`` of ``/usr/bin/time -v`` over the ranks, CPU the largest user + system time of a rank
+(insensitive to other processes taking turns on the cores, unlike the wall time).
 
 * ceiling: one serial 10⁵ run alone, then two identical serial runs at once (two processes,
   nothing shared): 2·t_alone / t_pair is the speed-up a perfectly parallel code could reach
@@ -61,31 +62,42 @@ def run(N, ranks, extra, log=True):
     p = subprocess.run(cmd, capture_output=True, text=True, env=ENV, cwd=ROOT)
     wall = time.perf_counter() - t
     rss = [int(ln.split(":")[1]) / 1024.0 for ln in p.stderr.splitlines() if "Maximum resident set size" in ln]
-    ev = {}
+    user = [float(ln.split(":")[1]) for ln in p.stderr.splitlines() if "User time (seconds)" in ln]
+    system = [float(ln.split(":")[1]) for ln in p.stderr.splitlines() if "System time (seconds)" in ln]
+    cpu = max((u + s for u, s in zip(user, system)), default=float("nan"))
+    ev, count = {}, {}
     for ln in p.stdout.splitlines():
         f = ln.split()
         if len(f) > 4 and f[0] in EVENTS:
-            ev[f[0]] = float(f[3])
+            ev[f[0]], count[f[0]] = float(f[3]), int(f[1])
     seps = re.search(r"separators of \[([0-9, ]*)\] rows", p.stdout)
-    return dict(wall=wall, rss=max(rss or [float("nan")]), events=ev, ok=p.returncode == 0,
+    return dict(wall=wall, rss=max(rss or [float("nan")]), cpu=cpu, events=ev, count=count, ok=p.returncode == 0,
                 seps=[int(s) for s in seps.group(1).split(",")] if seps else None,
                 error=None if p.returncode == 0 else (p.stderr.strip().splitlines() or ["?"])[-1][:120])
 
 
+def _cpu_of(stderr: str) -> float:
+    user = sum(float(ln.split(":")[1]) for ln in stderr.splitlines() if "User time (seconds)" in ln)
+    return user + sum(float(ln.split(":")[1]) for ln in stderr.splitlines() if "System time (seconds)" in ln)
+
+
 def ceiling(N=100001, repeat=REPEAT):
-    """(t_alone, t_pair): one serial run alone, two identical serial runs at once (best of
-    ``repeat``)."""
-    alone, pair = [], []
+    """One serial run alone, then two identical serial runs at once (two processes, nothing
+    shared), best of ``repeat``: wall and CPU time of the single run, of the pair, and of one
+    run of the pair."""
+    alone, pair, alone_cpu, pair_cpu = [], [], [], []
+    cmd = ["/usr/bin/time", "-v", sys.executable, "-m", "mpdem_petsc", *scene_args(N)]
     for _ in range(repeat):
-        alone.append(run(N, 1, [], log=False)["wall"])
-        cmd = [sys.executable, "-m", "mpdem_petsc", *scene_args(N)]
+        r = run(N, 1, [], log=False)
+        alone.append(r["wall"])
+        alone_cpu.append(r["cpu"])
         t = time.perf_counter()
-        procs = [subprocess.Popen(cmd, env=ENV, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        procs = [subprocess.Popen(cmd, env=ENV, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
                  for _ in range(2)]
-        for q in procs:
-            q.wait()
+        errs = [q.communicate()[1] for q in procs]
         pair.append(time.perf_counter() - t)
-    return min(alone), min(pair)
+        pair_cpu.append(max(_cpu_of(e) for e in errs))
+    return dict(alone=min(alone), pair=min(pair), alone_cpu=min(alone_cpu), pair_cpu=min(pair_cpu))
 
 
 def strong_scaling(sizes, repeat=REPEAT):
@@ -104,27 +116,46 @@ def strong_scaling(sizes, repeat=REPEAT):
     return out
 
 
-def estimate_1e8(res_1e6, P=100):
+def middle_rank_cost(N=100001, ranks=4):
+    """CPU time of the local factorizations of the middle ranks over the end ranks' (the
+    arrow of a rank coupled at both ends), from ``-ksp_view`` of a 4-rank run."""
+    cpu = nnz = None
+    cmd = [shutil.which("mpiexec") or "mpiexec", "-n", str(ranks), sys.executable, "-m", "mpdem_petsc", *scene_args(N),
+           "-ksp_view"]
+    p = subprocess.run(cmd, capture_output=True, text=True, env=ENV, cwd=ROOT)
+    m = re.findall(r"their CPU seconds \[([0-9., ]*)\]", p.stdout)
+    z = re.findall(r"factor nonzeros \[([0-9, ]*)\]", p.stdout)
+    if m:
+        cpu = [float(v) for v in m[-1].split(",")]
+        nnz = [int(v) for v in z[-1].split(",")]
+    if not cpu:
+        return dict(ratio=float("nan"), cpu=None, nnz=None)
+    return dict(ratio=max(cpu[1:-1]) / (0.5 * (cpu[0] + cpu[-1])), cpu=cpu, nnz=nnz)
+
+
+def estimate_1e8(res_1e6, mid, P=100):
     """The time of one Newton iteration (one Jacobian, its factorization, two applications)
-    at 10⁸ particles on P ranks of 10⁶ each, from the 10⁶ runs (module docstring)."""
-    one = res_1e6["1 rank, LU"]["events"]
+    at 10⁸ particles on P ranks of 10⁶ each, from the 10⁶ runs (module docstring): a middle
+    rank's costs are the 1-rank 10⁶ run's per call, its factorization × the measured
+    middle-rank ratio, its solves × its factor's nonzeros ratio."""
+    r1 = res_1e6["1 rank, LU"]
+    one, cnt = r1["events"], r1["count"]
     two = res_1e6["2 ranks, substructured (default)"]
     ev2 = two["events"]
-    nfac = 4.0  # numeric factorizations in the 10⁶ run (set-up of the PC each)
-    napply = 12.0
-    local_factor = one.get("MatLUFactorNum", float("nan")) / nfac  # 10⁶ particles on one rank
-    local_solve = one.get("MatSolve", float("nan")) / napply
-    residual = one.get("SNESFunctionEval", float("nan")) / 12.0
-    jacobian = one.get("SNESJacobianEval", float("nan")) / 3.0
+    per = lambda k: one.get(k, float("nan")) / max(cnt.get(k, 1), 1)  # noqa: E731
+    arrow = mid["ratio"]
+    nnz = mid["nnz"] or [1, 1, 1, 1]
+    arrow_nnz = max(nnz[1:-1]) / (0.5 * (nnz[0] + nnz[-1]))
+    local_factor, local_solve = per("MatLUFactorNum"), per("MatSolve")
+    residual, jacobian = per("SNESFunctionEval"), per("SNESJacobianEval")
     seps = two["seps"] or [25]
     g = sum(seps) / len(seps) + 1  # separator rows per boundary (+ a shifted pivot)
     nS = (P - 1) * g
-    arrow = 1.0 + g / 28.0  # a middle rank's separator-above fill: |G| more columns on a band of ≈ 28
     dense_S = (2.0 / 3.0) * nS ** 3 / 2e10 + nS ** 2 * 8 * 2 / 1e10  # LU at 20 GFlop/s + allreduce of S
     block_S = 2 * (P / 2) * g ** 3 / 2e10 + 7 * 20e-6  # cyclic reduction: log2 P steps of neighbour messages
     apply_comm = 2 * 20e-6 + nS * 8 / 1e10  # two latency-bound exchanges, |S| doubles each
-    per_it = residual + jacobian + arrow * local_factor + 2 * (2 * local_solve / 2 + apply_comm)
-    return dict(P=P, g=g, nS=nS, local_factor=local_factor, arrow=arrow, local_solve=local_solve,
+    per_it = residual + jacobian + arrow * local_factor + 2 * (2 * arrow_nnz * local_solve + apply_comm)
+    return dict(P=P, g=g, nS=nS, local_factor=local_factor, arrow=arrow, arrow_nnz=arrow_nnz, local_solve=local_solve,
                 residual=residual, jacobian=jacobian, dense_S=dense_S, block_S=block_S, apply_comm=apply_comm,
                 per_it_block=per_it + block_S, per_it_dense=per_it + dense_S,
                 setup_1=res_1e6["1 rank, LU"]["events"].get("mpdemSetup"), setup_2=ev2.get("mpdemSetup"),
@@ -133,17 +164,19 @@ def estimate_1e8(res_1e6, P=100):
 
 def part_parallel(lines):
     sizes = [n for n in (100001, 1000001) if n <= MAX_N]
-    t_alone, t_pair = ceiling()
-    cap = 2 * t_alone / t_pair
+    c = ceiling()
+    cap, cap_cpu = 2 * c["alone"] / c["pair"], 2 * c["alone_cpu"] / c["pair_cpu"]
     res = strong_scaling(sizes)
     lines += ["## p. Parallel direct solve: strong scaling (full overlap, one load step, whole process)", "",
-              f"Ceiling of this machine: one serial 10⁵ run alone {t_alone:.2f} s, two identical serial runs at "
-              f"once {t_pair:.2f} s, so two perfectly parallel halves run at most **{cap:.2f}×** faster than one "
-              "(the two cores share what a process needs: the 10⁵ natural-order LU refactorization alone 0.087 s, "
-              "two at once 0.12–0.13 s each).", "",
-              "| particles | run | wall [s] | speed-up | set-up [s] | solve [s] | PC set-up [s] | PC apply [s] | "
-              "LU numeric [s] | triangular solves [s] | peak RSS per rank [MB] | memory vs 1 rank |",
-              "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+              f"Ceiling of this machine: one serial 10⁵ run alone {c['alone']:.2f} s ({c['alone_cpu']:.2f} s CPU), "
+              f"two identical serial runs at once {c['pair']:.2f} s ({c['pair_cpu']:.2f} s CPU each), so two "
+              f"perfectly parallel halves run at most **{cap:.2f}×** faster than one ({cap_cpu:.2f}× in CPU time: "
+              "the two cores share the memory system and caches; the 10⁵ natural-order LU refactorization alone "
+              "takes 0.087 s, two at once 0.12–0.13 s each).", "",
+              "| particles | run | wall [s] | speed-up | CPU per rank [s] | CPU speed-up | set-up [s] | solve [s] | "
+              "PC set-up [s] | PC apply [s] | LU numeric [s] | triangular solves [s] | peak RSS per rank [MB] | "
+              "memory vs 1 rank |",
+              "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for N, best in res.items():
         ref = best["1 rank, LU"]
         for name, _, _ in CONFIGS:
@@ -151,7 +184,7 @@ def part_parallel(lines):
             e = r["events"]
             f = lambda k: f"{e[k]:.2f}" if k in e else "–"  # noqa: E731
             lines.append(f"| {N} | {name}{'' if r['ok'] else ' (failed)'} | {r['wall']:.2f} | "
-                         f"{ref['wall'] / r['wall']:.2f} | {f('mpdemSetup')} | {f('mpdemSolve')} | {f('PCSetUp')} | "
+                         f"{ref['wall'] / r['wall']:.2f} | {r['cpu']:.2f} | {ref['cpu'] / r['cpu']:.2f} | {f('mpdemSetup')} | {f('mpdemSolve')} | {f('PCSetUp')} | "
                          f"{f('PCApply')} | {f('MatLUFactorNum')} | {f('MatSolve')} | {r['rss']:.0f} | "
                          f"{r['rss'] / ref['rss']:.2f} |")
     lines += [""]
@@ -172,14 +205,19 @@ def part_parallel(lines):
                   "| part | 1 rank [s] | 2 ranks [s] | speed-up |", "|---|---:|---:|---:|"]
         lines += [f"| {k} | {a:.2f} | {b:.2f} | {a / b if b > 0 else float('nan'):.2f} |" for k, a, b in parts]
         lines += [""]
+    mid = middle_rank_cost()
+    lines += [f"A rank in the middle (4 ranks, 10⁵, `-ksp_view`): local factorizations' CPU seconds per rank "
+              f"{mid['cpu']}, factor nonzeros {mid['nnz']}: the middle ranks cost **{mid['ratio']:.1f}×** the end "
+              "ranks (the separator their elimination starts beside fills its columns over the whole block).", ""]
     if 1000001 in res:
-        est = estimate_1e8(res[1000001])
+        est = estimate_1e8(res[1000001], mid)
         lines += ["**10⁸ particles on 100 ranks (10⁶ each), estimated from the 10⁶ runs.**  Per Newton "
                   "iteration a rank refills and factors its own band "
                   f"({est['local_factor']:.2f} s at 10⁶, ×{est['arrow']:.1f} on a middle rank for the separator "
                   "above it, which fills its columns), evaluates its residual "
                   f"({est['residual']:.2f} s) and Jacobian ({est['jacobian']:.2f} s), and each of the two "
-                  f"applications costs two local solves ({est['local_solve']:.3f} s each) and one allreduce of "
+                  f"applications costs two local solves ({est['local_solve']:.3f} s each at 10⁶, "
+                  f"×{est['arrow_nnz']:.1f} for the middle rank's larger factor) and one allreduce of "
                   f"|S| = {est['nS']:.0f} numbers (separators of {est['g']:.0f} rows per boundary, measured). "
                   f"With S factored densely and redundantly, as implemented, S alone costs {est['dense_S']:.2f} s "
                   f"per Jacobian (its (2/3)|S|³ flops), so ≈ {est['per_it_dense']:.1f} s per iteration; with "

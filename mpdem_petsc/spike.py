@@ -46,6 +46,8 @@ banded) or fails a check falls back on a redundant LU of the whole matrix on eve
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from petsc4py import PETSc
 
@@ -155,6 +157,7 @@ class SpikePC:
         self.gamma = self.window = None
         self.verified = False
         self.factorizations = 0
+        self.factor_cpu = 0.0  # CPU seconds of this rank's factorizations (-ksp_view)
 
     # ------------------------------------------------------------------ set-up
     def setUp(self, pc: PETSc.PC):
@@ -275,10 +278,12 @@ class SpikePC:
         own unpivoted LU grew (max |L₂₂||U₂₂| > `GROWTH` max |K|: Γ too small against X), γ is
         raised to 4 ∑_j |X_ij| (K then diagonally dominant) and M factored again."""
         for _ in range(3):
+            t = time.process_time()
             try:
                 self.lu.setUp()
             except PETSc.Error:
                 return False
+            self.factor_cpu += time.process_time() - t
             self.factorizations += 1
             if self.lu.getFailedReason() != 0:
                 return False
@@ -360,9 +365,14 @@ class SpikePC:
             viewer.printfASCII(f"  substructured direct solve: fallback ({self.reason})\n")
             return
         sizes = [s.size for s in self.sub.seps]
+        per_rank = self.sub.comm.allgather((self.layout.n, len(self.shifts), self.factorizations, self.factor_cpu,
+                                            int(self.lu.getFactorMatrix().getInfo()["nz_used"])))
+        rows, shifts, nfac, cpu, nnz = zip(*per_rank)
         viewer.printfASCII(f"  substructured direct solve on {self.sub.size} ranks: separators of {sizes} rows; "
-                           f"natural-order LU of each rank's local matrix ({self.layout.n} rows on rank 0, "
-                           f"{len(self.shifts)} shifted pivots)\n")
+                           f"natural-order LU of each rank's local matrix\n"
+                           f"    rows per rank {list(rows)}, shifted pivots {list(shifts)}, factor nonzeros "
+                           f"{list(nnz)}\n    factorizations {list(nfac)}, their CPU seconds "
+                           f"{[round(c, 3) for c in cpu]}\n")
 
     def _destroy_local(self):
         for name in ("lu", "M", "rhs", "sol"):

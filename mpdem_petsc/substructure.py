@@ -14,7 +14,8 @@ I_p, G_{p-1} and G_p.  Rank p's *local matrix* is
           [ A_GI   Γ    ]      Γ = diag(γ): a stand-in for A_GG (`spike` chooses γ)
 
 in the *local order*: the interior in storage order (reversed on the last rank, so that on
-every rank of a pair the rows that touch the separator come last), then G.  Its values come
+every rank of a pair the rows that touch the separator come last; a middle rank, coupled at
+both ends, starts beside its smaller separator), then G.  Its values come
 from four sources, mapped once here and gathered at every refill: the diagonal block of the
 Jacobian (own rows and columns: most entries, slice copies), the few own rows that read
 other ranks' columns (``MatGetRow``), the rows of G_{p-1} sent by rank p−1 (their entries in
@@ -173,9 +174,12 @@ class Substructure:
         self.is_g = np.zeros(self.nloc, dtype=bool)
         self.is_g[own_g - r0] = True
         interior = np.flatnonzero(~self.is_g)
-        self.reversed = p == size - 1 and size > 1
+        # the last rank reversed: the rows beside G_{p-1} come last; a middle rank is coupled at
+        # both ends and fills the columns of the separator its elimination starts beside
+        # (`spike`, PD2): it starts beside the smaller one
+        self.reversed = size > 1 and (p == size - 1 or (0 < p < size - 1 and own_g.size < self.gtop.size))
         if self.reversed:
-            interior = interior[::-1]  # the rows beside G_{p-1} come last
+            interior = interior[::-1]
         self.nI, self.ntop, self.nG = interior.size, self.gtop.size, self.gtop.size + own_g.size
         #: M position of every own row: interior ones first, own separator rows after G_{p-1}
         self.lpos = np.empty(self.nloc, dtype=np.int64)
