@@ -276,6 +276,10 @@ def _summary_dynamic(results, elapsed, out):
         if rr.Np:
             q = rr.particles_q[-1, 0]
             out.write(f"      particle 1 (x = {rr.layout.xp[0]:g} m) q = ({q[0]:.6e} m, {q[1]:.6e} m, {q[2]:.6e} rad)\n")
+    if results.parameters.get("model") == "wave" and results.complete:
+        from .wavemeasure import summary
+
+        out.write(summary(results))
 
 
 def _summary(results, elapsed, out):

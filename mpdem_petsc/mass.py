@@ -55,7 +55,7 @@ import numpy as np
 from .element import MicropolarSection, element_dofs
 from .operators import Triplets
 from .partitioning import FE_FREE, FE_PRESCRIBED, FIXED, FREE_DE, FREE_HAT, GHOST, R_BAR, R_DE, R_HAT, \
-    R_TILDE, Layout
+    R_TILDE, Layout, sphere_volume_in_slab
 
 FE_MASSES = ("consistent", "lumped")
 
@@ -113,10 +113,27 @@ def element_mass_quadrature(section: MicropolarSection, h, rho: float, npoints: 
 
 def particle_mass_weights(layout: Layout, rhat: float) -> np.ndarray:
     """(Np,) kinetic-energy weight of each particle (eqs. 110-111): 1 in B^DE, 1 - r̂ for the
-    free particles in B̂ and the ghosts in B̃, 0 for a fixed particle (it does not move)."""
+    free particles in B̂ and the ghosts in B̃, 0 for a fixed particle (it does not move).
+
+    ``layout.mass_split == "volume"`` (`-mass_split volume`, docs/DECISIONS.md W3): the weight
+    of the region averaged over the sphere's volume, Σ_r (V_r/V) w_r with w = 1 in B^DE, 1 - r̂
+    in B̂ ∪ B̃, 0 in B̄ (whose mass the elements carry).  It differs from the centroid's only
+    for a sphere cut by a region bound: one centred on mesh_start gets 1 - r̂/2, one centred on
+    tilde_end (1 - r̂)/2, so that no half sphere's mass is counted twice or missed."""
     role = layout.particle_role
     w = np.ones(role.size)
-    w[(role == FREE_HAT) | (role == GHOST)] = 1.0 - rhat
+    if layout.mass_split == "volume" and layout.coupled and layout.n_elements and role.size:
+        V = 4.0 / 3.0 * np.pi * layout.radius**3
+        x0 = float(layout.nodes[0])
+        xt = float(layout.nodes[-1] if layout.tilde_end is None else layout.tilde_end)
+        f_de = sphere_volume_in_slab(layout.xp, layout.radius, -np.inf, x0) / V
+        f_ov = sphere_volume_in_slab(layout.xp, layout.radius, x0, xt) / V
+        for f in (f_de, f_ov):  # whole spheres exactly (round-off of the cap formula)
+            f[np.abs(f) <= 1e-12] = 0.0
+            f[np.abs(f - 1.0) <= 1e-12] = 1.0
+        w = f_de + (1.0 - rhat) * f_ov
+    else:
+        w[(role == FREE_HAT) | (role == GHOST)] = 1.0 - rhat
     w[role == FIXED] = 0.0
     return w
 

@@ -7,6 +7,9 @@
   fig8         both alone, no coupling: runs "de" and "fe"
   full         coupled, full overlap (eq. 122), one run "full"
   partial      coupled, partial overlap (eqs. 125-126), one run "partial"
+  wave         coupled, partial overlap, the rod calibrated to the string (`wave`): run
+               "wave", then "truth", the same string as particles only up to the clamp
+               (``wave_runs``: both, coupled or truth)
 """
 
 from __future__ import annotations
@@ -76,8 +79,17 @@ def _string(p, name) -> Run:
 def _coupled(p) -> Run:
     bounds = {} if p["model"] == "full" else dict(hat_end=p["hat_end"], tilde_end=p["tilde_end"])
     lay = Layout(xp=string_positions(p), radius=p["de_radius"], nodes=_mesh_of(p), coupled=True,
-                 fe_radius=p["fe_radius"], **bounds)
+                 fe_radius=p["fe_radius"], mass_split=p.get("mass_split", "centroid"), **bounds)
     return Run(p["model"], lay, law_of(p), section_of(p), p["beam_form"], p["qbar"], p["qhat"])
+
+
+def _truth(p) -> Run:
+    """The wave scene's string as particles only, from x = 0 to the rod's clamp (its last
+    sphere fixed there): the transmitted wave's reference."""
+    n = int(round(p["mesh_end"] / (2.0 * p["de_radius"]))) + 1
+    lay = Layout(xp=layouts.string(n, p["de_radius"]), radius=p["de_radius"], nodes=np.zeros(0), coupled=False,
+                 fix_last_particle=True)
+    return Run("truth", lay, law_of(p), None, "seed", _ONE, _ZERO)
 
 
 def build_runs(p: dict) -> list[Run]:
@@ -91,4 +103,7 @@ def build_runs(p: dict) -> list[Run]:
         return [_string(p, "string")]
     if model == "fig8":
         return [_string(p, "de"), _rod(p, "fe")]
+    if model == "wave":
+        which = p.get("wave_runs", "both")
+        return ([_coupled(p)] if which != "truth" else []) + ([_truth(p)] if which != "coupled" else [])
     return [_coupled(p)]

@@ -60,6 +60,7 @@ class Layout:
     coupled: bool = True
     fix_last_particle: bool = False  # string alone: the last sphere is fixed
     fe_radius: float | None = None  # radius of the rod's cross-section (q̃); None: the sphere's
+    mass_split: str = "centroid"  # a sphere's kinetic-energy weight by its centroid or its volume (`mass`)
     # derived
     particle_role: np.ndarray = field(init=False)
     node_role: np.ndarray = field(init=False)
@@ -165,6 +166,7 @@ class Layout:
             r_fe = self.radius if self.fe_radius is None else float(self.fe_radius)
             hA = (b - a) * np.pi * r_fe**2  # h^e A^e: the rod's volume over the element
             qt = (hA - vol) / hA
+            qt[np.abs(qt) <= 1e-12] = 0.0  # spheres that fill the rod's volume exactly (round-off)
             bad = np.nonzero((qt < 0.0) | (qt > 1.0))[0]
             if bad.size:
                 k = int(bad[np.argmin(qt[bad])])

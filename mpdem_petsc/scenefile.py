@@ -14,6 +14,7 @@ inside the package, mpdem_petsc/presets/NAME.toml, found through importlib.resou
   partial / fig12 partial overlap, eqs. 125-126, q̂ = 0, q̄ = (0.0195, 0.8, 0.85)
   fig12_unscaled  fig12 with q̄ = 1
   fig13           fig12 with q̂ = (0, 0, 0.9)
+  wave            a packet through the overlap into the calibrated rod (issue 15, `wave`)
 
 `load_scene_file` checks the keys (not the values: `Param.convert` does, in `resolve`);
 `to_toml` writes a resolved scene back (``-print_scene``).  Reading only: nothing here
@@ -31,8 +32,10 @@ from .schema import MODEL_KEYS, SceneError
 
 SCENE_NAMES = (
     "beam", "fig4", "string", "full", "partial",
-    "fig8", "fig9", "fig10", "fig12", "fig12_unscaled", "fig13",
+    "fig8", "fig9", "fig10", "fig12", "fig12_unscaled", "fig13", "wave",
 )
+#: the presets that integrate in time (the others are static: fig-by-fig load paths)
+DYNAMIC_SCENES = ("wave",)
 
 #: the presets are scene files shipped inside the package, mpdem_petsc/presets/NAME.toml
 #: (package data, read through importlib.resources so that a wheel install finds them)

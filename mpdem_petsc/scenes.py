@@ -70,6 +70,10 @@ def resolve(name: str | None = None, overrides: dict | None = None, where: str =
         p[key] = PARAMS[key].convert(value, where)
         given.add(key)
     p.update(layouts.automatic(p, given))
+    if model == "wave":  # the rod, bounds, packet and window follow from the string (issue 15)
+        from .wave import resolve_wave
+
+        p.update(resolve_wave(p, given, where))
     _check_dynamics(p, given, where)
     _check_consistency(p)
     return p
@@ -102,7 +106,7 @@ def _check_dynamics(p: dict, given: set, where: str) -> None:
         return
     lo, hi = _extent(p)
     if p["pulse"] != "none":
-        if "pulse_center" not in given:
+        if "pulse_center" not in given and p["model"] != "wave":  # (the wave scene sets its own)
             end = p.get("mesh_start", hi) if p["model"] == "partial" else hi
             p["pulse_center"] = lo + 0.25 * (end - lo)
         if not lo <= p["pulse_center"] <= hi:
@@ -126,7 +130,7 @@ def _check_consistency(p: dict) -> None:
             f"Fx = {p['Fx']:g} N would open contact 1 at load step 1; allowed: Fx > 0 "
             "(Hertz contacts carry no tension and the axial preload carries the transverse load)"
         )
-    if model == "partial":
+    if model in ("partial", "wave"):
         if not (p["mesh_start"] < p["hat_end"] <= p["tilde_end"] <= p["mesh_end"]):
             raise SceneError(
                 "regions out of order: need mesh_start < hat_end <= tilde_end <= mesh_end, got "

@@ -175,6 +175,15 @@ _P = [
     Param("fe_mass", "choice", "-", "FE mass matrix (eqs. 42-48): consistent or row-sum lumped",
           choices=("consistent", "lumped")),
     Param("rhat", "real", "-", "kinetic-energy factor r-hat of the overlap (eqs. 110-113)", 0.0, 1.0),
+    Param("mass_split", "choice", "-", "a sphere's kinetic-energy weight: by its centroid's region (the report's) "
+          "or averaged over its volume's regions", choices=("centroid", "volume")),
+    # waves through the overlap (issue 15): the scene `wave`
+    Param("hat_elements", "int", "-", "elements of the full overlap B-hat (wave scene)", 1, 1000),
+    Param("element_spheres", "int", "-", "element length h in sphere spacings 2R (wave scene)", 2, 1000),
+    Param("wavelength_h", "real", "-", "carrier wavelength of the packet in element lengths, lambda/h (wave scene; "
+          "pulse_wavelength wins when given)", 0.0, 1000.0, lo_open=True),
+    Param("wave_runs", "choice", "-", "wave scene: the coupled run, the particles-only truth run, or both",
+          choices=("both", "coupled", "truth")),
     # run
     Param("output", "str", "-", "results file (HDF5); none if empty"),
     Param("quiet", "bool", "-", "no progress lines on stderr"),
@@ -195,7 +204,11 @@ _RUN = ("output", "quiet", "allow_large_deformation")
 #: time integration (issue 14): every model, the densities and masses of the models it has
 _DYN = ("dynamics", "preload", "load_history", "load_time", "pulse", "pulse_amplitude", "pulse_center",
         "pulse_width", "pulse_wavelength", "damping", "relax_tol", "output_every")
-_DYN_DE, _DYN_FE, _DYN_C = ("de_rho",), ("fe_rho", "fe_mass"), ("rhat",)
+_DYN_DE, _DYN_FE, _DYN_C = ("de_rho",), ("fe_rho", "fe_mass"), ("rhat", "mass_split")
+#: the wave scene (issue 15): the string, the overlap's sizes and factors, the packet; the FE
+#: and the region bounds are set by the scene from these (`wave`), not given
+_WAVE = ("Fx", "load_steps") + _DE + ("qhat", "hat_elements", "element_spheres", "wavelength_h", "wave_runs") \
+    + _RUN + _DYN + _DYN_DE + ("fe_mass",) + _DYN_C
 #: the parameters each model reads; a scene file or option outside this set is an error
 MODEL_KEYS = {
     "beam": _LOADS + _FE + _RUN + _DYN + _DYN_FE,
@@ -204,6 +217,7 @@ MODEL_KEYS = {
     "full": _LOADS + _FE + _DE + ("qhat",) + _RUN + _DYN + _DYN_DE + _DYN_FE + _DYN_C,
     "partial": _LOADS + _FE + _DE + ("qhat", "hat_end", "tilde_end") + _RUN + _DYN + _DYN_DE + _DYN_FE + _DYN_C,
     "fig8": _LOADS + _FE + _DE + _RUN + _DYN + _DYN_DE + _DYN_FE,
+    "wave": _WAVE,
 }
 #: the run parameters a scene file need not give
 RUN_DEFAULTS = dict(output="", quiet=False, allow_large_deformation=False)
@@ -212,4 +226,4 @@ RUN_DEFAULTS = dict(output="", quiet=False, allow_large_deformation=False)
 DYNAMICS_DEFAULTS = dict(dynamics=False, preload=False, load_history="step", load_time=0.0, pulse="none",
                          pulse_amplitude=0.1, pulse_center=0.0, pulse_width=0.0, pulse_wavelength=0.0,
                          damping=0.0, relax_tol=0.0, output_every=0, de_rho=2500.0, fe_rho=2500.0,
-                         fe_mass="consistent", rhat=0.0)
+                         fe_mass="consistent", rhat=0.0, mass_split="centroid")

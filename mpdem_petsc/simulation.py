@@ -312,7 +312,10 @@ class Simulation:
         for run, pb, solver in zip(self.runs, self.problems, self.solvers):
             integ = None
             try:
-                integ = TimeIntegrator(pb, solver, self.params, name=run.name,
+                integrator = TimeIntegrator
+                if self.params["model"] == "wave":  # the exact Bloch packet and the measurement window
+                    from .wavemeasure import WaveIntegrator as integrator
+                integ = integrator(pb, solver, self.params, name=run.name,
                                        monitor=self._monitor_for(run.name),
                                        on_frame=(lambda _r: on_step(results)) if on_step else None)
                 out.append(integ.result)

@@ -17,6 +17,7 @@ from petsc4py import PETSc
 
 from mpdem_petsc.exact import CantileverSolution
 from mpdem_petsc.element import MicropolarSection
+from mpdem_petsc.scenefile import DYNAMIC_SCENES
 from mpdem_petsc.scenes import SCENE_NAMES, SceneError, resolve
 from mpdem_petsc.simulation import RunResult, Simulation, solve
 from mpdem_petsc.solver import ConvergenceError, Solver, load_path
@@ -139,7 +140,7 @@ def _F(p):
     return float(np.linalg.norm([p["Fx"], p["Fy"], p.get("M", 0.0)]))
 
 
-@pytest.mark.parametrize("scene", SCENE_NAMES)
+@pytest.mark.parametrize("scene", [s for s in SCENE_NAMES if s not in DYNAMIC_SCENES])  # static load paths
 def test_every_step_of_every_preset_meets_the_tolerance(tmp_path, scene):
     """README: with the default tolerances every accepted step has ‖R‖ ≤ 1e-10‖F_ext‖, and
     its reason is a convergence reason of the solve that reached it (absolute tolerance, or

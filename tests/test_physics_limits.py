@@ -22,6 +22,7 @@ from mechanics import DenseAxial
 from mpdem_petsc import solve
 from mpdem_petsc.admissible import AxialProblem, smallest_admissible_fx
 from mpdem_petsc.problem import CoupledProblem
+from mpdem_petsc.scenefile import DYNAMIC_SCENES
 from mpdem_petsc.scenes import SCENE_NAMES, SceneError, build_runs, law_of, resolve, section_of
 from mpdem_petsc.simulation import Simulation
 from mpdem_petsc.solver import ContactOpeningError, ValidityError
@@ -132,7 +133,7 @@ def test_a_violation_mid_path_keeps_the_steps_before():
             "exceeds 0.5 rad") in str(err)
 
 
-@pytest.mark.parametrize("scene", SCENE_NAMES)
+@pytest.mark.parametrize("scene", [s for s in SCENE_NAMES if s not in DYNAMIC_SCENES])  # static load paths
 def test_every_preset_is_within_the_bounds(scene):
     """The report's own loads (every preset, default path) stay accepted, and their largest
     values are below every bound (fig9's overlap/R = 0.136 is the closest: DECISIONS)."""
