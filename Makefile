@@ -26,7 +26,7 @@ export OMPI_MCA_rmaps_base_oversubscribe := 1
 SYSTEM_PACKAGES := libopenblas-dev libopenmpi-dev openmpi-bin gfortran \
   libmumps-dev libscalapack-openmpi-dev libsuperlu-dist-dev
 
-.PHONY: install system-deps check-petsc run test bench bench-dynamics fuzz plots clean
+.PHONY: install system-deps check-petsc run test bench bench-dynamics bench-wave fuzz plots clean
 
 install: $(STAMP)
 
@@ -71,6 +71,11 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) bench/run.py
+	$(PY) bench/wave.py
+
+# bench part i alone (waves through the overlap, issue 15): its section of bench/REPORT.md, ~12 min
+bench-wave: $(STAMP)
+	$(PY) bench/wave.py
 
 # the dynamics' cost per time step and step size (bench/DYNAMICS.md); the lead wires it into bench
 bench-dynamics: $(STAMP)

@@ -13,6 +13,9 @@ end, mesh_end; the load acts at x = 0 (sphere 1, or the beam's first node).
                                                                     gives mesh 4–20 cm, B̂ [4, 8],
                                                                     B̃ (8, 12] cm)
 
+The wave scene's bounds (nodes on sphere centres, B̃ full of ghosts, B̄ to a far clamp)
+follow from its packet and are set by `wave.geometry`.
+
 `automatic` decides when a scene takes `full`'s or `partial`'s bounds instead of its file's
 (a size was given but no bound); `resolve` applies it.  The presets' bounds are these
 formulas at their own N and R, so a preset is unchanged by them.

@@ -176,4 +176,27 @@ def closed_form_reflection(p) -> dict | None:
                 small_kh=float(((k0 * h) ** 2 / 16.0) ** 2))
 
 
-__all__ = ["sharp_system", "run_sharp", "closed_form_reflection"]
+def rod_bands(p, kind: str, n: int = 400) -> list[tuple[float, float]]:
+    """The frequency bands (rad/s, lowest first) of the wave scene's rod, infinite and
+    periodic: the Bloch problem of one element (axial: u; transverse: v, θ and the middle
+    node's v) with its calibrated K_w and mass, over qh ∈ (0, π]."""
+    sec = section_of(p)
+    h = p["wave"]["h"]
+    ke = element_stiffness(sec, np.array([h]), p["beam_form"])[0]
+    ke = np.asarray(p["qbar"], dtype=float)[LOCAL_FIELD][:, None] * ke
+    me = element_mass(sec, np.array([h]), p["fe_rho"], p["fe_mass"] == "lumped")[0]
+    # local dofs kept, and which cell dof (and shift to the next cell) each one is
+    local, cell, nxt = ([0, 4], [0, 0], [0, 1]) if kind == "u" else ([1, 2, 3, 5, 6], [0, 1, 2, 0, 1], [0, 0, 0, 1, 1])
+    K, M = ke[np.ix_(local, local)], me[np.ix_(local, local)]
+    nc = max(cell) + 1
+    out = []
+    for q in np.linspace(np.pi / n, np.pi, n):
+        T = np.zeros((len(local), nc), complex)
+        T[np.arange(len(local)), cell] = np.exp(1j * q * np.asarray(nxt))
+        w2 = np.linalg.eigvals(np.linalg.solve(T.conj().T @ M @ T, T.conj().T @ K @ T)).real
+        out.append(np.sqrt(np.sort(np.abs(w2))))
+    w = np.array(out)
+    return [(float(w[:, i].min()), float(w[:, i].max())) for i in range(w.shape[1])]
+
+
+__all__ = ["sharp_system", "run_sharp", "closed_form_reflection", "rod_bands"]

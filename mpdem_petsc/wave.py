@@ -54,6 +54,7 @@ SUPPORT = 4.0  # the packet's half-width in σ (energy outside ±4σ: 1.5e-8 of 
 WINDOW = 1.05  # margin on the slowest group velocity
 HAT_ROOM = 4  # the layout leaves room for B̂ of up to this many elements
 KAPPA_RATIO = 0.1
+MIN_PARTICLES = 400
 
 
 def law_of_wave(p) -> HertzMindlin:
@@ -64,7 +65,7 @@ def law_of_wave(p) -> HertzMindlin:
 def calibrate(chain: Chain, rho: float, nu: float, where: str = "option") -> dict:
     """The rod's parameters (scene keys fe_*, qbar, beam_form) calibrated to ``chain`` (module
     docstring)."""
-    R, d = chain.R, chain.d
+    d = chain.d
     A = chain.m / (rho * d)
     r = math.sqrt(A / math.pi)
     I = 0.25 * math.pi * r**4
@@ -74,9 +75,9 @@ def calibrate(chain: Chain, rho: float, nu: float, where: str = "option") -> dic
     axial = lam + 2.0 * mu + KAPPA_RATIO * mu
     gamma = (chain.kr * d - axial * I) / A
     if not gamma > 0.0:
-        raise SceneError(f"{where}: de_B = ... gives the rod no couple-stress stiffness: k_r d = {chain.kr * d:.4g} N*m^2 "
-                         f"is below the stretch part of the bending stiffness (lambda+2mu+kappa) I = {axial * I:.4g}; "
-                         "allowed: a larger de_B")
+        raise SceneError(f"{where}: de_B: the chain's bending stiffness k_r d = {chain.kr * d:.4g} N*m^2 is below the "
+                         f"calibrated rod's stretch part (lambda+2mu+kappa) I = {axial * I:.4g} N*m^2, which leaves it no "
+                         "couple-stress stiffness; allowed: a larger de_B")
     ell2 = 10.0 * (chain.Ip / (rho * d) - I) / A
     ell = math.sqrt(ell2)
     return dict(fe_E=E, fe_nu=nu, fe_radius=r, fe_kappa=KAPPA_RATIO, fe_gamma=gamma / (ell2 * mu), fe_ell=ell,
@@ -101,7 +102,8 @@ def geometry(chain: Chain, kind: str, lam: float, sigma: float, n: int, n_hat: i
              center: float | None, where: str = "option") -> dict:
     """Region bounds, sizes, packet centre, measurement time and time step (module
     docstring).  ``particles``: a given string length (None: the automatic one, at least
-    400); ``center``: a given packet centre (None: its front support one spacing before x_m)."""
+    400, with x_m independent of n̂ so that the settings of a table share it); ``center``: a
+    given packet centre (None: 5σ before x_m)."""
     d = chain.d
     h = n * d
     a = SUPPORT * sigma
@@ -120,8 +122,11 @@ def geometry(chain: Chain, kind: str, lam: float, sigma: float, n: int, n_hat: i
     if particles is not None and particles < n_min:
         raise SceneError(f"{where}: particles = {particles} is too short a string for this packet: its reflection "
                          f"would reach the free end before the transmission is complete; allowed: particles >= {n_min}")
-    N = max(particles or 400, n_min)
-    xm = (N - 1 - (n_hat + 1) * n) * d
+    if particles is None:  # at least 400 spheres with one B̂ element: x_m is the same for any n̂
+        xm = max(xm_min, (MIN_PARTICLES - 1 - 2 * n) * d)
+    else:
+        xm = (particles - 1 - (n_hat + 1) * n) * d
+    N = int(round(xm / d)) + 1 + (n_hat + 1) * n
     xc = xm - a - gap if center is None else float(center)
     if not (a <= xc <= xm - a):
         raise SceneError(f"{where}: pulse_center = {xc:g} m puts the packet (+-4 sigma = +-{a:g} m) outside B^DE "
@@ -151,6 +156,9 @@ def resolve_wave(p: dict, given: set, where: str = "option") -> dict:
         key = "dynamics" if not p["dynamics"] else "preload"
         raise SceneError(f"{where}: {key} = false: the wave scene integrates a packet in time from the preloaded "
                          f"string; allowed: {key} = true")
+    if p["pulse_amplitude"] == 0.0:
+        raise SceneError(f"{where}: pulse_amplitude = 0 m/s: the wave scene measures a packet; allowed: a nonzero "
+                         "peak velocity (small: the default 0.001 m/s keeps the Hertz contacts linear to 1e-4)")
     if p["pulse"] not in ("u", "v"):
         raise SceneError(f"{where}: pulse = {p['pulse']!r}: the wave scene sends an axial or a transverse packet; "
                          "allowed: u or v")
@@ -165,6 +173,9 @@ def resolve_wave(p: dict, given: set, where: str = "option") -> dict:
     out.update({k: geo[k] for k in ("particles", "elements", "mesh_start", "hat_end", "tilde_end", "mesh_end",
                                     "pulse_center")})
     out.update(pulse_width=sigma, pulse_wavelength=lam, Fy=0.0, M=0.0)
+    if min(p["qhat"]) == 0.0:  # the ghost-filled B̃ element then has no stiffness: its free
+        # dofs have no diagonal entry, which PETSc's own LU refuses; MUMPS pivots (W5)
+        out["petsc"] = dict(p.get("petsc", {}), pc_factor_mat_solver_type="mumps")
     out["wave"] = dict(t_measure=geo["t_measure"], dt=geo["dt"], h=h, wavelength_h=lam / h,
                        group_velocity=geo["group_velocity"], max_group_velocity=geo["max_group_velocity"],
                        omega0=geo["omega0"], kn=chain.kn, kt=chain.kt, kr=chain.kr, overlap=chain.overlap,

@@ -161,10 +161,13 @@ def transmitted_l2(coupled, truth, p) -> tuple[float, float, float]:
     return error(0.0), float(errors[best]), float(shifts[best])
 
 
-def measure(results) -> WaveMeasurement | None:
+def measure(results, truth=None) -> WaveMeasurement | None:
     """The measurement of a wave scene's results: the coupled run's energies, with the truth
-    run's leakage and the transmitted wave's L2 error when the truth was run too."""
+    run's leakage and the transmitted wave's L2 error when the truth was run too (in the same
+    results, or ``truth``: the truth run of another results of the same scene geometry)."""
     runs = {rr.name: rr for rr in results.runs if rr.frames}
+    if truth is not None:
+        runs["truth"] = truth
     p = results.parameters
     m = measure_coupled(runs["wave"]) if "wave" in runs else None
     if "truth" in runs:
@@ -210,6 +213,13 @@ def summary(results) -> str:
          f"      E_inc {m.E_inc:.6e} J ({100 * m.start_in_de:.6f} % in B^DE at t = 0); reflected "
          f"{100 * m.reflected:.4f} %, transmitted {100 * m.transmitted:.4f} %, in the overlap "
          f"{100 * m.rest:.2e} %; balance {m.balance:+.2e}; plateau {m.plateau:.1e}\n")
+    if "wave" in {rr.name for rr in results.runs}:
+        from .sharp import closed_form_reflection, run_sharp
+
+        cf = closed_form_reflection(p)
+        s += (f"      sharp interface (the string joined to the rod at a node, no overlap): reflected "
+              f"{100 * run_sharp(p)['reflected']:.4f} %" + (f" (closed form {100 * cf['packet']:.4f} %)" if cf else "")
+              + "\n")
     if m.leakage is not None:
         s += (f"      truth run: energy left of x_m at t_m {m.leakage:.2e} of its E_inc"
               + (f"; transmitted wave vs truth: relative L2 error {m.l2:.3e} ({m.l2_shifted:.3e} with the truth "

@@ -13,7 +13,7 @@ from mpdem_petsc.driving import rod_moduli, timoshenko_omega
 from mpdem_petsc.mass import mass_model
 from mpdem_petsc.models import build_runs, section_of
 from mpdem_petsc.scenes import SceneError, resolve
-from mpdem_petsc.sharp import closed_form_reflection, run_sharp
+from mpdem_petsc.sharp import closed_form_reflection, rod_bands, run_sharp
 from mpdem_petsc.wave import law_of_wave
 from mpdem_petsc.wavemeasure import run_wave
 from mpdem_petsc.wavepacket import chain_at_preload
@@ -83,8 +83,20 @@ def test_sharp_interface_baseline_matches_its_closed_form(lam_h, rtol):
     assert cf["small_kh"] == pytest.approx(cf["carrier"], rel=0.03 if lam_h == 10 else 0.6)
 
 
+def test_rod_bands_end_where_the_elements_cut_off():
+    """The calibrated rod's axial band ends at 2c/h lumped and 2√3 c/h consistent (linear
+    elements, c = d√(k_n/m)); the transverse lumped rod has a stop band above its first."""
+    p = scene()
+    w = p["wave"]
+    c_over_h = 2 * p["de_radius"] * np.sqrt(w["kn"] / w["sphere_mass"]) / w["h"]
+    assert rod_bands(p, "u")[0][1] == pytest.approx(2 * c_over_h, rel=1e-9)
+    assert rod_bands(dict(p, fe_mass="consistent"), "u")[0][1] == pytest.approx(2 * np.sqrt(3) * c_over_h, rel=1e-9)
+    (_, top), (bottom, _) = rod_bands(scene(pulse="v"), "v")[:2]
+    assert bottom > 1.1 * top
+
+
 def test_axial_packet_through_the_overlap():
-    """λ/h = 10, axial, ≥ 400 spheres, the preset's setting (q̂ = ½, r̂ = 0, B̂ of 2, volume
+    """λ/h = 10, axial, ≥ 400 spheres, the preset's setting (q̂ = 0, r̂ = ½, B̂ of 1, volume
     split): the energies close (E_refl + E_trans + E_rest = E_inc to the integrator's
     accuracy), the reflection is measured on a plateau with nothing else arriving (the truth
     run has no energy left of x_m), and it is below the sharp-interface baseline; the
@@ -125,7 +137,9 @@ def test_transverse_packet_travels_right_only():
     (dict(Fx=0.0), "Fx = 0 N: the wave scene needs an axial preload F0"),
     (dict(Fx=-10.0), "Fx = -10 N: the wave scene needs an axial preload F0"),
     (dict(preload=False), "preload = false"),
+    (dict(dynamics=False), "dynamics = false"),
     (dict(pulse="theta"), "allowed: u or v"),
+    (dict(pulse_amplitude=0.0), "pulse_amplitude = 0 m/s"),
     (dict(particles=300), "particles = 300 is too short a string"),
 ])
 def test_bad_input_is_named(kw, words):
@@ -139,3 +153,15 @@ def test_bad_input_exits_2_with_one_line():
                        text=True, env=ENV, timeout=120)
     assert p.returncode == 2 and p.stderr.count("\n") == 1 and "Traceback" not in p.stderr
     assert "Fx = 0 N" in p.stderr and "allowed: Fx > 0" in p.stderr
+
+
+@pytest.mark.parametrize("lam_h", [3, 20])
+def test_settings_share_the_string_and_the_window(lam_h):
+    """B̂ of 1, 2 or 4 elements: the same B^DE, mesh, packet and t_m (one truth run serves
+    them all), at least 400 spheres."""
+    ps = [scene(wavelength_h=lam_h, hat_elements=nh) for nh in (1, 2, 4)]
+    for p in ps:
+        assert p["particles"] >= 400
+        for k in ("mesh_start", "mesh_end", "pulse_center", "pulse_width"):
+            assert p[k] == ps[0][k], k
+        assert p["wave"]["t_measure"] == ps[0]["wave"]["t_measure"] and p["wave"]["dt"] == ps[0]["wave"]["dt"]
