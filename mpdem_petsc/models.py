@@ -9,6 +9,9 @@
   partial      coupled, partial overlap (eqs. 125-126), one run "partial"
   window       coupled, partial overlap: a DE window at the loaded end of a continuum that ends
                at a long string's clamp (`layouts.window`), one run "window"
+  wave         coupled, partial overlap, the rod calibrated to the string (`wave`): run
+               "wave", then "truth", the same string as particles only up to the clamp
+               (``wave_runs``: both, coupled or truth)
 """
 
 from __future__ import annotations
@@ -78,7 +81,7 @@ def _string(p, name) -> Run:
 def _coupled(p) -> Run:
     bounds = {} if p["model"] == "full" else dict(hat_end=p["hat_end"], tilde_end=p["tilde_end"])
     lay = Layout(xp=string_positions(p), radius=p["de_radius"], nodes=_mesh_of(p), coupled=True,
-                 fe_radius=p["fe_radius"], **bounds)
+                 fe_radius=p["fe_radius"], mass_split=p.get("mass_split", "centroid"), **bounds)
     return Run(p["model"], lay, law_of(p), section_of(p), p["beam_form"], p["qbar"], p["qhat"])
 
 
@@ -87,6 +90,13 @@ def _window(p) -> Run:
     lay = Layout(xp=layouts.string(w.particles, p["de_radius"]), radius=p["de_radius"], nodes=w.nodes, coupled=True,
                  fe_radius=p["fe_radius"], hat_end=w.regions.hat_end, tilde_end=w.regions.tilde_end)
     return Run("window", lay, law_of(p), section_of(p), p["beam_form"], p["qbar"], p["qhat"])
+def _truth(p) -> Run:
+    """The wave scene's string as particles only, from x = 0 to the rod's clamp (its last
+    sphere fixed there): the transmitted wave's reference."""
+    n = int(round(p["mesh_end"] / (2.0 * p["de_radius"]))) + 1
+    lay = Layout(xp=layouts.string(n, p["de_radius"]), radius=p["de_radius"], nodes=np.zeros(0), coupled=False,
+                 fix_last_particle=True)
+    return Run("truth", lay, law_of(p), None, "seed", _ONE, _ZERO)
 
 
 def build_runs(p: dict) -> list[Run]:
@@ -102,4 +112,7 @@ def build_runs(p: dict) -> list[Run]:
         return [_string(p, "de"), _rod(p, "fe")]
     if model == "window":
         return [_window(p)]
+    if model == "wave":
+        which = p.get("wave_runs", "both")
+        return ([_coupled(p)] if which != "truth" else []) + ([_truth(p)] if which != "coupled" else [])
     return [_coupled(p)]

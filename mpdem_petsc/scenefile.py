@@ -23,6 +23,7 @@ reads — the rod's material, section and q̄, the spheres' — not their geomet
 settings.  The including file's own keys win over the included ones, later includes over
 earlier ones.  This is how a calibrated continuum (``python -m mpdem_petsc.calibrate
 -fit_output FILE.toml``) enters other scenes.
+  wave            a packet through the overlap into the calibrated rod (issue 15, `wave`)
 
 `load_scene_file` checks the keys (not the values: `Param.convert` does, in `resolve`);
 `to_toml` writes a resolved scene back (``-print_scene``).  Reading only: nothing here
@@ -40,8 +41,10 @@ from .schema import MODEL_KEYS, SceneError
 
 SCENE_NAMES = (
     "beam", "fig4", "string", "full", "partial",
-    "fig8", "fig9", "fig10", "fig12", "fig12_unscaled", "fig13", "window",
+    "fig8", "fig9", "fig10", "fig12", "fig12_unscaled", "fig13", "window", "wave",
 )
+#: the presets that integrate in time (the others are static: fig-by-fig load paths)
+DYNAMIC_SCENES = ("wave",)
 
 #: the presets are scene files shipped inside the package, mpdem_petsc/presets/NAME.toml
 #: (package data, read through importlib.resources so that a wheel install finds them)
