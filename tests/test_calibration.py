@@ -203,4 +203,11 @@ def test_the_readme_quotes_the_fits_as_the_code_gives_them():
     assert f"are {below[0]:.1f} % (q̄_u) and {below[1]:.1f} % (q̄_v) below the fit" in section
     assert f"q̄ = ({cal.values[0]:.4g}, {cal.values[1]:.4g}, 1)" in section
     mod = calibrate("fig8", fit="moduli", tao={"tao_type": "blmvm"})
-    assert mod.converged and f"moduli (blmvm, {mod.tao.iterations} iterations)" in section
+    # the iteration count of a quasi-Newton fit moves by a few with the BLAS's summation order
+    # (threads): the README's count must be within 10 % (at least 3) of this run's
+    import re
+
+    quoted = re.search(r"moduli \(blmvm, (\d+) iterations\)", section)
+    assert mod.converged and quoted is not None
+    assert abs(int(quoted.group(1)) - mod.tao.iterations) <= max(3, 0.1 * mod.tao.iterations), \
+        (quoted.group(1), mod.tao.iterations)
