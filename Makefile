@@ -73,7 +73,7 @@ bench: $(STAMP)
 	$(PY) bench/run.py
 	$(PY) bench/wave.py
 
-# bench part i alone (waves through the overlap, issue 15): its section of bench/REPORT.md, ~12 min
+# bench part i alone (waves through the overlap, issue 15): its section of bench/REPORT.md, ~5 min
 bench-wave: $(STAMP)
 	$(PY) bench/wave.py
 

@@ -168,7 +168,9 @@ def section(lines, data):
               f"`mpdem_petsc.wavemeasure`); h = 4 sphere spacings = {100 * any_block['h']:g} cm, the packet's "
               "σ = λ, 1 mm/s peak on the 1 kN preload, the rod calibrated to the chain and lumped, the mass of a "
               "sphere on a region bound split by its volume (W3).  **Bold**: below the sharp-interface baseline "
-              "(the string joined to the rod at a node, no overlap, `mpdem_petsc.sharp`).", ""]
+              "(the string joined to the rod at a node, no overlap, `mpdem_petsc.sharp`).  Every run reports its "
+              "energy balance and its plateau (the change of E_refl over the window's last 10 %), both near 1e-8 of "
+              "E_inc: cells below about 2e-6 % are at that noise level.", ""]
     for pulse in PULSES:
         name = "axial (u)" if pulse == "u" else "transverse (v)"
         lines += [f"### {name} packet", "", "| B̂ | r̂ | q̂ | " + " | ".join(f"λ/h = {lam:g}" for lam in LAMBDAS) + " |",

@@ -220,6 +220,11 @@ def fe_rows(dm, ks: float, K: Triplets):
     yield _t(dm.fe_index(clamped), dm.fe_index(clamped), ks)
     free = dm.fe_role[K.rows] == FE_FREE
     yield _t(dm.fe_index(K.rows[free]), dm.fe_index(K.cols[free]), K.vals[free])
+    # every free row holds its diagonal, if only as a zero: an element of weight 0 (q̂ = 0 in
+    # a B̃ element full of ghosts, q̃ = 0) assembles nothing, and natural-order LU needs the
+    # entry in the pattern (its pivot fills in from the ghost rows eliminated before it)
+    own = dm.fe_index(np.nonzero(dm.fe_role == FE_FREE)[0])
+    yield _t(own, own, 0.0)
 
 
 def projection_rows(dm, ks: float, K: Triplets, N: Triplets, M: Triplets):

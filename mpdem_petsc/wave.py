@@ -173,9 +173,6 @@ def resolve_wave(p: dict, given: set, where: str = "option") -> dict:
     out.update({k: geo[k] for k in ("particles", "elements", "mesh_start", "hat_end", "tilde_end", "mesh_end",
                                     "pulse_center")})
     out.update(pulse_width=sigma, pulse_wavelength=lam, Fy=0.0, M=0.0)
-    if min(p["qhat"]) == 0.0:  # the ghost-filled B̃ element then has no stiffness: its free
-        # dofs have no diagonal entry, which PETSc's own LU refuses; MUMPS pivots (W5)
-        out["petsc"] = dict(p.get("petsc", {}), pc_factor_mat_solver_type="mumps")
     out["wave"] = dict(t_measure=geo["t_measure"], dt=geo["dt"], h=h, wavelength_h=lam / h,
                        group_velocity=geo["group_velocity"], max_group_velocity=geo["max_group_velocity"],
                        omega0=geo["omega0"], kn=chain.kn, kt=chain.kt, kr=chain.kr, overlap=chain.overlap,
