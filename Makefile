@@ -26,7 +26,7 @@ export OMPI_MCA_rmaps_base_oversubscribe := 1
 SYSTEM_PACKAGES := libopenblas-dev libopenmpi-dev openmpi-bin gfortran \
   libmumps-dev libscalapack-openmpi-dev libsuperlu-dist-dev
 
-.PHONY: install system-deps check-petsc run test bench fuzz plots clean
+.PHONY: install system-deps check-petsc run test bench bench-parallel fuzz plots clean
 
 install: $(STAMP)
 
@@ -71,6 +71,11 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) bench/run.py
+
+# strong scaling of the parallel direct solves, the machine's ceiling, the 10^8 estimate
+# (bench/PARALLEL.md; the 10^6 runs hold /tmp/big.lock); part p of the report once wired in
+bench-parallel: $(STAMP)
+	$(PY) bench/parallel.py
 
 fuzz: $(STAMP)
 	$(PY) bench/fuzz.py

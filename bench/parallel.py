@@ -4,6 +4,7 @@ ceiling, and the weak-scaling estimate for 10⁸ particles.
     python bench/parallel.py     writes bench/PARALLEL.md and prints its rows
     BENCH_MAX_N=100001           without the 10⁶ runs (each 10⁶ run holds /tmp/big.lock)
     BENCH_REPEAT=2               repetitions of every configuration, interleaved
+    BENCH_SIZES=100001,1000001   the particle counts
 
 ``part_parallel(lines)`` appends the same section to bench/run.py's report.  Every run is a
 whole process (``python -m mpdem_petsc``, full overlap, one load step, ``-log_view``), the
@@ -100,6 +101,36 @@ def ceiling(N=100001, repeat=REPEAT):
     return dict(alone=min(alone), pair=min(pair), alone_cpu=min(alone_cpu), pair_cpu=min(pair_cpu))
 
 
+def kernel_ceiling(N, repeat=REPEAT):
+    """The local factorization kernel at N: the whole Jacobian's natural-order numeric LU and
+    triangular solve, one rank's half alone, and both halves at once (two processes)."""
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as d:
+        cmd = [shutil.which("mpiexec") or "mpiexec", "-n", "2", sys.executable, os.path.join(HERE, "spike_kernel.py"),
+               "dump", d, str(N)]
+        if N > BIG:
+            cmd = ["flock", "/tmp/big.lock"] + cmd
+        subprocess.run(cmd, env=ENV, cwd=ROOT, capture_output=True, check=True)
+
+        def timed(files):
+            cmd = [[sys.executable, os.path.join(HERE, "spike_kernel.py"), "time", os.path.join(d, f)] for f in files]
+            if N > BIG:
+                cmd = [["flock", "-s", "/tmp/big.lock"] + c for c in cmd]
+            procs = [subprocess.Popen(c, env=ENV, cwd=ROOT, stdout=subprocess.PIPE, text=True) for c in cmd]
+            outs = [q.communicate()[0] for q in procs]
+            return [json.loads(next(ln for ln in o.splitlines() if ln.startswith("KERNEL"))[6:]) for o in outs]
+
+        best = {}
+        for _ in range(repeat):
+            for name, files in (("whole", ["A.bin"]), ("half", ["M0.bin"]), ("pair", ["M0.bin", "M1.bin"])):
+                r = timed(files)
+                num, sol = max(x["numeric"] for x in r), max(x["solve"] for x in r)
+                if name not in best or num < best[name][0]:
+                    best[name] = (num, sol)
+    return best
+
+
 def strong_scaling(sizes, repeat=REPEAT):
     """{N: {config name: best run}}, the configurations of one size interleaved."""
     out = {}
@@ -163,16 +194,24 @@ def estimate_1e8(res_1e6, mid, P=100):
 
 
 def part_parallel(lines):
-    sizes = [n for n in (100001, 1000001) if n <= MAX_N]
+    sizes = [int(n) for n in os.environ.get("BENCH_SIZES", "100001,1000001").split(",") if int(n) <= MAX_N]
     c = ceiling()
     cap, cap_cpu = 2 * c["alone"] / c["pair"], 2 * c["alone_cpu"] / c["pair_cpu"]
     res = strong_scaling(sizes)
+    kern = {N: kernel_ceiling(N) for N in sizes}
     lines += ["## p. Parallel direct solve: strong scaling (full overlap, one load step, whole process)", "",
               f"Ceiling of this machine: one serial 10⁵ run alone {c['alone']:.2f} s ({c['alone_cpu']:.2f} s CPU), "
               f"two identical serial runs at once {c['pair']:.2f} s ({c['pair_cpu']:.2f} s CPU each), so two "
               f"perfectly parallel halves run at most **{cap:.2f}×** faster than one ({cap_cpu:.2f}× in CPU time: "
-              "the two cores share the memory system and caches; the 10⁵ natural-order LU refactorization alone "
-              "takes 0.087 s, two at once 0.12–0.13 s each).", "",
+              "the two cores share the memory system and caches).", "",
+              "The local kernel itself (natural-order numeric refactorization / one triangular solve, seconds; "
+              "`bench/spike_kernel.py`): the whole Jacobian on one rank, one rank's local matrix of the 2-rank "
+              "solve alone, and both ranks' at once (the slower):", "",
+              "| particles | whole | half alone | both halves at once | kernel speed-up |", "|---:|---:|---:|---:|---:|"]
+    for N, k in kern.items():
+        lines.append(f"| {N} | {k['whole'][0]:.3f} / {k['whole'][1]:.3f} | {k['half'][0]:.3f} / {k['half'][1]:.3f} | "
+                     f"{k['pair'][0]:.3f} / {k['pair'][1]:.3f} | {k['whole'][0] / k['pair'][0]:.2f} |")
+    lines += ["",
               "| particles | run | wall [s] | speed-up | CPU per rank [s] | CPU speed-up | set-up [s] | solve [s] | "
               "PC set-up [s] | PC apply [s] | LU numeric [s] | triangular solves [s] | peak RSS per rank [MB] | "
               "memory vs 1 rank |",
