@@ -26,7 +26,7 @@ export OMPI_MCA_rmaps_base_oversubscribe := 1
 SYSTEM_PACKAGES := libopenblas-dev libopenmpi-dev openmpi-bin gfortran \
   libmumps-dev libscalapack-openmpi-dev libsuperlu-dist-dev
 
-.PHONY: install system-deps check-petsc run test bench bench-truth bench-dynamics bench-wave fuzz plots clean
+.PHONY: install system-deps check-petsc run test bench bench-truth bench-dynamics bench-wave bench-parallel fuzz plots clean
 
 install: $(STAMP)
 
@@ -74,6 +74,7 @@ bench: $(STAMP)
 	$(PY) bench/truth.py
 	$(PY) bench/dynamics.py
 	$(PY) bench/wave.py
+	$(PY) bench/parallel.py
 
 # bench part i alone (waves through the overlap, issue 15): its section of bench/REPORT.md, ~5 min
 bench-wave: $(STAMP)
@@ -86,6 +87,11 @@ bench-truth: $(STAMP)
 # the dynamics' cost per time step and step size alone (bench/DYNAMICS.md)
 bench-dynamics: $(STAMP)
 	$(PY) bench/dynamics.py
+
+# strong scaling of the parallel direct solves, the machine's ceiling, the 10^8 estimate
+# (bench/PARALLEL.md; the 10^6 runs hold /tmp/big.lock); part p of the report once wired in
+bench-parallel: $(STAMP)
+	$(PY) bench/parallel.py
 
 fuzz: $(STAMP)
 	$(PY) bench/fuzz.py
