@@ -334,17 +334,9 @@ def part_g(lines):
 def main():
     lines = []
     part_g(lines)
-    path = os.path.join(HERE, "REPORT.md")
-    old = open(path).read() if os.path.exists(path) else "# Benchmark report (`make bench`)\n"
-    if HEADING in old:
-        head, rest = old.split(HEADING, 1)
-        nxt = rest.find("\n## ")
-        tail = rest[nxt + 1:] if nxt >= 0 else ""
-        new = head + "\n".join(lines) + ("\n" + tail if tail else "")
-    else:
-        new = old.rstrip("\n") + "\n\n" + "\n".join(lines)
-    with open(path, "w") as f:
-        f.write(new.rstrip("\n") + "\n")
+    from report_section import write_section
+
+    write_section(HEADING, lines)
     print("wrote section h of bench/REPORT.md")
 
 
