@@ -62,9 +62,10 @@ def run(N, ranks, extra, log=True):
     t = time.perf_counter()
     p = subprocess.run(cmd, capture_output=True, text=True, env=ENV, cwd=ROOT)
     wall = time.perf_counter() - t
-    rss = [int(ln.split(":")[1]) / 1024.0 for ln in p.stderr.splitlines() if "Maximum resident set size" in ln]
-    user = [float(ln.split(":")[1]) for ln in p.stderr.splitlines() if "User time (seconds)" in ln]
-    system = [float(ln.split(":")[1]) for ln in p.stderr.splitlines() if "System time (seconds)" in ln]
+    # (the ranks' /usr/bin/time reports may interleave: find the numbers, not the lines)
+    rss = [int(v) / 1024.0 for v in re.findall(r"Maximum resident set size \(kbytes\): (\d+)", p.stderr)]
+    user = [float(v) for v in re.findall(r"User time \(seconds\): ([0-9.]+)", p.stderr)]
+    system = [float(v) for v in re.findall(r"System time \(seconds\): ([0-9.]+)", p.stderr)]
     cpu = max((u + s for u, s in zip(user, system)), default=float("nan"))
     ev, count = {}, {}
     for ln in p.stdout.splitlines():
@@ -78,8 +79,7 @@ def run(N, ranks, extra, log=True):
 
 
 def _cpu_of(stderr: str) -> float:
-    user = sum(float(ln.split(":")[1]) for ln in stderr.splitlines() if "User time (seconds)" in ln)
-    return user + sum(float(ln.split(":")[1]) for ln in stderr.splitlines() if "System time (seconds)" in ln)
+    return sum(float(v) for v in re.findall(r"(?:User|System) time \(seconds\): ([0-9.]+)", stderr))
 
 
 def ceiling(N=100001, repeat=REPEAT):
