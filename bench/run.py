@@ -280,7 +280,7 @@ def part_e(lines):
     for N in sizes:
         base = [sys.executable, "-m", "mpdem_petsc", "-scene", "full", "-particles", str(N), "-elements",
                 str((N - 1) // 5), "-load_steps", "1", "-quiet", "-log_view", "-allow_large_deformation"]
-        runs = [(1, "LU", []), (2, "redundant LU (default)", [])]
+        runs = [(1, "LU", []), (2, "substructured LU (default)", []), (2, "redundant LU", ["-pc_type", "redundant"])]
         if N <= 100001:
             runs.append((2, "FGMRES + ASM/LU", asm))
         ref = None
@@ -300,9 +300,9 @@ def part_e(lines):
             lines.append(f"| {N} | {ranks} | {name}{ok} | {wall:.2f} | {ev.get('mpdemSetup', float('nan')):.2f} | "
                          f"{ev.get('mpdemSolve', float('nan')):.2f} | {rss:.0f} | {ref / wall:.2f} |")
             print(lines[-1], flush=True)
-    lines += ["", "The redundant LU factors the whole system on every rank: set-up, residual and "
-              "Jacobian assembly are distributed, the factorization is not.  Weak-scaling estimate "
-              "for 10⁸ particles across nodes: README (Parallel).", ""]
+    lines += ["", "The default on several ranks is the substructured direct solve (`mpdem_petsc.spike`); "
+              "the redundant LU factors the whole system on every rank.  Fuller study: `make bench-parallel` "
+              "(bench/PARALLEL.md, README \"Parallel solve\").", ""]
 
 
 def part_f(lines):
