@@ -124,11 +124,11 @@ class IncrementalState:
         """L·base += L·w for a small increment w (module docstring): float64 product,
         error-free sum into the pair."""
         self.base_s = self.dm.to_storage(self.base_x)
-        r0, r1 = self.dm.r0, self.dm.r1
-        self._w.setArray(self.dm.to_storage(w)[r0:r1])
+        ws = self.dm.to_storage(w)
+        self._w.setArray(ws[self.dm.r0 : self.dm.r1])
         self._L.mult(self._w, self._Lw)
         rows, cols, lo = self._lo
-        Lw = self._Lw.getArray() + np.bincount(rows, weights=lo * self.dm.to_storage(w)[cols], minlength=self.dm.nloc)
+        Lw = self._Lw.getArray() + np.bincount(rows, weights=lo * ws[cols], minlength=self.dm.nloc)
         s, e = _two_sum(self.L_hi, Lw)
         self.L_hi, self.L_lo = _two_sum(s, self.L_lo + e)
 
