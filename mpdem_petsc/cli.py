@@ -30,6 +30,7 @@ from .interrupts import SignalGuard
 USAGE = "usage: python -m mpdem_petsc [-scene NAME] [-<parameter> VALUE ...] [PETSc options]"
 
 def _print_help(name, params, out):
+    from .scenefile import SCENE_NAMES, scene_summary
     from .scenes import MODEL_KEYS, PARAMS
 
     out.write(f"{USAGE}\n\nscene {name!r} (model {params['model']!r}, file {params['scene_file']}) "
@@ -43,7 +44,10 @@ def _print_help(name, params, out):
     out.write("  -scene_file FILE.toml     load the scene from a TOML file (options override it)\n")
     out.write("  -print_scene              print the resolved scene as TOML and exit\n")
     out.write("  -xdmf                     also write an XDMF companion of -output for ParaView\n")
-    out.write("scenes: beam fig4 string full partial fig8 fig9 fig10 fig12 fig12_unscaled fig13 window\n\n")
+    out.write("scenes (-scene NAME; the presets in mpdem_petsc/presets/):\n")
+    for scene in SCENE_NAMES:
+        out.write(f"  {scene:<16s} {scene_summary(scene)}\n")
+    out.write("\n")
 
 
 _ROOT = [True]  # rank 0 prints and writes; every rank computes and returns the same code
@@ -158,8 +162,9 @@ def _prepare(opts, argv, out, want_help):
 
     stray = petsc_options.stray_arguments(argv)
     if stray:
-        return _fail(f"argument {stray[0]!r} is neither an option nor an option's value (options start "
-                     f"with '-', one value each: e.g. -scene fig12)")
+        return _fail(petsc_options.stray_message(stray[0], PARAMS))
+    for word in petsc_options.assignment_words(argv):  # -qhat=0.5,0.5,0.5: one option nobody reads
+        return _fail(petsc_options.assignment_message(word, PARAMS))
     scene_file = opts.getString("scene_file", "") or None
     scene = opts.getString("scene", "") or None
     overrides = {key: opts.getString(key, "") for key in PARAMS if opts.hasName(key)}

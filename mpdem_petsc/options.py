@@ -77,7 +77,12 @@ def is_object_option(name: str) -> bool:
 def unknown_names(names, params_allowed) -> str | None:
     """The error message for the names that are neither scene parameters nor PETSc-shaped,
     or None.  ``params_allowed`` are the scene's parameters (for the did-you-mean hint)."""
-    bad = sorted(n for n in names if n not in CLI_FLAGS and n not in params_allowed and not looks_like_petsc(n))
+    for n in sorted(names):  # -name=value from any source (command line, PETSC_OPTIONS, file)
+        msg = assignment_message(n, params_allowed)
+        if msg:
+            return msg
+    bad = sorted(n for n in names if n not in CLI_FLAGS and n not in params_allowed
+                 and (n.startswith("-") or not looks_like_petsc(n)))
     if not bad:
         return None
     hints = []
@@ -259,16 +264,63 @@ def translate(exc) -> PetscOptionError | None:
 def stray_arguments(tokens) -> list[str]:
     """The command-line words that are neither an option (``-name``) nor the one value that
     may follow it, as PETSc reads them: ``-scene fig9 foo`` → ["foo"], ``fig12`` → ["fig12"]
-    (PETSc would ignore them silently)."""
+    (PETSc would ignore them silently).  A double-dash word (``--scene``, ``--Fx``, ``--``)
+    is stray too: PETSc options take one dash, and no scene parameter or PETSc option
+    reads ``--scene`` (`stray_message` gives the hint)."""
     stray, value_ok = [], False
     for t in tokens:
-        if t.startswith("-") and len(t) > 1 and not _is_number(t):
+        if t.startswith("--") and not _is_number(t):
+            stray.append(t)
+            value_ok = True  # (its value is not another stray word: one message is enough)
+        elif t.startswith("-") and len(t) > 1 and not _is_number(t):
             value_ok = True
         elif value_ok:
             value_ok = False
         else:
             stray.append(t)
     return stray
+
+
+def _spelled(name, known):
+    """``name`` if it is known, else the nearest of ``known``, else None."""
+    if name in known:
+        return name
+    close = difflib.get_close_matches(name, list(known), n=1, cutoff=0.6)
+    return close[0] if close else None
+
+
+def stray_message(word, known=()) -> str:
+    """The one line for a stray command-line word (`stray_arguments`); ``known`` are the
+    names a hint may point to (scene parameters, the driver's flags)."""
+    known = tuple(known) + CLI_FLAGS
+    if word.startswith("--"):
+        name, eq, value = word[2:].partition("=")
+        near = _spelled(name, known) or (name if name and looks_like_petsc(name) else None)
+        if near:
+            hint = f"did you mean -{near}{' ' + value if eq else ''}?"
+        else:
+            hint = "options start with one '-' (see -help)"
+        return f"argument {word!r} is not an option: options take one dash, not two ({hint})"
+    return (f"argument {word!r} is neither an option nor an option's value (options start "
+            f"with '-', one value each: e.g. -scene fig12)")
+
+
+def assignment_message(name, known=()) -> str | None:
+    """The one line for an option written ``-name=value`` (PETSc reads it as one option named
+    ``name=value`` that nothing reads), or None.  ``name`` has no leading dash."""
+    if "=" not in name:
+        return None
+    key, _, value = name.partition("=")
+    key = key.lstrip("-")
+    near = _spelled(key, tuple(known) + CLI_FLAGS) or (key if looks_like_petsc(key) else None)
+    hint = f"did you mean -{near} {value}?" if near else "write -name value"
+    return f"option -{name}: an option and its value are two words, not name=value ({hint})"
+
+
+def assignment_words(tokens) -> list[str]:
+    """The command-line options written ``-name=value`` (no leading dash in the result)."""
+    return [t[1:] for t in tokens if t.startswith("-") and not t.startswith("--") and "=" in t
+            and not _is_number(t)]
 
 
 def _tokens_names(tokens) -> set[str]:
@@ -283,21 +335,59 @@ def _is_number(t) -> bool:
         return False
 
 
+def _token_values(tokens) -> dict[str, str]:
+    """Option name → value ("" for a flag) of a command line's words, as PETSc pairs them."""
+    out, name = {}, None
+    for t in tokens:
+        if t.startswith("-") and len(t) > 1 and not _is_number(t):
+            name = t[1:]
+            out[name] = ""
+        elif name is not None:
+            out[name], name = t, None
+    return out
+
+
+def _object_word(name: str) -> str:
+    return name.split("_", 1)[0]
+
+
+def renamed_from(name, value, gone) -> tuple[str, str] | None:
+    """(old name, its source) when option ``name`` = ``value`` is a deprecated option's new
+    name that PETSc put in the database in place of the old one while configuring an object
+    (``-ts_dt`` becomes ``-ts_time_step`` in TSSetFromOptions: PetscOptionsDeprecated sets
+    the new name and clears the old).  ``gone``: old name → (value, source) of the given
+    options no longer in the database.  Same object word and same value identify it."""
+    for old, (val, src) in gone.items():
+        if old != name and _object_word(old) == _object_word(name) and (val or "") == (value or ""):
+            return old, src
+    return None
+
+
 def sources(argv=(), scene_petsc=None, defaults=(), prefix="", argument=None) -> dict[str, str]:
     """Name → source of every option in the database under ``prefix`` (not the driver's
     own flags): "command line", "environment PETSC_OPTIONS", "scene file", "argument"
-    (a `Simulation`'s ``petsc`` dict), "mpdem_petsc default", else "PETSc options file"."""
+    (a `Simulation`'s ``petsc`` dict), "mpdem_petsc default", else "PETSc options file"
+    (``-options_file``, ``.petscrc``).  A deprecated option that PETSc renamed in the
+    database keeps its source: "command line (as -ts_dt)" for -ts_time_step."""
     from petsc4py import PETSc
 
-    cmd = _tokens_names(argv)
+    cmd_vals = _token_values(argv)
+    cmd = set(cmd_vals)
     try:
-        env = _tokens_names(shlex.split(os.environ.get("PETSC_OPTIONS", "")))
+        env_vals = _token_values(shlex.split(os.environ.get("PETSC_OPTIONS", "")))
     except ValueError:
-        env = set()
+        env_vals = {}
+    env = set(env_vals)
     scene_petsc = scene_petsc or {}
     argument = argument or {}
+    allv = PETSc.Options().getAll()
+    gone = {}
+    if not prefix:
+        for vals, src in ((scene_petsc, "scene file"), (env_vals, "environment PETSC_OPTIONS"),
+                          (cmd_vals, "command line")):  # (later wins, as in the database)
+            gone.update({k: (str(v), src) for k, v in vals.items() if k not in allv})
     out = {}
-    for name in PETSc.Options().getAll():
+    for name in allv:
         if not name.startswith(prefix):
             continue
         short = name[len(prefix):]
@@ -314,17 +404,31 @@ def sources(argv=(), scene_petsc=None, defaults=(), prefix="", argument=None) ->
         elif name in defaults:
             src = "mpdem_petsc default"
         else:
-            src = "PETSc options file"
+            old = renamed_from(name, allv[name], gone)
+            src = f"{old[1]} (as -{old[0]})" if old else "PETSc options file"
         out[name] = src
     return out
 
 
 def record(srcs: dict[str, str], prefix="") -> dict[str, dict]:
-    """Name (without ``prefix``) → {value, source, used} for the results file."""
+    """Name (without ``prefix``) → {value, source, used} for the results file.  A given
+    option that PETSc renamed (a deprecated name, `renamed_from`) is recorded under its new
+    name with its own source, "argument (as -ts_dt)"."""
     from petsc4py import PETSc
 
     opts = PETSc.Options()
     allv = opts.getAll()
+    srcs = dict(srcs)
+    gone = {n[len(prefix):]: (None, src) for n, src in srcs.items() if n not in allv and n.startswith(prefix)}
+    if gone:
+        for name, value in allv.items():
+            if not name.startswith(prefix) or name in srcs:
+                continue
+            short = name[len(prefix):]
+            for old, (_, src) in gone.items():
+                if old != short and _object_word(old) == _object_word(short):
+                    srcs[name] = src if "(as -" in src else f"{src} (as -{old})"
+                    break
     return {
         name[len(prefix):]: {"value": allv.get(name) or "", "source": src, "used": bool(opts.used(name))}
         for name, src in srcs.items() if name in allv

@@ -16,6 +16,10 @@ inside the package, mpdem_petsc/presets/NAME.toml, found through importlib.resou
   fig13           fig12 with q̂ = (0, 0, 0.9)
   window          a DE window of 20 spheres at the loaded end of a 201-sphere string, then the
                   §2.4.4 overlap and the continuum up to the string's clamp (issue 16)
+  wave            a packet through the overlap into the calibrated rod (issue 15, `wave`)
+
+The list of scenes is the folder's content (`SCENE_NAMES`, read from it): ``-help`` prints it
+with each preset's first comment line, and a test checks the README's list against it.
 
 A scene file may take the materials of other scene files with ``include = "FILE.toml"`` (or a
 list; relative to the including file): the keys of `INCLUDED_KEYS` that the including model
@@ -23,7 +27,6 @@ reads — the rod's material, section and q̄, the spheres' — not their geomet
 settings.  The including file's own keys win over the included ones, later includes over
 earlier ones.  This is how a calibrated continuum (``python -m mpdem_petsc.calibrate
 -fit_output FILE.toml``) enters other scenes.
-  wave            a packet through the overlap into the calibrated rod (issue 15, `wave`)
 
 `load_scene_file` checks the keys (not the values: `Param.convert` does, in `resolve`);
 `to_toml` writes a resolved scene back (``-print_scene``).  Reading only: nothing here
@@ -32,30 +35,55 @@ creates a file.
 
 from __future__ import annotations
 
+import difflib
 import os
+import re
 import tomllib
 from importlib import resources
 from pathlib import Path
 
 from .schema import MODEL_KEYS, SceneError
 
-SCENE_NAMES = (
-    "beam", "fig4", "string", "full", "partial",
-    "fig8", "fig9", "fig10", "fig12", "fig12_unscaled", "fig13", "window", "wave",
-)
-#: the presets that integrate in time (the others are static: fig-by-fig load paths)
-DYNAMIC_SCENES = ("wave",)
-
 #: the presets are scene files shipped inside the package, mpdem_petsc/presets/NAME.toml
 #: (package data, read through importlib.resources so that a wheel install finds them)
 SCENE_DIR = resources.files("mpdem_petsc") / "presets"
+
+
+def _natural(name: str):
+    """Sort key: fig4 < fig8 < fig10 < fig12 < fig12_unscaled."""
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", name)]
+
+
+#: the preset scenes: every NAME.toml of the presets folder, so that no list of them (the
+#: driver's -help, the error messages, the README, checked by a test) can drift from it
+SCENE_NAMES = tuple(sorted((f.name[:-5] for f in SCENE_DIR.iterdir() if f.name.endswith(".toml")), key=_natural))
+#: the presets that integrate in time (the others are static: fig-by-fig load paths)
+DYNAMIC_SCENES = ("wave",)
+
+
+def scene_summary(name: str) -> str:
+    """The first comment line of preset ``name`` (its description, for -help)."""
+    for line in (SCENE_DIR / f"{name}.toml").read_text(encoding="utf-8").splitlines():
+        if line.startswith("#"):
+            return line.lstrip("#").strip()
+        if line.strip():
+            break
+    return ""
+
+
+def closest(word: str, choices, cutoff: float = 0.6) -> str | None:
+    """The nearest of ``choices`` to ``word`` (a did-you-mean hint), or None."""
+    close = difflib.get_close_matches(str(word), list(choices), n=1, cutoff=cutoff)
+    return close[0] if close else None
 
 
 def scene_file_for(name: str):
     """The packaged preset file of scene ``name`` (a `Traversable`; a Path when installed)."""
     path = SCENE_DIR / f"{name}.toml"
     if name not in SCENE_NAMES or not path.is_file():
-        raise SceneError(f"unknown scene {name!r}; allowed: {', '.join(SCENE_NAMES)}")
+        near = closest(name, SCENE_NAMES)
+        hint = f" (did you mean {near!r}?)" if near else ""
+        raise SceneError(f"unknown scene {name!r}{hint}; allowed: {', '.join(SCENE_NAMES)}")
     return path
 
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 from . import layouts
 from .models import Run, build_runs, law_of, section_of, string_positions
-from .scenefile import SCENE_DIR, SCENE_NAMES, load_scene_file, scene_file_for, scene_parameters, to_toml
+from .scenefile import SCENE_DIR, SCENE_NAMES, closest, load_scene_file, scene_file_for, scene_parameters, to_toml
 from .schema import DYNAMICS_DEFAULTS, MODEL_KEYS, PARAMS, RUN_DEFAULTS, Param, SceneError
 
 __all__ = ["resolve", "check_output_path", "SceneError", "Param", "PARAMS", "MODEL_KEYS", "RUN_DEFAULTS",
@@ -64,7 +64,7 @@ def resolve(name: str | None = None, overrides: dict | None = None, where: str =
         raise SceneError(f"{path}: missing key(s) {', '.join(missing)} for model {model!r}")
     for key, value in (overrides or {}).items():
         if key not in PARAMS:
-            raise SceneError(f"{where}: unknown parameter {key!r} for scene {name!r}")
+            raise SceneError(_unknown_key(key, name, model, where))
         if key not in allowed:
             raise SceneError(f"{where}: parameter {key!r} does not apply to scene {name!r} (model {model!r})")
         p[key] = PARAMS[key].convert(value, where)
@@ -75,12 +75,26 @@ def resolve(name: str | None = None, overrides: dict | None = None, where: str =
 
         p.update(resolve_wave(p, given, where))
     _check_dynamics(p, given, where)
-    _check_consistency(p)
+    _check_consistency(p, given)
     return p
+
+
+def _unknown_key(key, name, model, where) -> str:
+    """The one line for an override that is no scene parameter (a keyword of `solve`, a key
+    of a dict given to `resolve`), with the nearest parameter of the scene as a hint."""
+    allowed = MODEL_KEYS[model]
+    near = closest(key, allowed) or closest(key, PARAMS)
+    hint = f"; did you mean {near!r}?" if near else f"; allowed: {', '.join(allowed)}"
+    if near and near not in allowed:
+        hint += f" (it does not apply to scene {name!r} either)"
+    return f"{where}: unknown parameter {key!r} for scene {name!r} (model {model!r}){hint}"
 
 
 def _extent(p) -> tuple[float, float]:
     """[x_min, x_max] of a scene's spheres and mesh (from its parameters)."""
+    if p["model"] == "window":  # (its spheres and mesh follow from the window's sizes)
+        w = layouts.window_of(p)
+        return 0.0, max(2.0 * p["de_radius"] * (w.particles - 1), w.regions.mesh_end)
     lo, hi = [], []
     if "particles" in p:
         lo.append(0.0)
@@ -107,7 +121,10 @@ def _check_dynamics(p: dict, given: set, where: str) -> None:
     lo, hi = _extent(p)
     if p["pulse"] != "none":
         if "pulse_center" not in given and p["model"] != "wave":  # (the wave scene sets its own)
-            end = p.get("mesh_start", hi) if p["model"] == "partial" else hi
+            if p["model"] == "window":  # the open window B^DE, as partial's
+                end = layouts.window_of(p).regions.mesh_start
+            else:
+                end = p.get("mesh_start", hi) if p["model"] == "partial" else hi
             p["pulse_center"] = lo + 0.25 * (end - lo)
         if not lo <= p["pulse_center"] <= hi:
             raise SceneError(f"{where}: pulse_center = {p['pulse_center']:g} m lies outside the scene; allowed: "
@@ -120,7 +137,7 @@ def _check_dynamics(p: dict, given: set, where: str) -> None:
                          "allowed: -damping a with a > 0 (1/s)")
 
 
-def _check_consistency(p: dict) -> None:
+def _check_consistency(p: dict, given=frozenset()) -> None:
     model = p["model"]
     if "mesh_start" in p and not p["mesh_end"] > p["mesh_start"]:
         raise SceneError(f"mesh_end = {p['mesh_end']:g} m must be > mesh_start = {p['mesh_start']:g} m")
@@ -130,6 +147,8 @@ def _check_consistency(p: dict) -> None:
             f"Fx = {p['Fx']:g} N would open contact 1 at load step 1; allowed: Fx > 0 "
             "(Hertz contacts carry no tension and the axial preload carries the transverse load)"
         )
+    if model in ("full", "partial"):
+        _check_spheres_per_element(p, given)
     if model == "window":
         layouts.check_window(p)
     if model in ("partial", "wave"):
@@ -138,6 +157,38 @@ def _check_consistency(p: dict) -> None:
                 "regions out of order: need mesh_start < hat_end <= tilde_end <= mesh_end, got "
                 f"{p['mesh_start']:g} < {p['hat_end']:g} <= {p['tilde_end']:g} <= {p['mesh_end']:g} m"
             )
+
+
+def _check_spheres_per_element(p: dict, given=frozenset()) -> None:
+    """The sphere radius against the element length (issue 20): the L2 projection of the
+    free B-hat particles onto the prescribed nodes (eq. 81) fixes an element's quadratic v
+    only through 3 distinct centroids (2 next to the clamp), so an element must be at
+    least (3 - 1) sphere spacings 2R long.  A radius typed in mm for m (``-de_radius 5``)
+    fails here, naming de_radius, instead of in the projection's rank check; a mesh made
+    too fine (``-elements``) names elements."""
+    R, Ne = p["de_radius"], p["elements"]
+    x0, xL = p["mesh_start"], p["mesh_end"]
+    h = (xL - x0) / Ne
+    D = 2.0 * R
+    hat_end = p.get("hat_end", xL)
+    n_hat = max(1, int(round((hat_end - x0) / h)))
+    need = 2 if (n_hat == 1 and abs(hat_end - xL) <= 1e-9 * max(1.0, abs(xL))) else 3
+    if (need - 1) * D <= h * (1.0 + 1e-9):
+        return
+    why = (f"a B-hat element holds at most {int(h / D + 1e-9) + 1} sphere centre(s) and the L2 projection "
+           f"needs {need}")
+    ne_max = int((xL - x0) / ((need - 1) * D) * (1.0 + 1e-9))
+    r_max = f"de_radius <= {h / (2 * (need - 1)):g} m for this mesh"
+    if "de_radius" in given or not (given & {"elements", "mesh_start", "mesh_end", "hat_end", "tilde_end"}):
+        alt = f", or elements <= {ne_max} (element length >= {(need - 1) * D:g} m)" if ne_max >= 1 else ""
+        raise SceneError(
+            f"de_radius = {R:g} m: the sphere spacing 2R = {D:g} m is too long for the element length h = {h:g} m "
+            f"(mesh [{x0:g}, {xL:g}] m in {Ne} elements): {why}; allowed: {r_max} (lengths in metres: 5 mm is "
+            f"0.005){alt}")
+    raise SceneError(
+        f"elements = {Ne}: the element length h = {h:g} m (mesh [{x0:g}, {xL:g}] m) is shorter than "
+        f"{need - 1} sphere spacings 2R = {D:g} m (de_radius = {R:g} m): {why}; allowed: elements <= {ne_max} "
+        f"for this mesh, or {r_max}")
 
 
 def check_output_path(path: str) -> None:

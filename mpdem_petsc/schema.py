@@ -4,12 +4,16 @@ each model reads (`MODEL_KEYS`).
 
 A value outside its range raises `SceneError` naming the parameter, where it came from
 (option, argument, scene file key) and the allowed range: the one line the driver prints
-(README, "Bad input").  Nothing here reads a file or knows a preset.
+(README, "Bad input").  The ranges of lengths, moduli and densities are physical ones (a
+sphere of 1 nm to 1 km, a modulus of at least 1 Pa, a density of 1 g/m^3 to 10^6 kg/m^3,
+issue 20): beyond them the closed forms of the contact and of the calibrated rod underflow
+to a division by zero instead of an answer.  Nothing here reads a file or knows a preset.
 """
 
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,12 +75,15 @@ class Param:
         if self.kind == "intlist":
             what = "comma-separated integers, each"
         if self.kind == "triple":
-            what = "three comma-separated finite numbers (u,v,theta), each"
+            what = "three comma-separated finite numbers (u,v,theta), or one for all three, each"
         return f"{what} in {lb}{lo}, {hi}{rb}"
 
     def check_number(self, x, where) -> None:
         if not math.isfinite(x):
             raise SceneError(f"{where}: {self.name} = {x!r} is not finite; allowed: {self.describe_range()}")
+        if x != 0.0 and abs(x) < sys.float_info.min:  # subnormal: the closed forms underflow to 0
+            raise SceneError(f"{where}: {self.name} = {x!r} is below the smallest normal number "
+                             f"{sys.float_info.min:.3g} (0 or a normal number); allowed: {self.describe_range()}")
         bad = (self.lo is not None and (x < self.lo or (self.lo_open and x == self.lo))) or (
             self.hi is not None and (x > self.hi or (self.hi_open and x == self.hi))
         )
@@ -101,7 +108,7 @@ class Param:
                     parts = [p for p in value.replace(" ", "").split(",") if p != ""]
                 else:
                     parts = list(value) if np.ndim(value) else [value]
-                if len(parts) == 1:
+                if len(parts) == 1:  # one number: the same factor on u, v and theta (documented)
                     parts = parts * 3
                 if len(parts) != 3:
                     raise ValueError
@@ -151,18 +158,18 @@ _P = [
     Param("elements", "int", "-", "number of micropolar finite elements", 1, 10**8),
     Param("mesh_start", "real", "m", "x of the first FE node", -1e6, 1e6),
     Param("mesh_end", "real", "m", "x of the last FE node (clamped)", -1e6, 1e6),
-    Param("fe_E", "real", "Pa", "Young's modulus of the micropolar rod (eq. 59)", 0.0, 1e15, lo_open=True),
+    Param("fe_E", "real", "Pa", "Young's modulus of the micropolar rod (eq. 59)", 1.0, 1e15),
     Param("fe_nu", "real", "-", "Poisson's ratio of the micropolar rod (eq. 59)", -1.0, 0.5, True, True),
-    Param("fe_radius", "real", "m", "radius of the rod's circular cross-section", 0.0, 1e6, lo_open=True),
+    Param("fe_radius", "real", "m", "radius of the rod's circular cross-section", 1e-9, 1e3),
     Param("fe_kappa", "real", "-", "kappa / mu", 0.0, 1e6),
     Param("fe_gamma", "real", "-", "gamma / (ell^2 mu)", 0.0, 1e12),
-    Param("fe_ell", "real", "m", "micropolar length scale ell", 0.0, 1e6, lo_open=True),
+    Param("fe_ell", "real", "m", "micropolar length scale ell", 1e-9, 1e3),
     Param("beam_form", "choice", "-", "theta equation: as printed or with w_{1,2}sigma_21 kept", choices=BEAM_FORMS),
     Param("qbar", "triple", "-", "stiffness scaling of the FE u, v, theta rows (§2.4.3)", 0.0, 1e6, lo_open=True),
     # DE (Hertz-Mindlin string, §2.3)
     Param("particles", "int", "-", "number of spheres in the string", 2, 10**8),
-    Param("de_radius", "real", "m", "sphere radius R", 0.0, 1e6, lo_open=True),
-    Param("de_E", "real", "Pa", "Young's modulus of the spheres (eq. 60)", 0.0, 1e15, lo_open=True),
+    Param("de_radius", "real", "m", "sphere radius R (metres: 5 mm is 0.005)", 1e-9, 1e3),
+    Param("de_E", "real", "Pa", "Young's modulus of the spheres (eq. 60)", 1.0, 1e15),
     Param("de_nu", "real", "-", "Poisson's ratio of the spheres (eq. 60)", -1.0, 0.5, True, True),
     Param("de_B", "real", "-", "rotational stiffness factor B (eq. 66)", 0.0, 1e12, lo_open=True),
     Param("contact_radius", "choice", "-", "a = dn^1/2 (seed) or a = (R0 dn)^1/2 (mindlin)", choices=CONTACT_RADII),
@@ -196,8 +203,8 @@ _P = [
     Param("relax_tol", "real", "-", "dynamic relaxation: stop at |R| <= relax_tol |F_ext| with T decayed (0: off)",
           0.0, 1.0, hi_open=True),
     Param("output_every", "int", "-", "store every k-th time step (0: about 200 frames)", 0, 10**9),
-    Param("de_rho", "real", "kg/m^3", "density of the spheres", 0.0, 1e6, lo_open=True),
-    Param("fe_rho", "real", "kg/m^3", "density of the micropolar rod", 0.0, 1e6, lo_open=True),
+    Param("de_rho", "real", "kg/m^3", "density of the spheres", 1e-3, 1e6),
+    Param("fe_rho", "real", "kg/m^3", "density of the micropolar rod", 1e-3, 1e6),
     Param("fe_mass", "choice", "-", "FE mass matrix (eqs. 42-48): consistent or row-sum lumped",
           choices=("consistent", "lumped")),
     Param("rhat", "real", "-", "kinetic-energy factor r-hat of the overlap (eqs. 110-113)", 0.0, 1.0),

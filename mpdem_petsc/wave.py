@@ -118,6 +118,8 @@ def geometry(chain: Chain, kind: str, lam: float, sigma: float, n: int, n_hat: i
                          f"far below its largest ({cmax:.4g} m/s) for a clean window; allowed: a longer wavelength")
     gap = sigma  # the packet's profile is cut at x_m, 5σ from its centre (e^{-12.5} of its peak)
     xm_min = math.ceil((rho * (2 * L_ref + 2 * a + gap) - gap + d) / d) * d
+    if center is None:  # the automatic centre x_m - a - gap must leave the packet inside B^DE (issue 20)
+        xm_min = max(xm_min, math.ceil((2 * a + gap) / d) * d)
     n_min = int(round(xm_min / d)) + 1 + n_hat * n + n
     if particles is not None and particles < n_min:
         raise SceneError(f"{where}: particles = {particles} is too short a string for this packet: its reflection "
