@@ -4,7 +4,9 @@
 
 Scene parameters are PETSc-style options (``-name value``; ``-help`` lists those of the
 chosen scene with defaults and units); every other option goes to PETSc as in any PETSc
-code.  Options are checked twice (`options`): before the set-up, a name that is neither a
+code.  A word that is neither an option nor its value, a double-dash word (``--scene``) and
+an option written ``-name=value`` are refused first, each with a did-you-mean hint.
+Options are checked twice (`options`): before the set-up, a name that is neither a
 scene parameter nor shaped like a PETSc option, and a value PETSc cannot use (unknown
 type, unreadable number), are bad input; after the run, an option PETSc never read
 (PETSc's own record, as -options_left) is bad input too, reported once the results are
@@ -163,8 +165,9 @@ def _prepare(opts, argv, out, want_help):
     stray = petsc_options.stray_arguments(argv)
     if stray:
         return _fail(petsc_options.stray_message(stray[0], PARAMS))
-    for word in petsc_options.assignment_words(argv):  # -qhat=0.5,0.5,0.5: one option nobody reads
-        return _fail(petsc_options.assignment_message(word, PARAMS))
+    assigned = petsc_options.assignment_words(argv)  # -qhat=0.5,0.5,0.5: one option nobody reads
+    if assigned:
+        return _fail(petsc_options.assignment_message(assigned[0], PARAMS))
     scene_file = opts.getString("scene_file", "") or None
     scene = opts.getString("scene", "") or None
     overrides = {key: opts.getString(key, "") for key in PARAMS if opts.hasName(key)}

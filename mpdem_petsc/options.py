@@ -419,7 +419,8 @@ def record(srcs: dict[str, str], prefix="") -> dict[str, dict]:
     opts = PETSc.Options()
     allv = opts.getAll()
     srcs = dict(srcs)
-    gone = {n[len(prefix):]: (None, src) for n, src in srcs.items() if n not in allv and n.startswith(prefix)}
+    gone = {n[len(prefix):]: (None, src) for n, src in srcs.items()
+            if n not in allv and n.startswith(prefix) and src != "mpdem_petsc default"}
     if gone:
         for name, value in allv.items():
             if not name.startswith(prefix) or name in srcs:

@@ -61,14 +61,20 @@ SCENE_NAMES = tuple(sorted((f.name[:-5] for f in SCENE_DIR.iterdir() if f.name.e
 DYNAMIC_SCENES = ("wave",)
 
 
-def scene_summary(name: str) -> str:
-    """The first comment line of preset ``name`` (its description, for -help)."""
+def scene_summary(name: str, width: int = 96) -> str:
+    """The first sentence of preset ``name``'s leading comment (its description, for -help),
+    cut at a word to ``width`` characters."""
+    words = []
     for line in (SCENE_DIR / f"{name}.toml").read_text(encoding="utf-8").splitlines():
-        if line.startswith("#"):
-            return line.lstrip("#").strip()
-        if line.strip():
+        if not line.startswith("#"):
             break
-    return ""
+        words += line.lstrip("#").split()
+    text = " ".join(words)
+    m = re.search(r"\.(\s+[A-Z]|$)", text)  # (not "Fig. 9", "eq. 122")
+    text = text[: m.start() + 1] if m else text
+    if len(text) > width:
+        text = text[: text.rfind(" ", 0, width - 3)].rstrip(",;:") + " ..."
+    return text
 
 
 def closest(word: str, choices, cutoff: float = 0.6) -> str | None:

@@ -19,13 +19,17 @@ import pytest
 
 from mpdem_petsc.scenes import PARAMS, SCENE_NAMES, SceneError, resolve
 
-ROOT = Path(__file__).resolve().parent.parent
+import mpdem_petsc
+
+ROOT = Path(mpdem_petsc.__file__).resolve().parent.parent  # the tree under test (its README, presets)
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
 ENV.pop("PETSC_OPTIONS", None)
 
 # the driver with the set-up replaced by a marker (exit 99): a refusal must come before it
 _PROBE = """
 import sys
+import petsc4py
+petsc4py.init(["probe"] + sys.argv[1:] + ["-options_left", "0"])
 import mpdem_petsc.simulation as s
 def setup(*a, **k):
     sys.stderr.write("SETUP REACHED\\n"); sys.exit(99)
@@ -37,7 +41,7 @@ sys.exit(main(sys.argv[1:]))
 
 def cli(*args, env=None, probe=True):
     cmd = [sys.executable, "-c", _PROBE, *args] if probe else [sys.executable, "-m", "mpdem_petsc", *args]
-    return subprocess.run(cmd, capture_output=True, text=True, env=env or ENV, timeout=180, cwd=ROOT)
+    return subprocess.run(cmd, capture_output=True, text=True, env=env or ENV, timeout=180)
 
 
 def refused(p, *words):
@@ -78,7 +82,7 @@ def test_one_number_for_a_triple_is_documented_and_recorded():
     p = cli("-scene", "fig9", "-qhat", "0.5", "-print_scene")
     assert p.returncode == 0, p.stderr
     assert re.search(r"^qhat = \[0\.5, 0\.5, 0\.5\]$", p.stdout, re.M), p.stdout
-    p = cli("-scene", "fig9", "-help")
+    p = cli("-scene", "fig9", "-help", probe=False)
     line = next(ln for ln in p.stdout.splitlines() if ln.lstrip().startswith("-qhat "))
     assert "or one for all three" in line, line
 
@@ -98,7 +102,7 @@ def test_scene_list_is_the_presets_everywhere():
     presets = {f.stem for f in (ROOT / "mpdem_petsc" / "presets").glob("*.toml")}
     assert set(SCENE_NAMES) == presets
     assert _readme_scenes() == presets, _readme_scenes() ^ presets
-    p = cli("-scene", "beam", "-help")
+    p = cli("-scene", "beam", "-help", probe=False)
     assert p.returncode == 0, p.stderr
     listed = set(re.findall(r"^  ([a-z][a-z0-9_]*)\s{2,}\S", p.stdout.split("scenes (")[1], re.M))
     assert listed == presets, listed ^ presets
@@ -184,4 +188,21 @@ def test_renamed_option_keeps_its_source(tmp_path, where):
     assert p.returncode == 0, p.stderr
     rec = _sources(out)
     assert rec["ts_time_step"]["source"] == f"{where} (as -ts_dt)", rec
+    assert float(rec["ts_time_step"]["value"]) == 2e-7 and rec["ts_time_step"]["used"]
+
+
+def test_renamed_option_keeps_its_source_in_the_api():
+    """The API's record lost -ts_dt altogether (the given name gone, the new one in no
+    source): it is recorded under the new name, source "argument (as -ts_dt)"."""
+    import warnings
+
+    from mpdem_petsc import solve
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = solve("string", particles=3, dynamics=True, preload=True, Fy=0.0, load_steps=1, pulse="u",
+                    pulse_amplitude=1e-4, quiet=True, petsc={"ts_dt": 2e-7, "ts_max_steps": 2})
+    assert res.error is None
+    rec = res.parameters["petsc_options"]
+    assert rec["ts_time_step"]["source"] == "argument (as -ts_dt)", rec
     assert float(rec["ts_time_step"]["value"]) == 2e-7 and rec["ts_time_step"]["used"]
