@@ -13,7 +13,6 @@ to a division by zero instead of an answer.  Nothing here reads a file or knows 
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass
 
 import numpy as np
@@ -81,9 +80,6 @@ class Param:
     def check_number(self, x, where) -> None:
         if not math.isfinite(x):
             raise SceneError(f"{where}: {self.name} = {x!r} is not finite; allowed: {self.describe_range()}")
-        if x != 0.0 and abs(x) < sys.float_info.min:  # subnormal: the closed forms underflow to 0
-            raise SceneError(f"{where}: {self.name} = {x!r} is below the smallest normal number "
-                             f"{sys.float_info.min:.3g} (0 or a normal number); allowed: {self.describe_range()}")
         bad = (self.lo is not None and (x < self.lo or (self.lo_open and x == self.lo))) or (
             self.hi is not None and (x > self.hi or (self.hi_open and x == self.hi))
         )

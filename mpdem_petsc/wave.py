@@ -43,6 +43,7 @@ the reflected fraction, only the window's timing (which the margins absorb).
 from __future__ import annotations
 
 import math
+import sys
 
 import numpy as np
 
@@ -151,7 +152,7 @@ def resolve_wave(p: dict, given: set, where: str = "option") -> dict:
     """The derived parameters of a wave scene ``p`` (module docstring), after its checks:
     a preload F0 = Fx > 0 and -preload, a u or v packet, a wavelength the mesh and string
     can show, a packet inside B^DE, a string long enough."""
-    if not p["Fx"] > 0.0:
+    if not p["Fx"] >= sys.float_info.min:  # (a subnormal F0 underflows the chain's closed forms to 0)
         raise SceneError(f"{where}: Fx = {p['Fx']:g} N: the wave scene needs an axial preload F0 (the chain's "
                          "stiffness and the rod's calibration come from it); allowed: Fx > 0")
     if not (p["dynamics"] and p["preload"]):
