@@ -160,11 +160,12 @@ def _prepare(opts, argv, out, want_help):
 
     from . import options as petsc_options
     from .output import check_output_names
-    from .scenes import MODEL_KEYS, PARAMS, SceneError, check_output_path, resolve, to_toml
+    from .scenes import MODEL_KEYS, PARAMS, SCENE_NAMES, SceneError, check_output_path, resolve, to_toml
 
     stray = petsc_options.stray_arguments(argv)
     if stray:
-        return _fail(petsc_options.stray_message(stray[0], PARAMS))
+        lists = [k for k, p in PARAMS.items() if p.kind in ("triple", "intlist")]
+        return _fail(petsc_options.stray_message(stray[0], PARAMS, argv, lists, SCENE_NAMES))
     assigned = petsc_options.assignment_words(argv)  # -qhat=0.5,0.5,0.5: one option nobody reads
     if assigned:
         return _fail(petsc_options.assignment_message(assigned[0], PARAMS))

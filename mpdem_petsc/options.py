@@ -289,10 +289,26 @@ def _spelled(name, known):
     return close[0] if close else None
 
 
-def stray_message(word, known=()) -> str:
+def stray_message(word, known=(), tokens=(), lists=(), scenes=()) -> str:
     """The one line for a stray command-line word (`stray_arguments`); ``known`` are the
-    names a hint may point to (scene parameters, the driver's flags)."""
+    names a hint may point to (scene parameters, the driver's flags); ``tokens`` the command
+    line and ``lists`` the parameters of several comma-separated values (``-qhat 0 0 0.9``
+    gives "did you mean -qhat 0,0,0.9?"); a word in ``scenes`` gets "did you mean -scene
+    fig12?"."""
     known = tuple(known) + CLI_FLAGS
+    tokens = list(tokens)
+    if word in tokens and not word.startswith("--"):
+        i = tokens.index(word)
+        k = i - 1
+        while k >= 0 and not (tokens[k].startswith("-") and len(tokens[k]) > 1 and not _is_number(tokens[k])):
+            k -= 1
+        if k >= 0 and tokens[k][1:] in lists:
+            vals = tokens[k + 1:i + 1]
+            while i + 1 < len(tokens) and _is_number(tokens[i + 1]):
+                i += 1
+                vals.append(tokens[i])
+            return (f"argument {word!r} is neither an option nor an option's value: {tokens[k]} takes its "
+                    f"values as one comma-separated word (did you mean {tokens[k]} {','.join(vals)}?)")
     if word.startswith("--"):
         name, eq, value = word[2:].partition("=")
         near = _spelled(name, known) or (name if name and looks_like_petsc(name) else None)
@@ -301,6 +317,8 @@ def stray_message(word, known=()) -> str:
         else:
             hint = "options start with one '-' (see -help)"
         return f"argument {word!r} is not an option: options take one dash, not two ({hint})"
+    if word in scenes:
+        return (f"argument {word!r} is neither an option nor an option's value (did you mean -scene {word}?)")
     return (f"argument {word!r} is neither an option nor an option's value (options start "
             f"with '-', one value each: e.g. -scene fig12)")
 

@@ -66,6 +66,16 @@ def test_double_dash_word_is_stray_with_hint(args, word, hint):
     refused(cli(*args), word, hint, "one dash")
 
 
+@pytest.mark.parametrize("args, words", [
+    (["-scene", "fig13", "-qhat", "0", "0", "0.9"], ["'0'", "did you mean -qhat 0,0,0.9?"]),
+    (["fig12"], ["'fig12'", "did you mean -scene fig12?"]),
+])
+def test_stray_words_of_the_same_family_get_a_hint(args, words):
+    """The same family found by the fuzz: a triple typed as three words, a scene name
+    without -scene (refused before, with no hint)."""
+    refused(cli(*args), *words)
+
+
 # ---------------------------------------------------------------- bullet 4: per-component broadcast
 def test_one_number_for_a_triple_is_documented_and_recorded():
     """``-qhat 0.5`` is (0.5, 0.5, 0.5): the decision is to keep that broadcast and say so
