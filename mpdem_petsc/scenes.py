@@ -137,10 +137,23 @@ def _check_dynamics(p: dict, given: set, where: str) -> None:
                          "allowed: -damping a with a > 0 (1/s)")
 
 
+#: the shortest element (m): as the radii's lower bound, 1 nm (shorter ones lose the element's
+#: stiffness to round-off: a 1e-320 m mesh gave a NaN residual)
+MIN_ELEMENT = 1e-9
+
+
 def _check_consistency(p: dict, given=frozenset()) -> None:
     model = p["model"]
     if "mesh_start" in p and not p["mesh_end"] > p["mesh_start"]:
         raise SceneError(f"mesh_end = {p['mesh_end']:g} m must be > mesh_start = {p['mesh_start']:g} m")
+    if "mesh_start" in p:  # elements of at least 1 nm, resolved by the node coordinates (issue 20)
+        x0, xL = p["mesh_start"], p["mesh_end"]
+        ne = max(p.get("meshes", ())) if "elements" not in p else p["elements"]
+        h_min = max(MIN_ELEMENT, 1e-9 * max(abs(x0), abs(xL)))
+        if (xL - x0) / ne < h_min:
+            raise SceneError(
+                f"mesh [{x0:g}, {xL:g}] m in {ne} elements: element length {(xL - x0) / ne:.3g} m; allowed: an "
+                f"element length >= {h_min:.3g} m (mesh_end >= mesh_start + {ne} x {h_min:.3g} m; lengths in metres)")
     no_preload = p.get("dynamics") and not p.get("preload")  # in time a contact may open
     if model in ("string", "full", "partial", "fig8", "window") and p["Fx"] <= 0.0 and not no_preload:
         raise SceneError(

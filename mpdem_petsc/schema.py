@@ -161,7 +161,7 @@ _P = [
     Param("fe_gamma", "real", "-", "gamma / (ell^2 mu)", 0.0, 1e12),
     Param("fe_ell", "real", "m", "micropolar length scale ell", 1e-9, 1e3),
     Param("beam_form", "choice", "-", "theta equation: as printed or with w_{1,2}sigma_21 kept", choices=BEAM_FORMS),
-    Param("qbar", "triple", "-", "stiffness scaling of the FE u, v, theta rows (§2.4.3)", 0.0, 1e6, lo_open=True),
+    Param("qbar", "triple", "-", "stiffness scaling of the FE u, v, theta rows (§2.4.3)", 1e-6, 1e6),
     # DE (Hertz-Mindlin string, §2.3)
     Param("particles", "int", "-", "number of spheres in the string", 2, 10**8),
     Param("de_radius", "real", "m", "sphere radius R (metres: 5 mm is 0.005)", 1e-9, 1e3),
