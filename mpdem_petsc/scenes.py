@@ -16,6 +16,7 @@ keeps working for all of them.
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
 from pathlib import Path
 
@@ -160,6 +161,10 @@ def _check_consistency(p: dict, given=frozenset()) -> None:
             f"Fx = {p['Fx']:g} N would open contact 1 at load step 1; allowed: Fx > 0 "
             "(Hertz contacts carry no tension and the axial preload carries the transverse load)"
         )
+    if model in ("string", "full", "partial", "fig8", "window") and 0.0 < p["Fx"] < sys.float_info.min:
+        raise SceneError(  # (its Hertz overlap underflows to 0: an infinite residual, issue 20)
+            f"Fx = {p['Fx']:g} N is a subnormal number, too small for the Hertz contacts' overlap "
+            f"(F^(2/3)) to be represented; allowed: Fx >= {sys.float_info.min:.3g} N")
     if model in ("full", "partial"):
         _check_spheres_per_element(p, given)
     if model == "window":

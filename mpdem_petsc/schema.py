@@ -167,7 +167,7 @@ _P = [
     Param("de_radius", "real", "m", "sphere radius R (metres: 5 mm is 0.005)", 1e-9, 1e3),
     Param("de_E", "real", "Pa", "Young's modulus of the spheres (eq. 60)", 1.0, 1e15),
     Param("de_nu", "real", "-", "Poisson's ratio of the spheres (eq. 60)", -1.0, 0.5, True, True),
-    Param("de_B", "real", "-", "rotational stiffness factor B (eq. 66)", 0.0, 1e12, lo_open=True),
+    Param("de_B", "real", "-", "rotational stiffness factor B (eq. 66)", 1e-6, 1e12),
     Param("contact_radius", "choice", "-", "a = dn^1/2 (seed) or a = (R0 dn)^1/2 (mindlin)", choices=CONTACT_RADII),
     Param("contact_moment", "choice", "-", "moment law as printed (seed) or rigid-rotation invariant", choices=CONTACT_MOMENTS),
     Param("initial_overlap_factor", "real", "-", "first guess: this factor x the closed-form overlap", 0.0, 1e6, lo_open=True),
