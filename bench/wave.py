@@ -3,6 +3,7 @@
     python bench/wave.py             writes section "i." of bench/REPORT.md, bench/wave_data.json and
                                      the figure docs/img/wave_reflection.png (and bench/wave_reflection.png)
     python bench/wave.py --plots     the figure and the section again from bench/wave_data.json
+    python bench/wave.py --figure    the figure alone from bench/wave_data.json (no PETSc, seconds)
     python bench/wave.py --resume    keep the cases already in bench/wave_data.json, run the others
     BENCH_QUICK=1 python bench/wave.py   λ/h ∈ {4, 10} and B̂ of 2 elements only
 
@@ -242,44 +243,72 @@ def bands_line(pulse):
 
 
 # ---------------------------------------------------------------------- the figure
-def plot(data):
-    import matplotlib
+FLOOR = 1e-9  # reflections below this are drawn at it (the runs' noise is near 1e-8 of E_inc)
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.8), sharey=True)
+def draw(fig, data):
+    """The figure of ``data`` (the json of `run_matrix`) on the matplotlib Figure ``fig``: the
+    reflected energy fraction against λ/h, one curve per setting, the sharp interface (and its
+    closed form for u), and the overlap marked: a dotted line where the wavelength equals the
+    overlap's length, B̂ of n̂ elements plus the one element of B̃, for each n̂ drawn.  Needs
+    only the json and matplotlib (no PETSc), so that `--figure` redraws it from the data."""
+    axes = fig.subplots(1, 2, sharey=True)
     colors = {0.0: "tab:blue", 0.5: "tab:orange", 1.0: "tab:green"}
     styles = {0.0: "-", 0.5: "--"}
     marks = {1: "o", 2: "s", 4: "^"}
+    hats = sorted({nh for nh, _, _ in settings()})
+    clipped = False
     for ax, pulse in zip(axes, PULSES):
         lams = [lam for lam in LAMBDAS if f"{lam:g}" in data.get(pulse, {})]
         blocks = [data[pulse][f"{lam:g}"] for lam in lams]
         for nh, rh, qh in settings():
-            y = [b.get(key(nh, rh, qh), {}).get("reflected", np.nan) for b in blocks]
-            ax.plot(lams, np.maximum(y, 1e-9), styles[qh], marker=marks[nh], color=colors[rh], lw=0.9, ms=4,
-                    label=f"B̂ {nh}, r̂ {rh:g}, q̂ {qh:g}")
-        ax.plot(lams, [b["sharp_lumped"]["reflected"] for b in blocks], "k-", lw=2.5, label="sharp interface")
+            y = np.array([b.get(key(nh, rh, qh), {}).get("reflected", np.nan) for b in blocks], float)
+            clipped |= bool(np.any(y < FLOOR))
+            ax.plot(lams, np.maximum(y, FLOOR), styles[qh], marker=marks[nh], color=colors[rh], lw=0.9, ms=4,
+                    label=f"B̂ of {nh}, r̂ = {rh:g}, q̂ = {qh:g}")
+        ax.plot(lams, [b["sharp_lumped"]["reflected"] for b in blocks], "k-", lw=2.5, label="sharp interface (no overlap)")
         if pulse == "u":
-            ax.plot(lams, [b["closed"]["packet"] for b in blocks], "k:", lw=1.5, label="closed form")
+            ax.plot(lams, [b["closed"]["packet"] for b in blocks], "k:", lw=1.5, label="sharp interface, closed form")
         ax.set_xscale("log")
         ax.set_yscale("log")
-        ax.set_xticks(lams)
-        ax.set_xticklabels([f"{lam:g}" for lam in lams])
+        lo = min([nh + 1 for nh in hats] + lams)
+        ax.set_xlim(0.9 * lo, 1.1 * max(lams))
+        ticks = sorted(set(lams) | {nh + 1 for nh in hats})
+        ax.set_xticks(ticks)
+        ax.set_xticklabels([f"{t:g}" for t in ticks])
+        ax.minorticks_off()
         ax.axhline(0.01, color="grey", lw=0.6)
-        ax.set_xlabel("λ/h")
+        ax.text(0.9 * lo * 1.02, 0.011, "1 %", fontsize=7, color="grey", va="bottom")
+        for nh in hats:  # the overlap: λ = its length (n̂ + 1) h
+            ax.axvline(nh + 1, color="0.35", lw=0.9, ls=(0, (1, 2)))
+            ax.text(nh + 1, 0.02, f" λ = overlap length\n (B̂ of {nh} + B̃: {nh + 1}h)", transform=ax.get_xaxis_transform(),
+                    fontsize=6.5, color="0.25", va="bottom", ha="left", rotation=90)
+        ax.set_xlabel("λ/h: packet wavelength in element lengths (h = 4 sphere spacings)")
         ax.set_title(f"{'axial (u)' if pulse == 'u' else 'transverse (v)'} packet")
-        ax.grid(alpha=0.3, which="both")
-    axes[0].set_ylabel("E_refl / E_inc")
-    h, lab = axes[0].get_legend_handles_labels()
-    axes[0].legend(h[-2:], lab[-2:], fontsize=7, loc="lower left")
-    axes[1].legend(fontsize=6, ncol=2, loc="lower left")
-    fig.tight_layout()
-    os.makedirs(os.path.dirname(FIGURE), exist_ok=True)
-    fig.savefig(FIGURE, dpi=110)
-    plt.close(fig)
-    shutil.copy(FIGURE, os.path.join(HERE, "wave_reflection.png"))  # (the report links its own copy)
-    return FIGURE
+        ax.grid(alpha=0.3, which="major")
+    axes[0].set_ylabel("E_refl / E_inc (reflected energy fraction)")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncol=5, fontsize=7)
+    fig.suptitle("energy a packet loses by reflection at the overlap (the string's B$^{DE}$ → B̂ → B̃ → rod B̄)"
+                 + (f"; values below {FLOOR:g} drawn at it" if clipped else ""), fontsize=10)
+    return fig
+
+
+def plot(data, out=None):
+    """Write the figure of ``data`` to ``out`` (default docs/img/wave_reflection.png, copied to
+    bench/wave_reflection.png, which bench/REPORT.md links)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(12, 6.2), layout="constrained")
+    FigureCanvasAgg(fig)
+    draw(fig, data)
+    out = out or FIGURE
+    os.makedirs(os.path.dirname(out), exist_ok=True)
+    fig.savefig(out, dpi=110)
+    if out == FIGURE:
+        shutil.copy(FIGURE, os.path.join(HERE, "wave_reflection.png"))  # (the report links its own copy)
+    return out
 
 
 def part_i(lines, resume=False):
@@ -300,6 +329,10 @@ def write_section(lines):
 
 
 def main():
+    if "--figure" in sys.argv:  # the figure alone, from the data: no run, no PETSc
+        with open(DATA) as f:
+            print(plot(json.load(f)))
+        return
     import petsc4py
 
     petsc4py.init([])

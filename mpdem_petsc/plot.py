@@ -64,6 +64,7 @@ def _read_group(g, load=None) -> dict:
     if "fe" in g:
         for k in ("x", "d", "region"):
             r["fe_" + k] = g["fe/" + k][()]
+        r["fe_v_mid"] = g["fe/v_mid"][()] if "fe/v_mid" in g else None
     return r
 
 
@@ -143,6 +144,38 @@ def _string_exact_first(p, loads):
     return np.array([[s.qx()[0], s.qy()[0]] for s in sols]).reshape(-1, 2)
 
 
+# ---------------------------------------------------------------------- the FE field
+def fe_field(xn, d, v_mid=None, at=(), samples: int = 16):
+    """The FE fields u, v, θ sampled inside every element with their shape functions (eqs.
+    52-53): u and θ linear on the corner nodes, v quadratic on the corners and the middle
+    node, N^v = [ξ(ξ-1)/2, ξ(ξ+1)/2, 1-ξ²].  ``xn`` (Nn,) corner nodes, ``d`` (Nn, 3) their
+    u, v, θ, ``v_mid`` (Ne,) the middle nodes' v (None: v drawn linear, as a file without
+    them allows).  The samples are ``samples`` + 1 points per element plus the positions
+    ``at`` inside the mesh (the particles', so that a ghost particle, which carries the FE
+    field at its position, sits on the drawn curve).  Returns (x (S,), fields (S, 3))."""
+    from .element import shape_u, shape_v
+
+    xn = np.asarray(xn, float)
+    ne = len(xn) - 1
+    xi = np.linspace(-1.0, 1.0, samples + 1)
+    x = (0.5 * (xn[:-1] + xn[1:])[:, None] + 0.5 * np.diff(xn)[:, None] * xi[None, :]).ravel()
+    at = np.asarray(at, float).ravel()
+    x = np.unique(np.concatenate([x, xn, at[(at >= xn[0]) & (at <= xn[-1])]]))
+    e = np.clip(np.searchsorted(xn, x, side="right") - 1, 0, ne - 1)
+    h = xn[e + 1] - xn[e]
+    s = np.clip((2.0 * (x - xn[e]) - h) / h, -1.0, 1.0)  # ξ of each sample in its element
+    Nu = shape_u(s)
+    out = np.empty((x.size, 3))
+    for k in (0, 2):
+        out[:, k] = Nu[:, 0] * d[e, k] + Nu[:, 1] * d[e + 1, k]
+    if v_mid is None:
+        out[:, 1] = Nu[:, 0] * d[e, 1] + Nu[:, 1] * d[e + 1, 1]
+    else:
+        Nv = shape_v(s)
+        out[:, 1] = Nv[:, 0] * d[e, 1] + Nv[:, 1] * d[e + 1, 1] + Nv[:, 2] * np.asarray(v_mid, float)[e]
+    return x, out
+
+
 # ---------------------------------------------------------------------- drawing
 def _new_figure(figsize):
     from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -166,9 +199,9 @@ def _fig4(res):
         if not len(r["load"]):
             continue
         ne = len(r["fe_x"]) - 1
-        d = r["fe_d"][:, 0]
-        a1.plot(d[:, 0] * 1e3, r["load"][:, 0] / 1e3, "s-", ms=3, label=f"{ne} elements")
-        a2.plot(d[:, 1] * 1e3, r["load"][:, 1] / 1e3, "s-", ms=3, label=f"{ne} elements")
+        d, load = _from_rest(r["fe_d"][:, 0]), _from_rest(r["load"])  # from the unloaded state
+        a1.plot(d[:, 0] * 1e3, load[:, 0] / 1e3, "s-", ms=3, label=f"{ne} elements")
+        a2.plot(d[:, 1] * 1e3, load[:, 1] / 1e3, "s-", ms=3, label=f"{ne} elements")
     loads = planned_targets(p)
     ex = _beam_exact_at_start(p, np.vstack([np.zeros(3), loads]))
     lo = np.vstack([np.zeros(3), loads])
@@ -184,7 +217,8 @@ def _fig4(res):
 
 
 def _shade_regions(ax, r, p):
-    """Shade the regions of a partial overlap and name them at the top of the axes."""
+    """Shade the regions of a partial overlap and name them just above the axes (outside
+    the data area, where no legend or curve can cover them)."""
     from matplotlib.transforms import blended_transform_factory
 
     xn, region = r["fe_x"], r["fe_region"]
@@ -200,8 +234,8 @@ def _shade_regions(ax, r, p):
     for x0, x1, reg in spans:
         name, color = _REGION_STYLE[reg]
         ax.axvspan(x0 * 100, x1 * 100, color=color, alpha=0.10, lw=0)
-        ax.text(0.5 * (x0 + x1) * 100, 0.98, name, transform=tr, ha="center", va="top", fontsize=8,
-                color="0.25")
+        ax.text(0.5 * (x0 + x1) * 100, 1.01, name, transform=tr, ha="center", va="bottom", fontsize=8,
+                color="0.25", clip_on=False)
 
 
 def _profiles(axes, res):
@@ -223,8 +257,15 @@ def _profiles(axes, res):
                 axes[k].plot(xp * 100, cols[k] * 1e3, ":", label="exact string", **_EXACT)
     if has_fe:
         xn, d = r["fe_x"], r["fe_d"][-1]
+        v_mid = r["fe_v_mid"][-1] if r.get("fe_v_mid") is not None and len(r["fe_v_mid"]) else None
+        xs, f = fe_field(xn, d, v_mid, at=r["p_x"] if has_p else ())
         for k in range(3):
-            axes[k].plot(xn * 100, d[:, k] * 1e3, "s--", ms=5, label="FE nodes")
+            ln, = axes[k].plot(xs * 100, f[:, k] * 1e3, "--", lw=1.4, color="C1",
+                               label="FE field (shape functions)")
+            axes[k].plot(xn * 100, d[:, k] * 1e3, "s", ms=5, color="C1", label="FE nodes")
+        if v_mid is not None:
+            xm = 0.5 * (xn[:-1] + xn[1:])
+            axes[1].plot(xm * 100, v_mid * 1e3, "s", ms=4, mfc="white", color="C1", label="FE middle nodes (v)")
         if model in ("beam", "fig8"):
             fe_load = r.get("fe_load", r["load"])
             ex = _cantilever(p, fe_load[-1])
@@ -242,11 +283,20 @@ def _profiles(axes, res):
         axes[k].grid(alpha=0.3)
 
 
+def _from_rest(a):
+    """``a`` (S, ...) with the unloaded reference state (zeros) put before its first step:
+    every load path starts at (0, 0)."""
+    a = np.asarray(a, float)
+    return np.concatenate([np.zeros((1,) + a.shape[1:]), a])
+
+
 def _load_curves(a_u, a_v, res):
     r, p, model = res["root"], res["params"], res["model"]
     load = r["load"]
     if "p_x" in r and load is not None and len(load):
-        xp, q = r["p_x"], r["p_q"]
+        xp, q = r["p_x"], _from_rest(r["p_q"])
+        ex_load = load
+        load = _from_rest(load)
         lab = f"particle 1 (x = {_cm(xp[0])}, loaded)"
         a_u.plot(q[:, 0, 0] * 1e3, load[:, 0] / 1e3, "o-", ms=3, label=lab)
         a_v.plot(q[:, 0, 1] * 1e3, load[:, 1] / 1e3, "o-", ms=3, label=lab)
@@ -259,18 +309,19 @@ def _load_curves(a_u, a_v, res):
                 a_u.plot(q[:, k, 0] * 1e3, load[:, 0] / 1e3, "^-", ms=3, label=lab)
                 a_v.plot(q[:, k, 1] * 1e3, load[:, 1] / 1e3, "^-", ms=3, label=lab)
         if model in ("string", "fig8"):
-            ex = _string_exact_first(p, load)
+            ex = _from_rest(_string_exact_first(p, ex_load))
             a_u.plot(ex[:, 0] * 1e3, load[:, 0] / 1e3, ":", label="exact string, particle 1", **_EXACT)
             a_v.plot(ex[:, 1] * 1e3, load[:, 1] / 1e3, ":", label="exact string, particle 1", **_EXACT)
     if "fe_x" in r and len(r["fe_d"]):
-        fe_load = r.get("fe_load", load)
-        xn, d = r["fe_x"], r["fe_d"]
+        fe_load = r.get("fe_load", r["load"])
+        xn, d = r["fe_x"], _from_rest(r["fe_d"])
+        fe_load = _from_rest(fe_load)
         alone = model in ("beam", "fig8")  # the rod carries the load itself at node 1
         lab = f"FE node 1 (x = {_cm(xn[0])}{', loaded' if alone else ''})"
         a_u.plot(d[:, 0, 0] * 1e3, fe_load[:, 0] / 1e3, "s--", ms=3, label=lab)
         a_v.plot(d[:, 0, 1] * 1e3, fe_load[:, 1] / 1e3, "s--", ms=3, label=lab)
         if alone:
-            ex = _beam_exact_at_start(p, fe_load)
+            ex = _beam_exact_at_start(p, fe_load)  # (zero at zero load)
             a_u.plot(ex[:, 0] * 1e3, fe_load[:, 0] / 1e3, "-", label="exact rod, node 1", **_EXACT)
             a_v.plot(ex[:, 1] * 1e3, fe_load[:, 1] / 1e3, "-", label="exact rod, node 1", **_EXACT)
 

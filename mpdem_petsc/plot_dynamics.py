@@ -5,7 +5,9 @@
               are spheres, the FE corner nodes beyond them; the region bounds as lines
     energies  kinetic energy and elastic energy above the preload's tangent plane (the
               energy of the motion, `energy.Energies.potential_excess`) of each model, their
-              sum, the dissipated energy, against time
+              sum, the dissipated energy, against time (absolute values on the axis, no
+              offset: round-off cannot look like a falling energy); the title gives the
+              largest energy balance error relative to the energy put in (`energy_put_in`)
     regions   the energy of the motion (T + U above the preload) per region (B^DE, B̂, B̃,
               B̄): how a packet enters, crosses and leaves the overlap
 
@@ -20,7 +22,8 @@ import numpy as np
 
 _COMPONENT = {"u": (0, "axial velocity", "m/s"), "v": (1, "transverse velocity", "m/s"),
               "theta": (2, "rotation rate", "rad/s")}
-_REGIONS = ("B^DE", "B-hat", "B-tilde", "B-bar")
+_REGIONS = ("B$^{DE}$", "B̂", "B̃", "B̄")
+_MODELS_WITH_REGIONS = ("full", "partial", "wave")  # the coupled scenes: their bounds are drawn
 
 
 def read(path) -> dict:
@@ -64,9 +67,43 @@ def _bounds(r):
     out = []
     if r["fe_x"] is not None and r["p_x"] is not None:
         for k in ("mesh_start", "hat_end", "tilde_end"):
-            if p.get(k) is not None and p["model"] in ("full", "partial"):
+            if p.get(k) is not None and p["model"] in _MODELS_WITH_REGIONS:
                 out.append(float(p[k]))
     return sorted(set(out))
+
+
+def _spans(r):
+    """[(x0, x1, name)] of the regions along the picture: B^DE before the mesh, then B̂, B̃,
+    B̄ between the bounds (empty regions left out)."""
+    b = _bounds(r)
+    if not b:
+        return []
+    x, _ = line_field(r, 0)
+    edges = [float(x[0])] + b + [float(x[-1])]
+    names = ("B$^{DE}$", "B̂", "B̃", "B̄")[: len(edges) - 1] if len(b) == 3 else ("B$^{DE}$", "B̂", "B̄")[: len(edges) - 1]
+    return [(a, c, n) for a, c, n in zip(edges[:-1], edges[1:], names) if c > a]
+
+
+def _what(r) -> str:
+    """What the picture runs along: the string, the rod, or both."""
+    has_p, has_fe = r["p_x"] is not None, r["fe_x"] is not None
+    beyond = has_fe and (not has_p or bool(np.any(r["fe_x"] > r["p_x"][-1])))
+    return "the string and the rod" if has_p and beyond else "the string" if has_p else "the rod"
+
+
+def mark_regions(ax, r):
+    """The region bounds as dashed lines and the regions' names just above the axes."""
+    from matplotlib.transforms import blended_transform_factory
+
+    tr = blended_transform_factory(ax.transData, ax.transAxes)
+    for xb in _bounds(r):
+        ax.axvline(xb * 100, color="0.3", lw=0.8, ls="--")
+    lo, hi = ax.get_xlim()
+    for a, c, name in _spans(r):
+        a, c = max(a * 100, lo), min(c * 100, hi)
+        if c > a:
+            ax.text(0.5 * (a + c), 1.01, name, transform=tr, ha="center", va="bottom", fontsize=7, color="0.25",
+                    clip_on=False)
 
 
 def draw_xt(ax, r, comp=None):
@@ -77,9 +114,8 @@ def draw_xt(ax, r, comp=None):
     lim = float(np.max(np.abs(f))) or 1.0
     im = ax.pcolormesh(x * 100, t * 1e3, f, cmap="RdBu_r", vmin=-lim, vmax=lim, shading="nearest",
                        rasterized=True)
-    for xb in _bounds(r):
-        ax.axvline(xb * 100, color="0.3", lw=0.8, ls="--")
-    ax.set(xlabel="x [cm]", ylabel="t [ms]", title=f"{comp[1]} along the string and rod [{comp[2]}]")
+    ax.set(xlabel="x [cm]", ylabel="t [ms]")
+    ax.set_title(f"{comp[1]} [{comp[2]}]\nalong {_what(r)}", pad=14 if _bounds(r) else None)
     return im
 
 
@@ -98,11 +134,22 @@ def draw_energies(ax, r):
     diss = r["DE_dissipated"] + r["FE_dissipated"]
     if np.any(diss):
         ax.plot(t, diss, "k:", lw=1, label="dissipated")
+    err = float(np.max(np.abs(r["balance"]), initial=0.0)) / energy_put_in(r)
     ax.set(xlabel="t [ms]", ylabel="energy [J]",
-           title="energies of the motion\n(elastic: above the preload's tangent plane)")
-    ax.set_ylim(top=1.4 * max(float(np.max(total)), 1e-300))  # room above the total for the legend
+           title=f"energies of the motion (elastic: above the\npreload's tangent plane); balance error {err:.1e}")
+    ax.set_ylim(bottom=min(0.0, float(np.min(total))), top=1.4 * max(float(np.max(total)), 1e-300))
+    ax.ticklabel_format(axis="y", style="sci", scilimits=(0, 0), useOffset=False)  # a scale, never an offset
     ax.legend(fontsize=6, loc="upper center", ncol=3, framealpha=0.9)
     ax.grid(alpha=0.3)
+
+
+def energy_put_in(r) -> float:
+    """The scale of the balance error (as the run's monitor, `recorder`): the initial kinetic
+    energy, the largest |work of the loads| and the largest kinetic energy, whichever is largest."""
+    T = r["DE_kinetic"] + r["FE_kinetic"]
+    W = r["DE_external_work"] + r["FE_external_work"]
+    return max(float(T[0]) if T.size else 0.0, float(np.max(np.abs(W), initial=0.0)),
+               float(np.max(T, initial=0.0)), 1e-300)
 
 
 def draw_regions(ax, r):
@@ -111,17 +158,20 @@ def draw_regions(ax, r):
     for k, name in enumerate(_REGIONS):
         if np.any(e[:, k]):
             ax.plot(t, e[:, k], label=name)
-    ax.set(xlabel="t [ms]", ylabel="energy [J]", title="by region")
+    ax.set(xlabel="t [ms]", ylabel="energy [J]", title="energy of the motion\nby region")
+    ax.ticklabel_format(axis="y", style="sci", scilimits=(0, 0), useOffset=False)
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
 
 
 def overlap_window(r):
     """(x0, x1, t0, t1) [m, s] around the overlap of a coupled scene (as wide again before
-    it) and the first visit of the motion's energy to the mesh regions; or None."""
+    it, within the picture) and the first visit of the motion's energy to the mesh regions;
+    None where there is no overlap or the window would be the whole picture again."""
     b = _bounds(r)
     if not b or r["fe_x"] is None:
         return None
+    x, _ = line_field(r, 0)
     width = r["fe_x"][-1] - b[0]
     e = (r["kinetic_by_region"] + r["excess_by_region"])[:, 1:].sum(axis=1)
     t = r["t"]
@@ -132,10 +182,13 @@ def overlap_window(r):
         t0, t1 = max(t[0], t[on[0]] - pad), min(t[-1], t[k1] + pad)
     else:
         t0, t1 = t[0], t[-1]
-    return b[0] - width, r["fe_x"][-1], t0, t1
+    x0, x1 = max(b[0] - width, float(x[0])), float(r["fe_x"][-1])  # never beyond the picture
+    if x1 - x0 >= 0.9 * (float(x[-1]) - float(x[0])) and t1 - t0 >= 0.9 * (t[-1] - t[0]):
+        return None  # (a full overlap: the overlap is the whole picture, a zoom would repeat it)
+    return x0, x1, t0, t1
 
 
-def figure(path, figsize=(14, 4.2), zoom: bool = True):
+def figure(path, figsize=(14, 4.6), zoom: bool = True):
     """The matplotlib Figure of a dynamic results file (nothing is written); with ``zoom`` and
     a coupled scene, a second x–t picture of the overlap."""
     from .plot import _new_figure
@@ -145,12 +198,14 @@ def figure(path, figsize=(14, 4.2), zoom: bool = True):
     fig = _new_figure(figsize)
     axes = fig.subplots(1, 4 if win else 3, width_ratios=[1.3, 1.1, 1, 1] if win else [1.3, 1, 1])
     im = draw_xt(axes[0], r)
+    mark_regions(axes[0], r)
     fig.colorbar(im, ax=axes[0], shrink=0.9)
     if win:
         draw_xt(axes[1], r)
         axes[1].set_xlim(win[0] * 100, win[1] * 100)
         axes[1].set_ylim(win[2] * 1e3, win[3] * 1e3)
-        axes[1].set_title("the overlap (B-hat, B-tilde) and B-bar")
+        mark_regions(axes[1], r)
+        axes[1].set_title("zoom on the overlap", pad=14)
     draw_energies(axes[-2], r)
     draw_regions(axes[-1], r)
     p = r["params"]
@@ -159,4 +214,5 @@ def figure(path, figsize=(14, 4.2), zoom: bool = True):
     return fig
 
 
-__all__ = ["read", "line_field", "draw_xt", "draw_energies", "draw_regions", "overlap_window", "figure"]
+__all__ = ["read", "line_field", "draw_xt", "draw_energies", "draw_regions", "energy_put_in",
+           "mark_regions", "overlap_window", "figure"]

@@ -16,7 +16,7 @@ pytest.importorskip("matplotlib")
 from mpdem_petsc import plot  # noqa: E402
 
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
-SCENES = ("fig4", "beam", "string", "fig8", "fig9", "fig12")
+SCENES = ("fig4", "beam", "string", "fig8", "fig9", "fig12", "fig13")
 # §2.2.4 cantilever (L = 20 cm, Fx = Fy = 1 kN), README "Verification": exact loaded-end values
 # and the tip-v error -cLh²/12 of the 2- and 5-element meshes
 U_EXACT, V_EXACT = 1.839124e-04, 2.978469e-02
@@ -56,10 +56,11 @@ def test_partial_overlap_shows_the_loaded_particle_and_the_fe_node_where_it_is(f
     for k, ax in enumerate(axes[3:5]):
         ls = lines(ax)
         assert set(ls) == {"particle 1 (x = 0 cm, loaded)", "particle 5 (x = 4 cm)", "FE node 1 (x = 4 cm)"}
-        np.testing.assert_allclose(ls["particle 1 (x = 0 cm, loaded)"].get_xdata(), q[:, 0, k] * 1e3)
-        np.testing.assert_allclose(ls["particle 5 (x = 4 cm)"].get_xdata(), q[:, 4, k] * 1e3)
-        np.testing.assert_allclose(ls["FE node 1 (x = 4 cm)"].get_xdata(), d[:, 0, k] * 1e3)
-        np.testing.assert_allclose(ls["FE node 1 (x = 4 cm)"].get_ydata(), load[:, k] / 1e3)
+        # (each path from the unloaded state: a zero row before the steps)
+        np.testing.assert_allclose(ls["particle 1 (x = 0 cm, loaded)"].get_xdata()[1:], q[:, 0, k] * 1e3)
+        np.testing.assert_allclose(ls["particle 5 (x = 4 cm)"].get_xdata()[1:], q[:, 4, k] * 1e3)
+        np.testing.assert_allclose(ls["FE node 1 (x = 4 cm)"].get_xdata()[1:], d[:, 0, k] * 1e3)
+        np.testing.assert_allclose(ls["FE node 1 (x = 4 cm)"].get_ydata()[1:], load[:, k] / 1e3)
     # the regions of the partial overlap are named on the profiles, in their order along x
     for ax in axes[:3]:
         assert [t.get_text() for t in ax.texts] == ["B$^{DE}$", "B̂", "B̃", "B̄"]
@@ -184,3 +185,124 @@ def test_plot_main_writes_pngs(files, tmp_path):
     f = shutil.copy(files["string"], tmp_path / "s.h5")
     assert plot.main([str(f)]) == 0
     assert (tmp_path / "s.png").stat().st_size > 10_000
+
+
+
+# ---------------------------------------------------------------------- issue 20, item 8
+def quadratic_v(xn, v, v_mid, x):
+    """v of the mixed element at x, computed here independently of the project: on each
+    element, the parabola through its three nodes (x₁, v₁), ((x₁+x₂)/2, v_mid), (x₂, v₂) in
+    Lagrange form (report eq. 53 is this parabola)."""
+    x = np.asarray(x, float)
+    e = np.clip(np.searchsorted(xn, x, side="right") - 1, 0, len(xn) - 2)
+    a, b = xn[e], xn[e + 1]
+    m = 0.5 * (a + b)
+    return (v[e] * (x - m) * (x - b) / ((a - m) * (a - b)) + v_mid[e] * (x - a) * (x - b) / ((m - a) * (m - b))
+            + v[e + 1] * (x - a) * (x - m) / ((b - a) * (b - m)))
+
+
+@pytest.mark.parametrize("scene", ["fig12", "fig13"])
+def test_fe_v_is_drawn_quadratic_through_the_ghost_particles(files, scene):
+    """Item 8: the FE v is quadratic in each element; drawn as straight lines between the
+    corner nodes, the ghost particles (which carry the FE field at their position) look off
+    the curve.  The curve drawn must be the parabola, and pass through every ghost."""
+    fig = plot.figure(files[scene])
+    ax = fig.get_axes()[1]  # q_y / v
+    with h5py.File(files[scene]) as h:
+        xp, q, role = h["particles/x"][()], h["particles/q"][-1], h["particles/role"][()]
+        xn, d, vm = h["fe/x"][()], h["fe/d"][-1], h["fe/v_mid"][-1]
+    gh = role == 2
+    assert gh.sum() >= 2
+    v_gh = quadratic_v(xn, d[:, 1], vm, xp[gh])
+    np.testing.assert_allclose(q[gh, 1], v_gh, rtol=1e-12)  # the constraint itself (eq. 115)
+    ls = lines(ax)
+    fe = ls.get("FE field (shape functions)", ls.get("FE nodes"))  # (main: the corner polyline)
+    x, y = np.asarray(fe.get_xdata(), float) / 100, np.asarray(fe.get_ydata(), float) / 1e3
+    drawn = np.interp(xp[gh], x, y)  # what the eye reads between the drawn points
+    np.testing.assert_allclose(drawn, v_gh, rtol=1e-12, atol=1e-15)
+    # and the whole drawn curve is the parabola, from the first node to the last
+    assert x[0] == pytest.approx(xn[0]) and x[-1] == pytest.approx(xn[-1])
+    np.testing.assert_allclose(y, quadratic_v(xn, d[:, 1], vm, x), rtol=1e-12, atol=1e-15)
+    # u and θ are linear (eq. 52): their drawn fields join the corner nodes
+    for k in (0, 2):
+        f = lines(fig.get_axes()[k])["FE field (shape functions)"]
+        xx = np.asarray(f.get_xdata(), float) / 100
+        np.testing.assert_allclose(np.asarray(f.get_ydata()) / 1e3, np.interp(xx, xn, d[:, k]), rtol=1e-12,
+                                   atol=1e-15 * np.abs(d[:, k]).max())
+
+
+@pytest.mark.parametrize("scene", ["fig4", "beam", "string", "fig8", "fig9", "fig12", "fig13"])
+def test_every_load_path_starts_at_rest(files, scene):
+    """Item 8: a load path starts at the unloaded state (0, 0), not at the first load step."""
+    fig = plot.figure(files[scene])
+    axes = fig.get_axes()[:2] if scene == "fig4" else fig.get_axes()[3:5]
+    for ax in axes:
+        assert ax.get_lines()
+        for ln in ax.get_lines():
+            assert (ln.get_xdata()[0], ln.get_ydata()[0]) == (0.0, 0.0), (ax.get_title(), ln.get_label())
+
+
+@pytest.mark.parametrize("scene", ["fig12", "fig13"])
+def test_region_names_are_not_hidden(files, scene):
+    """Item 8: the names of B^DE, B̂, B̃, B̄ are not covered by a legend (fig13's B̄ was)."""
+    fig = plot.figure(files[scene])
+    fig.canvas.draw()
+    for ax in fig.get_axes()[:3]:
+        boxes = [t.get_window_extent() for t in ax.texts]
+        assert len(boxes) == 4
+        leg = ax.get_legend().get_window_extent()
+        for b in boxes:
+            assert not b.overlaps(leg), (ax.get_ylabel(), b, leg)
+        for i in range(4):
+            for j in range(i + 1, 4):
+                assert not boxes[i].overlaps(boxes[j])
+
+
+def _load(path, name):
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test_wave_figure_is_drawn_from_its_data_and_marks_the_overlap():
+    """Item 8: docs/img/wave_reflection.png is redrawn from bench/wave_data.json (no 5-minute
+    run), and marks the overlap: λ equal to the overlap's length (n̂ + 1)h — B̂ of n̂ elements
+    and the one element of B̃ (`mpdem_petsc.wave`) — for every n̂ drawn."""
+    import json
+
+    from matplotlib.figure import Figure
+
+    wave = _load(os.path.join(ROOT, "bench", "wave.py"), "bench_wave")
+    draw = getattr(wave, "draw", None)
+    assert draw is not None, "bench/wave.py cannot draw its figure from bench/wave_data.json"
+    with open(os.path.join(ROOT, "bench", "wave_data.json")) as f:
+        data = json.load(f)
+    fig = draw(Figure(), data)
+    for ax, pulse in zip(fig.get_axes(), ("u", "v")):
+        vertical = sorted({ln.get_xdata()[0] for ln in ax.get_lines() if len(set(ln.get_xdata())) == 1
+                           and len(ln.get_xdata()) == 2})
+        assert vertical == [2, 3, 5]  # B̂ of 1, 2, 4 elements + B̃ of 1
+        assert sum("overlap" in t.get_text() for t in ax.texts) == 3
+        # the curves are the data: the sharp interface's reflected fraction at each λ/h
+        sharp = next(ln for ln in ax.get_lines() if ln.get_label() == "sharp interface (no overlap)")
+        want = [data[pulse][f"{lam:g}"]["sharp_lumped"]["reflected"] for lam in sharp.get_xdata()]
+        np.testing.assert_allclose(sharp.get_ydata(), want, rtol=1e-15)
+    assert "overlap" in fig.get_suptitle()
+
+
+def test_qhat_sweep_names_its_scene():
+    """Item 8: the q̂ sweep's figure says which scene, sizes and loads it shows; its force
+    split adds up to the applied Fx (eq. 122) at every q̂."""
+    sweep = _load(os.path.join(ROOT, "examples", "qhat_sweep.py"), "qhat_sweep")
+    rows, p = sweep.sweep([0.0, 0.65])
+    np.testing.assert_allclose(rows[:, 3] + rows[:, 4], p["Fx"], rtol=1e-8)
+    title = sweep.figure(rows, p).get_suptitle()
+    assert "fig9" in title and "full overlap" in title
+    assert f"{p['particles']} spheres" in title and f"{p['elements']} elements" in title
+    assert f"Fx = {p['Fx'] / 1e3:g} kN" in title
