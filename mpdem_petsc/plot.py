@@ -210,10 +210,28 @@ def _fig4(res):
     a1.set(xlabel="u of node 1 (x = 0, loaded) [mm]", ylabel="Fx at x = 0 [kN]", title="axial")
     a2.set(xlabel="v of node 1 (x = 0, loaded) [mm]", ylabel="Fy at x = 0 [kN]", title="transverse (Fx held)")
     for a in (a1, a2):
-        a.legend(fontsize=8)
+        a.legend(fontsize=8, loc="upper left")
         a.grid(alpha=0.3)
     fig.suptitle(_title(res, "micropolar mixed FE (fig. 4), force vs displacement of the loaded node 1"))
+    _legends_clear_of_data(fig)
     return fig
+
+
+def _legends_clear_of_data(fig, margin=0.03):
+    """Raise the top of every axes that has a legend (placed in its upper part) until the
+    legend sits above the highest data point: no curve or marker is hidden behind it."""
+    fig.draw_without_rendering()  # the legends' sizes after the layout
+    for ax in fig.get_axes():
+        leg = ax.get_legend()
+        ys = [np.asarray(ln.get_ydata(), float) for ln in ax.get_lines()]
+        ys = np.concatenate([y[np.isfinite(y)] for y in ys]) if ys else np.zeros(0)
+        if leg is None or not ys.size:
+            continue
+        bottom = leg.get_window_extent().transformed(ax.transAxes.inverted()).y0 - margin
+        lo, hi = ax.get_ylim()
+        top = float(ys.max())
+        if bottom > 0.2 and (top - lo) > bottom * (hi - lo):
+            ax.set_ylim(lo, lo + (top - lo) / bottom)
 
 
 def _shade_regions(ax, r, p):
@@ -279,7 +297,7 @@ def _profiles(axes, res):
     for k in range(3):
         axes[k].set(xlabel="x [cm]", ylabel=names[k])
         if axes[k].get_legend_handles_labels()[0]:
-            axes[k].legend(fontsize=7)
+            axes[k].legend(fontsize=7, loc="upper left", ncol=2)
         axes[k].grid(alpha=0.3)
 
 
@@ -332,8 +350,9 @@ def _force_split(a, res):
     if load is None or not len(load):
         a.set(title="force split of particle 1 (eq. 122)")
         return
-    fde, ffe = r["p_f_de"][:, 0], r["p_f_fe"][:, 0]
-    s = np.arange(1, load.shape[0] + 1)
+    fde, ffe = _from_rest(r["p_f_de"][:, 0]), _from_rest(r["p_f_fe"][:, 0])  # step 0: unloaded
+    load = _from_rest(load)
+    s = np.arange(load.shape[0])
     a.plot(s, fde[:, 0] / 1e3, "o-", label="x: weighted DE (1-q̂)F_INT")
     a.plot(s, ffe[:, 0] / 1e3, "s-", label="x: projected FE")
     a.plot(s, load[:, 0] / 1e3, "k--", lw=1, label="x: applied Fx")
@@ -370,13 +389,15 @@ def figure(path):
     bottom[0].set(xlabel="axial displacement [mm]", ylabel="Fx at x = 0 [kN]", title="axial load path")
     bottom[1].set(xlabel="transverse displacement [mm]", ylabel="Fy at x = 0 [kN]",
                   title="transverse load path (Fx held)")
+    split_ax = bottom[2] if split else None
     if split:
         _force_split(bottom[2], res)
     for a in bottom:
         if a.get_lines():
-            a.legend(fontsize=7)
+            a.legend(fontsize=7, loc="upper left", ncol=2 if a is split_ax else 1)
         a.grid(alpha=0.3)
     fig.suptitle(_title(res, "final state (top), load path (bottom)"))
+    _legends_clear_of_data(fig)
     return fig
 
 

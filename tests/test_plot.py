@@ -306,3 +306,20 @@ def test_qhat_sweep_names_its_scene():
     assert "fig9" in title and "full overlap" in title
     assert f"{p['particles']} spheres" in title and f"{p['elements']} elements" in title
     assert f"Fx = {p['Fx'] / 1e3:g} kN" in title
+
+
+@pytest.mark.parametrize("scene", ["fig4", "fig8", "fig9", "fig13"])
+def test_no_legend_hides_data(files, scene):
+    """Item 8: no curve point or marker lies behind a legend (fig9's force-split legend covered
+    the applied Fx)."""
+    fig = plot.figure(files[scene])
+    fig.canvas.draw()
+    for ax in fig.get_axes():
+        leg = ax.get_legend()
+        if leg is None:
+            continue
+        box = leg.get_window_extent()
+        for ln in ax.get_lines():
+            xy = ax.transData.transform(np.column_stack([ln.get_xdata(), ln.get_ydata()]).astype(float))
+            inside = (xy[:, 0] > box.x0) & (xy[:, 0] < box.x1) & (xy[:, 1] > box.y0) & (xy[:, 1] < box.y1)
+            assert not inside.any(), (ax.get_ylabel(), ln.get_label())
