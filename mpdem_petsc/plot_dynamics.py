@@ -6,8 +6,7 @@
     energies  kinetic energy and elastic energy above the preload's tangent plane (the
               energy of the motion, `energy.Energies.potential_excess`) of each model, their
               sum, the dissipated energy, against time (absolute values on the axis, no
-              offset: round-off cannot look like a falling energy); the title gives the
-              largest energy balance error relative to the energy put in (`energy_put_in`)
+              offset, from zero: round-off cannot look like a falling energy)
     regions   the energy of the motion (T + U above the preload) per region (B^DE, B̂, B̃,
               B̄): how a packet enters, crosses and leaves the overlap
 
@@ -87,8 +86,13 @@ def _spans(r):
 def _what(r) -> str:
     """What the picture runs along: the string, the rod, or both."""
     has_p, has_fe = r["p_x"] is not None, r["fe_x"] is not None
-    beyond = has_fe and (not has_p or bool(np.any(r["fe_x"] > r["p_x"][-1])))
-    return "the string and the rod" if has_p and beyond else "the string" if has_p else "the rod"
+    if not has_p:
+        return "the rod"
+    if not has_fe:
+        return "the string"
+    if bool(np.any(r["fe_x"] > r["p_x"][-1])):
+        return "the string, then the rod beyond it"
+    return "the string (the rod under it: its spheres' values)"
 
 
 def mark_regions(ax, r):
@@ -101,7 +105,7 @@ def mark_regions(ax, r):
     lo, hi = ax.get_xlim()
     for a, c, name in _spans(r):
         a, c = max(a * 100, lo), min(c * 100, hi)
-        if c > a:
+        if c - a > 0.06 * (hi - lo):  # (a region too narrow to name here is named in the zoom)
             ax.text(0.5 * (a + c), 1.01, name, transform=tr, ha="center", va="bottom", fontsize=7, color="0.25",
                     clip_on=False)
 
@@ -120,8 +124,8 @@ def draw_xt(ax, r, comp=None):
 
 
 def draw_energies(ax, r):
-    """The wave's energies per model (kinetic, elastic above the preload's tangent plane), the
-    work of the loads beyond the preload's and the dissipation; their balance."""
+    """The wave's energies per model (kinetic, elastic above the preload's tangent plane), their
+    sum and the dissipation, on an axis from zero without an offset."""
     t = r["t"] * 1e3
     total = np.zeros_like(t)
     for model, c in (("DE", "C0"), ("FE", "C1")):
@@ -134,22 +138,12 @@ def draw_energies(ax, r):
     diss = r["DE_dissipated"] + r["FE_dissipated"]
     if np.any(diss):
         ax.plot(t, diss, "k:", lw=1, label="dissipated")
-    err = float(np.max(np.abs(r["balance"]), initial=0.0)) / energy_put_in(r)
-    ax.set(xlabel="t [ms]", ylabel="energy [J]",
-           title=f"energies of the motion (elastic: above the\npreload's tangent plane); balance error {err:.1e}")
+    ax.set(xlabel="t [ms]", ylabel="energy [J]")
+    ax.set_title("energies of the motion\n(elastic: above the preload's tangent plane)", fontsize=9)
     ax.set_ylim(bottom=min(0.0, float(np.min(total))), top=1.4 * max(float(np.max(total)), 1e-300))
     ax.ticklabel_format(axis="y", style="sci", scilimits=(0, 0), useOffset=False)  # a scale, never an offset
     ax.legend(fontsize=6, loc="upper center", ncol=3, framealpha=0.9)
     ax.grid(alpha=0.3)
-
-
-def energy_put_in(r) -> float:
-    """The scale of the balance error (as the run's monitor, `recorder`): the initial kinetic
-    energy, the largest |work of the loads| and the largest kinetic energy, whichever is largest."""
-    T = r["DE_kinetic"] + r["FE_kinetic"]
-    W = r["DE_external_work"] + r["FE_external_work"]
-    return max(float(T[0]) if T.size else 0.0, float(np.max(np.abs(W), initial=0.0)),
-               float(np.max(T, initial=0.0)), 1e-300)
 
 
 def draw_regions(ax, r):
@@ -159,20 +153,22 @@ def draw_regions(ax, r):
         if np.any(e[:, k]):
             ax.plot(t, e[:, k], label=name)
     ax.set(xlabel="t [ms]", ylabel="energy [J]", title="energy of the motion\nby region")
+    ax.set_ylim(min(0.0, float(np.min(e))), 1.1 * max(float(np.max(e)), 1e-300))  # from zero: round-off stays flat
     ax.ticklabel_format(axis="y", style="sci", scilimits=(0, 0), useOffset=False)
     ax.legend(fontsize=7)
     ax.grid(alpha=0.3)
 
 
 def overlap_window(r):
-    """(x0, x1, t0, t1) [m, s] around the overlap of a coupled scene (as wide again before
-    it, within the picture) and the first visit of the motion's energy to the mesh regions;
-    None where there is no overlap or the window would be the whole picture again."""
+    """(x0, x1, t0, t1) [m, s] around the overlap of a coupled scene (B̂ and B̃, and twice their
+    width on either side, within the picture) and the first visit of the motion's energy to
+    the mesh regions; None where there is no overlap or the window would be the whole
+    picture again (a full overlap)."""
     b = _bounds(r)
     if not b or r["fe_x"] is None:
         return None
     x, _ = line_field(r, 0)
-    width = r["fe_x"][-1] - b[0]
+    width = 2.0 * (b[-1] - b[0]) if b[-1] > b[0] else r["fe_x"][-1] - b[0]  # the overlap, twice
     e = (r["kinetic_by_region"] + r["excess_by_region"])[:, 1:].sum(axis=1)
     t = r["t"]
     on = np.nonzero(e > 0.02 * e.max())[0] if e.max() > 0 else np.zeros(0, int)
@@ -182,7 +178,7 @@ def overlap_window(r):
         t0, t1 = max(t[0], t[on[0]] - pad), min(t[-1], t[k1] + pad)
     else:
         t0, t1 = t[0], t[-1]
-    x0, x1 = max(b[0] - width, float(x[0])), float(r["fe_x"][-1])  # never beyond the picture
+    x0, x1 = max(b[0] - width, float(x[0])), min(b[-1] + width, float(x[-1]))  # never beyond the picture
     if x1 - x0 >= 0.9 * (float(x[-1]) - float(x[0])) and t1 - t0 >= 0.9 * (t[-1] - t[0]):
         return None  # (a full overlap: the overlap is the whole picture, a zoom would repeat it)
     return x0, x1, t0, t1
@@ -214,5 +210,5 @@ def figure(path, figsize=(14, 4.6), zoom: bool = True):
     return fig
 
 
-__all__ = ["read", "line_field", "draw_xt", "draw_energies", "draw_regions", "energy_put_in",
+__all__ = ["read", "line_field", "draw_xt", "draw_energies", "draw_regions",
            "mark_regions", "overlap_window", "figure"]

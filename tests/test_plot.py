@@ -323,3 +323,85 @@ def test_no_legend_hides_data(files, scene):
             xy = ax.transData.transform(np.column_stack([ln.get_xdata(), ln.get_ydata()]).astype(float))
             inside = (xy[:, 0] > box.x0) & (xy[:, 0] < box.x1) & (xy[:, 1] > box.y0) & (xy[:, 1] < box.y1)
             assert not inside.any(), (ax.get_ylabel(), ln.get_label())
+
+
+# ---------------------------------------------------------------------- dynamic figures (item 8)
+def _dynamic(tmp_path, scene, *args):
+    out = str(tmp_path / f"{scene}.h5")
+    r = subprocess.run([sys.executable, "-m", "mpdem_petsc", "-scene", scene, "-dynamics", "-preload", "-Fy", "0",
+                        "-pulse", "u", "-quiet", "-output", out, *args], capture_output=True, text=True, env=ENV,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def _titles_apart(fig, gap=10.0):
+    """No two panel titles closer than ``gap`` pixels (about one character): main's zoom title
+    ended 1.6 px before the energies' title began, as if one title."""
+    fig.canvas.draw()
+    boxes = [(a.get_title(), a.title.get_window_extent().padded(gap / 2)) for a in fig.get_axes() if a.get_title()]
+    for i in range(len(boxes)):
+        for j in range(i + 1, len(boxes)):
+            assert not boxes[i][1].overlaps(boxes[j][1]), (boxes[i][0], boxes[j][0])
+
+
+def test_string_pulse_energies_have_no_offset_and_no_rod(tmp_path):
+    """Item 8: on the string alone the energy of the motion is constant to round-off; an axis
+    offset (main: "1e-11+1.159e-4") made that round-off look like a falling energy.  No axis
+    carries an offset, the energy axes start at zero, and the x–t title names no rod."""
+    f = _dynamic(tmp_path, "string", "-particles", "101")
+    fig = plot.figure(f)
+    fig.canvas.draw()
+    for ax in fig.get_axes():  # a scale factor (1e-4) may stand above an axis, an added offset may not
+        off = ax.yaxis.get_offset_text().get_text()
+        assert "+" not in off and "-" not in off.lstrip("1e−-").replace("−", ""), (ax.get_title(), off)
+    xt = fig.get_axes()[0]
+    assert "rod" not in xt.get_title() and "string" in xt.get_title()
+    for ax in [a for a in fig.get_axes() if a.get_ylabel() == "energy [J]"]:  # energies, by region
+        assert ax.get_ylim()[0] <= 0.0
+        E = max(np.max(ln.get_ydata()) for ln in ax.get_lines())
+        assert ax.get_ylim()[1] >= E  # nothing cut at the top
+    _titles_apart(fig)
+
+
+def test_partial_pulse_titles_apart_and_overlap_named(tmp_path):
+    """Item 8: the zoom's title ran into the energies' title; the zoom names the regions."""
+    f = _dynamic(tmp_path, "partial", "-particles", "101", "-ts_max_steps", "200", "-pulse_center", "0.05")
+    fig = plot.figure(f)
+    _titles_apart(fig)
+    zoom = next(a for a in fig.get_axes() if a.get_title() == "zoom on the overlap")
+    assert [t.get_text() for t in zoom.texts] == ["B$^{DE}$", "B̂", "B̃", "B̄"]
+
+
+def test_full_overlap_has_no_half_empty_zoom(tmp_path):
+    """Item 8: in a full overlap the zoom spanned x < 0, where there is nothing (half empty);
+    every x–t panel now lies within the string."""
+    from mpdem_petsc import plot_dynamics
+
+    f = _dynamic(tmp_path, "full", "-particles", "51", "-ts_max_steps", "60")
+    r = plot_dynamics.read(f)
+    fig = plot.figure(f)
+    x, _ = plot_dynamics.line_field(r, 0)
+    for ax in fig.get_axes():
+        if ax.get_xlabel() == "x [cm]":
+            lo, hi = ax.get_xlim()  # (the colour cells reach half a spacing beyond the end spheres)
+            half = 50 * (x[1] - x[0])
+            assert lo >= 100 * x[0] - half - 1e-9 and hi <= 100 * x[-1] + half + 1e-9, ax.get_title()
+
+
+def test_wave_xt_marks_the_overlap(tmp_path):
+    """Item 8: the wave scene's x–t picture marks the overlap: dashed lines at x_m (the mesh
+    start), the B̂/B̃ and B̃/B̄ nodes, from the scene's own bounds."""
+    import json
+
+    f = str(tmp_path / "wave.h5")
+    r = subprocess.run([sys.executable, "-m", "mpdem_petsc", "-scene", "wave", "-quiet", "-output", f,
+                        "-wave_runs", "coupled", "-ts_max_steps", "40"], capture_output=True, text=True, env=ENV,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr
+    with h5py.File(f) as h:
+        p = json.loads(h.attrs["parameters"])
+    fig = plot.figure(f)
+    xt = fig.get_axes()[0]
+    vertical = sorted(ln.get_xdata()[0] for ln in xt.get_lines() if len(set(ln.get_xdata())) == 1)
+    assert vertical == pytest.approx([100 * p["mesh_start"], 100 * p["hat_end"], 100 * p["tilde_end"]])
