@@ -81,12 +81,25 @@ def main():
         import matplotlib.pyplot as plt
 
         h = np.array([r[1] for r in rows])
+        # relative errors (one dimensionless axis): the tip error over |v(0)|, an L2 error over
+        # the exact field's L2 norm on [0, L] (Gauss, 200 points)
+        xg, wg = np.polynomial.legendre.leggauss(200)
+        L = float(rows[0][1]) * MESHES[0]
+        xq, wq = 0.5 * L * (xg + 1.0), 0.5 * L * wg
+        nv, nt = (float(np.sqrt(np.sum(wq * f(xq) ** 2))) for f in (ex.v, ex.theta))
+        tip = [abs(r[2][1]) / abs(ex.v(0.0)) for r in rows]
         fig, ax = plt.subplots(figsize=(6, 4.2))
-        ax.loglog(h, [abs(r[2][1]) for r in rows], "o-", label="|tip v error|")
-        ax.loglog(h, [r[3][1] for r in rows], "s-", label="L2 error of v")
-        ax.loglog(h, [r[3][2] for r in rows], "^-", label="L2 error of θ")
-        ax.loglog(h, abs(rows[0][2][1]) * (h / h[0]) ** 2, "k:", label="slope 2")
-        ax.set(xlabel="element length h [m]", ylabel="error", title=f"mixed micropolar element ({form} form)")
+        ax.loglog(h * 100, [r[3][1] / nv for r in rows], "s-", label="v: ‖v_h - v‖ / ‖v‖ (L2)")
+        ax.loglog(h * 100, [r[3][2] / nt for r in rows], "^-", ms=4, label="θ: ‖θ_h - θ‖ / ‖θ‖ (L2)")
+        # (the tip error nearly equals θ's: open markers on top, so neither hides the other)
+        ax.loglog(h * 100, tip, "o--", ms=9, mfc="none", mew=1.5, label="tip v: |v_h(0) - v(0)| / |v(0)|",
+                  zorder=3)
+        ax.loglog(h * 100, tip[0] * (h / h[0]) ** 2, "k:", label="slope 2")
+        ax.set_xticks(h * 100)
+        ax.set_xticklabels([f"{x:g}" for x in h * 100])
+        ax.minorticks_off()
+        ax.set(xlabel="element length h [cm] (L = 20 cm)", ylabel="relative error",
+               title=f"mixed micropolar element ({form} form), cantilever of §2.2.4")
         ax.legend()
         ax.grid(alpha=0.3)
         fig.tight_layout()
