@@ -134,11 +134,27 @@ def part_a(lines):
     lines += [f"| {ne} | {t * 1e3:.2f} | {e:.3e} |" for ne, t, e in rows]
     lines += ["", "The error falls as h² (rate 2.000) while the cost grows linearly once set-up "
               "overheads are amortized: the mixed element is exact in u and nodally exact in θ.", ""]
-    f = plot("beam_error_time.png", lambda ax: (ax.loglog([r[1] * 1e3 for r in rows], [r[2] for r in rows], "o-"),
-                                                 ax.set(xlabel="solve time [ms]", ylabel="relative tip-v error",
-                                                        title="micropolar FE: error vs cost"), ax.grid(alpha=.3)))
+    f = plot("beam_error_time.png", lambda ax: draw_beam(ax, rows))
     if f:
         lines += [f"![beam]({f})", ""]
+
+
+def draw_beam(ax, rows):
+    """Part a's figure: rows (elements, seconds, relative tip-v error), each point named by its
+    mesh (below ~1 ms the times are start-up noise: the order of the points is the mesh's)."""
+    from matplotlib.ticker import LogLocator, NullLocator, ScalarFormatter
+
+    t = [r[1] * 1e3 for r in rows]
+    e = [r[2] for r in rows]
+    ax.loglog(t, e, "o-")
+    for (ne, _, _), x, y in zip(rows, t, e):
+        ax.annotate(f"{ne}", (x, y), textcoords="offset points", xytext=(5, 2), fontsize=7)
+    ax.xaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+    ax.xaxis.set_major_formatter(ScalarFormatter())
+    ax.xaxis.set_minor_locator(NullLocator())
+    ax.set(xlabel="solve incl. set-up [ms] (best of 5)", ylabel="relative tip-v error |v_h(0) - v(0)| / |v(0)|",
+           title="micropolar FE: error vs cost (labels: elements)")
+    ax.grid(alpha=.3)
 
 
 def part_b(lines):

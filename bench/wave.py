@@ -221,6 +221,8 @@ def section(lines, data):
     secs = sum(r.get("seconds", 0.0) for pulse in data.values() for b in pulse.values() for r in b.values()
                if isinstance(r, dict))
     lines += ["![reflected energy against λ/h](wave_reflection.png)", "",
+              "(The dotted verticals mark λ equal to the overlap's length, B̂ of n̂ elements plus the element of "
+              "B̃; `python bench/wave.py --figure` redraws the figure from `bench/wave_data.json`.)", "",
               f"(runs of this section: {secs:.0f} s in all)", ""]
 
 
