@@ -6,9 +6,12 @@
 (rendered with the Agg canvas, no pyplot state); `plot_file(path)` writes it as a PNG.
 
 Per file, top row: q_x, q_y, ω of the particles and u, v, θ of the FE nodes along x (last
-recorded step; ghosts marked ×; in a partial overlap the regions B̂, B̃, B̄ shaded).  Bottom
-row: force against displacement over the load path for the loaded particle 1 and for the FE
-node the report compares it with, each labelled with its position (the first FE node is at
+recorded step; ghosts marked ×; in a partial overlap the regions B̂, B̃, B̄ shaded and named
+above the panel).  The FE field between the nodes is drawn with its shape functions
+(`fe_field`: u, θ linear, v quadratic with the middle node, eqs. 52-53), so that the
+ghosts, which carry it, sit on the curve.  Legends sit above the data.  Bottom
+row: force against displacement over the load path, from the unloaded state (0, 0), for the
+loaded particle 1 and for the FE node the report compares it with, each labelled with its position (the first FE node is at
 x = 0 in a full overlap, at the start of the mesh, x = 4 cm, in §2.4.4's partial overlap,
 where the particle at the same position is drawn too).  Coupled full-overlap scenes (figs. 9
 and 10) get a third panel, the force split of eq. 122: particle 1's weighted DE force and

@@ -162,8 +162,8 @@ def draw_regions(ax, r):
 def overlap_window(r):
     """(x0, x1, t0, t1) [m, s] around the overlap of a coupled scene (B̂ and B̃, and twice their
     width on either side, within the picture) and the first visit of the motion's energy to
-    the mesh regions; None where there is no overlap or the window would be the whole
-    picture again (a full overlap)."""
+    the mesh regions; None where there is no overlap or it is the whole picture (a full
+    overlap: a zoom would repeat the picture)."""
     b = _bounds(r)
     if not b or r["fe_x"] is None:
         return None
@@ -178,9 +178,11 @@ def overlap_window(r):
         t0, t1 = max(t[0], t[on[0]] - pad), min(t[-1], t[k1] + pad)
     else:
         t0, t1 = t[0], t[-1]
+    if not t1 > t0:  # (one frame in the mesh: the whole run)
+        t0, t1 = t[0], t[-1]
+    if b[0] <= float(x[0]):
+        return None  # a full overlap: no B^DE before it, the overlap is the whole picture
     x0, x1 = max(b[0] - width, float(x[0])), min(b[-1] + width, float(x[-1]))  # never beyond the picture
-    if x1 - x0 >= 0.9 * (float(x[-1]) - float(x[0])) and t1 - t0 >= 0.9 * (t[-1] - t[0]):
-        return None  # (a full overlap: the overlap is the whole picture, a zoom would repeat it)
     return x0, x1, t0, t1
 
 
