@@ -125,7 +125,8 @@ def _main(argv, guard) -> int:
     if isinstance(params, int):
         return params
     try:
-        sim = Simulation(params, monitor=_progress(params["quiet"] or not root), options_prefix="")
+        sim = Simulation(params, monitor=_progress(params["quiet"] or not root), options_prefix="",
+                         notify=lambda line: out.write(line + "\n"))
     except SceneError as exc:
         return _fail(str(exc))
     if want_help:

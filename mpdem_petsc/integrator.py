@@ -206,6 +206,9 @@ class TimeIntegrator:
         self.recorder = Recorder(self, every, max(1, min(200, n_est // 10)))
         ts.setMonitor(self.recorder.monitor_step)
         ts.setPostStep(self.recorder.post_step)
+        from .stability import integrator_note  # -allow_flutter: does this step damp the flutter?
+
+        integrator_note(self, getattr(self, "notify", None))
         return ts
 
     # ------------------------------------------------------------------ monitor

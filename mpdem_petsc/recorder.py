@@ -43,6 +43,9 @@ class Recorder:
         self.alpha_f = run.alpha[1]
         self.x_base = run.x_base
         self._stop, self.error = False, None
+        from .stability import GrowthGuard
+
+        self.guard = GrowthGuard(self)  # energy that grows without a source ends the run (exit 3)
 
     def _state(self, X):
         pb = self.pb
@@ -80,6 +83,7 @@ class Recorder:
             self._T0 = float(f0.kinetic.sum())
             self._Tmax = self._T0
             self._its_line = 0
+            self.guard.start(f0)
             return
         tp, xp, vp = self._prev
         af = self.alpha_f
@@ -87,6 +91,9 @@ class Recorder:
                        self.pb.nD)
         self._prev = (t, x, v)
         self.result.steps_taken = k
+        if self.error is None and (k % self.guard.every == 0 or k % self.every == 0 or last):
+            self.error = self.guard.check(k, t, x, v, U)
+            self._stop = self._stop or self.error is not None
         frame = None
         if k % self.every == 0 or last:
             frame = self._frame(t, x, v, U)

@@ -57,6 +57,8 @@ def resolve(name: str | None = None, overrides: dict | None = None, where: str =
     allowed = MODEL_KEYS[model]
     p = dict(RUN_DEFAULTS, model=model, scene=name, scene_file=str(path), petsc=petsc)
     p.update({k: v for k, v in DYNAMICS_DEFAULTS.items() if k in allowed})
+    # where each parameter the user gave came from (option, argument, their scene file's key)
+    sources = {k: w for k, (v, w) in values.items() if k in given}
     for k, (v, w) in values.items():
         p[k] = PARAMS[k].convert(v, w)
     missing = [k for k in allowed if k not in p]
@@ -69,6 +71,8 @@ def resolve(name: str | None = None, overrides: dict | None = None, where: str =
             raise SceneError(f"{where}: parameter {key!r} does not apply to scene {name!r} (model {model!r})")
         p[key] = PARAMS[key].convert(value, where)
         given.add(key)
+        sources[key] = where
+    p["parameter_sources"] = sources
     p.update(layouts.automatic(p, given))
     if model == "wave":  # the rod, bounds, packet and window follow from the string (issue 15)
         from .wave import resolve_wave

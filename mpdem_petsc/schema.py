@@ -196,6 +196,9 @@ _P = [
     Param("relax_tol", "real", "-", "dynamic relaxation: stop at |R| <= relax_tol |F_ext| with T decayed (0: off)",
           0.0, 1.0, hi_open=True),
     Param("output_every", "int", "-", "store every k-th time step (0: about 200 frames)", 0, 10**9),
+    Param("allow_flutter", "bool", "-", "dynamics with the printed moment law (contact_moment = seed) and transverse "
+          "motion, which flutters: run it anyway (dynamic relaxation, damped by -ts_alpha_radius < 1); without it "
+          "a typed seed is refused and the preset's is replaced by consistent"),
     Param("de_rho", "real", "kg/m^3", "density of the spheres", 0.0, 1e6, lo_open=True),
     Param("fe_rho", "real", "kg/m^3", "density of the micropolar rod", 0.0, 1e6, lo_open=True),
     Param("fe_mass", "choice", "-", "FE mass matrix (eqs. 42-48): consistent or row-sum lumped",
@@ -229,7 +232,7 @@ _DE = ("particles", "de_radius", "de_E", "de_nu", "de_B", "contact_radius", "con
 _RUN = ("output", "quiet", "allow_large_deformation")
 #: time integration (issue 14): every model, the densities and masses of the models it has
 _DYN = ("dynamics", "preload", "load_history", "load_time", "pulse", "pulse_amplitude", "pulse_center",
-        "pulse_width", "pulse_wavelength", "damping", "relax_tol", "output_every")
+        "pulse_width", "pulse_wavelength", "damping", "relax_tol", "output_every", "allow_flutter")
 _DYN_DE, _DYN_FE, _DYN_C = ("de_rho",), ("fe_rho", "fe_mass"), ("rhat", "mass_split")
 #: the wave scene (issue 15): the string, the overlap's sizes and factors, the packet; the FE
 #: and the region bounds are set by the scene from these (`wave`), not given
@@ -256,4 +259,4 @@ RUN_DEFAULTS = dict(output="", quiet=False, allow_large_deformation=False)
 DYNAMICS_DEFAULTS = dict(dynamics=False, preload=False, load_history="step", load_time=0.0, pulse="none",
                          pulse_amplitude=0.1, pulse_center=0.0, pulse_width=0.0, pulse_wavelength=0.0,
                          damping=0.0, relax_tol=0.0, output_every=0, de_rho=2500.0, fe_rho=2500.0,
-                         fe_mass="consistent", rhat=0.0, mass_split="centroid")
+                         fe_mass="consistent", rhat=0.0, mass_split="centroid", allow_flutter=False)

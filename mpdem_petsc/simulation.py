@@ -171,7 +171,8 @@ class Simulation:
     never read is reported after the run by a `UserWarning` (and in
     ``Results.unused_options``)."""
 
-    def __init__(self, params: dict, monitor=None, *, petsc: dict | None = None, options_prefix: str | None = None):
+    def __init__(self, params: dict, monitor=None, *, petsc: dict | None = None, options_prefix: str | None = None,
+                 notify=None):
         from petsc4py import PETSc
 
         from . import options as petsc_options
@@ -179,6 +180,7 @@ class Simulation:
         check_output_path(params.get("output", ""))  # before the set-up (resolving checks no folder)
         self.params = params
         self.monitor = monitor
+        self.notify = notify  # one-line notes (the driver: stdout); None: a UserWarning
         self._opts = PETSc.Options()
         self._own_options: list[str] = []
         if options_prefix is None:
@@ -212,6 +214,10 @@ class Simulation:
         try:
             with logged("mpdemSetup"):
                 self.runs = build_runs(params)
+                if params.get("dynamics"):  # the printed moment law flutters in time (`stability`)
+                    from .stability import choose_moment_law
+
+                    choose_moment_law(params, self.runs, notify)
                 self._check_run_options()
                 self.problems = [
                     CoupledProblem(r.layout, r.law, r.section, r.beam_form, r.qbar, r.qhat,
@@ -324,13 +330,18 @@ class Simulation:
                 integ = integrator(pb, solver, self.params, name=run.name,
                                        monitor=self._monitor_for(run.name),
                                        on_frame=(lambda _r: on_step(results)) if on_step else None)
+                integ.notify = self.notify
                 out.append(integ.result)
                 with logged("mpdemDynamics"):
                     integ.run()
             except Exception as exc:
-                results.error = _run_error(exc, (ConvergenceError, ContactOpeningError, ValidityError, SceneError))
+                from .stability import GrowingMotionError, explain_failure
+
+                results.error = _run_error(exc, (ConvergenceError, ContactOpeningError, ValidityError, SceneError,
+                                                 GrowingMotionError))
                 if results.error is None:
                     raise
+                explain_failure(results.error, self.params)
             finally:
                 if integ is not None:
                     integ.destroy()
