@@ -282,8 +282,8 @@ def choose_moment_law(p: dict, runs, notify=None) -> None:
         return
     p["flutter_rate"] = v.rate
     where = p.get("parameter_sources", {}).get("contact_moment")
-    cell = "the string" if v.weights == (1.0, 1.0, 1.0) and v.mass_weight == 1.0 else \
-        f"the overlap's contacts (weights {', '.join(f'{w:g}' for w in v.weights)})"
+    cell = "the string's periodic cell" if v.weights == (1.0, 1.0, 1.0) and v.mass_weight == 1.0 else \
+        f"the overlap's periodic cell (contact weights {', '.join(f'{w:g}' for w in v.weights)})"
     what = (f"the printed moment law (contact_moment = seed) flutters in dynamics with transverse or rotational "
             f"motion ({motion}): linearised at the run's overlap {dn:.3g} m, {cell} has complex omega^2, "
             f"{rate_text(v)}")
@@ -427,7 +427,8 @@ class GrowthGuard:
         W, D = float(rec.book.work.sum()), float(rec.book.dissipated.sum())
         e = T + Up + D - W - self.E0
         scale = max(self.E_in, abs(W), 1e-300)
-        if np.isfinite(e) and e <= self.tol * scale:
+        # (a run at rest: e is the round-off of T + U, sums of O(U(0)) numbers)
+        if np.isfinite(e) and (e <= self.tol * scale or e <= 1e-8 * abs(self.E0)):
             return None
         grown = "beyond every float" if not np.isfinite(e) else f"{e / scale:.3g} times"
         law = getattr(pb.law, "moment_law", None)

@@ -288,7 +288,7 @@ def test_a_state_outside_the_validity_ends_the_run():
     from mpdem_petsc.validity import ValidityError
 
     with pytest.raises(ValidityError, match=r"\|omega\| = .* time step \d+ at t = ") as err:
-        dyn("string", particles=31, preload=True, Fy=0.0, load_steps=1, pulse="theta", pulse_amplitude=2e4,
+        dyn("string", particles=31, preload=True, Fy=0.0, load_steps=1, pulse="theta", pulse_amplitude=3e4,
             output_every=1)
     assert err.value.results.runs[0].frames
 

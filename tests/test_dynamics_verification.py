@@ -234,8 +234,11 @@ def test_energy_drift_of_the_nonlinear_string_is_second_order():
 @pytest.mark.parametrize("scene", ["fig9", "fig13"])
 def test_dynamic_relaxation_ends_at_the_static_answer(scene):
     """-damping with -relax_tol: the damped run from the preload under the ramped transverse
-    load stops at |R| ≤ tol |F| with T decayed, at the static answer to 1e-6."""
-    static = solve(scene, load_steps=4).runs[0]
+    load stops at |R| ≤ tol |F| with T decayed, at the static answer to 1e-6.  The preset's
+    printed moment law flutters in time: the run uses the consistent law (issue 20, item 1), so
+    the answer is the consistent law's static one (the printed law's: -allow_flutter,
+    tests/test_flutter.py)."""
+    static = solve(scene, load_steps=4, contact_moment="consistent").runs[0]
     res = dyn(scene, petsc={"ts_time_step": 1e-4, "ts_max_time": 0.2, "ts_alpha_radius": 0.5}, preload=True,
               load_steps=4, damping=1000.0, relax_tol=1e-8, load_history="ramp", load_time=1e-3)
     rr = res.runs[0]
