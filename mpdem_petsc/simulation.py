@@ -169,7 +169,9 @@ class Simulation:
     database.  A bad option value, or an ``output`` whose folder is missing or takes no
     file (`scenes.check_output_path`), raises `SceneError` before the set-up; an option PETSc
     never read is reported after the run by a `UserWarning` (and in
-    ``Results.unused_options``)."""
+    ``Results.unused_options``).  ``notify``: a callable taking the one-line notes of a run
+    (a dynamic run that replaces the printed moment law, `stability`; the driver prints them on
+    stdout); None: each is a `UserWarning`."""
 
     def __init__(self, params: dict, monitor=None, *, petsc: dict | None = None, options_prefix: str | None = None,
                  notify=None):
