@@ -126,7 +126,7 @@ def _main(argv, guard) -> int:
         return params
     try:
         sim = Simulation(params, monitor=_progress(params["quiet"] or not root), options_prefix="",
-                         notify=lambda line: out.write(line + "\n"))
+                         notify=(lambda line: None) if want_help else (lambda line: out.write(line + "\n")))
     except SceneError as exc:
         return _fail(str(exc))
     if want_help:
