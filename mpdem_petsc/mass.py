@@ -27,11 +27,27 @@ particle and per element:
 
     particles   1 in B^DE (M^{DE,Q}),  1 - r̂ in B̂ (M̂^Q, eq. 111) and for the ghosts in B̃
                 (M^Q̂, eq. 110)
-    elements    r̂ in B̂ (M̂^D̂ = r̂⟨m⟩, eq. 112),  r̂ + r̃_e in B̃ (M̃ = r̂⟨m⟩ + r̃^e m, eq.
-                112-113),  1 in B̄ (M̄^D, eq. 113)
+    elements    r̂⟨m^e⟩ in B̂ (M̂^D̂, eq. 112),  r̂⟨m^e⟩ + r̃_e m^e in B̃ (M̃, eq. 112-113),
+                m^e in B̄ (M̄^D, eq. 113)
 
-with the homogenized ⟨m^e⟩ taken as the FE element mass m^e (the issue's reading) and r̃^e the
-volume fraction of element e outside the ghost spheres (the same number as q̃_e, eq. 119).
+⟨m^e⟩ is the homogenised mass of the particles (docs/DECISIONS.md I20.2): r̂ = 1 is "full
+continuum homogenization of the underlying particle kinetic energy", so ⟨·⟩ acts on the
+particles' mass, not on the rod's.  Element e of B̂ ∪ B̃ receives the mass M_e and rotary
+inertia J_e of the spheres it homogenises (`homogenized_inertia`: each sphere whose weight
+drops by r̂ is shared among the overlap elements by its volume in each) as a uniform line
+density M_e/h_e, J_e/h_e, spread by the element's own shape functions:
+
+    ⟨m^{u,e}⟩ = M_e/6 [[2, 1], [1, 2]],  ⟨m^{v,e}⟩ = M_e/30 [[4, -1, 2], [-1, 4, 2], [2, 2, 16]],
+    ⟨m^{θ,e}⟩ = J_e/6 [[2, 1], [1, 2]]        (eqs. 42-48 with ρA → M_e/h_e, ρ(I+Aj) → J_e/h_e)
+
+or their row sums with ``-fe_mass lumped``.  Every field's block sums to M_e (J_e), so
+r̂⟨m^e⟩ carries exactly the r̂ share the spheres lost: for every r̂ ∈ [0, 1] and every ρ_FE the
+total mass is that of the (moving) spheres plus the rod outside them (B̄ and the fraction r̃_e
+of each B̃ element), and the same for the rotary inertia.  r̃^e = q̃_e is the volume fraction
+of element e outside the spheres (eq. 113's "non-overlapping continuum part"): the rod's
+own mass there, not scaled by r̂.  When the rod has the spheres' line density and every
+element holds whole spheres' worth of volume (the wave scene, `-mass_split volume`),
+⟨m^e⟩ = m^e to round-off.
 The weighted masses are `MassModel`: a (Np, 3) particle mass per dof and the (Ne, 7, 7)
 weighted element blocks; T = ½ Σ m_p v_p² + ½ Σ_e v_eᵀ m_e v_e is its kinetic energy
 (`energy`).
@@ -139,14 +155,80 @@ def particle_mass_weights(layout: Layout, rhat: float) -> np.ndarray:
 
 
 def element_mass_weights(layout: Layout, rhat: float) -> np.ndarray:
-    """(Ne,) kinetic-energy weight of each element (eqs. 112-113): r̂ in B̂, r̂ + r̃_e in B̃
-    (r̃_e = q̃_e, the volume fraction outside the ghosts), 1 in B̄."""
+    """(Ne,) weight of each element's own mass m^e (eqs. 112-113): 0 in B̂ (its kinetic energy
+    there is the particles', homogenised: `homogenized_inertia`), r̃_e in B̃ (r̃_e = q̃_e, the
+    volume fraction outside the spheres), 1 in B̄.  ``rhat`` does not enter: r̂ weighs ⟨m^e⟩."""
     reg = layout.element_region
     w = np.ones(reg.size)
-    w[reg == R_HAT] = rhat
+    w[reg == R_HAT] = 0.0
     tilde = reg == R_TILDE
-    w[tilde] = rhat + layout.qtilde[tilde]
+    w[tilde] = layout.qtilde[tilde]
     return w
+
+
+def homogenized_share(layout: Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The spheres the overlap elements homogenise (eqs. 110-113, docs/DECISIONS.md I20.2):
+    triplets (particle α, element e, s_αe) with s_αe the fraction of sphere α's mass and rotary
+    inertia that ⟨m^e⟩ carries.  Σ_e s_αe = c_α, the share of α's kinetic energy that r̂ moves
+    to the continuum: the particle weight is a_α - r̂ c_α (`particle_mass_weights`), so c_α =
+    w_α(r̂=0) - w_α(r̂=1) — 1 for a free sphere of B̂ or a ghost with `-mass_split centroid`, its
+    volume fraction inside B̂ ∪ B̃ with `volume`, 0 for a fixed sphere.  c_α is shared among the
+    overlap elements in proportion to the sphere's volume inside each (a sphere centred on a
+    node: half to each side; the one centred on mesh_start, by centroid: all of it to the first
+    element).  Vectorised over spheres; the loop runs over the few elements one sphere spans."""
+    empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
+    Np, Ne = layout.n_particles, layout.n_elements
+    if not (layout.coupled and Np and Ne):
+        return empty
+    c = particle_mass_weights(layout, 0.0) - particle_mass_weights(layout, 1.0)
+    alpha = np.nonzero(c > 0.0)[0]
+    if not alpha.size:
+        return empty
+    nodes, R = layout.nodes, float(layout.radius)
+    n_ov = int(np.count_nonzero(layout.element_region != R_BAR))  # B̂ ∪ B̃: elements 0 … n_ov-1
+    x = layout.xp[alpha]
+    lo = np.clip(np.searchsorted(nodes, x - R, side="right") - 1, 0, n_ov - 1)
+    hi = np.clip(np.searchsorted(nodes, x + R, side="left") - 1, 0, n_ov - 1)
+    P, E, V = [], [], []
+    for off in range(int(np.max(hi - lo)) + 1):
+        e = lo + off
+        ok = e <= hi
+        e = np.minimum(e, n_ov - 1)
+        vol = np.where(ok, sphere_volume_in_slab(x, R, nodes[e], nodes[e + 1]), 0.0)
+        P.append(alpha)
+        E.append(e)
+        V.append(vol)
+    P, E, V = np.concatenate(P), np.concatenate(E), np.concatenate(V)
+    total = np.bincount(P, weights=V, minlength=Np)
+    keep = V > 0.0
+    P, E, V = P[keep], E[keep], V[keep]
+    return P, E, c[P] * V / total[P]
+
+
+def homogenized_inertia(layout: Layout, m: float, Ip: float) -> tuple[np.ndarray, np.ndarray]:
+    """(M_e, J_e) of every element (Ne,): the mass and rotary inertia of the spheres (each of
+    mass ``m``, rotary inertia ``Ip``) that ⟨m^e⟩ homogenises (`homogenized_share`); zero in B̄."""
+    Ne = layout.n_elements
+    _, e, s = homogenized_share(layout)
+    share = np.bincount(e, weights=s, minlength=Ne) if Ne else np.zeros(0)
+    return m * share, Ip * share
+
+
+def homogenized_mass(layout: Layout, m: float, Ip: float, lumped: bool = False) -> np.ndarray:
+    """⟨m^e⟩ (Ne, 7, 7) in the nodal dof order: the homogenised M_e, J_e (`homogenized_inertia`)
+    as a uniform line density spread by the element's shape functions, i.e. eqs. 42-48 with
+    ρA h → M_e and ρ(I + Aj) h → J_e (module docstring); ``lumped``: its row sums."""
+    M, J = homogenized_inertia(layout, m, Ip)
+    out = np.zeros((M.size, 7, 7))
+    for dofs, block, amount in ((_U, _M2, M), (_V, _MVV, M), (_T, _M2, J)):
+        idx = np.array(dofs)
+        out[:, idx[:, None], idx[None, :]] = amount[:, None, None] * block
+    if lumped:
+        rows = out.sum(axis=2)
+        out = np.zeros_like(out)
+        k = np.arange(7)
+        out[:, k, k] = rows
+    return out
 
 
 @dataclass
@@ -200,16 +282,20 @@ def mass_model(layout: Layout, radius: float | None, rho_de: float, section: Mic
                rho_fe: float, rhat: float = 0.0, lumped: bool = False) -> MassModel:
     """The `MassModel` of a layout: spheres of ``radius`` and density ``rho_de``, the rod of
     ``section`` and density ``rho_fe`` (consistent or ``lumped`` element mass), kinetic-energy
-    factor ``rhat`` (r̂, eqs. 110-113)."""
+    factor ``rhat`` (r̂, eqs. 110-113): element blocks r̂⟨m^e⟩ + w_e m^e (`homogenized_mass`,
+    `element_mass_weights`)."""
     Np, Ne = layout.n_particles, layout.n_elements
     mp = np.zeros((Np, 3))
+    m = Ip = 0.0
     if Np:
         m, Ip = sphere_mass(radius, rho_de)
         mp[:] = (m, m, Ip)
     me = element_mass(section, layout.h, rho_fe, lumped) if Ne else np.zeros((0, 7, 7))
     wp = particle_mass_weights(layout, rhat) if Np else np.zeros(0)
-    we = element_mass_weights(layout, rhat) if Ne else np.zeros(0)
-    return MassModel(layout, mp * wp[:, None], element_dofs(Ne), me * we[:, None, None], mp, me)
+    blocks = me * element_mass_weights(layout, rhat)[:, None, None] if Ne else me
+    if Ne and Np and rhat != 0.0:
+        blocks = blocks + rhat * homogenized_mass(layout, m, Ip, lumped)
+    return MassModel(layout, mp * wp[:, None], element_dofs(Ne), blocks, mp, me)
 
 
 def augmented_mass_triplets(dm, mass: MassModel, G: Triplets) -> Triplets:
@@ -265,5 +351,6 @@ def particle_regions(layout: Layout) -> np.ndarray:
 
 
 __all__ = ["FE_MASSES", "sphere_mass", "micro_inertia", "element_mass", "element_mass_quadrature",
-           "particle_mass_weights", "element_mass_weights", "MassModel", "mass_model", "augmented_mass_triplets",
+           "particle_mass_weights", "element_mass_weights", "homogenized_share", "homogenized_inertia",
+           "homogenized_mass", "MassModel", "mass_model", "augmented_mass_triplets",
            "particle_regions", "R_BAR", "FREE_DE"]

@@ -86,8 +86,10 @@ def _reduced_kinetic_energy(pb, Maug, v):
 @pytest.mark.parametrize("rhat", [0.0, 0.35, 1.0])
 def test_partition_of_a_rigid_motion(scene, rhat):
     """Eqs. 110-113: a rigid translation (u or v) and rotation carries the partitioned total
-    mass/rotary inertia (the scene without its clamp): Σ_DE m + (1 - r̂)(Σ_B̂ m + Σ_ghost m) + Σ_B̂ r̂ m^e + Σ_B̃ (r̂ + r̃) m^e
-    + Σ_B̄ m^e, counted here from the roles and the element sizes."""
+    mass/rotary inertia (the scene without its clamp), whatever r̂: the weights 1 - r̂ of the
+    overlap's spheres and r̂ of the homogenised ⟨m^e⟩ add up to the spheres' whole mass, so
+    the total is Σ m (every sphere) + Σ_B̃ r̃ m^e + Σ_B̄ m^e, counted here from the roles and the
+    element sizes (docs/DECISIONS.md I20.2)."""
     pb, run = _problem(scene, free_end=True)
     lay = run.layout
     rho_de, rho_fe = 2500.0, 3100.0
@@ -95,11 +97,11 @@ def test_partition_of_a_rigid_motion(scene, rhat):
     Maug = dense_triplets(augmented_mass_triplets(pb.dofmap, mm, pb.G_ghost), (pb.n, pb.n))
     m = rho_de * 4 / 3 * np.pi * run.law.radius**3
     role, reg = lay.particle_role, lay.element_region
-    wdof = np.where(role == FREE_DE, 1.0, np.where((role == FREE_HAT) | (role == GHOST), 1 - rhat, 0.0))
-    welem = np.select([reg == R_HAT, reg == R_TILDE, reg == R_BAR], [rhat, rhat + lay.qtilde, 1.0])
+    n_spheres = np.count_nonzero(role != FIXED)
+    welem = np.select([reg == R_HAT, reg == R_TILDE, reg == R_BAR], [0.0, lay.qtilde, 1.0])
     A, I, j = run.section.area, run.section.inertia, run.section.ell**2 / 10
-    totals = {0: wdof.sum() * m + (welem * rho_fe * A * lay.h).sum(),
-              2: wdof.sum() * 0.4 * m * run.law.radius**2 + (welem * rho_fe * (I + A * j) * lay.h).sum()}
+    totals = {0: n_spheres * m + (welem * rho_fe * A * lay.h).sum(),
+              2: n_spheres * 0.4 * m * run.law.radius**2 + (welem * rho_fe * (I + A * j) * lay.h).sum()}
     totals[1] = totals[0]
     comp = np.concatenate([np.tile([0, 1, 2], pb.Np), np.array([0, 1, 2, 1])[np.arange(pb.nD) % 4],
                            np.full(pb.nZ, -1)])
@@ -113,15 +115,15 @@ def test_partition_of_a_rigid_motion(scene, rhat):
     pb.destroy()
 
 
-def test_full_overlap_mass_is_conserved_by_the_partition():
-    """Full overlap with the rod's density making each B̂ element as heavy as the spheres in
-    it: the total mass of the partition does not depend on r̂ (the kinetic energy moves from
-    the spheres to the homogenized continuum)."""
+@pytest.mark.parametrize("rho_fe", [900.0, 2500.0, 7800.0])
+def test_full_overlap_mass_is_conserved_by_the_partition(rho_fe):
+    """Full overlap: the total mass of the partition is the moving spheres' for every r̂ and
+    every rod density (the kinetic energy moves from the spheres to the homogenised continuum,
+    ⟨m^e⟩ being the spheres' mass, not the rod's)."""
     pb, run = _problem("fig9")
     lay = run.layout
     m, _ = sphere_mass(run.law.radius, 2500.0)
     movable = np.sum(lay.particle_role != FIXED)
-    rho_fe = movable * m / (run.section.area * (lay.nodes[-1] - lay.nodes[0]))
     totals = [mass_model(lay, run.law.radius, 2500.0, run.section, rho_fe, r).total()["u"] for r in (0, 0.5, 1)]
     assert totals == pytest.approx([movable * m] * 3, rel=1e-12)
     pb.destroy()

@@ -53,13 +53,14 @@ def test_calibrated_rod_carries_the_chains_long_waves():
 def test_volume_split_counts_every_half_sphere_once(rhat):
     """The partition's total mass is the string's (N - ½ spheres: the last one's right half is
     the rod's) plus the rod beyond the last sphere's centre, exactly with -mass_split volume;
-    by centroids it is off by (½ - r̂)m (the sphere on tilde_end counted whole, the one on
-    mesh_start by 1 - r̂)."""
+    by centroids it is off by m/2 for every r̂ (the sphere on tilde_end counted whole, as a
+    ghost and in ⟨m^e⟩, under the B̄ rod's half cell; the one on mesh_start is whole either
+    way: what its weight 1 - r̂ loses, ⟨m^e⟩ of the first element gets)."""
     p = scene(rhat=rhat)
     chain = chain_at_preload(law_of_wave(p), p["de_rho"], p["Fx"])
     xN = (p["particles"] - 1) * chain.d
     want = (p["particles"] - 0.5) * chain.m + chain.m / chain.d * (p["mesh_end"] - xN)
-    for split, off in (("volume", 0.0), ("centroid", (0.5 - rhat) * chain.m)):
+    for split, off in (("volume", 0.0), ("centroid", 0.5 * chain.m)):
         lay = build_runs(dict(p, mass_split=split))[0].layout
         mm = mass_model(lay, p["de_radius"], p["de_rho"], section_of(p), p["fe_rho"], rhat, lumped=True)
         assert mm.total()["u"] - want == pytest.approx(off, abs=1e-12 * want)
