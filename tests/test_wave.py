@@ -49,6 +49,25 @@ def test_calibrated_rod_carries_the_chains_long_waves():
     assert np.all(lay.qtilde == 0.0)
 
 
+@pytest.mark.parametrize("fe_mass", ["lumped", "consistent"])
+def test_homogenised_mass_is_the_calibrated_rods_in_the_wave_scene(fe_mass):
+    """The rod carries the chain's line density and every overlap element holds 4 spheres' worth
+    of volume (volume split): ⟨m^e⟩, the spheres' mass spread over the element (eq. 112,
+    docs/DECISIONS.md I20.2), is the rod's own m^e there to round-off, so the scene's masses
+    and numbers are those it had when ⟨m^e⟩ was read as m^e."""
+    from mpdem_petsc.mass import element_mass, homogenized_mass, sphere_mass
+    from mpdem_petsc.partitioning import R_BAR
+
+    p = scene(hat_elements=2)
+    lay = build_runs(p)[0].layout
+    m, Ip = sphere_mass(p["de_radius"], p["de_rho"])
+    hom = homogenized_mass(lay, m, Ip, fe_mass == "lumped")
+    own = element_mass(section_of(p), lay.h, p["fe_rho"], fe_mass == "lumped")
+    ov = lay.element_region != R_BAR
+    assert np.count_nonzero(ov) == 3 and not np.any(hom[~ov])
+    assert np.allclose(hom[ov], own[ov], rtol=1e-12, atol=0)
+
+
 @pytest.mark.parametrize("rhat", [0.0, 0.5, 1.0])
 def test_volume_split_counts_every_half_sphere_once(rhat):
     """The partition's total mass is the string's (N - ½ spheres: the last one's right half is
