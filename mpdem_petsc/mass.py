@@ -48,6 +48,7 @@ of element e outside the spheres (eq. 113's "non-overlapping continuum part"): t
 own mass there, not scaled by r̂.  When the rod has the spheres' line density and every
 element holds whole spheres' worth of volume (the wave scene, `-mass_split volume`),
 ⟨m^e⟩ = m^e to round-off.
+
 The weighted masses are `MassModel`: a (Np, 3) particle mass per dof and the (Ne, 7, 7)
 weighted element blocks; T = ½ Σ m_p v_p² + ½ Σ_e v_eᵀ m_e v_e is its kinetic energy
 (`energy`).
