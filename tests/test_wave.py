@@ -49,17 +49,37 @@ def test_calibrated_rod_carries_the_chains_long_waves():
     assert np.all(lay.qtilde == 0.0)
 
 
+@pytest.mark.parametrize("fe_mass", ["lumped", "consistent"])
+def test_homogenised_mass_is_the_calibrated_rods_in_the_wave_scene(fe_mass):
+    """The rod carries the chain's line density and every overlap element holds 4 spheres' worth
+    of volume (volume split): ⟨m^e⟩, the spheres' mass spread over the element (eq. 112,
+    docs/DECISIONS.md I20.2), is the rod's own m^e there to round-off, so the scene's masses
+    and numbers are those it had when ⟨m^e⟩ was read as m^e."""
+    from mpdem_petsc.mass import element_mass, homogenized_mass, sphere_mass
+    from mpdem_petsc.partitioning import R_BAR
+
+    p = scene(hat_elements=2)
+    lay = build_runs(p)[0].layout
+    m, Ip = sphere_mass(p["de_radius"], p["de_rho"])
+    hom = homogenized_mass(lay, m, Ip, fe_mass == "lumped")
+    own = element_mass(section_of(p), lay.h, p["fe_rho"], fe_mass == "lumped")
+    ov = lay.element_region != R_BAR
+    assert np.count_nonzero(ov) == 3 and not np.any(hom[~ov])
+    assert np.allclose(hom[ov], own[ov], rtol=1e-12, atol=0)
+
+
 @pytest.mark.parametrize("rhat", [0.0, 0.5, 1.0])
 def test_volume_split_counts_every_half_sphere_once(rhat):
     """The partition's total mass is the string's (N - ½ spheres: the last one's right half is
     the rod's) plus the rod beyond the last sphere's centre, exactly with -mass_split volume;
-    by centroids it is off by (½ - r̂)m (the sphere on tilde_end counted whole, the one on
-    mesh_start by 1 - r̂)."""
+    by centroids it is off by m/2 for every r̂ (the sphere on tilde_end counted whole, as a
+    ghost and in ⟨m^e⟩, under the B̄ rod's half cell; the one on mesh_start is whole either
+    way: what its weight 1 - r̂ loses, ⟨m^e⟩ of the first element gets)."""
     p = scene(rhat=rhat)
     chain = chain_at_preload(law_of_wave(p), p["de_rho"], p["Fx"])
     xN = (p["particles"] - 1) * chain.d
     want = (p["particles"] - 0.5) * chain.m + chain.m / chain.d * (p["mesh_end"] - xN)
-    for split, off in (("volume", 0.0), ("centroid", (0.5 - rhat) * chain.m)):
+    for split, off in (("volume", 0.0), ("centroid", 0.5 * chain.m)):
         lay = build_runs(dict(p, mass_split=split))[0].layout
         mm = mass_model(lay, p["de_radius"], p["de_rho"], section_of(p), p["fe_rho"], rhat, lumped=True)
         assert mm.total()["u"] - want == pytest.approx(off, abs=1e-12 * want)
