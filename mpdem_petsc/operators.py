@@ -261,3 +261,164 @@ def constraint_triplets(dm, ks: float, K: Triplets, G: Triplets, N: Triplets, M:
     if not parts:
         return Triplets.empty()
     return Triplets(*(np.concatenate(a) for a in zip(*parts)))
+
+
+# ---------------------------------------------------------------------- L·x in difference coordinates
+_LD = np.longdouble
+
+
+class _Interpolation:
+    """The particles of ``role`` interpolated by the elements of ``region`` (eqs. 74-77), with
+    their shape functions in extended precision from the positions' own differences:
+    t = (x^α - x1)/h = (1 + ξ)/2, x^α - x1 and h exact differences of the float64 data."""
+
+    def __init__(self, layout: Layout, role: int, region: int):
+        pts = interpolation_points(layout, role, region)
+        self.empty = pts is None
+        if self.empty:
+            return
+        pid, e, _, _ = pts
+        nodes = layout.nodes
+        x1 = nodes[e].astype(_LD)
+        self.pid, self.e = pid, e
+        self.h = nodes[e + 1].astype(_LD) - x1
+        self.dx = layout.xp[pid].astype(_LD) - x1
+        t = self.dx / self.h
+        xi = 2 * t - 1
+        self.Nu = np.stack([1 - t, t])  # N^u = N^θ (eq. 52): corners 1, 2
+        self.Nv = np.stack([xi * (xi - 1) / 2, xi * (xi + 1) / 2, 1 - xi * xi])  # eq. 53: 1, 2, middle
+        self.dofs = element_dofs(layout.n_elements)[e]  # (n, 7) u1 v1 θ1 v3 u2 v2 θ2
+        # runs of particles in one element (centroids increase along x)
+        self.starts = np.flatnonzero(np.concatenate([[True], e[1:] != e[:-1]]))
+
+    def error(self, P, d):
+        """(3, n) N d - q at the particles, written against the element's rigid motion
+        r = (u1, v1 + θ1 (x - x1), θ1): N (d - r) - (q - r(x^α)) (N reproduces r exactly), so
+        every term is a difference and a rigid translation or rotation gives zero to round-off
+        of the differences (d (nD,) and P (Np, 3) extended)."""
+        u1, v1, t1, v3, u2, v2, t2 = d[self.dofs].T
+        q = P[self.pid]
+        eu = self.Nu[1] * (u2 - u1) - (q[:, 0] - u1)
+        ev = (self.Nv[1] * ((v2 - v1) - t1 * self.h) + self.Nv[2] * ((v3 - v1) - t1 * (self.h / 2))
+              - ((q[:, 1] - v1) - t1 * self.dx))
+        et = self.Nu[1] * (t2 - t1) - (q[:, 2] - t1)
+        return np.stack([eu, ev, et])
+
+    def interpolate(self, d):
+        """(3, n) N d at the particles (d a force-like field: nothing to remove)."""
+        u1, v1, t1, v3, u2, v2, t2 = d[self.dofs].T
+        return np.stack([self.Nu[0] * u1 + self.Nu[1] * u2,
+                         self.Nv[0] * v1 + self.Nv[1] * v2 + self.Nv[2] * v3,
+                         self.Nu[0] * t1 + self.Nu[1] * t2])
+
+    def transpose(self, c, out, rows):
+        """out[rows[dof]] += (Nᵀ c)[dof] for per-particle values c (3, n): summed element by
+        element (one run of particles each), then added one local dof at a time (distinct
+        rows within a local dof); ``rows`` (nD,) maps an FE dof to its row, -1 for none."""
+        Nu, Nv = self.Nu, self.Nv
+        parts = (Nu[0] * c[0], Nv[0] * c[1], Nu[0] * c[2], Nv[2] * c[1], Nu[1] * c[0], Nv[1] * c[1], Nu[1] * c[2])
+        edofs = self.dofs[self.starts]
+        for j, v in enumerate(parts):
+            r = rows[edofs[:, j]]
+            ok = r >= 0
+            out[r[ok]] += np.add.reduceat(v, self.starts)[ok]
+
+
+class DifferenceRows:
+    """L·x, every linear row of the augmented system (`constraint_triplets`, problem
+    docstring), evaluated in difference coordinates in np.longdouble (issue 20, item 6).
+
+    L's entries are float64 roundings of sums of products (k_e entries such as (2A/h)G·7/6,
+    shape functions at a ξ formed from absolute positions), so the rounded L no longer
+    annihilates a rigid translation or a rigid rotation exactly: applied to a base state of
+    ~10² m (v ≈ φ·x along a long chain) it leaves a spurious force of ~1e-16·|L||x| a row,
+    coherent along the chain, whose response moved the tip q_y of the full overlap by 6e-10
+    (10⁴ spheres), 4.3e-7 (10⁵), 4e-4 (10⁶) relative.  Summing the rounded entries exactly
+    (`assembly._SlotSums`) removes only what the slot sums lose, not the rounding of each
+    element's own entries.  Here every row is evaluated from differences instead:
+
+    * an element's rows as k_w^e (d^e - r^e), r^e = (u1, v1 + θ1 (x - x1), θ1) its rigid
+      motion (k^e r^e = 0 for both beam forms, eqs. 54-58), so the rounded entries multiply
+      the element's deformation only;
+    * a projection row (eq. 81: k_s (M D̂ - N_QD̂ᵀ P) = k_s N_QD̂ᵀ (N D̂ - P)) and a ghost row
+      (eq. 78: k_s (P - N D)) from each particle's interpolation error against the same
+      rigid motion (`_Interpolation.error`), the shape functions from the positions'
+      differences in extended precision;
+    * the Z terms (k_s N_QD̂ Z, k_s M Z: Z is a force, not a position) and the diagonal rows
+      (k_s P of a fixed sphere, k_s Ď of a clamped dof) as they are.
+
+    In exact arithmetic this is L·x; a rigid translation plus a rigid rotation of any state
+    gives zero to round-off of the differences.  The Jacobian and the increments' float64
+    L·w keep PETSc's rounded L (`precision.IncrementalState`): they only decide how Newton
+    steps, and an increment is small."""
+
+    def __init__(self, dm, layout: Layout, ks: float, K_blocks):
+        self.dm, self.ks = dm, _LD(ks)
+        self.fixed = np.nonzero(dm.pdof_role == FIXED)[0]
+        self.Ne = dm.Ne
+        if not dm.Ne:
+            return
+        self.clamped = np.nonzero(dm.fe_role == FE_CLAMPED)[0]
+        nodes = layout.nodes
+        self.h = nodes[1:].astype(_LD) - nodes[:-1].astype(_LD)
+        self.edofs, self.kw = K_blocks
+        # where an element row goes: a free FE row (+), a Z row (-, the B_D̂Qᵀ K_w Ď part), or
+        # nowhere (a clamped row is k_s Ď)
+        role = dm.fe_role[self.edofs]
+        self.erow = np.full(self.edofs.shape, -1, dtype=np.int64)
+        self.esign = np.zeros(self.edofs.shape)
+        free = role == FE_FREE
+        self.erow[free] = dm.fe_index(self.edofs[free])
+        self.esign[free] = 1.0
+        if dm.coupled:
+            hat = role == FE_PRESCRIBED
+            self.erow[hat] = dm.z_index_of_fe(self.edofs[hat])
+            self.esign[hat] = -1.0
+        self.ghost = _Interpolation(layout, GHOST, R_TILDE)
+        self.hat = _Interpolation(layout, FREE_HAT, R_HAT) if dm.coupled else None
+        if self.hat is not None:
+            self.prescribed = dm.fe_role == FE_PRESCRIBED
+            self.d_rows = np.where(self.prescribed, dm.fe_index(np.arange(dm.nD)), -1)
+            self.z_rows = np.where(self.prescribed, dm.z_index(np.maximum(dm.zidx, 0)), -1)
+
+    def element_forces(self, d):
+        """(Ne, 7) k_w^e (d^e - r^e), extended (d (nD,) extended)."""
+        u1, v1, t1, v3, u2, v2, t2 = d[self.edofs].T
+        zero = np.zeros_like(u1)
+        delta = (zero, zero, zero, (v3 - v1) - t1 * (self.h / 2), u2 - u1, (v2 - v1) - t1 * self.h, t2 - t1)
+        f = np.zeros(self.edofs.shape, dtype=_LD)
+        for j in range(3, 7):  # (the rigid motion's own dofs have zero deformation)
+            f += self.kw[:, :, j].astype(_LD) * delta[j][:, None]
+        return f
+
+    def apply(self, x) -> np.ndarray:
+        """L·x (logical, np.longdouble) of a logical state x (float64 or extended)."""
+        dm, ks = self.dm, self.ks
+        x = np.asarray(x, dtype=_LD)
+        out = np.zeros(dm.n, dtype=_LD)
+        out[self.fixed] = ks * x[self.fixed]
+        if not self.Ne:
+            return out
+        P, d, Z = dm.particles(x), x[dm.oD : dm.oZ], x[dm.oZ :]
+        cl = dm.fe_index(self.clamped)
+        out[cl] = ks * x[cl]
+        f = self.element_forces(d)
+        for j in range(7):
+            r = self.erow[:, j]
+            ok = r >= 0
+            out[r[ok]] += self.esign[ok, j] * f[ok, j]
+        g = self.ghost
+        if not g.empty:
+            rows = 3 * g.pid[:, None] + np.arange(3)
+            out[rows] -= ks * g.error(P, d).T
+        h = self.hat
+        if h is not None and not h.empty:
+            dh = np.where(self.prescribed, d, 0)  # the projection's columns are D̂ only
+            zf = np.zeros(dm.nD, dtype=_LD)
+            zf[dm.hat_dofs] = Z
+            NZ = h.interpolate(zf)
+            rows = 3 * h.pid[:, None] + np.arange(3)
+            out[rows] += ks * NZ.T  # k_s N_QD̂ Z on the free particles
+            h.transpose(ks * h.error(P, dh), out, self.d_rows)  # k_s N_QD̂ᵀ (N D̂ - P)
+            h.transpose(ks * NZ, out, self.z_rows)  # k_s M Z
+        return out

@@ -58,13 +58,12 @@ class IncrementalState:
     global storage columns, rounded entries, their rounding errors); ``L``: the PETSc Mat
     of the rounded entries; ``gather``: the `dofmap.Gather` of ``contacts.gathered``."""
 
-    #: rows of L·base formed at a time (bounds the extended-precision temporaries)
-    ROWS_PER_CHUNK = 1 << 15
     #: an increment this small against the base updates L·base by its float64 L·w
     INCREMENTAL = 1e-3
 
-    def __init__(self, dm, contacts: LocalContacts, law, L_exact, L, gather):
+    def __init__(self, dm, contacts: LocalContacts, law, L_exact, L, gather, rows):
         self.dm = dm
+        self._rows = rows
         self.contacts = contacts
         self.law = law
         self.gather = gather
@@ -133,26 +132,18 @@ class IncrementalState:
         self.L_hi, self.L_lo = _two_sum(s, self.L_lo + e)
 
     def _linear(self):
-        """L·base for the owned rows in extended precision from L's exact entries (module
-        docstring), a block of rows at a time; none at a zero base."""
+        """L·base for the owned rows in extended precision, every row evaluated in difference
+        coordinates (`operators.DifferenceRows`: a rigid translation or rotation of the base
+        gives zero to round-off); none at a zero base."""
         self.base_s = self.dm.to_storage(self.base_x)
         if not np.any(self.base_s):
             self.L_hi, self.L_lo = np.zeros(self.dm.nloc), np.zeros(self.dm.nloc)
             return
-        ai, aj, hi, lo = self._L_exact
-        base = self.base_s.astype(np.longdouble)
-        out = np.zeros(self.dm.nloc, dtype=np.longdouble)
-        for r0 in range(0, self.dm.nloc, self.ROWS_PER_CHUNK):
-            r1 = min(r0 + self.ROWS_PER_CHUNK, self.dm.nloc)
-            a, b = int(ai[r0]), int(ai[r1])
-            if a == b:
-                continue
-            prod = hi[a:b].astype(np.longdouble)
-            prod += lo[a:b]
-            prod *= base[aj[a:b]]
-            starts = ai[r0:r1] - a
-            nonempty = ai[r0 + 1 : r1 + 1] > ai[r0:r1]
-            out[r0:r1][nonempty] = np.add.reduceat(prod, starts[nonempty])
+        logical = self._rows.apply(self.base_x)
+        out = np.empty(self.dm.n, dtype=np.longdouble)
+        out[self.dm.perm] = logical
+        del logical
+        out = out[self.dm.r0 : self.dm.r1]
         self.L_hi = out.astype(float)
         self.L_lo = (out - self.L_hi).astype(float)
 

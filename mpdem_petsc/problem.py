@@ -57,6 +57,7 @@ from .contactmap import ContactJacobian, Kinematics, build_contact_map, localize
 from .dofmap import DofMap, ModelError
 from .element import MicropolarSection
 from .operators import (
+    DifferenceRows,
     Triplets,
     blocks_to_triplets,
     constraint_parts,
@@ -164,7 +165,9 @@ class CoupledProblem:
         self.load_dofs = dm.load_dofs()
         self.b = np.zeros(dm.n)
         self.last_kinematics: Kinematics | None = None
-        self.state = IncrementalState(dm, self.contacts, law, self.L_exact, self.L, self._gather)
+        self.difference_rows = DifferenceRows(dm, layout, self.ks, self.K_blocks)
+        self.state = IncrementalState(dm, self.contacts, law, self.L_exact, self.L, self._gather,
+                                      self.difference_rows)
         self.n_jacobian = 0
 
     def _projection_triplets(self):

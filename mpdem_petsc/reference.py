@@ -1,18 +1,26 @@
-"""An extended-precision reference solution, to measure how accurate a float64 answer is.
+"""An extended-precision refinement of a float64 answer *of the project's own equations*.
 
 `refine(problem, x)` takes a converged state x of a `CoupledProblem` (serial) and improves it
 by Newton iterations whose *residual* is evaluated in np.longdouble (x86-64: 64-bit mantissa,
-ε = 1.1e-19) from positions kept in np.longdouble: the linear rows L·x are summed in extended
-precision, and the contact kinematics and forces (eqs. 60-62, 66, written out again here in
-extended precision, independently of `contact.HertzMindlin`) are formed from the extended
-positions.  The correction is solved with the float64 Jacobian (LU): it only has to be good
-enough for the iteration to contract, while the residual decides the fixed point.  The
-result is the equilibrium of the augmented system (eqs. 122, 125-126) to ~1e-19·cond
-instead of ~1e-16·cond.
+ε = 1.1e-19) from positions kept in np.longdouble: the linear rows through the problem's own
+difference-coordinate evaluation (`operators.DifferenceRows`, the rows the solver's base uses),
+and the contact kinematics and forces (eqs. 60-62, 66, written out again here in extended
+precision, independently of `contact.HertzMindlin`) formed from the extended positions.  The
+correction is solved with the float64 Jacobian (LU): it only has to be good enough for the
+iteration to contract, while the residual decides the fixed point.
+
+What it can see: how far float64 solving (the base + increment scheme, the tolerances, the
+solver choice) leaves the answer from the root of the project's equations — the residual's
+own rounding, a large increment resolved in float64, a loose tolerance.  What it cannot
+see: an error in those equations, since it takes the project's assembled operators, its
+element matrices, shape functions and roles.  Before issue 20 it took L's rounded entries,
+which do not annihilate a rigid rotation: the project then agreed with it to 1e-14 at 10⁴
+spheres while both were 6e-10 (10⁵: 4.3e-7, 10⁶: 4e-4) off eq. 122 in q_y.  The check that
+sees such errors is the independent solve of eq. 122 in tests/eq122.py (no operator code
+shared; bench/accuracy.py reports both).
 
 `field_errors(problem, x, ref)` is the error of x in every field, each relative to that
 field's largest magnitude: (qx, qy, ω) of the particles and (u, v, θ, v_mid) of the FE dofs.
-The benchmark reports it at 10⁴ … 10⁶ particles, the tests at 10⁴.
 """
 
 from __future__ import annotations
@@ -50,10 +58,8 @@ def _forces(law, P):
 def residual(problem, x) -> np.ndarray:
     """R(x) of the augmented system in extended precision, logical order (x: logical)."""
     dm = problem.dofmap
-    L = problem.L_triplets
     x = np.asarray(x, dtype=LD)
-    r = np.zeros(dm.n, dtype=LD)
-    np.add.at(r, L.rows, L.vals.astype(LD) * x[L.cols])
+    r = problem.difference_rows.apply(x)
     r[problem.load_dofs] -= np.asarray(problem.load, dtype=LD)
     if problem.Nc:
         cm = problem.contact_map
