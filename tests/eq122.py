@@ -30,7 +30,8 @@ The residual is evaluated in np.longdouble (x86-64: 64-bit mantissa, ε = 1.1e-1
 extended-precision unknowns; the positions are the scene's float64 centres and nodes (the
 data of the problem, taken as exact).  Newton from a closed-form start (the axial overlap of
 Fx through every contact, the projection of that q_x, nothing transverse), with the
-correction J⁻¹R solved in float64 by LU (MUMPS when PETSc has it): since the residual is
+correction J⁻¹R solved in float64 by PETSc's LU (the unknowns ordered along x, natural
+order: the matrix is banded): since the residual is
 extended-precision, the iteration is iterative refinement and converges to the root of the
 extended-precision residual whatever solves the correction, as long as it contracts.
 """
@@ -92,6 +93,22 @@ class Eq122:
         self.nQ = 3 * (Np - 1)
         self.nD = 4 * self.Ne  # every FE dof but the clamped node's three
         self.n = self.nQ + 2 * self.nD
+        self.order = self._spatial_order()
+
+    def _spatial_order(self):
+        """A permutation of the unknowns by position along x (ties: Λ, then D, then Q), so
+        that LU in that order eliminates neighbours first (the matrix is banded)."""
+        pos = [np.repeat(self.x[:-1], 3)]
+        kind = [np.full(self.nQ, 2)]
+        if self.coupled:
+            X = np.empty(self.nD)
+            for k in range(3):
+                X[k::4] = self.nodes[:-1]
+            X[3::4] = 0.5 * (self.nodes[:-1] + self.nodes[1:])
+            pos += [X, X]
+            kind += [np.ones(self.nD), np.zeros(self.nD)]
+        pos, kind = np.concatenate(pos), np.concatenate(kind)
+        return np.lexsort((np.arange(pos.size), kind, pos))  # slot → unknown
 
     # ---------------------------------------------------------------- geometry of the FE
     def _setup_fe(self):
@@ -351,10 +368,12 @@ class Eq122:
         ksp.setType("preonly")
         pc = ksp.getPC()
         pc.setType("lu")
-        packages = solver or ("mumps" if PETSc.Sys.hasExternalPackage("mumps") else "petsc")
+        packages = solver or "petsc"
         pc.setFactorSolverType(packages)
         if packages == "petsc":
-            pc.setFactorOrdering("nd")
+            pc.setFactorOrdering("natural")  # on the spatial order (`_spatial_order`)
+        slot = np.empty(self.n, dtype=np.int64)
+        slot[self.order] = np.arange(self.n)  # unknown → slot
         best = np.inf
         stall = 0
         try:
@@ -376,14 +395,17 @@ class Eq122:
                     A = PETSc.Mat().create(comm=PETSc.COMM_SELF)
                     A.setSizes((self.n, self.n))
                     A.setType(PETSc.Mat.Type.AIJ)
-                    A.setPreallocationCOO(rows.astype(PETSc.IntType), cols.astype(PETSc.IntType))
+                    A.setPreallocationCOO(slot[rows].astype(PETSc.IntType), slot[cols].astype(PETSc.IntType))
                     A.setValuesCOO(vals.astype(PETSc.ScalarType), addv=PETSc.InsertMode.ADD_VALUES)
                     A.assemble()
                     ksp.setOperators(A)
                 b, dx = A.createVecLeft(), A.createVecRight()
-                b.setArray(r.astype(float))
+                b.setArray(r.astype(float)[self.order])
                 ksp.solve(b, dx)
-                step = dx.getArray().astype(LD)
+                if ksp.getConvergedReason() < 0:
+                    raise RuntimeError(f"eq122: the LU solve of the correction failed ({ksp.getConvergedReason()})")
+                step = np.empty(self.n, dtype=LD)
+                step[self.order] = dx.getArray()
                 b.destroy()
                 dx.destroy()
                 # keep every overlap positive (the Hertz domain): a damped step if needed

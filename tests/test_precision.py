@@ -93,11 +93,12 @@ def test_worst_contact_and_median_overlap_of_the_last_residual():
     pb.destroy()
 
 
-def test_linear_rows_of_the_base_use_the_exact_entries_of_L():
-    """L·base is formed from L's exact entries (sums of element contributions): at a base of
-    10³ m (a far-travelled chain) it equals the contributions' own sum in extended precision
-    to ~1e-18·|L||x| a row, while L's float64-rounded entries alone leave ~1e-16·|L||x|: a
-    spurious force that, summed along a long chain, moves the answer (docs/DECISIONS.md A7)."""
+def test_linear_rows_of_the_base_are_the_difference_rows():
+    """L·base is formed in difference coordinates (`operators.DifferenceRows`, issue 20 item
+    6): at a base of 10³ m (a far-travelled chain) it is that evaluation to the ~1e-19 of the
+    float64 pair it is kept in, and it is L (its own contributions summed in extended
+    precision) to round-off of L's entries, ~1e-15 of the row's terms |L||x|.  What it avoids, the rounded
+    entries' response to a rigid motion, is tests/test_rigid_rows.py's."""
     from mpdem_petsc.element import MicropolarSection
 
     LD = np.longdouble
@@ -106,14 +107,16 @@ def test_linear_rows_of_the_base_use_the_exact_entries_of_L():
     rng = np.random.default_rng(5)
     x = 1e3 * (1.0 + 1e-3 * rng.standard_normal(pb.n))
     pb.reset_base(x)
+    mine = np.empty(pb.n, dtype=LD)
+    mine[pb.perm] = pb.difference_rows.apply(x)  # storage order, kept extended
+    scale = pb.ks * 1e3
+    assert np.max(np.abs(pb.L_base - mine)) <= 1e-18 * scale
     T = pb.L_triplets
     exact = np.zeros(pb.n, dtype=LD)
     np.add.at(exact, T.rows, T.vals.astype(LD) * x.astype(LD)[T.cols])
-    exact_s = np.empty(pb.n, dtype=LD)
-    exact_s[pb.perm] = exact  # storage order, kept extended
-    exact = exact_s
-    scale = pb.ks * 1e3
-    assert np.max(np.abs(pb.L_base - exact)) <= 1e-18 * scale
-    rounded = dense_L(pb).astype(LD) @ pb.to_storage(x).astype(LD)
-    assert np.max(np.abs(rounded - exact)) > 1e-17 * scale  # what the exact entries avoid
+    size = np.zeros(pb.n)
+    np.add.at(size, T.rows, np.abs(T.vals * x[T.cols]))
+    exact_s, size_s = np.empty(pb.n, dtype=LD), np.empty(pb.n)
+    exact_s[pb.perm], size_s[pb.perm] = exact, size
+    assert np.all(np.abs(pb.L_base - exact_s) <= 1e-14 * size_s)
     pb.destroy()
