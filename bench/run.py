@@ -11,10 +11,11 @@ study; BENCH_QUICK=1 runs a reduced set; BENCH_PARTS=ae (say) runs only those pa
     c. scaling of string, full, partial for N = 10², …, 10⁶ (time per Newton iteration, per
        particle, peak memory, iterations, final residual)
     d. solver choices on the coupled problem: LU, GMRES + ILU / ASM, matrix-free operator,
-       MUMPS, SNES tolerances: error of the whole answer against the extended-precision
-       reference against time (Pareto front, default marked)
+       MUMPS, SNES tolerances: error of the whole answer against the independent
+       extended-precision solve of eq. 122 against time (Pareto front, default marked)
     e. strong scaling on 1 and 2 ranks
-    f. accuracy of the default solve against the extended-precision reference, 10⁴ … 10⁶
+    f. accuracy of the default solve against the extended-precision references (an independent
+       solve of eq. 122, tests/eq122.py; the project's own equations refined), 10⁴ … 10⁶
     g. where the time and memory go at 10⁴, 10⁵, 10⁶ (wall, peak RSS, PETSc phases)
 """
 
@@ -192,10 +193,13 @@ def part_c(lines):
         lines += ["", f"![scaling]({f})", ""]
 
 
-def accuracy_child(scene, N, petsc=()):
-    """bench/accuracy.py in a fresh interpreter: solve, refine, errors (JSON) or None."""
-    p = subprocess.run([sys.executable, os.path.join(HERE, "accuracy.py"), scene, str(N), *petsc],
-                       capture_output=True, text=True, env=ENV, cwd=ROOT)
+def accuracy_child(scene, N, petsc=(), **env):
+    """bench/accuracy.py in a fresh interpreter: solve, refine, errors (JSON) or None.  With
+    BENCH_LOCK set (a lock file: a shared machine), a run at 10⁶ holds it (flock)."""
+    cmd = [sys.executable, os.path.join(HERE, "accuracy.py"), scene, str(N), *petsc]
+    if N >= 1000001 and os.environ.get("BENCH_LOCK"):
+        cmd = ["flock", os.environ["BENCH_LOCK"]] + cmd
+    p = subprocess.run(cmd, capture_output=True, text=True, env=dict(ENV, **env), cwd=ROOT)
     got = [ln for ln in p.stdout.splitlines() if ln.startswith("ACCURACY")]
     if not got:
         last = (p.stderr.strip().splitlines() or ["?"])[-1]
@@ -221,21 +225,24 @@ def part_d(lines):
     for tol in (1e-4, 1e-6, 1e-8, 1e-10, 1e-12):
         configs.append((f"LU, atol {tol:g}·‖F‖", ("-snes_atol", f"{tol * F:g}", "-snes_rtol", "0", "-snes_stol", "0")))
     lines += [f"## d. Solver choices (full overlap, {N} particles, one load step a stage)", "",
-              "Error: max over every field (qx, qy, ω of every particle; u, v, θ of every node) of the "
-              "difference to the extended-precision reference, relative to the field's largest magnitude.", "",
-              "| solver | solve [s] | Newton its | Jacobians | ‖R‖ step / ‖F‖ | error (max over fields) |",
-              "|---|---:|---:|---:|---:|---:|"]
+              "Error: max over every field (qx, qy, ω of every particle; u, v, θ, v_mid of every node) of the "
+              "difference to the independent extended-precision solve of eq. 122 (tests/eq122.py: no operator "
+              "code shared with the solver, residual in np.longdouble in difference coordinates), relative to "
+              "the field's largest magnitude; and to `mpdem_petsc.reference.refine` (the project's own "
+              "equations refined in np.longdouble: how well float64 solves them).", "",
+              "| solver | solve [s] | Newton its | Jacobians | ‖R‖ step / ‖F‖ | error vs eq. 122 | error vs refine |",
+              "|---|---:|---:|---:|---:|---:|---:|"]
     pts = []
     for name, opts in configs:
-        runs = [accuracy_child("full", N, opts) for _ in range(2)]
+        runs = [accuracy_child("full", N, opts, BENCH_LOAD_STEPS="1") for _ in range(2)]
         r = min(runs, key=lambda d: d.get("solve_s", 1e9))
         if "errors" not in r:
-            lines.append(f"| {name} | – | – | – | – | failed: {str(r.get('error'))[:90]} |")
+            lines.append(f"| {name} | – | – | – | – | failed: {str(r.get('error'))[:90]} | – |")
             print(lines[-1], flush=True)
             continue
-        err = max(r["errors"].values())
+        err = max(r["independent"].values())
         lines.append(f"| {name} | {r['solve_s']:.3f} | {r['its']} | {r['jacobians']} | "
-                     f"{r['step_residual'] / r['F']:.1e} | {err:.1e} |")
+                     f"{r['step_residual'] / r['F']:.1e} | {err:.1e} | {max(r['errors'].values()):.1e} |")
         pts.append((name, r["solve_s"], max(err, 1e-17)))
         print(lines[-1], flush=True)
 
@@ -251,7 +258,7 @@ def part_d(lines):
             d = name.startswith("LU, default")
             ax.loglog(t, e, "*" if d else "o", ms=13 if d else 6, color="C3" if d else "C0")
             ax.annotate(name, (t, e), fontsize=6)
-        ax.set(xlabel="solve time [s]", ylabel="max field error vs reference",
+        ax.set(xlabel="solve time [s]", ylabel="max field error vs eq. 122 (independent)",
                title="error vs cost (default: star)")
         ax.legend(fontsize=7)
         ax.grid(alpha=.3)
@@ -306,27 +313,38 @@ def part_e(lines):
 
 
 def part_f(lines):
-    """Accuracy against the extended-precision reference (bench/accuracy.py)."""
+    """Accuracy of the default solve against the two extended-precision references
+    (bench/accuracy.py): the independent solve of eq. 122 (full, string) and the project's
+    own equations refined (every scene)."""
     sizes = (10001, 100001) if QUICK else (10001, 100001, 1000001)
-    lines += ["## f. Accuracy against an extended-precision reference", "",
-              "Default solve, one load step a stage, then `mpdem_petsc.reference.refine` (Newton with the "
-              "residual in np.longdouble).  Error: max over each field, relative to the field's largest "
-              "magnitude.  ‖R‖: the float64 answer's residual evaluated in extended precision, and the "
-              "reference's.", "",
-              "| scene | N | qx | qy | ω | u | v | θ | ‖R‖ answer / ‖F‖ | ‖R‖ reference / ‖F‖ |",
-              "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    lines += ["## f. Accuracy against extended-precision references", "",
+              "The default solve (the scene's 4 load steps, default solver) against (1) the independent "
+              "solve of eq. 122 in tests/eq122.py — the scene rebuilt from its parameters with no operator "
+              "code shared with the solver, every force from differences of neighbouring unknowns, residual "
+              "in np.longdouble, own Jacobian, the Newton correction by PETSc's LU (iterative refinement "
+              "converges to the root of the extended-precision residual whatever solves the correction) — "
+              "for the full overlap and the string; (2) `mpdem_petsc.reference.refine`, the project's own "
+              "equations with the residual in np.longdouble (every scene; it cannot see an error in the "
+              "equations themselves).  Error: max over each field, relative to the field's largest "
+              "magnitude.  ‖R‖: the float64 answer's residual in extended precision.  Targets (issue 20): "
+              "1e-10 per field at 10⁴ and 10⁵, 1e-8 at 10⁶.", "",
+              "| scene | N | qx | qy | ω | u | v | θ | v_mid | vs refine (max) | ‖R‖ answer / ‖F‖ | tip q_y [m] |",
+              "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for scene in ("full", "partial", "string"):
         for N in sizes:
             r = accuracy_child(scene, N)
             if "errors" not in r:
                 lines.append(f"| {scene} | {N} | failed: {r.get('error')} |")
+                print(lines[-1], flush=True)
                 continue
-            e = r["errors"]
-            cells = " | ".join(f"{e[k]:.1e}" for k in ("qx", "qy", "omega", "u", "v", "theta"))
-            lines.append(f"| {scene} | {N} | {cells} | {r['residual_answer'] / r['F']:.1e} | "
-                         f"{r['residual_reference'] / r['F']:.1e} |")
+            e = r.get("independent")
+            cells = " | ".join(f"{e[k]:.1e}" for k in ("qx", "qy", "omega", "u", "v", "theta", "v_mid")) if e \
+                else " | ".join(["–"] * 7)
+            lines.append(f"| {scene} | {N} | {cells} | {max(r['errors'].values()):.1e} | "
+                         f"{r['residual_answer'] / r['F']:.1e} | {r['tip_qy']:.12g} |")
             print(lines[-1], flush=True)
-    lines.append("")
+    lines += ["", "The partial overlap (eqs. 125-126) has no independent solve here (its ghosts and B̃ weights "
+              "are not in tests/eq122.py): its row is the project's own equations only.", ""]
 
 
 PHASES = (("set-up", ("mpdemSetup",)), ("Jacobian", ("SNESJacobianEval",)),

@@ -269,20 +269,22 @@ _LD = np.longdouble
 
 class _Interpolation:
     """The particles of ``role`` interpolated by the elements of ``region`` (eqs. 74-77), with
-    their shape functions in extended precision from the positions' own differences:
-    t = (x^α - x1)/h = (1 + ξ)/2, x^α - x1 and h exact differences of the float64 data."""
+    their shape functions from the positions' own differences: t = (x^α - x1)/h = (1 + ξ)/2,
+    x^α - x1 and h exact differences of the float64 data (ξ formed as (2/h)(x - (x1+x2)/2)
+    carries the rounding of the midpoint, ε·|x|/h: a position error that grows along the
+    chain)."""
 
-    def __init__(self, layout: Layout, role: int, region: int):
+    def __init__(self, layout: Layout, role: int, region: int, dtype=_LD):
         pts = interpolation_points(layout, role, region)
         self.empty = pts is None
         if self.empty:
             return
         pid, e, _, _ = pts
         nodes = layout.nodes
-        x1 = nodes[e].astype(_LD)
+        x1 = nodes[e].astype(dtype)
         self.pid, self.e = pid, e
-        self.h = nodes[e + 1].astype(_LD) - x1
-        self.dx = layout.xp[pid].astype(_LD) - x1
+        self.h = nodes[e + 1].astype(dtype) - x1
+        self.dx = layout.xp[pid].astype(dtype) - x1
         t = self.dx / self.h
         xi = 2 * t - 1
         self.Nu = np.stack([1 - t, t])  # N^u = N^θ (eq. 52): corners 1, 2
@@ -295,7 +297,7 @@ class _Interpolation:
         """(3, n) N d - q at the particles, written against the element's rigid motion
         r = (u1, v1 + θ1 (x - x1), θ1): N (d - r) - (q - r(x^α)) (N reproduces r exactly), so
         every term is a difference and a rigid translation or rotation gives zero to round-off
-        of the differences (d (nD,) and P (Np, 3) extended)."""
+        of the differences (d (nD,), P (Np, 3))."""
         u1, v1, t1, v3, u2, v2, t2 = d[self.dofs].T
         q = P[self.pid]
         eu = self.Nu[1] * (u2 - u1) - (q[:, 0] - u1)
@@ -326,7 +328,7 @@ class _Interpolation:
 
 class DifferenceRows:
     """L·x, every linear row of the augmented system (`constraint_triplets`, problem
-    docstring), evaluated in difference coordinates in np.longdouble (issue 20, item 6).
+    docstring), evaluated in difference coordinates (issue 20, item 6).
 
     L's entries are float64 roundings of sums of products (k_e entries such as (2A/h)G·7/6,
     shape functions at a ξ formed from absolute positions), so the rounded L no longer
@@ -348,19 +350,27 @@ class DifferenceRows:
       (k_s P of a fixed sphere, k_s Ď of a clamped dof) as they are.
 
     In exact arithmetic this is L·x; a rigid translation plus a rigid rotation of any state
-    gives zero to round-off of the differences.  The Jacobian and the increments' float64
-    L·w keep PETSc's rounded L (`precision.IncrementalState`): they only decide how Newton
-    steps, and an increment is small."""
+    gives zero to round-off of the differences.  Every row is then of the size of the forces
+    it carries (not ~k_s|x|, cancelling), and each term's rounding is ε of a local quantity,
+    so float64 arithmetic is enough (`DTYPE`; the same tip q_y at 10⁵ as np.longdouble, to
+    1e-13, at a third of the old extended pass's time).  The Jacobian and the increments'
+    float64 L·w keep PETSc's rounded L (`precision.IncrementalState`): the Jacobian only
+    decides how Newton steps, and an increment folded in by L·w is small."""
 
-    def __init__(self, dm, layout: Layout, ks: float, K_blocks):
-        self.dm, self.ks = dm, _LD(ks)
+    #: the arithmetic: float64 is enough (every term is a local difference, so its rounding is
+    #: ε of a local quantity, not of a position); np.longdouble for `reference`
+    DTYPE = np.float64
+
+    def __init__(self, dm, layout: Layout, ks: float, K_blocks, dtype=None):
+        self.dtype = dt = self.DTYPE if dtype is None else dtype
+        self.dm, self.ks = dm, dt(ks)
         self.fixed = np.nonzero(dm.pdof_role == FIXED)[0]
         self.Ne = dm.Ne
         if not dm.Ne:
             return
         self.clamped = np.nonzero(dm.fe_role == FE_CLAMPED)[0]
         nodes = layout.nodes
-        self.h = nodes[1:].astype(_LD) - nodes[:-1].astype(_LD)
+        self.h = nodes[1:].astype(dt) - nodes[:-1].astype(dt)
         self.edofs, self.kw = K_blocks
         # where an element row goes: a free FE row (+), a Z row (-, the B_D̂Qᵀ K_w Ď part), or
         # nowhere (a clamped row is k_s Ď)
@@ -374,28 +384,28 @@ class DifferenceRows:
             hat = role == FE_PRESCRIBED
             self.erow[hat] = dm.z_index_of_fe(self.edofs[hat])
             self.esign[hat] = -1.0
-        self.ghost = _Interpolation(layout, GHOST, R_TILDE)
-        self.hat = _Interpolation(layout, FREE_HAT, R_HAT) if dm.coupled else None
+        self.ghost = _Interpolation(layout, GHOST, R_TILDE, dt)
+        self.hat = _Interpolation(layout, FREE_HAT, R_HAT, dt) if dm.coupled else None
         if self.hat is not None:
             self.prescribed = dm.fe_role == FE_PRESCRIBED
             self.d_rows = np.where(self.prescribed, dm.fe_index(np.arange(dm.nD)), -1)
             self.z_rows = np.where(self.prescribed, dm.z_index(np.maximum(dm.zidx, 0)), -1)
 
     def element_forces(self, d):
-        """(Ne, 7) k_w^e (d^e - r^e), extended (d (nD,) extended)."""
+        """(Ne, 7) k_w^e (d^e - r^e) of the FE dofs d (nD,)."""
         u1, v1, t1, v3, u2, v2, t2 = d[self.edofs].T
         zero = np.zeros_like(u1)
         delta = (zero, zero, zero, (v3 - v1) - t1 * (self.h / 2), u2 - u1, (v2 - v1) - t1 * self.h, t2 - t1)
-        f = np.zeros(self.edofs.shape, dtype=_LD)
+        f = np.zeros(self.edofs.shape, dtype=self.dtype)
         for j in range(3, 7):  # (the rigid motion's own dofs have zero deformation)
-            f += self.kw[:, :, j].astype(_LD) * delta[j][:, None]
+            f += self.kw[:, :, j].astype(self.dtype) * delta[j][:, None]
         return f
 
     def apply(self, x) -> np.ndarray:
-        """L·x (logical, np.longdouble) of a logical state x (float64 or extended)."""
+        """L·x (logical, in `dtype`) of a logical state x."""
         dm, ks = self.dm, self.ks
-        x = np.asarray(x, dtype=_LD)
-        out = np.zeros(dm.n, dtype=_LD)
+        x = np.asarray(x, dtype=self.dtype)
+        out = np.zeros(dm.n, dtype=self.dtype)
         out[self.fixed] = ks * x[self.fixed]
         if not self.Ne:
             return out
@@ -414,7 +424,7 @@ class DifferenceRows:
         h = self.hat
         if h is not None and not h.empty:
             dh = np.where(self.prescribed, d, 0)  # the projection's columns are D̂ only
-            zf = np.zeros(dm.nD, dtype=_LD)
+            zf = np.zeros(dm.nD, dtype=self.dtype)
             zf[dm.hat_dofs] = Z
             NZ = h.interpolate(zf)
             rows = 3 * h.pid[:, None] + np.arange(3)

@@ -15,22 +15,28 @@ So `IncrementalState` keeps
                rank's contacts, stored directly: taken once from base_x (`reset`), given
                exactly (`set_overlaps`, the closed-form first guess) or accumulated from the
                increments' own small differences (`rebase`), never recomputed from base_x
-    L_base     L·base for the owned rows as a float64 pair (L_hi + L_lo, ~1e-19 relative),
-               from L's *exact* entries: each entry of L is a sum of element
-               contributions, and its float64 rounding (~1e-16·|L|) times the base (~10² m
-               at 10⁶ spheres) would be a spurious force of ~1e-16·|L||base| per row whose
-               sum along the chain moves the answer (10⁵: 2.3e-9 relative, 10⁶: 5e-5); so
-               L is kept as the rounded entries (what PETSc holds) plus what the rounding
-               lost (`assembly._SlotSums`).  A base far from the last (`reset`,
-               `set_overlaps`, a large increment) is formed from both in np.longdouble; a
-               small increment w (‖w‖∞ ≤ `INCREMENTAL`·‖base‖∞, the polish passes) adds
-               its float64 L·w (rounded entries by PETSc, plus the lost parts' few
-               terms, so no bias), whose rounding (~1e-16·|L||w|) is then below the
-               extended pass's own, to the pair with an error-free sum
+    L_base     L·base for the owned rows as a float64 pair (L_hi + L_lo), every row evaluated
+               in difference coordinates (`operators.DifferenceRows`): L's float64 entries
+               are roundings of sums of products (the element's (2A/h)G·7/6, shape functions
+               at a ξ from absolute positions) and no longer annihilate a rigid translation
+               or rotation; times a base of ~10² m (v ≈ φx along a long chain) they leave a
+               spurious force of ~1e-16·|L||base| a row, coherent along the chain, which
+               moved the full overlap's tip q_y by 6e-10 (10⁴ spheres), 4.3e-7 (10⁵), 4e-4
+               (10⁶) against an independent solve of eq. 122 (tests/eq122.py; summing the
+               rounded entries exactly, `assembly._SlotSums`, removed only what the sums
+               lose).  Formed from each element's deformation and each particle's
+               interpolation error, every row is of the size of its forces, so float64 is
+               enough.  A base far from the last (`reset`, `set_overlaps`, an increment
+               larger than `INCREMENTAL`·‖base‖∞) is evaluated so; a tiny increment w (the
+               last polish passes) adds its float64 L·w (rounded entries by PETSc, plus the
+               lost parts' few terms) to the pair with an error-free sum: its rounding,
+               ~1e-16·|L||w| with w ≤ 1e-6‖base‖, is below the answer's own
 
 and the residual at base + w uses δn = δn_base + (w_α - w_β) (as accurate as the increment)
-and L(base + w) = L_hi + L_lo + L w, the increment's L w in float64 (w is small), summed
-so the cancellation of L_hi against L w is exact (`linear_residual`).  Both the contact
+and L(base + w) = L_hi + L_lo + L w, the increment's L w in float64 with PETSc's L (its
+rounding, ~1e-16·|L||w| and not rigid-invariant, is why a solve is polished from a new base:
+the polish increments are small), summed so the cancellation of L_hi against L w is exact
+(`linear_residual`).  Both the contact
 quantities and L_base follow the accumulated sum of the increments; base_x, the float64
 state reported, is its rounding.  `snapshot`/`restore` undo a failed solve.
 """
@@ -58,8 +64,10 @@ class IncrementalState:
     global storage columns, rounded entries, their rounding errors); ``L``: the PETSc Mat
     of the rounded entries; ``gather``: the `dofmap.Gather` of ``contacts.gathered``."""
 
-    #: an increment this small against the base updates L·base by its float64 L·w
-    INCREMENTAL = 1e-3
+    #: an increment this small against the base updates L·base by its float64 L·w (larger
+    #: ones are evaluated anew in difference coordinates: a polish increment of 1e-4 of the
+    #: base would leave 1e-4 of the rounded entries' spurious force, 4e-8 of q_y at 10⁶)
+    INCREMENTAL = 1e-6
 
     def __init__(self, dm, contacts: LocalContacts, law, L_exact, L, gather, rows):
         self.dm = dm

@@ -55,11 +55,22 @@ def _forces(law, P):
     return np.stack([fx, fy, fwa, -fx, -fy, fwb], axis=1)
 
 
+def _rows(problem):
+    """The problem's linear rows in difference coordinates, evaluated in np.longdouble."""
+    from .operators import DifferenceRows
+
+    rows = getattr(problem, "_reference_rows", None)
+    if rows is None:
+        rows = problem._reference_rows = DifferenceRows(problem.dofmap, problem.layout, problem.ks,
+                                                        problem.K_blocks, dtype=LD)
+    return rows
+
+
 def residual(problem, x) -> np.ndarray:
     """R(x) of the augmented system in extended precision, logical order (x: logical)."""
     dm = problem.dofmap
     x = np.asarray(x, dtype=LD)
-    r = problem.difference_rows.apply(x)
+    r = _rows(problem).apply(x)
     r[problem.load_dofs] -= np.asarray(problem.load, dtype=LD)
     if problem.Nc:
         cm = problem.contact_map
