@@ -316,7 +316,7 @@ def part_f(lines):
     """Accuracy of the default solve against the two extended-precision references
     (bench/accuracy.py): the independent solve of eq. 122 (full, string) and the project's
     own equations refined (every scene)."""
-    sizes = (10001, 100001) if QUICK else (10001, 100001, 1000001)
+    sizes = [n for n in ((10001, 100001) if QUICK else (10001, 100001, 1000001)) if n <= max(MAX_N, 10001)]
     lines += ["## f. Accuracy against extended-precision references", "",
               "The default solve (the scene's 4 load steps, default solver) against (1) the independent "
               "solve of eq. 122 in tests/eq122.py — the scene rebuilt from its parameters with no operator "
