@@ -15,22 +15,28 @@ So `IncrementalState` keeps
                rank's contacts, stored directly: taken once from base_x (`reset`), given
                exactly (`set_overlaps`, the closed-form first guess) or accumulated from the
                increments' own small differences (`rebase`), never recomputed from base_x
-    L_base     L·base for the owned rows as a float64 pair (L_hi + L_lo, ~1e-19 relative),
-               from L's *exact* entries: each entry of L is a sum of element
-               contributions, and its float64 rounding (~1e-16·|L|) times the base (~10² m
-               at 10⁶ spheres) would be a spurious force of ~1e-16·|L||base| per row whose
-               sum along the chain moves the answer (10⁵: 2.3e-9 relative, 10⁶: 5e-5); so
-               L is kept as the rounded entries (what PETSc holds) plus what the rounding
-               lost (`assembly._SlotSums`).  A base far from the last (`reset`,
-               `set_overlaps`, a large increment) is formed from both in np.longdouble; a
-               small increment w (‖w‖∞ ≤ `INCREMENTAL`·‖base‖∞, the polish passes) adds
-               its float64 L·w (rounded entries by PETSc, plus the lost parts' few
-               terms, so no bias), whose rounding (~1e-16·|L||w|) is then below the
-               extended pass's own, to the pair with an error-free sum
+    L_base     L·base for the owned rows as a float64 pair (L_hi + L_lo), every row evaluated
+               in difference coordinates (`operators.DifferenceRows`): L's float64 entries
+               are roundings of sums of products (the element's (2A/h)G·7/6, shape functions
+               at a ξ from absolute positions) and no longer annihilate a rigid translation
+               or rotation; times a base of ~10² m (v ≈ φx along a long chain) they leave a
+               spurious force of ~1e-16·|L||base| a row, coherent along the chain, which
+               moved the full overlap's tip q_y by 6e-10 (10⁴ spheres), 4.3e-7 (10⁵), 4e-4
+               (10⁶) against an independent solve of eq. 122 (tests/eq122.py; summing the
+               rounded entries exactly, `assembly._SlotSums`, removed only what the sums
+               lose).  Formed from each element's deformation and each particle's
+               interpolation error, every row is of the size of its forces, so float64 is
+               enough.  A base far from the last (`reset`, `set_overlaps`, an increment
+               larger than `INCREMENTAL`·‖base‖∞) is evaluated so; a tiny increment w (the
+               last polish passes) adds its float64 L·w (rounded entries by PETSc, plus the
+               lost parts' few terms) to the pair with an error-free sum: its rounding,
+               ~1e-16·|L||w| with w ≤ 1e-6‖base‖, is below the answer's own
 
 and the residual at base + w uses δn = δn_base + (w_α - w_β) (as accurate as the increment)
-and L(base + w) = L_hi + L_lo + L w, the increment's L w in float64 (w is small), summed
-so the cancellation of L_hi against L w is exact (`linear_residual`).  Both the contact
+and L(base + w) = L_hi + L_lo + L w, the increment's L w in float64 with PETSc's L (its
+rounding, ~1e-16·|L||w| and not rigid-invariant, is why a solve is polished from a new base:
+the polish increments are small), summed so the cancellation of L_hi against L w is exact
+(`linear_residual`).  Both the contact
 quantities and L_base follow the accumulated sum of the increments; base_x, the float64
 state reported, is its rounding.  `snapshot`/`restore` undo a failed solve.
 """
@@ -58,13 +64,14 @@ class IncrementalState:
     global storage columns, rounded entries, their rounding errors); ``L``: the PETSc Mat
     of the rounded entries; ``gather``: the `dofmap.Gather` of ``contacts.gathered``."""
 
-    #: rows of L·base formed at a time (bounds the extended-precision temporaries)
-    ROWS_PER_CHUNK = 1 << 15
-    #: an increment this small against the base updates L·base by its float64 L·w
-    INCREMENTAL = 1e-3
+    #: an increment this small against the base updates L·base by its float64 L·w (larger
+    #: ones are evaluated anew in difference coordinates: a polish increment of 1e-4 of the
+    #: base would leave 1e-4 of the rounded entries' spurious force, 4e-8 of q_y at 10⁶)
+    INCREMENTAL = 1e-6
 
-    def __init__(self, dm, contacts: LocalContacts, law, L_exact, L, gather):
+    def __init__(self, dm, contacts: LocalContacts, law, L_exact, L, gather, rows):
         self.dm = dm
+        self._rows = rows
         self.contacts = contacts
         self.law = law
         self.gather = gather
@@ -133,26 +140,18 @@ class IncrementalState:
         self.L_hi, self.L_lo = _two_sum(s, self.L_lo + e)
 
     def _linear(self):
-        """L·base for the owned rows in extended precision from L's exact entries (module
-        docstring), a block of rows at a time; none at a zero base."""
+        """L·base for the owned rows in extended precision, every row evaluated in difference
+        coordinates (`operators.DifferenceRows`: a rigid translation or rotation of the base
+        gives zero to round-off); none at a zero base."""
         self.base_s = self.dm.to_storage(self.base_x)
         if not np.any(self.base_s):
             self.L_hi, self.L_lo = np.zeros(self.dm.nloc), np.zeros(self.dm.nloc)
             return
-        ai, aj, hi, lo = self._L_exact
-        base = self.base_s.astype(np.longdouble)
-        out = np.zeros(self.dm.nloc, dtype=np.longdouble)
-        for r0 in range(0, self.dm.nloc, self.ROWS_PER_CHUNK):
-            r1 = min(r0 + self.ROWS_PER_CHUNK, self.dm.nloc)
-            a, b = int(ai[r0]), int(ai[r1])
-            if a == b:
-                continue
-            prod = hi[a:b].astype(np.longdouble)
-            prod += lo[a:b]
-            prod *= base[aj[a:b]]
-            starts = ai[r0:r1] - a
-            nonempty = ai[r0 + 1 : r1 + 1] > ai[r0:r1]
-            out[r0:r1][nonempty] = np.add.reduceat(prod, starts[nonempty])
+        logical = self._rows.apply(self.base_x)
+        out = np.empty(self.dm.n, dtype=np.longdouble)
+        out[self.dm.perm] = logical
+        del logical
+        out = out[self.dm.r0 : self.dm.r1]
         self.L_hi = out.astype(float)
         self.L_lo = (out - self.L_hi).astype(float)
 
