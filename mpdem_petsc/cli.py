@@ -310,6 +310,8 @@ def _summary_dynamic(results, elapsed, out):
         bal = rr.balance[-1]
         out.write(f"  [{rr.name}] {rr.integrator}: {rr.steps_taken} time steps of {rr.dt:.4g} s to t = {last.time:.6g} s"
                   f" ({rr.stop_reason}); {len(rr.frames)} frames stored\n")
+        if getattr(rr, "dt_note", ""):
+            out.write(f"      note: {rr.dt_note}\n")
         out.write(f"      energies at the end: kinetic {last.kinetic.sum():.6e} J, potential {last.potential.sum():.6e} J, "
                   f"external work {last.work.sum():.6e} J, dissipated {last.dissipated.sum():.6e} J; "
                   f"balance T+U+D-W {bal:+.3e} J\n")

@@ -121,6 +121,31 @@ def reference_overlap(law, Fx: float, amplitude: float = 0.0, mass: float = 0.0)
     return 1e-6 * law.radius
 
 
+def impact_overlap(law, speed: float, mass: float) -> float:
+    """The largest overlap of two spheres of mass m meeting head-on at relative speed v (Hertz
+    impact, eq. 60 integrated: ½ m_r v² = (8/15)E₀√R₀ δ^{5/2}, m_r = m/2)."""
+    k = (4.0 / 3.0) * law.E0 * np.sqrt(law.R0)
+    return float((1.25 * 0.5 * mass * float(speed) ** 2 / k) ** 0.4) if speed and mass else 0.0
+
+
+def peak_overlap(law, Fx: float, preload: bool, kind: str, amplitude: float, wavelength: float,
+                 mass: float) -> float:
+    """The largest overlap the motion of a dynamic run can make, above which no contact is
+    expected: a suddenly applied Fx without preload, twice its static overlap's force (the
+    reflection of a step from the fixed end doubles it, linear estimate); an axial pulse, the
+    Hertz impact (`impact_overlap`) at the packet's largest relative speed between spheres (A
+    for a plain Gaussian, whose velocities lie in [0, A]; 2A with a carrier).  The explicit
+    integrator's stable step takes its stiffness there (issue 20, item 3)."""
+    out = 0.0
+    if Fx > 0.0 and not preload:
+        out = float(law.overlap_for_force(2.0 * Fx))
+    elif Fx > 0.0:
+        out = float(law.overlap_for_force(Fx))
+    if kind == "u" and amplitude:
+        out = max(out, impact_overlap(law, abs(amplitude) * (2.0 if wavelength > 0.0 else 1.0), mass))
+    return out
+
+
 def de_axial_speed(law, mass: float, overlap: float) -> float:
     """c₀ = d√(k_n/m), d = 2R, k_n = ∂f_x/∂δn = 2E₀√R₀ √δn (eq. 60 differentiated)."""
     kn = 2.0 * law.E0 * np.sqrt(law.R0) * np.sqrt(max(overlap, 0.0))
@@ -205,9 +230,110 @@ def pulse_displacement(x, amplitude, center, width, wavelength, c):
     return np.interp(np.asarray(x, float), grid, tail / c, left=tail[0] / c, right=0.0)
 
 
+def pulse_profile_slope(x, amplitude, center, width, wavelength):
+    """g'(x), the derivative of `pulse_profile` (analytic)."""
+    x = np.asarray(x, float)
+    s = (x - center) / width
+    env = amplitude * np.exp(-0.5 * s * s)
+    if wavelength > 0.0:
+        ph = 2.0 * np.pi * (x - center) / wavelength
+        return env * (-s / width * np.cos(ph) - 2.0 * np.pi / wavelength * np.sin(ph))
+    return env * (-s / width)
+
+
+def de_chain(law, mass: float, inertia: float, overlap: float):
+    """The linearised string (`wavepacket.Chain`) at the overlap ``overlap``."""
+    from .wavepacket import Chain
+
+    kn = float(2.0 * law.E0 * np.sqrt(law.R0) * np.sqrt(max(overlap, 0.0)))
+    return Chain(d=2.0 * law.radius, R=law.radius, m=float(mass), Ip=float(inertia), kn=kn,
+                 kt=float(law.tangential_stiffness(max(overlap, 0.0))), kr=float(law.k_roll), overlap=float(overlap))
+
+
+def _lower_branch_multipliers(ch, k):
+    """(V, W) of the lower transverse/rotation branch at wavenumbers k ≥ 0 (Bloch waves
+    y_j = Y e^{ikjd}, ω_j = Φ e^{ikjd}; `wavepacket`): Φ = V·ΔY and ΔY = W·Φ, ΔY the transform of
+    the differences y_j - y_{j+1}.  From the second row of the 2×2 dynamic matrix,
+    Φ = 4i k_t R s c Y / D, D = 4R²k_t c² + 4k_r s² - I_p ω², and ΔY = (1 - e^{ikd}) Y:
+    V = -2 k_t R c e^{-ikd/2}/D (V(0) = -1/d: a rigid rotation is the chain's slope),
+    W = 1/V, set to 0 where c → 0 (kd = π: there the lower branch carries no rotation)."""
+    s, c = np.sin(0.5 * k * ch.d), np.cos(0.5 * k * ch.d)
+    w = ch.omega("v", k)
+    D = 4.0 * ch.R**2 * ch.kt * c * c + 4.0 * ch.kr * s * s - ch.Ip * w * w
+    ph = np.exp(-0.5j * k * ch.d)
+    scale = 4.0 * ch.R**2 * ch.kt + 4.0 * ch.kr
+    Dsafe = np.where(np.abs(D) > 1e-12 * scale, D, np.inf)
+    V = -2.0 * ch.kt * ch.R * c * ph / Dsafe
+    num = 2.0 * ch.kt * ch.R * c
+    ok = np.abs(num) > 1e-9 * 2.0 * ch.kt * ch.R
+    W = np.where(ok, -D / (np.where(ok, num, 1.0) * ph), 0.0)
+    return V, W
+
+
+def de_lower_branch_state(ch, kind, x, amplitude, center, width, wavelength, c):
+    """(y, θ, ẏ, θ̇) on spheres at the equally spaced centres ``x`` for a packet on the lower
+    transverse/rotation branch of the linearised string ``ch`` (issue 20, item 4): the chosen
+    field (``v``: q_y; ``theta``: ω) has the profile g of `pulse_profile` as its rate and the
+    right-going displacement F of `pulse_displacement` (speed c), and the other field is the
+    branch's, Fourier component by Fourier component (`_lower_branch_multipliers`).  The
+    fields are computed on the lattice extended on both sides (the packet's plateaus run on),
+    in difference form (no step is transformed) and with the transverse field summed from the
+    right, where nothing moves ahead of the packet."""
+    x = np.asarray(x, dtype=float)
+    N = x.size
+    pad = int(np.ceil(12.0 * width / ch.d)) + 64
+    xe = x[0] + ch.d * np.arange(-pad, N + pad)
+    Ne = xe.size
+    M = 1 << int(np.ceil(np.log2(2 * Ne)))
+    k = 2.0 * np.pi * np.fft.rfftfreq(M, ch.d)
+    V, W = _lower_branch_multipliers(ch, k)
+    g = pulse_profile(xe, amplitude, center, width, wavelength)
+    F = pulse_displacement(xe, amplitude, center, width, wavelength, c)
+    out = []
+    for field in (F, g):
+        if kind == "v":
+            dy = np.append(field[:-1] - field[1:], 0.0)  # localized: no plateau transformed
+            th = np.fft.irfft(V * np.fft.rfft(dy, M), M)[:Ne]
+            y = field
+        else:
+            # ΔY = W Φ = W(0) Φ + Q ΔΦ, Q = (W - W(0))/(1 - e^{ikd}) (Q(0) = d/2): only the
+            # localized ΔΦ is transformed, the plateau of Φ behind the packet goes through W(0) = -d
+            th = field
+            dth = np.append(th[:-1] - th[1:], 0.0)
+            Q = np.empty_like(W)
+            Q[1:] = (W[1:] + ch.d) / (1.0 - np.exp(1j * k[1:] * ch.d))
+            Q[0] = 0.5 * ch.d
+            dy = -ch.d * th + np.fft.irfft(Q * np.fft.rfft(dth, M), M)[:Ne]
+            y = np.cumsum(dy[::-1])[::-1]  # y_j = Σ_{l ≥ j} Δy_l: y_j - y_{j+1} = Δy_j, 0 far right
+        out.append((y[pad : pad + N], th[pad : pad + N]))
+    (y, th), (yd, thd) = out
+    return y, th, yd, thd
+
+
+def _fe_slope_companion(kind, x, amplitude, center, width, wavelength, c):
+    """(v, θ, v̇, θ̇) at the nodes ``x`` for the rod's packet on its lowest (bending) branch in the
+    long-wave limit θ = v_,x (Timoshenko's shear strain v_,x - θ vanishes; eq. 37): for ``v``
+    the profile is v̇ and θ its slope; for ``theta`` it is θ̇ and v = -∫_x^∞ θ."""
+    x = np.asarray(x, dtype=float)
+    g = pulse_profile(x, amplitude, center, width, wavelength)
+    F = pulse_displacement(x, amplitude, center, width, wavelength, c)
+    if kind == "v":
+        return F, -g / c, g, pulse_profile_slope(x, amplitude, center, width, wavelength)
+    lo = min(center - 10.0 * width, float(np.min(x)))
+    grid = np.linspace(lo, center + 10.0 * width, 16001)
+    Fg = pulse_displacement(grid, amplitude, center, width, wavelength, c)
+    tail = np.concatenate([np.cumsum(((Fg[1:] + Fg[:-1]) * 0.5 * np.diff(grid))[::-1])[::-1], [0.0]])
+    v = -np.interp(x, grid, tail, left=tail[0], right=0.0)
+    return v, F, -c * F, g
+
+
 def pulse_state(pb, mass_model, rho_fe, kind, amplitude, center, width, wavelength, overlap):
     """(displacement, velocity), logical vectors of the packet (module docstring), made
-    consistent with the constraints; and the speeds (c_DE, c_FE) used."""
+    consistent with the constraints; and the speeds (c_DE, c_FE) used.  A ``v`` or ``theta``
+    packet is one of the lowest transverse/rotation branch: on the spheres the Bloch-wave
+    companion of `de_lower_branch_state`, on the rod the slope of `_fe_slope_companion`; the
+    chosen field alone would put about half its energy on the rotation branch, whose
+    frequencies are 10-100 times higher (issue 20, item 4)."""
     comp = _COMPONENT[kind]
     k = 2.0 * np.pi / wavelength if wavelength > 0.0 else 1.0 / width
     c_de, c_fe = wave_speeds(pb, mass_model, rho_fe, comp, k, overlap)
@@ -217,10 +343,87 @@ def pulse_state(pb, mass_model, rho_fe, kind, amplitude, center, width, waveleng
         if c is None or not c > 0.0:
             continue
         idx = np.arange(pb.n)[sl]
-        idx = idx[free[idx] & (comps[idx] == comp)]
-        v[idx] = pulse_profile(pos[idx], amplitude, center, width, wavelength)
-        u[idx] = pulse_displacement(pos[idx], amplitude, center, width, wavelength, c)
+        if comp == 0:
+            idx = idx[free[idx] & (comps[idx] == comp)]
+            v[idx] = pulse_profile(pos[idx], amplitude, center, width, wavelength)
+            u[idx] = pulse_displacement(pos[idx], amplitude, center, width, wavelength, c)
+            continue
+        iy = idx[free[idx] & (comps[idx] == 1)]
+        ith = idx[free[idx] & (comps[idx] == 2)]
+        if sl.start == 0:  # the spheres: y and ω of the same free spheres (contiguous, spacing 2R)
+            m, _, Ip = mass_model.particle_unweighted[0]
+            sph = np.intersect1d(iy // 3, ith // 3)
+            if sph.size < 2:
+                continue
+            y, th, yd, thd = de_lower_branch_state(de_chain(pb.law, m, Ip, overlap), kind, pb.layout.xp[sph],
+                                                   amplitude, center, width, wavelength, c)
+            u[3 * sph + 1], u[3 * sph + 2], v[3 * sph + 1], v[3 * sph + 2] = y, th, yd, thd
+        else:
+            for ids, which in ((iy, 0), (ith, 1)):
+                parts = _fe_slope_companion(kind, pos[ids], amplitude, center, width, wavelength, c)
+                u[ids], v[ids] = parts[which], parts[2 + which]
     return consistent_state(pb, u), consistent_state(pb, v), (c_de, c_fe)
+
+
+#: the resolution a default step keeps: ω_ex Δt ≤ 0.25 at the top of the excited band (the
+#: trapezoidal rule's frequency error (ωΔt)²/12 ≤ 0.5 % there; the axial default, half a
+#: cell's transit, gives 0.23 for the default packet, σ = 5 cells)
+RESOLVED_OMEGA_DT = 0.25
+#: the share of the packet's energy below ω_ex
+EXCITED_SHARE = 0.999
+
+
+def profile_wavenumber(width, wavelength, share: float = EXCITED_SHARE, weight=None) -> float:
+    """The wavenumber below which ``share`` of the energy of the profile g (`pulse_profile`)
+    lies: |G(k)|² ∝ exp(-σ²(k - k₀)²) + exp(-σ²(k + k₀)²), k₀ = 2π/λ (0 without a carrier),
+    times ``weight(k)`` (the energy a unit of g carries at k on its branch; default 1)."""
+    k0 = 2.0 * np.pi / wavelength if wavelength > 0.0 else 0.0
+    k = np.linspace(0.0, k0 + 10.0 / width, 40001)
+    e = np.exp(-(width * (k - k0)) ** 2) + np.exp(-(width * (k + k0)) ** 2)
+    if weight is not None:
+        e = e * weight(k)
+    cum = np.cumsum(e)
+    return float(k[min(int(np.searchsorted(cum, share * cum[-1])), k.size - 1)])
+
+
+def excited_branch_omega(pb, mass_model, rho_fe, kind: str, width: float, wavelength: float, overlap: float):
+    """(ω_DE, ω_FE): the frequency below which 99.9 % of a packet's energy lies on each model's
+    branch (None for a model the scene lacks): the chain's axial or lower transverse branch (k
+    folded into the Brillouin zone kd ≤ π; a v packet's energy per unit of g grows with the
+    rotation it carries, 1 + I_p ρ(k)²/m, `wavepacket`), the rod's axial or Timoshenko bending
+    branch."""
+    component = _COMPONENT[kind]
+    w_de = w_fe = None
+    if pb.Np and pb.law is not None:
+        m, _, Ip = mass_model.particle_unweighted[0]
+        ch = de_chain(pb.law, m, Ip, overlap)
+        weight = None
+        if kind == "v":
+            weight = lambda k: 1.0 + ch.Ip / ch.m * ch.rotation_ratio(np.minimum(k, np.pi / ch.d)) ** 2  # noqa: E731
+        kq = min(profile_wavenumber(width, wavelength, weight=weight), np.pi / ch.d)
+        w_de = float(ch.omega("u" if component == 0 else "v", kq))
+    if pb.Ne:
+        Eu, G, Eb, r2 = rod_moduli(pb.section, pb.qbar)
+        kq = profile_wavenumber(width, wavelength)
+        w_fe = float(np.sqrt(Eu / rho_fe) * kq) if component == 0 else float(timoshenko_omega(Eb, G, rho_fe, r2, kq)[0])
+    return w_de, w_fe
+
+
+def rayleigh_omega(energies, x_base, shape, scale: float) -> float:
+    """√(U_exc/T) of the displacement εs (s = ``shape``, a logical state on the constraint
+    manifold, ε·max|s| = ``scale``): the energy-weighted rms frequency of the modes s contains,
+    from the run's own energies (`energy.Energies`, the partitioned masses of eqs. 110-113 and
+    the weighted contacts and elements of eqs. 114-121).  0 for a shape without mass."""
+    s = np.asarray(shape, dtype=float)
+    top = float(np.max(np.abs(s))) if s.size else 0.0
+    if not top > 0.0:
+        return 0.0
+    eps = scale / top
+    T = float(energies.kinetic(eps * s).sum())
+    if not T > 0.0:
+        return 0.0
+    U = float(energies.potential_excess(x_base + eps * s).sum())
+    return float(np.sqrt(max(U, 0.0) / T))
 
 
 def extent(layout) -> tuple[float, float]:
@@ -240,5 +443,7 @@ def spacing(layout) -> float:
 
 
 __all__ = ["LOAD_HISTORIES", "PULSES", "LoadHistory", "dof_positions", "dof_components", "free_dofs",
-           "consistent_state", "reference_overlap", "de_axial_speed", "de_transverse_omega", "timoshenko_omega",
-           "rod_moduli", "wave_speeds", "pulse_profile", "pulse_displacement", "pulse_state", "extent", "spacing"]
+           "consistent_state", "reference_overlap", "impact_overlap", "peak_overlap", "de_axial_speed", "de_transverse_omega", "timoshenko_omega",
+           "rod_moduli", "wave_speeds", "pulse_profile", "pulse_profile_slope", "pulse_displacement", "pulse_state",
+           "de_chain", "de_lower_branch_state", "profile_wavenumber", "excited_branch_omega", "rayleigh_omega",
+           "RESOLVED_OMEGA_DT", "EXCITED_SHARE", "extent", "spacing"]

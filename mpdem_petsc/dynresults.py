@@ -81,6 +81,9 @@ class DynamicRunResult:
         self.dt_stable = None
         self.speeds = None
         self.integrator = ""
+        self.omega_excited = None  # ω_ex of the initial state (rad/s; `integrator.excited_frequency`)
+        self.omega_dt = None  # ω_ex·Δt
+        self.dt_note = ""  # set when the step does not resolve ω_ex
 
     @property
     def steps(self) -> list:
@@ -193,6 +196,11 @@ def write_run(g, rr, put):
         g.attrs["dt_stable"] = float(rr.dt_stable)
     if rr.stop_reason:
         g.attrs["stop_reason"] = rr.stop_reason
+    if rr.omega_excited is not None:
+        g.attrs["omega_excited"] = float(rr.omega_excited)
+        g.attrs["omega_excited_dt"] = float(rr.omega_dt)
+    if rr.dt_note:
+        g.attrs["dt_note"] = rr.dt_note
 
 
 def time_values(h, base) -> np.ndarray:

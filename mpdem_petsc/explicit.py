@@ -26,7 +26,13 @@ state (the contact and element frequencies of the assembled, coupled system), pl
 the iteration's approach from below (on the string it finds 0.998 of the infinite chain's
 largest transverse/rotation frequency); the Hertz
 contacts stiffen under compression, so the default step is 0.9 of it and a larger
-``-ts_dt`` is refused before the run.
+``-ts_dt`` is refused before the run.  The tangent of the power iteration is taken with every
+overlap at least the largest one the motion can make (`driving.peak_overlap`: the Hertz
+impact of the pulse, twice a suddenly applied Fx): an uncompressed chain has no stiffness at
+t = 0, and its step must come from the impact that follows (issue 20, item 3).
+
+Massless free rows (r̂ = 1 leaves the free B̂ spheres without mass of their own, eq. 111)
+make A singular: such a run is refused before it starts (`massless_free_dofs`).
 """
 
 from __future__ import annotations
@@ -49,6 +55,18 @@ def _velocity_verlet(ts):
     if lib:
         lib.TSBasicSymplecticSetType.argtypes = [ctypes.c_void_p, ctypes.c_char_p]
         lib.TSBasicSymplecticSetType(ctypes.c_void_p(ts.handle), b"2")
+
+
+def massless_free_dofs(pb, M) -> int:
+    """How many freely moving dofs (free particles, free FE dofs) have no mass on their own row of
+    the augmented mass M (a PETSc Mat of `dynamics.DynamicProblem`): velocity Verlet needs
+    their acceleration from A, which has no diagonal there (a singular A)."""
+    from .driving import free_dofs
+
+    d = M.getDiagonal()
+    diag = pb.to_logical(pb.gather_all(d))
+    d.destroy()
+    return int(np.count_nonzero(free_dofs(pb) & (diag == 0.0)))
 
 
 class ExplicitVerlet:
@@ -122,15 +140,25 @@ class ExplicitVerlet:
         return W
 
     # ------------------------------------------------------------------ stable step
-    def stable_dt(self, damping: float, iterations: int = 200, rtol: float = 1e-4) -> float:
-        """The stable step of the module docstring at the current base state (U = 0)."""
+    def stable_dt(self, damping: float, iterations: int = 200, rtol: float = 1e-4, U=None,
+                  overlap_floor: float = 0.0) -> float:
+        """The stable step of the module docstring at the initial state (base + ``U``, default
+        U = 0), every contact's overlap raised to at least ``overlap_floor`` (m): the largest
+        overlap the motion can make (`driving.peak_overlap`).  Without it an uncompressed
+        chain (-Fx 0, no preload) has no stiffness at t = 0, hence no finite stable step,
+        while the impact that follows stiffens its contacts (Hertz, eq. 60)."""
         pb, dp = self.pb, self.dp
         K = dp.Jk
         if pb.Nc:
-            zero = pb.create_vec()
-            zero.set(0.0)
-            pb.fill_jacobian(pb.state.kinematics(zero), K)
-            zero.destroy()
+            zero = None
+            if U is None:
+                zero = U = pb.create_vec()
+                zero.set(0.0)
+            kin = pb.state.kinematics(U)
+            kin.dn = np.maximum(kin.dn, float(overlap_floor))
+            pb.fill_jacobian(kin, K)
+            if zero is not None:
+                zero.destroy()
         x, y = pb.create_vec(), pb.create_vec()
         start = pb.to_storage(np.random.default_rng(12345).standard_normal(pb.n))  # the same on any ranks
         with x as a:
@@ -155,7 +183,11 @@ class ExplicitVerlet:
         x.destroy()
         y.destroy()
         # the power iteration approaches ω_max from below: 1 % margin
-        omega = float(np.sqrt(max(lam, 1e-300))) * 1.01
+        omega = float(np.sqrt(max(lam, 0.0))) * 1.01
+        if not (np.isfinite(omega) and omega > 0.0):
+            raise SceneError("explicit integrator (-ts_type basicsymplectic): the initial state has no stiffness, "
+                             "so no stable time step (give -preload, an axial load -Fx > 0 or an axial pulse "
+                             "-pulse u), or use the implicit -ts_type alpha2")
         self.omega_max = omega
         xi = damping / (2.0 * omega)
         self.dt_stable = float(2.0 / omega * (np.sqrt(1.0 + xi * xi) - xi))
@@ -225,4 +257,4 @@ class ExplicitVerlet:
         self.Aop.destroy()
 
 
-__all__ = ["ExplicitVerlet"]
+__all__ = ["ExplicitVerlet", "massless_free_dofs"]

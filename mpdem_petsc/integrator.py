@@ -65,6 +65,11 @@ class TimeIntegrator:
         self.explicit = None
         self._vecs = []
         self.recorder = None
+        try:
+            self._check_explicit()
+        except SceneError:
+            self.dp.destroy()
+            raise
 
     # ------------------------------------------------------------------ initial state
     def initial_state(self):
@@ -108,6 +113,31 @@ class TimeIntegrator:
         return driving.reference_overlap(pb.law, max(abs(self.p["Fx"]), abs(self.p["Fy"])),
                                          abs(self.p["pulse_amplitude"]) if self.p["pulse"] != "none" else 0.0, m)
 
+    def _peak_overlap(self) -> float:
+        """The largest overlap the run's motion can make (`driving.peak_overlap`), 0 without
+        contacts."""
+        pb, p = self.pb, self.p
+        if not pb.Nc:
+            return 0.0
+        m = self.mass.particle_unweighted[0, 0]
+        return driving.peak_overlap(pb.law, abs(p["Fx"]), bool(p["preload"]), p["pulse"],
+                                    p["pulse_amplitude"] if p["pulse"] != "none" else 0.0, p["pulse_wavelength"], m)
+
+    def _check_explicit(self):
+        """Before the run: velocity Verlet needs mass on every freely moving row (r̂ = 1
+        leaves the free B̂ spheres with none, eq. 111; `explicit.massless_free_dofs`)."""
+        from .explicit import massless_free_dofs
+
+        if self._ts_type() != "basicsymplectic":
+            return
+        n = massless_free_dofs(self.pb, self.dp.M)
+        if n:
+            raise SceneError(
+                f"option -{self.prefix}ts_type basicsymplectic with -rhat {self.p.get('rhat', 0.0):g}: {n} freely moving "
+                "dof(s) carry no mass (r-hat = 1 gives the kinetic energy of the free B-hat spheres to the continuum, "
+                "eqs. 110-113), so the explicit integrator has no acceleration for them; allowed: -rhat in [0, 1) "
+                "with the explicit integrator, or the implicit -ts_type alpha2")
+
     # ------------------------------------------------------------------ time scales
     def time_scales(self) -> tuple[float, float]:
         """(dt, final time) defaults: half the axial transit time of the smallest cell, one
@@ -120,6 +150,49 @@ class TimeIntegrator:
         h = driving.spacing(pb.layout)
         lo, hi = driving.extent(pb.layout)
         return 0.5 * h / max(speeds), (hi - lo) / min(speeds)
+
+    def excited_frequency(self, U, V) -> float:
+        """ω_ex (rad/s) of the initial state (issue 20, item 4): the largest of the frequency
+        below which 99.9 % of the packet's energy lies (its profile's spectrum on its branch,
+        `driving.profile_wavenumber`, `branch_omega`, for each model it lies on) and the
+        energy-weighted rms frequencies of its velocity and displacement shapes against the
+        run's own operators (`driving.rayleigh_omega`: what any part of the state on a higher
+        branch adds).  0 without a packet."""
+        p, pb = self.p, self.pb
+        if p["pulse"] == "none":
+            return 0.0
+        u0 = pb.to_logical(pb.gather_all(U))
+        v0 = pb.to_logical(pb.gather_all(V))
+        width = p["pulse_width"] or 5.0 * driving.spacing(pb.layout)
+        w_de, w_fe = driving.excited_branch_omega(pb, self.mass, p.get("fe_rho", 2500.0), p["pulse"], width,
+                                                  p["pulse_wavelength"], self.overlap)
+        amp = np.abs(v0)
+        on_de = pb.Np and amp[: pb.nP].max(initial=0.0) > 0.0
+        on_fe = pb.Ne and amp[pb.oD : pb.oZ].max(initial=0.0) > 0.0
+        w = max(w_de if on_de and w_de else 0.0, w_fe if on_fe and w_fe else 0.0)
+        scale = 1e-4 * (self.overlap if pb.Nc and self.overlap > 0.0 else 1e-6 * driving.spacing(pb.layout))
+        nd = pb.oZ
+        for shape in (v0, u0):
+            sh = np.zeros(pb.n)
+            sh[:nd] = shape[:nd]
+            w = max(w, driving.rayleigh_omega(self.energies, self.x_base, sh, scale))
+        return float(w)
+
+    def _judge_resolution(self, dt: float):
+        """Record ω_ex and ω_ex·Δt; a step that does not resolve the excited band (ω_ex·Δt above
+        `driving.RESOLVED_OMEGA_DT`) is said on stdout (the summary) and in the results file."""
+        w = getattr(self, "omega_excited", 0.0)
+        self.result.omega_excited = w or None
+        if not w:
+            return
+        wdt = w * dt
+        self.result.omega_dt = wdt
+        if wdt > driving.RESOLVED_OMEGA_DT:
+            self.result.dt_note = (
+                f"the time step {dt:.4g} s does not resolve the frequencies the initial state excites: "
+                f"omega_ex*dt = {wdt:.3g} > {driving.RESOLVED_OMEGA_DT:g} (omega_ex = {w:.4g} rad/s; the trapezoidal "
+                f"rule's frequency error there ~ (omega dt)^2/12 = {wdt * wdt / 12:.2g}); a step <= "
+                f"{driving.RESOLVED_OMEGA_DT / w:.4g} s resolves them")
 
     # ------------------------------------------------------------------ the TS
     def _ts_type(self) -> str:
@@ -165,6 +238,9 @@ class TimeIntegrator:
         kind = self._ts_type()
         self.kind = kind
         dt0, t_end = self.time_scales()
+        self.omega_excited = self.excited_frequency(U, V)
+        if self.omega_excited and type(self).time_scales is TimeIntegrator.time_scales:
+            dt0 = min(dt0, driving.RESOLVED_OMEGA_DT / self.omega_excited)  # the default resolves the packet
         ts = PETSc.TS().create(comm=pb.comm)
         self.ts = ts
         ts.setOptionsPrefix(self.prefix)
@@ -189,7 +265,7 @@ class TimeIntegrator:
             from .explicit import ExplicitVerlet
 
             self.explicit = ExplicitVerlet(self.dp)
-            self._dt0 = self.explicit.stable_dt(self.damping) * 0.9
+            self._dt0 = min(self.explicit.stable_dt(self.damping, U=U, overlap_floor=self._peak_overlap()) * 0.9, dt0)
             self.X = self.explicit.setup(ts, U, V)
             ts.setTimeStep(self._dt0)
         ts.setFromOptions()
@@ -201,6 +277,7 @@ class TimeIntegrator:
         self.alpha = alpha2_params(ts) if kind == "alpha2" else (0.5, 0.5, 0.5, 0.0)
         self.result.integrator = kind
         self.result.dt = ts.getTimeStep()
+        self._judge_resolution(self.result.dt)
         n_est = int(np.ceil(min(ts.getMaxTime() / max(ts.getTimeStep(), 1e-300), ts.getMaxSteps())))
         every = int(self.p.get("output_every", 0)) or max(1, n_est // 200)
         self.recorder = Recorder(self, every, max(1, min(200, n_est // 10)))

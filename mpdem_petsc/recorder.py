@@ -87,6 +87,8 @@ class Recorder:
                        self.pb.nD)
         self._prev = (t, x, v)
         self.result.steps_taken = k
+        if self._not_finite(k, t, x, v):
+            return
         frame = None
         if k % self.every == 0 or last:
             frame = self._frame(t, x, v, U)
@@ -101,6 +103,26 @@ class Recorder:
             self._its_line = frame.iterations
             self.monitor(k, TimeRecord(k, t, ts.getTimeStep(), its, self._balance(frame),
                                     time.perf_counter() - self._t0))
+
+    def _not_finite(self, k, t, x, v) -> bool:
+        """A NaN or Inf in the state, the rate or the work ends the run (exit 3, ConvergenceError),
+        whatever -allow_large_deformation says: no run completes with a non-finite result
+        (issue 20, item 3).  The state that is not finite is not stored."""
+        if np.isfinite(self.book.work).all() and np.isfinite(x).all() and np.isfinite(v).all():
+            return False
+        if self.error is not None and getattr(self.error, "not_finite", False):
+            return True  # (TSSolve's monitor call after its loop: the same step again)
+        from .diagnosis import ConvergenceError
+
+        dt = self.run.ts.getTimeStep()
+        hint = "the step is too large for the motion: a smaller -ts_time_step"
+        self.error = ConvergenceError(
+            f"time step {k} at t = {t:.6g} s: the state is not finite (NaN or Inf; dt = {dt:.3g} s, {hint})",
+            reason=0, step=k, load=self.history(t), iterations=0, history=np.zeros(0))
+        self.error.step_kind = "time step"
+        self.error.not_finite = True
+        self._stop = True
+        return True
 
     def _check_validity(self, k, t, x):
         """A stored state outside the models' validity (`validity`) ends the run (exit 2) unless
