@@ -270,7 +270,7 @@ def _lower_branch_multipliers(ch, k):
     return V, W
 
 
-def de_lower_branch_state(ch, kind, x, amplitude, center, width, wavelength, c):
+def de_lower_branch_state(ch, kind, x, amplitude, center, width, wavelength, c, ends=(False, True)):
     """(y, θ, ẏ, θ̇) on spheres at the equally spaced centres ``x`` for a packet on the lower
     transverse/rotation branch of the linearised string ``ch`` (issue 20, item 4): the chosen
     field (``v``: q_y; ``theta``: ω) has the profile g of `pulse_profile` as its rate and the
@@ -278,7 +278,12 @@ def de_lower_branch_state(ch, kind, x, amplitude, center, width, wavelength, c):
     branch's, Fourier component by Fourier component (`_lower_branch_multipliers`).  The
     fields are computed on the lattice extended on both sides (the packet's plateaus run on),
     in difference form (no step is transformed) and with the transverse field summed from the
-    right, where nothing moves ahead of the packet."""
+    right, where nothing moves ahead of the packet.  Then the ends: the infinite chain's
+    rotation reaches ~6 spheres beyond the transverse motion (the branch's kernel decays by
+    e^{-0.155} a sphere on the preset string), and at an end it is not in balance; the
+    rotation rows' residual there, K_θθθ + K_θy y - I_p (ω²θ)_Bloch (zero inside), is removed
+    by the quasi-static correction δθ = -K_θθ⁻¹ r over the last 200 spheres of each end
+    (``ends``: (left, right) has a neighbour at rest, else a free end)."""
     x = np.asarray(x, dtype=float)
     N = x.size
     pad = int(np.ceil(12.0 * width / ch.d)) + 64
@@ -287,27 +292,66 @@ def de_lower_branch_state(ch, kind, x, amplitude, center, width, wavelength, c):
     M = 1 << int(np.ceil(np.log2(2 * Ne)))
     k = 2.0 * np.pi * np.fft.rfftfreq(M, ch.d)
     V, W = _lower_branch_multipliers(ch, k)
+    w2 = ch.omega("v", k) ** 2
+    shift = 1.0 - np.exp(1j * k * ch.d)
     g = pulse_profile(xe, amplitude, center, width, wavelength)
     F = pulse_displacement(xe, amplitude, center, width, wavelength, c)
     out = []
     for field in (F, g):
         if kind == "v":
             dy = np.append(field[:-1] - field[1:], 0.0)  # localized: no plateau transformed
-            th = np.fft.irfft(V * np.fft.rfft(dy, M), M)[:Ne]
+            DY = np.fft.rfft(dy, M)
+            th = np.fft.irfft(V * DY, M)[:Ne]
+            th2 = np.fft.irfft(w2 * V * DY, M)[:Ne]  # (ω²θ) of the Bloch waves
             y = field
         else:
             # ΔY = W Φ = W(0) Φ + Q ΔΦ, Q = (W - W(0))/(1 - e^{ikd}) (Q(0) = d/2): only the
             # localized ΔΦ is transformed, the plateau of Φ behind the packet goes through W(0) = -d
             th = field
             dth = np.append(th[:-1] - th[1:], 0.0)
+            DT = np.fft.rfft(dth, M)
             Q = np.empty_like(W)
-            Q[1:] = (W[1:] + ch.d) / (1.0 - np.exp(1j * k[1:] * ch.d))
+            Q[1:] = (W[1:] + ch.d) / shift[1:]
             Q[0] = 0.5 * ch.d
-            dy = -ch.d * th + np.fft.irfft(Q * np.fft.rfft(dth, M), M)[:Ne]
+            dy = -ch.d * th + np.fft.irfft(Q * DT, M)[:Ne]
             y = np.cumsum(dy[::-1])[::-1]  # y_j = Σ_{l ≥ j} Δy_l: y_j - y_{j+1} = Δy_j, 0 far right
-        out.append((y[pad : pad + N], th[pad : pad + N]))
+            R2 = np.zeros_like(W)
+            R2[1:] = w2[1:] / shift[1:]  # ω²Φ = (ω²/(1 - e^{ikd})) ΔΦ, 0 at k = 0 (ω² ~ k²)
+            th2 = np.fft.irfft(R2 * DT, M)[:Ne]
+        sl = slice(pad, pad + N)
+        yy, tt = y[sl], th[sl]
+        out.append((yy, tt + _end_correction(ch, yy, tt, th2[sl], ends)))
     (y, th), (yd, thd) = out
     return y, th, yd, thd
+
+
+def _end_correction(ch, y, th, th2, ends, window: int = 200):
+    """δθ = -K_θθ⁻¹ r at the ends of the chain (`de_lower_branch_state`), r the rotation rows'
+    residual of the consistent law, U = ½k_t δt² + ½k_r(θ^α - θ^β)², δt = y^α - y^β + R(θ^α + θ^β)
+    (eqs. 61, 66), minus the Bloch waves' inertia I_p(ω²θ); a neighbour at rest (``ends``)
+    closes an end with y = θ = 0 there.  Dense solves on ``window`` spheres at each end."""
+    N = y.size
+    R, kt, kr = ch.R, ch.kt, ch.kr
+    left, right = ends
+    ye = np.concatenate([[0.0], y, [0.0]])
+    te = np.concatenate([[0.0], th, [0.0]])
+    a = np.arange(N + 1)  # contacts (a, a+1) of the padded chain; contact 0 and N exist only with a neighbour
+    live = np.ones(N + 1, dtype=bool)
+    live[0], live[N] = left, right
+    dt = ye[a] - ye[a + 1] + R * (te[a] + te[a + 1])
+    roll = te[a] - te[a + 1]
+    fa = np.where(live, kt * R * dt + kr * roll, 0.0)  # ∂U/∂θ^α
+    fb = np.where(live, kt * R * dt - kr * roll, 0.0)  # ∂U/∂θ^β
+    r = fa[1:] + fb[:-1] - ch.Ip * th2
+    diag = np.where(live[1:], kt * R * R + kr, 0.0) + np.where(live[:-1], kt * R * R + kr, 0.0)
+    off = kt * R * R - kr
+    out = np.zeros(N)
+    spans = [(0, min(window, N))] + ([(max(N - window, min(window, N)), N)] if N > window else [])
+    for i0, i1 in spans:
+        n = i1 - i0
+        K = np.diag(diag[i0:i1]) + off * (np.eye(n, k=1) + np.eye(n, k=-1))
+        out[i0:i1] = -np.linalg.solve(K, r[i0:i1])
+    return out
 
 
 def _fe_slope_companion(kind, x, amplitude, center, width, wavelength, c):
@@ -339,7 +383,7 @@ def pulse_state(pb, mass_model, rho_fe, kind, amplitude, center, width, waveleng
     c_de, c_fe = wave_speeds(pb, mass_model, rho_fe, comp, k, overlap)
     pos, comps, free = dof_positions(pb), dof_components(pb), free_dofs(pb)
     u, v = np.zeros(pb.n), np.zeros(pb.n)
-    for sl, c in ((slice(0, pb.nP), c_de), (slice(pb.oD, pb.oZ), c_fe)):
+    for spheres, sl, c in ((True, slice(0, pb.nP), c_de), (False, slice(pb.oD, pb.oZ), c_fe)):
         if c is None or not c > 0.0:
             continue
         idx = np.arange(pb.n)[sl]
@@ -350,13 +394,14 @@ def pulse_state(pb, mass_model, rho_fe, kind, amplitude, center, width, waveleng
             continue
         iy = idx[free[idx] & (comps[idx] == 1)]
         ith = idx[free[idx] & (comps[idx] == 2)]
-        if sl.start == 0:  # the spheres: y and ω of the same free spheres (contiguous, spacing 2R)
+        if spheres:  # the spheres: y and ω of the same free spheres (contiguous, spacing 2R)
             m, _, Ip = mass_model.particle_unweighted[0]
             sph = np.intersect1d(iy // 3, ith // 3)
             if sph.size < 2:
                 continue
+            ends = (bool(sph[0] > 0), bool(sph[-1] + 1 < pb.Np))  # a neighbour (fixed or ghost) at rest
             y, th, yd, thd = de_lower_branch_state(de_chain(pb.law, m, Ip, overlap), kind, pb.layout.xp[sph],
-                                                   amplitude, center, width, wavelength, c)
+                                                   amplitude, center, width, wavelength, c, ends=ends)
             u[3 * sph + 1], u[3 * sph + 2], v[3 * sph + 1], v[3 * sph + 2] = y, th, yd, thd
         else:
             for ids, which in ((iy, 0), (ith, 1)):

@@ -287,7 +287,9 @@ def test_a_state_outside_the_validity_ends_the_run():
     with its time step; the frames before it are kept."""
     from mpdem_petsc.validity import ValidityError
 
-    with pytest.raises(ValidityError, match=r"\|omega\| = .* time step \d+ at t = ") as err:
+    # (the theta packet carries the transverse motion of its branch, issue 20 item 4: its
+    # dq_y may cross its bound first)
+    with pytest.raises(ValidityError, match=r"(\|omega\||\|dq_y\|/spacing) = .* time step \d+ at t = ") as err:
         dyn("string", particles=31, preload=True, Fy=0.0, load_steps=1, pulse="theta", pulse_amplitude=2e4,
             output_every=1)
     assert err.value.results.runs[0].frames

@@ -184,13 +184,14 @@ def v_packet():
 def test_a_v_packet_excites_only_the_lowest_branch(v_packet):
     """The chain's (y, ω) modes split into the lower transverse branch (N modes) and the
     rotation branch (N modes, above a gap); a v packet that carries the lower branch's
-    rotation puts at most 1e-3 of its energy on the rotation branch (q_y alone, as before:
-    42 %).  What is left comes from the ends: the packet's rotation reaches ~6 spheres beyond
-    its transverse motion, and its default centre lies 25 spheres from the free end."""
+    rotation puts at most 1e-6 of its energy on the rotation branch (q_y alone, as before:
+    42 %; the infinite chain's Bloch rotation without the correction at the ends, 5.4e-4: its
+    default centre lies 25 spheres from the free end)."""
     rr, n, dn = v_packet
     w, e = _transverse_modal_energies(rr, n, dn)
+    print(f"\nv packet: rotation-branch share {e[n:].sum() / e.sum():.2e}", file=sys.stderr)
     assert w[n] > 1.5 * w[n - 1]  # the gap between the branches
-    assert e[n:].sum() <= 1e-3 * e.sum()
+    assert e[n:].sum() <= 1e-6 * e.sum()
 
 
 @pytest.mark.parametrize("kind", ["v", "theta"])
@@ -199,6 +200,7 @@ def test_a_carrier_packet_lies_on_the_lowest_branch_to_round_off(kind):
     than 1e-10 of their energy on the rotation branch."""
     rr, n, dn = _v_packet(wavelength=4 * D, kind=kind)
     w, e = _transverse_modal_energies(rr, n, dn)
+    print(f"\n{kind} carrier packet: rotation-branch share {e[n:].sum() / e.sum():.2e}", file=sys.stderr)
     assert e[n:].sum() <= 1e-10 * e.sum()
 
 
@@ -206,10 +208,11 @@ def test_the_default_step_resolves_what_the_packet_excites(v_packet):
     """The default step Δt is set so that 99.9 % of the packet's spectrum lies at ω Δt ≤ 0.25,
     where the trapezoidal rule's frequency error (ωΔt)²/12 is below 0.5 %.  Checked on the
     modes of the independent chain: at most 0.3 % of the initial state's energy lies in modes
-    with ω Δt > 0.25 (the finite chain's spectrum is not the profile's exactly: 0.21 %); the
+    with ω Δt > 0.25 (the finite chain's spectrum is not the profile's exactly: 0.15 %); the
     run records ω_ex·Δt ≤ 0.25 and no note."""
     rr, n, dn = v_packet
     w, e = _transverse_modal_energies(rr, n, dn)
+    print(f"\nshare at omega dt > 0.25: {e[w * rr.dt > 0.25].sum() / e.sum():.2e}", file=sys.stderr)
     assert e[w * rr.dt > 0.25].sum() <= 3e-3 * e.sum()
     assert rr.omega_dt <= 0.25 and not rr.dt_note
 
