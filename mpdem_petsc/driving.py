@@ -405,6 +405,8 @@ def pulse_state(pb, mass_model, rho_fe, kind, amplitude, center, width, waveleng
             u[3 * sph + 1], u[3 * sph + 2], v[3 * sph + 1], v[3 * sph + 2] = y, th, yd, thd
         else:
             for ids, which in ((iy, 0), (ith, 1)):
+                if not ids.size:
+                    continue
                 parts = _fe_slope_companion(kind, pos[ids], amplitude, center, width, wavelength, c)
                 u[ids], v[ids] = parts[which], parts[2 + which]
     return consistent_state(pb, u), consistent_state(pb, v), (c_de, c_fe)
