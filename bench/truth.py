@@ -13,7 +13,14 @@ more part); run alone, this file replaces its own section of bench/REPORT.md (or
      2 spacings (the continuum meshed alike), q̂ ∈ {0, ½}, three continua, and the full overlap
   3. the cost: N_total = 10³ … 10⁶ (runs above 2·10⁵ spheres under flock /tmp/big.lock), the
      truth's time against the window model's at its window error; the speed-up at 10⁶
-  4. the plots: window error against W; error against run time (the Pareto front)
+  4. the load dependence: the κ = 0 rod fitted at fig8's 10 kN, and refitted at each load,
+     against the truth at other loads (N_total = 201 and 2001, W = 20), with the closed-form
+     shift of a rod calibrated at another load (docs/TRUTH.md §8)
+  5. the plots: window error against W; error against run time (the Pareto front); error
+     against load
+
+Window errors (`mpdem_petsc.truth`, docs/TRUTH.md §7): relative to the truth's displacement
+range over the window (spheres 1 … W), and the shift in units of the truth's contact overlap δn.
 
 Each N_total is measured in a child process (JSON on stdout): the truth, then every coupled
 model of the list, best of ``REPEAT`` runs for the small ones.  Errors: `mpdem_petsc.truth`.
@@ -56,12 +63,17 @@ def child(N, configs, repeat):
 
     base = resolve("window", dict(total_particles=N, allow_large_deformation=True))
     truth = best(lambda: tr.truth_of(base))
+    truths = {(base["Fx"], base["Fy"], base["M"]): truth}  # one truth a load
     rows = []
     for cfg in configs:
         kw = dict(cfg["scene"], total_particles=N, allow_large_deformation=True)
         p = resolve("window", kw)
+        key = (p["Fx"], p["Fy"], p["M"])
+        if key not in truths:
+            truths[key] = best(lambda: tr.truth_of(p))
+        t_p = truths[key]
         try:
-            c = min((tr.compare(p, truth, model=cfg.get("model", "window")) for _ in range(repeat)),
+            c = min((tr.compare(p, t_p, model=cfg.get("model", "window")) for _ in range(repeat)),
                     key=lambda c: c.seconds)
         except Exception as exc:  # a refusal or failure is a row of its own
             rows.append(dict(cfg, error=str(exc).splitlines()[0][:120]))
@@ -90,6 +102,12 @@ def measure(N, configs, repeat=3):
 
 
 # ---------------------------------------------------------------------- parent
+#: the loads of the load study (Fx, Fy) [N]: along Fx = Fy, then each load alone varied
+LOADS = ((2500.0, 2500.0), (5000.0, 5000.0), (7500.0, 7500.0), (10000.0, 10000.0), (15000.0, 15000.0),
+         (20000.0, 20000.0), (10000.0, 2500.0), (10000.0, 40000.0), (5000.0, 10000.0), (20000.0, 10000.0))
+LOAD_N = (201, 2001)
+
+
 def fits():
     """The three calibrations (and their time)."""
     from mpdem_petsc.calibrate import calibrate
@@ -109,6 +127,27 @@ def continua(cals):
         cal = cals[name][0]
         c[name] = dict(qbar=[float(v) for v in cal.values], **({"fe_kappa": 0.0} if "κ" in name else {}))
     return c
+
+
+def load_fits():
+    """The κ = 0 rod refitted at each load of LOADS (fig8 with those loads)."""
+    from mpdem_petsc.calibrate import calibrate
+
+    return {f"{fx:g},{fy:g}": [float(v) for v in calibrate("fig8", fe_kappa=0.0, Fx=fx, Fy=fy).values]
+            for fx, fy in LOADS}
+
+
+def load_configs(rods, refits, N):
+    """W = 20, q̂ = 0, s = 4, B̄ of 16 elements: the rod fitted at 10 kN and the one refitted, at
+    every load of LOADS."""
+    k0 = "q̄ fit, κ = 0"
+    cfgs = []
+    for fx, fy in LOADS:
+        for rod, qbar in ((k0, rods[k0]["qbar"]), ("refit", refits[f"{fx:g},{fy:g}"])):
+            scene = dict(qbar=qbar, fe_kappa=0.0, window=20, qhat=[0.0] * 3, overlap_spacings=4,
+                         continuum_elements=16, Fx=fx, Fy=fy)
+            cfgs.append(dict(rod=rod, qhat=0.0, s=4, W=20, ne=16, Fx=fx, Fy=fy, scene=scene))
+    return cfgs
 
 
 def matrix_configs(rods, N=201):
@@ -136,7 +175,7 @@ def cost_configs(rods, N):
         cfgs.append(dict(rod=rod, qhat=qh, s=s, W=W, ne=ne, model=model, scene=scene))
 
     for rod in ("q̄ fit, κ = 0", "hand-tuned"):
-        for W in (5, 20, 100):
+        for W in (5, 20, 50, 100) if rod != "hand-tuned" else (5, 20, 100):
             for ne in (16,) + (((N - 1 - W - 8) // 4,) if N <= 100001 else ()):
                 add(rod, W, ne)
     k0 = "q̄ fit, κ = 0"
@@ -149,11 +188,16 @@ def cost_configs(rods, N):
 
 
 def fmt(x):
-    return "–" if x is None else f"{x:.2e}"
+    return "–" if x is None else ("undefined" if x != x else f"{x:.2e}")
+
+
+def fdn(w):
+    """The window's shift in units of δn: q_x, q_y."""
+    return f"{w['qx_dn']:.3g} | {w['qy_dn']:.3g}"
 
 
 def section_fits(lines, cals):
-    lines += ["### g1. The fits (fig8: the string alone and the rod alone, Fx = Fy = 10 kN, stage ends, "
+    lines += ["### h1. The fits (fig8: the string alone and the rod alone, Fx = Fy = 10 kN, stage ends, "
               "displacements weighted)", "",
               "| fit | TAO | iterations | FE solves | time [s] | fitted | misfit ‖r‖ | hand-tuned ‖r‖ | "
               "(EA, GA, DI) / scene moduli |", "|---|---|---:|---:|---:|---|---:|---:|---|"]
@@ -169,13 +213,15 @@ def section_fits(lines, cals):
 
 
 def section_matrix(lines, m):
-    lines += [f"### g2. Window and continuum errors, N_total = {m['N']} (final load step)", "",
+    lines += [f"### h2. Window and continuum errors, N_total = {m['N']} (final load step)", "",
               f"Truth: the string of {m['N']} spheres, {m['truth_seconds'] * 1e3:.1f} ms, {m['truth_unknowns']} "
-              "unknowns.  e: max over the window's spheres (continuum: the truth's spheres in B̄) of the "
-              "difference, relative to the truth's largest value there.  s: overlap element length in spacings "
-              "(the continuum meshed alike).", "",
-              "| rod | q̂ | s | W | window e_qx | e_qy | e_ω | continuum e_u | e_v | e_θ | time [ms] | speed-up |",
-              "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+              "unknowns.  e: max over the window's spheres 1 … W (continuum: the truth's spheres in B̄) of the "
+              "difference, relative to the truth's range (max − min) there; shift/δn: the window's largest "
+              "difference in units of the truth's contact overlap δn (docs/TRUTH.md §7).  s: overlap element "
+              "length in spacings (the continuum meshed alike).", "",
+              "| rod | q̂ | s | W | window e_qx | e_qy | e_ω | shift q_x/δn | q_y/δn | continuum e_u | e_v | e_θ | "
+              "time [ms] | speed-up |",
+              "|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in m["rows"]:
         W = "full overlap" if r.get("model") == "full" else r["W"]
         if "error" in r:
@@ -183,16 +229,18 @@ def section_matrix(lines, m):
             continue
         w, c = r["window"], r["continuum"]
         lines.append(f"| {r['rod']} | {r['qhat']:g} | {r['s']} | {W} | {fmt(w['qx'])} | {fmt(w['qy'])} | "
-                     f"{fmt(w['omega'])} | {fmt(c['u'])} | {fmt(c['v'])} | {fmt(c['theta'])} | "
+                     f"{fmt(w['omega'])} | {fdn(w)} | {fmt(c['u'])} | {fmt(c['v'])} | {fmt(c['theta'])} | "
                      f"{r['seconds'] * 1e3:.1f} | {m['truth_seconds'] / r['seconds']:.2f} |")
     lines.append("")
 
 
 def section_cost(lines, costs):
-    lines += ["### g3. Cost against the truth", "",
+    lines += ["### h3. Cost against the truth", "",
+              "Window errors as in h2: e relative to the truth's range over the window, the shift in units of "
+              "δn.  The same model at growing N_total gives the same numbers when its shift does not grow.", "",
               "| N_total | truth [s] | truth unknowns | peak RSS [MB] | rod | W | B̄ elements | coupled [ms] | "
-              "unknowns | window e_qx | e_qy | e_ω | speed-up |",
-              "|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+              "unknowns | window e_qx | e_qy | e_ω | shift q_x/δn | q_y/δn | speed-up |",
+              "|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for m in costs:
         if "error" in m:
             lines.append(f"| {m['N']} | failed: {m['error'][:100]} |")
@@ -208,25 +256,57 @@ def section_cost(lines, costs):
             what = f"{r['rod']}, q̂ = {r['qhat']:g}, s = {r['s']}"
             W, ne = ("full overlap", r.get("elements", "")) if r.get("model") == "full" else (r["W"], r["ne"])
             lines.append(head + f"| {what} | {W} | {ne} | {r['seconds'] * 1e3:.1f} | {r['unknowns']} | "
-                         f"{fmt(w['qx'])} | {fmt(w['qy'])} | {fmt(w['omega'])} | "
+                         f"{fmt(w['qx'])} | {fmt(w['qy'])} | {fmt(w['omega'])} | {fdn(w)} | "
                          f"{m['truth_seconds'] / r['seconds']:.1f} |")
     lines.append("")
 
 
+def section_load(lines, loads):
+    """h4: the κ = 0 rod fitted at fig8's (10, 10) kN, and refitted at each load, in the window
+    (W = 20, q̂ = 0, s = 4, 16 B̄ elements) against the truth at that load."""
+    lines += ["### h4. Load dependence of a calibration (W = 20, q̂ = 0, s = 4, B̄ of 16 elements)", "",
+              "The κ = 0 rod fitted at fig8's Fx = Fy = 10 kN (`calibrate -fe_kappa 0`), and the same fit redone "
+              "on fig8 at each load (\"refit\"), against the truth at that load.  Errors as in h2.  Predicted: "
+              "the axial shift of a rod whose secant stiffness is that of Fx0 = 10 kN, "
+              "|(N_total − 1 − W − s)(1 − (Fx/Fx0) δn0/δn)| in units of δn (the rod's contacts from hat_end to the clamp), "
+              "up to the interface's own ≤ 4/7 and the B̃ element's s|1 − (Fx/Fx0) δn0/δn| (docs/TRUTH.md §8; δn, δn0 "
+              "the truth's overlaps at Fx and Fx0).", "",
+              "| N_total | Fx [kN] | Fy [kN] | rod | window e_qx | e_qy | e_ω | shift q_x/δn | q_y/δn | "
+              "predicted q_x/δn (fitted at 10 kN) |",
+              "|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
+    for m in loads:
+        if "error" in m:
+            lines.append(f"| {m['N']} | failed: {m['error'][:100]} |")
+            continue
+        d0 = {r["rod"]: r for r in m["rows"] if r["Fx"] == 10000.0 and r["Fy"] == 10000.0 and "window" in r}
+        dn0 = d0.get("refit", {}).get("window", {}).get("delta_n")
+        for r in m["rows"]:
+            head = f"| {m['N']} | {r['Fx'] / 1e3:g} | {r['Fy'] / 1e3:g} | {r['rod']} "
+            if "error" in r:
+                lines.append(head + f"| {r['error']} |")
+                continue
+            w = r["window"]
+            pred = ""
+            if r["rod"] != "refit" and dn0:
+                pred = f"{abs((m['N'] - 1 - r['W'] - r['s']) * (1 - r['Fx'] / 1e4 * dn0 / w['delta_n'])):.3g}"
+            lines.append(head + f"| {fmt(w['qx'])} | {fmt(w['qy'])} | {fmt(w['omega'])} | {fdn(w)} | {pred} |")
+    lines.append("")
+
+
 def headline(costs):
-    """At the largest N_total: the fastest coupled model at window displacement error ≤ 1 %, and
-    the fastest with W = 20 (the goal's window), with their speed-ups over the truth."""
+    """At the largest N_total: the preset's W = 20 layout with the κ = 0 rod (q̂ = 0, s = 4, 16 B̄
+    elements) whatever its error, and the fastest coupled model at window displacement error
+    ≤ 1 % (relative to the window's range), with their speed-ups over the truth."""
     m = [c for c in costs if "rows" in c]
     if not m:
         return None
     m = max(m, key=lambda c: c["N"])
-    ok = [r for r in m["rows"] if "window" in r and r["window"]["displacement"] <= 0.01]
-    out = dict(N=m["N"], truth=m["truth_seconds"], best=None, w20=None)
-    if ok:
-        out["best"] = min(ok, key=lambda r: r["seconds"])
-        w20 = [r for r in ok if r["W"] == 20 and r.get("model") != "full"]
-        out["w20"] = min(w20, key=lambda r: r["seconds"]) if w20 else None
-    return out
+    rows = [r for r in m["rows"] if "window" in r]
+    ok = [r for r in rows if r["window"]["displacement"] <= 0.01]
+    w20 = [r for r in rows if r["W"] == 20 and r.get("model") != "full" and r["rod"] != "hand-tuned"
+           and r["qhat"] == 0.0 and r["s"] == 4 and r["ne"] == 16]
+    return dict(N=m["N"], truth=m["truth_seconds"], best=min(ok, key=lambda r: r["seconds"]) if ok else None,
+                w20=w20[0] if w20 else None)
 
 
 def plot(name, draw, figsize=(7.5, 4.6)):
@@ -245,7 +325,7 @@ def plot(name, draw, figsize=(7.5, 4.6)):
     return name
 
 
-def plots(m, costs):
+def plots(m, costs, loads=()):
     rows = [r for r in m["rows"] if "window" in r and r.get("model") != "full"]
     keys = sorted({(r["rod"], r["qhat"], r["s"]) for r in rows})
 
@@ -259,7 +339,8 @@ def plots(m, costs):
                          "-" if key[1] == 0 else "--", marker="o" if key[2] == 4 else "s", ms=3, color=colors[key[0]],
                          label=f"{key[0]}, q̂={key[1]:g}, s={key[2]}")
             a.axhline(0.01, color="k", lw=0.8, ls=":")
-            a.set(xlabel="window W [spheres]", ylabel=f"window {k} error", title=f"N_total = {m['N']}")
+            a.set(xlabel="window W [spheres]", ylabel=f"window {k} error / truth's range over the window",
+                  title=f"N_total = {m['N']} (dotted: 1 %)")
             a.grid(alpha=0.3)
         axes[0].legend(fontsize=5)
 
@@ -286,13 +367,34 @@ def plots(m, costs):
             a.step(*zip(*front), where="post", color="k", lw=0.8, label="Pareto front")
             a.loglog([mm["truth_seconds"]], [floor], "*", ms=12, label="truth")
             a.axhline(0.01, color="k", lw=0.8, ls=":")
-            a.set(xlabel="run time [s]", ylabel=f"window displacement error (≤ {floor:g}: exact)",
+            a.set(xlabel="run time [s]", ylabel=f"window displacement error / window's range (≤ {floor:g}: exact)",
                   title=f"N_total = {mm['N']}")
             a.grid(alpha=0.3)
             a.legend(fontsize=6)
 
     f2 = plot("truth_pareto.png", pareto) if [c for c in costs if "rows" in c] else None
-    return [f for f in (f1, f2) if f]
+
+    def by_load(axes):
+        for i, mm in enumerate(c for c in loads if "rows" in c):
+            diag = [r for r in mm["rows"] if "window" in r and r["Fx"] == r["Fy"]]
+            for rod, ls in (("q̄ fit, κ = 0", "-"), ("refit", "--")):
+                sel = sorted((r for r in diag if r["rod"] == rod), key=lambda r: r["Fx"])
+                lab = "fitted at 10 kN" if rod != "refit" else "refitted at each load"
+                for a, k, mk in ((axes[0], "qx", "o"), (axes[0], "qy", "s")):
+                    a.loglog([r["Fx"] / 1e3 for r in sel], [max(r["window"][k], 1e-16) for r in sel], ls, marker=mk,
+                             ms=3, color=f"C{i}", label=f"{k}, {lab}, N_total = {mm['N']}")
+                axes[1].semilogx([r["Fx"] / 1e3 for r in sel], [r["window"]["qx_dn"] for r in sel], ls, marker="o",
+                                 ms=3, color=f"C{i}", label=f"q_x, {lab}, N_total = {mm['N']}")
+        axes[0].axhline(0.01, color="k", lw=0.8, ls=":")
+        axes[0].set(xlabel="Fx = Fy [kN]", ylabel="window error / truth's range over the window",
+                    title="W = 20, κ = 0 rod (dotted: 1 %)")
+        axes[1].set(xlabel="Fx = Fy [kN]", ylabel="window shift q_x / δn", title="axial shift in contact overlaps")
+        for a in axes:
+            a.grid(alpha=0.3)
+            a.legend(fontsize=5)
+
+    f3 = plot("truth_load.png", by_load) if [c for c in loads if "rows" in c] else None
+    return [f for f in (f1, f2, f3) if f]
 
 
 def part_g(lines):
@@ -314,19 +416,24 @@ def part_g(lines):
         print(f"N_total {N}: done", flush=True)
     section_cost(lines, costs)
     h = headline(costs)
-    for key, what in (("w20", "W = 20"), ("best", "fastest")):
+    for key, what in (("w20", "the preset's W = 20"), ("best", "the fastest at window displacement error ≤ 1 %")):
         r = h and h[key]
         if r:
-            lines += [f"**Speed-up at N_total = {h['N']}, {what}**, window displacement error ≤ 1 %: "
-                      f"{h['truth'] / r['seconds']:.0f}× ({r['rod']}, q̂ = {r['qhat']:g}, s = {r['s']}, W = {r['W']}, "
-                      f"{r['ne']} B̄ elements: {r['seconds'] * 1e3:.1f} ms against the truth's {h['truth']:.2f} s; "
-                      f"window e_qx {r['window']['qx']:.1e}, e_qy {r['window']['qy']:.1e}, e_ω "
-                      f"{r['window']['omega']:.2f}).", ""]
+            w = r["window"]
+            verdict = "meets" if w["displacement"] <= 0.01 else "misses"
+            lines += [f"**Speed-up at N_total = {h['N']}, {what}**: {h['truth'] / r['seconds']:.0f}× ({r['rod']}, "
+                      f"q̂ = {r['qhat']:g}, s = {r['s']}, W = {r['W']}, {r['ne']} B̄ elements: "
+                      f"{r['seconds'] * 1e3:.1f} ms against the truth's {h['truth']:.2f} s); window error relative to "
+                      f"the window's range e_qx {w['qx']:.2e}, e_qy {w['qy']:.2e} ({verdict} the 1 % goal), e_ω "
+                      f"{w['omega']:.2f}; shift {w['qx_dn']:.3g} δn (q_x), {w['qy_dn']:.3g} δn (q_y).", ""]
         elif h:
-            lines += [f"At N_total = {h['N']} no coupled model ({what}) reached a window displacement error ≤ 1 %.", ""]
+            lines += [f"At N_total = {h['N']} no coupled model ({what}) was measured.", ""]
+    refits = load_fits()
+    loads = [measure(N, load_configs(rods, refits, N), repeat=1) for N in LOAD_N]
+    section_load(lines, loads)
     with open(os.path.join(HERE, "truth_data.json"), "w") as f:  # the measured numbers, for re-plotting
-        json.dump(dict(matrix=m, costs=costs), f)
-    for f in plots(m, costs):
+        json.dump(dict(matrix=m, costs=costs, loads=loads), f)
+    for f in plots(m, costs, loads):
         lines += [f"![{f}]({f})", ""]
     lines += [f"(section measured in {time.perf_counter() - t0:.0f} s)", ""]
 
@@ -344,7 +451,7 @@ if __name__ == "__main__":
     if len(sys.argv) > 1 and sys.argv[1] == "--plots":  # the figures again from truth_data.json
         with open(os.path.join(HERE, "truth_data.json")) as f:
             d = json.load(f)
-        print(plots(d["matrix"], d["costs"]))
+        print(plots(d["matrix"], d["costs"], d.get("loads", ())))
     elif len(sys.argv) > 1 and sys.argv[1] == "--child":
         child(int(sys.argv[2]), json.loads(sys.argv[3]), int(sys.argv[4]))
     else:

@@ -7,13 +7,25 @@ the same string (model full, §2.4.3: the mesh under every sphere, the report's 
 nearly homogeneous deformation).  Both are solved through `simulation.Simulation` under the
 same load path; the errors are those of the final step (the report's loads), per component c:
 
-  window     e_c = max_{i ≤ W} |q_c,i − q*_c,i| / max_{i ≤ W} |q*_c,i|        c = qx, qy, ω
-  continuum  e_c = max_{x_j ∈ B̄} |F_c(x_j) − q*_c,j| / max_{x_j ∈ B̄} |q*_c,j|  F = (u, v, θ)
+  window     e_c = max_{i ≤ W} |q_c,i − q*_c,i| / range_{i ≤ W} q*_c,i              c = qx, qy, ω
+  continuum  e_c = max_{x_j ∈ B̄} |F_c(x_j) − q*_c,j| / range_{x_j ∈ B̄} q*_c,j      F = (u, v, θ)
 
-with q* the truth's spheres, F the rod's field at the truth's centroids x_j in the pure
+with q* the truth's spheres, range = max − min (the truth's own displacement range over the
+window's spheres 1 … W, or over B̄), F the rod's field at the truth's centroids x_j in the pure
 continuum B̄ = (tilde_end, clamp) of the window layout (`fields.fe_field_at`).  The window's
-displacement error is max(e_qx, e_qy), its rotation error e_ω.  Run times are wall-clock
-set-up + solve of each model in this process (`Answer.seconds`).
+displacement error is max(e_qx, e_qy), its rotation error e_ω.  Beside them the window's shift
+in units of the contact overlap, s_c = max_{i ≤ W} |q_c,i − q*_c,i| / δn (c = qx, qy), δn the
+truth's largest overlap q*_x,k − q*_x,k+1 over the window's contacts k = 1 … W.
+
+Why these (docs/TRUTH.md §7, decision I20.5.1): in statics the window's error is one rigid shift
+(docs/TRUTH.md §3), whose size is set by the overlap, not by the far field.  Dividing it by the
+truth's largest displacement in the window (issue 16's measure) divided it by the far field's
+rigid motion, which grows with N_total: the same 0.115 mm shift read 1.27e-3 at N_total = 201
+and 1.27e-4 at 2001.  The window's own range and δn do not change when the far field grows, so
+the same shift gives the same e_c and s_c at every N_total; a shift that does grow with the far
+field (a rod calibrated at another load, §8) shows as growing.  e_c is undefined (NaN) for a
+component whose truth is constant over the window (W = 1, or Fy = 0 for q_y).  Run times are
+wall-clock set-up + solve of each model in this process (`Answer.seconds`).
 
     python -m mpdem_petsc.truth -scene_file window_k0.toml     # a window scene file (or -scene window)
     python -m mpdem_petsc.truth -window 20 -total_particles 201 -model full
@@ -87,26 +99,45 @@ def full_overlap_of(p: dict) -> Answer:
     return solve_scene("full", kw)
 
 
+def _relative(d, q_ref) -> np.ndarray:
+    """``d`` over the range (max − min) of ``q_ref`` per column; NaN where the range is zero."""
+    r = np.ptp(q_ref, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(r > 0, d / np.where(r > 0, r, 1.0), np.nan)
+
+
+def _nanmax(*x) -> float:
+    x = [v for v in x if np.isfinite(v)]
+    return max(x) if x else float("nan")
+
+
 def window_errors(q, q_truth, W: int) -> dict:
-    """e_qx, e_qy, e_omega over spheres 1 … W (module docstring), and their maxima."""
+    """The window's errors over spheres 1 … W (module docstring): e_qx, e_qy, e_omega relative to
+    the truth's range over the window, their maxima (displacement, rotation), the largest
+    absolute differences (shift_qx, shift_qy [m], shift_omega [rad]), the truth's largest overlap
+    δn over the window's W contacts (delta_n [m]) and the shifts in its units (qx_dn, qy_dn).
+    ``q_truth`` needs W + 1 spheres (contact W joins sphere W to W + 1)."""
+    q, q_truth = np.asarray(q, float), np.asarray(q_truth, float)
     d = np.abs(q[:W] - q_truth[:W]).max(axis=0)
-    m = np.abs(q_truth[:W]).max(axis=0)
-    e = np.where(m > 0, d / np.where(m > 0, m, 1.0), d)
+    e = _relative(d, q_truth[:W])
+    dn = float((q_truth[:W, 0] - q_truth[1:W + 1, 0]).max())
     out = dict(qx=float(e[0]), qy=float(e[1]), omega=float(e[2]))
-    out.update(displacement=max(out["qx"], out["qy"]), rotation=out["omega"])
+    out.update(displacement=_nanmax(out["qx"], out["qy"]), rotation=out["omega"],
+               shift_qx=float(d[0]), shift_qy=float(d[1]), shift_omega=float(d[2]), delta_n=dn,
+               qx_dn=float(d[0] / dn) if dn > 0 else float("nan"),
+               qy_dn=float(d[1] / dn) if dn > 0 else float("nan"))
     return out
 
 
 def continuum_errors(nodes, fe_dofs, x_truth, q_truth, x_from: float) -> dict:
-    """e_u, e_v, e_theta of the rod against the truth's spheres at x > ``x_from`` (B̄)."""
+    """e_u, e_v, e_theta of the rod against the truth's spheres at x > ``x_from`` (B̄), relative
+    to the truth's range there."""
     sel = (x_truth > x_from + 1e-9 * max(1.0, abs(x_from))) & (x_truth <= nodes[-1] * (1 + 1e-12))
     F = fe_field_at(nodes, fe_dofs, x_truth[sel])[0]
     qt = q_truth[sel]
-    d = np.abs(F - qt).max(axis=0)
-    m = np.abs(qt).max(axis=0)
-    e = np.where(m > 0, d / np.where(m > 0, m, 1.0), d)
+    e = _relative(np.abs(F - qt).max(axis=0), qt)
     out = dict(u=float(e[0]), v=float(e[1]), theta=float(e[2]))
-    out.update(displacement=max(out["u"], out["v"]), rotation=out["theta"])
+    out.update(displacement=_nanmax(out["u"], out["v"]), rotation=out["theta"])
     return out
 
 
@@ -144,16 +175,24 @@ def compare(p: dict, truth: Answer | None = None, model: str = "window") -> Comp
 
 
 # ---------------------------------------------------------------------- the CLI
+def _e(x: float) -> str:
+    return f"{x:.3e}" if np.isfinite(x) else "undefined (the truth is constant there)"
+
+
 def report(c: Comparison) -> list[str]:
-    """The lines `main` prints for the comparison ``c``."""
+    """The lines `main` prints for the comparison ``c``: every error says what it is relative to."""
     p, w, b = c.params, c.window, c.continuum
+    W = p["window"]
     return [f"truth: string of {p['total_particles']} spheres, {c.unknowns_truth} unknowns, {c.seconds_truth:.3g} s",
             f"{c.model} model: {c.extra['particles']} spheres, {c.extra['elements']} elements, {c.unknowns} unknowns, "
             f"{c.seconds:.3g} s (speed-up {c.speedup:.3g})",
-            f"window (spheres 1-{p['window']}) error: displacement {w['displacement']:.3e} (q_x {w['qx']:.3e}, "
-            f"q_y {w['qy']:.3e}), rotation {w['rotation']:.3e}",
-            f"continuum error: displacement {b['displacement']:.3e} (u {b['u']:.3e}, v {b['v']:.3e}), "
-            f"rotation {b['rotation']:.3e}"]
+            f"window (spheres 1-{W}) error relative to the truth's range over the window: displacement "
+            f"{_e(w['displacement'])} (q_x {_e(w['qx'])}, q_y {_e(w['qy'])}), rotation {_e(w['rotation'])}",
+            f"window (spheres 1-{W}) shift in units of the truth's contact overlap delta_n = {w['delta_n']:.4e} m: "
+            f"q_x {w['qx_dn']:.3e}, q_y {w['qy_dn']:.3e} (absolute: q_x {w['shift_qx']:.3e} m, "
+            f"q_y {w['shift_qy']:.3e} m, omega {w['shift_omega']:.3e} rad)",
+            f"continuum error relative to the truth's range over B-bar: displacement {_e(b['displacement'])} "
+            f"(u {_e(b['u'])}, v {_e(b['v'])}), rotation {_e(b['rotation'])}"]
 
 
 def main(argv=None) -> int:

@@ -7,7 +7,14 @@ What is asserted, derived in docs/TRUTH.md:
   * the calibrated rod (q̄ fitted, κ = 0) carries the string's secant strains, and B̄ carries
     the whole load: the continuum's u, v equal the truth's spheres to round-off;
   * the axial window error is the response to the patch test's ghost forces ±(q̃ − ½)Fx,
-    bounded by |q̃ − ½|/q̃ · s/(N_total − 1) (zero for s = 2, where q̃ = ½).
+    bounded by |q̃ − ½|/q̃ · s contact overlaps δn (zero for s = 2, where q̃ = ½);
+  * the window error (relative to the truth's range over the window, and the shift in units
+    of δn, docs/TRUTH.md §7) is the same when N_total grows with the same absolute shift: by
+    hand on a constructed pair of states, and on two window scenes of 201 and 2001 spheres;
+  * a rod calibrated at one load and run at another carries the wrong secant stiffness over
+    the whole continuum: its axial shift is (N_total − 1 − W)(1 − (Fx/Fx0) δn0/δn) overlaps
+    (±the interface's 4/7), docs/TRUTH.md §8; refitted at the run's load it is the interface's;
+  * every error `python -m mpdem_petsc.truth` prints says what it is relative to.
 """
 
 import os
@@ -85,7 +92,11 @@ def test_truth_comparison_201_spheres_window_20(calibrated, spacings):
     assert np.abs(d[:-1, 2] + d[1:, 2]).max() <= 1e-9 * scale[2]
     c = tr.compare(p, truth)
     assert c.continuum["u"] < 1e-9 and c.continuum["v"] < 1e-9  # B̄ is exact
-    assert c.window["qx"] == pytest.approx(abs(d[0, 0]) / scale[0], rel=1e-12)
+    dn = truth.q[:-1, 0] - truth.q[1:, 0]  # the truth's overlap δ at every contact
+    rng = truth.q[:W].max(axis=0) - truth.q[:W].min(axis=0)  # the window's own range
+    assert rng[0] == pytest.approx((W - 1) * dn[0], rel=1e-9)  # the string is uniform
+    assert c.window["qx"] == pytest.approx(abs(d[0, 0]) / rng[0], rel=1e-9)
+    assert c.window["qx_dn"] == pytest.approx(abs(d[0, 0]) / dn[0], rel=1e-9)
     # the axial error: response to the ghost forces ±(q̃ − ½)Fx across the B̃ element
     lay = layouts.window_of(p)
     q_t = ((spacings + 1) / 2) * (4 / 3) / (2 * spacings)  # sphere volume over rod volume in B̃
@@ -93,16 +104,110 @@ def test_truth_comparison_201_spheres_window_20(calibrated, spacings):
     from mpdem_petsc.scenes import build_runs
 
     assert build_runs(p)[0].layout.qtilde.max() == pytest.approx(qtilde, rel=1e-12)
-    bound = abs(qtilde - 0.5) / qtilde * spacings / (N - 1)
-    dn = truth.q[:-1, 0] - truth.q[1:, 0]  # the truth's overlap δ at every contact
+    bound = abs(qtilde - 0.5) / qtilde * spacings  # in units of δn
     x_c = 0.5 * (ans.xp[:-1] + ans.xp[1:])
     tilde = (x_c > lay.regions.hat_end) & (x_c <= lay.regions.tilde_end)
     overlap = ans.q[:-1, 0] - ans.q[1:, 0]
     assert np.all(overlap[tilde] > 0) and np.all(overlap[tilde] <= 2 ** (2 / 3) * dn[0])  # premise of the bound
     if spacings == 2:
-        assert c.window["qx"] < 1e-9  # q̃ = ½: the uniform state is the answer
+        assert c.window["qx_dn"] < 1e-9  # q̃ = ½: the uniform state is the answer
     else:
-        assert 0.0 < c.window["qx"] <= bound, (c.window["qx"], bound)
+        assert 0.0 < c.window["qx_dn"] <= bound, (c.window["qx_dn"], bound)
+
+
+def _string_state(N, dn, dy, w):
+    """A uniform string of N spheres by hand: q_x = (N − i) δn, q_y = (N − i) Δy, ω alternating
+    0, w, 0 … from the fixed sphere N (i = 1 … N)."""
+    i = np.arange(1, N + 1)
+    return np.column_stack([(N - i) * dn, (N - i) * dy, np.where((N - i) % 2 == 1, w, 0.0)])
+
+
+@pytest.mark.parametrize("W", [2, 20])
+def test_window_measure_is_the_same_when_the_far_field_grows(W):
+    """A constructed pair (truth, window model) whose difference over the window is a known
+    rigid shift (a, b) and an alternating ±c: the reported errors are the hand computation
+    shift / the window's own range and shift / δn, at N_total = 201 and 2001 alike (issue 20,
+    item 5: the old measure, shift / the truth's largest value, fell 10× for the same shift)."""
+    dn, dy, w = 4.53e-4, 1.78e-5, -3.1e-3
+    a, b, c = 1.15e-4, 8.3e-6, 7.6e-4
+    got = []
+    for N in (201, 2001):
+        qt = _string_state(N, dn, dy, w)
+        q = qt[:W + 4].copy()  # the window model's spheres: the window, then B̂ and B̃'s
+        q[:W + 1, 0] += a
+        q[:W + 1, 1] -= b
+        q[:W + 1, 2] += c * (-1.0) ** np.arange(W + 1)
+        e = tr.window_errors(q, qt, W)
+        hand = dict(qx=a / ((W - 1) * dn), qy=b / ((W - 1) * dy), omega=c / abs(w), qx_dn=a / dn, qy_dn=b / dn)
+        for k, v in hand.items():
+            assert e[k] == pytest.approx(v, rel=1e-9), (N, k, e[k], v)
+        assert e["displacement"] == pytest.approx(max(hand["qx"], hand["qy"]), rel=1e-9)
+        assert (e["shift_qx"], e["shift_qy"], e["delta_n"]) == pytest.approx((a, b, dn), rel=1e-9)
+        got.append(e)
+    for k in ("qx", "qy", "omega", "qx_dn", "qy_dn"):
+        assert got[0][k] == pytest.approx(got[1][k], rel=1e-9), k
+    # a component the truth holds constant over the window has no range: undefined, not 0 or ∞
+    qt = _string_state(201, dn, 0.0, w)
+    e = tr.window_errors(qt[:W + 4] + [a, b, 0.0], qt, W)
+    assert np.isnan(e["qy"]) and e["displacement"] == pytest.approx(a / ((W - 1) * dn), rel=1e-9)
+
+
+def test_window_error_of_two_scenes_201_and_2001_spheres_is_the_same(calibrated):
+    """The calibrated window (W = 20, q̂ = 0, s = 4, a coarse exact B̄) at N_total = 201 and 2001:
+    the same absolute shift (the overlap sets it, docs/TRUTH.md §3), hence the same reported
+    error, each equal to the shift over the truth's range over the window computed here."""
+    W, out = 20, []
+    for N in (201, 2001):
+        p = resolve("window", dict(total_particles=N, window=W, continuum_elements=16, **calibrated))
+        truth = tr.truth_of(p)
+        c = tr.compare(p, truth)
+        ans = tr.solve_scene("window", dict(total_particles=N, window=W, continuum_elements=16, **calibrated))
+        d = np.abs(ans.q[:W, :2] - truth.q[:W, :2]).max(axis=0)
+        rng = truth.q[:W, :2].max(axis=0) - truth.q[:W, :2].min(axis=0)
+        assert (c.window["qx"], c.window["qy"]) == pytest.approx(tuple(d / rng), rel=1e-6)
+        out.append((d, c.window))
+    (d1, w1), (d2, w2) = out
+    assert d1 == pytest.approx(d2, rel=1e-5)  # the same absolute shift …
+    for k in ("qx", "qy", "qx_dn", "qy_dn", "displacement"):  # … reported the same
+        assert w1[k] == pytest.approx(w2[k], rel=1e-5), (k, w1[k], w2[k])
+    # the axial part within the patch test's bound (§5): 4/7 δn over the window's range (W − 1)δn
+    assert 0.0 < w1["qx"] <= (4 / 7) / (W - 1)
+
+
+def test_a_rod_calibrated_at_one_load_shifts_the_window_at_another(calibrated):
+    """The κ = 0 rod fitted at fig8's Fx = Fy = 10 kN, run at 5 kN: the continuum's secant
+    stiffness is that of 10 kN, K0 = Fx0 D/δn0, so the interface sphere's q_x is off by
+    (N_total − 1 − W)(δn − (Fx/Fx0) δn0) (the string's contacts in series from the interface to
+    the clamp), plus the interface's own ≤ 4/7 δn (§5).  Refitted at 5 kN, only the latter stays."""
+    N, W, F = 201, 20, 5000.0
+    kw = dict(total_particles=N, window=W, continuum_elements=16)
+    p0 = resolve("window", dict(kw, **calibrated))
+    t0 = tr.truth_of(p0)
+    p = resolve("window", dict(kw, Fx=F, Fy=F, **calibrated))
+    t = tr.truth_of(p)
+    dn0, dn = t0.q[0, 0] - t0.q[1, 0], t.q[0, 0] - t.q[1, 0]
+    r = (F / p0["Fx"]) * dn0 / dn  # the fitted secant stiffness over the one at F
+    s = p["overlap_spacings"]
+    predicted = (N - 1 - W - s) * (1.0 - r)  # in units of δn: the rod from hat_end to the clamp
+    c = tr.compare(p, t)
+    assert predicted > 30 and abs(c.window["qx_dn"] - predicted) <= 4 / 7 + s * abs(1 - r), (c.window["qx_dn"], predicted)
+    assert c.window["qx"] == pytest.approx(c.window["qx_dn"] / (W - 1), rel=1e-9)  # the range is (W − 1)δn
+    assert c.window["displacement"] > 1.0  # more than the window's whole range
+    refit = calibrate("fig8", fe_kappa=0.0, Fx=F, Fy=F)
+    c = tr.compare(resolve("window", dict(kw, Fx=F, Fy=F, qbar=tuple(refit.values), fe_kappa=0.0)), t)
+    assert c.window["qx_dn"] <= 4 / 7 and c.continuum["u"] < 1e-9 and c.continuum["v"] < 1e-9
+
+
+def test_the_truth_cli_says_what_each_error_is_relative_to(tmp_path):
+    """Every printed error or shift names its reference (issue 20, item 7)."""
+    p = subprocess.run([sys.executable, "-m", "mpdem_petsc.truth", "-window", "20", "-total_particles", "201"],
+                       capture_output=True, text=True, env=ENV, timeout=120, cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    lines = [ln for ln in p.stdout.splitlines() if "error" in ln or "shift" in ln]
+    assert len(lines) >= 2, p.stdout  # the window's and the continuum's
+    for ln in lines:
+        assert "relative to the truth's range over" in ln or "in units of the truth's contact overlap" in ln, ln
+
 
 
 def _readme_section():
@@ -113,8 +218,9 @@ def _readme_section():
 
 def test_the_readme_command_sequence_gives_the_calibrated_window_error_it_quotes(tmp_path):
     """calibrate with κ = 0 → scene file → window scene including it → `mpdem_petsc.truth`:
-    the printed error is `truth.compare`'s on the same file, the README quotes it, and it is
-    the goal's < 1 % (the hand-tuned rod's, by its bending, > 1: 100 %)."""
+    the printed error is `truth.compare`'s on the same file, the README quotes it and calls the
+    goal "window error ≤ 1 % at W = 20" met or missed as the number says (the hand-tuned rod's,
+    by its bending, > 1: 100 %)."""
     run = lambda *a: subprocess.run([sys.executable, "-m", *a], capture_output=True, text=True, env=ENV,  # noqa: E731
                                     timeout=120, cwd=tmp_path)
     p = run("mpdem_petsc.calibrate", "-fe_kappa", "0", "-fit_output", "k0.toml")
@@ -125,13 +231,15 @@ def test_the_readme_command_sequence_gives_the_calibrated_window_error_it_quotes
                        ("hand", ["-window", "20", "-total_particles", "201"])):
         p = run("mpdem_petsc.truth", *args)
         assert p.returncode == 0, p.stderr
-        got[name] = float(p.stdout.split("error: displacement ")[1].split()[0])
+        got[name] = float(p.stdout.split("range over the window: displacement ")[1].split()[0])
     c = tr.compare(resolve(scene_file=tmp_path / "window_k0.toml"))
     assert c.params["fe_kappa"] == 0.0 and got["calibrated"] == pytest.approx(c.window["displacement"], rel=1e-3)
-    assert got["calibrated"] < 1e-2 < 1.0 < got["hand"]
+    assert got["calibrated"] < 1.0 < got["hand"]
     readme = _readme_section()
     assert f"window displacement error {got['calibrated']:.3e}" in readme
     assert f"hand-tuned rod: {got['hand']:.3e}" in readme
-    assert f"({100 * got['calibrated']:.2f} %, the commands above)" in readme
+    verdict = "met" if got["calibrated"] <= 1e-2 else "missed"
+    assert (f"The **goal** \"window error ≤ 1 % at W = 20\" is **{verdict}** for the displacements "
+            f"({100 * got['calibrated']:.2f} %, the commands above)") in readme
     p = run("mpdem_petsc.truth", "-model", "foo")
     assert p.returncode == 2 and "-model foo: not allowed; allowed: one of window, full" in p.stderr
