@@ -288,7 +288,8 @@ def section_load(lines, loads):
             w = r["window"]
             pred = ""
             if r["rod"] != "refit" and dn0:
-                pred = f"{abs((m['N'] - 1 - r['W'] - r['s']) * (1 - r['Fx'] / 1e4 * dn0 / w['delta_n'])):.3g}"
+                v = abs((m['N'] - 1 - r['W'] - r['s']) * (1 - r['Fx'] / 1e4 * dn0 / w['delta_n']))
+                pred = f"{v:.3g}" if v > 1e-6 else "0"
             lines.append(head + f"| {fmt(w['qx'])} | {fmt(w['qy'])} | {fmt(w['omega'])} | {fdn(w)} | {pred} |")
     lines.append("")
 
@@ -377,21 +378,29 @@ def plots(m, costs, loads=()):
     def by_load(axes):
         for i, mm in enumerate(c for c in loads if "rows" in c):
             diag = [r for r in mm["rows"] if "window" in r and r["Fx"] == r["Fy"]]
+            dn0 = [r["window"]["delta_n"] for r in diag if r["Fx"] == 1e4]
             for rod, ls in (("q̄ fit, κ = 0", "-"), ("refit", "--")):
                 sel = sorted((r for r in diag if r["rod"] == rod), key=lambda r: r["Fx"])
+                F = [r["Fx"] / 1e3 for r in sel]
                 lab = "fitted at 10 kN" if rod != "refit" else "refitted at each load"
-                for a, k, mk in ((axes[0], "qx", "o"), (axes[0], "qy", "s")):
-                    a.loglog([r["Fx"] / 1e3 for r in sel], [max(r["window"][k], 1e-16) for r in sel], ls, marker=mk,
-                             ms=3, color=f"C{i}", label=f"{k}, {lab}, N_total = {mm['N']}")
-                axes[1].semilogx([r["Fx"] / 1e3 for r in sel], [r["window"]["qx_dn"] for r in sel], ls, marker="o",
-                                 ms=3, color=f"C{i}", label=f"q_x, {lab}, N_total = {mm['N']}")
+                for k, mk in (("qx", "o"), ("qy", "s")):
+                    axes[0].semilogy(F, [max(r["window"][k], 1e-16) for r in sel], ls, marker=mk, ms=3, color=f"C{i}",
+                                     label=f"{k}, {lab}, N_total = {mm['N']}")
+                axes[1].semilogy(F, [r["window"]["qx_dn"] for r in sel], ls, marker="o", ms=3, color=f"C{i}",
+                                 label=f"{lab}, N_total = {mm['N']}")
+                if rod != "refit" and dn0:
+                    pr = [abs((mm["N"] - 21 - r["s"]) * (1 - r["Fx"] / 1e4 * dn0[0] / r["window"]["delta_n"]))
+                          for r in sel]
+                    axes[1].semilogy(F, [max(v, 1e-3) for v in pr], ":", color="k", lw=0.8,
+                                     label="closed form (§8)" if i == 0 else None)
         axes[0].axhline(0.01, color="k", lw=0.8, ls=":")
         axes[0].set(xlabel="Fx = Fy [kN]", ylabel="window error / truth's range over the window",
                     title="W = 20, κ = 0 rod (dotted: 1 %)")
-        axes[1].set(xlabel="Fx = Fy [kN]", ylabel="window shift q_x / δn", title="axial shift in contact overlaps")
+        axes[1].set(xlabel="Fx = Fy [kN]", ylabel="window shift q_x / δn", title="axial shift in contact overlaps",
+                    ylim=(0.1, None))
         for a in axes:
             a.grid(alpha=0.3)
-            a.legend(fontsize=5)
+            a.legend(fontsize=5, loc="center left")
 
     f3 = plot("truth_load.png", by_load) if [c for c in loads if "rows" in c] else None
     return [f for f in (f1, f2, f3) if f]
