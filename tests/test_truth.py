@@ -239,7 +239,7 @@ def test_the_readme_command_sequence_gives_the_calibrated_window_error_it_quotes
     assert f"window displacement error {got['calibrated']:.3e}" in readme
     assert f"hand-tuned rod: {got['hand']:.3e}" in readme
     verdict = "met" if got["calibrated"] <= 1e-2 else "missed"
-    assert (f"The **goal** \"window error ≤ 1 % at W = 20\" is **{verdict}** for the displacements "
-            f"({100 * got['calibrated']:.2f} %, the commands above)") in readme
+    assert (f"\"window error ≤ 1 % at W = 20\" is **{verdict}** for the displacements "
+            f"({100 * got['calibrated']:.2f} %, the commands above") in readme
     p = run("mpdem_petsc.truth", "-model", "foo")
     assert p.returncode == 2 and "-model foo: not allowed; allowed: one of window, full" in p.stderr
