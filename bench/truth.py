@@ -409,7 +409,8 @@ def plots(m, costs, loads=()):
 def part_g(lines):
     t0 = time.perf_counter()
     lines += [HEADING, "", "Commands: `python -m mpdem_petsc.calibrate` (the fits), `python bench/truth.py` "
-              "(this section).  Derivations and why: docs/TRUTH.md, decisions T1–T8.", ""]
+              "(this section).  Derivations and why: docs/TRUTH.md, decisions T1–T10 and I20.5.", ""]
+    load0 = os.getloadavg()[0]
     cals = fits()
     section_fits(lines, cals)
     rods = continua(cals)
@@ -444,7 +445,9 @@ def part_g(lines):
         json.dump(dict(matrix=m, costs=costs, loads=loads), f)
     for f in plots(m, costs, loads):
         lines += [f"![{f}]({f})", ""]
-    lines += [f"(section measured in {time.perf_counter() - t0:.0f} s)", ""]
+    lines += [f"(section measured in {time.perf_counter() - t0:.0f} s; load average {load0:.1f} at its start, "
+              f"{os.getloadavg()[0]:.1f} at its end, on {os.cpu_count()} cores: quote the errors and ratios of one "
+              "run, not the times)", ""]
 
 
 def main():
