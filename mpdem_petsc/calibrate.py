@@ -103,16 +103,22 @@ class Calibration:
             out.append(f"  {lab:<12s} {self.values[k]:14.6g} {self.hand[k]:14.6g}  [{self.lower[k]:g}, "
                        f"{self.upper[k]:g}] {self.units[k]}")
         qb = ", ".join(f"{x:g}" for x in self.params["qbar"])
-        out.append(f"  misfit ||r|| (RMS relative): fitted {self.residual:.4e}; hand-tuned (the scene's rod as given, "
+        out.append(f"  misfit ||r|| (RMS, each component relative to the string's largest |q_c| over the fitted "
+                   f"steps): fitted {self.residual:.4e}; hand-tuned (the scene's rod as given, "
                    f"q-bar = ({qb})) {self.residual_hand:.4e}")
         for name, c in (("fitted", self.components), ("hand-tuned", self.components_hand)):
-            out.append(f"  {name:<10s} RMS / max relative misfit: u {c['rms_u']:.3e} / {c['max_u']:.3e}, "
+            out.append(f"  {name:<10s} RMS / max misfit relative to the string's largest |q_c|: "
+                       f"u {c['rms_u']:.3e} / {c['max_u']:.3e}, "
                        f"v {c['rms_v']:.3e} / {c['max_v']:.3e}, theta {c['rms_theta']:.3e} / {c['max_theta']:.3e}")
         fmt = lambda v: "(" + ", ".join(f"{x:.6e}" for x in v) + ")"  # noqa: E731
         out.append(f"  particle 1, last fitted step: DE (qx, qy, omega) = {fmt(self.de_tip)}; FE (u, v, theta) fitted "
                    f"{fmt(self.components['tip'])}, hand-tuned {fmt(self.components_hand['tip'])}")
         out.append("  (EA, GA, DI) over the scene's moduli with q-bar = 1: fitted " + fmt(self.ratios)
                    + ", hand-tuned " + fmt(self.ratios_hand))
+        if self.fit == "qbar" and self.steps == "stages":
+            out.append(f"  note: the fit reproduces the string's secant stiffness at Fx = {self.params['Fx']:g} N only "
+                       "(Hertz: Fx D/delta_n grows as Fx^(1/3)); at another Fx the rod's strain is wrong on every "
+                       "contact it replaces: refit per axial load (docs/TRUTH.md section 8)")
         for lab in self.insensitive:
             out.append(f"  note: the misfit does not depend on {lab} under this load path (held at its start value)")
         for lab in self.at_bound:
