@@ -12,7 +12,7 @@ What is asserted, derived in docs/TRUTH.md:
     of δn, docs/TRUTH.md §7) is the same when N_total grows with the same absolute shift: by
     hand on a constructed pair of states, and on two window scenes of 201 and 2001 spheres;
   * a rod calibrated at one load and run at another carries the wrong secant stiffness over
-    the whole continuum: its axial shift is (N_total − 1 − W)(1 − (Fx/Fx0) δn0/δn) overlaps
+    the whole continuum: its axial shift is (N_total − 1 − W − s)(1 − (Fx/Fx0) δn0/δn) overlaps
     (±the interface's 4/7), docs/TRUTH.md §8; refitted at the run's load it is the interface's;
   * every error `python -m mpdem_petsc.truth` prints says what it is relative to.
 """
@@ -177,8 +177,9 @@ def test_window_error_of_two_scenes_201_and_2001_spheres_is_the_same(calibrated)
 def test_a_rod_calibrated_at_one_load_shifts_the_window_at_another(calibrated):
     """The κ = 0 rod fitted at fig8's Fx = Fy = 10 kN, run at 5 kN: the continuum's secant
     stiffness is that of 10 kN, K0 = Fx0 D/δn0, so the interface sphere's q_x is off by
-    (N_total − 1 − W)(δn − (Fx/Fx0) δn0) (the string's contacts in series from the interface to
-    the clamp), plus the interface's own ≤ 4/7 δn (§5).  Refitted at 5 kN, only the latter stays."""
+    (N_total − 1 − W − s)(δn − (Fx/Fx0) δn0) (the rod's contacts in series from hat_end to the
+    clamp, docs/TRUTH.md §8), up to the B̃ element's share (≤ s|δn − (Fx/Fx0) δn0|) and the
+    interface's own ≤ 4/7 δn (§5).  Refitted at 5 kN, only the latter stays."""
     N, W, F = 201, 20, 5000.0
     kw = dict(total_particles=N, window=W, continuum_elements=16)
     p0 = resolve("window", dict(kw, **calibrated))
@@ -190,7 +191,8 @@ def test_a_rod_calibrated_at_one_load_shifts_the_window_at_another(calibrated):
     s = p["overlap_spacings"]
     predicted = (N - 1 - W - s) * (1.0 - r)  # in units of δn: the rod from hat_end to the clamp
     c = tr.compare(p, t)
-    assert predicted > 30 and abs(c.window["qx_dn"] - predicted) <= 4 / 7 + s * abs(1 - r), (c.window["qx_dn"], predicted)
+    got = c.window["qx_dn"]
+    assert predicted > 30 and abs(got - predicted) <= 4 / 7 + s * abs(1 - r), (got, predicted)
     assert c.window["qx"] == pytest.approx(c.window["qx_dn"] / (W - 1), rel=1e-9)  # the range is (W − 1)δn
     assert c.window["displacement"] > 1.0  # more than the window's whole range
     refit = calibrate("fig8", fe_kappa=0.0, Fx=F, Fy=F)
