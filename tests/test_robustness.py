@@ -37,7 +37,7 @@ def test_print_scene_round_trips(tmp_path):
     a = resolve(scene_file=f)
     b = resolve("fig13", dict(qhat=(0, 0.2, 0.9), load_steps=3))
     for k in a:
-        if k not in ("scene", "scene_file"):
+        if k not in ("scene", "scene_file", "parameter_sources"):  # (where each value came from)
             assert a[k] == b[k], k
     # and it solves to the same answer as the options did
     r1 = solve("fig13", qhat=(0, 0.2, 0.9), load_steps=1).runs[0].particles_q[-1]
