@@ -261,12 +261,20 @@ def test_statics_do_not_look_at_the_flutter():
 
 
 def test_energy_growth_stops_the_run_whatever_the_validity_flag():
-    """The printed law kept with -allow_flutter at ρ∞ = 1 (no numerical damping) and a step that
-    resolves the flutter (the issue's 5e-8 s): the energy grows e^{2t/τ}; the run stops with
-    exit 3 naming the growing motion, -allow_large_deformation or not (main ran to 10^31 J)."""
-    args = ["-scene", "string", "-particles", "101", "-dynamics", "-preload", "-Fy", "0", "-pulse", "v",
-            "-pulse_amplitude", "1e-3", "-ts_time_step", "5e-8", "-ts_max_time", "5e-6", "-contact_moment", "seed",
-            "-allow_flutter"]
+    """The issue's run (the preset's printed law, a v packet, Δt = 5e-8 s that resolves the
+    flutter, -allow_large_deformation): main ended it with exit 0 and 3e28 J of kinetic energy
+    after 5 µs; now it runs the consistent law and its balance closes.  The printed law kept
+    with -allow_flutter at ρ∞ = 1 (no numerical damping): the energy grows as e^{2t/τ}; the run
+    stops with exit 3 naming the growing motion, -allow_large_deformation or not."""
+    import re
+
+    base = ["-scene", "string", "-particles", "101", "-dynamics", "-preload", "-Fy", "0", "-pulse", "v",
+            "-pulse_amplitude", "1e-3", "-ts_time_step", "5e-8", "-ts_max_time", "5e-6"]
+    p = _run(*base, "-allow_large_deformation")
+    assert p.returncode == 0, p.stderr
+    T, bal = (float(x) for x in re.search(r"kinetic (\S+) J.*balance T\+U\+D-W (\S+) J", p.stdout).groups())
+    assert T < 1e-7 and abs(bal) < 1e-9  # the packet's 1.5e-8 J; main: 3e28 J
+    args = base + ["-contact_moment", "seed", "-allow_flutter"]
     for extra in ([], ["-allow_large_deformation"]):
         p = _run(*args, *extra)
         assert p.returncode == 3, (p.returncode, p.stderr)
