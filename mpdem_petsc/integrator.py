@@ -5,8 +5,10 @@
     TS              options prefix = the run's (the static solver's): ``-ts_type``
                     (default ``alpha2``: implicit generalized-α, TSALPHA2 with I2Function /
                     I2Jacobian; ``basicsymplectic``: explicit velocity Verlet, `explicit`),
-                    ``-ts_dt`` (default: half the axial transit time of the smallest cell, or
-                    0.9 of the explicit stable step), ``-ts_max_time`` (default: one crossing
+                    ``-ts_dt`` (default: half the axial transit time of the smallest cell, at
+                    most 0.25/ω_ex for a packet that excites ω_ex (`excited_frequency`; a
+                    step above it is noted), or 0.9 of the explicit stable step),
+                    ``-ts_max_time`` (default: one crossing
                     of the scene by the slowest axial wave), ``-ts_max_steps``,
                     ``-ts_alpha_radius`` (PETSc's default 1: the trapezoidal rule),
                     ``-ts_monitor`` …; the SNES of each implicit step has this
@@ -154,7 +156,7 @@ class TimeIntegrator:
     def excited_frequency(self, U, V) -> float:
         """ω_ex (rad/s) of the initial state (issue 20, item 4): the largest of the frequency
         below which 99.9 % of the packet's energy lies (its profile's spectrum on its branch,
-        `driving.profile_wavenumber`, `branch_omega`, for each model it lies on) and the
+        `driving.excited_branch_omega`, for each model it lies on) and the
         energy-weighted rms frequencies of its velocity and displacement shapes against the
         run's own operators (`driving.rayleigh_omega`: what any part of the state on a higher
         branch adds).  0 without a packet."""

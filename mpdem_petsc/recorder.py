@@ -1,6 +1,8 @@
 """The record of a dynamic run (`integrator`): what the TS monitor and post-step do.
 
-Every step: the external work and dissipation (`energy.EnergyBook`).  Every
+Every step: the external work and dissipation (`energy.EnergyBook`), and a check that the
+state, the rates and the work are finite (a NaN or Inf ends the run, exit 3, whatever
+``-allow_large_deformation`` says).  Every
 ``-output_every`` steps and the last: a frame (`dynresults.Frame`: state, rate, energies by
 model and region) and the validity check of the stored state (`validity`, exit 2 unless
 ``-allow_large_deformation``).  Every 10 steps with ``-relax_tol``: dynamic relaxation's stop,
@@ -115,9 +117,9 @@ class Recorder:
         from .diagnosis import ConvergenceError
 
         dt = self.run.ts.getTimeStep()
-        hint = "the step is too large for the motion: a smaller -ts_time_step"
         self.error = ConvergenceError(
-            f"time step {k} at t = {t:.6g} s: the state is not finite (NaN or Inf; dt = {dt:.3g} s, {hint})",
+            f"time step {k} at t = {t:.6g} s: the state is not finite (NaN or Inf, dt = {dt:.3g} s): the integration "
+            "is unstable or a load is not finite; try a smaller -ts_time_step",
             reason=0, step=k, load=self.history(t), iterations=0, history=np.zeros(0))
         self.error.step_kind = "time step"
         self.error.not_finite = True
