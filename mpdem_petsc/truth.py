@@ -176,7 +176,7 @@ def compare(p: dict, truth: Answer | None = None, model: str = "window") -> Comp
 
 # ---------------------------------------------------------------------- the CLI
 def _e(x: float) -> str:
-    return f"{x:.3e}" if np.isfinite(x) else "undefined (the truth is constant there)"
+    return f"{x:.3e}" if np.isfinite(x) else "undefined (the truth's range is 0)"
 
 
 def report(c: Comparison) -> list[str]:
