@@ -189,6 +189,17 @@ def test_plot_main_writes_pngs(files, tmp_path):
 
 
 # ---------------------------------------------------------------------- issue 20, item 8
+_FIGS = {}
+
+
+def drawn(path):
+    """The figure of ``path``, drawn once and shared by the item-8 tests (they only read it)."""
+    if path not in _FIGS:
+        _FIGS[path] = plot.figure(path)
+        _FIGS[path].canvas.draw()
+    return _FIGS[path]
+
+
 def quadratic_v(xn, v, v_mid, x):
     """v of the mixed element at x, computed here independently of the project: on each
     element, the parabola through its three nodes (x₁, v₁), ((x₁+x₂)/2, v_mid), (x₂, v₂) in
@@ -206,7 +217,7 @@ def test_fe_v_is_drawn_quadratic_through_the_ghost_particles(files, scene):
     """Item 8: the FE v is quadratic in each element; drawn as straight lines between the
     corner nodes, the ghost particles (which carry the FE field at their position) look off
     the curve.  The curve drawn must be the parabola, and pass through every ghost."""
-    fig = plot.figure(files[scene])
+    fig = drawn(files[scene])
     ax = fig.get_axes()[1]  # q_y / v
     with h5py.File(files[scene]) as h:
         xp, q, role = h["particles/x"][()], h["particles/q"][-1], h["particles/role"][()]
@@ -218,8 +229,8 @@ def test_fe_v_is_drawn_quadratic_through_the_ghost_particles(files, scene):
     ls = lines(ax)
     fe = ls.get("FE field (shape functions)", ls.get("FE nodes"))  # (main: the corner polyline)
     x, y = np.asarray(fe.get_xdata(), float) / 100, np.asarray(fe.get_ydata(), float) / 1e3
-    drawn = np.interp(xp[gh], x, y)  # what the eye reads between the drawn points
-    np.testing.assert_allclose(drawn, v_gh, rtol=1e-12, atol=1e-15)
+    seen = np.interp(xp[gh], x, y)  # what the eye reads between the drawn points
+    np.testing.assert_allclose(seen, v_gh, rtol=1e-12, atol=1e-15)
     # and the whole drawn curve is the parabola, from the first node to the last
     assert x[0] == pytest.approx(xn[0]) and x[-1] == pytest.approx(xn[-1])
     np.testing.assert_allclose(y, quadratic_v(xn, d[:, 1], vm, x), rtol=1e-12, atol=1e-15)
@@ -234,7 +245,7 @@ def test_fe_v_is_drawn_quadratic_through_the_ghost_particles(files, scene):
 @pytest.mark.parametrize("scene", ["fig4", "beam", "string", "fig8", "fig9", "fig12", "fig13"])
 def test_every_load_path_starts_at_rest(files, scene):
     """Item 8: a load path starts at the unloaded state (0, 0), not at the first load step."""
-    fig = plot.figure(files[scene])
+    fig = drawn(files[scene])
     axes = fig.get_axes()[:2] if scene == "fig4" else fig.get_axes()[3:5]
     for ax in axes:
         assert ax.get_lines()
@@ -245,8 +256,7 @@ def test_every_load_path_starts_at_rest(files, scene):
 @pytest.mark.parametrize("scene", ["fig12", "fig13"])
 def test_region_names_are_not_hidden(files, scene):
     """Item 8: the names of B^DE, B̂, B̃, B̄ are not covered by a legend (fig13's B̄ was)."""
-    fig = plot.figure(files[scene])
-    fig.canvas.draw()
+    fig = drawn(files[scene])
     for ax in fig.get_axes()[:3]:
         boxes = [t.get_window_extent() for t in ax.texts]
         assert len(boxes) == 4
@@ -312,8 +322,7 @@ def test_qhat_sweep_names_its_scene():
 def test_no_legend_hides_data(files, scene):
     """Item 8: no curve point or marker lies behind a legend (fig9's force-split legend covered
     the applied Fx)."""
-    fig = plot.figure(files[scene])
-    fig.canvas.draw()
+    fig = drawn(files[scene])
     for ax in fig.get_axes():
         leg = ax.get_legend()
         if leg is None:
