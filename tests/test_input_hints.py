@@ -212,6 +212,11 @@ def test_renamed_option_keeps_its_source_in_the_api():
         warnings.simplefilter("ignore")
         res = solve("string", particles=3, dynamics=True, preload=True, Fy=0.0, load_steps=1, pulse="u",
                     pulse_amplitude=1e-4, quiet=True, petsc={"ts_dt": 2e-7, "ts_max_steps": 2})
+    from petsc4py import PETSc
+
+    opts = PETSc.Options()  # (PETSc's renamed copy outlives the simulation's own clean-up)
+    for k in [k for k in opts.getAll() if k.startswith("mpdem_") and k.endswith("ts_time_step")]:
+        opts.delValue(k)
     assert res.error is None
     rec = res.parameters["petsc_options"]
     assert rec["ts_time_step"]["source"] == "argument (as -ts_dt)", rec
