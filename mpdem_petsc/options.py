@@ -267,17 +267,22 @@ def stray_arguments(tokens) -> list[str]:
     (PETSc would ignore them silently).  A double-dash word (``--scene``, ``--Fx``, ``--``)
     is stray too: PETSc options take one dash, and no scene parameter or PETSc option
     reads ``--scene`` (`stray_message` gives the hint)."""
+    tokens = list(tokens)
+    return [tokens[i] for i in _stray_positions(tokens)]
+
+
+def _stray_positions(tokens) -> list[int]:
     stray, value_ok = [], False
-    for t in tokens:
+    for i, t in enumerate(tokens):
         if t.startswith("--") and not _is_number(t):
-            stray.append(t)
+            stray.append(i)
             value_ok = True  # (its value is not another stray word: one message is enough)
         elif t.startswith("-") and len(t) > 1 and not _is_number(t):
             value_ok = True
         elif value_ok:
             value_ok = False
         else:
-            stray.append(t)
+            stray.append(i)
     return stray
 
 
@@ -297,8 +302,9 @@ def stray_message(word, known=(), tokens=(), lists=(), scenes=()) -> str:
     fig12?"."""
     known = tuple(known) + CLI_FLAGS
     tokens = list(tokens)
-    if word in tokens and not word.startswith("--"):
-        i = tokens.index(word)
+    at = [i for i in _stray_positions(tokens) if tokens[i] == word]
+    if at and not word.startswith("--"):
+        i = at[0]
         k = i - 1
         while k >= 0 and not (tokens[k].startswith("-") and len(tokens[k]) > 1 and not _is_number(tokens[k])):
             k -= 1
@@ -339,10 +345,6 @@ def assignment_words(tokens) -> list[str]:
     """The command-line options written ``-name=value`` (no leading dash in the result)."""
     return [t[1:] for t in tokens if t.startswith("-") and not t.startswith("--") and "=" in t
             and not _is_number(t)]
-
-
-def _tokens_names(tokens) -> set[str]:
-    return {t[1:] for t in tokens if t.startswith("-") and len(t) > 1 and not _is_number(t)}
 
 
 def _is_number(t) -> bool:
