@@ -162,13 +162,14 @@ def _prepare(opts, argv, out, want_help):
     from .output import check_output_names
     from .scenes import MODEL_KEYS, PARAMS, SCENE_NAMES, SceneError, check_output_path, resolve, to_toml
 
-    stray = petsc_options.stray_arguments(argv)
-    if stray:
-        lists = [k for k, p in PARAMS.items() if p.kind in ("triple", "intlist")]
-        return _fail(petsc_options.stray_message(stray[0], PARAMS, argv, lists, SCENE_NAMES))
-    assigned = petsc_options.assignment_words(argv)  # -qhat=0.5,0.5,0.5: one option nobody reads
-    if assigned:
-        return _fail(petsc_options.assignment_message(assigned[0], PARAMS))
+    lists = [k for k, p in PARAMS.items() if p.kind in ("triple", "intlist")]
+    for words, where in ((argv, ""), (petsc_options.environment_words(), "PETSC_OPTIONS: ")):
+        stray = petsc_options.stray_arguments(words)
+        if stray:
+            return _fail(where + petsc_options.stray_message(stray[0], PARAMS, words, lists, SCENE_NAMES))
+        assigned = petsc_options.assignment_words(words)  # -qhat=0.5,0.5,0.5: one option nobody reads
+        if assigned:
+            return _fail(where + petsc_options.assignment_message(assigned[0], PARAMS))
     scene_file = opts.getString("scene_file", "") or None
     scene = opts.getString("scene", "") or None
     overrides = {key: opts.getString(key, "") for key in PARAMS if opts.hasName(key)}

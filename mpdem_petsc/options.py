@@ -347,6 +347,15 @@ def assignment_words(tokens) -> list[str]:
             and not _is_number(t)]
 
 
+def environment_words() -> list[str]:
+    """The words of ``PETSC_OPTIONS`` as PETSc splits them (a double-dash word there is
+    stored under a name no lookup finds: ``--scene beam`` was ignored as on the command line)."""
+    try:
+        return shlex.split(os.environ.get("PETSC_OPTIONS", ""))
+    except ValueError:
+        return []
+
+
 def _is_number(t) -> bool:
     try:
         float(t)

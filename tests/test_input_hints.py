@@ -66,6 +66,12 @@ def test_double_dash_word_is_stray_with_hint(args, word, hint):
     refused(cli(*args), word, hint, "one dash")
 
 
+def test_double_dash_word_in_petsc_options_environment():
+    """PETSc stores ``--scene`` from PETSC_OPTIONS under a name no lookup finds: ignored."""
+    refused(cli(env=dict(ENV, PETSC_OPTIONS="--scene beam")), "PETSC_OPTIONS", "'--scene'",
+            "did you mean -scene?")
+
+
 @pytest.mark.parametrize("args, words", [
     (["-scene", "fig13", "-qhat", "0", "0", "0.9"], ["'0'", "did you mean -qhat 0,0,0.9?"]),
     (["fig12"], ["'fig12'", "did you mean -scene fig12?"]),
