@@ -227,3 +227,30 @@ def test_renamed_option_keeps_its_source_in_the_api():
     rec = res.parameters["petsc_options"]
     assert rec["ts_time_step"]["source"] == "argument (as -ts_dt)", rec
     assert float(rec["ts_time_step"]["value"]) == 2e-7 and rec["ts_time_step"]["used"]
+
+
+# ---------------------------------------------------------------- the fuzz's findings (same families)
+@pytest.mark.parametrize("scene, over, words", [
+    ("fig8", {"mesh_end": 1e-320}, "allowed: an element length >= 1e-09 m"),   # was: a NaN residual, exit 3
+    ("fig9", {"Fx": 1e-320}, "Fx = 9.99989e-321 N is a subnormal number"),      # was: an infinite residual
+    ("fig9", {"qbar": 1e-320}, "qbar = 1e-320 is out of range"),                 # was: a failed LU, exit 3
+    ("fig9", {"de_B": 1e-320}, "de_B = 1e-320 is out of range"),                 # was: a failed LU, exit 3
+    ("wave", {"de_radius": 1e-200}, "de_radius = 1e-200 is out of range"),       # was: ZeroDivisionError
+    ("wave", {"de_rho": 1e-300}, "de_rho = 1e-300 is out of range"),             # was: "cannot convert NaN"
+    ("wave", {"Fx": 1e-320}, "the wave scene needs an axial preload"),           # was: ZeroDivisionError
+])
+def test_fuzzed_bad_values_name_the_parameter(scene, over, words):
+    with pytest.raises(SceneError, match=re.escape(words)):
+        resolve(scene, over)
+
+
+def test_fuzzed_tracebacks_now_resolve():
+    """`-scene window -dynamics` ended in a traceback (the packet's default place read keys
+    the window scene has not): a quarter along its open DE window, 20 spheres of 1 cm.
+    `-scene wave -pulse_width 5` blamed pulse_center, which nobody gave: the automatic string
+    leaves 4 sigma on either side of the packet."""
+    p = resolve("window", {"dynamics": True, "preload": True, "pulse": "u"})
+    assert p["pulse_center"] == pytest.approx(0.25 * 20 * 0.01)
+    p = resolve("wave", {"pulse_width": 5.0})
+    assert p["pulse_center"] - 4 * 5.0 >= 0.0 and p["pulse_center"] + 4 * 5.0 <= p["mesh_start"]
+    assert resolve("wave")["particles"] == 400  # (the preset unchanged)
