@@ -53,7 +53,7 @@ import numpy as np
 from .schema import SceneError
 
 #: the growth guard's tolerance on T + U + D - W_ext - (T + U)(0), relative to the energy put
-#: in (module docstring; docs/DECISIONS.md I20.7.1): a conservative model integrated by the
+#: in (module docstring; docs/DECISIONS.md I20.7.9): a conservative model integrated by the
 #: implicit default (the balance closes to the quadrature error of ∫F·dx, ≤ 1e-4 measured), by
 #: velocity Verlet (its energy oscillates by O((ω_max Δt)²) in the top modes: 5e-3 measured on a
 #: θ packet), and a non-conservative one (the printed θ equation of the element, q̄_v ≠ q̄_θ or
