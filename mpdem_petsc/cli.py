@@ -323,6 +323,8 @@ def _summary_dynamic(results, elapsed, out):
                   f" ({rr.stop_reason}); {len(rr.frames)} frames stored\n")
         if getattr(rr, "dt_note", ""):
             out.write(f"      note: {rr.dt_note}\n")
+        if getattr(rr, "balance_note", ""):
+            out.write(f"      note: {rr.balance_note}\n")
         out.write(f"      energies at the end: kinetic {last.kinetic.sum():.6e} J, potential {last.potential.sum():.6e} J, "
                   f"external work {last.work.sum():.6e} J, dissipated {last.dissipated.sum():.6e} J; "
                   f"balance T+U+D-W {bal:+.3e} J\n")

@@ -84,6 +84,7 @@ class DynamicRunResult:
         self.omega_excited = None  # ω_ex of the initial state (rad/s; `integrator.excited_frequency`)
         self.omega_dt = None  # ω_ex·Δt
         self.dt_note = ""  # set when the step does not resolve ω_ex
+        self.balance_note = ""  # set when T + U + D - W_ext is not a conserved quantity of the model
 
     @property
     def steps(self) -> list:
@@ -201,6 +202,8 @@ def write_run(g, rr, put):
         g.attrs["omega_excited_dt"] = float(rr.omega_dt)
     if rr.dt_note:
         g.attrs["dt_note"] = rr.dt_note
+    if rr.balance_note:
+        g.attrs["balance_note"] = rr.balance_note
 
 
 def time_values(h, base) -> np.ndarray:

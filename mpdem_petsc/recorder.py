@@ -48,6 +48,8 @@ class Recorder:
         from .stability import GrowthGuard
 
         self.guard = GrowthGuard(self)  # energy that grows without a source ends the run (exit 3)
+        if not self.guard.conservative:
+            self.result.balance_note = self.guard.nonconservative_note()
 
     def _state(self, X):
         pb = self.pb

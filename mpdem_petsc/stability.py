@@ -410,6 +410,14 @@ class GrowthGuard:
         self.every = max(1, min(int(recorder.every), 10))
         self.E0 = self.E_in = None
 
+    def nonconservative_note(self) -> str:
+        """The summary's line for a model whose T + U + D - W_ext is not conserved (`conservative`)."""
+        return ("this model is not conservative under transverse motion (printed moment law, printed element "
+                "theta equation, or unequal v/theta weights q-bar or q-hat): the energy balance T+U+D-W is not a "
+                "conservation law here and may swing; only growth beyond "
+                f"{self.tol:g} times the energy put in stops the run (-contact_moment consistent -beam_form "
+                "symmetric with equal v/theta weights make it one)")
+
     def start(self, frame) -> None:
         self.E0 = float(frame.kinetic.sum() + frame.potential.sum())
         exc = 0.0 if frame.excess is None else float(frame.excess.sum())
