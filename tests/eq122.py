@@ -289,6 +289,7 @@ class Eq122:
         vv = k.ravel()
         keep = (rr < nQ) & (cc < nQ)  # the fixed sphere's dofs are not unknowns
         rows, cols, vals = [rr[keep]], [cc[keep]], [vv[keep]]
+        del rr, cc, vv, k, keep
         if self.coupled:
             nD = self.nD
             # N: sphere dof (3α + c) × FE dof
@@ -355,6 +356,43 @@ class Eq122:
             x[self.nQ : self.nQ + self.nD] = d[: self.nD]
         return x
 
+    def _matrix(self, trip, slot):
+        """A PETSc AIJ matrix (rows and columns in the spatial order ``slot``) of triplets,
+        duplicates summed, built as CSR with numpy (a few bytes an entry: PETSc's COO
+        maps cost ~16 more); returns it and the arrays it is made on."""
+        from petsc4py import PETSc
+
+        n = self.n
+        rows, cols, vals = trip
+        trip.clear()  # (the only references left are these names: each goes when used)
+        key = slot[rows]
+        del rows
+        key *= n
+        key += slot[cols]
+        del cols
+        order = np.argsort(key)
+        key = key[order]
+        vals = vals[order]
+        del order
+        first = np.empty(key.size, dtype=bool)
+        first[0] = True
+        np.not_equal(key[1:], key[:-1], out=first[1:])
+        starts = np.flatnonzero(first)
+        del first
+        data = np.add.reduceat(vals, starts)
+        del vals
+        key = key[starts]
+        del starts
+        r = key // n
+        indices = (key - r * n).astype(PETSc.IntType)
+        del key
+        indptr = np.zeros(n + 1, dtype=PETSc.IntType)
+        np.cumsum(np.bincount(r, minlength=n), out=indptr[1:])
+        del r
+        A = PETSc.Mat().createAIJWithArrays((n, n), (indptr, indices, data), comm=PETSc.COMM_SELF)
+        A.assemble()
+        return A, (indptr, indices, data)
+
     def solve(self, x0=None, max_iterations: int = 40, solver: str | None = None):
         """Newton / iterative refinement from ``x0`` (default `start`).  Returns the state
         (np.longdouble) and the residual norms (∞-norm over ‖F‖) of the iterations."""
@@ -389,16 +427,15 @@ class Eq122:
                 if stall >= 2 and rn < 1e-12:
                     break
                 if A is None or rn > 1e-7:  # near the root the last factorization is kept
-                    rows, cols, vals = self.jacobian_triplets(x)
+                    ksp.reset()  # (frees the last factor before the next matrix is built)
                     if A is not None:
                         A.destroy()
-                    A = PETSc.Mat().create(comm=PETSc.COMM_SELF)
-                    A.setSizes((self.n, self.n))
-                    A.setType(PETSc.Mat.Type.AIJ)
-                    A.setPreallocationCOO(slot[rows].astype(PETSc.IntType), slot[cols].astype(PETSc.IntType))
-                    A.setValuesCOO(vals.astype(PETSc.ScalarType), addv=PETSc.InsertMode.ADD_VALUES)
-                    A.assemble()
+                    A, keep = self._matrix(list(self.jacobian_triplets(x)), slot)
                     ksp.setOperators(A)
+                    pc.setType("lu")
+                    pc.setFactorSolverType(packages)
+                    if packages == "petsc":
+                        pc.setFactorOrdering("natural")
                 b, dx = A.createVecLeft(), A.createVecRight()
                 b.setArray(r.astype(float)[self.order])
                 ksp.solve(b, dx)
