@@ -344,7 +344,10 @@ def part_f(lines):
                          f"{r['residual_answer'] / r['F']:.1e} | {r['tip_qy']:.12g} |")
             print(lines[-1], flush=True)
     lines += ["", "The partial overlap (eqs. 125-126) has no independent solve here (its ghosts and B̃ weights "
-              "are not in tests/eq122.py): its row is the project's own equations only.", ""]
+              "are not in tests/eq122.py): its row is the project's own equations only."]
+    if 1000001 not in sizes and not QUICK:
+        lines += ["", f"10⁶ + 1 not run in this measurement (BENCH_MAX_N = {MAX_N})."]
+    lines.append("")
 
 
 PHASES = (("set-up", ("mpdemSetup",)), ("Jacobian", ("SNESJacobianEval",)),
