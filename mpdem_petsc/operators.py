@@ -84,8 +84,8 @@ def fe_stiffness_triplets(layout: Layout, section, beam_form: str, qhat, qbar) -
 def interpolation_points(layout: Layout, role: int, region: int):
     """(pid, e, N^u (n, 2), N^v (n, 3)) of the particles of ``role`` interpolated by the
     elements of ``region`` (eqs. 74-77): the element e holding each centroid x^α and the
-    shape functions at ξ(x^α) = (2/h)[x^α - (x1+x2)/2] (N^θ = N^u).  None when there are
-    none."""
+    shape functions at ξ(x^α) = (2/h)[x^α - (x1+x2)/2] = 2(x^α - x1)/h - 1 (N^θ = N^u).
+    None when there are none."""
     nodes = layout.nodes
     pid = np.nonzero(layout.particle_role == role)[0]
     els = np.nonzero(layout.element_region == region)[0]
@@ -95,7 +95,9 @@ def interpolation_points(layout: Layout, role: int, region: int):
     e = np.searchsorted(nodes, x, side="right") - 1
     e = np.clip(e, els[0], els[-1])
     h = nodes[e + 1] - nodes[e]
-    xi = (2.0 / h) * (x - 0.5 * (nodes[e] + nodes[e + 1]))
+    # ξ = 2(x - x1)/h - 1 from the exact difference x - x1 (the midpoint (x1 + x2)/2 would
+    # carry its rounding, ε|x|/h: a position error growing along the chain)
+    xi = 2.0 * ((x - nodes[e]) / h) - 1.0
     return pid, e, shape_u(xi), shape_v(xi)
 
 
@@ -390,6 +392,18 @@ class DifferenceRows:
             self.prescribed = dm.fe_role == FE_PRESCRIBED
             self.d_rows = np.where(self.prescribed, dm.fe_index(np.arange(dm.nD)), -1)
             self.z_rows = np.where(self.prescribed, dm.z_index(np.maximum(dm.zidx, 0)), -1)
+
+    def rigid_defects(self, el):
+        """(3, n, 7) k_w^e r for the unit rigid motions of elements ``el``: u1 = 1, v1 = 1, and
+        θ1 = 1 (v = x - x1 on the v dofs), summed exactly from the float64 entries: zero in
+        exact arithmetic, what the rounded entries make of a rigid motion.  L·w -
+        (u1, v1, θ1)·these is L·w in difference coordinates (`precision`)."""
+        kw = self.kw[el].astype(_LD)
+        h = (self.h[el]).astype(_LD)[:, None]
+        cu = kw[:, :, 0] + kw[:, :, 4]
+        cv = kw[:, :, 1] + kw[:, :, 3] + kw[:, :, 5]
+        ct = kw[:, :, 2] + kw[:, :, 6] + kw[:, :, 3] * (h / 2) + kw[:, :, 5] * h
+        return np.stack([cu, cv, ct]).astype(float)
 
     def element_forces(self, d):
         """(Ne, 7) k_w^e (d^e - r^e) of the FE dofs d (nD,)."""

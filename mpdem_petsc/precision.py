@@ -82,7 +82,49 @@ class IncrementalState:
         k = np.flatnonzero(lo)
         self._lo = (np.searchsorted(ai, k, side="right") - 1, aj[k], lo[k])
         self._w, self._Lw = L.createVecRight(), L.createVecLeft()
+        self._setup_correction()
         self.reset(np.zeros(dm.n))
+
+    def _setup_correction(self):
+        """What an increment's float64 L·w (PETSc's rounded L) lacks against the difference
+        rows, for the owned rows: the rounded entries' lost parts (lo·w) and their response
+        to each element's rigid motion (k_w^e r^e(w), `DifferenceRows.rigid_defects`); the
+        few values it reads (element corner dofs, lo columns) through one `dofmap.Gather`."""
+        dm, rows = self.dm, self._rows
+        lr, lc, lv = self._lo
+        parts = [lc]
+        self._defect = None
+        if getattr(rows, "Ne", 0) and rows.Ne:
+            er = rows.erow
+            rs = np.where(er >= 0, dm.perm[np.maximum(er, 0)], -1)
+            own = (rs >= dm.r0) & (rs < dm.r1)
+            el = np.flatnonzero(own.any(axis=1))
+            if el.size:
+                D = rows.rigid_defects(el)  # (3, n, 7)
+                own = own[el]
+                sign = np.where(own, rows.esign[el], 0.0)
+                self._defect = (np.where(own, rs[el] - dm.r0, 0), D * sign[None])
+                parts.append(dm.perm[dm.oD + rows.edofs[el][:, :3]].ravel())
+        idx = np.concatenate(parts) if parts else np.zeros(0, np.int64)
+        uniq, inv = np.unique(idx, return_inverse=True)
+        self._cgather = self.dm.gather(uniq)
+        self._cinv_lo = inv[: lc.size]
+        self._cinv_el = inv[lc.size :].reshape(-1, 3) if self._defect is not None else None
+
+    def _correction(self, vals) -> np.ndarray:
+        """lo·w - Σ_e k_w^e r^e(w) on the owned rows, from the gathered values of w."""
+        lr, _, lv = self._lo
+        out = np.bincount(lr, weights=lv * vals[self._cinv_lo], minlength=self.dm.nloc)
+        if self._defect is not None:
+            r, D = self._defect
+            g = vals[self._cinv_el]  # (n, 3): u1, v1, θ1 of each element
+            f = g[:, 0:1] * D[0] + g[:, 1:2] * D[1] + g[:, 2:3] * D[2]
+            out -= np.bincount(r.ravel(), weights=f.ravel(), minlength=self.dm.nloc)
+        return out
+
+    def increment_correction(self, X) -> np.ndarray:
+        """`_correction` of the increment X (storage order, distributed Vec)."""
+        return self._correction(self._cgather(X))
 
     # ------------------------------------------------------------------ the base
     def _kin(self, x) -> np.ndarray:
@@ -134,8 +176,7 @@ class IncrementalState:
         ws = self.dm.to_storage(w)
         self._w.setArray(ws[self.dm.r0 : self.dm.r1])
         self._L.mult(self._w, self._Lw)
-        rows, cols, lo = self._lo
-        Lw = self._Lw.getArray() + np.bincount(rows, weights=lo * ws[cols], minlength=self.dm.nloc)
+        Lw = self._Lw.getArray() + self.increment_correction(self._w)
         s, e = _two_sum(self.L_hi, Lw)
         self.L_hi, self.L_lo = _two_sum(s, self.L_lo + e)
 
@@ -166,6 +207,7 @@ class IncrementalState:
     def destroy(self):
         self._w.destroy()
         self._Lw.destroy()
+        self._cgather.destroy()
 
     # ------------------------------------------------------------------ base + increment
     def increment_kinematics(self, Y) -> np.ndarray:

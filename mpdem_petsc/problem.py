@@ -367,7 +367,9 @@ class CoupledProblem:
     def formFunction(self, snes, X, F):
         """F = L (base + X) - b + F_w^DE(base + X), owned rows, storage order."""
         self.L.mult(X, F)
+        corr = self.state.increment_correction(X)  # L·X in difference coordinates (`precision`)
         with F as r:
+            r += corr
             self.state.linear_residual(r, self.b_loc)
             if self.Nc:
                 k = self.state.kinematics(X)
