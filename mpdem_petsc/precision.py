@@ -114,7 +114,9 @@ class IncrementalState:
     def _correction(self, vals) -> np.ndarray:
         """lo·w - Σ_e k_w^e r^e(w) on the owned rows, from the gathered values of w."""
         lr, _, lv = self._lo
-        out = np.bincount(lr, weights=lv * vals[self._cinv_lo], minlength=self.dm.nloc)
+        out = np.zeros(self.dm.nloc)
+        if lr.size:
+            out += np.bincount(lr, weights=lv * vals[self._cinv_lo], minlength=self.dm.nloc)
         if self._defect is not None:
             r, D = self._defect
             g = vals[self._cinv_el]  # (n, 3): u1, v1, θ1 of each element
