@@ -355,9 +355,9 @@ class DifferenceRows:
     gives zero to round-off of the differences.  Every row is then of the size of the forces
     it carries (not ~k_s|x|, cancelling), and each term's rounding is ε of a local quantity,
     so float64 arithmetic is enough (`DTYPE`; the same tip q_y at 10⁵ as np.longdouble, to
-    1e-13, at a third of the old extended pass's time).  The Jacobian and the increments'
-    float64 L·w keep PETSc's rounded L (`precision.IncrementalState`): the Jacobian only
-    decides how Newton steps, and an increment folded in by L·w is small."""
+    1e-13, at a third of the old extended pass's time).  The Jacobian keeps PETSc's rounded
+    L (it only decides how Newton steps); an increment's float64 L·w is corrected by the
+    entries' lost parts and `rigid_defects` (`precision.IncrementalState`)."""
 
     #: the arithmetic: float64 is enough (every term is a local difference, so its rounding is
     #: ε of a local quantity, not of a position); np.longdouble for `reference`

@@ -28,15 +28,15 @@ So `IncrementalState` keeps
                interpolation error, every row is of the size of its forces, so float64 is
                enough.  A base far from the last (`reset`, `set_overlaps`, an increment
                larger than `INCREMENTAL`·‖base‖∞) is evaluated so; a tiny increment w (the
-               last polish passes) adds its float64 L·w (rounded entries by PETSc, plus the
-               lost parts' few terms) to the pair with an error-free sum: its rounding,
-               ~1e-16·|L||w| with w ≤ 1e-6‖base‖, is below the answer's own
+               last polish passes) adds its corrected float64 L·w (below) to the pair with
+               an error-free sum
 
 and the residual at base + w uses δn = δn_base + (w_α - w_β) (as accurate as the increment)
-and L(base + w) = L_hi + L_lo + L w, the increment's L w in float64 with PETSc's L (its
-rounding, ~1e-16·|L||w| and not rigid-invariant, is why a solve is polished from a new base:
-the polish increments are small), summed so the cancellation of L_hi against L w is exact
-(`linear_residual`).  Both the contact
+and L(base + w) = L_hi + L_lo + L w, the increment's L w in float64 with PETSc's L plus
+`increment_correction` (the entries' lost parts and each element's response to its own rigid
+motion, subtracted: L w in difference coordinates but for the product's summation rounding;
+without it the first solve's and the polish's increments left 3.7e-8 of q_y at 10⁶), summed
+so the cancellation of L_hi against L w is exact (`linear_residual`).  Both the contact
 quantities and L_base follow the accumulated sum of the increments; base_x, the float64
 state reported, is its rounding.  `snapshot`/`restore` undo a failed solve.
 """
