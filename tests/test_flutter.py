@@ -317,3 +317,25 @@ def test_step_load_overshoot_refusal_names_cause_and_remedy():
     line = p.stderr.strip().splitlines()
     assert len(line) == 1 and "overlap/radius" in line[0] and "overshoots" in line[0]
     assert "-preload" in line[0] and "-load_history ramp" in line[0] and "static overlap/radius" in line[0]
+
+
+def test_partial_swing_is_the_model_and_is_said():
+    """The partial scene's v packet swings its balance by about 8 % of the energy put in: the
+    printed element's θ equation and q̄_v ≠ q̄_θ make the FE rows non-conservative.  The same run
+    with the symmetric element and equal v/θ weights (q̄, q̂) is conservative and must close its
+    balance to round-off of the trapezoidal rule (a conservation law, not the code's own
+    numbers); the non-conservative run says so in its summary note and results file."""
+    from mpdem_petsc import solve
+
+    kw = dict(dynamics=True, preload=True, pulse="v", Fy=0.0, quiet=True, petsc={"ts_max_time": 2e-4})
+    with pytest.warns(UserWarning, match="flutter"):
+        printed = solve("partial", **kw).runs[0]
+    with pytest.warns(UserWarning, match="flutter"):
+        sym = solve("partial", beam_form="symmetric", qbar=(0.0195, 1.0, 1.0), qhat=(0.5, 0.5, 0.5), **kw).runs[0]
+    for rr, tol in ((printed, None), (sym, 1e-7)):
+        e_in = rr.energy("kinetic")[0] + rr.energy("potential_excess")[0]
+        swing = np.max(np.abs(rr.balance)) / e_in
+        if tol is None:
+            assert swing > 1e-3 and "not conservative" in rr.balance_note
+        else:
+            assert swing <= tol and rr.balance_note == ""
