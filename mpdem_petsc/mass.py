@@ -82,6 +82,14 @@ _MVV = np.array([[4.0, -1.0, 2.0], [-1.0, 4.0, 2.0], [2.0, 2.0, 16.0]]) / 30.0
 _U, _V, _T = (0, 4), (1, 5, 3), (2, 6)
 
 
+
+def _row_sum_lumped(me: np.ndarray) -> np.ndarray:
+    """Row-sum lumping of a stack of 7×7 element mass matrices (`-fe_mass lumped`)."""
+    out = np.zeros_like(me)
+    k = np.arange(me.shape[-1])
+    out[:, k, k] = me.sum(axis=2)
+    return out
+
 def sphere_mass(radius: float, rho: float) -> tuple[float, float]:
     """(m, I_p) of a sphere: m = ρ (4/3) π R³, I_p = (2/5) m R² (kg, kg·m²)."""
     m = rho * 4.0 / 3.0 * np.pi * radius**3
@@ -103,12 +111,7 @@ def element_mass(section: MicropolarSection, h, rho: float, lumped: bool = False
     for dofs, block, per_length in ((_U, _M2, rho * A), (_V, _MVV, rho * A), (_T, _M2, rho * (I + A * j))):
         idx = np.array(dofs)
         me[:, idx[:, None], idx[None, :]] = per_length * hh * block
-    if lumped:
-        rows = me.sum(axis=2)
-        me = np.zeros_like(me)
-        k = np.arange(7)
-        me[:, k, k] = rows
-    return me
+    return _row_sum_lumped(me) if lumped else me
 
 
 def element_mass_quadrature(section: MicropolarSection, h, rho: float, npoints: int = 3) -> np.ndarray:
@@ -224,12 +227,7 @@ def homogenized_mass(layout: Layout, m: float, Ip: float, lumped: bool = False) 
     for dofs, block, amount in ((_U, _M2, M), (_V, _MVV, M), (_T, _M2, J)):
         idx = np.array(dofs)
         out[:, idx[:, None], idx[None, :]] = amount[:, None, None] * block
-    if lumped:
-        rows = out.sum(axis=2)
-        out = np.zeros_like(out)
-        k = np.arange(7)
-        out[:, k, k] = rows
-    return out
+    return _row_sum_lumped(out) if lumped else out
 
 
 @dataclass

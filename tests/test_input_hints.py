@@ -26,17 +26,7 @@ ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIR
 ENV.pop("PETSC_OPTIONS", None)
 
 # the driver with the set-up replaced by a marker (exit 99): a refusal must come before it
-_PROBE = """
-import sys
-import petsc4py
-petsc4py.init(["probe"] + sys.argv[1:] + ["-options_left", "0"])
-import mpdem_petsc.simulation as s
-def setup(*a, **k):
-    sys.stderr.write("SETUP REACHED\\n"); sys.exit(99)
-s.build_runs = setup
-from mpdem_petsc.cli import main
-sys.exit(main(sys.argv[1:]))
-"""
+from test_options import _PROBE  # noqa: E402
 
 
 def cli(*args, env=None, probe=True):

@@ -16,8 +16,7 @@ import h5py
 import numpy as np
 import pytest
 
-from mpdem_petsc.scenes import resolve
-from mpdem_petsc.simulation import Simulation
+from test_dynamics import dyn  # noqa: E402 (tests/ is on sys.path)
 
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
 
@@ -77,19 +76,6 @@ def modes(K, m):
     s = 1 / np.sqrt(m)
     w2, psi = np.linalg.eigh(s[:, None] * K * s[None, :])
     return np.sqrt(np.maximum(w2, 0)), s[:, None] * psi
-
-
-def dyn(scene, petsc=None, **kw):
-    params = resolve(scene, dict(dynamics=True, quiet=True, **kw), where="argument")
-    sim = Simulation(params, petsc=petsc)
-    try:
-        res = sim.solve(write=bool(kw.get("output")))
-    finally:
-        sim.destroy()
-    if res.error is not None:
-        res.error.results = res
-        raise res.error
-    return res
 
 
 def cli(*args, timeout=120):
