@@ -278,21 +278,30 @@ def choose_moment_law(p: dict, runs, notify=None) -> None:
     dn = _reference_overlap(p, law, m)
     v = max((scene_verdict(law, m, inertia, dn, r.layout, r.qhat, _mass_weights(r.layout, p)) for r in lawful),
             key=lambda x: -1.0 if x is None else x.rate)
-    if v is None or v.stable:
+    if v is not None and v.stable:
         return
-    p["flutter_rate"] = v.rate
     where = p.get("parameter_sources", {}).get("contact_moment")
-    cell = "the string's periodic cell" if v.weights == (1.0, 1.0, 1.0) and v.mass_weight == 1.0 else \
-        f"the overlap's periodic cell (contact weights {', '.join(f'{w:g}' for w in v.weights)})"
-    what = (f"the printed moment law (contact_moment = seed) flutters in dynamics with transverse or rotational "
-            f"motion ({motion}): linearised at the run's overlap {dn:.3g} m, {cell} has complex omega^2, "
-            f"{rate_text(v)}")
+    if v is None:
+        # every sphere of the string hands its kinetic energy to the continuum (r̂ = 1 on a full
+        # overlap): no periodic cell has a mass of its own, so no growth rate is defined, but the
+        # printed law's tangent is still not symmetric (not a potential): the motion it drives
+        # through the continuum's mass is not conservative either (I20.1.6)
+        what = ("the printed moment law (contact_moment = seed) is not conservative under transverse or "
+                f"rotational motion ({motion}): its contact tangent is not symmetric; no growth rate is defined "
+                f"here (r-hat = {float(p.get('rhat', 0.0)):g}: the spheres carry no mass of their own)")
+    else:
+        p["flutter_rate"] = v.rate
+        cell = "the string's periodic cell" if v.weights == (1.0, 1.0, 1.0) and v.mass_weight == 1.0 else \
+            f"the overlap's periodic cell (contact weights {', '.join(f'{w:g}' for w in v.weights)})"
+        what = (f"the printed moment law (contact_moment = seed) flutters in dynamics with transverse or "
+                f"rotational motion ({motion}): linearised at the run's overlap {dn:.3g} m, {cell} has complex "
+                f"omega^2, {rate_text(v)}")
     if p.get("allow_flutter"):
         p["contact_moment_reason"] = f"{what}; kept: allow_flutter"
         return
     if where is not None:
-        raise SceneError(f"{where}: contact_moment = 'seed' is refused for this dynamic run: {what}, so every "
-                         "transverse motion explodes; allowed: -contact_moment consistent (rigid-rotation "
+        grows = ", so every transverse motion explodes" if v is not None else ""
+        raise SceneError(f"{where}: contact_moment = 'seed' is refused for this dynamic run: {what}{grows}; allowed: -contact_moment consistent (rigid-rotation "
                          "invariant, conservative), or -allow_flutter for dynamic relaxation with the printed law "
                          "(damped by -ts_alpha_radius < 1)")
     p["contact_moment"] = "consistent"
@@ -370,18 +379,29 @@ def rate_text_v(rate: float) -> str:
 
 
 # ------------------------------------------------------------------------------ the growth guard
-def conservative(pb, p: dict) -> bool:
-    """Whether the motion of a dynamic run conserves T + U - W_ext + D (up to the integrator):
-    axial motion always; transverse motion with the consistent moment law (or no contacts), a
-    symmetric element (``beam_form = symmetric``) with q̄_v = q̄_θ (or no FE), and q̂_v = q̂_θ in a
-    coupled scene (unequal row weights make the weighted tangent non-symmetric)."""
+def nonconservative_reasons(pb, p: dict) -> list[str]:
+    """Why the motion of a dynamic run does not conserve T + U - W_ext + D (up to the
+    integrator); empty when it does: axial motion always; transverse motion with the consistent
+    moment law (or no contacts), a symmetric element (``beam_form = symmetric``) with
+    q̄_v = q̄_θ (or no FE), and q̂_v = q̂_θ in a coupled scene (unequal row weights make the
+    weighted tangent non-symmetric)."""
     if not transverse_motion(p):
-        return True
+        return []
+    why = []
     if pb.law is not None and pb.Nc and pb.law.moment_law != "consistent":
-        return False
-    if pb.Ne and not (pb.beam_form == "symmetric" and pb.qbar[1] == pb.qbar[2]):
-        return False
-    return not (pb.coupled and pb.qhat[1] != pb.qhat[2])
+        why.append("the printed moment law")
+    if pb.Ne and pb.beam_form != "symmetric":
+        why.append("the printed element's theta equation (beam_form seed)")
+    if pb.Ne and pb.qbar[1] != pb.qbar[2]:
+        why.append(f"q-bar_v = {pb.qbar[1]:g} != q-bar_theta = {pb.qbar[2]:g}")
+    if pb.coupled and pb.qhat[1] != pb.qhat[2]:
+        why.append(f"q-hat_v = {pb.qhat[1]:g} != q-hat_theta = {pb.qhat[2]:g}")
+    return why
+
+
+def conservative(pb, p: dict) -> bool:
+    """Whether T + U - W_ext + D is a conserved quantity of the run (`nonconservative_reasons`)."""
+    return not nonconservative_reasons(pb, p)
 
 
 class GrowingMotionError(RuntimeError):
@@ -412,11 +432,11 @@ class GrowthGuard:
 
     def nonconservative_note(self) -> str:
         """The summary's line for a model whose T + U + D - W_ext is not conserved (`conservative`)."""
-        return ("this model is not conservative under transverse motion (printed moment law, printed element "
-                "theta equation, or unequal v/theta weights q-bar or q-hat): the energy balance T+U+D-W is not a "
-                "conservation law here and may swing; only growth beyond "
-                f"{self.tol:g} times the energy put in stops the run (-contact_moment consistent -beam_form "
-                "symmetric with equal v/theta weights make it one)")
+        why = ", ".join(nonconservative_reasons(self.rec.pb, self.rec.p))
+        return (f"this model is not conservative under transverse motion ({why}): the energy balance T+U+D-W "
+                "is not a conservation law here and may swing; only growth beyond "
+                f"{self.tol:g} times the energy put in stops the run (-contact_moment consistent, -beam_form "
+                "symmetric and equal v/theta weights make it one)")
 
     def start(self, frame) -> None:
         self.E0 = float(frame.kinetic.sum() + frame.potential.sum())
@@ -489,6 +509,6 @@ def explain_failure(exc, p: dict):
     return exc
 
 
-__all__ = ["GROWTH_TOL", "GROWTH_TOL_EXPLICIT", "GROWTH_TOL_NONCONSERVATIVE", "conservative", "Verdict", "cell_tangent", "bloch_symbol", "bloch_omega2", "growth_rates", "verdict",
+__all__ = ["GROWTH_TOL", "GROWTH_TOL_EXPLICIT", "GROWTH_TOL_NONCONSERVATIVE", "conservative", "nonconservative_reasons", "Verdict", "cell_tangent", "bloch_symbol", "bloch_omega2", "growth_rates", "verdict",
            "cells", "scene_verdict", "alpha2_radius", "verlet_radius", "transverse_motion", "choose_moment_law",
            "integrator_note", "GrowingMotionError", "GrowthGuard", "explain_failure", "step_load"]

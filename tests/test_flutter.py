@@ -339,3 +339,18 @@ def test_partial_swing_is_the_model_and_is_said():
             assert swing > 1e-3 and "not conservative" in rr.balance_note
         else:
             assert swing <= tol and rr.balance_note == ""
+
+
+def test_massless_spheres_still_get_the_consistent_law():
+    """r̂ = 1 on the full overlap: every sphere hands its kinetic energy to the rod, so no periodic
+    cell has a mass and no growth rate is defined; the printed law's tangent is still not
+    symmetric (its antisymmetric part, checked here with the test's own tangent, is not zero),
+    so a dynamic transverse run replaces it, and a typed seed is refused."""
+    from mpdem_petsc import SceneError, solve
+    K, _ = _tangent("seed", "seed")
+    assert np.max(np.abs(K - K.T)) > 1e-3 * np.max(np.abs(K))
+    with pytest.warns(UserWarning, match="not conservative.*r-hat = 1"):
+        res = solve("fig9", dynamics=True, preload=True, rhat=1.0, quiet=True, petsc={"ts_max_steps": 3})
+    assert res.parameters["contact_moment"] == "consistent"
+    with pytest.raises(SceneError, match=r"contact_moment = 'seed' is refused.*r-hat = 1"):
+        solve("fig9", dynamics=True, preload=True, rhat=1.0, contact_moment="seed", quiet=True)
