@@ -157,7 +157,9 @@ _MPI_SCRIPT = textwrap.dedent("""
                                                "fieldsplit_P_sub_pc_factor_shift_type": "nonzero"})
     assert ok0 and ok and applied, (ok0, ok, applied)
     assert np.max(np.abs(x - x0)) <= 1e-8 * np.max(np.abs(x0))
-    print("rank", comm.rank, "ok", dm.r0, dm.r1)
+    ranges = comm.gather((dm.r0, dm.r1))  # one line from rank 0: the ranks' lines may interleave
+    if comm.rank == 0:
+        print("ranks ok:", len(ranges), ranges)
 """)
 
 
@@ -175,4 +177,4 @@ def test_field_index_sets_and_fieldsplit_on_two_ranks(tmp_path):
     p = subprocess.run([MPIEXEC, "-n", "2", sys.executable, str(script)], capture_output=True, text=True,
                        env=env, timeout=300)
     assert p.returncode == 0, p.stderr[-3000:]
-    assert p.stdout.count(" ok ") == 2
+    assert "ranks ok: 2 " in p.stdout, p.stdout
