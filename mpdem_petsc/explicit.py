@@ -198,7 +198,8 @@ class ExplicitVerlet:
         if dt > self.dt_stable:
             raise SceneError(
                 f"option -{prefix}ts_time_step (-ts_dt) {dt:.6g}: above the stable time step of the explicit integrator, "
-                f"{self.dt_stable:.6g} s (largest frequency {self.omega_max:.6g} rad/s of the initial state); "
+                f"{self.dt_stable:.6g} s (largest frequency {self.omega_max:.6g} rad/s of the initial state, its contacts at "
+                f"the largest overlap the motion can make); "
                 f"allowed: -{prefix}ts_time_step <= {self.dt_stable:.6g} (the default is 0.9 of it), or the implicit "
                 "-ts_type alpha2")
 
