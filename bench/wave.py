@@ -162,7 +162,7 @@ def cell(b, k, base=None):
 
 def section(lines, data):
     lines += [HEADING, "", "Command: `python bench/wave.py` (this section, `bench/wave_data.json`, "
-              "`docs/img/wave_reflection.png`).  The scene: `python -m mpdem_petsc -scene wave` (README, "
+              "`docs/img/wave_reflection.png`).  The scene: `python -m mpdem_petsc -scene wave` (docs/GUIDE.md, "
               "\"Waves through the overlap\"); decisions W1–W8.", ""]
     any_block = data[PULSES[0]][f"{LAMBDAS[0]:g}"]["truth"]
     lines += [f"Reflected energy E_refl/E_inc in % (the wave's energy in B^DE when the packet has passed, "

@@ -1,6 +1,6 @@
 """Scene files: the TOML files a scene is read from and written to.
 
-A scene file (README, "Scene files") names its ``model`` (a key of `MODEL_KEYS`), gives
+A scene file (docs/GUIDE.md, "Scene files") names its ``model`` (a key of `MODEL_KEYS`), gives
 parameter values at top level or in any table ([loads], [fe], [de], [coupling] ...), and
 PETSc options in [petsc].  The presets (§2.2.4, §2.4.3, §2.4.4) are scene files shipped
 inside the package, mpdem_petsc/presets/NAME.toml, found through importlib.resources:
@@ -19,7 +19,7 @@ inside the package, mpdem_petsc/presets/NAME.toml, found through importlib.resou
   wave            a packet through the overlap into the calibrated rod (issue 15, `wave`)
 
 The list of scenes is the folder's content (`SCENE_NAMES`, read from it): ``-help`` prints it
-with each preset's first comment line, and a test checks the README's list against it.
+with each preset's first comment line, and a test checks the docs/GUIDE.md's list against it.
 
 A scene file may take the materials of other scene files with ``include = "FILE.toml"`` (or a
 list; relative to the including file): the keys of `INCLUDED_KEYS` that the including model

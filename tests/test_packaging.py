@@ -125,8 +125,11 @@ def references(text, markdown=True):
     for line in text.splitlines():
         if line.rstrip().endswith(_SKIP_LINE):
             continue
-        out += [("path", m.group(1).rstrip(".,;:")) for m in _PATH.finditer(line)]
-        out += [("doc", m.group(1)) for m in _DOC.finditer(line)]
+        # a Markdown link's target is checked as a link, relative to its file (it may climb
+        # to the repository's root from docs/), not as a path from the root
+        plain = _LINK.sub("]()", line) if markdown else line
+        out += [("path", m.group(1).rstrip(".,;:")) for m in _PATH.finditer(plain)]
+        out += [("doc", m.group(1)) for m in _DOC.finditer(plain)]
         if markdown:
             out += [("link", m.group(1)) for m in _LINK.finditer(line)]
         out += [("outside", m.group(0)) for m in _OUTSIDE.finditer(line)]
@@ -137,7 +140,7 @@ def problems(text, where: Path):
     """The references of ``text`` (a file at ``where``) that do not resolve in the repository."""
     bad = []
     for kind, ref in references(text, markdown=where.suffix == ".md"):
-        if kind == "outside" or ref.startswith(".."):
+        if kind == "outside" or (ref.startswith("..") and kind != "link"):
             bad.append(ref)
         elif kind == "link":
             if re.match(r"[a-z]+:", ref) or ref.startswith("#"):
@@ -173,13 +176,17 @@ def test_reference_checker_finds_what_it_must():
     md, py = ROOT / "README.md", ROOT / "tests" / "x.py"
     assert problems("see docs/NOPE.md.", py) == ["docs/NOPE.md"]  # noref
     assert problems("derived in NOPE.md", py) == ["NOPE.md"]  # noref
-    assert problems("![x](docs/figures/none.png)", md) == ["docs/figures/none.png"] * 2  # noref
+    # (a link's target is checked once, as a link relative to its file)
+    assert problems("![x](docs/figures/none.png)", md) == ["docs/figures/none.png"]  # noref
     assert "../shared/notes/X.md" in problems("`../shared/notes/X.md`", md)  # noref
     assert problems("read /work/shared/seed/a.txt", py) == ["/work/", "shared/seed"]  # noref
     assert problems("examples/scenes/fig9.toml", py) == ["examples/scenes/fig9.toml"]  # noref
     assert problems("docs/DECISIONS.md, README.md, ![](docs/figures/fig9.png), bench/*.png", md) == []
     assert problems("`mpdem_petsc/presets/NAME.toml`; tests/, bench/out/x.json", py) == []
     assert problems("a line shown on purpose: docs/NOPE.md  # noref", py) == []  # noref
+    guide = ROOT / "docs" / "GUIDE.md"
+    assert problems("[front page](../README.md), ![](../bench/pareto.png)", guide) == []  # noref
+    assert problems("[out](../../x.md)", guide) == ["../../x.md"]  # noref
 
 
 def test_every_cited_file_exists_inside_the_repository():
