@@ -18,7 +18,9 @@ both trees (keep it outside them, or in either: it does not matter which)::
 
 ``--compare A B`` prints one line per output file (``identical`` or ``differs: <the first
 difference>, max abs / rel difference``), one line per run whose exit code or log differs, and
-exits 1 if anything differs (0 if all is identical).  ``--list`` prints the runs;
+exits 1 if anything differs (0 if all is identical).  ``--selftest DIR`` checks on a copy of
+an output folder that the comparison finds single changes (one bit, one attribute, one ulp of
+a parameter, a pixel, an exit code …) and nothing else.  ``--list`` prints the runs;
 ``--only a,b`` runs a subset.  The whole list takes about 1 minute on 2 cores.
 
 The runs (each in the folder ``--out`` as working directory, so every output name is the bare
@@ -97,15 +99,16 @@ tree (a difference there is printed as ``ignored: …`` on the file's line, neve
    ``<calibrate module>`` in both files before the comparison.  Nothing else is normalised.
 4. In the logs and the stdout kept as results (stdout, stderr; the wave measurement, the truth
    comparison's errors and the messages are printed only there): the wall times, i.e. a
-   fixed-point number with unit ms or s after ``in `` or ``, `` (``8 load steps in 16.1 ms``, ``dynamics in 3.70 s``, the truth
-   comparison's ``603 unknowns, 0.0263 s``) or at the end of a line (the progress lines'
-   ``2.52 ms``, with the padding before it, whose width follows the number's), are replaced by
-   ``<time>``, and the truth comparison's ``speed-up 0.951`` (a
-   ratio of two wall times) by ``<ratio>``; the calibration and truth modules' names as in 3;
-   the run folder (``--out``) by ``<out>``, each tree's root (``--pythonpath``) by ``<root>`` and ``/presets/`` after ``mpdem_petsc`` by
-   ``/<presets>/`` (messages that name a preset file).  Simulated times stay compared: they are
-   written ``t= 1.5535e-03 s``, ``dt=4.623e-06 s`` or ``t = 0.0038975 s`` (after ``=``).  The
-   truth comparison's stdout files (``truth_*.txt``) are masked in the same way.
+   fixed-point number with unit ms or s after ``in `` or ``, `` (``8 load steps in 16.1 ms``,
+   ``dynamics in 3.70 s``, the truth comparison's ``603 unknowns, 0.0263 s``) or at the end of a
+   line (the progress lines' ``2.52 ms``, with the padding before it, whose width follows the
+   number's), are replaced by ``<time>``, and the truth comparison's ``speed-up 0.951`` (a ratio
+   of two wall times) by ``<ratio>``; the calibration and truth modules' names as in 3; the run
+   folder (``--out``) by ``<out>``, each tree's root (``--pythonpath``) by ``<root>``, and
+   ``/presets/`` after ``mpdem_petsc`` by ``/<presets>/`` (messages that name a preset file).
+   Simulated times stay compared: they are written ``t= 1.5535e-03 s``, ``dt=4.623e-06 s`` or
+   ``t = 0.0038975 s`` (after ``=``).  The truth comparison's stdout files (``truth_*.txt``) are
+   masked in the same way.
 
 Measured on the commit before issue 21's move (e56386d), two runs of the same tree into two
 folders: 32 of the 33 HDF5 files, both figures, the TOML and XDMF files are identical byte for
@@ -204,11 +207,13 @@ def do_runs(python, pythonpath, out, cal, truth, only=None):
     if os.path.realpath(where) != os.path.realpath(os.path.join(pythonpath, "mpdem_petsc")):
         sys.exit(f"--pythonpath {pythonpath}: {python} imports mpdem_petsc from {where}, not from it")
     os.makedirs(os.path.join(out, "logs"), exist_ok=True)
-    found = sorted(os.path.basename(f)[:-5] for d in PRESET_DIRS for f in glob.glob(os.path.join(pythonpath, d, "*.toml")))
+    found = sorted(os.path.basename(f)[:-5] for d in PRESET_DIRS
+                   for f in glob.glob(os.path.join(pythonpath, d, "*.toml")))
     manifest = {"python": python, "pythonpath": pythonpath, "out": out, "commit": _git(pythonpath, "rev-parse", "HEAD"),
                 "dirty": bool(_git(pythonpath, "status", "--porcelain", "--untracked-files=no")),
                 "calibrate_module": cal, "truth_module": truth, "presets_in_tree": found,
-                "presets_missing": sorted(set(PRESETS) - set(found)), "presets_unlisted": sorted(set(found) - set(PRESETS)),
+                "presets_missing": sorted(set(PRESETS) - set(found)),
+                "presets_unlisted": sorted(set(found) - set(PRESETS)),
                 "started": time.strftime("%Y-%m-%d %H:%M:%S UTC", time.gmtime()), "runs": {}}
     mpiexec = shutil.which("mpiexec")
     t_all = time.perf_counter()
@@ -438,7 +443,8 @@ def compare_png(fa, fb):
     d = np.abs(a.astype(float) - b.astype(float))
     if not d.any():
         return "differs: bytes only (the PNG's metadata or compression; every pixel identical)"
-    return f"differs: pixels, {int(np.count_nonzero(d.max(axis=-1)))} of {a.shape[0] * a.shape[1]} differ, max {d.max():.3g}"
+    n = int(np.count_nonzero(d.max(axis=-1) if d.ndim == 3 else d))
+    return f"differs: pixels, {n} of {a.shape[0] * a.shape[1]} differ, max {d.max():.3g}"
 
 
 _FLOAT = re.compile(r"[-+]?(?:\d+\.\d*|\.\d+|\d+)(?:[eE][-+]?\d+)?")
@@ -501,7 +507,8 @@ def compare_dirs(da, db):
     for f in files:
         pa, pb = os.path.join(da, f), os.path.join(db, f)
         if not (os.path.exists(pa) and os.path.exists(pb)):
-            res, ign = f"differs: missing in {'A' if not os.path.exists(pa) else ''}{'B' if not os.path.exists(pb) else ''}", []
+            gone = [x for x, q in (("A", pa), ("B", pb)) if not os.path.exists(q)]
+            res, ign = "differs: missing in " + " and ".join(gone), []
         elif f.endswith(".h5"):
             res, ign = compare_h5(pa, pb, (ma["out"], mb["out"]))
         elif f.endswith(".png"):
@@ -533,6 +540,103 @@ def compare_dirs(da, db):
     return 1 if bad else 0
 
 
+def selftest(d):
+    """The comparison can fail: a copy of the output folder ``d`` compares identical, and each of a
+    set of single changes (one bit of one number, one attribute, a JSON parameter by one ulp, a
+    dtype, a missing dataset, a number in a text file, a pixel, an exit code, a log line) is found,
+    in its own file and no other; a changed ``version`` is ignored and said so.  Exit 0 if so."""
+    import contextlib
+    import io
+    import tempfile
+
+    import h5py
+    import numpy as np
+
+    def run_compare(a, b):
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            rc = compare_dirs(a, b)
+        return rc, buf.getvalue().splitlines()
+
+    fails = []
+    with tempfile.TemporaryDirectory() as tmp:
+        c = os.path.join(tmp, "copy")
+        shutil.copytree(d, c)
+        rc, lines = run_compare(d, c)
+        if rc or not lines[-1].startswith("all identical"):
+            fails.append("an untouched copy does not compare identical: " + lines[-1])
+
+        def h5(name, change):
+            with h5py.File(os.path.join(c, name), "r+") as h:
+                change(h)
+
+        def flip(h):
+            a = h["particles/q"][()]
+            a.view(np.uint64).reshape(-1)[-1] ^= 1
+            h["particles/q"][...] = a
+
+        def ulp(h):
+            p = json.loads(h.attrs["parameters"])
+            p["Fx"] = float(np.nextafter(p["Fx"], np.inf))
+            h.attrs["parameters"] = json.dumps(p, sort_keys=True)
+
+        def retype(h):
+            x, attrs = h["steps/iterations"][()], dict(h["steps/iterations"].attrs)
+            del h["steps/iterations"]
+            h["steps/iterations"] = x.astype(np.int32)
+            h["steps/iterations"].attrs.update(attrs)
+
+        def text(name, old, new):
+            path = os.path.join(c, name)
+            t = open(path).read()
+            if old not in t:
+                fails.append(f"selftest: {old!r} not in {name}")
+            open(path, "w").write(t.replace(old, new, 1))
+
+        h5("fig9.h5", flip)
+        h5("fig10.h5", ulp)
+        h5("string.h5", lambda h: h["particles/x"].attrs.__setitem__("units", "mm"))
+        h5("beam.h5", lambda h: h.__delitem__("steps/iterations"))
+        h5("partial.h5", retype)
+        h5("full.h5", lambda h: h.attrs.__setitem__("version", "0.0.0+selftest"))
+        t = open(os.path.join(c, "calibration.toml")).read()
+        num = re.search(r"^qbar = \[([0-9.]+)", t, re.M).group(1)
+        text("calibration.toml", num, repr(float(np.nextafter(float(num), np.inf))))
+        text("truth_k0.txt", "displacement ", "displacement 1")
+        text("logs/fig8.err", "SNES its", "SNES its 1")
+        import matplotlib.image as mpimg
+
+        img = mpimg.imread(os.path.join(c, "fig9.png"))
+        img[0, 0, 0] = 1.0 - img[0, 0, 0]
+        mpimg.imsave(os.path.join(c, "fig9.png"), img)
+        m = json.load(open(os.path.join(c, "manifest.json")))
+        m["runs"]["fig13"]["returncode"] += 1
+        json.dump(m, open(os.path.join(c, "manifest.json"), "w"))
+        rc, lines = run_compare(d, c)
+        changed = {"fig9.h5", "fig10.h5", "string.h5", "beam.h5", "partial.h5", "calibration.toml",
+                   "truth_k0.txt", "fig9.png", "run fig8", "run fig13"}
+        for ln in lines[2:-1]:
+            key = " ".join(ln.split()[:2]) if ln.startswith("run ") else ln.split()[0]
+            key = key.rstrip(":")
+            found = "identical" not in ln.split(None, 1)[1][:10] if not ln.startswith("run ") else True
+            if key in changed and not found:
+                fails.append(f"missed: {ln}")
+            if key not in changed and found:
+                fails.append(f"reported though unchanged: {ln}")
+            if key == "full.h5" and "ignored: /@version" not in ln:
+                fails.append(f"the version change is not shown as ignored: {ln}")
+            if key.startswith("run ") or key in changed:
+                print("  found  " + ln[:150])
+        seen = {(" ".join(ln.split()[:2]).rstrip(":") if ln.startswith("run ") else ln.split()[0]) for ln in lines}
+        fails += [f"no line for {k}" for k in sorted(changed - seen)]
+        if rc != 1:
+            fails.append(f"exit code {rc} with differences, not 1")
+    for f in fails:
+        print("SELFTEST FAILED: " + f)
+    print("selftest: " + ("every change found, nothing else" if not fails else f"{len(fails)} failure(s)"))
+    return 1 if fails else 0
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--python", default=sys.executable, help="interpreter of the runs (default: this one)")
@@ -546,6 +650,8 @@ def main(argv=None):
     ap.add_argument("--only", help="comma-separated run names (default: all)")
     ap.add_argument("--list", action="store_true", help="print the runs and exit")
     ap.add_argument("--compare", nargs=2, metavar=("DIR_A", "DIR_B"), help="compare two output folders")
+    ap.add_argument("--selftest", metavar="DIR", help="check that the comparison finds single changes made to "
+                    "a copy of the output folder DIR (DIR is not touched)")
     a = ap.parse_args(argv)
     if a.list:
         for name, n, argv_, outputs, _ in runs(a.calibrate_module, a.truth_module):
@@ -553,6 +659,8 @@ def main(argv=None):
         return 0
     if a.compare:
         return compare_dirs(*a.compare)
+    if a.selftest:
+        return selftest(a.selftest)
     if not (a.pythonpath and a.out):
         ap.error("give --pythonpath and --out (to run), or --compare DIR_A DIR_B")
     do_runs(a.python, a.pythonpath, os.path.abspath(a.out), a.calibrate_module, a.truth_module,
