@@ -56,6 +56,9 @@ file name and the folder's own path appears in no file; ``-output NAME.h5`` ther
   ``fig13_relax`` (the guide's dynamic relaxation with ``-allow_flutter``),
   ``fig9_fail`` (``-snes_atol 1e-12 -snes_rtol 0 -snes_stol 0 -snes_max_it 30``: exit 3 at load
   step 3, the two completed steps in ``fig9_fail.partial.h5``; the failure path and its message),
+  ``fig9_jacobi`` (``-pc_type jacobi``: the switch to GMRES, which fails at load step 5, exit 3,
+  ``fig9_jacobi.partial.h5``), ``fig8_options`` (``-xdmf -fe_ksp_type gmres -fe_pc_type lu`` with
+  ``PETSC_OPTIONS=-snes_linesearch_type bt``: per-run prefixes, option sources, a two-run XDMF),
   ``fig9_print_scene`` (``-print_scene -snes_type newtonls``: stdout saved as
   ``fig9_print_scene.toml``), and two runs on 2 MPI ranks, ``mpi2_full_1e3`` (static, the
   parallel default solver) and ``mpi2_partial_pulse`` (dynamic, its parallel default);
@@ -111,7 +114,7 @@ tree (a difference there is printed as ``ignored: …`` on the file's line, neve
    masked in the same way.
 
 Measured on the commit before issue 21's move (e56386d), two runs of the same tree into two
-folders: 32 of the 33 HDF5 files, both figures, the TOML and XDMF files are identical byte for
+folders: 34 of the 35 HDF5 files, both figures, the TOML and XDMF files are identical byte for
 byte (the files themselves, not only their contents); what differs is only the wall times of
 the logs and of the truth comparison's stdout (with its speed-up ratio), and in ``window_k0.h5``
 the run folder's path (2 above).  No attribute holds a date, a host or a wall time.
@@ -139,6 +142,8 @@ TRUTH_DEFAULT = "mpdem_petsc.studies.truth"
 WINDOW_K0 = 'model = "window"\ninclude = "calibration_k0.toml"\n'
 DRIVER = "mpdem_petsc"
 PLOT = "mpdem_petsc.plot"
+#: extra environment of a run (every other run has PETSC_OPTIONS removed)
+RUN_ENV = {"fig8_options": {"PETSC_OPTIONS": "-snes_linesearch_type bt"}}
 PULSE = ["-dynamics", "-preload", "-pulse", "u", "-Fy", "0"]
 
 
@@ -174,6 +179,10 @@ def runs(cal, truth):
          "truth_hand.txt"),
         ("fig9_fail", 0, ["-m", DRIVER, "-scene", "fig9", "-snes_atol", "1e-12", "-snes_rtol", "0", "-snes_stol", "0",
                           "-snes_max_it", "30", "-output", "fig9_fail.h5"], ["fig9_fail.partial.h5"], None),
+        ("fig9_jacobi", 0, ["-m", DRIVER, "-scene", "fig9", "-pc_type", "jacobi", "-output", "fig9_jacobi.h5"],
+         ["fig9_jacobi.partial.h5"], None),
+        drv("fig8_options", ["-scene", "fig8", "-xdmf", "-fe_ksp_type", "gmres", "-fe_pc_type", "lu"],
+            ["fig8_options.xdmf"]),
         ("fig9_print_scene", 0, ["-m", DRIVER, "-scene", "fig9", "-print_scene", "-snes_type", "newtonls"],
          ["fig9_print_scene.toml"], "fig9_print_scene.toml"),
         drv("mpi2_full_1e3", ["-scene", "full", "-particles", "1000"], n=2),
@@ -182,6 +191,11 @@ def runs(cal, truth):
         ("plot_partial_pulse", 0, ["-m", PLOT, "partial_pulse.h5"], ["partial_pulse.png"], None),
     ]
     return r
+
+
+def _command(name, nproc, argv):
+    env = "".join(f"{k}='{v}' " for k, v in RUN_ENV.get(name, {}).items())
+    return env + ("mpiexec -n %d " % nproc if nproc else "") + " ".join(["python", *argv])
 
 
 def _env(pythonpath):
@@ -229,7 +243,7 @@ def do_runs(python, pythonpath, out, cal, truth, only=None):
         if nproc:
             cmd = [mpiexec, "-n", str(nproc), *cmd]
         t0 = time.perf_counter()
-        p = subprocess.run(cmd, cwd=out, env=env, capture_output=True, text=True, timeout=900)
+        p = subprocess.run(cmd, cwd=out, env={**env, **RUN_ENV.get(name, {})}, capture_output=True, text=True, timeout=900)
         wall = time.perf_counter() - t0
         if stdout_file:
             with open(os.path.join(out, stdout_file), "w") as fh:
@@ -238,7 +252,7 @@ def do_runs(python, pythonpath, out, cal, truth, only=None):
             with open(os.path.join(out, "logs", name + ext), "w") as fh:
                 fh.write(text)
         missing = [f for f in outputs if not os.path.exists(os.path.join(out, f))]
-        manifest["runs"][name] = {"command": ("mpiexec -n %d " % nproc if nproc else "") + " ".join(["python", *argv]),
+        manifest["runs"][name] = {"command": _command(name, nproc, argv),
                                   "returncode": p.returncode,
                                   "outputs": outputs, "missing": missing, "wall_s": round(wall, 2)}
         print(f"{name:22s} exit {p.returncode}  {wall:6.1f} s" + (f"  MISSING {', '.join(missing)}" if missing else ""),
@@ -655,7 +669,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     if a.list:
         for name, n, argv_, outputs, _ in runs(a.calibrate_module, a.truth_module):
-            print(f"{name:22s} {'mpiexec -n %d ' % n if n else ''}python {' '.join(argv_)}   -> {', '.join(outputs)}")
+            print(f"{name:22s} {_command(name, n, argv_)}   -> {', '.join(outputs)}")
         return 0
     if a.compare:
         return compare_dirs(*a.compare)
