@@ -114,10 +114,10 @@ tree (a difference there is printed as ``ignored: …`` on the file's line, neve
    masked in the same way.
 
 Measured on the commit before issue 21's move (e56386d), two runs of the same tree into two
-folders: 27 of the 28 HDF5 files, both figures, the TOML, XDMF and print-scene files are identical byte for
-byte (the files themselves, not only their contents); what differs is only the wall times of
-the logs and of the truth comparison's stdout (with its speed-up ratio), and in ``window_k0.h5``
-the run folder's path (2 above).  No attribute holds a date, a host or a wall time.
+folders: 27 of the 28 HDF5 files, both figures, the TOML, XDMF and print-scene files are
+identical byte for byte (the files themselves, not only their contents); what differs is only
+the wall times of the logs and of the truth comparison's stdout (with its speed-up ratio), and
+in ``window_k0.h5`` the run folder's path (2 above).  No attribute holds a date, a host or a wall time.
 """
 
 from __future__ import annotations
