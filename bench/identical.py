@@ -21,7 +21,8 @@ difference>, max abs / rel difference``), one line per run whose exit code or lo
 exits 1 if anything differs (0 if all is identical).  ``--selftest DIR`` checks on a copy of
 an output folder that the comparison finds single changes (one bit, one attribute, one ulp of
 a parameter, a pixel, an exit code …) and nothing else.  ``--list`` prints the runs;
-``--only a,b`` runs a subset.  The whole list takes about 1 minute on 2 cores.
+``--only a,b`` runs a subset (into a folder of the same tree and
+commit, whose other runs' records are kept).  The whole list takes about 1 minute on 2 cores.
 
 The runs (each in the folder ``--out`` as working directory, so every output name is the bare
 file name and the folder's own path appears in no file; ``-output NAME.h5`` there is
@@ -40,15 +41,16 @@ file name and the folder's own path appears in no file; ``-output NAME.h5`` ther
 * ``wave`` is the wave preset with its defaults (above; about 5 s); ``wave_v`` the guide's second
   wave command, ``-scene wave -pulse v -wavelength_h 4 -qhat 0.5 -rhat 1 -hat_elements 2``;
 * ``calibration``: ``python -m CALIBRATE -fit_output calibration.toml`` (q-bar on fig8, brgn),
-  CALIBRATE = ``--calibrate-module`` (default ``mpdem_petsc.studies.calibration``, the name after
-  issue 21; before it ``mpdem_petsc.calibrate``); its output is a TOML scene file, compared as
+  CALIBRATE = ``--calibrate-module`` (default ``mpdem_petsc.cli.calibrate``, the module after
+  issue 21; before it ``mpdem_petsc.calibrate``; words after the module are passed on, so
+  ``"mpdem_petsc calibrate"`` runs ``python -m mpdem_petsc calibrate``); its output is a TOML scene file, compared as
   text; ``calibration_run``: that file run by the driver (``-scene_file calibration.toml``);
   ``calibration_moduli``: ``-fit moduli -fit_output calibration_moduli.toml`` (blmvm);
   ``calibration_k0``: ``-fe_kappa 0 -fit_output calibration_k0.toml``, the guide's calibrated rod,
   included by ``window_k0.toml`` (written by this script: ``model = "window"``, ``include =
   "calibration_k0.toml"``), run by the driver (``window_k0``) and by the truth comparison,
   ``python -m TRUTH -scene_file window_k0.toml`` (``truth_k0``; TRUTH = ``--truth-module``,
-  default ``mpdem_petsc.studies.truth``, before issue 21 ``mpdem_petsc.truth``), whose stdout is
+  default ``mpdem_petsc.cli.truth``, before issue 21 ``mpdem_petsc.truth``), whose stdout is
   its result (``truth_k0.txt``), and ``truth_hand``: ``-window 20 -total_particles 201``;
 * beyond the issue's list, paths a move can break without any preset noticing:
   ``string_verlet`` (``-ts_type basicsymplectic``, the explicit integrator),
@@ -59,7 +61,8 @@ file name and the folder's own path appears in no file; ``-output NAME.h5`` ther
   ``fig9_jacobi`` (``-pc_type jacobi``: the switch to GMRES, which fails at load step 5, exit 3,
   ``fig9_jacobi.partial.h5``), ``fig8_options`` (``-xdmf -fe_ksp_type gmres -fe_pc_type lu`` with
   ``PETSC_OPTIONS=-snes_linesearch_type bt``: per-run prefixes, option sources, a two-run XDMF),
-  ``fig9_print_scene`` (``-print_scene -snes_type newtonls``: stdout saved as
+  ``help_fig9`` (``-scene fig9 -help``: every option with its default, stdout kept as
+  ``help_fig9.txt``), ``fig9_print_scene`` (``-print_scene -snes_type newtonls``: stdout saved as
   ``fig9_print_scene.toml``), and two runs on 2 MPI ranks, ``mpi2_full_1e3`` (static, the
   parallel default solver) and ``mpi2_partial_pulse`` (dynamic, its parallel default);
   ``plot_fig9``, ``plot_partial_pulse``: ``python -m mpdem_petsc.plot NAME.h5`` (``NAME.png``).
@@ -96,19 +99,21 @@ tree (a difference there is printed as ``ignored: …`` on the file's line, neve
    And in every string of ``parameters``, the run folder's absolute path (``--out``) is replaced
    by ``<out>``: an included scene file is recorded by its absolute path (``parameter_sources``
    of ``window_k0``: ``/work/baseline21/calibration_k0.toml: [parameters] beam_form``).
-3. In the calibration's TOML, its first line names the command that wrote it (``# Calibrated
-   continuum: python -m mpdem_petsc.calibrate``), i.e. the module that moved: each folder's
-   ``--calibrate-module`` (from its manifest; it occurs on that line only) is replaced by
-   ``<calibrate module>`` in both files before the comparison.  Nothing else is normalised.
+3. In the calibration's TOML, its first line names the command that writes such a file: ``#
+   Calibrated continuum: python -m mpdem_petsc.calibrate`` before issue 21, ``… python -m
+   mpdem_petsc calibrate`` after it; the command after ``python -m`` on that first line is cut
+   out (the difference is shown as ignored).  Nothing else of the file is normalised.
 4. In the logs and the stdout kept as results (stdout, stderr; the wave measurement, the truth
    comparison's errors and the messages are printed only there): the wall times, i.e. a
    fixed-point number with unit ms or s after ``in `` or ``, `` (``8 load steps in 16.1 ms``,
    ``dynamics in 3.70 s``, the truth comparison's ``603 unknowns, 0.0263 s``) or at the end of a
    line (the progress lines' ``2.52 ms``, with the padding before it, whose width follows the
    number's), are replaced by ``<time>``, and the truth comparison's ``speed-up 0.951`` (a ratio
-   of two wall times) by ``<ratio>``; the calibration and truth modules' names as in 3; the run
-   folder (``--out``) by ``<out>``, each tree's root (``--pythonpath``) by ``<root>``, and
-   ``/presets/`` after ``mpdem_petsc`` by ``/<presets>/`` (messages that name a preset file).
+   of two wall times) by ``<ratio>``; each folder's ``--calibrate-module`` and ``--truth-module``
+   (from its manifest; the tools' messages name themselves) by ``<calibrate module>`` and
+   ``<truth module>``; the run folder (``--out``) by ``<out>``, each tree's root
+   (``--pythonpath``) by ``<root>``, and ``/presets/`` or ``/scene/presets/`` after
+   ``mpdem_petsc`` by ``/<presets>/`` (messages that name a preset file).
    Simulated times stay compared: they are written ``t= 1.5535e-03 s``, ``dt=4.623e-06 s`` or
    ``t = 0.0038975 s`` (after ``=``).  The truth comparison's stdout files (``truth_*.txt``) are
    masked in the same way.
@@ -136,8 +141,8 @@ import time
 PRESETS = ("beam", "fig10", "fig12", "fig12_unscaled", "fig13", "fig4", "fig8", "fig9", "full",
            "partial", "string", "wave", "window")
 PRESET_DIRS = ("mpdem_petsc/presets", "mpdem_petsc/scene/presets")
-CALIBRATE_DEFAULT = "mpdem_petsc.studies.calibration"
-TRUTH_DEFAULT = "mpdem_petsc.studies.truth"
+CALIBRATE_DEFAULT = "mpdem_petsc.cli.calibrate"
+TRUTH_DEFAULT = "mpdem_petsc.cli.truth"
 #: written into the output folder before the runs: the guide's window with the calibrated rod
 WINDOW_K0 = 'model = "window"\ninclude = "calibration_k0.toml"\n'
 DRIVER = "mpdem_petsc"
@@ -160,9 +165,9 @@ def runs(cal, truth):
         drv("string_pulse", ["-scene", "string", "-particles", "201", *PULSE]),
         drv("wave_v", ["-scene", "wave", "-pulse", "v", "-wavelength_h", "4", "-qhat", "0.5", "-rhat", "1",
                        "-hat_elements", "2"]),
-        ("calibration", 0, ["-m", cal, "-fit_output", "calibration.toml"], ["calibration.toml"], None),
+        ("calibration", 0, ["-m", *cal.split(), "-fit_output", "calibration.toml"], ["calibration.toml"], None),
         drv("calibration_run", ["-scene_file", "calibration.toml"]),
-        ("calibration_moduli", 0, ["-m", cal, "-fit", "moduli", "-fit_output", "calibration_moduli.toml"],
+        ("calibration_moduli", 0, ["-m", *cal.split(), "-fit", "moduli", "-fit_output", "calibration_moduli.toml"],
          ["calibration_moduli.toml"], None),
         drv("string_verlet", ["-scene", "string", "-particles", "201", *PULSE, "-ts_type", "basicsymplectic"]),
         drv("string_vpulse", ["-scene", "string", "-particles", "101", "-dynamics", "-preload", "-pulse", "v",
@@ -171,11 +176,11 @@ def runs(cal, truth):
                             "-load_history", "ramp", "-load_time", "1e-3", "-ts_time_step", "1e-4",
                             "-ts_max_time", "0.2", "-ts_alpha_radius", "0.5", "-contact_moment", "seed",
                             "-allow_flutter"]),
-        ("calibration_k0", 0, ["-m", cal, "-fe_kappa", "0", "-fit_output", "calibration_k0.toml"],
+        ("calibration_k0", 0, ["-m", *cal.split(), "-fe_kappa", "0", "-fit_output", "calibration_k0.toml"],
          ["calibration_k0.toml"], None),
         drv("window_k0", ["-scene_file", "window_k0.toml"]),
-        ("truth_k0", 0, ["-m", truth, "-scene_file", "window_k0.toml"], ["truth_k0.txt"], "truth_k0.txt"),
-        ("truth_hand", 0, ["-m", truth, "-window", "20", "-total_particles", "201"], ["truth_hand.txt"],
+        ("truth_k0", 0, ["-m", *truth.split(), "-scene_file", "window_k0.toml"], ["truth_k0.txt"], "truth_k0.txt"),
+        ("truth_hand", 0, ["-m", *truth.split(), "-window", "20", "-total_particles", "201"], ["truth_hand.txt"],
          "truth_hand.txt"),
         ("fig9_fail", 0, ["-m", DRIVER, "-scene", "fig9", "-snes_atol", "1e-12", "-snes_rtol", "0", "-snes_stol", "0",
                           "-snes_max_it", "30", "-output", "fig9_fail.h5"], ["fig9_fail.partial.h5"], None),
@@ -183,6 +188,7 @@ def runs(cal, truth):
          ["fig9_jacobi.partial.h5"], None),
         drv("fig8_options", ["-scene", "fig8", "-xdmf", "-fe_ksp_type", "gmres", "-fe_pc_type", "lu"],
             ["fig8_options.xdmf"]),
+        ("help_fig9", 0, ["-m", DRIVER, "-scene", "fig9", "-help"], ["help_fig9.txt"], "help_fig9.txt"),
         ("fig9_print_scene", 0, ["-m", DRIVER, "-scene", "fig9", "-print_scene", "-snes_type", "newtonls"],
          ["fig9_print_scene.toml"], "fig9_print_scene.toml"),
         drv("mpi2_full_1e3", ["-scene", "full", "-particles", "1000"], n=2),
@@ -243,7 +249,8 @@ def do_runs(python, pythonpath, out, cal, truth, only=None):
         if nproc:
             cmd = [mpiexec, "-n", str(nproc), *cmd]
         t0 = time.perf_counter()
-        p = subprocess.run(cmd, cwd=out, env={**env, **RUN_ENV.get(name, {})}, capture_output=True, text=True, timeout=900)
+        p = subprocess.run(cmd, cwd=out, env={**env, **RUN_ENV.get(name, {})}, capture_output=True, text=True,
+                           timeout=900)
         wall = time.perf_counter() - t0
         if stdout_file:
             with open(os.path.join(out, stdout_file), "w") as fh:
@@ -258,12 +265,19 @@ def do_runs(python, pythonpath, out, cal, truth, only=None):
         print(f"{name:22s} exit {p.returncode}  {wall:6.1f} s" + (f"  MISSING {', '.join(missing)}" if missing else ""),
               flush=True)
     manifest["wall_s"] = round(time.perf_counter() - t_all, 1)
+    done = len(manifest["runs"])
+    old = os.path.join(out, "manifest.json")
+    if only and os.path.exists(old):  # a subset rerun: the other runs' records stay
+        prev = json.load(open(old))
+        if (prev.get("pythonpath"), prev.get("commit")) != (pythonpath, manifest["commit"]):
+            sys.exit(f"--only into {out}: its other runs are of {prev.get('pythonpath')} {prev.get('commit')}")
+        manifest["runs"] = {**prev["runs"], **manifest["runs"]}
     with open(os.path.join(out, "manifest.json"), "w") as fh:
         json.dump(manifest, fh, indent=1)
     if manifest["presets_missing"] or manifest["presets_unlisted"]:
         print(f"presets: missing from the tree {manifest['presets_missing']}, in the tree but not run "
               f"{manifest['presets_unlisted']}")
-    print(f"{len(manifest['runs'])} runs in {manifest['wall_s']} s into {out} (tree {pythonpath}, commit "
+    print(f"{done} runs in {manifest['wall_s']} s into {out} (tree {pythonpath}, commit "
           f"{manifest['commit'][:10]}{' dirty' if manifest['dirty'] else ''})")
 
 
@@ -342,7 +356,7 @@ def _normalise_parameters(p, ignored, out):
     sf = p.get("scene_file")
     if isinstance(sf, str) and os.path.isabs(sf) and not (out and sf.startswith(out + "/")):
         p["scene_file"] = "<tree>/" + os.path.basename(sf)
-        ignored.append(sf)
+        ignored.append(sf[sf.find("mpdem_petsc/"):] if "mpdem_petsc/" in sf else sf)
 
     def sub(v):
         if isinstance(v, str):
@@ -492,16 +506,25 @@ _RATIO = re.compile(r"(?<=speed-up )\d+(?:\.\d+)?(?:e[-+]?\d+)?")
 
 
 def _mask(text, m, masks_log):
+    if not masks_log:
+        return text
     for key in ("calibrate_module", "truth_module"):
         if m.get(key):
             text = re.sub(re.escape(m[key]) + r"(?![\w.])", f"<{key.replace('_', ' ')}>", text)
-    if not masks_log:
-        return text
     for key in ("out", "pythonpath"):
         if m.get(key):
             text = text.replace(m[key].rstrip("/") + "/", f"<{'out' if key == 'out' else 'root'}>/")
     text = re.sub(r"(mpdem_petsc)/(?:scene/)?presets/", r"\1/<presets>/", text)
     return _RATIO.sub("<ratio>", _WALL.sub("<time>", _WALL_EOL.sub(" <time>", text)))
+
+
+_HEADER = re.compile(r"\A(# Calibrated continuum: python -m )(.*)$", re.M)
+
+
+def _header(text):
+    """(text, command): the calibration TOML's first line's command (docstring, 3) cut out."""
+    m = _HEADER.match(text)
+    return (_HEADER.sub(r"\1<calibrate command>", text, count=1), m.group(2)) if m else (text, None)
 
 
 def compare_dirs(da, db):
@@ -529,7 +552,8 @@ def compare_dirs(da, db):
             res, ign = compare_png(pa, pb), []
         else:
             log = f.endswith(".txt")  # a run's stdout kept as a result: masked as the logs
-            res, ign = compare_text(_mask(open(pa).read(), ma, log), _mask(open(pb).read(), mb, log)), []
+            (ta, ca), (tb, cb) = (_header(_mask(open(q).read(), m, log)) for q, m in ((pa, ma), (pb, mb)))
+            res, ign = compare_text(ta, tb), ([f"line 1 command {ca!r} vs {cb!r}"] if ca != cb else [])
         bad += not res.startswith("identical")
         print(f"{f:32s} {res}" + (f"  [ignored: {'; '.join(sorted(set(ign)))[:300]}]" if ign else ""))
     for name in sorted(set(ma["runs"]) | set(mb["runs"])):
@@ -657,10 +681,10 @@ def main(argv=None):
     ap.add_argument("--pythonpath", help="the tree whose mpdem_petsc is run (its root folder)")
     ap.add_argument("--out", help="output folder of the runs (created)")
     ap.add_argument("--calibrate-module", default=CALIBRATE_DEFAULT,
-                    help=f"module of the calibration command (default {CALIBRATE_DEFAULT}; "
+                    help=f"module (and words after it) of the calibration command (default {CALIBRATE_DEFAULT}; "
                          "mpdem_petsc.calibrate before issue 21)")
     ap.add_argument("--truth-module", default=TRUTH_DEFAULT,
-                    help=f"module of the truth comparison (default {TRUTH_DEFAULT}; mpdem_petsc.truth before issue 21)")
+                    help=f"module of the truth comparison (default {TRUTH_DEFAULT}; before issue 21 mpdem_petsc.truth)")
     ap.add_argument("--only", help="comma-separated run names (default: all)")
     ap.add_argument("--list", action="store_true", help="print the runs and exit")
     ap.add_argument("--compare", nargs=2, metavar=("DIR_A", "DIR_B"), help="compare two output folders")
