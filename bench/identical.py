@@ -93,12 +93,12 @@ tree (a difference there is printed as ``ignored: …`` on the file's line, neve
    carries no result).
 2. In the ``parameters`` JSON attribute, the key ``scene_file`` when it is an absolute path: the
    preset file's location inside the tree, which differs between two checkouts
-   (``/work/wt/baseline/…`` against ``/work/main/…``) and by the move itself
+   (``/tmp/before/…`` against ``/tmp/after/…``) and by the move itself
    (``mpdem_petsc/presets/fig9.toml`` → ``mpdem_petsc/scene/presets/fig9.toml``).  Its file name
    must still agree.  A relative ``scene_file`` (``calibration.toml``) is compared as it is.
    And in every string of ``parameters``, the run folder's absolute path (``--out``) is replaced
    by ``<out>``: an included scene file is recorded by its absolute path (``parameter_sources``
-   of ``window_k0``: ``/work/baseline21/calibration_k0.toml: [parameters] beam_form``).
+   of ``window_k0``: ``/tmp/out_before/calibration_k0.toml: [parameters] beam_form``).
 3. In the calibration's TOML, its first line names the command that writes such a file: ``#
    Calibrated continuum: python -m mpdem_petsc.calibrate`` before issue 21, ``… python -m
    mpdem_petsc calibrate`` after it; the command after ``python -m`` on that first line is cut
