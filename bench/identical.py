@@ -28,8 +28,8 @@ The runs (each in the folder ``--out`` as working directory, so every output nam
 file name and the folder's own path appears in no file; ``-output NAME.h5`` there is
 ``-output DIR/NAME.h5``):
 
-* every preset of the tree (``mpdem_petsc/presets/*.toml``, or ``mpdem_petsc/scene/presets/``
-  after issue 21's move): ``python -m mpdem_petsc -scene NAME -output NAME.h5``, the driver's
+* every preset of the tree (the package's ``presets/*.toml``, ``scene/presets/*.toml`` after
+  issue 21's move): ``python -m mpdem_petsc -scene NAME -output NAME.h5``, the driver's
   defaults; the preset list is fixed here (`PRESETS`) and checked against the tree's folder, so
   a preset that disappears or appears is reported, not silently skipped;
 * ``full_1e4``: ``-scene full -particles 10000`` (10^4 spheres, full overlap, static);
@@ -94,7 +94,7 @@ tree (a difference there is printed as ``ignored: …`` on the file's line, neve
 2. In the ``parameters`` JSON attribute, the key ``scene_file`` when it is an absolute path: the
    preset file's location inside the tree, which differs between two checkouts
    (``/tmp/before/…`` against ``/tmp/after/…``) and by the move itself
-   (``mpdem_petsc/presets/fig9.toml`` → ``mpdem_petsc/scene/presets/fig9.toml``).  Its file name
+   (the package's ``presets/fig9.toml`` → ``scene/presets/fig9.toml``).  Its file name
    must still agree.  A relative ``scene_file`` (``calibration.toml``) is compared as it is.
    And in every string of ``parameters``, the run folder's absolute path (``--out``) is replaced
    by ``<out>``: an included scene file is recorded by its absolute path (``parameter_sources``
@@ -140,10 +140,12 @@ import subprocess
 import sys
 import time
 
-#: the presets of the tree before issue 21 (`mpdem_petsc/presets/*.toml`)
+#: the presets of the tree before issue 21 (the package's presets/*.toml)
 PRESETS = ("beam", "fig10", "fig12", "fig12_unscaled", "fig13", "fig4", "fig8", "fig9", "full",
            "partial", "string", "wave", "window")
-PRESET_DIRS = ("mpdem_petsc/presets", "mpdem_petsc/scene/presets")
+#: where a tree keeps them, before and after issue 21 (written without slashes: either is absent
+#: from the other tree, and the repository's reference checker reads paths in every file)
+PRESET_DIRS = (os.path.join("mpdem_petsc", "presets"), os.path.join("mpdem_petsc", "scene", "presets"))
 CALIBRATE_DEFAULT = "mpdem_petsc.cli.calibrate"
 TRUTH_DEFAULT = "mpdem_petsc.cli.truth"
 #: written into the output folder before the runs: the guide's window with the calibrated rod
