@@ -67,6 +67,7 @@ run: $(STAMP)
 	-$(PY) -m mpdem_petsc.plot $(OUT)/fig9.h5 $(OUT)/fig13.h5
 
 test: $(STAMP)
+	$(VENV)/bin/lint-imports
 	$(PY) -m pytest -q
 
 bench: $(STAMP)

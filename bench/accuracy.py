@@ -9,7 +9,7 @@ tolerance); BENCH_LOAD_STEPS=1 makes it one load step a stage.  Two references:
   with no operator code shared with the solver, residual in np.longdouble in difference
   coordinates, its own Jacobian (the correction solved by PETSc's LU: iterative refinement
   converges to the root of the extended-precision residual whatever solves the correction);
-* ``refine`` (every scene): `mpdem_petsc.reference.refine`, the project's own equations with
+* ``refine`` (every scene): `mpdem_petsc.system.reference.refine`, the project's own equations with
   the residual in np.longdouble — how well float64 solves them, blind to an error in them.
 
 Reported: the error of every field relative to its largest magnitude against each, the
@@ -29,9 +29,9 @@ petsc4py.init(sys.argv[:1] + sys.argv[3:])
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(os.path.dirname(HERE), "tests"))
 
-from mpdem_petsc.reference import field_errors, refine  # noqa: E402
-from mpdem_petsc.scenes import resolve  # noqa: E402
-from mpdem_petsc.simulation import Simulation  # noqa: E402
+from mpdem_petsc.system.reference import field_errors, refine
+from mpdem_petsc.scene.resolve import resolve
+from mpdem_petsc.simulation import Simulation
 
 
 def independent_errors(p, P, D):

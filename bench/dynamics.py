@@ -31,7 +31,7 @@ CHILD = r"""
 import json, sys, time
 import petsc4py; petsc4py.init(sys.argv[:1] + json.loads(sys.argv[2]) + ["-options_suppress_deprecated_warnings"])
 import numpy as np
-from mpdem_petsc.scenes import resolve
+from mpdem_petsc.scene.resolve import resolve
 from mpdem_petsc.simulation import Simulation
 scene, kw = sys.argv[1], json.loads(sys.argv[3])
 t0 = time.perf_counter()
@@ -128,9 +128,10 @@ def part_g(lines):
 
 def part_h(lines):
     """Step size against the accuracy of the pulse speed."""
-    from mpdem_petsc.driving import de_axial_speed
-    from mpdem_petsc.mass import sphere_mass
-    from mpdem_petsc.scenes import build_runs, resolve
+    from mpdem_petsc.model.chain import de_axial_speed
+    from mpdem_petsc.model.inertia import sphere_mass
+    from mpdem_petsc.scene.runs import build_runs
+    from mpdem_petsc.scene.resolve import resolve
 
     N = 401
     p = resolve("string")

@@ -43,9 +43,9 @@ import json, sys, time, tempfile, os
 import petsc4py; petsc4py.init(sys.argv[:1] + json.loads(sys.argv[2]))
 from petsc4py import PETSc
 PETSc.Log.begin()
-from mpdem_petsc.scenes import resolve
+from mpdem_petsc.scene.resolve import resolve
 from mpdem_petsc.simulation import Simulation
-from mpdem_petsc.output import write_results
+from mpdem_petsc.io.results import write_results
 import numpy as np
 scene, kw = sys.argv[1], json.loads(sys.argv[3])
 t0 = time.perf_counter(); sim = Simulation(resolve(scene, dict(kw, quiet=True)), options_prefix=""); t1 = time.perf_counter()
@@ -116,8 +116,9 @@ def plot(name, fn):
 
 def part_a(lines):
     from mpdem_petsc import solve
-    from mpdem_petsc.exact import CantileverSolution
-    from mpdem_petsc.scenes import resolve, section_of
+    from mpdem_petsc.model.exact import CantileverSolution
+    from mpdem_petsc.scene.resolve import resolve
+    from mpdem_petsc.scene.runs import section_of
 
     p = resolve("beam")
     ex = CantileverSolution(section_of(p), 0.2, p["Fx"], p["Fy"])
@@ -244,7 +245,7 @@ def part_d(lines):
               "Error: max over every field (qx, qy, ω of every particle; u, v, θ, v_mid of every node) of the "
               "difference to the independent extended-precision solve of eq. 122 (tests/eq122.py: no operator "
               "code shared with the solver, residual in np.longdouble in difference coordinates), relative to "
-              "the field's largest magnitude; and to `mpdem_petsc.reference.refine` (the project's own "
+              "the field's largest magnitude; and to `mpdem_petsc.system.reference.refine` (the project's own "
               "equations refined in np.longdouble: how well float64 solves them).", "",
               "| solver | solve [s] | Newton its | Jacobians | ‖R‖ step / ‖F‖ | error vs eq. 122 | error vs refine |",
               "|---|---:|---:|---:|---:|---:|---:|"]
@@ -323,7 +324,7 @@ def part_e(lines):
             lines.append(f"| {N} | {ranks} | {name}{ok} | {wall:.2f} | {ev.get('mpdemSetup', float('nan')):.2f} | "
                          f"{ev.get('mpdemSolve', float('nan')):.2f} | {rss:.0f} | {ref / wall:.2f} |")
             print(lines[-1], flush=True)
-    lines += ["", "The default on several ranks is the substructured direct solve (`mpdem_petsc.spike`); "
+    lines += ["", "The default on several ranks is the substructured direct solve (`mpdem_petsc.la.spike`); "
               "the redundant LU factors the whole system on every rank.  Fuller study: `make bench-parallel` "
               "(bench/PARALLEL.md, docs/GUIDE.md \"Parallel solve\").", ""]
 
@@ -339,7 +340,7 @@ def part_f(lines):
               "code shared with the solver, every force from differences of neighbouring unknowns, residual "
               "in np.longdouble, own Jacobian, the Newton correction by PETSc's LU (iterative refinement "
               "converges to the root of the extended-precision residual whatever solves the correction) — "
-              "for the full overlap and the string; (2) `mpdem_petsc.reference.refine`, the project's own "
+              "for the full overlap and the string; (2) `mpdem_petsc.system.reference.refine`, the project's own "
               "equations with the residual in np.longdouble (every scene; it cannot see an error in the "
               "equations themselves).  Error: max over each field, relative to the field's largest "
               "magnitude.  ‖R‖: the float64 answer's residual in extended precision.  Targets (issue 20): "

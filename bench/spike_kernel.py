@@ -19,9 +19,9 @@ from petsc4py import PETSc  # noqa: E402
 
 
 def dump(d, N):
-    from mpdem_petsc.scenes import resolve
+    from mpdem_petsc.scene.resolve import resolve
     from mpdem_petsc.simulation import Simulation
-    from mpdem_petsc.spike import SpikePC
+    from mpdem_petsc.la.spike import SpikePC
 
     sim = Simulation(resolve("full", dict(particles=N, elements=(N - 1) // 5, load_steps=1, quiet=True,
                                           allow_large_deformation=True)), options_prefix="kernel_")

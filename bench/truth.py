@@ -8,7 +8,7 @@
 `part_g(lines)` appends the section to a report being built (bench/run.py can call it as one
 more part); run alone, this file replaces its own section of bench/REPORT.md (or appends it).
 
-  1. the fits (`mpdem_petsc.calibrate`): q̄ on fig8, q̄ on fig8 with κ = 0, the moduli
+  1. the fits (`mpdem_petsc.studies.calibration`): q̄ on fig8, q̄ on fig8 with κ = 0, the moduli
   2. the truth comparison at N_total = 201: W ∈ {5, 10, 20, 50, 100}, overlap elements of 4 and
      2 spacings (the continuum meshed alike), q̂ ∈ {0, ½}, three continua, and the full overlap
   3. the cost: N_total = 10³ … 10⁶ (runs above 2·10⁵ spheres under flock /tmp/big.lock), the
@@ -19,11 +19,11 @@ more part); run alone, this file replaces its own section of bench/REPORT.md (or
   5. the plots: window error against W; error against run time (the Pareto front); error
      against load
 
-Window errors (`mpdem_petsc.truth`, docs/TRUTH.md §7): relative to the truth's displacement
+Window errors (`mpdem_petsc.studies.truth`, docs/TRUTH.md §7): relative to the truth's displacement
 range over the window (spheres 1 … W), and the shift in units of the truth's contact overlap δn.
 
 Each N_total is measured in a child process (JSON on stdout): the truth, then every coupled
-model of the list, best of ``REPEAT`` runs for the small ones.  Errors: `mpdem_petsc.truth`.
+model of the list, best of ``REPEAT`` runs for the small ones.  Errors: `mpdem_petsc.studies.truth`.
 """
 
 import json
@@ -51,8 +51,8 @@ def child(N, configs, repeat):
     import petsc4py
 
     petsc4py.init([])
-    from mpdem_petsc import truth as tr
-    from mpdem_petsc.scenes import resolve
+    from mpdem_petsc.studies import truth as tr
+    from mpdem_petsc.scene.resolve import resolve
 
     def best(fn):
         out = None
@@ -110,7 +110,7 @@ LOAD_N = (201, 2001)
 
 def fits():
     """The three calibrations (and their time)."""
-    from mpdem_petsc.calibrate import calibrate
+    from mpdem_petsc.studies.calibration import calibrate
 
     out = {}
     for name, kw in (("q̄ fit", {}), ("q̄ fit, κ = 0", dict(fe_kappa=0.0)), ("moduli fit", dict(fit="moduli"))):
@@ -131,7 +131,7 @@ def continua(cals):
 
 def load_fits():
     """The κ = 0 rod refitted at each load of LOADS (fig8 with those loads)."""
-    from mpdem_petsc.calibrate import calibrate
+    from mpdem_petsc.studies.calibration import calibrate
 
     return {f"{fx:g},{fy:g}": [float(v) for v in calibrate("fig8", fe_kappa=0.0, Fx=fx, Fy=fy).values]
             for fx, fy in LOADS}
@@ -408,7 +408,7 @@ def plots(m, costs, loads=()):
 
 def part_g(lines):
     t0 = time.perf_counter()
-    lines += [HEADING, "", "Commands: `python -m mpdem_petsc.calibrate` (the fits), `python bench/truth.py` "
+    lines += [HEADING, "", "Commands: `python -m mpdem_petsc calibrate` (the fits), `python bench/truth.py` "
               "(this section).  Derivations and why: docs/TRUTH.md, decisions T1–T10 and I20.5.", ""]
     load0 = os.getloadavg()[0]
     cals = fits()

@@ -11,7 +11,7 @@
 more part); run alone, this file replaces its own section of bench/REPORT.md (or appends it).
 
 For each packet (u, v) and λ/h ∈ {3, 4, 6, 10, 20}: the truth run (the string alone, once),
-the sharp-interface baseline (`mpdem_petsc.sharp`, numerical, and its closed form for u), then
+the sharp-interface baseline (`mpdem_petsc.studies.sharp`, numerical, and its closed form for u), then
 every setting r̂ ∈ {0, ½, 1} × q̂ ∈ {0, ½} × B̂ of 1, 2, 4 elements (`-scene wave`, mass split by
 volume, lumped rod), the report's centroid split for B̂ = 2, the consistent rod mass at the
 best setting, and λ/h = 1.5 and 2 (below the lumped rod's cut-off) at the best setting.
@@ -51,7 +51,7 @@ def settings():
 
 # ---------------------------------------------------------------------- measuring
 def one(pulse, lam, truth_res, nh, rh, qh, split="volume", mass="lumped"):
-    from mpdem_petsc.wavemeasure import measure, run_wave
+    from mpdem_petsc.studies.waves import measure, run_wave
 
     t0 = time.perf_counter()
     try:
@@ -68,8 +68,8 @@ def one(pulse, lam, truth_res, nh, rh, qh, split="volume", mass="lumped"):
 
 def block(pulse, lam, data, mass="lumped"):
     """Truth, baselines and the settings of one (packet, λ/h)."""
-    from mpdem_petsc.sharp import closed_form_reflection, run_sharp
-    from mpdem_petsc.wavemeasure import run_wave
+    from mpdem_petsc.studies.sharp import closed_form_reflection, run_sharp
+    from mpdem_petsc.studies.waves import run_wave
 
     b = data.setdefault(pulse, {}).setdefault(f"{lam:g}", {})
     t0 = time.perf_counter()
@@ -166,10 +166,10 @@ def section(lines, data):
               "\"Waves through the overlap\"); decisions W1–W8.", ""]
     any_block = data[PULSES[0]][f"{LAMBDAS[0]:g}"]["truth"]
     lines += [f"Reflected energy E_refl/E_inc in % (the wave's energy in B^DE when the packet has passed, "
-              f"`mpdem_petsc.wavemeasure`); h = 4 sphere spacings = {100 * any_block['h']:g} cm, the packet's "
+              f"`mpdem_petsc.studies.waves`); h = 4 sphere spacings = {100 * any_block['h']:g} cm, the packet's "
               "σ = λ, 1 mm/s peak on the 1 kN preload, the rod calibrated to the chain and lumped, the mass of a "
               "sphere on a region bound split by its volume (W3).  **Bold**: below the sharp-interface baseline "
-              "(the string joined to the rod at a node, no overlap, `mpdem_petsc.sharp`).  Every run reports its "
+              "(the string joined to the rod at a node, no overlap, `mpdem_petsc.studies.sharp`).  Every run reports its "
               "energy balance and its plateau (the change of E_refl over the window's last 10 %), both near 1e-8 of "
               "E_inc: cells below about 2e-6 % are at that noise level.", ""]
     for pulse in PULSES:
@@ -228,10 +228,10 @@ def section(lines, data):
 
 def bands_line(pulse):
     """The lumped rod's frequency bands and the chain's frequency at the short wavelengths."""
-    from mpdem_petsc.scenes import resolve
-    from mpdem_petsc.sharp import rod_bands
-    from mpdem_petsc.wave import law_of_wave
-    from mpdem_petsc.wavepacket import chain_at_preload
+    from mpdem_petsc.scene.resolve import resolve
+    from mpdem_petsc.studies.sharp import rod_bands
+    from mpdem_petsc.scene.wave import law_of_wave
+    from mpdem_petsc.model.chain import chain_at_preload
 
     p = resolve("wave", dict(pulse=pulse))
     chain = chain_at_preload(law_of_wave(p), p["de_rho"], p["Fx"])

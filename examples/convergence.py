@@ -11,9 +11,10 @@ import argparse
 import numpy as np
 
 from mpdem_petsc import solve
-from mpdem_petsc.element import shape_u, shape_v
-from mpdem_petsc.exact import CantileverSolution
-from mpdem_petsc.scenes import resolve, section_of
+from mpdem_petsc.model.element import shape_u, shape_v
+from mpdem_petsc.model.exact import CantileverSolution
+from mpdem_petsc.scene.resolve import resolve
+from mpdem_petsc.scene.runs import section_of
 
 MESHES = (2, 5, 10, 20, 40, 80)
 

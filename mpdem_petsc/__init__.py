@@ -2,41 +2,41 @@
 
 A 1D micropolar mixed finite element (§2.2) coupled by overlap to a string of glued
 Hertz–Mindlin spheres (§2.3) through a bridging-scale decomposition with a discrete L2
-projection and energy partitioning (§2.4), solved with PETSc SNES.
+projection and energy partitioning (§2.4), solved with PETSc SNES (statics) and TS (dynamics).
 
-Modules (docs/ARCHITECTURE.md has the whole table; data flows scene → layout → operators →
-problem → solver → results):
-    schema, scenefile, layouts, models, scenes   parameters, scene files, layouts, model factory
-    partitioning  regions and weights, eqs. 110-121   element     micropolar element, eqs. 52-59
-    contact       Hertz–Mindlin law, eqs. 60-66       operators   K_w, N, M, the linear rows (COO)
-    contactmap    where contact forces go             dofmap      fields P, D, Z, storage order, ranks
-    precision     base + increment state              projection  the L2 projection (KSP), eq. 81
-    problem       residual/Jacobian, eqs. 122-126     postprocess forces and reduced residual
-    solver        SNES/KSP of a run                   stepper     load path, cuts, polish
-    diagnosis     what a failure means                simulation  scene → results (Python API)
-    output        HDF5/XDMF results                   cli, plot, exact, options, interrupts
+Subpackages by layer, lowest first; a module imports only from its own layer or lower ones
+(checked by import-linter, ``pyproject.toml``; docs/design/architecture.md draws the tree):
 
-PETSc is imported lazily so that ``python -m mpdem_petsc`` can hand its command line to
-``petsc4py.init`` first.
+    errors      every exception (no PETSc)        model     one body, one contact (numpy only)
+    scene       parameters, files, geometry       la        PETSc linear algebra, ctypes, defaults
+    system      x = [P, Ď, Z]: eq. 122's parts    solvers   options, load path, diagnosis
+    io          results files                     static    load stepping + SNES
+    dynamic     PETSc TS                          simulation  scene → models → solve → results
+    studies     calibration, truth, waves         plot      figures
+    cli         the commands
+
+The API names below are resolved on first use (PEP 562): ``import mpdem_petsc`` and the error
+classes load no PETSc, so that a command can hand its command line to ``petsc4py.init`` first.
 """
 
-__version__ = "0.1.0"
+from importlib.metadata import version as _version
+
+from mpdem_petsc.errors import ContactOpeningError, ConvergenceError, SceneError, ValidityError
+
+__version__ = _version("mpdem_petsc")
 
 __all__ = ["solve", "resolve", "Simulation", "SceneError", "ConvergenceError", "ContactOpeningError", "ValidityError",
            "__version__"]
 
 
 def __getattr__(name):
+    """`Simulation`, `solve` and `resolve` on first use (they import petsc4py / the scene layer)."""
     if name in ("solve", "Simulation"):
-        from . import simulation
+        from mpdem_petsc import simulation
 
         return getattr(simulation, name)
-    if name in ("resolve", "SceneError"):
-        from . import scenes
+    if name == "resolve":
+        from mpdem_petsc.scene.resolve import resolve
 
-        return getattr(scenes, name)
-    if name in ("ConvergenceError", "ContactOpeningError", "ValidityError"):
-        from . import solver
-
-        return getattr(solver, name)
-    raise AttributeError(name)
+        return resolve
+    raise AttributeError(f"module 'mpdem_petsc' has no attribute {name!r}")

@@ -15,21 +15,31 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
+from petsc4py import PETSc
 
-from .assembly import logged
-from .partitioning import LayoutError
-from .problem import CoupledProblem, ModelError
-from .scenes import SceneError, build_runs, check_output_path, resolve
-from .solver import (
-    ConvergenceError,
+from mpdem_petsc.dynamic.integrator import TimeIntegrator
+from mpdem_petsc.dynamic.stability import choose_moment_law, explain_failure
+from mpdem_petsc.dynamic.wave import WaveIntegrator
+from mpdem_petsc.errors import (
     ContactOpeningError,
-    SolveResult,
-    Solver,
+    ConvergenceError,
+    GrowingMotionError,
+    LayoutError,
+    ModelError,
+    SceneError,
     ValidityError,
-    check_run_options,
-    load_path,
-    run_prefixes,
 )
+from mpdem_petsc.io.results import write_results_safely
+from mpdem_petsc.la.petsc import logged
+from mpdem_petsc.scene.resolve import check_output_path, resolve
+from mpdem_petsc.scene.runs import build_runs
+from mpdem_petsc.scene.schema import PARAMS
+from mpdem_petsc.solvers import options as petsc_options
+from mpdem_petsc.solvers.loadpath import SolveResult, load_path
+from mpdem_petsc.static.solver import Solver, check_run_options, run_prefixes
+from mpdem_petsc.system.problem import CoupledProblem
+
+__all__ = ["RunResult", "Results", "Simulation", "write_output", "solve"]
 
 
 #: the arrays of a run, computed from the problem while it is alive, plain numpy after
@@ -41,9 +51,7 @@ def _run_error(exc: Exception, ours: tuple):
     """The error a failed run records in its results: one of ``ours`` as it is, a PETSc
     error that names a bad option value as a `SceneError`; None: not a run's failure (the
     caller re-raises)."""
-    from petsc4py import PETSc
 
-    from . import options as petsc_options
 
     if isinstance(exc, ours):
         return exc
@@ -175,9 +183,7 @@ class Simulation:
 
     def __init__(self, params: dict, monitor=None, *, petsc: dict | None = None, options_prefix: str | None = None,
                  notify=None):
-        from petsc4py import PETSc
 
-        from . import options as petsc_options
 
         check_output_path(params.get("output", ""))  # before the set-up (resolving checks no folder)
         self.params = params
@@ -189,7 +195,6 @@ class Simulation:
             self.prefix = f"mpdem_{next(_PREFIXES)}_"
             given = {**{k.lstrip("-"): v for k, v in params.get("petsc", {}).items()},
                      **{str(k).lstrip("-"): petsc_options.option_value(v) for k, v in (petsc or {}).items()}}
-            from .scenes import PARAMS
 
             scene_keys = sorted(k for k in given if k in PARAMS)
             if scene_keys:
@@ -217,7 +222,6 @@ class Simulation:
             with logged("mpdemSetup"):
                 self.runs = build_runs(params)
                 if params.get("dynamics"):  # the printed moment law flutters in time (`stability`)
-                    from .stability import choose_moment_law
 
                     choose_moment_law(params, self.runs, notify)
                 self._check_run_options()
@@ -254,9 +258,7 @@ class Simulation:
         """Before the set-up, the values of the run-prefixed options of a multi-run scene
         (``-de_snes_max_it``, fig8): the unprefixed ones are checked with the scene's prefix
         (the driver's `cli`, or `__init__` here); -help prints instead."""
-        from petsc4py import PETSc
 
-        from . import options as petsc_options
 
         if PETSc.Options().hasName("help"):
             return
@@ -318,7 +320,6 @@ class Simulation:
     def _solve_dynamics(self, on_step=None) -> Results:
         """``-dynamics``: every run integrated in time (`integrator.TimeIntegrator`), its
         preload solved first by its static solver; the results are `dynresults` frames."""
-        from .integrator import TimeIntegrator
 
         out = []
         results = Results(self.params["scene"], self.params, out, complete=False)
@@ -326,9 +327,8 @@ class Simulation:
         for run, pb, solver in zip(self.runs, self.problems, self.solvers):
             integ = None
             try:
-                integrator = TimeIntegrator
-                if self.params["model"] == "wave":  # the exact Bloch packet and the measurement window
-                    from .wavemeasure import WaveIntegrator as integrator
+                # the wave scene: the exact Bloch packet and the measurement window
+                integrator = WaveIntegrator if self.params["model"] == "wave" else TimeIntegrator
                 integ = integrator(pb, solver, self.params, name=run.name,
                                        monitor=self._monitor_for(run.name),
                                        on_frame=(lambda _r: on_step(results)) if on_step else None)
@@ -337,7 +337,6 @@ class Simulation:
                 with logged("mpdemDynamics"):
                     integ.run()
             except Exception as exc:
-                from .stability import GrowingMotionError, explain_failure
 
                 results.error = _run_error(exc, (ConvergenceError, ContactOpeningError, ValidityError, SceneError,
                                                  GrowingMotionError))
@@ -358,7 +357,6 @@ class Simulation:
     def _report_options(self, results):
         """The API's options: recorded with their source and use; those PETSc never read are
         a warning (the driver reports its own, see cli)."""
-        from . import options as petsc_options
 
         srcs = dict(self._sources)
         srcs.update({k: "mpdem_petsc default" for k in self._own_options if k not in srcs})
@@ -391,9 +389,7 @@ def write_output(results) -> str | None:
     place the Python API writes results, under the complete/partial policy of `output`
     (an incomplete run goes to ``STEM.partial.EXT``, never over a complete file).  Returns
     the path written, or None."""
-    from petsc4py import PETSc
 
-    from .output import write_results_safely
 
     path = results.parameters.get("output")
     if not path or PETSc.COMM_WORLD.getRank() != 0:

@@ -1,13 +1,13 @@
 """Dense evaluators of a `CoupledProblem` for the tests (serial, small problems).
 
 They evaluate the augmented system at a *full* logical state with numpy, independently of
-the base/increment scheme the SNES callbacks use (`mpdem_petsc.precision`)."""
+the base/increment scheme the SNES callbacks use (`mpdem_petsc.system.precision`)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from mpdem_petsc.contactmap import Kinematics, contact_kinematics
+from mpdem_petsc.system.contactmap import Kinematics, contact_kinematics
 
 
 def dense_triplets(t, shape) -> np.ndarray:

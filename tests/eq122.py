@@ -45,7 +45,7 @@ LD = np.longdouble
 
 class Eq122:
     """The full-overlap scene (model "full") or the string alone (model "string") of a
-    resolved scene dict ``p`` (`mpdem_petsc.scenes.resolve`), solved at its full load."""
+    resolved scene dict ``p`` (`mpdem_petsc.scene.resolve.resolve`), solved at its full load."""
 
     def __init__(self, p: dict, load_scale: float = 1.0):
         model = p["model"]

@@ -16,11 +16,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from mpdem_petsc.dofmap import fe_dof_roles
-from mpdem_petsc.element import LOCAL_FIELD, dof_field, element_dofs, element_stiffness
-from mpdem_petsc.operators import interpolation_triplets
-from mpdem_petsc.partitioning import FE_FREE, FE_PRESCRIBED, FREE_DE, FREE_HAT, GHOST
-from mpdem_petsc.scenes import build_runs
+from mpdem_petsc.system.dofmap import fe_dof_roles
+from mpdem_petsc.model.element import LOCAL_FIELD, dof_field, element_dofs, element_stiffness
+from mpdem_petsc.system.operators import interpolation_triplets
+from mpdem_petsc.model.regions import FE_FREE, FE_PRESCRIBED, FREE_DE, FREE_HAT, GHOST
+from mpdem_petsc.scene.runs import build_runs
 
 
 def _dense(rows, cols, vals, shape):

@@ -16,9 +16,9 @@ import petsc4py
 petsc4py.init(sys.argv[:1])
 from petsc4py import PETSc  # noqa: E402
 
-from mpdem_petsc.scenes import resolve  # noqa: E402
-from mpdem_petsc.simulation import Simulation  # noqa: E402
-from mpdem_petsc.spike import SpikePC  # noqa: E402
+from mpdem_petsc.scene.resolve import resolve
+from mpdem_petsc.simulation import Simulation
+from mpdem_petsc.la.spike import SpikePC
 
 
 def main(scene, N):

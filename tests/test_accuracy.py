@@ -1,5 +1,5 @@
 """Accuracy of the default solve against an extended-precision reference (issue: fast and
-accurate at scale).  `mpdem_petsc.reference.refine` re-solves the augmented system with its
+accurate at scale).  `mpdem_petsc.system.reference.refine` re-solves the augmented system with its
 residual in np.longdouble, from the default answer; every field of the default answer must
 be within 1e-8 of it, relative to the field's largest magnitude (the issue's target), and
 at 10⁴ within N·ε: float64 round-off of one part in ε per contact accumulated coherently
@@ -11,8 +11,8 @@ tests/test_independent_reference.py's (issue 20, item 6)."""
 import numpy as np
 import pytest
 
-from mpdem_petsc.reference import FIELDS, field_errors, refine, residual
-from mpdem_petsc.scenes import resolve
+from mpdem_petsc.system.reference import FIELDS, field_errors, refine, residual
+from mpdem_petsc.scene.resolve import resolve
 from mpdem_petsc.simulation import Simulation
 
 

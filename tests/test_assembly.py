@@ -1,4 +1,4 @@
-"""The sparse assembly (`mpdem_petsc.assembly`, the problem's L and J) against independent
+"""The sparse assembly (`mpdem_petsc.la.aij`, the problem's L and J) against independent
 computations: a dictionary of (row, col) sums, dense matrices, finite differences of the
 contact law and numpy's dense solve."""
 
@@ -11,15 +11,16 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
-from mpdem_petsc import assembly, contactmap
-from mpdem_petsc.assembly import csr_pattern
-from mpdem_petsc.contact import TANGENT_COL, TANGENT_ROW, HertzMindlin
-from mpdem_petsc.contactmap import Kinematics
-from mpdem_petsc.dofmap import DofMap
-from mpdem_petsc.element import MicropolarSection
-from mpdem_petsc.operators import normal_matrix_triplets, projection_normal_triplets, projection_triplets
-from mpdem_petsc.partitioning import R_HAT, Layout
-from mpdem_petsc.problem import CoupledProblem
+from mpdem_petsc.la import aij as assembly
+from mpdem_petsc.system import contactmap
+from mpdem_petsc.la.aij import csr_pattern
+from mpdem_petsc.model.contact import TANGENT_COL, TANGENT_ROW, HertzMindlin
+from mpdem_petsc.system.contactmap import Kinematics
+from mpdem_petsc.system.dofmap import DofMap
+from mpdem_petsc.model.element import MicropolarSection
+from mpdem_petsc.system.operators import normal_matrix_triplets, projection_normal_triplets, projection_triplets
+from mpdem_petsc.model.regions import R_HAT, Layout
+from mpdem_petsc.system.problem import CoupledProblem
 
 from dense import dense_L, dense_jacobian, dense_mat, dense_triplets
 

@@ -13,12 +13,14 @@ import sys
 import numpy as np
 import pytest
 
-from mpdem_petsc import calibration as cb
+from mpdem_petsc.studies import fitting as cb
 from mpdem_petsc import solve
-from mpdem_petsc.calibrate import calibrate, check_fit_input, fit_response
-from mpdem_petsc.exact import StringSolution
-from mpdem_petsc.fields import fe_field_at
-from mpdem_petsc.scenes import SceneError, law_of, resolve, section_of
+from mpdem_petsc.studies.calibration import calibrate, check_fit_input, fit_response
+from mpdem_petsc.model.exact import StringSolution
+from mpdem_petsc.model.fields import fe_field_at
+from mpdem_petsc.errors import SceneError
+from mpdem_petsc.scene.runs import law_of, section_of
+from mpdem_petsc.scene.resolve import resolve
 
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
 
@@ -112,7 +114,7 @@ def test_bad_calibration_input_is_one_line_naming_the_option(kw, msg):
 
 def test_cli_fits_and_refuses_bad_options(tmp_path):
     out = tmp_path / "q.toml"
-    p = subprocess.run([sys.executable, "-m", "mpdem_petsc.calibrate", "-load_steps", "1", "-fit_output", str(out)],
+    p = subprocess.run([sys.executable, "-m", "mpdem_petsc", "calibrate", "-load_steps", "1", "-fit_output", str(out)],
                        capture_output=True, text=True, env=ENV, timeout=120)
     assert p.returncode == 0, p.stderr
     assert "TAO brgn CONVERGED" in p.stdout and out.is_file()
@@ -122,7 +124,7 @@ def test_cli_fits_and_refuses_bad_options(tmp_path):
                       (["-fit_lower", "2,2,2", "-fit_upper", "1,3,3"], "fit_lower = 2 > fit_upper = 1 for qbar_u"),
                       (["-snes_monitor"], "unknown option -snes_monitor"),
                       (["-tao_max_itt", "3", "-load_steps", "1"], "-tao_max_itt: not read by TAO")):
-        p = subprocess.run([sys.executable, "-m", "mpdem_petsc.calibrate", *args], capture_output=True, text=True,
+        p = subprocess.run([sys.executable, "-m", "mpdem_petsc", "calibrate", *args], capture_output=True, text=True,
                            env=ENV, timeout=120)
         assert p.returncode == 2, (args, p.stderr)
         lines = p.stderr.strip().splitlines()
@@ -168,7 +170,7 @@ def test_every_tao_type_the_readme_names_fits_the_fig8_qbar(tao_type):
 
 def test_cli_pounders_fits_the_qbar_with_its_own_options():
     for args in (["-tao_pounders_delta", "0.01"], ["-fit_upper", "10,10,10"]):
-        p = subprocess.run([sys.executable, "-m", "mpdem_petsc.calibrate", "-load_steps", "1", "-tao_type", "pounders",
+        p = subprocess.run([sys.executable, "-m", "mpdem_petsc", "calibrate", "-load_steps", "1", "-tao_type", "pounders",
                             *args], capture_output=True, text=True, env=ENV, timeout=120)
         assert p.returncode == 0, (args, p.stderr)
         assert "TAO pounders CONVERGED" in p.stdout, p.stdout
@@ -182,7 +184,7 @@ def test_a_pounders_trust_region_wider_than_the_box_names_the_option():
 
 
 def test_the_written_scene_file_names_itself_in_its_comments(tmp_path):
-    p = subprocess.run([sys.executable, "-m", "mpdem_petsc.calibrate", "-load_steps", "1", "-fe_kappa", "0",
+    p = subprocess.run([sys.executable, "-m", "mpdem_petsc", "calibrate", "-load_steps", "1", "-fe_kappa", "0",
                         "-fit_output", "k0.toml"], capture_output=True, text=True, env=ENV, timeout=120, cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     text = (tmp_path / "k0.toml").read_text()

@@ -10,8 +10,8 @@ import h5py
 import numpy as np
 import pytest
 
-from mpdem_petsc.element import MicropolarSection
-from mpdem_petsc.exact import CantileverSolution
+from mpdem_petsc.model.element import MicropolarSection
+from mpdem_petsc.model.exact import CantileverSolution
 
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
 
@@ -140,7 +140,7 @@ def test_coupled_contract(tmp_path):
 def test_singleton_mpi_defaults_leave_launched_runs_and_the_users_settings_alone():
     """A run without mpiexec asks Open MPI for its self transport only (a faster start);
     a process started by a launcher, and any MCA value the user set, are left as they are."""
-    from mpdem_petsc.cli import singleton_mpi_defaults
+    from mpdem_petsc.cli.driver import singleton_mpi_defaults
 
     env = {"PATH": "/bin"}
     assert singleton_mpi_defaults(env) == {"OMPI_MCA_pml": "ob1", "OMPI_MCA_btl": "self"}
@@ -162,7 +162,7 @@ def test_a_stray_argument_is_refused(args, word):
 
 
 def test_negative_values_and_flags_are_not_stray():
-    from mpdem_petsc.options import stray_arguments
+    from mpdem_petsc.solvers.options import stray_arguments
 
     assert stray_arguments(["-scene", "fig9", "-Fy", "-5", "-quiet", "-log_view", ":x.txt"]) == []
     assert stray_arguments(["-quiet", "a", "b"]) == ["b"]
@@ -175,7 +175,7 @@ def test_ts_options_without_dynamics_are_refused_before_the_set_up():
 
 def test_counts_in_exponent_notation():
     """-particles 1e3 is the integer 1000 (the benchmarks' notation); 1.5 is not a count."""
-    from mpdem_petsc.scenes import resolve
+    from mpdem_petsc.scene.resolve import resolve
 
     assert resolve("string", {"particles": "1e3"})["particles"] == 1000
     p = run("-scene", "string", "-particles", "1.5", check=2)
@@ -185,7 +185,7 @@ def test_counts_in_exponent_notation():
 def test_full_overlap_keeps_its_element_length_when_the_string_grows():
     """-particles N alone: the preset's element spans 4 sphere spacings, so N = 101 gets 25
     elements (a fixed 5 would put 20 spheres in each and, at 10⁵, fill the LU densely)."""
-    from mpdem_petsc.scenes import resolve
+    from mpdem_petsc.scene.resolve import resolve
 
     p = resolve("full", {"particles": 101})
     assert p["elements"] == 25 and p["mesh_end"] == pytest.approx(1.0)

@@ -13,12 +13,13 @@ import itertools
 import numpy as np
 import pytest
 
-from mpdem_petsc.contact import HertzMindlin
-from mpdem_petsc.element import MicropolarSection, dof_field
-from mpdem_petsc.exact import StringSolution
-from mpdem_petsc.partitioning import Layout
-from mpdem_petsc.problem import CoupledProblem
-from mpdem_petsc.solver import EARLY_POLISH, Solver, load_path
+from mpdem_petsc.model.contact import HertzMindlin
+from mpdem_petsc.model.element import MicropolarSection, dof_field
+from mpdem_petsc.model.exact import StringSolution
+from mpdem_petsc.model.regions import Layout
+from mpdem_petsc.system.problem import CoupledProblem
+from mpdem_petsc.static.solver import EARLY_POLISH, Solver
+from mpdem_petsc.solvers.loadpath import load_path
 
 from dense import dense_jacobian, dense_residual
 

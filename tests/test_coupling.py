@@ -3,9 +3,11 @@
 import numpy as np
 import pytest
 
-from mpdem_petsc.partitioning import FE_CLAMPED, FIXED, FREE_DE, FREE_HAT, GHOST, Layout, LayoutError
-from mpdem_petsc.problem import CoupledProblem
-from mpdem_petsc.scenes import build_runs, resolve
+from mpdem_petsc.model.regions import FE_CLAMPED, FIXED, FREE_DE, FREE_HAT, GHOST, Layout
+from mpdem_petsc.errors import LayoutError
+from mpdem_petsc.system.problem import CoupledProblem
+from mpdem_petsc.scene.runs import build_runs
+from mpdem_petsc.scene.resolve import resolve
 from mpdem_petsc.simulation import Simulation, solve
 
 from dense import dense_residual
@@ -142,7 +144,7 @@ def test_patch_test_partial_overlap():
     r = dense_residual(pb, x)
     # eliminate Z: the Z rows read k_s M Z - G = 0, so put Z = M⁻¹G / k_s and recompute
     G = -r[pb.oZ :]
-    from mpdem_petsc.projection import L2Projection  # noqa: F401  (same M as pb.projection)
+    from mpdem_petsc.system.projection import L2Projection
 
     M = pb.projection
     M._rhs.setArray(G)

@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 
 from mpdem_petsc import solve
-from mpdem_petsc.dofmap import fe_dof_roles
-from mpdem_petsc.element import LOCAL_FIELD, element_dofs, element_stiffness
-from mpdem_petsc.operators import interpolation_triplets
-from mpdem_petsc.partitioning import FE_FREE, FE_PRESCRIBED, FREE_DE, FREE_HAT, GHOST
-from mpdem_petsc.scenes import build_runs, resolve
+from mpdem_petsc.system.dofmap import fe_dof_roles
+from mpdem_petsc.model.element import LOCAL_FIELD, element_dofs, element_stiffness
+from mpdem_petsc.system.operators import interpolation_triplets
+from mpdem_petsc.model.regions import FE_FREE, FE_PRESCRIBED, FREE_DE, FREE_HAT, GHOST
+from mpdem_petsc.scene.runs import build_runs
+from mpdem_petsc.scene.resolve import resolve
 
 
 def dense(rows, cols, vals, shape):

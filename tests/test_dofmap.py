@@ -1,4 +1,4 @@
-"""The dof layout (`mpdem_petsc.dofmap`): sizes and offsets counted by hand, the spatial
+"""The dof layout (`mpdem_petsc.system.dofmap`): sizes and offsets counted by hand, the spatial
 storage order, the per-field index sets, and ``-pc_type fieldsplit`` with the named splits
 P, D, Z reaching the default solver's answer (serial and on two ranks)."""
 
@@ -14,11 +14,13 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
-from mpdem_petsc.dofmap import FIELDS, DofMap
-from mpdem_petsc.partitioning import FE_CLAMPED, FE_PRESCRIBED, Layout
-from mpdem_petsc.problem import CoupledProblem
-from mpdem_petsc.scenes import build_runs, resolve
-from mpdem_petsc.solver import Solver, load_path
+from mpdem_petsc.system.dofmap import FIELDS, DofMap
+from mpdem_petsc.model.regions import FE_CLAMPED, FE_PRESCRIBED, Layout
+from mpdem_petsc.system.problem import CoupledProblem
+from mpdem_petsc.scene.runs import build_runs
+from mpdem_petsc.scene.resolve import resolve
+from mpdem_petsc.static.solver import Solver
+from mpdem_petsc.solvers.loadpath import load_path
 
 R = 0.005
 MPIEXEC = shutil.which("mpiexec")
@@ -140,8 +142,9 @@ _MPI_SCRIPT = textwrap.dedent("""
     import numpy as np
     from mpi4py import MPI
     from test_dofmap import _solve_fig9
-    from mpdem_petsc.dofmap import DofMap
-    from mpdem_petsc.scenes import build_runs, resolve
+    from mpdem_petsc.system.dofmap import DofMap
+    from mpdem_petsc.scene.runs import build_runs
+    from mpdem_petsc.scene.resolve import resolve
     comm = MPI.COMM_WORLD
     dm = DofMap(build_runs(resolve("fig13", dict(quiet=True)))[0].layout)
     fis = dm.field_is()

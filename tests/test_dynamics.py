@@ -8,13 +8,16 @@ import h5py
 import numpy as np
 import pytest
 
-from mpdem_petsc.driving import LoadHistory, consistent_state, free_dofs
-from mpdem_petsc.dynamics import DynamicProblem
-from mpdem_petsc.mass import mass_model
-from mpdem_petsc.problem import CoupledProblem
-from mpdem_petsc.scenes import SceneError, build_runs, resolve
+from mpdem_petsc.dynamic.driving import LoadHistory, consistent_state, free_dofs
+from mpdem_petsc.dynamic.problem import DynamicProblem
+from mpdem_petsc.system.mass import mass_model
+from mpdem_petsc.system.problem import CoupledProblem
+from mpdem_petsc.errors import SceneError
+from mpdem_petsc.scene.runs import build_runs
+from mpdem_petsc.scene.resolve import resolve
 from mpdem_petsc.simulation import Simulation
-from mpdem_petsc.solver import Solver, load_path
+from mpdem_petsc.static.solver import Solver
+from mpdem_petsc.solvers.loadpath import load_path
 
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
 
@@ -192,9 +195,9 @@ def test_explicit_stable_step_is_set_by_the_largest_frequency():
     """The power iteration's ω_max (with its 1 % margin) of the preloaded string (consistent
     moment law) lies within 2 % above the largest frequency of the infinite chain's
     transverse/rotation branch (the quartic of the issue; the axial 2√(k_n/m) is far below)."""
-    from mpdem_petsc.driving import de_transverse_omega
-    from mpdem_petsc.explicit import ExplicitVerlet
-    from mpdem_petsc.mass import sphere_mass
+    from mpdem_petsc.model.chain import de_transverse_omega
+    from mpdem_petsc.dynamic.explicit import ExplicitVerlet
+    from mpdem_petsc.model.inertia import sphere_mass
 
     pb, solver, dp = _preloaded("string", contact_moment="consistent", particles=41)
     ex = ExplicitVerlet(dp)
@@ -235,7 +238,7 @@ def test_explicit_velocity_verlet_agrees_with_the_implicit_integrator(scene):
 def test_excess_energy_is_the_second_order_remainder():
     """E(s₀ + εd) - E(s₀) - ∇E(s₀)·εd = ½ε² dᵀ∇²E d + O(ε³) for each contact part (the
     second differences of `energy_parts` give ∇²E)."""
-    from mpdem_petsc.opening import OpeningHertzMindlin
+    from mpdem_petsc.model.opening import OpeningHertzMindlin
 
     law = OpeningHertzMindlin.of(build_runs(resolve("string", dict(contact_moment="consistent")))[0].law)
     rng = np.random.default_rng(3)
@@ -268,7 +271,9 @@ def test_dynamic_figure(tmp_path):
     """The figure of a dynamic file: the x–t picture (spheres, then the FE nodes beyond them),
     its overlap zoom, the energies and the regions; `plot.figure` picks it."""
     pytest.importorskip("matplotlib")
-    from mpdem_petsc import plot, plot_dynamics
+    from mpdem_petsc.plot import command as plot_command
+    from mpdem_petsc.plot import dynamic as plot_dynamics
+    from mpdem_petsc.plot import static as plot
 
     out = tmp_path / "d.h5"
     dyn("partial", petsc={"ts_max_steps": 40}, preload=True, Fy=0.0, load_steps=1, pulse="u", pulse_center=0.05,
@@ -278,14 +283,14 @@ def test_dynamic_figure(tmp_path):
     assert np.all(np.diff(x) > 0) and x[-1] == r["fe_x"][-1] and f.shape == (r["t"].size, x.size)
     fig = plot.figure(out)
     assert len(fig.axes) == 5  # x–t + colour bar, zoom, energies, regions
-    png = plot.plot_file(out)
+    png = plot_command.plot_file(out)
     assert os.path.getsize(png) > 10_000
 
 
 def test_a_state_outside_the_validity_ends_the_run():
     """A stored state outside the models' validity (here |ω| > 0.5 rad) is bad input, named
     with its time step; the frames before it are kept."""
-    from mpdem_petsc.validity import ValidityError
+    from mpdem_petsc.errors import ValidityError
 
     # (the theta packet carries the transverse motion of its branch, issue 20 item 4: its
     # dq_y may cross its bound first)

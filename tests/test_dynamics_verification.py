@@ -6,13 +6,15 @@ import sys
 import numpy as np
 import pytest
 
-from mpdem_petsc.driving import de_axial_speed, de_transverse_omega, timoshenko_omega
-from mpdem_petsc.element import MicropolarSection, element_dofs, element_stiffness
-from mpdem_petsc.mass import element_mass, micro_inertia, sphere_mass
-from mpdem_petsc.problem import CoupledProblem
-from mpdem_petsc.scenes import build_runs, resolve
+from mpdem_petsc.model.chain import de_axial_speed, de_transverse_omega, timoshenko_omega
+from mpdem_petsc.model.element import MicropolarSection, element_dofs, element_stiffness
+from mpdem_petsc.model.inertia import element_mass, micro_inertia, sphere_mass
+from mpdem_petsc.system.problem import CoupledProblem
+from mpdem_petsc.scene.runs import build_runs
+from mpdem_petsc.scene.resolve import resolve
 from mpdem_petsc.simulation import solve
-from mpdem_petsc.solver import Solver, load_path
+from mpdem_petsc.static.solver import Solver
+from mpdem_petsc.solvers.loadpath import load_path
 
 from dense import dense_mat
 from test_dynamics import dyn

@@ -14,16 +14,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mpdem_petsc.element import (
+from mpdem_petsc.model.element import (
     MicropolarSection,
     element_dofs,
     element_stiffness,
     element_stiffness_quadrature,
 )
-from mpdem_petsc.exact import CantileverSolution
-from mpdem_petsc.partitioning import Layout
-from mpdem_petsc.problem import CoupledProblem
-from mpdem_petsc.solver import Solver, load_path
+from mpdem_petsc.model.exact import CantileverSolution
+from mpdem_petsc.model.regions import Layout
+from mpdem_petsc.system.problem import CoupledProblem
+from mpdem_petsc.static.solver import Solver
+from mpdem_petsc.solvers.loadpath import load_path
 
 from dense import dense_jacobian, dense_residual
 

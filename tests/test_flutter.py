@@ -2,7 +2,7 @@
 a dynamic run, uses the consistent law (preset) or refuses (typed), and a run whose energy grows
 without a source stops (exit 3).
 
-The stability check here shares no code with `mpdem_petsc.stability`: the contact forces of
+The stability check here shares no code with `mpdem_petsc.dynamic.stability`: the contact forces of
 the report's eqs. 60-62, 66 (and the rigid-rotation invariant variant) are written out again,
 their tangent by hand (eqs. 63-65 with ∂δt/∂q = [0, 1, R, 0, -1, R]) and checked against
 central differences of those forces, the chain is assembled densely with its own masses
@@ -109,8 +109,8 @@ def test_stability_verdict_against_independent_eigenvalues(radius_law):
     75 ns) at the 10 kN preload; the consistent law: every ω² real and positive.  The project's
     periodic-cell verdict against a 40-sphere ring (exactly its Bloch wavenumbers 2πj/40, which
     hold the fastest qd = π/2) and against the clamped 21-sphere string."""
-    from mpdem_petsc import stability
-    from mpdem_petsc.contact import HertzMindlin
+    from mpdem_petsc.dynamic import stability
+    from mpdem_petsc.model.contact import HertzMindlin
 
     m, Ip = _masses()
     for law in ("seed", "consistent"):
@@ -143,7 +143,7 @@ def test_generalized_alpha_amplification_against_an_independent_step():
     """The per-step amplification the -allow_flutter note quotes: the spectral radius of
     TSALPHA2's step matrix against stepping the scalar modal equation ẍ + ω²x = 0 by hand
     (ω² complex: a fluttering mode), over many steps."""
-    from mpdem_petsc import stability
+    from mpdem_petsc.dynamic import stability
 
     for rho in (1.0, 0.5):
         am, af = (2 - rho) / (1 + rho), 1 / (1 + rho)

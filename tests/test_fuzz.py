@@ -28,10 +28,12 @@ hyp = pytest.importorskip("hypothesis")
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-from mpdem_petsc.partitioning import FE_CLAMPED, FIXED  # noqa: E402
-from mpdem_petsc.scenes import SceneError, build_runs, resolve  # noqa: E402
-from mpdem_petsc.simulation import Simulation  # noqa: E402
-from mpdem_petsc.solver import ContactOpeningError, ConvergenceError, ValidityError  # noqa: E402
+from mpdem_petsc.model.regions import FE_CLAMPED, FIXED
+from mpdem_petsc.errors import SceneError
+from mpdem_petsc.scene.runs import build_runs
+from mpdem_petsc.scene.resolve import resolve
+from mpdem_petsc.simulation import Simulation
+from mpdem_petsc.errors import ContactOpeningError, ConvergenceError, ValidityError
 
 from mechanics import DenseAxial  # noqa: E402
 from dense import dense_jacobian, dense_residual  # noqa: E402

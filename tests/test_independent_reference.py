@@ -2,7 +2,7 @@
 it (tests/eq122.py: eq. 122 rebuilt from the scene's parameters, residual in np.longdouble in
 difference coordinates, own Jacobian), and the linear rows' response to a rigid motion.
 
-`mpdem_petsc.reference.refine` refines with the project's own assembled operators, so it can
+`mpdem_petsc.system.reference.refine` refines with the project's own assembled operators, so it can
 only see how well float64 solves the project's equations, not whether those equations are
 eq. 122: the rounded entries of L did not annihilate a rigid rotation, and the spurious
 force (~1e-16·|L||x| a row, coherent along the chain) moved the tip q_y of the full overlap
@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from eq122 import Eq122
-from mpdem_petsc.scenes import resolve
+from mpdem_petsc.scene.resolve import resolve
 from mpdem_petsc.simulation import Simulation
 
 FIELDS = ("qx", "qy", "omega", "u", "v", "theta", "v_mid")

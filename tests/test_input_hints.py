@@ -17,7 +17,10 @@ from pathlib import Path
 import h5py
 import pytest
 
-from mpdem_petsc.scenes import PARAMS, SCENE_NAMES, SceneError, resolve
+from mpdem_petsc.scene.schema import PARAMS
+from mpdem_petsc.scene.files import SCENE_NAMES
+from mpdem_petsc.errors import SceneError
+from mpdem_petsc.scene.resolve import resolve
 
 import mpdem_petsc
 
@@ -105,7 +108,7 @@ def test_scene_list_is_the_presets_everywhere():
     """-help and the README listed every scene but `wave`: the list is read from the
     presets folder, -help prints it, and the README's list and its `-scene nope` row must
     equal it."""
-    presets = {f.stem for f in (ROOT / "mpdem_petsc" / "presets").glob("*.toml")}
+    presets = {f.stem for f in (ROOT / "mpdem_petsc" / "scene" / "presets").glob("*.toml")}
     assert set(SCENE_NAMES) == presets
     assert _readme_scenes() == presets, _readme_scenes() ^ presets
     p = cli("-scene", "beam", "-help", probe=False)

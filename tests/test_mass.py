@@ -3,19 +3,14 @@
 import numpy as np
 import pytest
 
-from mpdem_petsc.driving import consistent_state, free_dofs
-from mpdem_petsc.element import MicropolarSection
-from mpdem_petsc.mass import (
-    augmented_mass_triplets,
-    element_mass,
-    element_mass_quadrature,
-    mass_model,
-    micro_inertia,
-    sphere_mass,
-)
-from mpdem_petsc.partitioning import FIXED, FREE_DE, FREE_HAT, GHOST, R_BAR, R_HAT, R_TILDE, Layout
-from mpdem_petsc.problem import CoupledProblem
-from mpdem_petsc.scenes import build_runs, resolve
+from mpdem_petsc.dynamic.driving import consistent_state, free_dofs
+from mpdem_petsc.model.element import MicropolarSection
+from mpdem_petsc.system.mass import augmented_mass_triplets, mass_model
+from mpdem_petsc.model.inertia import element_mass, element_mass_quadrature, micro_inertia, sphere_mass
+from mpdem_petsc.model.regions import FIXED, FREE_DE, FREE_HAT, GHOST, R_BAR, R_HAT, R_TILDE, Layout
+from mpdem_petsc.system.problem import CoupledProblem
+from mpdem_petsc.scene.runs import build_runs
+from mpdem_petsc.scene.resolve import resolve
 
 from dense import dense_triplets
 

@@ -15,12 +15,13 @@ import sys
 import numpy as np
 import pytest
 
-from mpdem_petsc.driving import LoadHistory, consistent_state
-from mpdem_petsc.dynamics import DynamicProblem
-from mpdem_petsc.mass import mass_model
-from mpdem_petsc.partitioning import Layout
-from mpdem_petsc.problem import CoupledProblem
-from mpdem_petsc.scenes import build_runs, resolve
+from mpdem_petsc.dynamic.driving import LoadHistory, consistent_state
+from mpdem_petsc.dynamic.problem import DynamicProblem
+from mpdem_petsc.system.mass import mass_model
+from mpdem_petsc.model.regions import Layout
+from mpdem_petsc.system.problem import CoupledProblem
+from mpdem_petsc.scene.runs import build_runs
+from mpdem_petsc.scene.resolve import resolve
 from mpdem_petsc.simulation import Simulation
 
 from dense import dense_mat

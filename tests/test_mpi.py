@@ -79,7 +79,7 @@ def serial_1e4(tmp_path_factory):
 
 @pytest.mark.parametrize("nproc,extra", [
     (4, []),  # the default: the substructured direct solve on 4 ranks
-    (3, ["-pc_type", "python", "-pc_python_type", "mpdem_petsc.spike.SpikePC"]),  # chosen by name
+    (3, ["-pc_type", "python", "-pc_python_type", "mpdem_petsc.la.spike.SpikePC"]),  # chosen by name
     (2, ["-pc_type", "redundant"]),  # the former default, every rank factoring everything
 ])
 def test_1e4_full_overlap_on_more_ranks(tmp_path, serial_1e4, nproc, extra):
@@ -103,7 +103,7 @@ _PATTERN_SCRIPT = r"""
 import numpy as np, petsc4py
 petsc4py.init([])
 from petsc4py import PETSc
-from mpdem_petsc.scenes import resolve
+from mpdem_petsc.scene.resolve import resolve
 from mpdem_petsc.simulation import Simulation
 sim = Simulation(resolve("full", dict(particles=101, elements=20, load_steps=1, quiet=True)), options_prefix="")
 pb = sim.problems[0]

@@ -1,4 +1,4 @@
-"""The operator builders (`mpdem_petsc.operators`) and the contact map (`contactmap`), each
+"""The operator builders (`mpdem_petsc.system.operators`) and the contact map (`contactmap`), each
 against a hand or dense computation written here from the report's equations.
 
 Layout: the partial overlap of docs/FORMULATION.md (11 spheres at 0..10 cm, 4 elements of
@@ -11,18 +11,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from mpdem_petsc.contact import HertzMindlin
-from mpdem_petsc.contactmap import build_contact_map, localize
-from mpdem_petsc.dofmap import DofMap
-from mpdem_petsc.element import MicropolarSection, dof_field, element_dofs, element_stiffness
-from mpdem_petsc.operators import (
+from mpdem_petsc.model.contact import HertzMindlin
+from mpdem_petsc.system.contactmap import build_contact_map, localize
+from mpdem_petsc.system.dofmap import DofMap
+from mpdem_petsc.model.element import MicropolarSection, dof_field, element_dofs, element_stiffness
+from mpdem_petsc.system.operators import (
     constraint_triplets,
     fe_stiffness_triplets,
     interpolation_triplets,
     normal_matrix_triplets,
     projection_triplets,
 )
-from mpdem_petsc.partitioning import (
+from mpdem_petsc.model.regions import (
     FE_CLAMPED,
     FE_FREE,
     FE_PRESCRIBED,
@@ -35,7 +35,7 @@ from mpdem_petsc.partitioning import (
     R_TILDE,
     Layout,
 )
-from mpdem_petsc.problem import CoupledProblem
+from mpdem_petsc.system.problem import CoupledProblem
 
 from dense import dense_triplets
 

@@ -15,12 +15,16 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
-from mpdem_petsc.exact import CantileverSolution
-from mpdem_petsc.element import MicropolarSection
-from mpdem_petsc.scenefile import DYNAMIC_SCENES
-from mpdem_petsc.scenes import SCENE_NAMES, SceneError, resolve
+from mpdem_petsc.model.exact import CantileverSolution
+from mpdem_petsc.model.element import MicropolarSection
+from mpdem_petsc.scene.files import DYNAMIC_SCENES
+from mpdem_petsc.scene.files import SCENE_NAMES
+from mpdem_petsc.errors import SceneError
+from mpdem_petsc.scene.resolve import resolve
 from mpdem_petsc.simulation import RunResult, Simulation, solve
-from mpdem_petsc.solver import ConvergenceError, Solver, load_path
+from mpdem_petsc.errors import ConvergenceError
+from mpdem_petsc.static.solver import Solver
+from mpdem_petsc.solvers.loadpath import load_path
 
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
 ENV.pop("PETSC_OPTIONS", None)
@@ -50,7 +54,7 @@ import mpdem_petsc.simulation as s
 def setup(*a, **k):
     sys.stderr.write("SETUP REACHED\\n"); sys.exit(99)
 s.build_runs = setup
-from mpdem_petsc.cli import main
+from mpdem_petsc.cli.driver import main
 sys.exit(main(sys.argv[1:]))
 """
 
@@ -157,8 +161,8 @@ def test_every_step_of_every_preset_meets_the_tolerance(tmp_path, scene):
 
 
 def _string_solver():
-    from mpdem_petsc.problem import CoupledProblem
-    from mpdem_petsc.scenes import build_runs
+    from mpdem_petsc.system.problem import CoupledProblem
+    from mpdem_petsc.scene.runs import build_runs
 
     p = resolve("string", dict(load_steps=1))
     run = build_runs(p)[0]

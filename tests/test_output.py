@@ -20,9 +20,9 @@ import numpy as np
 import pytest
 
 from mpdem_petsc import solve
-from mpdem_petsc.output import (OutputError, check_output_names, output_names, write_results,
-                                write_results_safely)
-from mpdem_petsc.scenes import SceneError
+from mpdem_petsc.errors import OutputError
+from mpdem_petsc.io.results import check_output_names, output_names, write_results, write_results_safely
+from mpdem_petsc.errors import SceneError
 
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
 
@@ -134,7 +134,7 @@ def test_policy_in_process(tmp_path):
 def _fail_writes_to(kind, monkeypatch):
     """os.write in output.py fails with ENOSPC on the temporary file of ``kind`` (h5 or xdmf),
     after writing a first part of it (a disk that fills up half way)."""
-    import mpdem_petsc.output as o
+    import mpdem_petsc.io.results as o
 
     real = os.write
 
@@ -170,7 +170,6 @@ def test_full_disk_injected_in_process(tmp_path, monkeypatch, kind):
 
 _INJECT = textwrap.dedent("""
     import errno, os, sys
-    import mpdem_petsc.output as o
     kind = sys.argv[1]
     real = os.write
     def write(fd, data):
@@ -178,8 +177,8 @@ _INJECT = textwrap.dedent("""
         if name.endswith(".tmp") and f".{kind}." in os.path.basename(name):
             raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
         return real(fd, data)
-    o.os.write = write
-    from mpdem_petsc.cli import main
+    os.write = write  # before anything imports petsc4py: the driver must start PETSc itself
+    from mpdem_petsc.cli.driver import main
     sys.argv = ["mpdem_petsc"] + sys.argv[2:]  # not "-c": petsc4py reads argv[0] as the program
     sys.exit(main(sys.argv[1:]))
 """)

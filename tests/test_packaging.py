@@ -54,14 +54,14 @@ def _run_installed(target, cwd, *args):
 
 
 def test_wheel_ships_every_preset(installed):
-    from mpdem_petsc.scenes import SCENE_NAMES
+    from mpdem_petsc.scene.files import SCENE_NAMES
 
-    presets = installed / "mpdem_petsc" / "presets"
+    presets = installed / "mpdem_petsc" / "scene" / "presets"
     assert sorted(p.stem for p in presets.glob("*.toml")) == sorted(SCENE_NAMES)
     # the installed copy is what runs, and it reads its own presets
     here = installed.parent / "elsewhere"
     here.mkdir(exist_ok=True)
-    r = _run_installed(installed, here, "-c", "import mpdem_petsc.scenes as s; "
+    r = _run_installed(installed, here, "-c", "import mpdem_petsc.scene.resolve as s; "
                        "print(s.__file__); print(s.scene_file_for('fig9'))")
     assert r.returncode == 0, r.stderr
     mod, preset = r.stdout.split()
@@ -98,7 +98,7 @@ def test_ignore_rules_keep_build_products_out_and_figures_in():
         pytest.skip("not a git checkout")
     ignored = ["numpy-2.4.6-cp311-cp311-manylinux_2_28_x86_64.whl", "run.xdmf", "dist/x.tar.gz",
                "build/lib/x.py", "fig9.png", "run.h5"]
-    kept = ["docs/figures/fig9.png", "bench/pareto.png", "docs/DECISIONS.md", "mpdem_petsc/presets/fig9.toml"]
+    kept = ["docs/figures/fig9.png", "bench/pareto.png", "docs/DECISIONS.md", "mpdem_petsc/scene/presets/fig9.toml"]
     r = subprocess.run(["git", "-C", str(ROOT), "check-ignore", "--no-index", *ignored, *kept],
                        capture_output=True, text=True)
     assert sorted(r.stdout.split()) == sorted(ignored)
@@ -182,7 +182,7 @@ def test_reference_checker_finds_what_it_must():
     assert problems("read /work/shared/seed/a.txt", py) == ["/work/", "shared/seed"]  # noref
     assert problems("examples/scenes/fig9.toml", py) == ["examples/scenes/fig9.toml"]  # noref
     assert problems("docs/DECISIONS.md, README.md, ![](docs/figures/fig9.png), bench/*.png", md) == []
-    assert problems("`mpdem_petsc/presets/NAME.toml`; tests/, bench/out/x.json", py) == []
+    assert problems("`mpdem_petsc/scene/presets/NAME.toml`; tests/, bench/out/x.json", py) == []
     assert problems("a line shown on purpose: docs/NOPE.md  # noref", py) == []  # noref
     guide = ROOT / "docs" / "GUIDE.md"
     assert problems("[front page](../README.md), ![](../bench/pareto.png)", guide) == []  # noref

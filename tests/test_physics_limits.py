@@ -20,13 +20,16 @@ import pytest
 
 from mechanics import DenseAxial
 from mpdem_petsc import solve
-from mpdem_petsc.admissible import AxialProblem, smallest_admissible_fx
-from mpdem_petsc.problem import CoupledProblem
-from mpdem_petsc.scenefile import DYNAMIC_SCENES
-from mpdem_petsc.scenes import SCENE_NAMES, SceneError, build_runs, law_of, resolve, section_of
+from mpdem_petsc.system.admissible import AxialProblem, smallest_admissible_fx
+from mpdem_petsc.system.problem import CoupledProblem
+from mpdem_petsc.scene.files import DYNAMIC_SCENES
+from mpdem_petsc.scene.files import SCENE_NAMES
+from mpdem_petsc.errors import SceneError
+from mpdem_petsc.scene.runs import build_runs, law_of, section_of
+from mpdem_petsc.scene.resolve import resolve
 from mpdem_petsc.simulation import Simulation
-from mpdem_petsc.solver import ContactOpeningError, ValidityError
-from mpdem_petsc.validity import QUANTITIES, measures
+from mpdem_petsc.errors import ContactOpeningError, ValidityError
+from mpdem_petsc.model.validity import QUANTITIES, measures
 
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
            OMPI_MCA_rmaps_base_oversubscribe="1")

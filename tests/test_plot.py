@@ -13,7 +13,8 @@ import numpy as np
 import pytest
 
 pytest.importorskip("matplotlib")
-from mpdem_petsc import plot  # noqa: E402
+from mpdem_petsc.plot import command as plot_command
+from mpdem_petsc.plot import static as plot
 
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
 SCENES = ("fig4", "beam", "string", "fig8", "fig9", "fig12", "fig13")
@@ -163,7 +164,7 @@ def test_incomplete_file_is_titled_incomplete(files, tmp_path, keep):
     title = fig.get_suptitle()
     assert f"incomplete: {keep} of 8 steps" in title and "final state" not in title
     assert "solver failure: test" in title
-    out = plot.plot_file(f, str(tmp_path / "part.png"))
+    out = plot_command.plot_file(f, str(tmp_path / "part.png"))
     with open(out, "rb") as fh:
         assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
 
@@ -183,7 +184,7 @@ def test_plot_main_writes_pngs(files, tmp_path):
     import shutil
 
     f = shutil.copy(files["string"], tmp_path / "s.h5")
-    assert plot.main([str(f)]) == 0
+    assert plot_command.main([str(f)]) == 0
     assert (tmp_path / "s.png").stat().st_size > 10_000
 
 
@@ -283,7 +284,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 def test_wave_figure_is_drawn_from_its_data_and_marks_the_overlap():
     """Item 8: docs/img/wave_reflection.png is redrawn from bench/wave_data.json (no 5-minute
     run), and marks the overlap: λ equal to the overlap's length (n̂ + 1)h — B̂ of n̂ elements
-    and the one element of B̃ (`mpdem_petsc.wave`) — for every n̂ drawn."""
+    and the one element of B̃ (`mpdem_petsc.scene.wave`) — for every n̂ drawn."""
     import json
 
     from matplotlib.figure import Figure
@@ -385,7 +386,7 @@ def test_partial_pulse_titles_apart_and_overlap_named(tmp_path):
 def test_full_overlap_has_no_half_empty_zoom(tmp_path):
     """Item 8: in a full overlap the zoom spanned x < 0, where there is nothing (half empty);
     every x–t panel now lies within the string."""
-    from mpdem_petsc import plot_dynamics
+    from mpdem_petsc.plot import dynamic as plot_dynamics
 
     f = _dynamic(tmp_path, "full", "-particles", "51", "-ts_max_steps", "60")
     r = plot_dynamics.read(f)

@@ -1,13 +1,13 @@
-"""The base + increment scheme (`mpdem_petsc.precision`) and the diagnosis of the last
+"""The base + increment scheme (`mpdem_petsc.system.precision`) and the diagnosis of the last
 residual (`CoupledProblem.worst_contact`, `median_overlap`)."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from mpdem_petsc.contact import HertzMindlin
-from mpdem_petsc.partitioning import Layout
-from mpdem_petsc.problem import CoupledProblem
+from mpdem_petsc.model.contact import HertzMindlin
+from mpdem_petsc.model.regions import Layout
+from mpdem_petsc.system.problem import CoupledProblem
 
 from dense import dense_L
 
@@ -99,7 +99,7 @@ def test_linear_rows_of_the_base_are_the_difference_rows():
     float64 pair it is kept in, and it is L (its own contributions summed in extended
     precision) to round-off of L's entries, ~1e-15 of the row's terms |L||x|.  What it avoids, the rounded
     entries' response to a rigid motion, is tests/test_rigid_rows.py's."""
-    from mpdem_petsc.element import MicropolarSection
+    from mpdem_petsc.model.element import MicropolarSection
 
     LD = np.longdouble
     lay = Layout(xp=2 * R * np.arange(41), radius=R, nodes=np.linspace(0.0, 0.4, 9))

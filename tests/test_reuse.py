@@ -6,9 +6,9 @@ import pytest
 from petsc4py import PETSc
 
 from dense import dense_jacobian, dense_residual
-from mpdem_petsc.scenes import resolve
+from mpdem_petsc.scene.resolve import resolve
 from mpdem_petsc.simulation import Simulation
-from mpdem_petsc.solver import LAG_OPTIONS, Solver
+from mpdem_petsc.static.solver import LAG_OPTIONS, Solver
 
 R = PETSc.SNES.ConvergedReason
 EVENTS = ("SNESJacobianEval", "MatLUFactorNum", "MatLUFactorSym")

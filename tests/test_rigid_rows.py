@@ -19,11 +19,11 @@ chain, that was the whole error of the full overlap's q_y at 10⁴-10⁶ spheres
 import numpy as np
 import pytest
 
-from mpdem_petsc import layouts
-from mpdem_petsc.contact import HertzMindlin
-from mpdem_petsc.element import MicropolarSection
-from mpdem_petsc.partitioning import FE_CLAMPED, FIXED, Layout
-from mpdem_petsc.problem import CoupledProblem
+from mpdem_petsc.scene import geometry as layouts
+from mpdem_petsc.model.contact import HertzMindlin
+from mpdem_petsc.model.element import MicropolarSection
+from mpdem_petsc.model.regions import FE_CLAMPED, FIXED, Layout
+from mpdem_petsc.system.problem import CoupledProblem
 
 R = 2.0**-8
 N = 2001

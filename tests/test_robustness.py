@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 
 from mpdem_petsc import solve
-from mpdem_petsc.scenes import SCENE_DIR, SCENE_NAMES, SceneError, resolve, to_toml
+from mpdem_petsc.scene.files import SCENE_DIR, SCENE_NAMES, to_toml
+from mpdem_petsc.errors import SceneError
+from mpdem_petsc.scene.resolve import resolve
 
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
 

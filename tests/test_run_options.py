@@ -13,9 +13,10 @@ import pytest
 from petsc4py import PETSc
 
 import mpdem_petsc.simulation as simulation
-from mpdem_petsc.scenes import SceneError, resolve
+from mpdem_petsc.errors import SceneError
+from mpdem_petsc.scene.resolve import resolve
 from mpdem_petsc.simulation import Simulation, solve
-from mpdem_petsc.solver import RunOptions, run_prefixes
+from mpdem_petsc.static.solver import RunOptions, run_prefixes
 
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
 ENV.pop("PETSC_OPTIONS", None)

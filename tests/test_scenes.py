@@ -12,9 +12,11 @@ import tempfile
 import numpy as np
 import pytest
 
-from mpdem_petsc import layouts
-from mpdem_petsc.partitioning import GHOST, Layout
-from mpdem_petsc.scenes import SCENE_NAMES, SceneError, resolve
+from mpdem_petsc.scene import geometry as layouts
+from mpdem_petsc.model.regions import GHOST, Layout
+from mpdem_petsc.scene.files import SCENE_NAMES
+from mpdem_petsc.errors import SceneError
+from mpdem_petsc.scene.resolve import resolve
 
 
 def test_partial_layout_is_the_reports_for_11_spheres():

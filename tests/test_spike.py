@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
-from mpdem_petsc import seqaij
-from mpdem_petsc.spike import SHIFT_TOL, shifted_pivots
-from mpdem_petsc.substructure import index_runs
+from mpdem_petsc.la import seqaij
+from mpdem_petsc.la.spike import SHIFT_TOL, shifted_pivots
+from mpdem_petsc.la.substructure import index_runs
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 MPIEXEC = shutil.which("mpiexec")

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 
 from mpdem_petsc import solve
-from mpdem_petsc.exact import StringSolution
-from mpdem_petsc.scenes import law_of, resolve
+from mpdem_petsc.model.exact import StringSolution
+from mpdem_petsc.scene.runs import law_of
+from mpdem_petsc.scene.resolve import resolve
 
 
 def _check(res, Fx, Fy, N=21, **kw):

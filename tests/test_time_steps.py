@@ -118,8 +118,8 @@ def test_a_run_that_turns_nan_is_a_failure_not_a_success(monkeypatch):
     """A NaN anywhere in the motion (here: a load history that returns NaN after a few steps)
     ends the run with a solver failure, whatever -allow_large_deformation says; nothing
     non-finite is stored."""
-    from mpdem_petsc import driving
-    from mpdem_petsc.diagnosis import ConvergenceError
+    from mpdem_petsc.dynamic import driving
+    from mpdem_petsc.errors import ConvergenceError
 
     call = driving.LoadHistory.__call__
     monkeypatch.setattr(driving.LoadHistory, "__call__",

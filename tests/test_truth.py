@@ -14,7 +14,7 @@ What is asserted, derived in docs/TRUTH.md:
   * a rod calibrated at one load and run at another carries the wrong secant stiffness over
     the whole continuum: its axial shift is (N_total − 1 − W − s)(1 − (Fx/Fx0) δn0/δn) overlaps
     (±the interface's 4/7), docs/TRUTH.md §8; refitted at the run's load it is the interface's;
-  * every error `python -m mpdem_petsc.truth` prints says what it is relative to.
+  * every error `python -m mpdem_petsc truth` prints says what it is relative to.
 """
 
 import os
@@ -24,11 +24,14 @@ import sys
 import numpy as np
 import pytest
 
-from mpdem_petsc import layouts, solve
-from mpdem_petsc import truth as tr
-from mpdem_petsc.calibrate import calibrate
-from mpdem_petsc.exact import StringSolution
-from mpdem_petsc.scenes import SceneError, law_of, resolve, section_of
+from mpdem_petsc.scene import geometry as layouts
+from mpdem_petsc import solve
+from mpdem_petsc.studies import truth as tr
+from mpdem_petsc.studies.calibration import calibrate
+from mpdem_petsc.model.exact import StringSolution
+from mpdem_petsc.errors import SceneError
+from mpdem_petsc.scene.runs import law_of, section_of
+from mpdem_petsc.scene.resolve import resolve
 
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
 
@@ -101,7 +104,7 @@ def test_truth_comparison_201_spheres_window_20(calibrated, spacings):
     lay = layouts.window_of(p)
     q_t = ((spacings + 1) / 2) * (4 / 3) / (2 * spacings)  # sphere volume over rod volume in B̃
     qtilde = 1.0 - q_t
-    from mpdem_petsc.scenes import build_runs
+    from mpdem_petsc.scene.runs import build_runs
 
     assert build_runs(p)[0].layout.qtilde.max() == pytest.approx(qtilde, rel=1e-12)
     bound = abs(qtilde - 0.5) / qtilde * spacings  # in units of δn
@@ -202,7 +205,7 @@ def test_a_rod_calibrated_at_one_load_shifts_the_window_at_another(calibrated):
 
 def test_the_truth_cli_says_what_each_error_is_relative_to(tmp_path):
     """Every printed error or shift names its reference (issue 20, item 7)."""
-    p = subprocess.run([sys.executable, "-m", "mpdem_petsc.truth", "-window", "20", "-total_particles", "201"],
+    p = subprocess.run([sys.executable, "-m", "mpdem_petsc", "truth", "-window", "20", "-total_particles", "201"],
                        capture_output=True, text=True, env=ENV, timeout=120, cwd=tmp_path)
     assert p.returncode == 0, p.stderr
     lines = [ln for ln in p.stdout.splitlines() if "error" in ln or "shift" in ln]
@@ -219,19 +222,19 @@ def _readme_section():
 
 
 def test_the_readme_command_sequence_gives_the_calibrated_window_error_it_quotes(tmp_path):
-    """calibrate with κ = 0 → scene file → window scene including it → `mpdem_petsc.truth`:
+    """calibrate with κ = 0 → scene file → window scene including it → `mpdem_petsc.studies.truth`:
     the printed error is `truth.compare`'s on the same file, the README quotes it and calls the
     goal "window error ≤ 1 % at W = 20" met or missed as the number says (the hand-tuned rod's,
     by its bending, > 1: 100 %)."""
     run = lambda *a: subprocess.run([sys.executable, "-m", *a], capture_output=True, text=True, env=ENV,  # noqa: E731
                                     timeout=120, cwd=tmp_path)
-    p = run("mpdem_petsc.calibrate", "-fe_kappa", "0", "-fit_output", "k0.toml")
+    p = run("mpdem_petsc", "calibrate", "-fe_kappa", "0", "-fit_output", "k0.toml")
     assert p.returncode == 0, p.stderr
     (tmp_path / "window_k0.toml").write_text('model = "window"\ninclude = "k0.toml"\n')
     got = {}
     for name, args in (("calibrated", ["-scene_file", "window_k0.toml"]),
                        ("hand", ["-window", "20", "-total_particles", "201"])):
-        p = run("mpdem_petsc.truth", *args)
+        p = run("mpdem_petsc", "truth", *args)
         assert p.returncode == 0, p.stderr
         got[name] = float(p.stdout.split("range over the window: displacement ")[1].split()[0])
     c = tr.compare(resolve(scene_file=tmp_path / "window_k0.toml"))
@@ -243,5 +246,5 @@ def test_the_readme_command_sequence_gives_the_calibrated_window_error_it_quotes
     verdict = "met" if got["calibrated"] <= 1e-2 else "missed"
     assert (f"\"window error ≤ 1 % at W = 20\" is **{verdict}** for the displacements "
             f"({100 * got['calibrated']:.2f} %, the commands above") in readme
-    p = run("mpdem_petsc.truth", "-model", "foo")
+    p = run("mpdem_petsc", "truth", "-model", "foo")
     assert p.returncode == 2 and "-model foo: not allowed; allowed: one of window, full" in p.stderr

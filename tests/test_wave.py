@@ -9,14 +9,15 @@ import sys
 import numpy as np
 import pytest
 
-from mpdem_petsc.driving import rod_moduli, timoshenko_omega
-from mpdem_petsc.mass import mass_model
-from mpdem_petsc.models import build_runs, section_of
-from mpdem_petsc.scenes import SceneError, resolve
-from mpdem_petsc.sharp import closed_form_reflection, rod_bands, run_sharp
-from mpdem_petsc.wave import law_of_wave
-from mpdem_petsc.wavemeasure import run_wave
-from mpdem_petsc.wavepacket import chain_at_preload
+from mpdem_petsc.model.chain import rod_moduli, timoshenko_omega
+from mpdem_petsc.system.mass import mass_model
+from mpdem_petsc.scene.runs import build_runs, section_of
+from mpdem_petsc.errors import SceneError
+from mpdem_petsc.scene.resolve import resolve
+from mpdem_petsc.studies.sharp import closed_form_reflection, rod_bands, run_sharp
+from mpdem_petsc.scene.wave import law_of_wave
+from mpdem_petsc.studies.waves import run_wave
+from mpdem_petsc.model.chain import chain_at_preload
 
 ENV = dict(os.environ, PYTHONPATH=os.getcwd())
 
@@ -32,7 +33,7 @@ def test_calibrated_rod_carries_the_chains_long_waves():
     p = scene()
     chain = chain_at_preload(law_of_wave(p), p["de_rho"], p["Fx"])
     sec = section_of(p)
-    from mpdem_petsc.mass import micro_inertia
+    from mpdem_petsc.model.inertia import micro_inertia
 
     assert p["fe_rho"] * sec.area == pytest.approx(chain.m / chain.d, rel=1e-13)
     assert p["fe_rho"] * (sec.inertia + sec.area * micro_inertia(sec)) == pytest.approx(chain.Ip / chain.d, rel=1e-12)
@@ -55,8 +56,9 @@ def test_homogenised_mass_is_the_calibrated_rods_in_the_wave_scene(fe_mass):
     of volume (volume split): ⟨m^e⟩, the spheres' mass spread over the element (eq. 112,
     docs/DECISIONS.md I20.2), is the rod's own m^e there to round-off, so the scene's masses
     and numbers are those it had when ⟨m^e⟩ was read as m^e."""
-    from mpdem_petsc.mass import element_mass, homogenized_mass, sphere_mass
-    from mpdem_petsc.partitioning import R_BAR
+    from mpdem_petsc.model.inertia import element_mass, sphere_mass
+    from mpdem_petsc.system.mass import homogenized_mass
+    from mpdem_petsc.model.regions import R_BAR
 
     p = scene(hat_elements=2)
     lay = build_runs(p)[0].layout

@@ -1,0 +1,339 @@
+"""A dynamic run of one model: the initial state, the PETSc TS, its record and its stops.
+
+    initial state   the static solution under Fx (``-preload``, the run's static `Solver`)
+                    or the undeformed scene, plus the wave packet (``-pulse``, `driving`)
+    TS              options prefix = the run's (the static solver's): ``-ts_type``
+                    (default ``alpha2``: implicit generalized-α, TSALPHA2 with I2Function /
+                    I2Jacobian; ``basicsymplectic``: explicit velocity Verlet, `explicit`),
+                    ``-ts_dt`` (default: half the axial transit time of the smallest cell, at
+                    most 0.25/ω_ex for a packet that excites ω_ex (`excited_frequency`; a
+                    step above it is noted), or 0.9 of the explicit stable step),
+                    ``-ts_max_time`` (default: one crossing
+                    of the scene by the slowest axial wave), ``-ts_max_steps``,
+                    ``-ts_alpha_radius`` (PETSc's default 1: the trapezoidal rule),
+                    ``-ts_monitor`` …; the SNES of each implicit step has this
+                    application's defaults (Newton + bt, LU; a linear scene: Newton without line
+                    search, one factorization for the run)
+                    and reads ``-snes_*``, ``-ksp_*``, ``-pc_*`` like the static solver
+    record          frames every ``-output_every`` steps (0: about 200 in all) and the last
+                    (`dynresults.Frame`); external work and dissipation every step (`energy`)
+    stops           the final time or step count; a stored state outside the models' validity
+                    (`validity`, exit 2; ``-allow_large_deformation`` accepts it); dynamic relaxation (``-relax_tol`` r with
+                    ``-damping`` > 0): ‖R‖ ≤ r‖F_ext‖ (the report's reduced residual, eqs.
+                    122, 125-126) and T ≤ r·max T; a failed step (exit 3, `ConvergenceError`)
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from petsc4py import PETSc
+
+from mpdem_petsc.dynamic import driving
+from mpdem_petsc.dynamic.explicit import ExplicitVerlet, massless_free_dofs
+from mpdem_petsc.dynamic.problem import TS_TYPES, DynamicProblem
+from mpdem_petsc.dynamic.recorder import Recorder
+from mpdem_petsc.dynamic.stability import integrator_note
+from mpdem_petsc.errors import ConvergenceError, SceneError
+from mpdem_petsc.io.frames import DynamicRunResult
+from mpdem_petsc.la.defaults import configure_direct, configure_snes
+from mpdem_petsc.la.petsc import alpha2_params
+from mpdem_petsc.model import chain
+from mpdem_petsc.solvers.diagnosis import KSP_REASONS, SNES_REASONS
+from mpdem_petsc.solvers.loadpath import SolveResult, load_path
+from mpdem_petsc.system.energy import Energies, EnergyBook
+from mpdem_petsc.system.mass import mass_model
+
+TS_REASONS = {v: k for k, v in vars(PETSc.TS.ConvergedReason).items() if isinstance(v, int)}
+
+
+class TimeIntegrator:
+    """The dynamic run of one `CoupledProblem` ``pb`` (its static ``solver`` makes the preload)
+    with the resolved scene parameters ``p`` (module docstring)."""
+
+    def __init__(self, pb, solver, p: dict, *, name: str = "", monitor=None, on_frame=None):
+        self.pb, self.solver, self.p, self.name = pb, solver, p, name
+        self.prefix = solver.prefix
+        self.monitor, self.on_frame = monitor, on_frame
+        lay = pb.layout
+        radius = pb.law.radius if pb.law is not None else None
+        self.mass = mass_model(lay, radius, p.get("de_rho", 2500.0), pb.section, p.get("fe_rho", 2500.0),
+                               p.get("rhat", 0.0), p.get("fe_mass", "consistent") == "lumped")
+        self.history = driving.LoadHistory((p["Fx"], p["Fy"], p.get("M", 0.0)), p["load_history"],
+                                           p["load_time"], p["preload"])
+        self.damping = float(p.get("damping", 0.0))
+        self.dp = DynamicProblem(pb, self.mass, self.damping, self.history)
+        self.energies = Energies(lay, self.mass, pb.law, pb.qhat, pb.K_blocks)
+        load_model = 0 if pb.Np else 1
+        self.book = EnergyBook(pb.nP, pb.load_dofs, load_model)
+        self.result = DynamicRunResult(name, lay, pb.nP, pb.nD, pb.coupled)
+        self.ts = None
+        self.explicit = None
+        self._vecs = []
+        self.recorder = None
+        try:
+            self._check_explicit()
+        except SceneError:
+            self.dp.destroy()
+            raise
+
+    # ------------------------------------------------------------------ initial state
+    def initial_state(self):
+        """Base state (the preload's static solution, or the undeformed scene) and the TS's
+        initial displacement and velocity (the packet) as PETSc vectors (U, V)."""
+        pb, p = self.pb, self.p
+        if p["preload"]:
+            self.solver.solve(load_path(p["Fx"], 0.0, 0.0, p["load_steps"]), SolveResult())
+            self.solver.snes.getKSP().reset()  # its factorization is not needed again: memory
+        else:
+            pb.reset_base(np.zeros(pb.n))
+        self.x_base = pb.base_x.copy()
+        kin0 = tuple(pb.state.base_kin) if pb.Nc and pb.mpisize == 1 else None
+        self.energies.set_reference(self.x_base, kin0)
+        self.overlap = self._reference_overlap()
+        u0, v0 = np.zeros(pb.n), np.zeros(pb.n)
+        if p["pulse"] != "none":
+            width = p["pulse_width"] or 5.0 * driving.spacing(pb.layout)
+            u0, v0, self.result.speeds = driving.pulse_state(
+                pb, self.mass, p.get("fe_rho", 2500.0), p["pulse"], p["pulse_amplitude"], p["pulse_center"], width,
+                p["pulse_wavelength"], self.overlap)
+        U, V = pb.create_vec(), pb.create_vec()
+        r0, r1 = pb.r0, pb.r1
+        U.setArray(pb.to_storage(u0)[r0:r1])
+        V.setArray(pb.to_storage(v0)[r0:r1])
+        self._vecs += [U, V]
+        self.dp.set_time(0.0)
+        return U, V
+
+    def _reference_overlap(self) -> float:
+        pb = self.pb
+        if not pb.Nc:
+            return 0.0
+        if self.p["preload"]:
+            dn = pb.state.base_kin[0]
+            med = float(np.median(dn)) if dn.size else 0.0
+            if pb.mpisize > 1:
+                med = pb.comm.tompi4py().allreduce(med) / pb.mpisize
+            return med
+        m = self.mass.particle_unweighted[0, 0]
+        return chain.reference_overlap(pb.law, max(abs(self.p["Fx"]), abs(self.p["Fy"])),
+                                         abs(self.p["pulse_amplitude"]) if self.p["pulse"] != "none" else 0.0, m)
+
+    def _peak_overlap(self) -> float:
+        """The largest overlap the run's motion can make (`driving.peak_overlap`), 0 without
+        contacts."""
+        pb, p = self.pb, self.p
+        if not pb.Nc:
+            return 0.0
+        m = self.mass.particle_unweighted[0, 0]
+        return chain.peak_overlap(pb.law, abs(p["Fx"]), bool(p["preload"]), p["pulse"],
+                                    p["pulse_amplitude"] if p["pulse"] != "none" else 0.0, p["pulse_wavelength"], m)
+
+    def _check_explicit(self):
+        """Before the run: velocity Verlet needs mass on every freely moving row (r̂ = 1
+        leaves the free B̂ spheres with none, eq. 111; `explicit.massless_free_dofs`)."""
+
+        if self._ts_type() != "basicsymplectic":
+            return
+        n = massless_free_dofs(self.pb, self.dp.M)
+        if n:
+            raise SceneError(
+                f"option -{self.prefix}ts_type basicsymplectic with -rhat {self.p.get('rhat', 0.0):g}: {n} freely moving "
+                "dof(s) carry no mass (r-hat = 1 gives the kinetic energy of the free B-hat spheres to the continuum, "
+                "eqs. 110-113), so the explicit integrator has no acceleration for them; allowed: -rhat in [0, 1) "
+                "with the explicit integrator, or the implicit -ts_type alpha2")
+
+    # ------------------------------------------------------------------ time scales
+    def time_scales(self) -> tuple[float, float]:
+        """(dt, final time) defaults: half the axial transit time of the smallest cell, one
+        crossing of the scene by the slowest axial wave."""
+        pb = self.pb
+        c_de, c_fe = driving.wave_speeds(pb, self.mass, self.p.get("fe_rho", 2500.0), 0, 1.0, self.overlap)
+        speeds = [c for c in (c_de, c_fe) if c]
+        if not speeds:
+            raise SceneError("no wave speed: the scene has no stiffness at rest (give -preload or a load)")
+        h = driving.spacing(pb.layout)
+        lo, hi = driving.extent(pb.layout)
+        return 0.5 * h / max(speeds), (hi - lo) / min(speeds)
+
+    def excited_frequency(self, U, V) -> float:
+        """ω_ex (rad/s) of the initial state (issue 20, item 4): the largest of the frequency
+        below which 99.9 % of the packet's energy lies (its profile's spectrum on its branch,
+        `driving.excited_branch_omega`, for each model it lies on) and the
+        energy-weighted rms frequencies of its velocity and displacement shapes against the
+        run's own operators (`driving.rayleigh_omega`: what any part of the state on a higher
+        branch adds).  0 without a packet."""
+        p, pb = self.p, self.pb
+        if p["pulse"] == "none":
+            return 0.0
+        u0 = pb.to_logical(pb.gather_all(U))
+        v0 = pb.to_logical(pb.gather_all(V))
+        width = p["pulse_width"] or 5.0 * driving.spacing(pb.layout)
+        w_de, w_fe = driving.excited_branch_omega(pb, self.mass, p.get("fe_rho", 2500.0), p["pulse"], width,
+                                                  p["pulse_wavelength"], self.overlap)
+        amp = np.abs(v0)
+        on_de = pb.Np and amp[: pb.nP].max(initial=0.0) > 0.0
+        on_fe = pb.Ne and amp[pb.oD : pb.oZ].max(initial=0.0) > 0.0
+        w = max(w_de if on_de and w_de else 0.0, w_fe if on_fe and w_fe else 0.0)
+        scale = 1e-4 * (self.overlap if pb.Nc and self.overlap > 0.0 else 1e-6 * driving.spacing(pb.layout))
+        nd = pb.oZ
+        for shape in (v0, u0):
+            sh = np.zeros(pb.n)
+            sh[:nd] = shape[:nd]
+            w = max(w, driving.rayleigh_omega(self.energies, self.x_base, sh, scale))
+        return float(w)
+
+    def _judge_resolution(self, dt: float):
+        """Record ω_ex and ω_ex·Δt; a step that does not resolve the excited band (ω_ex·Δt above
+        `driving.RESOLVED_OMEGA_DT`) is said on stdout (the summary) and in the results file."""
+        w = getattr(self, "omega_excited", 0.0)
+        self.result.omega_excited = w or None
+        if not w:
+            return
+        wdt = w * dt
+        self.result.omega_dt = wdt
+        if wdt > driving.RESOLVED_OMEGA_DT:
+            self.result.dt_note = (
+                f"the time step {dt:.4g} s does not resolve the frequencies the initial state excites: "
+                f"omega_ex*dt = {wdt:.3g} > {driving.RESOLVED_OMEGA_DT:g} (omega_ex = {w:.4g} rad/s; the trapezoidal "
+                f"rule's frequency error there ~ (omega dt)^2/12 = {wdt * wdt / 12:.2g}); a step <= "
+                f"{driving.RESOLVED_OMEGA_DT / w:.4g} s resolves them")
+
+    # ------------------------------------------------------------------ the TS
+    def _ts_type(self) -> str:
+        opts = PETSc.Options()
+        kind = opts.getString(self.prefix + "ts_type", "alpha2") if opts.hasName(self.prefix + "ts_type") \
+            else "alpha2"
+        if kind not in TS_TYPES:
+            raise SceneError(f"option -{self.prefix}ts_type {kind}: not a time integrator of this application; "
+                             "allowed: alpha2 (implicit generalized-alpha, the default) or basicsymplectic "
+                             "(explicit velocity Verlet)")
+        return kind
+
+    def _configure_snes(self, snes):
+        pb = self.pb
+        # a linear scene: Newton's first step is the answer; no line search, and its matrix,
+        # unchanged, keeps one factorization for the whole run (`DynamicProblem.I2Jacobian`).
+        # (Not ksponly: TSALPHA2 takes the new rates from the last residual evaluation, which
+        # ksponly makes at the initial guess.)
+        configure_snes(snes, "dynamic", pb.is_linear)
+        configure_direct(snes.getKSP(), "dynamic", pb.mpisize)
+        scale = max(float(np.linalg.norm(self.history.target)), self._inertia_scale(), 1e-300)
+        snes.setTolerances(rtol=1e-10, atol=1e-13 * scale, stol=1e-14, max_it=50)
+        snes.setConvergenceHistory(length=200, reset=True)
+
+    def _inertia_scale(self) -> float:
+        """A force scale of the packet: mass·velocity/time step (N)."""
+        if self.p["pulse"] == "none":
+            return 0.0
+        m = float(np.max(self.mass.particle_unweighted)) if self.pb.Np else float(
+            np.max(np.abs(self.mass.blocks_unweighted)))
+        return m * abs(self.p["pulse_amplitude"]) / self._dt0
+
+    def make_ts(self, U, V):
+        """The TS of the module docstring, configured from the options database."""
+        pb = self.pb
+        kind = self._ts_type()
+        self.kind = kind
+        dt0, t_end = self.time_scales()
+        self.omega_excited = self.excited_frequency(U, V)
+        if self.omega_excited and type(self).time_scales is TimeIntegrator.time_scales:
+            dt0 = min(dt0, driving.RESOLVED_OMEGA_DT / self.omega_excited)  # the default resolves the packet
+        ts = PETSc.TS().create(comm=pb.comm)
+        self.ts = ts
+        ts.setOptionsPrefix(self.prefix)
+        ts.setType(kind)
+        ts.setProblemType(PETSc.TS.ProblemType.NONLINEAR)
+        ts.setTime(0.0)
+        ts.setMaxTime(t_end)
+        ts.setMaxSteps(10**9)
+        ts.setExactFinalTime(PETSc.TS.ExactFinalTime.STEPOVER)
+        ts.setErrorIfStepFails(False)
+        if kind == "alpha2":
+            self._dt0 = dt0
+            self._configure_snes(ts.getSNES())
+            F = pb.create_vec()
+            self._vecs.append(F)
+            ts.setI2Function(self.dp.I2Function, F)
+            ts.setI2Jacobian(self.dp.I2Jacobian, self.dp.J, self.dp.J)
+            ts.setSolution2(U, V)
+            ts.setTimeStep(dt0)
+            self.X = U
+        else:
+
+            self.explicit = ExplicitVerlet(self.dp)
+            self._dt0 = min(self.explicit.stable_dt(self.damping, U=U, overlap_floor=self._peak_overlap()) * 0.9, dt0)
+            self.X = self.explicit.setup(ts, U, V)
+            ts.setTimeStep(self._dt0)
+        ts.setFromOptions()
+        if ts.getType() != kind:  # (a -ts_type in the database under another spelling)
+            raise SceneError(f"option -{self.prefix}ts_type: allowed alpha2 or basicsymplectic, got {ts.getType()}")
+        if self.explicit is not None:
+            self.explicit.check_dt(ts.getTimeStep(), self.prefix)
+            self.result.dt_stable = self.explicit.dt_stable
+        self.alpha = alpha2_params(ts) if kind == "alpha2" else (0.5, 0.5, 0.5, 0.0)
+        self.result.integrator = kind
+        self.result.dt = ts.getTimeStep()
+        self._judge_resolution(self.result.dt)
+        n_est = int(np.ceil(min(ts.getMaxTime() / max(ts.getTimeStep(), 1e-300), ts.getMaxSteps())))
+        every = int(self.p.get("output_every", 0)) or max(1, n_est // 200)
+        self.recorder = Recorder(self, every, max(1, min(200, n_est // 10)))
+        ts.setMonitor(self.recorder.monitor_step)
+        ts.setPostStep(self.recorder.post_step)
+
+        integrator_note(self, getattr(self, "notify", None))
+        return ts
+
+    # ------------------------------------------------------------------ monitor
+    # ------------------------------------------------------------------ run
+    def run(self) -> DynamicRunResult:
+        t0 = time.perf_counter()
+        U, V = self.initial_state()
+        ts = self.make_ts(U, V)
+        t1 = time.perf_counter()
+        try:
+            ts.solve(self.X)
+        finally:
+            t2 = time.perf_counter()
+            self.result.seconds, self.result.ts_seconds = t2 - t0, t2 - t1
+        reason = ts.getConvergedReason()
+        if self.recorder.error is not None:
+            raise self.recorder.error
+        if reason < 0:
+            raise self._failure(reason)
+        self.result.complete = True
+        if reason != PETSc.TS.ConvergedReason.CONVERGED_USER or not self.result.stop_reason:
+            self.result.stop_reason = TS_REASONS.get(reason, str(reason))
+        return self.result
+
+    def _failure(self, reason):
+        ts = self.ts
+        snes = ts.getSNES()
+        hist = np.array(snes.getConvergenceHistory()[0], dtype=float) if self.explicit is None else np.zeros(0)
+        t = ts.getTime()
+        k = ts.getStepNumber()
+        kr = snes.getKSP().getConvergedReason()
+        sr = snes.getConvergedReason()
+        exc = ConvergenceError(
+            f"time step {k + 1} from t = {t:.6g} s (dt = {ts.getTimeStep():.3g} s) failed: TS reason "
+            f"{TS_REASONS.get(reason, reason)}", reason=sr, reason_name=SNES_REASONS.get(sr, str(sr)), step=k + 1,
+            load=self.history(t), iterations=snes.getIterationNumber(), history=hist,
+            ksp_reason=KSP_REASONS.get(kr, kr))
+        exc.step_kind = "time step"
+        return exc
+
+    def destroy(self):
+        if self.ts is not None:
+            self.ts.destroy()
+            self.ts = None
+        if self.explicit is not None:
+            self.explicit.destroy()
+            self.explicit = None
+        for v in self._vecs:
+            v.destroy()
+        self._vecs = []
+        self.dp.destroy()
+
+
+__all__ = ["TimeIntegrator", "TS_REASONS"]

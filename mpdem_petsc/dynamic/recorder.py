@@ -1,0 +1,190 @@
+"""The record of a dynamic run (`integrator`): what the TS monitor and post-step do.
+
+Every step: the external work and dissipation (`energy.EnergyBook`), and a check that the
+state, the rates and the work are finite (a NaN or Inf ends the run, exit 3, whatever
+``-allow_large_deformation`` says).  Every
+``-output_every`` steps and the last: a frame (`dynresults.Frame`: state, rate, energies by
+model and region) and the validity check of the stored state (`validity`, exit 2 unless
+``-allow_large_deformation``).  Every 10 steps with ``-relax_tol``: dynamic relaxation's stop,
+‖R‖ ≤ tol‖F_ext‖ (the report's reduced residual, eqs. 122, 125-126) and T ≤ tol·max T.  Every
+few hundred steps: the progress line (`TimeRecord`).
+
+A stop is requested from the monitor but set by the post-step: TSSolve resets a reason set
+in a monitor (TSStep starts with it), and an exception raised in a TS callback comes back as
+a bare PETSc error, so a validity failure is kept and raised after TSSolve returns.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from petsc4py import PETSc
+
+from mpdem_petsc.dynamic.stability import GrowthGuard
+from mpdem_petsc.errors import ConvergenceError, ValidityError
+from mpdem_petsc.io.frames import Frame
+from mpdem_petsc.model.validity import check_state
+from mpdem_petsc.solvers.diagnosis import SNES_REASONS
+from mpdem_petsc.system.postprocess import reduced_residual
+
+
+class TimeRecord:
+    """What the progress line shows (`cli`): time, step size, Newton iterations since the
+    last line, relative energy balance error, wall seconds."""
+
+    def __init__(self, step, time_, dt, iterations, balance, seconds, note=""):
+        self.step, self.time, self.dt, self.iterations = step, time_, dt, iterations
+        self.balance, self.seconds, self.note = balance, seconds, note
+
+
+class Recorder:
+    """The TS monitor and post-step of a `integrator.TimeIntegrator` ``run`` (module docstring);
+    its frames go to ``run.result``."""
+
+    def __init__(self, run, every: int, progress_every: int):
+        self.run, self.every, self.progress_every = run, every, progress_every
+        self.pb, self.p, self.result = run.pb, run.p, run.result
+        self.energies, self.book, self.history = run.energies, run.book, run.history
+        self.monitor, self.on_frame = run.monitor, run.on_frame
+        self.alpha_f = run.alpha[1]
+        self.x_base = run.x_base
+        self._stop, self.error = False, None
+
+        self.guard = GrowthGuard(self)  # energy that grows without a source ends the run (exit 3)
+        if not self.guard.conservative:
+            self.result.balance_note = self.guard.nonconservative_note()
+
+    def _state(self, X):
+        pb = self.pb
+        if self.run.explicit is not None:
+            U, V = self.run.explicit.split(X)
+        else:
+            U, V = self.run.ts.getSolution2()
+        u = pb.to_logical(pb.gather_all(U))
+        v = pb.to_logical(pb.gather_all(V))
+        return self.x_base + u, v, U
+
+    def _frame(self, t, x, v, U):
+        pb = self.pb
+        kin = None
+        if U is not None and pb.Nc and pb.mpisize == 1:
+            k = pb.state.kinematics(U)
+            kin = (k.dn, k.dt, k.wsum, k.wdiff)
+        nd = pb.oZ
+        return Frame(float(t), x[:nd].copy(), v[:nd].copy(), self.energies.kinetic(v),
+                     self.energies.potential(x, kin), self.book.work.copy(), self.book.dissipated.copy(),
+                     int(self.run.ts.getSNESIterations()) if self.run.explicit is None else 0,
+                     excess=self.energies.potential_excess(x, kin))
+
+    def monitor_step(self, ts, k, t, X):
+        if k == 0 and self.result.frames:  # TSSolve's call after a failed first step
+            return
+        x, v, U = self._state(X)
+        last = ts.getConvergedReason() != 0  # (TSSolve monitors the last step after its loop)
+        if k == 0:
+            self._t0 = time.perf_counter()
+            self._prev = (t, x, v)
+            self._store(self._frame(t, x, v, U))
+            f0 = self.result.frames[0]
+            self._E0 = float(f0.kinetic.sum() + f0.potential.sum())
+            self._T0 = float(f0.kinetic.sum())
+            self._Tmax = self._T0
+            self._its_line = 0
+            self.guard.start(f0)
+            return
+        tp, xp, vp = self._prev
+        af = self.alpha_f
+        self.book.step(xp, x, vp, v, self.history(tp + af * (t - tp)), af, self.run.damping, self.run.mass,
+                       self.pb.nD)
+        self._prev = (t, x, v)
+        self.result.steps_taken = k
+        if self._not_finite(k, t, x, v):
+            return
+        if self.error is None and (k % self.guard.every == 0 or k % self.every == 0 or last):
+            self.error = self.guard.check(k, t, x, v, U)
+            self._stop = self._stop or self.error is not None
+        frame = None
+        if k % self.every == 0 or last:
+            frame = self._frame(t, x, v, U)
+            self._store(frame)
+            self._check_validity(k, t, x)
+        if self.p.get("relax_tol", 0.0) > 0.0 and not self._stop and (k % 10 == 0 or last):
+            frame = frame or self._frame(t, x, v, U)
+            self._relaxed(t, x, frame)
+        if self.monitor is not None and (k % self.progress_every == 0 or last):
+            frame = frame or self._frame(t, x, v, U)
+            its = frame.iterations - self._its_line
+            self._its_line = frame.iterations
+            self.monitor(k, TimeRecord(k, t, ts.getTimeStep(), its, self._balance(frame),
+                                    time.perf_counter() - self._t0))
+
+    def _not_finite(self, k, t, x, v) -> bool:
+        """A NaN or Inf in the state, the rate or the work ends the run (exit 3, ConvergenceError),
+        whatever -allow_large_deformation says: no run completes with a non-finite result
+        (issue 20, item 3).  The state that is not finite is not stored."""
+        if np.isfinite(self.book.work).all() and np.isfinite(x).all() and np.isfinite(v).all():
+            return False
+        if self.error is not None and getattr(self.error, "not_finite", False):
+            return True  # (TSSolve's monitor call after its loop: the same step again)
+
+        dt = self.run.ts.getTimeStep()
+        self.error = ConvergenceError(
+            f"time step {k} at t = {t:.6g} s: the state is not finite (NaN or Inf, dt = {dt:.3g} s): the integration "
+            "is unstable or a load is not finite; try a smaller -ts_time_step",
+            reason=0, reason_name=SNES_REASONS.get(0, "0"), step=k, load=self.history(t), iterations=0,
+            history=np.zeros(0))
+        self.error.step_kind = "time step"
+        self.error.not_finite = True
+        self._stop = True
+        return True
+
+    def _check_validity(self, k, t, x):
+        """A stored state outside the models' validity (`validity`) ends the run (exit 2) unless
+        -allow_large_deformation; raised after TSSolve returns (an exception inside a TS
+        callback would come back as a bare PETSc error)."""
+
+        if self.p.get("allow_large_deformation") or self.error is not None:
+            return
+        try:
+            check_state(self.pb, x, step=k, load=self.history(t))
+        except ValidityError as exc:
+            self.error = ValidityError(str(exc).replace(f"load step {k} ", f"time step {k} at t = {t:.6g} s "),
+                                        quantity=exc.quantity, value=exc.value, bound=exc.bound, index=exc.index,
+                                        step=k, load=exc.load)
+            self._stop = True
+
+    def _store(self, frame):
+        self.result.frames.append(frame)
+        if self.on_frame is not None:
+            self.on_frame(self.result)
+
+    def _balance(self, f) -> float:
+        """|T + U + D - W - (T + U)(0)| relative to the energy put in (T(0), |W|, max T)."""
+        e = float(f.kinetic.sum() + f.potential.sum() + f.dissipated.sum() - f.work.sum()) - self._E0
+        scale = max(self._T0, abs(float(f.work.sum())), self._Tmax, 1e-300)
+        return abs(e) / scale
+
+    def _relaxed(self, t, x, frame) -> bool:
+        """Dynamic relaxation's stop (module docstring); sets the TS's reason when met."""
+
+        T = float(frame.kinetic.sum())
+        self._Tmax = max(self._Tmax, T)
+        F = self.history(t)
+        self.pb.set_load(F)
+        self.run.dp._load_now = F
+        RQ, RD = reduced_residual(self.pb, x)
+        r = float(np.sqrt(RQ @ RQ + RD @ RD))
+        tol = self.p["relax_tol"]
+        if r <= tol * max(float(np.linalg.norm(F)), 1e-300) and T <= tol * self._Tmax:
+            self._stop = True  # TSSolve resets a reason set in a monitor: the post-step sets it
+            self.result.stop_reason = f"relaxed: |R| = {r:.3e} N, T = {T:.3e} J at t = {t:.6g} s"
+            return True
+        return False
+
+    def post_step(self, ts):
+        if self._stop:
+            ts.setConvergedReason(PETSc.TS.ConvergedReason.CONVERGED_USER)
+
+
+__all__ = ["Recorder", "TimeRecord"]

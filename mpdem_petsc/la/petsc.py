@@ -1,0 +1,159 @@
+"""The PETSc C library where petsc4py does not reach: every ctypes call of mpdem_petsc, and the
+PETSc log events (``-log_view``) the modules time their phases with.
+
+The library is opened once (`library`; the one cache of it).  Each wrapper names the PETSc
+function it calls; a wrapper that cannot reach the library returns the documented fallback
+(False, or PETSc's default) rather than failing, except where no fallback exists
+(`seqaij_arrays`, `update_mpiaij`).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import glob
+import os
+import re
+
+import numpy as np
+import petsc4py
+from petsc4py import PETSc
+
+__all__ = ["alpha2_params", "library", "logged", "petsc_message", "seqaij_arrays",
+           "set_function_domain_error", "set_lag_jacobian", "set_velocity_verlet", "update_mpiaij"]
+
+_LIBRARY: list = []  # [CDLL or None] once opened
+
+
+def library():
+    """The PETSc shared library petsc4py was built against (ctypes.CDLL), or None."""
+    if not _LIBRARY:
+        _LIBRARY.append(_open())
+    return _LIBRARY[0]
+
+
+def _open():
+    pdir = petsc4py.get_config()["PETSC_DIR"]
+    parch = petsc4py.get_config().get("PETSC_ARCH", "") or ""
+    for pattern in (
+        os.path.join(pdir, parch, "lib", "libpetsc.so*"),
+        os.path.join(pdir, "lib", "libpetsc.so*"),
+    ):
+        for path in sorted(glob.glob(pattern), key=len, reverse=True):
+            try:
+                lib = ctypes.CDLL(path)
+                getattr(lib, "SNESSetFunctionDomainError")
+                return lib
+            except (OSError, AttributeError):
+                continue
+    return None
+
+
+def _pint():
+    return ctypes.c_int64 if np.dtype(PETSc.IntType).itemsize == 8 else ctypes.c_int32
+
+
+def _function(name: str, argtypes, restype=ctypes.c_int):
+    """The C function ``name`` with its signature set, or None without the library."""
+    lib = library()
+    if lib is None:
+        return None
+    fn = getattr(lib, name)
+    fn.argtypes, fn.restype = argtypes, restype
+    return fn
+
+
+def set_function_domain_error(snes: PETSc.SNES) -> bool:
+    """SNESSetFunctionDomainError (not wrapped by petsc4py): the line search backtracks."""
+    fn = _function("SNESSetFunctionDomainError", [ctypes.c_void_p])
+    if fn is None:
+        return False
+    fn(ctypes.c_void_p(snes.handle))
+    return True
+
+
+def set_lag_jacobian(snes: PETSc.SNES, lag: int) -> bool:
+    """SNESSetLagJacobian (not wrapped by petsc4py): -1 reuses the current Jacobian and its
+    factorization at the next iteration, 1 computes one at every iteration.  False when the
+    PETSc library cannot be reached from here (then nothing is reused)."""
+    fn = _function("SNESSetLagJacobian", [ctypes.c_void_p, _pint()])
+    if fn is None:
+        return False
+    return fn(snes.handle, int(lag)) == 0
+
+
+def update_mpiaij(mat: PETSc.Mat, values: np.ndarray):
+    """MatUpdateMPIAIJWithArray (not wrapped by petsc4py): new values of a matrix made by
+    MatCreateMPIAIJWithArrays, in its CSR order."""
+    fn = _function("MatUpdateMPIAIJWithArray", [ctypes.c_void_p, ctypes.c_void_p])
+    v = np.ascontiguousarray(values, dtype=PETSc.ScalarType)
+    if fn(mat.handle, v.ctypes.data):
+        raise PETSc.Error(1)
+
+
+def alpha2_params(ts: PETSc.TS) -> tuple[float, float, float, float]:
+    """(α_m, α_f, γ, β) of a TSALPHA2 (TSAlpha2GetParams; petsc4py's getAlphaParams is
+    TSALPHA's)."""
+    fn = _function("TSAlpha2GetParams", [ctypes.c_void_p] + [ctypes.POINTER(ctypes.c_double)] * 4)
+    if fn is None:  # PETSc's default: the trapezoidal rule
+        return 0.5, 0.5, 0.5, 0.25
+    vals = [ctypes.c_double() for _ in range(4)]
+    if fn(ctypes.c_void_p(ts.handle), *(ctypes.byref(v) for v in vals)) != 0:
+        raise RuntimeError("TSAlpha2GetParams failed")
+    return tuple(float(v.value) for v in vals)
+
+
+def set_velocity_verlet(ts: PETSc.TS) -> None:
+    """TSBasicSymplecticSetType(ts, "2") (not wrapped by petsc4py); -ts_basicsymplectic_type wins."""
+    fn = _function("TSBasicSymplecticSetType", [ctypes.c_void_p, ctypes.c_char_p])
+    if fn is not None:
+        fn(ctypes.c_void_p(ts.handle), b"2")
+
+
+def seqaij_arrays(mat: PETSc.Mat, nnz: int | None):
+    """Numpy views of (i, j, a) of a SeqAIJ (MatSeqAIJGetCSRAndMemType; ``nnz`` entries of j and
+    a; i[n] when None), valid while the matrix lives and is not preallocated again."""
+    if PETSc.ScalarType is not np.float64:
+        raise TypeError("seqaij: a real double-precision PETSc is needed")
+    pint = ctypes.POINTER(_pint())
+    fn = _function("MatSeqAIJGetCSRAndMemType", [ctypes.c_void_p, ctypes.POINTER(pint), ctypes.POINTER(pint),
+                                                 ctypes.POINTER(ctypes.POINTER(ctypes.c_double)), ctypes.c_void_p])
+    if fn is None:
+        raise RuntimeError("the PETSc library cannot be opened with ctypes")
+    pi, pj, pa = pint(), pint(), ctypes.POINTER(ctypes.c_double)()
+    err = fn(ctypes.c_void_p(mat.handle), ctypes.byref(pi), ctypes.byref(pj), ctypes.byref(pa), None)
+    if err:
+        raise PETSc.Error(err)
+    n = mat.getSize()[0]
+    ia = np.ctypeslib.as_array(pi, shape=(n + 1,))
+    nnz = int(ia[n]) if nnz is None else int(nnz)
+    if nnz == 0:
+        return ia, np.zeros(0, dtype=PETSc.IntType), np.zeros(0)
+    return ia, np.ctypeslib.as_array(pj, shape=(nnz,)), np.ctypeslib.as_array(pa, shape=(nnz,))
+
+
+def petsc_message(exc) -> str:
+    """The last line of PETSc's own message of a PETSc.Error (not its traceback)."""
+    lines = [ln.split("] ", 1)[-1].strip() for ln in str(exc).splitlines()[1:]]
+    lines = [ln for ln in lines if ln and not re.match(r"^\w+\(\) at \S+:\d+$", ln)]
+    return lines[-1] if lines else f"PETSc error code {getattr(exc, 'ierr', '?')}"
+
+
+class logged:
+    """Context manager: a PETSc log event around a block (shows in -log_view and in
+    `PETSc.Log.Event(name).getPerfInfo()`, which the benchmarks read)."""
+
+    _events: dict = {}
+
+    def __init__(self, name: str):
+        ev = self._events.get(name)
+        if ev is None:
+            ev = self._events[name] = PETSc.Log.Event(name)
+        self.event = ev
+
+    def __enter__(self):
+        self.event.begin()
+        return self
+
+    def __exit__(self, *exc):
+        self.event.end()
+        return False

@@ -1,0 +1,480 @@
+"""Where every contact force goes: the nonlinear rows F_w^DE(P) of the augmented system.
+
+Contact ε (0 ≤ ε < Nc) joins sphere α = ε and sphere β = ε + 1; its force vector
+f_ε = (f_x^α, f_y^α, f_ω^α, f_x^β, f_y^β, f_ω^β) (eq. 62, `contact.HertzMindlin.forces`)
+acts on the six particle dofs ``ContactMap.dofs[ε]``.  Weighted by the contact's energy
+weight w (1 in B^DE, 1 - q̂_c in B̂ and B̃; eqs. 114-115), it lands in these rows of x = [P, Ď, Z]:
+
+    free particle dof q         + w f            (F_w^DE,Q of R^Q, eq. 122 / 125)
+    ghost particle dof q̂        + w N f  on each free FE dof D it interpolates   (N_Q̂Dᵀ F_w^DE,Q̂, eq. 126)
+                                - w N f  on the Z row of each D̂ dof               (-N_Q̂D̂ᵀ F_w^DE,Q̂, Z rows)
+    fixed particle dof          nowhere (its row is k_s P)
+
+`ContactMap` lists these contributions as *entries* (one per contact component and target
+row); `LocalContacts` is the share of the entries a rank assembles (target rows it owns)
+with the particle values it reads.  Residual rows: ``bincount(row, weight·f.ravel()[force_index])``;
+Jacobian rows: weight × the tangent entries of that force component (`ContactJacobian`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mpdem_petsc.model.contact import TANGENT_COL, TANGENT_ROW
+from mpdem_petsc.model.regions import FE_FREE, FE_PRESCRIBED
+
+__all__ = ["Kinematics", "contact_kinematics", "ContactMap", "build_contact_map", "LocalContacts",
+           "localize", "ContactJacobian"]
+
+
+#: up to this many missing direct entries are counted one by one (else a binary search)
+_FEW_MISSING = 16
+#: contacts per block of the Jacobian's refill (their 28 entries stay in cache: ~1 MB)
+_BLOCK = 4096
+
+
+def _chunks(n: int, size: int = 1 << 16):
+    for a in range(0, n, size):
+        yield a, min(a + size, n)
+
+
+#: the rows of the (28, nl) tangent entries of each force component (TANGENT_ROW is sorted)
+_SPANS = [(int(np.searchsorted(TANGENT_ROW, c)), int(np.searchsorted(TANGENT_ROW, c, side="right")))
+          for c in range(6)]
+
+
+@dataclass
+class Kinematics:
+    """Relative kinematics of contacts (eqs. 60-61): normal overlap δn, tangential
+    displacement δt, rotation sum ω^α+ω^β and difference ω^α-ω^β."""
+
+    dn: np.ndarray
+    dt: np.ndarray
+    wsum: np.ndarray
+    wdiff: np.ndarray
+
+
+def contact_kinematics(law, P) -> Kinematics:
+    """Kinematics of every contact from the (Np, 3) particle states P (serial, absolute)."""
+    return Kinematics(*law.kinematics(P[:-1], P[1:]))
+
+
+@dataclass(frozen=True)
+class ContactMap:
+    """Every contribution of a contact force to the residual, in logical numbering.
+
+    Entry t adds ``weight[t] * f[contact[t], component[t]]`` to row ``row[t]`` of x = [P, Ď, Z];
+    entries are sorted by contact, then component, then target (``force_index`` increasing).
+    """
+
+    #: (Nc, 6) the logical particle dofs of α's then β's (q_x, q_y, ω): the columns of a
+    #: contact's tangent, and the dofs its force acts on
+    dofs: np.ndarray
+    #: (T,) the contact of each entry (non-decreasing)
+    contact: np.ndarray
+    #: (T,) which of the six components of f_ε (0-2 on α, 3-5 on β)
+    component: np.ndarray
+    #: (T,) the logical row the entry adds to (a free particle dof, a free FE dof or a Z row)
+    row: np.ndarray
+    #: (T,) energy weight of the contact (eqs. 114-115) × the target coefficient (1, ±N)
+    weight: np.ndarray
+
+    @property
+    def Nc(self) -> int:
+        return self.dofs.shape[0]
+
+    @property
+    def force_index(self) -> np.ndarray:
+        """(T,) index of each entry's force component in ``f.ravel()`` for f of shape (Nc, 6)."""
+        return 6 * self.contact + self.component
+
+    @property
+    def column_dofs(self) -> np.ndarray:
+        """(T, 6) logical particle dofs of the tangent row of every entry."""
+        return self.dofs[self.contact]
+
+
+def _targets(dm, G):
+    """(particle dof, logical row, coefficient) of every place a particle dof's force goes
+    (module docstring); G: the ghost interpolation triplets N_Q̂D̂, N_Q̂D."""
+    free = dm.free_particle_dofs()
+    tp, tr, tw = [free], [free], [np.ones(free.size)]
+    if dm.Ne and G.rows.size:
+        role = dm.fe_role[G.cols]
+        m = role == FE_FREE
+        tp.append(G.rows[m])
+        tr.append(dm.fe_index(G.cols[m]))
+        tw.append(G.vals[m])
+        m = role == FE_PRESCRIBED
+        tp.append(G.rows[m])
+        tr.append(dm.z_index_of_fe(G.cols[m]))
+        tw.append(-G.vals[m])
+    tp, tr, tw = np.concatenate(tp), np.concatenate(tr), np.concatenate(tw)
+    order = np.argsort(tp, kind="stable")
+    return tp[order], tr[order], tw[order]
+
+
+def build_contact_map(dm, Nc: int, contact_weights, G) -> ContactMap:
+    """The `ContactMap` of ``Nc`` contacts with (Nc, 3) energy weights ``contact_weights``
+    (`Layout.contact_weights`) and the ghost interpolation G."""
+    idt = np.int32 if dm.n < np.iinfo(np.int32).max else np.int64
+    if not Nc:
+        e = np.zeros(0, idt)
+        return ContactMap(np.zeros((0, 6), idt), e, np.zeros(0, np.int8), e, np.zeros(0))
+    c = np.arange(Nc, dtype=idt)
+    dofs = np.concatenate([3 * c[:, None] + np.arange(3, dtype=idt), 3 * (c[:, None] + 1) + np.arange(3, dtype=idt)],
+                          axis=1)
+    if not (dm.Ne and G.rows.size):  # no ghosts: a free particle dof's force goes to its own row
+        free = np.zeros(dm.nP, dtype=bool)
+        free[dm.free_particle_dofs()] = True
+        pc = dofs.ravel()
+        rep = np.flatnonzero(free[pc])
+        contact, component = np.divmod(rep, 6)
+        weight = contact_weights[contact, component % 3]
+        return ContactMap(dofs, contact.astype(idt), component.astype(np.int8), pc[rep].astype(idt), weight)
+    tp, tr, tw = _targets(dm, G)
+    counts = np.bincount(tp, minlength=dm.nP)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    pc = dofs.ravel()
+    nt = counts[pc]  # targets of every (contact, component)
+    rep = np.repeat(np.arange(pc.size), nt)  # its force index, once per target
+    within = np.arange(rep.size) - np.repeat(np.cumsum(nt) - nt, nt)
+    tidx = starts[pc[rep]] + within
+    contact, component = np.divmod(rep, 6)
+    weight = tw[tidx] * contact_weights[contact, component % 3]
+    return ContactMap(dofs, contact.astype(idt), component.astype(np.int8), tr[tidx].astype(idt), weight)
+
+
+@dataclass(frozen=True)
+class LocalContacts:
+    """The entries of a `ContactMap` this rank assembles (their target rows are owned) and
+    the particle values it reads for them (its own and other ranks' rows)."""
+
+    #: (Tl,) indices into the ContactMap's entries
+    entries: np.ndarray
+    #: (nl,) global numbers of the contacts these entries need, increasing
+    contacts: np.ndarray
+    #: (Tl,) target row of each entry, local storage index (storage row - r0)
+    row: np.ndarray
+    #: (Tl,) weight of each entry (ContactMap.weight[entries])
+    weight: np.ndarray
+    #: (Tl,) index of each entry's force component in ``f.ravel()`` for the local forces
+    #: f (nl, 6) of ``contacts``
+    force_index: np.ndarray
+    #: (ng,) storage indices of the particle dofs the contacts read (a `dofmap.Gather`)
+    gathered: np.ndarray
+    #: (nl, 3) positions in the gathered values of sphere α's (q_x, q_y, ω), per contact
+    #: (None when `consecutive`: see `alpha`)
+    alpha_index: np.ndarray | None
+    #: (nl, 3) the same for sphere β
+    beta_index: np.ndarray | None
+    #: number of rows this rank owns (length of its residual)
+    nloc: int
+    #: the gathered values are the particles contacts[0] … contacts[-1] + 1 in order (so α's
+    #: and β's values are two overlapping slices, no index arrays needed)
+    consecutive: bool = False
+
+    @property
+    def alpha(self) -> np.ndarray:
+        """(nl, 3) positions in the gathered values of sphere α's (q_x, q_y, ω), per contact."""
+        if self.alpha_index is not None:
+            return self.alpha_index
+        return 3 * np.arange(self.contacts.size)[:, None] + np.arange(3)
+
+    @property
+    def beta(self) -> np.ndarray:
+        """(nl, 3) the same for sphere β."""
+        return self.beta_index if self.beta_index is not None else self.alpha + 3
+
+    def kinematics_gathered(self, law, g) -> np.ndarray:
+        """(4, nl) (δn, δt, ω^α+ω^β, ω^α-ω^β) from gathered values g."""
+        if self.consecutive:
+            g3 = np.asarray(g).reshape(-1, 3)
+            return np.stack(law.kinematics(g3[:-1], g3[1:]))
+        return np.stack(law.kinematics(g[self.alpha_index], g[self.beta_index]))
+
+    def kinematics_full(self, law, P) -> np.ndarray:
+        """(4, nl) the same from the full (Np, 3) particle states P."""
+        if not self.contacts.size:
+            return np.zeros((4, 0))
+        return np.stack(law.kinematics(P[self.contacts], P[self.contacts + 1]))
+
+    def residual(self, f) -> np.ndarray:
+        """The owned rows' contact part Σ weight·f of local forces f (nl, 6)."""
+        return np.bincount(self.row, self.weight * f.ravel()[self.force_index], minlength=self.nloc)
+
+
+def localize(cmap: ContactMap, dm) -> LocalContacts:
+    """This rank's `LocalContacts` of ``cmap`` under the ownership of ``dm`` (the map's own
+    arrays where the rank has all its entries)."""
+    row_s = dm.perm[cmap.row]
+    own = dm.owned(row_s)
+    everything = bool(own.all())
+    loc = np.arange(own.size, dtype=cmap.contact.dtype) if everything else np.flatnonzero(own).astype(cmap.contact.dtype)
+    c = cmap.contact if everything else cmap.contact[loc]
+    # contact is non-decreasing: its distinct values without a sort
+    lc = c[np.concatenate([[True], c[1:] != c[:-1]])] if c.size else c
+    force_index = (np.searchsorted(lc, c) * 6).astype(np.intp)
+    force_index += cmap.component if everything else cmap.component[loc]
+    mark = np.zeros(dm.Np + 1, dtype=bool)
+    mark[lc] = True
+    mark[lc + 1] = True
+    parts = np.nonzero(mark)[0]
+    gdof = (3 * parts[:, None] + np.arange(3)).ravel()
+    pos = np.searchsorted(parts, lc)
+    consecutive = bool(lc.size and parts.size == lc.size + 1 and np.array_equal(pos, np.arange(lc.size)))
+    row = (row_s if everything else row_s[loc]).astype(np.intp)
+    row -= dm.r0
+    del row_s
+    idx3 = np.arange(3, dtype=pos.dtype)
+    return LocalContacts(entries=loc, contacts=lc, row=row,
+                         weight=cmap.weight if everything else cmap.weight[loc], force_index=force_index,
+                         gathered=dm.perm[gdof],
+                         alpha_index=None if consecutive else 3 * pos[:, None] + idx3,
+                         beta_index=None if consecutive else 3 * (pos + 1)[:, None] + idx3,
+                         nloc=dm.nloc, consecutive=consecutive)
+
+
+class _DirectBlock:
+    """The direct contact contributions as a lazy block of `assembly.csr_pattern`: entry k of
+    contact c, k-major (the (28, nl) order of the tangent entries), those with a row only."""
+
+    def __init__(self, d_row, colP, size):
+        self.d_row, self.colP, self.size = d_row, colP, int(size)
+
+    def band(self):
+        """(min, max) of col - row over the contributions (per tangent entry, its two dofs)."""
+        lo, hi = None, None
+        for k in range(28):
+            r, c = self.d_row[TANGENT_ROW[k]], self.colP[TANGENT_COL[k]]
+            ok = r >= 0
+            if ok.any():
+                d = c[ok] - r[ok]
+                lo = int(d.min()) if lo is None else min(lo, int(d.min()))
+                hi = int(d.max()) if hi is None else max(hi, int(d.max()))
+        return lo, hi
+
+    def chunks(self, size):
+        """(rows, cols) of the contributions, in order, at most ``size`` at a time."""
+        nl = self.d_row.shape[1]
+        for k in range(28):
+            r, c = self.d_row[TANGENT_ROW[k]], self.colP[TANGENT_COL[k]]
+            for a in range(0, nl, size):
+                rr, cc = r[a : a + size], c[a : a + size]
+                ok = rr >= 0
+                yield (rr, cc) if ok.all() else (rr[ok], cc[ok])
+
+
+class ContactJacobian:
+    """Where this rank's contact tangents go in the Jacobian: its contact rows, as
+    contributions to a CSR pattern (`assembly.csr_pattern`) and, once the pattern is made,
+    which value goes to which slot of its value array (`fill`).
+
+    Tangent entries are the 28 that are not identically zero (`contact.TANGENT_ROW`,
+    `TANGENT_COL`), stored (28, nl) for the nl local contacts.  A *direct* entry of the map
+    (its force component lands on the particle dof itself: a free particle, coefficient 1)
+    adds ``w · k[e, c]`` to (its row, dof column e); there is at most one per (contact,
+    component), so these are the (28, nl) entries times the (6, nl) direct weights in place.
+    The others (a ghost's force carried to FE and Z rows with ±N) are listed one by one with
+    their weight.  `fill` works a block of contacts at a time (their entries stay in cache)
+    and puts the values in slot order: each contact slot is assigned its value, or the sum of
+    the two values of a slot two contacts share (a particle's own 3×3 block), gathered from the
+    block's entries and scattered into increasing slots; nothing is zeroed first and nothing
+    is scattered at random."""
+
+    def __init__(self, cmap: ContactMap, local: LocalContacts, dm):
+        nl = local.contacts.size
+        self.nl = nl
+        lc, comp = np.divmod(local.force_index, 6)
+        direct = cmap.row[local.entries] < dm.nP
+        idt = np.int32 if dm.n < np.iinfo(np.int32).max else np.int64
+        d_row = np.full((6, nl), -1, dtype=idt)
+        d_row[comp[direct], lc[direct]] = local.row[direct]
+        #: (6, nl) weight of the direct entry of each (component, contact); 0 where none
+        self.weight = np.zeros((6, nl))
+        self.weight[comp[direct], lc[direct]] = local.weight[direct]
+        colP = np.ascontiguousarray(dm.perm[cmap.dofs[local.contacts]].T, dtype=idt)  # (6, nl)
+        # the (k, contact) without a direct entry (a fixed or ghost particle's components,
+        # another rank's rows), flat in the (28, nl) entries: few, so kept as a list
+        missing = [np.flatnonzero(d_row[c] < 0) for c in range(6)]
+        self._missing = np.sort(np.concatenate([k * nl + missing[TANGENT_ROW[k]] for k in range(28)]))
+        self._d_row, self._colP = d_row, colP  # (until `contributions` has generated them)
+        # the residual's direct part: per component, the rows (and the contacts that have one)
+        self._res_direct = [(d_row[c], None) if not missing[c].size else
+                            (d_row[c][d_row[c] >= 0], np.flatnonzero(d_row[c] >= 0).astype(idt)) for c in range(6)]
+        # the other entries, one tangent row each: entry t × its component's 2 or 6 columns
+        g = np.flatnonzero(~direct)
+        gr, gc, gs, gw = [], [], [], []
+        for c in range(6):
+            t = g[comp[g] == c]
+            ks = np.flatnonzero(TANGENT_ROW == c)
+            gr.append(np.repeat(local.row[t], ks.size))
+            gc.append(colP[TANGENT_COL[ks][None, :], lc[t][:, None]].ravel())
+            gs.append((ks[None, :] * nl + lc[t][:, None]).ravel())
+            gw.append(np.repeat(local.weight[t], ks.size))
+        self._grows, self._gcols = np.concatenate(gr), np.concatenate(gc)
+        #: the ghost values: weight × unweighted entry ``gsrc`` of the (28, nl) entries
+        self.gsrc, self.gweight = np.concatenate(gs), np.concatenate(gw)
+        self.n_direct = 28 * nl - self._missing.size
+        # the residual's other part: entry t adds weight · f[comp, contact] to its row
+        self._res_ghost = (local.row[g], local.weight[g], comp[g] * nl + lc[g]) if g.size else None
+        self.nloc = local.nloc
+
+    def residual(self, law, kin) -> np.ndarray:
+        """The owned rows' contact part Σ weight·f at contact kinematics kin (the same sums as
+        `LocalContacts.residual`, in the same order: a row's contributions are added
+        together, then returned), forces as (6, nl) rows."""
+        f = law.force_rows(kin.dn, kin.dt, kin.wsum, kin.wdiff)
+        out = np.zeros(self.nloc)
+        for c, (rows, has) in enumerate(self._res_direct):
+            if has is None:
+                out[rows] += self.weight[c] * f[c]
+            elif rows.size:
+                out[rows] += self.weight[c, has] * f[c, has]
+        if self._res_ghost is not None:
+            rows, w, fi = self._res_ghost
+            out += np.bincount(rows, w * f.ravel()[fi], minlength=self.nloc)
+        return out
+
+    def contributions(self):
+        """The blocks of the contact rows for `assembly.csr_pattern` (local storage rows,
+        storage columns): the direct entries, generated chunk by chunk (`_DirectBlock`),
+        then the others (handed over: asked once)."""
+        out = [_DirectBlock(self._d_row, self._colP, self.n_direct), (self._grows, self._gcols)]
+        del self._d_row, self._colP, self._grows, self._gcols
+        return out
+
+    def bind(self, order, ss):
+        """The contributions (`contributions`, numbered in their order) sorted by slot, and
+        their slots (`assembly.Pattern.order`, `order_slot`)."""
+        nd = self.n_direct
+        src = order.copy()
+        if self._missing.size or nd < src.size:
+            # the j-th direct contribution is entry j + #missing before it; the ghost values
+            # follow the 28 nl entries
+            m = self._missing - np.arange(self._missing.size)
+            for a, b in _chunks(src.size):
+                s = src[a:b]
+                d = s < nd
+                if m.size > _FEW_MISSING:
+                    s[d] += np.searchsorted(m, s[d], side="right").astype(s.dtype)
+                elif m.size:  # a few (a fixed end, a rank boundary): one pass each
+                    sd = s[d]
+                    inc = np.zeros_like(sd)
+                    for mi in m:
+                        inc += sd >= mi
+                    s[d] = sd + inc
+                s[~d] += 28 * self.nl - nd
+        del self._missing
+        # runs of equal slots (ss is sorted): one, two or more values
+        first = np.empty(ss.size, dtype=bool)
+        first[:1] = True
+        np.not_equal(ss[1:], ss[:-1], out=first[1:])
+        nxt = np.zeros(ss.size, dtype=bool)  # a run's second value
+        nxt[1:] = first[:-1] & ~first[1:]
+        last = np.empty(ss.size, dtype=bool)  # a run's last value
+        last[-1:] = True
+        last[:-1] = first[1:]
+        single = first & last
+        slot1, src1 = ss[single], src[single]
+        del single
+        pair = np.roll(nxt, -1)  # the first of a run of two or more
+        slot2, src2a, src2b = ss[pair], src[pair], src[nxt]
+        more = ~(first | nxt)  # any further values (a ghost's FE row gathers many)
+        slot3, src3 = ss[more], src[more]
+        del first, nxt, last, pair, more, ss, src
+        nl, NE, B = self.nl, 28 * self.nl, _BLOCK
+        self.block = B
+        # direct values by blocks of B particle rows: a direct value of entry k of contact c
+        # is in the row of particle c (α: k < 14) or c + 1 (β), so block b (particles bB …
+        # (b+1)B - 1, in increasing slots) reads the entries of contacts bB - 1 … (b+1)B - 1
+        # only (its window, column c - bB + 1), which stay in cache
+        nb = (nl + B) // B
+
+        def blocked(src):
+            k, c = np.divmod(src, nl)
+            blk = (c + (k >= 14)) // B
+            col = c - blk * B + 1
+            ok = (src < NE) & (col >= 0) & (col <= B)
+            return blk, k * (B + 1) + col, ok
+
+        blk1, loc1, d1 = blocked(src1)
+        blk2, loc2a, d2 = blocked(src2a)
+        blk2b, loc2b, d2b = blocked(src2b)
+        d2 &= d2b & (blk2b == blk2)
+        del blk2b, d2b
+        #: per block: the slots with one value and with two (a particle's own 3×3 block, from
+        #: its two contacts), and where those values are in the block's entries
+        self.slot1, self.src1 = slot1[d1], loc1[d1].astype(slot1.dtype)
+        self.slot2 = slot2[d2]
+        self.src2a, self.src2b = loc2a[d2].astype(slot1.dtype), loc2b[d2].astype(slot1.dtype)
+        blk1, blk2 = blk1[d1], blk2[d2]
+        del loc1, loc2a, loc2b
+        # blocks are non-decreasing in slot order when the particles are in storage order
+        # (they are, `dofmap.spatial_order`); otherwise sorted here, slots staying in order
+        if np.any(np.diff(blk1) < 0):
+            o = np.argsort(blk1, kind="stable")
+            self.slot1, self.src1, blk1 = self.slot1[o], self.src1[o], blk1[o]
+        if np.any(np.diff(blk2) < 0):
+            o = np.argsort(blk2, kind="stable")
+            self.slot2, self.src2a, self.src2b, blk2 = self.slot2[o], self.src2a[o], self.src2b[o], blk2[o]
+        self.bound1 = np.searchsorted(blk1, np.arange(nb + 1))
+        self.bound2 = np.searchsorted(blk2, np.arange(nb + 1))
+        del blk1, blk2
+        # the rest (ghost values; anything unusual): from the global value list of `_values`
+        rest = [(slot1[~d1], src1[~d1], None), (slot2[~d2], src2a[~d2], src2b[~d2]), (slot3, src3, "add")]
+        self.rest = [(s_, a_, b_) for s_, a_, b_ in rest if s_.size]
+        self._all_entries = any(np.any(a_ < NE) or (isinstance(b_, np.ndarray) and np.any(b_ < NE))
+                                for _, a_, b_ in self.rest)
+
+    def _values(self, law, kin) -> np.ndarray:
+        """The values the `rest` reads: the (28, nl) weighted entries (only when some of the
+        rest is direct) then the ghost values (weight × unweighted entry)."""
+        nl = self.nl
+        if self._all_entries:
+            v = np.empty(28 * nl + self.gsrc.size)
+            k = law.tangent_entries(kin.dn, kin.dt, out=v[: 28 * nl].reshape(28, nl))
+            if self.gsrc.size:
+                np.multiply(self.gweight, v[self.gsrc], out=v[28 * nl :])
+            for c, (a, b) in enumerate(_SPANS):
+                k[a:b] *= self.weight[c]
+            return v
+        # only ghost values: the entries of the ghosts' contacts (offset by the 28 nl entries)
+        cg, inv = np.unique(self.gsrc % nl, return_inverse=True)
+        kg = law.tangent_entries(kin.dn[cg], kin.dt[cg])
+        return self.gweight * kg[self.gsrc // nl, inv]
+
+    def fill(self, out: np.ndarray, law, kin):
+        """Every contact slot of the value array ``out`` at contact kinematics kin, a block of
+        contacts at a time: its tangent entries (`contact.HertzMindlin.tangent_entries`) times
+        the direct weights, gathered into increasing slots."""
+        nl, B = self.nl, self.block
+        kb = np.empty((28, B + 1))
+        flat = kb.ravel()
+        for b in range(len(self.bound1) - 1):
+            w0, c1 = max(b * B - 1, 0), min((b + 1) * B, nl)
+            j0 = w0 - (b * B - 1)  # block 0 has no contact before it: column 0 unused
+            k = law.tangent_entries(kin.dn[w0:c1], kin.dt[w0:c1], out=kb[:, j0 : j0 + c1 - w0])
+            for c, (a, e) in enumerate(_SPANS):
+                k[a:e] *= self.weight[c, w0:c1]
+            i, j = self.bound1[b], self.bound1[b + 1]
+            out[self.slot1[i:j]] = flat[self.src1[i:j]]
+            i, j = self.bound2[b], self.bound2[b + 1]
+            if j > i:
+                out[self.slot2[i:j]] = flat[self.src2a[i:j]] + flat[self.src2b[i:j]]
+        if self.rest:
+            v = self._values(law, kin)
+            off = 0 if self._all_entries else 28 * nl
+            for s_, a_, b_ in self.rest:
+                if b_ is None:
+                    out[s_] = v[a_ - off]
+                elif isinstance(b_, str):
+                    np.add.at(out, s_, v[a_ - off])
+                else:
+                    out[s_] = v[a_ - off] + v[b_ - off]
+
+    def slots(self) -> np.ndarray:
+        """Every contact slot (each once)."""
+        return np.concatenate([self.slot1, self.slot2] + [s_ for s_, _, b_ in self.rest if not isinstance(b_, str)])

@@ -1,0 +1,235 @@
+"""The dof layout of the augmented system: named fields, roles, offsets, storage order, ranks.
+
+In the spirit of DOLFINx's DofMap/IndexMap or a PETSc ``PetscSection`` with named fields,
+`DofMap` is the one place that knows where an unknown lives.  The *logical* state is
+
+    x = [ P | Ď | Z ]
+          P  nP = 3 Np       every particle's (q_x, q_y, ω): free, ghost and fixed   offset 0
+          D  nD = 4 Ne + 3   every FE dof, numbered as `element.element_dofs`         offset oD
+          Z  nZ = #D̂         one multiplier per prescribed FE dof (order `hat_dofs`) offset oZ
+
+(field "D" is the report's Ď = [D̂, D, clamped]; the problem module's docstring gives the
+rows).  The *storage* order (PETSc's rows and columns) sorts the unknowns by position along
+x, so every operator is banded and LU in the natural order fills only the band:
+``perm[i]`` is the storage index of logical unknown i.  Each rank owns the contiguous
+storage range [r0, r1) (PETSc's default split), i.e. a contiguous run of particles and
+elements; `Gather` brings the values of other ranks' rows that a rank's contacts read.
+`field_is` gives one PETSc IS per non-empty field (owned storage rows) for
+``-pc_type fieldsplit`` with the named splits P, D, Z.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from petsc4py import PETSc
+
+from mpdem_petsc.errors import ModelError
+from mpdem_petsc.model.regions import FE_FREE, FE_PRESCRIBED, FREE_DE, FREE_HAT, R_HAT, Layout
+
+__all__ = ["fe_dof_roles", "spatial_order", "Gather", "DofMap", "FIELDS"]
+
+FIELDS = ("P", "D", "Z")
+
+
+def fe_dof_roles(layout: Layout) -> np.ndarray:
+    """Role of every FE dof: corner dofs take their node's role; a middle node is prescribed
+    in a B̂ element and free otherwise."""
+    Ne = layout.n_elements
+    role = np.empty(4 * Ne + 3, dtype=np.int64)
+    for k in range(3):
+        role[k::4] = layout.node_role
+    mid = np.where(layout.element_region == R_HAT, FE_PRESCRIBED, FE_FREE)
+    role[3::4] = mid
+    return role
+
+
+def spatial_order(layout: Layout, nD: int, hat_dofs: np.ndarray) -> np.ndarray:
+    """``perm`` (logical → storage): unknowns sorted by position along x (particle centroid,
+    corner node, middle node), ties by kind (Z, then Ď, then P) and logical index."""
+    nP = 3 * layout.n_particles
+    pos = [np.repeat(layout.xp, 3)]
+    kind = [np.full(nP, 2.0)]
+    if nD:
+        fe_pos = np.empty(nD)
+        for k in range(3):
+            fe_pos[k::4] = layout.nodes
+        fe_pos[3::4] = 0.5 * (layout.nodes[:-1] + layout.nodes[1:])
+        pos.append(fe_pos)
+        kind.append(np.ones(nD))
+        pos.append(fe_pos[hat_dofs])
+        kind.append(np.zeros(hat_dofs.size))
+    pos = np.concatenate(pos)
+    kind = np.concatenate(kind)
+    n = pos.size
+    order = np.lexsort((np.arange(n), kind, pos))  # storage slot → logical index
+    perm = np.empty(n, dtype=np.int64)
+    perm[order] = np.arange(n)
+    return perm
+
+
+class Gather:
+    """The values of a distributed storage-order Vec at fixed storage indices, on this rank
+    (a VecScatter to a sequential Vec in parallel; a plain index in serial)."""
+
+    def __init__(self, comm, indices: np.ndarray):
+        self.indices = np.asarray(indices, dtype=np.int64)
+        self.serial = comm.getSize() == 1
+        self._scatter = None
+        if not self.serial:
+            self._vec = PETSc.Vec().createSeq(self.indices.size, comm=PETSc.COMM_SELF)
+            self._is = PETSc.IS().createGeneral(self.indices.astype(PETSc.IntType), comm=PETSc.COMM_SELF)
+
+    def __call__(self, X: PETSc.Vec) -> np.ndarray:
+        if self.serial:
+            return X.getArray(readonly=True)[self.indices]
+        if self._scatter is None:
+            self._scatter = PETSc.Scatter().create(X, self._is, self._vec, None)
+        self._scatter.scatter(X, self._vec, addv=PETSc.InsertMode.INSERT_VALUES, mode=PETSc.ScatterMode.FORWARD)
+        return self._vec.getArray(readonly=True)
+
+    def destroy(self):
+        if not self.serial:
+            for obj in (self._scatter, self._vec, self._is):
+                if obj is not None:
+                    obj.destroy()
+
+
+class DofMap:
+    """Fields P, D, Z of the augmented system: sizes, offsets, roles, storage order, ranks."""
+
+    def __init__(self, layout: Layout, comm=None):
+        self.layout = layout
+        self.comm = comm or PETSc.COMM_WORLD
+        self.Np, self.Ne = layout.n_particles, layout.n_elements
+        self.nP = 3 * self.Np
+        self.nD = 4 * self.Ne + 3 if self.Ne else 0
+        #: role of every particle dof (FREE_DE, FREE_HAT, GHOST, FIXED), of every FE dof
+        #: (FE_PRESCRIBED, FE_FREE, FE_CLAMPED)
+        self.pdof_role = np.repeat(layout.particle_role, 3)
+        self.fe_role = fe_dof_roles(layout) if self.Ne else np.zeros(0, dtype=np.int64)
+        #: the prescribed FE dofs D̂ (field-D numbering); Z's k-th unknown belongs to hat_dofs[k]
+        self.hat_dofs = np.nonzero(self.fe_role == FE_PRESCRIBED)[0]
+        self.nZ = self.hat_dofs.size
+        #: compact D̂ index of every FE dof (-1: not prescribed)
+        self.zidx = np.full(self.nD, -1, dtype=np.int64)
+        self.zidx[self.hat_dofs] = np.arange(self.nZ)
+        self.oD = self.nP
+        self.oZ = self.nP + self.nD
+        self.n = self.oZ + self.nZ
+        self.sizes = {"P": self.nP, "D": self.nD, "Z": self.nZ}
+        self.offsets = {"P": 0, "D": self.oD, "Z": self.oZ}
+        self.perm = spatial_order(layout, self.nD, self.hat_dofs)
+        v = PETSc.Vec().createMPI(self.n, comm=self.comm)
+        self.r0, self.r1 = v.getOwnershipRange()
+        v.destroy()
+        self.nloc = self.r1 - self.r0
+        self._field_is: dict | None = None
+
+    @property
+    def coupled(self) -> bool:
+        """True when the FE has prescribed dofs D̂ (the projection and the Z field exist)."""
+        return self.nZ > 0
+
+    # ------------------------------------------------------------------ logical indices
+    def fe_index(self, k):
+        """Logical index of FE dof(s) k (field-D numbering)."""
+        return self.oD + np.asarray(k)
+
+    def z_index(self, k):
+        """Logical index of the multiplier(s) of compact D̂ index k."""
+        return self.oZ + np.asarray(k)
+
+    def z_index_of_fe(self, k):
+        """Logical index of the multiplier(s) of the prescribed FE dof(s) k."""
+        return self.oZ + self.zidx[k]
+
+    def field_slice(self, name: str) -> slice:
+        o = self.offsets[name]
+        return slice(o, o + self.sizes[name])
+
+    def block(self, x, name: str) -> np.ndarray:
+        """The part of a logical state (or stack of states, last axis) in field ``name``."""
+        return np.asarray(x)[..., self.field_slice(name)]
+
+    def particles(self, x) -> np.ndarray:
+        """(Np, 3) particle states of a logical state vector."""
+        return np.asarray(x[: self.nP]).reshape(-1, 3)
+
+    def split(self, x):
+        """Named blocks of a state: particles (Np, 3), FE dofs (nD,), Z (nZ,)."""
+        x = np.asarray(x)
+        return self.particles(x), self.block(x, "D"), self.block(x, "Z")
+
+    def free_particle_dofs(self) -> np.ndarray:
+        """Particle dofs that are unknowns of the report (free in B^DE or B̂): Q."""
+        role = self.pdof_role
+        return np.nonzero((role == FREE_DE) | (role == FREE_HAT))[0]
+
+    def load_dofs(self) -> np.ndarray:
+        """Logical dofs of (Fx, Fy, M): particle 1, or FE node 1 when there are no particles."""
+        if self.Np:
+            if self.layout.particle_role[0] not in (FREE_DE, FREE_HAT):
+                raise ModelError("the load acts on particle 1, which must be free")
+            return np.arange(3)
+        if self.Ne:
+            if self.fe_role[0] != FE_FREE:
+                raise ModelError("the load acts on FE node 1, which must be free")
+            return self.fe_index(np.arange(3))
+        raise ModelError("a scene needs particles or elements")
+
+    # ------------------------------------------------------------------ storage / ranks
+    def to_storage(self, x) -> np.ndarray:
+        xs = np.empty(self.n)
+        xs[self.perm] = x
+        return xs
+
+    def to_logical(self, xs) -> np.ndarray:
+        return np.asarray(xs)[self.perm]
+
+    def owned(self, rows_s) -> np.ndarray:
+        """Mask of the storage rows this rank owns."""
+        return (rows_s >= self.r0) & (rows_s < self.r1)
+
+    def gather(self, indices_s) -> Gather:
+        """A `Gather` of the storage indices ``indices_s`` (the ghosts a rank's contacts read)."""
+        return Gather(self.comm, indices_s)
+
+    def gather_all(self, X: PETSc.Vec) -> np.ndarray:
+        """The whole of X (storage order) on every rank."""
+        if self.comm.getSize() == 1:
+            return X.getArray(readonly=True).copy()
+        sc, full = PETSc.Scatter.toAll(X)
+        sc.scatter(X, full, addv=PETSc.InsertMode.INSERT_VALUES, mode=PETSc.ScatterMode.FORWARD)
+        out = full.getArray().copy()
+        sc.destroy()
+        full.destroy()
+        return out
+
+    # ------------------------------------------------------------------ fieldsplit
+    def field_is(self) -> dict:
+        """{name: PETSc IS of the owned storage rows of that field} for the non-empty fields
+        (global indices, increasing), made once."""
+        if self._field_is is None:
+            self._field_is = {}
+            for name in FIELDS:
+                if not self.sizes[name]:
+                    continue
+                rows = np.sort(self.perm[self.field_slice(name)])
+                rows = rows[self.owned(rows)]
+                self._field_is[name] = PETSc.IS().createGeneral(rows.astype(PETSc.IntType), comm=self.comm)
+        return self._field_is
+
+    def apply_fieldsplit(self, pc: PETSc.PC) -> bool:
+        """Give a ``fieldsplit`` PC the named splits P, D, Z (options ``-fieldsplit_P_*`` …);
+        does nothing (False) for another PC type or a single non-empty field.  Call it once
+        per PC, after its type is set and before its set-up (PCFieldSplitSetIS appends)."""
+        fields = self.field_is()
+        if pc.getType() != PETSc.PC.Type.FIELDSPLIT or len(fields) < 2:
+            return False
+        pc.setFieldSplitIS(*fields.items())
+        return True
+
+    def destroy(self):
+        for iset in (self._field_is or {}).values():
+            iset.destroy()
+        self._field_is = None

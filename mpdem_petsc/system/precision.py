@@ -1,0 +1,225 @@
+"""The SNES unknown is an increment on a base state kept in relative quantities.
+
+The float64 fact this exists for: at 10⁶ spheres the tip moves by ~10⁶ overlaps, so the
+absolute displacements are ~10⁶ δn and an overlap formed as their difference,
+δn = q_x^α - q_x^β, keeps only ~16 - 6 = 10 significant digits (resolved to ~1e-10
+relative); the residual, a δn^{3/2} of those differences, then stalls ~1e-10 above zero
+and Newton cannot reach the 5e-11 tolerance.  Likewise the constraint rows (k_s P - k_s N D
+…) of absolute values ~10² m cancel to ~0, and a float64 product leaves a floor of
+~1e-16·k_s·|base| per row.
+
+So `IncrementalState` keeps
+
+    base_x     the logical base state (absolute, replicated)
+    base_kin   (4, nl) the contact quantities (δn, δt, ω^α+ω^β, ω^α-ω^β) of the base, for this
+               rank's contacts, stored directly: taken once from base_x (`reset`), given
+               exactly (`set_overlaps`, the closed-form first guess) or accumulated from the
+               increments' own small differences (`rebase`), never recomputed from base_x
+    L_base     L·base for the owned rows as a float64 pair (L_hi + L_lo), every row evaluated
+               in difference coordinates (`operators.DifferenceRows`): L's float64 entries
+               are roundings of sums of products (the element's (2A/h)G·7/6, shape functions
+               at a ξ from absolute positions) and no longer annihilate a rigid translation
+               or rotation; times a base of ~10² m (v ≈ φx along a long chain) they leave a
+               spurious force of ~1e-16·|L||base| a row, coherent along the chain, which
+               moved the full overlap's tip q_y by 6e-10 (10⁴ spheres), 4.3e-7 (10⁵), 4e-4
+               (10⁶) against an independent solve of eq. 122 (tests/eq122.py; summing the
+               rounded entries exactly, `assembly._SlotSums`, removed only what the sums
+               lose).  Formed from each element's deformation and each particle's
+               interpolation error, every row is of the size of its forces, so float64 is
+               enough.  A base far from the last (`reset`, `set_overlaps`, an increment
+               larger than `INCREMENTAL`·‖base‖∞) is evaluated so; a tiny increment w (the
+               last polish passes) adds its corrected float64 L·w (below) to the pair with
+               an error-free sum
+
+and the residual at base + w uses δn = δn_base + (w_α - w_β) (as accurate as the increment)
+and L(base + w) = L_hi + L_lo + L w, the increment's L w in float64 with PETSc's L plus
+`increment_correction` (the entries' lost parts and each element's response to its own rigid
+motion, subtracted: L w in difference coordinates but for the product's summation rounding;
+without it the first solve's and the polish's increments left 3.7e-8 of q_y at 10⁶), summed
+so the cancellation of L_hi against L w is exact (`linear_residual`).  Both the contact
+quantities and L_base follow the accumulated sum of the increments; base_x, the float64
+state reported, is its rounding.  `snapshot`/`restore` undo a failed solve.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mpdem_petsc.system.contactmap import Kinematics, LocalContacts
+
+__all__ = ["IncrementalState"]
+
+
+def _two_sum(a, b):
+    """(s, e): s = fl(a + b) and s + e = a + b exactly (Knuth's TwoSum, elementwise)."""
+    s = a + b
+    bb = s - a
+    e = (a - (s - bb)) + (b - bb)
+    return s, e
+
+
+class IncrementalState:
+    """Base state + increment for the contacts of one rank (module docstring).
+
+    ``dm``: the `DofMap`; ``contacts``: this rank's `LocalContacts`; ``law``: the contact law
+    (None without contacts); ``L_exact``: the linear rows owned here as CSR (indptr,
+    global storage columns, rounded entries, their rounding errors); ``L``: the PETSc Mat
+    of the rounded entries; ``gather``: the `dofmap.Gather` of ``contacts.gathered``."""
+
+    #: an increment this small against the base updates L·base by its float64 L·w (larger
+    #: ones are evaluated anew in difference coordinates: a polish increment of 1e-4 of the
+    #: base would leave 1e-4 of the rounded entries' spurious force, 4e-8 of q_y at 10⁶)
+    INCREMENTAL = 1e-6
+
+    def __init__(self, dm, contacts: LocalContacts, law, L_exact, L, gather, rows):
+        self.dm = dm
+        self._rows = rows
+        self.contacts = contacts
+        self.law = law
+        self.gather = gather
+        self._L_exact = L_exact
+        self._L = L
+        # the few entries whose float64 rounding lost something (~5 % at 10⁴), as triplets
+        ai, aj, _, lo = L_exact
+        k = np.flatnonzero(lo)
+        self._lo = (np.searchsorted(ai, k, side="right") - 1, aj[k], lo[k])
+        self._w, self._Lw = L.createVecRight(), L.createVecLeft()
+        self._setup_correction()
+        self.reset(np.zeros(dm.n))
+
+    def _setup_correction(self):
+        """What an increment's float64 L·w (PETSc's rounded L) lacks against the difference
+        rows, for the owned rows: the rounded entries' lost parts (lo·w) and their response
+        to each element's rigid motion (k_w^e r^e(w), `DifferenceRows.rigid_defects`); the
+        few values it reads (element corner dofs, lo columns) through one `dofmap.Gather`."""
+        dm, rows = self.dm, self._rows
+        lr, lc, lv = self._lo
+        parts = [lc]
+        self._defect = None
+        if getattr(rows, "Ne", 0) and rows.Ne:
+            er = rows.erow
+            rs = np.where(er >= 0, dm.perm[np.maximum(er, 0)], -1)
+            own = (rs >= dm.r0) & (rs < dm.r1)
+            el = np.flatnonzero(own.any(axis=1))
+            if el.size:
+                D = rows.rigid_defects(el)  # (3, n, 7)
+                own = own[el]
+                sign = np.where(own, rows.esign[el], 0.0)
+                self._defect = (np.where(own, rs[el] - dm.r0, 0), D * sign[None])
+                parts.append(dm.perm[dm.oD + rows.edofs[el][:, :3]].ravel())
+        idx = np.concatenate(parts) if parts else np.zeros(0, np.int64)
+        uniq, inv = np.unique(idx, return_inverse=True)
+        self._cgather = self.dm.gather(uniq)
+        self._cinv_lo = inv[: lc.size]
+        self._cinv_el = inv[lc.size :].reshape(-1, 3) if self._defect is not None else None
+
+    def _correction(self, vals) -> np.ndarray:
+        """lo·w - Σ_e k_w^e r^e(w) on the owned rows, from the gathered values of w."""
+        lr, _, lv = self._lo
+        out = np.zeros(self.dm.nloc)
+        if lr.size:
+            out += np.bincount(lr, weights=lv * vals[self._cinv_lo], minlength=self.dm.nloc)
+        if self._defect is not None:
+            r, D = self._defect
+            g = vals[self._cinv_el]  # (n, 3): u1, v1, θ1 of each element
+            f = g[:, 0:1] * D[0] + g[:, 1:2] * D[1] + g[:, 2:3] * D[2]
+            out -= np.bincount(r.ravel(), weights=f.ravel(), minlength=self.dm.nloc)
+        return out
+
+    def increment_correction(self, X) -> np.ndarray:
+        """`_correction` of the increment X (storage order, distributed Vec)."""
+        return self._correction(self._cgather(X))
+
+    # ------------------------------------------------------------------ the base
+    def _kin(self, x) -> np.ndarray:
+        """(4, nl) contact quantities of this rank's contacts at the logical state x."""
+        if self.law is None:
+            return np.zeros((4, 0))
+        return self.contacts.kinematics_full(self.law, self.dm.particles(x))
+
+    def reset(self, x):
+        """Make the logical state x the base (its contact quantities taken once, here)."""
+        self.base_x = np.asarray(x, dtype=float).copy()
+        self.base_kin = self._kin(self.base_x)
+        self._linear()
+
+    def set_overlaps(self, x, dn):
+        """Base state x whose overlaps are *exactly* dn (Nc,) (the closed-form first guess)."""
+        self.reset(x)
+        self.base_kin[0] = np.asarray(dn, dtype=float)[self.contacts.contacts]
+
+    def rebase(self, w):
+        """Fold the increment w (logical) into the base: the contact quantities accumulate the
+        increment's own (small) differences, never differences of large absolute values."""
+        w = np.asarray(w, dtype=float)
+        small = np.max(np.abs(w), initial=0.0) <= self.INCREMENTAL * np.max(np.abs(self.base_x), initial=0.0)
+        self.base_kin = self.base_kin + self._kin(w)
+        self.base_x = self.base_x + w
+        if small:
+            self._increment_linear(w)
+        else:
+            self._linear()
+
+    def snapshot(self):
+        """A copy of the base (to restore after a failed solve)."""
+        return (self.base_x.copy(), self.base_kin.copy(), self.L_hi.copy(), self.L_lo.copy())
+
+    def restore(self, state):
+        self.base_x, self.base_kin, self.L_hi, self.L_lo = (a.copy() for a in state)
+        self.base_s = self.dm.to_storage(self.base_x)
+
+    @property
+    def L_base(self) -> np.ndarray:
+        """L·base (owned rows) in extended precision."""
+        return self.L_hi.astype(np.longdouble) + self.L_lo
+
+    def _increment_linear(self, w):
+        """L·base += L·w for a small increment w (module docstring): float64 product,
+        error-free sum into the pair."""
+        self.base_s = self.dm.to_storage(self.base_x)
+        ws = self.dm.to_storage(w)
+        self._w.setArray(ws[self.dm.r0 : self.dm.r1])
+        self._L.mult(self._w, self._Lw)
+        Lw = self._Lw.getArray() + self.increment_correction(self._w)
+        s, e = _two_sum(self.L_hi, Lw)
+        self.L_hi, self.L_lo = _two_sum(s, self.L_lo + e)
+
+    def _linear(self):
+        """L·base for the owned rows in extended precision, every row evaluated in difference
+        coordinates (`operators.DifferenceRows`: a rigid translation or rotation of the base
+        gives zero to round-off); none at a zero base."""
+        self.base_s = self.dm.to_storage(self.base_x)
+        if not np.any(self.base_s):
+            self.L_hi, self.L_lo = np.zeros(self.dm.nloc), np.zeros(self.dm.nloc)
+            return
+        logical = self._rows.apply(self.base_x)
+        out = np.empty(self.dm.n, dtype=np.longdouble)
+        out[self.dm.perm] = logical
+        del logical
+        out = out[self.dm.r0 : self.dm.r1]
+        self.L_hi = out.astype(float)
+        self.L_lo = (out - self.L_hi).astype(float)
+
+    def linear_residual(self, r, b):
+        """r ← L(base + w) - b in place, r holding L·w (float64): L_hi + L·w first (near
+        equilibrium they cancel, and a sum that cancels is exact), then L_lo and b, so the
+        base's rows (~|L||base|) leave no float64 noise in the residual."""
+        r += self.L_hi
+        r += self.L_lo
+        r -= b
+
+    def destroy(self):
+        self._w.destroy()
+        self._Lw.destroy()
+        self._cgather.destroy()
+
+    # ------------------------------------------------------------------ base + increment
+    def increment_kinematics(self, Y) -> np.ndarray:
+        """(4, nl) contact quantities of an increment Y alone (storage order, distributed)."""
+        return self.contacts.kinematics_gathered(self.law, self.gather(Y))
+
+    def kinematics(self, X) -> Kinematics:
+        """Kinematics of this rank's contacts at base + increment X (distributed): each is a
+        stored relative quantity plus the increment's, none a difference of large values."""
+        dn, dt, ws, wd = self.base_kin + self.increment_kinematics(X)
+        return Kinematics(dn, dt, ws, wd)

@@ -1,0 +1,410 @@
+"""The coupled DE–FE problem (report §2.4.3-2.4.4, eqs. 122 and 125-126) as SNES callbacks.
+
+Unknowns.  The reduced equations of the report are written in the free particle dofs Q and
+the free nodal dofs D only; the prescribed quantities follow from them,
+
+    D̂ = B_D̂Q Q = M⁻¹ N_QD̂ᵀ Q                      (eqs. 81, 88-90)
+    Q̂ = B_Q̂Q Q + B_Q̂D D = N_Q̂D̂ D̂ + N_Q̂D D          (eqs. 78, 82, 89)
+
+and eqs. 125-126 (eq. 122 is the special case B̃ = ∅) read
+
+    R^Q = F^INT,Q + B_Q̂Qᵀ F^INT,Q̂ + B_D̂Qᵀ F^INT,D̂ - F^EXT,Q = 0
+    R^D = B_Q̂Dᵀ F^INT,Q̂ + F^INT,D - F^EXT,D = 0.
+
+B_D̂Q = M⁻¹N_QD̂ᵀ is dense (M⁻¹ is), so is its product with K^D: forming them cannot scale.
+We solve instead the *augmented sparse system* in x = [P, Ď, Z], where P holds every
+particle's (q_x, q_y, ω) (free, ghost and fixed), Ď every FE dof, and Z = k_s⁻¹ M⁻¹ G the
+force on the prescribed nodes carried back to the particles:
+
+    P rows   free:   F_w^DE(P)_Q + k_s N_QD̂ Z - F^EXT,Q                  (= R^Q)
+             ghost:  k_s (P - N_Q̂D̂ D̂ - N_Q̂D D)                           (eq. 78)
+             fixed:  k_s P
+    Ď rows   free D: N_Q̂Dᵀ F_w^DE(P)_Q̂ + (K_w Ď)_D - F^EXT,D              (= R^D)
+             D̂:      k_s (M D̂ - N_QD̂ᵀ P)                                 (eq. 81)
+             clamped: k_s Ď
+    Z rows           k_s M Z - N_Q̂D̂ᵀ F_w^DE(P)_Q̂ - (K_w Ď)_D̂             (B_D̂Qᵀ·)
+
+Eliminating the linear rows gives back exactly eqs. 122/125-126 (so Newton takes the same
+steps), the Jacobian is sparse (every block is banded), and its nonzero pattern is fixed:
+it is preallocated once and refilled in place.  k_s is a stiffness scale that makes every
+row a force.  F_w^DE is the DE internal force with the contact weights of eq. 114-115
+(1 or 1-q̂_c) and K_w the FE stiffness with the element weights of eqs. 118-119 (q̂_c,
+q̂_c+q̃_e, 1) and the row scaling q̄_c; see `partitioning`.
+
+Where each part lives: the fields P, Ď, Z, their offsets, the storage order and the ranks in
+`dofmap`; the linear rows (everything above but F_w^DE) as triplets in
+`operators.constraint_triplets`; the F_w^DE rows in `contactmap`; the base/increment
+precision scheme in `precision`; forces and the reduced residual of a state in
+`postprocess`.  This module assembles them into PETSc objects and owns the SNES callbacks.
+
+The single-model scenes are the same system with one block empty: the string is P alone
+(the last sphere fixed), the beam is Ď alone (linear, one KSP solve).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from mpdem_petsc.la.aij import AIJ, csr_pattern
+from mpdem_petsc.la.petsc import set_function_domain_error
+from mpdem_petsc.model.contact import HertzMindlin
+from mpdem_petsc.model.element import MicropolarSection
+from mpdem_petsc.model.regions import GHOST, Layout
+from mpdem_petsc.system import postprocess
+from mpdem_petsc.system.contactmap import ContactJacobian, Kinematics, build_contact_map, localize
+from mpdem_petsc.system.dofmap import DofMap
+from mpdem_petsc.system.operators import (
+    DifferenceRows,
+    Triplets,
+    blocks_to_triplets,
+    constraint_parts,
+    constraint_triplets,
+    fe_stiffness_blocks,
+    interpolation_triplets,
+    stiffness_scale,
+)
+from mpdem_petsc.system.precision import IncrementalState
+from mpdem_petsc.system.projection import L2Projection
+
+__all__ = ["CoupledProblem"]
+
+
+def _mpi():
+
+    return MPI
+
+
+def _from(part: str, name: str):
+    """A read-only attribute of the problem that is ``part.name`` (the names solver.py and
+    simulation.py use, kept on the problem)."""
+    return property(lambda self: getattr(getattr(self, part), name), doc=f"``{part}.{name}``")
+
+
+class CoupledProblem:
+    """Residual and Jacobian of the augmented coupled system (module docstring): the PETSc
+    operators L (linear rows) and J (L + contact tangents), the SNES callbacks and the
+    line-search pre-check, built from a `DofMap`, the `operators`, a `ContactMap` and an
+    `IncrementalState`."""
+
+    #: dynamics (`dynamics`): an overlap δn ≤ 0 is an open contact (its law carries nothing,
+    #: `opening.OpeningHertzMindlin`), not a domain error
+    allow_opening = False
+
+    def __init__(
+        self,
+        layout: Layout,
+        law: HertzMindlin | None,
+        section: MicropolarSection | None,
+        beam_form: str = "seed",
+        qbar=(1.0, 1.0, 1.0),
+        qhat=(0.0, 0.0, 0.0),
+        step_fraction: float = 0.9,
+        options_prefix: str = "",
+    ):
+        self.layout, self.law, self.section, self.beam_form = layout, law, section, beam_form
+        self.qbar = np.asarray(qbar, dtype=float)
+        self.qhat = np.asarray(qhat, dtype=float)
+        self.step_fraction = step_fraction
+        self.comm = PETSc.COMM_WORLD
+        self.mpisize, self.rank = self.comm.getSize(), self.comm.getRank()
+        self.dofmap = dm = DofMap(layout, self.comm)
+        self.Nc = max(dm.Np - 1, 0) if law is not None else 0
+        self.ks = stiffness_scale(law, section, layout)
+        self.projection = L2Projection(layout, dm.fe_role, options_prefix=options_prefix + "proj_") \
+            if dm.coupled else None
+        # operators (logical numbering)
+        #: K_w element by element (dofs (Ne, 7), kw (Ne, 7, 7)); `K_triplets` as triplets
+        self.K_blocks = fe_stiffness_blocks(layout, section, beam_form, self.qhat, self.qbar) if dm.Ne else None
+        self.G_ghost = interpolation_triplets(layout, roles=(GHOST,)) if dm.Ne else Triplets.empty()
+        weights = layout.contact_weights(self.qhat) if self.Nc else np.zeros((0, 3))
+        self.contact_map = build_contact_map(dm, self.Nc, weights, self.G_ghost)
+        self.contacts = localize(self.contact_map, dm)  # this rank's share
+        self._gather = dm.gather(self.contacts.gathered)
+        self._build_storage()
+        if self.projection is not None:
+            self.projection.forget_triplets()
+        self.load = np.zeros(3)
+        self.load_dofs = dm.load_dofs()
+        self.b = np.zeros(dm.n)
+        self.last_kinematics: Kinematics | None = None
+        self.difference_rows = DifferenceRows(dm, layout, self.ks, self.K_blocks)
+        self.state = IncrementalState(dm, self.contacts, law, self.L_exact, self.L, self._gather,
+                                      self.difference_rows)
+        self.n_jacobian = 0
+
+    def _projection_triplets(self):
+        return (self.projection.N_triplets, self.projection.M_triplets) if self.dofmap.coupled \
+            else (Triplets.empty(), Triplets.empty())
+
+    @property
+    def K_triplets(self) -> Triplets:
+        """K_w as triplets (logical FE numbering), made on each use (`K_blocks` is kept)."""
+        return blocks_to_triplets(*self.K_blocks) if self.K_blocks is not None else Triplets.empty()
+
+    @property
+    def L_triplets(self) -> Triplets:
+        """L, the linear rows, as triplets in logical numbering (`operators.constraint_triplets`),
+        made on each use: the problem keeps L assembled only (storage order, owned rows)."""
+        return constraint_triplets(self.dofmap, self.ks, self.K_triplets, self.G_ghost, *self._projection_triplets())
+
+    def _build_storage(self):
+        """L and the Jacobian in storage order, distributed by rows (each rank its owned
+        rows).  One CSR pattern (`assembly.csr_pattern`) of every contribution: L's blocks
+        (`operators.constraint_parts`) and the contact rows (`ContactJacobian`).  It is the
+        Jacobian's, fixed for the whole scene; L's is the part L reaches (`Pattern.part`).  L
+        is assembled once; a Jacobian's values start as L's and only its contact slots are
+        refilled (`fill_jacobian`)."""
+        dm = self.dofmap
+        r0, r1 = dm.r0, dm.r1
+        perm = dm.perm.astype(PETSc.IntType)  # storage indices are PETSc's: half the bytes
+        parallel = self.mpisize > 1
+        blocks, vals = [], []
+        for t in constraint_parts(dm, self.ks, self.K_triplets, self.G_ghost, *self._projection_triplets()):
+            r, c, v = perm[t.rows], perm[t.cols], t.vals
+            del t  # (one block of logical triplets at a time)
+            if parallel:
+                own = (r >= r0) & (r < r1)
+                r, c, v = r[own] - r0, c[own], v[own]
+            blocks.append((r, c))
+            vals.append(v)
+        del perm
+        nL = sum(r.size for r, _ in blocks)
+        self.cjac = ContactJacobian(self.contact_map, self.contacts, dm) if self.Nc else None
+        if self.cjac is not None:
+            blocks += self.cjac.contributions()
+        vals = np.concatenate(vals) if vals else np.zeros(0)
+        pat = csr_pattern(blocks, dm.nloc, r0, values=vals, keep_from=nL)
+        del blocks, vals
+        self._J_overlap = None
+        if self.cjac is not None:
+            order, oslot = pat.order, pat.order_slot
+            pat = pat._replace(order=None, order_slot=None)
+            self.cjac.bind(order, oslot)
+            del order, oslot
+            # a contact slot where L has a value too (none in the scenes: contact forces land
+            # on free particle, free FE and Z rows, L's particle columns are elsewhere)
+            cs = self.cjac.slots()
+            ov = np.sort(cs[pat.covered[cs]])
+            del cs
+            self._J_overlap = (ov, pat.summed[ov].copy()) if ov.size else None
+        Lpat, pos = pat.part(pat.covered)
+        Lv = pat.summed[pos]
+        #: L's owned rows with their exact entries (float64 pair, `assembly._SlotSums`)
+        self.L_exact = (Lpat.indptr, Lpat.indices, Lv, pat.summed_lo[pos])
+        del pos
+        shape = (dm.n, dm.n)
+        self.Lop = AIJ(Lpat.indptr, Lpat.indices, Lv, shape, comm=self.comm, row0=r0)
+        self.L = self.Lop.mat
+        self._J_pattern = (pat.indptr, pat.indices)
+        #: the values of a new Jacobian (L's where it has them, 0 elsewhere): handed to the
+        #: first `create_jacobian`; later ones start from a copy of the first's L part
+        self._J_template = pat.summed
+        del pat
+        self._jacobians: list = []
+
+    def create_jacobian(self) -> PETSc.Mat:
+        """A new Jacobian matrix (the pattern of every contribution) holding L; `fill_jacobian`
+        (and so `formJacobian`) refills its contact slots in place."""
+        indptr, indices = self._J_pattern
+        if self._J_template is not None:
+            buf, self._J_template = self._J_template, None
+        else:  # the first one's values with its contact slots reset
+            buf = self._jacobians[0][2].copy()
+            if self.cjac is not None:
+                buf[self.cjac.slots()] = 0.0
+                if self._J_overlap is not None:
+                    buf[self._J_overlap[0]] = self._J_overlap[1]
+        A = AIJ(indptr, indices, buf, (self.dofmap.n, self.dofmap.n), comm=self.comm, row0=self.dofmap.r0)
+        # (the first stays: its values are the others' template)
+        self._jacobians = self._jacobians[:1] + [j for j in self._jacobians[1:] if j[0].handle]
+        self._jacobians.append((A.mat, A, buf))
+        return A.mat
+
+    def jacobian_values(self, P: PETSc.Mat) -> np.ndarray:
+        """The value array (CSR order, owned rows) of a matrix of `create_jacobian`: what
+        `fill_jacobian` writes (the dynamics adds its mass operator to a copy)."""
+        for mat, _, buf in self._jacobians:
+            if mat.handle and mat.handle == P.handle:
+                return buf
+        raise ValueError("jacobian_values: the matrix was not made by this problem's create_jacobian")
+
+    @property
+    def jacobian_pattern(self):
+        """(indptr, indices) of the Jacobian's CSR pattern, owned rows (global columns)."""
+        return self._J_pattern
+
+    def fill_jacobian(self, k: Kinematics, P: PETSc.Mat):
+        """The Jacobian at contact kinematics k into P (a matrix of `create_jacobian`): its
+        contact slots from the tangent entries, in place."""
+        for mat, A, buf in self._jacobians:
+            if mat.handle and mat.handle == P.handle:
+                break
+        else:
+            raise ValueError("formJacobian: the matrix was not made by this problem's create_jacobian")
+        self.cjac.fill(buf, self.law, k)
+        if self._J_overlap is not None:
+            buf[self._J_overlap[0]] += self._J_overlap[1]
+        A.refresh(P)
+
+    # ------------------------------------------------------------------ the frozen interface
+    # dof layout (`dofmap`)
+    n, nP, nD, nZ, oD, oZ = (_from("dofmap", k) for k in ("n", "nP", "nD", "nZ", "oD", "oZ"))
+    Np, Ne, coupled = _from("dofmap", "Np"), _from("dofmap", "Ne"), _from("dofmap", "coupled")
+    hat_dofs, zidx, perm = _from("dofmap", "hat_dofs"), _from("dofmap", "zidx"), _from("dofmap", "perm")
+    fe_role, pdof_role = _from("dofmap", "fe_role"), _from("dofmap", "pdof_role")
+    r0, r1, nloc = _from("dofmap", "r0"), _from("dofmap", "r1"), _from("dofmap", "nloc")
+    # the base state (`precision`)
+    base_x, base_kin = _from("state", "base_x"), _from("state", "base_kin")
+    L_base, base_s = _from("state", "L_base"), _from("state", "base_s")
+
+    def to_storage(self, x):
+        return self.dofmap.to_storage(x)
+
+    def to_logical(self, xs):
+        return self.dofmap.to_logical(xs)
+
+    def gather_all(self, X):
+        """The whole of X (storage order) on every rank."""
+        return self.dofmap.gather_all(X)
+
+    def particles(self, x):
+        """(Np, 3) particle states of a logical state vector."""
+        return self.dofmap.particles(x)
+
+    def split(self, x):
+        """Named blocks of a state: particles (Np, 3), FE dofs (nD,), Z (nZ,)."""
+        return self.dofmap.split(x)
+
+    def reset_base(self, x):
+        self.state.reset(x)
+
+    def set_base_overlaps(self, x, dn):
+        self.state.set_overlaps(x, dn)
+
+    def rebase(self, w):
+        self.state.rebase(w)
+
+    def base_state(self):
+        return self.state.snapshot()
+
+    def restore_base(self, state):
+        self.state.restore(state)
+
+    # post-processing (`postprocess`)
+    def fe_force(self, D):
+        return postprocess.fe_force(self, D)
+
+    def contact_forces(self, x):
+        return postprocess.contact_forces(self, x)
+
+    def weighted_de_force(self, x):
+        return postprocess.weighted_de_force(self, x)
+
+    def projected_fe_force(self, x):
+        return postprocess.projected_fe_force(self, x)
+
+    def reduced_residual(self, x):
+        return postprocess.reduced_residual(self, x)
+
+    # ------------------------------------------------------------------ PETSc objects
+    def create_vec(self) -> PETSc.Vec:
+        return self.L.createVecRight()
+
+    def set_load(self, load):
+        self.load = np.asarray(load, dtype=float)
+        self.b = np.zeros(self.dofmap.n)  # storage order, full
+        self.b[self.dofmap.perm[self.load_dofs]] = self.load
+        self.b_loc = self.b[self.dofmap.r0 : self.dofmap.r1]
+
+    @property
+    def is_linear(self) -> bool:
+        return self.Nc == 0
+
+    # ------------------------------------------------------------------ residual / Jacobian
+    def _any(self, flag: bool) -> bool:
+        if self.mpisize == 1:
+            return bool(flag)
+        return bool(self.comm.tompi4py().allreduce(bool(flag), op=_mpi().LOR))
+
+    def formFunction(self, snes, X, F):
+        """F = L (base + X) - b + F_w^DE(base + X), owned rows, storage order."""
+        self.L.mult(X, F)
+        corr = self.state.increment_correction(X)  # L·X in difference coordinates (`precision`)
+        with F as r:
+            r += corr
+            self.state.linear_residual(r, self.b_loc)
+            if self.Nc:
+                k = self.state.kinematics(X)
+                self.last_kinematics = k
+                if not self.allow_opening and self._any(np.any(k.dn <= 0.0)):
+                    # Hertz is undefined for δn ≤ 0: a domain error, never a NaN
+                    set_function_domain_error(snes)
+                    r[:] = np.inf
+                    return
+                r += self.cjac.residual(self.law, k)
+
+    def formJacobian(self, snes, X, J, P):
+        """P (a matrix of `create_jacobian`): L, and the contact tangents at base + X.  A
+        linear problem's P already holds L, which never changes."""
+        self.n_jacobian += 1
+        if self.Nc:
+            self.fill_jacobian(self.state.kinematics(X), P)
+        if J.handle != P.handle:
+            J.assemble()
+
+    def precheck(self, X, Y):
+        """Fraction-to-boundary: scale the Newton step so no overlap falls below a fraction
+        (1 - step_fraction) of its current value.  δn is linear in x, so every trial point
+        x - λY, 0 ≤ λ ≤ 1, of a backtracking line search then keeps δn > 0."""
+        if not self.Nc:
+            return False
+        dn = self.state.kinematics(X).dn
+        ddn = self.state.increment_kinematics(Y)[0]  # x_new = x - λ y ⇒ δn - λ ddn
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            ratio = np.where(ddn > 0.0, self.step_fraction * dn / ddn, np.inf)
+        alpha = float(np.min(ratio)) if ratio.size else np.inf
+        if self.mpisize > 1:
+            alpha = self.comm.tompi4py().allreduce(alpha, op=_mpi().MIN)
+        if alpha < 1.0:
+            Y.scale(alpha)
+            return True
+        return False
+
+    # ------------------------------------------------------------------ diagnosis
+    def worst_contact(self):
+        """(contact number, overlap) of the smallest overlap at the last residual, all ranks."""
+        k = self.last_kinematics
+        if k is None or not np.size(k.dn):
+            best = (np.inf, -1)
+        else:
+            i = int(np.argmin(k.dn))
+            best = (float(k.dn[i]), int(self.contacts.contacts[i]) + 1)
+        if self.mpisize > 1:
+            best = self.comm.tompi4py().allreduce(best, op=_mpi().MIN)
+        return None if best[1] < 0 else (best[1], best[0])
+
+    def median_overlap(self):
+        """Median overlap δn over every contact at the last residual (all ranks; a contact
+        two ranks evaluate counted once), or None before any residual / without contacts."""
+        k = self.last_kinematics
+        c, dn = (self.contacts.contacts, k.dn) if k is not None else (np.zeros(0, np.int64), np.zeros(0))
+        if self.mpisize > 1:
+            parts = self.comm.tompi4py().allgather((c, dn))
+            c = np.concatenate([p[0] for p in parts])
+            dn = np.concatenate([p[1] for p in parts])
+            c, first = np.unique(c, return_index=True)
+            dn = dn[first]
+        return float(np.median(dn)) if dn.size else None
+
+    def destroy(self):
+        self.state.destroy()
+        self.Lop.destroy()
+        for mat, _, _ in self._jacobians:
+            mat.destroy()  # (a no-op for those their owner destroyed)
+        self._jacobians = []
+        self._gather.destroy()
+        self.dofmap.destroy()
+        if self.projection is not None:
+            self.projection.destroy()
