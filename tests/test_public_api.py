@@ -13,8 +13,6 @@ import pkgutil
 import subprocess
 import sys
 
-import pytest
-
 import mpdem_petsc
 
 PACKAGES = sorted(m.name for m in pkgutil.walk_packages(mpdem_petsc.__path__, "mpdem_petsc.") if m.ispkg)
@@ -27,25 +25,25 @@ def test_the_layers_are_the_documented_ones():
         ("cli", "dynamic", "io", "la", "model", "plot", "scene", "solvers", "static", "studies", "system"))]
 
 
-@pytest.mark.parametrize("name", PACKAGES)
-def test_a_subpackage_lists_exactly_its_modules(name):
-    pkg = importlib.import_module(name)
-    assert pkg.__doc__ and len(pkg.__doc__.split()) > 20, "a one-paragraph docstring"
-    own = sorted(m.name for m in pkgutil.iter_modules(pkg.__path__) if m.name != "__main__")
-    assert sorted(pkg.__all__) == own
-    for mod in pkg.__all__:
-        importlib.import_module(f"{name}.{mod}")
+def test_every_subpackage_lists_exactly_its_modules():
+    for name in PACKAGES:
+        pkg = importlib.import_module(name)
+        assert pkg.__doc__ and len(pkg.__doc__.split()) > 20, f"{name}: a one-paragraph docstring"
+        own = sorted(m.name for m in pkgutil.iter_modules(pkg.__path__) if m.name != "__main__")
+        assert sorted(pkg.__all__) == own, name
+        for mod in pkg.__all__:
+            importlib.import_module(f"{name}.{mod}")
 
 
-@pytest.mark.parametrize("name", MODULES)
-def test_every_name_a_module_exports_is_defined_there(name):
-    mod = importlib.import_module(name)
-    assert mod.__doc__, f"{name} has no docstring"
-    assert isinstance(mod.__all__, list) and len(set(mod.__all__)) == len(mod.__all__)
-    for attr in mod.__all__:
-        obj = getattr(mod, attr)  # resolves
-        home = getattr(obj, "__module__", name)
-        assert home == name or not callable(obj), f"{name}.{attr} is {home}'s: export it from there"
+def test_every_name_a_module_exports_is_defined_there():
+    for name in MODULES:
+        mod = importlib.import_module(name)
+        assert mod.__doc__, f"{name} has no docstring"
+        assert isinstance(mod.__all__, list) and len(set(mod.__all__)) == len(mod.__all__), name
+        for attr in mod.__all__:
+            obj = getattr(mod, attr)  # resolves
+            home = getattr(obj, "__module__", name)
+            assert home == name or not str(home).startswith("mpdem_petsc"), f"{name}.{attr} is {home}'s: export it there"
 
 
 def test_the_top_level_api_resolves():

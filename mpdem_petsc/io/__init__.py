@@ -3,4 +3,4 @@ dynamic run (`frames`), and the atomic writer both use, so that a results file i
 written and a failed run never replaces a complete one.
 """
 
-__all__ = ["frames", "results"]
+__all__ = ["atomic", "frames", "results"]
