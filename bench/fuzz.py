@@ -1,6 +1,6 @@
 """`make fuzz`: ≥ 1000 random valid scenes and random invalid inputs, outcome counts.
 
-Runs tests/test_fuzz.py with MPDEM_FUZZ_EXAMPLES cases per property (default 1000), logs
+Runs tests/static/test_fuzz.py with MPDEM_FUZZ_EXAMPLES cases per property (default 1000), logs
 every case and prints the counts: solved with all invariants, refusals each verified
 independently (a contact that would open, re-proved by the dense mechanics check of
 tests/mechanics.py; an answer outside the models' validity, re-measured on an accepting
@@ -18,7 +18,7 @@ import tempfile
 n = os.environ.get("MPDEM_FUZZ_EXAMPLES", "1000")
 log = tempfile.NamedTemporaryFile(prefix="fuzz.", suffix=".jsonl", delete=False).name
 env = dict(os.environ, MPDEM_FUZZ_EXAMPLES=n, MPDEM_FUZZ_LOG=log)
-rc = subprocess.call([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/test_fuzz.py"], env=env)
+rc = subprocess.call([sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", "tests/static/test_fuzz.py"], env=env)
 counts = collections.Counter()
 with open(log) as f:
     for line in f:

@@ -18,7 +18,12 @@ earlier file untouched); 130 interrupted by SIGINT or SIGTERM, at any time from 
 (set-up included).  A run that does not complete (2 found while solving, 3, 130) never
 replaces an earlier ``-output NAME``: its completed load steps go to ``STEM.partial.EXT``
 (marked incomplete) and stderr says so; with no completed step nothing is written.  A complete
-run replaces NAME atomically and removes a stale ``STEM.partial.*`` (`output` module).
+run replaces NAME atomically and removes a stale ``STEM.partial.*`` (`mpdem_petsc.io.results`).
+
+PETSc reads its command line when petsc4py is first initialised, so `main` starts PETSc
+(`mpdem_petsc.la.start.init_petsc`) before anything imports ``petsc4py.PETSc``: the layers that
+do (simulation, io, solvers, studies) are imported inside the functions that run after it, the
+one reason besides optional dependencies (matplotlib) for an import inside a function here.
 """
 
 from __future__ import annotations

@@ -16,7 +16,7 @@ column numbers once the ordering is natural) at positions ``i[row] … i[row+1]`
 factor U after them, by rows from the last to the first, each row's off-diagonal entries
 (columns > row) followed by its diagonal, stored inverted (1/u_ii).  So the last k rows of U
 are the first k row blocks after ``i[n]``, each ending at the entry whose column is its row.
-`tests/test_spike.py` checks the block read here against a dense factorization, so a PETSc
+`tests/la/test_spike.py` checks the block read here against a dense factorization, so a PETSc
 that changed this layout fails loudly there.
 """
 

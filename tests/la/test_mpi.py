@@ -12,6 +12,8 @@ import h5py
 import numpy as np
 import pytest
 
+from paths import DOCS, ROOT, TESTS  # noqa: E402,F401 (tests/conftest.py puts tests/ on sys.path)
+
 MPIEXEC = shutil.which("mpiexec")
 pytestmark = pytest.mark.skipif(MPIEXEC is None, reason="no mpiexec (make install provides Open MPI)")
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
@@ -141,8 +143,7 @@ def test_every_parallel_operator_holds_its_own_entries(tmp_path):
     given; a reordered pattern paired L's entries with other columns on rank 1.)"""
     script = tmp_path / "pattern.py"
     script.write_text(_PATTERN_SCRIPT)
-    here = os.path.dirname(os.path.abspath(__file__))
-    env = dict(ENV, PYTHONPATH=os.pathsep.join([os.path.dirname(here), os.environ.get("PYTHONPATH", "")]))
+    env = dict(ENV, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
     p = subprocess.run([MPIEXEC, "-n", "2", sys.executable, str(script)], capture_output=True, text=True,
                        env=env, timeout=300)
     assert p.returncode == 0, p.stderr[-2000:]

@@ -15,7 +15,9 @@ from mpdem_petsc.la import seqaij
 from mpdem_petsc.la.spike import SHIFT_TOL, shifted_pivots
 from mpdem_petsc.la.substructure import index_runs
 
-HERE = os.path.dirname(os.path.abspath(__file__))
+from paths import DOCS, ROOT, TESTS  # noqa: E402,F401 (tests/conftest.py puts tests/ on sys.path)
+
+HERE = str(TESTS)  # spike_apply.py, the independent reference
 MPIEXEC = shutil.which("mpiexec")
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
            OMPI_MCA_rmaps_base_oversubscribe="1")

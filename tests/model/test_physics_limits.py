@@ -31,10 +31,12 @@ from mpdem_petsc.simulation import Simulation
 from mpdem_petsc.errors import ContactOpeningError, ValidityError
 from mpdem_petsc.model.validity import QUANTITIES, measures
 
+from paths import DOCS, ROOT, TESTS  # noqa: E402,F401 (tests/conftest.py puts tests/ on sys.path)
+
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
            OMPI_MCA_rmaps_base_oversubscribe="1")
 MPIEXEC = shutil.which("mpiexec")
-README = Path(__file__).resolve().parent.parent / "docs" / "GUIDE.md"  # the guide moved out of the README
+README = DOCS / "GUIDE.md"  # the guide moved out of the README
 
 
 def cli(*args, nproc=None):

@@ -22,6 +22,8 @@ from mpdem_petsc.scene.resolve import resolve
 from mpdem_petsc.static.solver import Solver
 from mpdem_petsc.solvers.loadpath import load_path
 
+from paths import DOCS, ROOT, TESTS  # noqa: E402,F401 (tests/conftest.py puts tests/ on sys.path)
+
 R = 0.005
 MPIEXEC = shutil.which("mpiexec")
 
@@ -176,7 +178,7 @@ def test_field_index_sets_and_fieldsplit_on_two_ranks(tmp_path):
     here = os.path.dirname(os.path.abspath(__file__))
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
                OMPI_MCA_rmaps_base_oversubscribe="1",
-               PYTHONPATH=os.pathsep.join([here, os.path.dirname(here), os.environ.get("PYTHONPATH", "")]))
+               PYTHONPATH=os.pathsep.join([here, str(TESTS), str(ROOT), os.environ.get("PYTHONPATH", "")]))
     p = subprocess.run([MPIEXEC, "-n", "2", sys.executable, str(script)], capture_output=True, text=True,
                        env=env, timeout=300)
     assert p.returncode == 0, p.stderr[-3000:]

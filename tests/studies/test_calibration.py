@@ -22,6 +22,8 @@ from mpdem_petsc.errors import SceneError
 from mpdem_petsc.scene.runs import law_of, section_of
 from mpdem_petsc.scene.resolve import resolve
 
+from paths import DOCS, ROOT, TESTS  # noqa: E402,F401 (tests/conftest.py puts tests/ on sys.path)
+
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
 
 
@@ -198,7 +200,7 @@ def test_the_written_scene_file_names_itself_in_its_comments(tmp_path):
 def test_the_readme_quotes_the_fits_as_the_code_gives_them():
     """The hand-tuned q̄ below the fit by 1 − q̄_hand/q̄_fit, and the moduli fit's iterations
     (blmvm, deterministic given the FE solves), as the README's section states them."""
-    text = open(os.path.join(os.path.dirname(__file__), "..", "docs", "GUIDE.md"), encoding="utf-8").read()
+    text = open(DOCS / "GUIDE.md", encoding="utf-8").read()
     section = " ".join(text.split("## Calibration and truth comparison", 1)[1].split("\n## ", 1)[0].split())
     cal = calibrate("fig8")
     below = 100 * (1 - cal.hand / cal.values)

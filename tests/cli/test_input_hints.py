@@ -29,7 +29,7 @@ ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIR
 ENV.pop("PETSC_OPTIONS", None)
 
 # the driver with the set-up replaced by a marker (exit 99): a refusal must come before it
-from test_options import _PROBE  # noqa: E402
+from probes import _PROBE  # noqa: E402
 
 
 def cli(*args, env=None, probe=True):

@@ -46,17 +46,7 @@ def one_line(p):
 
 
 # probe: the driver with the set-up replaced by a marker, to show a check runs before it
-_PROBE = """
-import sys
-import petsc4py
-petsc4py.init(["probe"] + sys.argv[1:] + ["-options_left", "0"])
-import mpdem_petsc.simulation as s
-def setup(*a, **k):
-    sys.stderr.write("SETUP REACHED\\n"); sys.exit(99)
-s.build_runs = setup
-from mpdem_petsc.cli.driver import main
-sys.exit(main(sys.argv[1:]))
-"""
+from probes import _PROBE  # noqa: E402 (tests/conftest.py puts tests/ on sys.path)
 
 
 def cli_no_setup(*args):

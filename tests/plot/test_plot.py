@@ -16,6 +16,8 @@ pytest.importorskip("matplotlib")
 from mpdem_petsc.plot import command as plot_command
 from mpdem_petsc.plot import static as plot
 
+import paths  # noqa: E402 (tests/conftest.py puts tests/ on sys.path)
+
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
 SCENES = ("fig4", "beam", "string", "fig8", "fig9", "fig12", "fig13")
 # §2.2.4 cantilever (L = 20 cm, Fx = Fy = 1 kN), README "Verification": exact loaded-end values
@@ -278,7 +280,7 @@ def _load(path, name):
     return mod
 
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = str(paths.ROOT)
 
 
 def test_wave_figure_is_drawn_from_its_data_and_marks_the_overlap():

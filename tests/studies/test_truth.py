@@ -33,6 +33,8 @@ from mpdem_petsc.errors import SceneError
 from mpdem_petsc.scene.runs import law_of, section_of
 from mpdem_petsc.scene.resolve import resolve
 
+from paths import DOCS, ROOT, TESTS  # noqa: E402,F401 (tests/conftest.py puts tests/ on sys.path)
+
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
 
 
@@ -216,7 +218,7 @@ def test_the_truth_cli_says_what_each_error_is_relative_to(tmp_path):
 
 
 def _readme_section():
-    text = open(os.path.join(os.path.dirname(__file__), "..", "docs", "GUIDE.md"), encoding="utf-8").read()
+    text = open(DOCS / "GUIDE.md", encoding="utf-8").read()
     section = text.split("## Calibration and truth comparison", 1)[1].split("\n## ", 1)[0]
     return " ".join(section.split())  # wrapped lines joined
 
