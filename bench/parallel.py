@@ -266,7 +266,7 @@ def part_parallel(lines):
                   f"{est['setup_1']:.1f} s on 1 rank and {est['setup_2']:.1f} s on 2 at 10⁶, peak memory "
                   f"{est['rss_1']:.0f} and {est['rss_2']:.0f} MB per rank: the replicated part (global arrays "
                   "of the layout and the storage order, built on every rank) grows with the total N.", ""]
-    lines += ["Methods: `bench/parallel.py`; solver: `mpdem_petsc/spike.py` (docs/GUIDE.md, Parallel solve).", ""]
+    lines += ["Methods: `bench/parallel.py`; solver: `mpdem_petsc/spike.py` (docs/guide/parallel.md).", ""]
     return res
 
 

@@ -325,7 +325,7 @@ def part_e(lines):
             print(lines[-1], flush=True)
     lines += ["", "The default on several ranks is the substructured direct solve (`mpdem_petsc.spike`); "
               "the redundant LU factors the whole system on every rank.  Fuller study: `make bench-parallel` "
-              "(bench/PARALLEL.md, docs/GUIDE.md \"Parallel solve\").", ""]
+              "(bench/PARALLEL.md, docs/guide/parallel.md).", ""]
 
 
 def part_f(lines):

@@ -15,11 +15,11 @@ more part); run alone, this file replaces its own section of bench/REPORT.md (or
      truth's time against the window model's at its window error; the speed-up at 10⁶
   4. the load dependence: the κ = 0 rod fitted at fig8's 10 kN, and refitted at each load,
      against the truth at other loads (N_total = 201 and 2001, W = 20), with the closed-form
-     shift of a rod calibrated at another load (docs/TRUTH.md §8)
+     shift of a rod calibrated at another load (docs/theory/truth.md §8)
   5. the plots: window error against W; error against run time (the Pareto front); error
      against load
 
-Window errors (`mpdem_petsc.truth`, docs/TRUTH.md §7): relative to the truth's displacement
+Window errors (`mpdem_petsc.truth`, docs/theory/truth.md §7): relative to the truth's displacement
 range over the window (spheres 1 … W), and the shift in units of the truth's contact overlap δn.
 
 Each N_total is measured in a child process (JSON on stdout): the truth, then every coupled
@@ -209,7 +209,7 @@ def section_fits(lines, cals):
                      + ", ".join(f"{r:.4g}" for r in cal.ratios) + " |")
     lines += ["", "‖r‖: RMS relative misfit of u and v over the 21 spheres at the two stage ends; hand-tuned: "
               "fig8's rod as printed, q̄ = (0.077, 5.5, 1.0).  The moduli with q̄ = 1 cannot fit: the string is "
-              "25× stiffer in shear than in compression, a rod with eq. 59's moduli never is (docs/TRUTH.md §1).", ""]
+              "25× stiffer in shear than in compression, a rod with eq. 59's moduli never is (docs/theory/truth.md §1).", ""]
 
 
 def section_matrix(lines, m):
@@ -217,7 +217,7 @@ def section_matrix(lines, m):
               f"Truth: the string of {m['N']} spheres, {m['truth_seconds'] * 1e3:.1f} ms, {m['truth_unknowns']} "
               "unknowns.  e: max over the window's spheres 1 … W (continuum: the truth's spheres in B̄) of the "
               "difference, relative to the truth's range (max − min) there; shift/δn: the window's largest "
-              "difference in units of the truth's contact overlap δn (docs/TRUTH.md §7).  s: overlap element "
+              "difference in units of the truth's contact overlap δn (docs/theory/truth.md §7).  s: overlap element "
               "length in spacings (the continuum meshed alike).", "",
               "| rod | q̂ | s | W | window e_qx | e_qy | e_ω | shift q_x/δn | q_y/δn | continuum e_u | e_v | e_θ | "
               "time [ms] | speed-up |",
@@ -269,7 +269,7 @@ def section_load(lines, loads):
               "on fig8 at each load (\"refit\"), against the truth at that load.  Errors as in h2.  Predicted: "
               "the axial shift of a rod whose secant stiffness is that of Fx0 = 10 kN, "
               "|(N_total − 1 − W − s)(1 − (Fx/Fx0) δn0/δn)| in units of δn (the rod's contacts from hat_end to the clamp), "
-              "up to the interface's own ≤ 4/7 and the B̃ element's s|1 − (Fx/Fx0) δn0/δn| (docs/TRUTH.md §8; δn, δn0 "
+              "up to the interface's own ≤ 4/7 and the B̃ element's s|1 − (Fx/Fx0) δn0/δn| (docs/theory/truth.md §8; δn, δn0 "
               "the truth's overlaps at Fx and Fx0).", "",
               "| N_total | Fx [kN] | Fy [kN] | rod | window e_qx | e_qy | e_ω | shift q_x/δn | q_y/δn | "
               "predicted q_x/δn (fitted at 10 kN) |",
@@ -409,7 +409,7 @@ def plots(m, costs, loads=()):
 def part_g(lines):
     t0 = time.perf_counter()
     lines += [HEADING, "", "Commands: `python -m mpdem_petsc.calibrate` (the fits), `python bench/truth.py` "
-              "(this section).  Derivations and why: docs/TRUTH.md, decisions T1–T10 and I20.5.", ""]
+              "(this section).  Derivations and why: docs/theory/truth.md, decisions CT-1–CT-15 (docs/design/decisions/calibration-truth.md).", ""]
     load0 = os.getloadavg()[0]
     cals = fits()
     section_fits(lines, cals)

@@ -162,13 +162,13 @@ def cell(b, k, base=None):
 
 def section(lines, data):
     lines += [HEADING, "", "Command: `python bench/wave.py` (this section, `bench/wave_data.json`, "
-              "`docs/img/wave_reflection.png`).  The scene: `python -m mpdem_petsc -scene wave` (docs/GUIDE.md, "
-              "\"Waves through the overlap\"); decisions W1–W8.", ""]
+              "`docs/img/wave_reflection.png`).  The scene: `python -m mpdem_petsc -scene wave` (docs/guide/waves.md"
+              "); decisions WA-1–WA-8 (docs/design/decisions/waves.md).", ""]
     any_block = data[PULSES[0]][f"{LAMBDAS[0]:g}"]["truth"]
     lines += [f"Reflected energy E_refl/E_inc in % (the wave's energy in B^DE when the packet has passed, "
               f"`mpdem_petsc.wavemeasure`); h = 4 sphere spacings = {100 * any_block['h']:g} cm, the packet's "
               "σ = λ, 1 mm/s peak on the 1 kN preload, the rod calibrated to the chain and lumped, the mass of a "
-              "sphere on a region bound split by its volume (W3).  **Bold**: below the sharp-interface baseline "
+              "sphere on a region bound split by its volume (WA-3).  **Bold**: below the sharp-interface baseline "
               "(the string joined to the rod at a node, no overlap, `mpdem_petsc.sharp`).  Every run reports its "
               "energy balance and its plateau (the change of E_refl over the window's last 10 %), both near 1e-8 of "
               "E_inc: cells below about 2e-6 % are at that noise level.", ""]
