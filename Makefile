@@ -26,7 +26,7 @@ export OMPI_MCA_rmaps_base_oversubscribe := 1
 SYSTEM_PACKAGES := libopenblas-dev libopenmpi-dev openmpi-bin gfortran \
   libmumps-dev libscalapack-openmpi-dev libsuperlu-dist-dev
 
-.PHONY: install system-deps check-petsc run test bench bench-truth bench-dynamics bench-wave bench-parallel fuzz plots clean
+.PHONY: install system-deps check-petsc run test docs bench bench-truth bench-dynamics bench-wave bench-parallel fuzz plots clean
 
 install: $(STAMP)
 
@@ -42,7 +42,7 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip setuptools wheel
 	$(PY) -m pip install -q numpy cython
-	$(PY) -m pip install -e '.[test,plot]'
+	$(PY) -m pip install -e '.[test,plot,docs]'
 	$(MAKE) check-petsc
 	touch $@
 
@@ -68,6 +68,11 @@ run: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest -q
+
+# the documentation as a website (MyST Markdown + the API reference from the docstrings);
+# warnings are errors: a broken link or a docstring Sphinx cannot read fails the build
+docs: $(STAMP)
+	$(PY) -m sphinx -W --keep-going -b html docs docs/_build/html
 
 bench: $(STAMP)
 	$(PY) bench/run.py
@@ -103,4 +108,4 @@ plots: $(STAMP)
 	$(PY) -m mpdem_petsc.plot $(OUT)/*.h5
 
 clean:
-	rm -rf $(OUT) .pytest_cache
+	rm -rf $(OUT) .pytest_cache docs/_build

@@ -196,8 +196,8 @@ def test_the_written_scene_file_names_itself_in_its_comments(tmp_path):
 def test_the_readme_quotes_the_fits_as_the_code_gives_them():
     """The hand-tuned q̄ below the fit by 1 − q̄_hand/q̄_fit, and the moduli fit's iterations
     (blmvm, deterministic given the FE solves), as the README's section states them."""
-    text = open(os.path.join(os.path.dirname(__file__), "..", "docs", "GUIDE.md"), encoding="utf-8").read()
-    section = " ".join(text.split("## Calibration and truth comparison", 1)[1].split("\n## ", 1)[0].split())
+    text = open(os.path.join(os.path.dirname(__file__), "..", "docs", "guide", "calibration-truth.md"), encoding="utf-8").read()
+    section = " ".join(text.split())
     cal = calibrate("fig8")
     below = 100 * (1 - cal.hand / cal.values)
     assert f"are {below[0]:.1f} % (q̄_u) and {below[1]:.1f} % (q̄_v) below the fit" in section

@@ -95,8 +95,8 @@ def test_one_number_for_a_triple_is_documented_and_recorded():
 
 # ---------------------------------------------------------------- bullet 5: the scene list
 def _readme_scenes():
-    text = (ROOT / "docs" / "GUIDE.md").read_text(encoding="utf-8")
-    driver = text[text.index("## Driver"):text.index("### Scene files")]
+    text = (ROOT / "docs" / "guide" / "driver.md").read_text(encoding="utf-8")
+    driver = text
     para = driver[driver.index("\nScenes:"):driver.index("Default: `fig9`")]
     return set(re.findall(r"`([a-z][a-z0-9_]*)`", para))
 
@@ -114,7 +114,7 @@ def test_scene_list_is_the_presets_everywhere():
     assert listed == presets, listed ^ presets
     with pytest.raises(SceneError) as exc:
         resolve("nope")
-    readme = (ROOT / "docs" / "GUIDE.md").read_text(encoding="utf-8")
+    readme = (ROOT / "docs" / "guide" / "errors.md").read_text(encoding="utf-8")
     row = re.search(r"^\| `-scene nope` \| 2 \| error: (.*) \|$", readme, re.M).group(1)
     assert row == str(exc.value)
     with pytest.raises(SceneError, match=r"unknown scene 'fgi9' \(did you mean 'fig9'\?\)"):

@@ -98,7 +98,7 @@ def test_ignore_rules_keep_build_products_out_and_figures_in():
         pytest.skip("not a git checkout")
     ignored = ["numpy-2.4.6-cp311-cp311-manylinux_2_28_x86_64.whl", "run.xdmf", "dist/x.tar.gz",
                "build/lib/x.py", "fig9.png", "run.h5"]
-    kept = ["docs/figures/fig9.png", "bench/pareto.png", "docs/DECISIONS.md", "mpdem_petsc/presets/fig9.toml"]
+    kept = ["docs/figures/fig9.png", "bench/pareto.png", "docs/design/decisions/README.md", "mpdem_petsc/presets/fig9.toml"]
     r = subprocess.run(["git", "-C", str(ROOT), "check-ignore", "--no-index", *ignored, *kept],
                        capture_output=True, text=True)
     assert sorted(r.stdout.split()) == sorted(ignored)
@@ -181,12 +181,12 @@ def test_reference_checker_finds_what_it_must():
     assert "../shared/notes/X.md" in problems("`../shared/notes/X.md`", md)  # noref
     assert problems("read /work/shared/seed/a.txt", py) == ["/work/", "shared/seed"]  # noref
     assert problems("examples/scenes/fig9.toml", py) == ["examples/scenes/fig9.toml"]  # noref
-    assert problems("docs/DECISIONS.md, README.md, ![](docs/figures/fig9.png), bench/*.png", md) == []
+    assert problems("docs/design/architecture.md, README.md, ![](docs/figures/fig9.png), bench/*.png", md) == []
     assert problems("`mpdem_petsc/presets/NAME.toml`; tests/, bench/out/x.json", py) == []
     assert problems("a line shown on purpose: docs/NOPE.md  # noref", py) == []  # noref
-    guide = ROOT / "docs" / "GUIDE.md"
-    assert problems("[front page](../README.md), ![](../bench/pareto.png)", guide) == []  # noref
-    assert problems("[out](../../x.md)", guide) == ["../../x.md"]  # noref
+    guide = ROOT / "docs" / "guide" / "driver.md"
+    assert problems("[front page](../../README.md), ![](../../bench/pareto.png)", guide) == []  # noref
+    assert problems("[out](../../../x.md)", guide) == ["../../../x.md"]  # noref
 
 
 def test_every_cited_file_exists_inside_the_repository():

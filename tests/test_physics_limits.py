@@ -31,7 +31,7 @@ from mpdem_petsc.validity import QUANTITIES, measures
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
            OMPI_MCA_rmaps_base_oversubscribe="1")
 MPIEXEC = shutil.which("mpiexec")
-README = Path(__file__).resolve().parent.parent / "docs" / "GUIDE.md"  # the guide moved out of the README
+README = Path(__file__).resolve().parent.parent / "docs" / "guide" / "validity.md"  # the guide's page of the limits
 
 
 def cli(*args, nproc=None):

@@ -213,8 +213,8 @@ def test_the_truth_cli_says_what_each_error_is_relative_to(tmp_path):
 
 
 def _readme_section():
-    text = open(os.path.join(os.path.dirname(__file__), "..", "docs", "GUIDE.md"), encoding="utf-8").read()
-    section = text.split("## Calibration and truth comparison", 1)[1].split("\n## ", 1)[0]
+    text = open(os.path.join(os.path.dirname(__file__), "..", "docs", "guide", "calibration-truth.md"), encoding="utf-8").read()
+    section = text
     return " ".join(section.split())  # wrapped lines joined
 
 

@@ -1,0 +1,68 @@
+"""Sphinx configuration: the user guide, theory and design pages (MyST Markdown) and the API
+reference generated from the docstrings (autodoc).  Build: `make docs`."""
+
+import os
+import sys
+
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
+sys.path.insert(0, ROOT)  # the source tree's mpdem_petsc, not an installed copy
+
+project = "mpdem_petsc"
+author = "mpdem_petsc contributors"
+copyright = "2026, mpdem_petsc contributors"
+
+extensions = ["myst_parser", "sphinx.ext.autodoc", "sphinx.ext.napoleon"]
+source_suffix = {".md": "markdown"}
+root_doc = "index"
+exclude_patterns = ["_build"]
+
+# MyST: $…$ is not math here (the docs write formulas in plain Unicode), anchors for ## and ###
+# headings so that links such as errors.md#exit-codes resolve, fenced ```{directive} blocks
+myst_enable_extensions = ["colon_fence"]
+myst_heading_anchors = 4
+
+# autodoc: the docstrings are plain prose with Unicode formulas and `backticks` (Markdown
+# style), not strict reST; napoleon reads their Args/Returns sections where there are any
+autodoc_default_options = {"members": True, "show-inheritance": True}
+autodoc_member_order = "bysource"
+autodoc_docstring_signature = True
+autodoc_typehints = "description"
+autodoc_mock_imports = []
+default_role = "literal"  # `name` in a docstring is code, as the project writes it
+
+html_theme = "alabaster"
+html_title = "mpdem_petsc"
+
+
+# --------------------------------------------------------------------------------------------
+# Links from the docs to files of the repository outside docs/ (README.md, bench/REPORT.md …):
+# MyST takes a link to any .md file for a document and warns that there is none.  They become
+# plain links to the file in the checkout, relative to the built page (docs/_build/html/…), so
+# the site copies nothing and a reader of the site opens the file the link names; the
+# reference checker (tests/test_packaging.py) sees that every one of them exists.
+from docutils import nodes  # noqa: E402
+from sphinx import addnodes  # noqa: E402
+from sphinx.transforms import SphinxTransform  # noqa: E402
+
+
+class RepositoryFileLinks(SphinxTransform):
+    default_priority = 200
+
+    def apply(self, **kwargs):
+        srcdir = str(self.env.srcdir)
+        page_dir = os.path.join(str(self.app.outdir), os.path.dirname(self.env.docname))
+        for node in list(self.document.findall(addnodes.pending_xref)):
+            target = node.get("reftarget", "")
+            if node.get("reftype") != "myst" or node.get("refdomain") != "doc" or not os.path.isabs(target):
+                continue
+            path = target + ".md"
+            if os.path.commonpath([path, srcdir]) == srcdir or not os.path.isfile(path):
+                continue
+            uri = os.path.relpath(path, page_dir) + ("#" + node["reftargetid"] if node.get("reftargetid") else "")
+            new = nodes.reference("", "", refuri=uri, internal=False)
+            new += node.children or [nodes.literal(text=os.path.relpath(path, ROOT))]
+            node.replace_self(new)
+
+
+def setup(app):
+    app.add_transform(RepositoryFileLinks)
