@@ -23,7 +23,7 @@ myst_heading_anchors = 4
 
 # autodoc: the docstrings are plain prose with Unicode formulas and `backticks` (Markdown
 # style), not strict reST; napoleon reads their Args/Returns sections where there are any
-autodoc_default_options = {"members": True, "show-inheritance": True}
+autodoc_default_options = {"members": True, "show-inheritance": True, "ignore-module-all": True}
 autodoc_member_order = "bysource"
 autodoc_docstring_signature = True
 autodoc_typehints = "description"
@@ -64,5 +64,44 @@ class RepositoryFileLinks(SphinxTransform):
             node.replace_self(new)
 
 
+# --------------------------------------------------------------------------------------------
+# Docstrings: the project writes them as plain prose with Unicode formulas, `name` for code
+# and indented blocks for equations and tables, not as reST.  Before autodoc hands them to
+# docutils: every indented block is shown as it is written (a literal block), and the
+# characters reST would read as markup in prose (|x| substitutions, a trailing _ link, a lone
+# * emphasis) are escaped.  Nothing of a docstring is dropped or reworded.
+import re  # noqa: E402
+
+_ESCAPE = re.compile(r"(\|)|(\*)|((?<=\w)_(?![\w`]))")
+
+
+def _escape(line: str) -> str:
+    out, parts = [], re.split(r"(``[^`]*``|`[^`]*`)", line)
+    for k, part in enumerate(parts):  # code spans stay as they are
+        out.append(part if k % 2 else _ESCAPE.sub(lambda m: "\\" + m.group(0), part))
+    return "".join(out)
+
+
+def plain_docstring(app, what, name, obj, options, lines):
+    base = min((len(ln) - len(ln.lstrip()) for ln in lines if ln.strip()), default=0)
+    text = [ln[base:] for ln in lines]
+    out, in_block = [], False
+    for k, ln in enumerate(text):
+        indented = ln.startswith(" ") and ln.strip() != ""
+        if indented and not in_block:
+            bullet = out and re.match(r"\s*([*-]|\d+\.) ", out[-1] if out[-1].strip() else "")
+            if not bullet:
+                if out and out[-1].strip():
+                    out.append("")
+                out += ["::", ""]
+                in_block = True
+        elif in_block and ln.strip() and not ln.startswith(" "):
+            out.append("")
+            in_block = False
+        out.append(ln if in_block else _escape(ln))
+    lines[:] = out
+
+
 def setup(app):
     app.add_transform(RepositoryFileLinks)
+    app.connect("autodoc-process-docstring", plain_docstring)
