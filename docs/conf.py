@@ -102,6 +102,38 @@ def plain_docstring(app, what, name, obj, options, lines):
     lines[:] = out
 
 
+# --------------------------------------------------------------------------------------------
+# ```{scene-parameters}``` in a page: the table of every scene parameter, generated from the
+# schema the driver checks against (name, unit, allowed range, help line, the models that
+# read it), so the CLI reference cannot drift from the code.
+from docutils.statemachine import StringList  # noqa: E402
+from sphinx.util.docutils import SphinxDirective  # noqa: E402
+
+
+def _schema():
+    try:
+        from mpdem_petsc.scene import schema
+    except ImportError:  # the flat layout before issue 21
+        from mpdem_petsc import schema
+    return schema
+
+
+class SceneParameters(SphinxDirective):
+    def run(self):
+        schema = _schema()
+        models = schema.MODEL_KEYS
+        cell = lambda t: str(t).replace("|", "\\|")  # noqa: E731
+        rows = ["| option | unit | allowed | what | models |", "|---|---|---|---|---|"]
+        for name, prm in schema.PARAMS.items():
+            used = [m for m, keys in models.items() if name in keys]
+            which = "all" if len(used) == len(models) else ", ".join(used)
+            rows.append(f"| `-{name}` | {cell(prm.unit)} | {cell(prm.describe_range())} | {cell(prm.help)} | {which} |")
+        node = nodes.container()
+        self.state.nested_parse(StringList(rows, source="scene/schema.py"), self.content_offset, node)
+        return node.children
+
+
 def setup(app):
     app.add_transform(RepositoryFileLinks)
+    app.add_directive("scene-parameters", SceneParameters)
     app.connect("autodoc-process-docstring", plain_docstring)
