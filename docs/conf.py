@@ -85,6 +85,10 @@ def _escape(line: str) -> str:
 def plain_docstring(app, what, name, obj, options, lines):
     base = min((len(ln) - len(ln.lstrip()) for ln in lines if ln.strip()), default=0)
     text = [ln[base:] for ln in lines]
+    # a table drawn with ===== rules (a reST simple table whose cells overrun their columns)
+    rules = [k for k, ln in enumerate(text) if re.fullmatch(r"=+( +=+)+", ln.strip())]
+    if rules:
+        text[rules[0]:rules[-1] + 1] = ["  " + ln for ln in text[rules[0]:rules[-1] + 1]]
     out, in_block = [], False
     for k, ln in enumerate(text):
         indented = ln.startswith(" ") and ln.strip() != ""
