@@ -36,7 +36,7 @@ from paths import DOCS, ROOT, TESTS  # noqa: E402,F401 (tests/conftest.py puts t
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
            OMPI_MCA_rmaps_base_oversubscribe="1")
 MPIEXEC = shutil.which("mpiexec")
-README = DOCS / "GUIDE.md"  # the guide moved out of the README
+README = DOCS / "guide" / "validity.md"  # the guide's page of the limits
 
 
 def cli(*args, nproc=None):
