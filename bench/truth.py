@@ -8,22 +8,22 @@
 `part_g(lines)` appends the section to a report being built (bench/run.py can call it as one
 more part); run alone, this file replaces its own section of bench/REPORT.md (or appends it).
 
-  1. the fits (`mpdem_petsc.calibrate`): q̄ on fig8, q̄ on fig8 with κ = 0, the moduli
+  1. the fits (`mpdem_petsc.studies.calibration`): q̄ on fig8, q̄ on fig8 with κ = 0, the moduli
   2. the truth comparison at N_total = 201: W ∈ {5, 10, 20, 50, 100}, overlap elements of 4 and
      2 spacings (the continuum meshed alike), q̂ ∈ {0, ½}, three continua, and the full overlap
   3. the cost: N_total = 10³ … 10⁶ (runs above 2·10⁵ spheres under flock /tmp/big.lock), the
      truth's time against the window model's at its window error; the speed-up at 10⁶
   4. the load dependence: the κ = 0 rod fitted at fig8's 10 kN, and refitted at each load,
      against the truth at other loads (N_total = 201 and 2001, W = 20), with the closed-form
-     shift of a rod calibrated at another load (docs/TRUTH.md §8)
+     shift of a rod calibrated at another load (docs/theory/truth.md §8)
   5. the plots: window error against W; error against run time (the Pareto front); error
      against load
 
-Window errors (`mpdem_petsc.truth`, docs/TRUTH.md §7): relative to the truth's displacement
+Window errors (`mpdem_petsc.studies.truth`, docs/theory/truth.md §7): relative to the truth's displacement
 range over the window (spheres 1 … W), and the shift in units of the truth's contact overlap δn.
 
 Each N_total is measured in a child process (JSON on stdout): the truth, then every coupled
-model of the list, best of ``REPEAT`` runs for the small ones.  Errors: `mpdem_petsc.truth`.
+model of the list, best of ``REPEAT`` runs for the small ones.  Errors: `mpdem_petsc.studies.truth`.
 """
 
 import json
@@ -51,8 +51,8 @@ def child(N, configs, repeat):
     import petsc4py
 
     petsc4py.init([])
-    from mpdem_petsc import truth as tr
-    from mpdem_petsc.scenes import resolve
+    from mpdem_petsc.studies import truth as tr
+    from mpdem_petsc.scene.resolve import resolve
 
     def best(fn):
         out = None
@@ -110,7 +110,7 @@ LOAD_N = (201, 2001)
 
 def fits():
     """The three calibrations (and their time)."""
-    from mpdem_petsc.calibrate import calibrate
+    from mpdem_petsc.studies.calibration import calibrate
 
     out = {}
     for name, kw in (("q̄ fit", {}), ("q̄ fit, κ = 0", dict(fe_kappa=0.0)), ("moduli fit", dict(fit="moduli"))):
@@ -131,7 +131,7 @@ def continua(cals):
 
 def load_fits():
     """The κ = 0 rod refitted at each load of LOADS (fig8 with those loads)."""
-    from mpdem_petsc.calibrate import calibrate
+    from mpdem_petsc.studies.calibration import calibrate
 
     return {f"{fx:g},{fy:g}": [float(v) for v in calibrate("fig8", fe_kappa=0.0, Fx=fx, Fy=fy).values]
             for fx, fy in LOADS}
@@ -209,7 +209,7 @@ def section_fits(lines, cals):
                      + ", ".join(f"{r:.4g}" for r in cal.ratios) + " |")
     lines += ["", "‖r‖: RMS relative misfit of u and v over the 21 spheres at the two stage ends; hand-tuned: "
               "fig8's rod as printed, q̄ = (0.077, 5.5, 1.0).  The moduli with q̄ = 1 cannot fit: the string is "
-              "25× stiffer in shear than in compression, a rod with eq. 59's moduli never is (docs/TRUTH.md §1).", ""]
+              "25× stiffer in shear than in compression, a rod with eq. 59's moduli never is (docs/theory/truth.md §1).", ""]
 
 
 def section_matrix(lines, m):
@@ -217,7 +217,7 @@ def section_matrix(lines, m):
               f"Truth: the string of {m['N']} spheres, {m['truth_seconds'] * 1e3:.1f} ms, {m['truth_unknowns']} "
               "unknowns.  e: max over the window's spheres 1 … W (continuum: the truth's spheres in B̄) of the "
               "difference, relative to the truth's range (max − min) there; shift/δn: the window's largest "
-              "difference in units of the truth's contact overlap δn (docs/TRUTH.md §7).  s: overlap element "
+              "difference in units of the truth's contact overlap δn (docs/theory/truth.md §7).  s: overlap element "
               "length in spacings (the continuum meshed alike).", "",
               "| rod | q̂ | s | W | window e_qx | e_qy | e_ω | shift q_x/δn | q_y/δn | continuum e_u | e_v | e_θ | "
               "time [ms] | speed-up |",
@@ -269,7 +269,7 @@ def section_load(lines, loads):
               "on fig8 at each load (\"refit\"), against the truth at that load.  Errors as in h2.  Predicted: "
               "the axial shift of a rod whose secant stiffness is that of Fx0 = 10 kN, "
               "|(N_total − 1 − W − s)(1 − (Fx/Fx0) δn0/δn)| in units of δn (the rod's contacts from hat_end to the clamp), "
-              "up to the interface's own ≤ 4/7 and the B̃ element's s|1 − (Fx/Fx0) δn0/δn| (docs/TRUTH.md §8; δn, δn0 "
+              "up to the interface's own ≤ 4/7 and the B̃ element's s|1 − (Fx/Fx0) δn0/δn| (docs/theory/truth.md §8; δn, δn0 "
               "the truth's overlaps at Fx and Fx0).", "",
               "| N_total | Fx [kN] | Fy [kN] | rod | window e_qx | e_qy | e_ω | shift q_x/δn | q_y/δn | "
               "predicted q_x/δn (fitted at 10 kN) |",
@@ -408,8 +408,8 @@ def plots(m, costs, loads=()):
 
 def part_g(lines):
     t0 = time.perf_counter()
-    lines += [HEADING, "", "Commands: `python -m mpdem_petsc.calibrate` (the fits), `python bench/truth.py` "
-              "(this section).  Derivations and why: docs/TRUTH.md, decisions T1–T10 and I20.5.", ""]
+    lines += [HEADING, "", "Commands: `python -m mpdem_petsc calibrate` (the fits), `python bench/truth.py` "
+              "(this section).  Derivations and why: docs/theory/truth.md, decisions CT-1–CT-15 (docs/design/decisions/calibration-truth.md).", ""]
     load0 = os.getloadavg()[0]
     cals = fits()
     section_fits(lines, cals)
