@@ -117,6 +117,10 @@ tree (a difference there is printed as ``ignored: …`` on the file's line, neve
    Simulated times stay compared: they are written ``t= 1.5535e-03 s``, ``dt=4.623e-06 s`` or
    ``t = 0.0038975 s`` (after ``=``).  The truth comparison's stdout files (``truth_*.txt``) are
    masked in the same way.
+5. A cited documentation page (``docs/`` + a path + ``.md``, as in the calibration's note "refit
+   per axial load (… section 8)"), in the logs, the ``*.txt`` files and the comment lines of the
+   TOML files: replaced by ``<doc>`` (issue 21 moves the documentation; the page a message cites
+   is no result).  In the files the differing pairs are shown as ignored.
 
 Measured on the commit before issue 21's move (e56386d), two runs of the same tree into two
 folders: 27 of the 28 HDF5 files, both figures, the TOML, XDMF and print-scene files are
@@ -499,7 +503,10 @@ def compare_text(ta, tb):
     la, lb = ta.splitlines(), tb.splitlines()
     for i, (u, v) in enumerate(zip(la, lb), 1):
         if u != v:
-            return f"differs: line {i}: {u[:160]!r} vs {v[:160]!r}{_line_numdiff(u, v)}"
+            k = next((j for j, (x, y) in enumerate(zip(u, v)) if x != y), min(len(u), len(v)))
+            at = f" (from column {k + 1})" if k > 60 else ""
+            c0 = max(0, k - 60) if k > 60 else 0
+            return f"differs: line {i}{at}: {u[c0:c0 + 160]!r} vs {v[c0:c0 + 160]!r}{_line_numdiff(u, v)}"
     if len(la) != len(lb):
         return f"differs: {len(la)} lines vs {len(lb)}"
     return "identical"
@@ -520,7 +527,24 @@ def _mask(text, m, masks_log):
         if m.get(key):
             text = text.replace(m[key].rstrip("/") + "/", f"<{'out' if key == 'out' else 'root'}>/")
     text = re.sub(r"(mpdem_petsc)/(?:scene/)?presets/", r"\1/<presets>/", text)
+    text = _docrefs(text, False)[0]
     return _RATIO.sub("<ratio>", _WALL.sub("<time>", _WALL_EOL.sub(" <time>", text)))
+
+
+_DOCREF = re.compile(r"\bdocs/[\w./-]+\.md\b")
+
+
+def _docrefs(text, comments_only):
+    """(text, [cited pages]): every cited documentation page (docs/…/NAME.md) replaced by
+    ``<doc>`` (docstring, 5); in a TOML file only on its comment lines."""
+    refs = []
+
+    def sub(line):
+        if comments_only and not line.lstrip().startswith("#"):
+            return line
+        refs.extend(_DOCREF.findall(line))
+        return _DOCREF.sub("<doc>", line)
+    return "\n".join(sub(ln) for ln in text.split("\n")), refs
 
 
 _HEADER = re.compile(r"\A(# Calibrated continuum: python -m )(.*)$", re.M)
@@ -558,7 +582,9 @@ def compare_dirs(da, db):
         else:
             log = f.endswith(".txt")  # a run's stdout kept as a result: masked as the logs
             (ta, ca), (tb, cb) = (_header(_mask(open(q).read(), m, log)) for q, m in ((pa, ma), (pb, mb)))
+            (ta, da_), (tb, db_) = _docrefs(ta, f.endswith(".toml")), _docrefs(tb, f.endswith(".toml"))
             res, ign = compare_text(ta, tb), ([f"line 1 command {ca!r} vs {cb!r}"] if ca != cb else [])
+            ign += [f"cited page {u} vs {v}" for u, v in zip(da_, db_) if u != v]
         bad += not res.startswith("identical")
         print(f"{f:32s} {res}" + (f"  [ignored: {'; '.join(sorted(set(ign)))[:300]}]" if ign else ""))
     for name in sorted(set(ma["runs"]) | set(mb["runs"])):
