@@ -191,7 +191,7 @@ def part_c(lines):
             if scene == "full":
                 kw["elements"] = (N - 1) // 5
             if scene == "partial":
-                kw["elements"] = 4  # the overlap and the rod stay those of §2.4.4 (README)
+                kw["elements"] = 4  # the overlap and the rod stay those of §2.4.4 (docs/guide/scene-files.md)
             r = child(scene, kw)
             if "error" in r:
                 lines.append(f"| {scene} | {N} | {kw.get('elements', 0)} | – | – | – | – | – | – | – | failed: {r['error'][:80]} |")

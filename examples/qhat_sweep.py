@@ -16,7 +16,7 @@ import numpy as np
 from mpdem_petsc import solve
 
 
-def sweep(qs=np.linspace(0.0, 0.8, 9)):  # from q̂ ≈ 0.85 on, contact 4 would need tension (README)
+def sweep(qs=np.linspace(0.0, 0.8, 9)):  # from q̂ ≈ 0.85 on, contact 4 would need tension (decision VA-1)
     """Rows (q̂, qx₁, qy₁, DE axial force, FE axial force, Newton its) and the parameters of
     the scene solved (the last one's: every row shares them but q̂)."""
     rows, p = [], None

@@ -62,7 +62,7 @@ def _run_error(exc: Exception, ours: tuple):
 
 
 class RunResult:
-    """Arrays of one run, one row per recorded load step (results contract, README).
+    """Arrays of one run, one row per recorded load step (results contract: docs/guide/results-file.md).
 
     While its run is solving it reads the live problem; at the end of the run (complete,
     failed or interrupted) `freeze` computes every array into plain numpy arrays and drops

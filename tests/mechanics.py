@@ -8,7 +8,7 @@ The axial equations of eqs. 122 and 125-126 are the gradient of the partitioned 
 with D̂ = B_D̂Q Q (B = M⁻¹Nᵀ formed densely), ghosts Q̂ = N_Q̂D̂ D̂ + N_Q̂D D, and φ the energy of
 the odd (tension-capable) extension g(δ) = sign(δ) c|δ|^{3/2} of Hertz.  Π is strictly convex,
 so its minimizer is the one equilibrium; a contact with δn ≤ 0 there proves that the Hertz
-problem has none (docs/DECISIONS.md).  Minimized by Newton on the dense Hessian with an
+problem has none (docs/design/decisions/validity.md VA-6).  Minimized by Newton on the dense Hessian with an
 Armijo line search on Π: a route independent of the solver's (augmented sparse rows, PETSc).
 """
 

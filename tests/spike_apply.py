@@ -1,5 +1,5 @@
 """One application of the substructured direct solve against a serial LU (run under mpiexec
-by tests/test_spike.py): ``python spike_apply.py SCENE PARTICLES``, JSON on rank 0's stdout.
+by tests/la/test_spike.py): ``python spike_apply.py SCENE PARTICLES``, JSON on rank 0's stdout.
 
 The Jacobian is the one of the scene's converged first load step; the right-hand side is
 random (seeded, the same on every rank count).  Reported: the normwise backward error

@@ -114,7 +114,7 @@ _DOC = re.compile(r"(?<![\w./-])([A-Z][A-Za-z0-9_]*\.md)\b")
 _LINK = re.compile(r"\]\(([^)\s]+)\)")
 #: the machine's shared folders outside the repository
 _OUTSIDE = re.compile(r"/work/|(?<![\w])shared/(?:notes|seed)")  # noref
-_GENERATED = ("bench/out/",)  # written by `make bench`, ignored by git
+_GENERATED = ("bench/out/", "docs/_build")  # written by `make bench` / `make docs`, ignored by git
 _PLACEHOLDERS = ("NAME", "*")  # NAME.toml, FILE.h5 ... stand for any file of that folder
 _SKIP_LINE = "# noref"  # a line that shows a bad reference on purpose (this file's self-test)
 

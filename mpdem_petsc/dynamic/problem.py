@@ -7,11 +7,11 @@ The equations of motion in the augmented unknowns x = [P, Ď, Z] of `problem`:
 R is the static residual (`CoupledProblem.formFunction`, eqs. 122, 125-126 in augmented
 form), M_aug the mass operator of `mass` (eqs. 108-113: the inertia of each dof carried
 where its force goes), a the mass-proportional Rayleigh coefficient (``-damping``, eqs. 91,
-105; applied to the whole kinetic energy, DECISIONS D5).  The rows of M_aug are zero on the
+105; applied to the whole kinetic energy, decision DY-2).  The rows of M_aug are zero on the
 linear constraints — ghosts (eq. 78), D̂ (eq. 81), fixed spheres, clamped dofs — and its Z
 columns are zero: the system is an index-1 DAE whose algebraic unknowns (the constrained
 dofs, which are linear functions of the free ones, and Z, a force) are eliminated exactly by
-their rows.  Generalized-α integrates it as it is (DECISIONS D4): the constraints are linear,
+their rows.  Generalized-α integrates it as it is (decision DY-1): the constraints are linear,
 so a state, rate and acceleration on the constraint manifold at t₀ (`driving.
 consistent_state`) stay on it, the stage equations are those of the method applied to the
 reduced equations 108-109, and Z only ever enters at the stage.

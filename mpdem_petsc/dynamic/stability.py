@@ -1,6 +1,6 @@
 """Is the motion a dynamic run is about to integrate stable?  The flutter of the printed moment
 law, the choice of the moment law in time, the energy-growth guard, and what a failing dynamic
-run says about its cause (issue 20, items 1 and 7; docs/DECISIONS.md I20.1.x, I20.7.x).
+run says about its cause (issue 20, items 1 and 7; docs/design/decisions/dynamics.md DY-10 to DY-18).
 
 **Flutter of the printed moment law** (report eqs. 60-66).  Linearised about a uniform overlap
 δn (the preload; δt = 0, ω = 0), contact ε's tangent K^ε = ∂f^INT,ε/∂q^ε (eqs. 62-65 mended,
@@ -57,7 +57,7 @@ from mpdem_petsc.model.regions import FREE_HAT, GHOST
 from mpdem_petsc.scene.runs import law_of
 
 #: the growth guard's tolerance on T + U + D - W_ext - (T + U)(0), relative to the energy put
-#: in (module docstring; docs/DECISIONS.md I20.7.9): a conservative model integrated by the
+#: in (module docstring; docs/design/decisions/dynamics.md DY-16): a conservative model integrated by the
 #: implicit default (the balance closes to the quadrature error of ∫F·dx, ≤ 1e-4 measured), by
 #: velocity Verlet (its energy oscillates by O((ω_max Δt)²) in the top modes: 5e-3 measured on a
 #: θ packet), and a non-conservative one (the printed θ equation of the element, q̄_v ≠ q̄_θ or
@@ -286,7 +286,7 @@ def choose_moment_law(p: dict, runs, notify=None) -> None:
         # every sphere of the string hands its kinetic energy to the continuum (r̂ = 1 on a full
         # overlap): no periodic cell has a mass of its own, so no growth rate is defined, but the
         # printed law's tangent is still not symmetric (not a potential): the motion it drives
-        # through the continuum's mass is not conservative either (I20.1.6)
+        # through the continuum's mass is not conservative either (decision DY-15)
         what = ("the printed moment law (contact_moment = seed) is not conservative under transverse or "
                 f"rotational motion ({motion}): its contact tangent is not symmetric; no growth rate is defined "
                 f"here (r-hat = {float(p.get('rhat', 0.0)):g}: the spheres carry no mass of their own)")

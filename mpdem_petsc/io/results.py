@@ -1,6 +1,6 @@
 """HDF5 results (h5py) and their XDMF companion, written so that no result is lost or damaged.
 
-Layout (docs/GUIDE.md "Results file (HDF5)", one table; later versions extend it, never rename it):
+Layout (docs/guide/results-file.md, one table; later versions extend it, never rename it):
 
     attrs  scene, version, petsc_version, parameters (JSON, SI), complete (bool), error (if any)
     /steps/load (S,3)  /steps/load_factor (S,)  /steps/iterations (S,)  /steps/reason (S,)

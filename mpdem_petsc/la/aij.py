@@ -244,7 +244,7 @@ class _SlotSums:
     values make the rows of L annihilate a rigid translation exactly; rounded to float64
     they leave ~1e-16·|L| per entry, which times positions of ~10² m is a spurious force
     whose sum along a 10⁶-sphere chain moves the answer by far more than its own rounding
-    (`precision.IncrementalState`, docs/DECISIONS.md A7)."""
+    (`precision.IncrementalState`, docs/design/decisions/accuracy.md AC-2)."""
 
     def __init__(self, hi, lo):
         self.hi, self.lo = hi, lo

@@ -178,7 +178,7 @@ class Substructure:
         interior = np.flatnonzero(~self.is_g)
         # the last rank reversed: the rows beside G_{p-1} come last; a middle rank is coupled at
         # both ends and fills the columns of the separator its elimination starts beside
-        # (`spike`, PD2): it starts beside the smaller one
+        # (`spike`, decision PA-4): it starts beside the smaller one
         self.reversed = size > 1 and (p == size - 1 or (0 < p < size - 1 and own_g.size < self.gtop.size))
         if self.reversed:
             interior = interior[::-1]

@@ -19,7 +19,7 @@ The tangent printed in eq. 64 is wrong (∂δt/∂q misses the R's, and the firs
 misses δt).  `HertzMindlin.tangent` is the consistent derivative of the forces above; the tests
 check it against central finite differences.
 
-Variants (docs/DECISIONS.md):
+Variants (docs/theory/formulation.md; decisions in docs/design/decisions/formulation.md):
   * ``radius``: ``seed`` a = δn^½ as printed; ``mindlin`` a = (R0 δn)^½.
   * ``moment``: ``seed`` as printed (β gets -f_ω, the rolling term acts on ω^α + ω^β and so
     resists a rigid rotation); ``consistent`` f_ω^α = k_r(ω^α - ω^β) + R f_y,

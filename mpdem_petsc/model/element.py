@@ -26,7 +26,7 @@ These are the *fully* integrated matrices of the Galerkin form (eqs. 39-40): a 2
 Gauss rule integrates every product exactly (see `element_stiffness_quadrature`, which the
 tests compare against these closed forms).
 
-Two forms of the θ equation (see docs/DECISIONS.md):
+Two forms of the θ equation (see docs/theory/formulation.md and docs/design/decisions/formulation.md):
   * ``seed`` (default): as printed.  Eqs. 30-31 drop w_{1,2}σ_21, so the θ equation carries
     κA(θ - v_,x) (eq. 37) and K^D is unsymmetric.
   * ``symmetric``: the dropped term kept, the θ equation carries (μ+κ)A(θ - v_,x); this is

@@ -1,4 +1,4 @@
-"""Closed-form solutions used to verify the models (docs/VERIFICATION.md derives them).
+"""Closed-form solutions used to verify the models (docs/theory/verification.md derives them).
 
 Cantilever (§2.2, statics of eqs. 39-40 with Q = 0), clamped at x = L, loaded at x = 0 by an
 axial force Fx, a transverse force Fy and a moment M conjugate to θ.  Integrating by parts:
@@ -80,7 +80,7 @@ class StringSolution:
     """Closed form of the glued Hertz string: N spheres, sphere N fixed, end loads on sphere 1.
 
     Statically determinate: every contact carries f_x = Fx, f_y = Fy and (seed) f_ω = M,
-    (consistent) the moment balance of each sphere.  Derivation in docs/VERIFICATION.md.
+    (consistent) the moment balance of each sphere.  Derivation in docs/theory/verification.md.
     """
 
     law: HertzMindlin

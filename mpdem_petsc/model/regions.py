@@ -10,9 +10,9 @@ Along x the regions come in this order (figure 6, §2.4.4):
 A particle belongs to the region holding its centroid, a contact to the region holding its
 contact point (eqs. 114-117 use contact positions x_ε, x_δ).  A particle that sits on a
 clamped FE node is fixed.  Nodes of B̂ elements are prescribed (D̂), except a clamped node,
-which is neither D̂ nor part of the projection (docs/FORMULATION.md).
+which is neither D̂ nor part of the projection (docs/theory/formulation.md).
 
-Energy weights (docs/FORMULATION.md, eqs. 114-119 "as printed"), per component c ∈ {u, v, θ}:
+Energy weights (docs/theory/formulation.md, eqs. 114-119 "as printed"), per component c ∈ {u, v, θ}:
   * DE contacts: 1 in B^DE, (1 - q̂_c) in B̂ and B̃ (eq. 114-115);
   * FE elements: q̂_c in B̂, q̂_c + q̃_e in B̃ (eq. 119), 1 in B̄ (eq. 118);
   * every FE row additionally scaled by q̄_c (stiffness scaling of §2.4.3).

@@ -13,7 +13,7 @@ converged answer outside that range is a silently wrong answer (typing GPa for P
     |v_,x|                  rod axis rotation at both ends of an element ≤ 0.5
     |u_,x|                  rod axial strain per element                ≤ 0.5
 
-(docs/DECISIONS.md, "Validity of the models", gives the reasons for each bound).  A
+(docs/guide/validity.md; docs/design/decisions/validity.md VA-2 gives the reasons for each bound).  A
 violation raises `ValidityError` (exit 2 in the CLI) naming the quantity, its value, where,
 the load step and the bound; the steps before it are kept.  ``-allow_large_deformation``
 accepts such answers for studies that want them.

@@ -1,6 +1,6 @@
 """Scene files: the TOML files a scene is read from and written to.
 
-A scene file (docs/GUIDE.md, "Scene files") names its ``model`` (a key of `MODEL_KEYS`), gives
+A scene file (docs/guide/scene-files.md) names its ``model`` (a key of `MODEL_KEYS`), gives
 parameter values at top level or in any table ([loads], [fe], [de], [coupling] ...), and
 PETSc options in [petsc].  The presets (§2.2.4, §2.4.3, §2.4.4) are scene files shipped
 inside the package, mpdem_petsc/scene/presets/NAME.toml, found through importlib.resources:
@@ -19,7 +19,7 @@ inside the package, mpdem_petsc/scene/presets/NAME.toml, found through importlib
   wave            a packet through the overlap into the calibrated rod (issue 15, `wave`)
 
 The list of scenes is the folder's content (`SCENE_NAMES`, read from it): ``-help`` prints it
-with each preset's first comment line, and a test checks the docs/GUIDE.md's list against it.
+with each preset's first comment line, and a test checks the list in docs/guide/driver.md against it.
 
 A scene file may take the materials of other scene files with ``include = "FILE.toml"`` (or a
 list; relative to the including file): the keys of `INCLUDED_KEYS` that the including model
@@ -59,7 +59,7 @@ def _natural(name: str):
 
 
 #: the preset scenes: every NAME.toml of the presets folder, so that no list of them (the
-#: driver's -help, the error messages, the README, checked by a test) can drift from it
+#: driver's -help, the error messages, docs/guide/driver.md, checked by a test) can drift from it
 SCENE_NAMES = tuple(sorted((f.name[:-5] for f in SCENE_DIR.iterdir() if f.name.endswith(".toml")), key=_natural))
 #: the presets that integrate in time (the others are static: fig-by-fig load paths)
 DYNAMIC_SCENES = ("wave",)

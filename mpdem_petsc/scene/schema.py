@@ -4,7 +4,7 @@ each model reads (`MODEL_KEYS`).
 
 A value outside its range raises `SceneError` naming the parameter, where it came from
 (option, argument, scene file key) and the allowed range: the one line the driver prints
-(docs/GUIDE.md, "Bad input").  The ranges of lengths, moduli and densities are physical ones (a
+(docs/guide/errors.md, "Bad input").  The ranges of lengths, moduli and densities are physical ones (a
 sphere of 1 nm to 1 km, a modulus of at least 1 Pa, a density of 1 g/m^3 to 10^6 kg/m^3,
 issue 20): beyond them the closed forms of the contact and of the calibrated rod underflow
 to a division by zero instead of an answer.  Nothing here reads a file or knows a preset.

@@ -187,7 +187,7 @@ class Solver:
         """Default tolerances from the load scale, then the options database (it wins).
 
         Default: a step is accepted only with ‖R‖ ≤ atol = rtol_load·‖F_ext‖ (5e-11, so
-        ≤ 1e-10‖F_ext‖ as the README promises); Newton that stops above it (stagnation at
+        ≤ 1e-10‖F_ext‖ as docs/guide/driver.md promises); Newton that stops above it (stagnation at
         the float64 floor of a large increment, the step-size or relative test) is polished
         from a new base.  With any of -snes_rtol, -snes_atol, -snes_stol, -snes_max_it the
         tolerances are the user's: PETSc's own convergence test decides and nothing polishes

@@ -114,7 +114,7 @@ class Calibration:
         if self.fit == "qbar" and self.steps == "stages":
             out.append(f"  note: the fit reproduces the string's secant stiffness at Fx = {self.params['Fx']:g} N only "
                        "(Hertz: Fx D/delta_n grows as Fx^(1/3)); at another Fx the rod's strain is wrong on every "
-                       "contact it replaces: refit per axial load (docs/TRUTH.md section 8)")
+                       "contact it replaces: refit per axial load (docs/theory/truth.md section 8)")
         for lab in self.insensitive:
             out.append(f"  note: the misfit does not depend on {lab} under this load path (held at its start value)")
         for lab in self.at_bound:

@@ -17,8 +17,8 @@ displacement error is max(e_qx, e_qy), its rotation error e_ω.  Beside them the
 in units of the contact overlap, s_c = max_{i ≤ W} |q_c,i − q*_c,i| / δn (c = qx, qy), δn the
 truth's largest overlap q*_x,k − q*_x,k+1 over the window's contacts k = 1 … W.
 
-Why these (docs/TRUTH.md §7, decision I20.5.1): in statics the window's error is one rigid shift
-(docs/TRUTH.md §3), whose size is set by the overlap, not by the far field.  Dividing it by the
+Why these (docs/theory/truth.md §7, decision CT-11): in statics the window's error is one rigid shift
+(docs/theory/truth.md §3), whose size is set by the overlap, not by the far field.  Dividing it by the
 truth's largest displacement in the window (issue 16's measure) divided it by the far field's
 rigid motion, which grows with N_total: the same 0.115 mm shift read 1.27e-3 at N_total = 201
 and 1.27e-4 at 2001.  The window's own range and δn do not change when the far field grows, so

@@ -8,7 +8,7 @@ the final time is the measurement time t_m).
 
 The measurement (`measure`) uses the wave's energy, the kinetic energy plus the elastic
 energy above the preload's tangent plane (`energy.Energies.potential_excess`; with the held
-end force this sum is conserved, D7), by region (partitioned, eqs. 110-121):
+end force this sum is conserved, decision DY-4), by region (partitioned, eqs. 110-121):
 
     E_inc    all of it at t = 0 (the packet lies in B^DE: its share there is reported)
     E_refl   in B^DE at t_m (the packet has crossed the overlap, its reflection has left it,

@@ -19,7 +19,7 @@ equation (γA, κA) and as units demand: ρ j A per unit length is a rotary iner
 (kg·m).  j is the micro-inertia of the micropolar continuum (m²); we take j = ℓ²/10, the
 (2/5)R² of a sphere of diameter ℓ (the report's ℓ = 1 cm is the grain diameter 2R), so a
 continuum of the spheres' density carries their rotary inertia per unit mass
-(docs/DECISIONS.md D2).  The lumped variant (``-fe_mass lumped``) takes row sums: h/2, h/2 for
+(docs/design/decisions/mass.md MA-2).  The lumped variant (``-fe_mass lumped``) takes row sums: h/2, h/2 for
 u and θ, h/6, h/6, 2h/3 for v (all positive, Simpson's weights).
 
 Partition of the kinetic energy (eqs. 110-113, regions of `partitioning`), one weight per
@@ -30,7 +30,7 @@ particle and per element:
     elements    r̂⟨m^e⟩ in B̂ (M̂^D̂, eq. 112),  r̂⟨m^e⟩ + r̃_e m^e in B̃ (M̃, eq. 112-113),
                 m^e in B̄ (M̄^D, eq. 113)
 
-⟨m^e⟩ is the homogenised mass of the particles (docs/DECISIONS.md I20.2): r̂ = 1 is "full
+⟨m^e⟩ is the homogenised mass of the particles (docs/design/decisions/mass.md MA-4 to MA-8): r̂ = 1 is "full
 continuum homogenization of the underlying particle kinetic energy", so ⟨·⟩ acts on the
 particles' mass, not on the rod's.  Element e of B̂ ∪ B̃ receives the mass M_e and rotary
 inertia J_e of the spheres it homogenises (`homogenized_inertia`: each sphere whose weight
@@ -101,7 +101,7 @@ def particle_mass_weights(layout: Layout, rhat: float) -> np.ndarray:
     """(Np,) kinetic-energy weight of each particle (eqs. 110-111): 1 in B^DE, 1 - r̂ for the
     free particles in B̂ and the ghosts in B̃, 0 for a fixed particle (it does not move).
 
-    ``layout.mass_split == "volume"`` (`-mass_split volume`, docs/DECISIONS.md W3): the weight
+    ``layout.mass_split == "volume"`` (`-mass_split volume`, docs/design/decisions/waves.md WA-3): the weight
     of the region averaged over the sphere's volume, Σ_r (V_r/V) w_r with w = 1 in B^DE, 1 - r̂
     in B̂ ∪ B̃, 0 in B̄ (whose mass the elements carry).  It differs from the centroid's only
     for a sphere cut by a region bound: one centred on mesh_start gets 1 - r̂/2, one centred on
@@ -137,7 +137,7 @@ def element_mass_weights(layout: Layout, rhat: float) -> np.ndarray:
 
 
 def homogenized_share(layout: Layout) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The spheres the overlap elements homogenise (eqs. 110-113, docs/DECISIONS.md I20.2):
+    """The spheres the overlap elements homogenise (eqs. 110-113, docs/design/decisions/mass.md MA-4 to MA-8):
     triplets (particle α, element e, s_αe) with s_αe the fraction of sphere α's mass and rotary
     inertia that ⟨m^e⟩ carries.  Σ_e s_αe = c_α, the share of α's kinetic energy that r̂ moves
     to the continuum: the particle weight is a_α - r̂ c_α (`particle_mass_weights`), so c_α =

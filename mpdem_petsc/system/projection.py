@@ -12,7 +12,7 @@ Assembled over particles this gives the three operators of eqs. 78-90 and 123-12
     N_Q̂D̂   ghost particles in B̃ → prescribed nodes D̂        (eq. 123)
     N_Q̂D   ghost particles in B̃ → free nodes D              (eq. 124)
 
-(the list after eq. 124 permutes these names; docs/FORMULATION.md).  N_QD = 0 (eq. 88).
+(the list after eq. 124 permutes these names; docs/theory/formulation.md).  N_QD = 0 (eq. 88).
 
 The operators are built as triplets in `operators` (`interpolation_triplets`,
 `projection_triplets`, `projection_normal_triplets`); this module owns the projection's PETSc

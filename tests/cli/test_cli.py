@@ -66,7 +66,7 @@ def test_snes_test_jacobian(scene):
 
 def test_unknown_option_is_an_error_before_the_run():
     """A name that is no scene parameter nor a PETSc option: refused before the run; a
-    PETSc-shaped name PETSc never reads: refused after it (tests/test_options.py)."""
+    PETSc-shaped name PETSc never reads: refused after it (tests/solvers/test_options.py)."""
     p = run("-scene", "beam", "-snes_monitr", "-elemnts", "4")
     assert p.returncode == 2
     assert "unknown option(s) -elemnts: neither a parameter" in p.stderr

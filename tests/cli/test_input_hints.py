@@ -24,7 +24,7 @@ from mpdem_petsc.scene.resolve import resolve
 
 import mpdem_petsc
 
-ROOT = Path(mpdem_petsc.__file__).resolve().parent.parent  # the tree under test (its README, presets)
+ROOT = Path(mpdem_petsc.__file__).resolve().parent.parent  # the tree under test (its docs, presets)
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
 ENV.pop("PETSC_OPTIONS", None)
 
@@ -105,8 +105,8 @@ def _readme_scenes():
 
 
 def test_scene_list_is_the_presets_everywhere():
-    """-help and the README listed every scene but `wave`: the list is read from the
-    presets folder, -help prints it, and the README's list and its `-scene nope` row must
+    """-help and the guide listed every scene but `wave`: the list is read from the
+    presets folder, -help prints it, and the list in docs/guide/driver.md and its `-scene nope` row must
     equal it."""
     presets = {f.stem for f in (ROOT / "mpdem_petsc" / "scene" / "presets").glob("*.toml")}
     assert set(SCENE_NAMES) == presets

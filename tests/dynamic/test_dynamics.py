@@ -171,7 +171,7 @@ def test_dynamic_results_file(tmp_path):
 
 
 def test_bad_dynamics_input_names_the_parameter():
-    """One line naming the parameter and its range (README, bad input)."""
+    """One line naming the parameter and its range (docs/guide/errors.md, bad input)."""
     cases = [(dict(dynamics=True, de_rho=-1.0), "de_rho"), (dict(dynamics=True, rhat=1.5), "rhat"),
              (dict(pulse="u"), "dynamics"), (dict(dynamics=True, pulse="u", pulse_center=5.0), "pulse_center"),
              (dict(dynamics=True, load_history="ramp"), "load_time"),

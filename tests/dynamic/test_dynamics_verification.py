@@ -1,5 +1,5 @@
 """Verification of the dynamics (issue 14): frequencies, dispersion, wave speeds, the energy
-balance and dynamic relaxation, each against physics (docs/VERIFICATION.md, "Dynamics")."""
+balance and dynamic relaxation, each against physics (docs/theory/verification.md, "Dynamics")."""
 
 import sys
 
@@ -222,7 +222,7 @@ def test_energy_balance_of_a_linear_case_with_the_trapezoidal_rule(pulse):
 
 def test_energy_drift_of_the_nonlinear_string_is_second_order():
     """The Hertz string under the same rule: the balance error is the quadrature error of
-    ∫F·dx, O(Δt²) (halving Δt divides it by ~4); reported in docs/VERIFICATION.md."""
+    ∫F·dx, O(Δt²) (halving Δt divides it by ~4); reported in docs/theory/verification.md."""
     drift = []
     for dt in (2e-6, 1e-6):
         res = dyn("string", petsc={"ts_time_step": dt, "ts_max_time": 6e-4}, particles=101, preload=True, Fy=0.0,
@@ -239,7 +239,7 @@ def test_dynamic_relaxation_ends_at_the_static_answer(scene):
     load stops at |R| ≤ tol |F| with T decayed, at the static answer to 1e-6.  The preset's
     printed moment law flutters in time: the run uses the consistent law (issue 20, item 1), so
     the answer is the consistent law's static one (the printed law's: -allow_flutter,
-    tests/test_flutter.py)."""
+    tests/dynamic/test_flutter.py)."""
     static = solve(scene, load_steps=4, contact_moment="consistent").runs[0]
     res = dyn(scene, petsc={"ts_time_step": 1e-4, "ts_max_time": 0.2, "ts_alpha_radius": 0.5}, preload=True,
               load_steps=4, damping=1000.0, relax_tol=1e-8, load_history="ramp", load_time=1e-3)

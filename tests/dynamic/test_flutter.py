@@ -284,7 +284,7 @@ def test_energy_growth_stops_the_run_whatever_the_validity_flag():
 
 
 def test_allow_flutter_relaxation_says_why_it_converges():
-    """-allow_flutter with ρ∞ = 0.5 and a large step (the README's relaxation of fig9): the
+    """-allow_flutter with ρ∞ = 0.5 and a large step (the relaxation of fig9 in docs/guide/dynamics.md): the
     fluttering modes are multiplied by < 1 per step (the integrator's own amplification), the
     note says so, and the relaxation ends at the printed law's static answer."""
     from mpdem_petsc import solve

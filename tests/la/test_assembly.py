@@ -30,7 +30,7 @@ SEC = MicropolarSection(E=10e9, nu=0.3, radius=R)
 
 
 def partial_problem():
-    """The partial overlap of docs/FORMULATION.md: free, B̂, ghost particles; free,
+    """The partial overlap of docs/theory/formulation.md: free, B̂, ghost particles; free,
     prescribed and clamped FE dofs (every kind of contact row)."""
     lay = Layout(xp=0.01 * np.arange(11), radius=R, nodes=np.linspace(0.04, 0.2, 5), hat_end=0.08, tilde_end=0.12)
     return CoupledProblem(lay, LAW, SEC, qbar=(0.5, 0.7, 0.9), qhat=(0.3, 0.4, 0.5))

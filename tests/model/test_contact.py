@@ -358,7 +358,7 @@ def test_string_problem_jacobian_finite_differences(radius_law, moment_law):
 
 @pytest.mark.parametrize("moment_law", ["seed", "consistent"])
 def test_coupled_problem_jacobian_finite_differences(moment_law):
-    """The partial-overlap layout of docs/FORMULATION.md (11 spheres at 0..10 cm, 4 elements of
+    """The partial-overlap layout of docs/theory/formulation.md (11 spheres at 0..10 cm, 4 elements of
     4 cm from 4 to 20 cm, B̂ = [4,8], B̃ = [8,12] cm): free, prescribed-region and ghost
     particles, prescribed nodes and multipliers all enter the Jacobian."""
     law = law_of("seed", moment_law)

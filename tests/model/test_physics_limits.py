@@ -2,7 +2,7 @@
 admissible axial loads and the proof behind "contact k would open".
 
 Every number below is a hand computation or an independent (dense) route; see
-docs/DECISIONS.md, "Physical sanity (issue 10)".
+docs/design/decisions/validity.md (VA-1 to VA-7).
 """
 
 import json
@@ -141,7 +141,7 @@ def test_a_violation_mid_path_keeps_the_steps_before():
 @pytest.mark.parametrize("scene", [s for s in SCENE_NAMES if s not in DYNAMIC_SCENES])  # static load paths
 def test_every_preset_is_within_the_bounds(scene):
     """The report's own loads (every preset, default path) stay accepted, and their largest
-    values are below every bound (fig9's overlap/R = 0.136 is the closest: DECISIONS)."""
+    values are below every bound (fig9's overlap/R = 0.136 is the closest: decision VA-2)."""
     sim = Simulation(resolve(scene, dict(quiet=True)))
     res = sim.solve()
     assert res.complete
@@ -267,7 +267,7 @@ def test_fig9_admissible_loads_are_a_half_line():
 
 
 def test_readme_admissible_range_table_is_what_the_code_finds():
-    """The README's table of the smallest admissible Fx of every coupled preset."""
+    """The guide's table (docs/guide/validity.md) of the smallest admissible Fx of every coupled preset."""
     text = README.read_text()
     rows = re.findall(r"^\| `(fig\w+)`[^|]*\| ([^|]+) \|", text.split("### Admissible axial loads")[1], re.M)
     assert {r[0] for r in rows} == {"fig9", "fig10", "fig12", "fig12_unscaled", "fig13"}

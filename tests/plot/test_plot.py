@@ -1,7 +1,7 @@
 """The figures (issue 10, item 20): what each panel shows, checked on the Figure objects.
 
 Results files come from the CLI; the expected numbers come from the closed forms and the
-report (README "Verification"), not from the plotter.
+report (docs/theory/verification.md, "The numbers of a run"), not from the plotter.
 """
 
 import os
@@ -20,7 +20,7 @@ import paths  # noqa: E402 (tests/conftest.py puts tests/ on sys.path)
 
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
 SCENES = ("fig4", "beam", "string", "fig8", "fig9", "fig12", "fig13")
-# §2.2.4 cantilever (L = 20 cm, Fx = Fy = 1 kN), README "Verification": exact loaded-end values
+# §2.2.4 cantilever (L = 20 cm, Fx = Fy = 1 kN), docs/theory/verification.md: exact loaded-end values
 # and the tip-v error -cLh²/12 of the 2- and 5-element meshes
 U_EXACT, V_EXACT = 1.839124e-04, 2.978469e-02
 V_ERR = {2: -1.824e-03, 5: -2.918e-04}
@@ -83,7 +83,7 @@ def test_full_overlap_force_split_adds_up_to_the_applied_load(files):
         fe = ls[f"{c}: projected FE"].get_ydata()
         applied = ls[f"{c}: applied {F}"].get_ydata()
         np.testing.assert_allclose(de + fe, applied, rtol=1e-8, atol=1e-9 * np.abs(applied).max())
-    # the report's fig. 9 remark: ≈ 6.3 kN + ≈ 3.6 kN axial on particle 1 (README: 6.393 / 3.607)
+    # the report's fig. 9 remark: ≈ 6.3 kN + ≈ 3.6 kN axial on particle 1 (docs/theory/verification.md: 6.393 / 3.607)
     assert ls["x: weighted DE (1-q̂)F_INT"].get_ydata()[-1] == pytest.approx(6.393, abs=2e-3)
     # in a full overlap the first FE node sits under particle 1, at the load
     assert set(lines(axes[3])) == {"particle 1 (x = 0 cm, loaded)", "FE node 1 (x = 0 cm)"}
@@ -116,7 +116,7 @@ def test_string_and_fig8_figures_have_the_exact_string(files):
         ls = lines(axial)
         assert ls["exact string, particle 1"].get_xdata()[-1] == pytest.approx(QX_STRING * 1e3, rel=1e-4)
         assert ls["particle 1 (x = 0 cm, loaded)"].get_xdata()[-1] == pytest.approx(QX_STRING * 1e3, rel=1e-4)
-    # fig. 8's rod alone, q̄-scaled: its closed form with (Fx/q̄u, Fy/q̄v) (README: u1 = 9.1967 mm)
+    # fig. 8's rod alone, q̄-scaled: its closed form with (Fx/q̄u, Fy/q̄v) (docs/theory/verification.md: u1 = 9.1967 mm)
     ls = lines(plot.figure(files["fig8"]).get_axes()[3])
     assert ls["FE node 1 (x = 0 cm, loaded)"].get_xdata()[-1] == pytest.approx(9.1967, abs=1e-4)
     assert ls["exact rod, node 1"].get_xdata()[-1] == pytest.approx(9.1967, abs=1e-4)  # u is exact

@@ -127,7 +127,7 @@ def test_resolving_creates_no_file(tmp_path, monkeypatch):
 ])
 def test_api_refuses_an_unusable_output_before_the_set_up(output, message, monkeypatch):
     """The check that left `resolve` runs in `Simulation` (and so `solve`), before any model
-    is built, with the driver's message (README, "Bad input")."""
+    is built, with the driver's message (docs/guide/errors.md, "Bad input")."""
     import mpdem_petsc.simulation as sim
 
     def no_set_up(p):
@@ -145,7 +145,7 @@ def test_api_refuses_an_unusable_output_before_the_set_up(output, message, monke
 
 
 def test_driver_refuses_a_missing_output_folder_with_the_readme_line(tmp_path):
-    """README, "Bad input": the driver's one line, exit 2, nothing created."""
+    """docs/guide/errors.md, "Bad input": the driver's one line, exit 2, nothing created."""
     import subprocess
     import sys
 

@@ -136,7 +136,7 @@ def _F(p):
 
 @pytest.mark.parametrize("scene", [s for s in SCENE_NAMES if s not in DYNAMIC_SCENES])  # static load paths
 def test_every_step_of_every_preset_meets_the_tolerance(tmp_path, scene):
-    """README: with the default tolerances every accepted step has ‖R‖ ≤ 1e-10‖F_ext‖, and
+    """docs/guide/driver.md: with the default tolerances every accepted step has ‖R‖ ≤ 1e-10‖F_ext‖, and
     its reason is a convergence reason of the solve that reached it (absolute tolerance, or
     the one linear solve of a linear scene)."""
     out = tmp_path / f"{scene}.h5"
@@ -305,7 +305,7 @@ def test_api_writes_the_results_file(tmp_path):
 
 
 def test_results_outlive_the_petsc_objects():
-    """README: sim.solve(); sim.destroy(); then the arrays, projected forces included."""
+    """docs/guide/python-api.md: sim.solve(); sim.destroy(); then the arrays, projected forces included."""
     sim = Simulation(resolve("fig9", dict(load_steps=1)))
     res = sim.solve()
     rr = res.runs[0]

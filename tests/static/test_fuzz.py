@@ -73,7 +73,7 @@ def valid_scenes(draw):
     ov["Fx"] = draw(st.floats(1.0, 1e5))
     # |Fy| ≤ 100 Fx: beyond, the glued Mindlin law (f_y = k0 √δn δt, no Coulomb cap) puts the
     # tangential displacement orders of magnitude above the overlap; a 1000-case run found
-    # every stall (Newton at ~1e-10‖F‖) and every FD-check miss at |Fy|/Fx ≥ 174 (README)
+    # every stall (Newton at ~1e-10‖F‖) and every FD-check miss at |Fy|/Fx ≥ 174 (bench/REPORT.md section j2)
     ov["Fy"] = draw(st.floats(-100.0, 100.0)) * ov["Fx"] * draw(st.sampled_from([0.0, 1.0]))
     ov["load_steps"] = draw(st.integers(1, 3))
     ov["allow_large_deformation"] = draw(st.booleans())

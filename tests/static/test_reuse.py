@@ -1,5 +1,5 @@
 """The default reuse of Jacobians and their LU factorizations across load steps and polish
-passes (solver module docstring; docs/DECISIONS.md, "Newton cost per load step")."""
+passes (solver module docstring; docs/design/decisions/solvers.md SO-12 to SO-16)."""
 
 import numpy as np
 import pytest

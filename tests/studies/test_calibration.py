@@ -199,7 +199,7 @@ def test_the_written_scene_file_names_itself_in_its_comments(tmp_path):
 
 def test_the_readme_quotes_the_fits_as_the_code_gives_them():
     """The hand-tuned q̄ below the fit by 1 − q̄_hand/q̄_fit, and the moduli fit's iterations
-    (blmvm, deterministic given the FE solves), as the README's section states them."""
+    (blmvm, deterministic given the FE solves), as docs/guide/calibration-truth.md states them."""
     text = open(DOCS / "guide" / "calibration-truth.md", encoding="utf-8").read()
     section = " ".join(text.split())
     cal = calibrate("fig8")
@@ -208,7 +208,7 @@ def test_the_readme_quotes_the_fits_as_the_code_gives_them():
     assert f"q̄ = ({cal.values[0]:.4g}, {cal.values[1]:.4g}, 1)" in section
     mod = calibrate("fig8", fit="moduli", tao={"tao_type": "blmvm"})
     # the iteration count of a quasi-Newton fit moves by a few with the BLAS's summation order
-    # (threads): the README's count must be within 10 % (at least 3) of this run's
+    # (threads): the guide's count must be within 10 % (at least 3) of this run's
     import re
 
     quoted = re.search(r"moduli \(blmvm, (\d+) iterations\)", section)

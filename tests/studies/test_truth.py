@@ -1,6 +1,6 @@
 """The window layout and the coupled model against the all-particle truth (issue 16).
 
-What is asserted, derived in docs/TRUTH.md:
+What is asserted, derived in docs/theory/truth.md:
   * the window scene is the report's partial overlap when W = 4, N_total = 21 (same answer);
   * statics: the window's contacts carry exactly the end loads, so the window's relative
     kinematics are the truth's: the error is one rigid shift of (q_x, q_y) and ±Δω;
@@ -9,11 +9,11 @@ What is asserted, derived in docs/TRUTH.md:
   * the axial window error is the response to the patch test's ghost forces ±(q̃ − ½)Fx,
     bounded by |q̃ − ½|/q̃ · s contact overlaps δn (zero for s = 2, where q̃ = ½);
   * the window error (relative to the truth's range over the window, and the shift in units
-    of δn, docs/TRUTH.md §7) is the same when N_total grows with the same absolute shift: by
+    of δn, docs/theory/truth.md §7) is the same when N_total grows with the same absolute shift: by
     hand on a constructed pair of states, and on two window scenes of 201 and 2001 spheres;
   * a rod calibrated at one load and run at another carries the wrong secant stiffness over
     the whole continuum: its axial shift is (N_total − 1 − W − s)(1 − (Fx/Fx0) δn0/δn) overlaps
-    (±the interface's 4/7), docs/TRUTH.md §8; refitted at the run's load it is the interface's;
+    (±the interface's 4/7), docs/theory/truth.md §8; refitted at the run's load it is the interface's;
   * every error `python -m mpdem_petsc truth` prints says what it is relative to.
 """
 
@@ -91,7 +91,7 @@ def test_truth_comparison_201_spheres_window_20(calibrated, spacings):
                                                       "continuum_elements", "qbar", "fe_kappa")})
     d = ans.q[:W + 1] - truth.q[:W + 1]
     # statics: one rigid shift of (qx, qy) over the window, ω's error alternating in sign (to the
-    # solves' accuracy: ‖R‖ ≤ 5e-11‖F‖, answers to ~1e-10 relative, README "Accuracy at scale")
+    # solves' accuracy: ‖R‖ ≤ 5e-11‖F‖, answers to ~1e-10 relative, bench/REPORT.md part f)
     scale = np.abs(truth.q[:W]).max(axis=0)
     assert np.ptp(d[:, 0]) <= 1e-9 * scale[0] and np.ptp(d[:, 1]) <= 1e-9 * scale[1]
     assert np.abs(d[:-1, 2] + d[1:, 2]).max() <= 1e-9 * scale[2]
@@ -159,7 +159,7 @@ def test_window_measure_is_the_same_when_the_far_field_grows(W):
 
 def test_window_error_of_two_scenes_201_and_2001_spheres_is_the_same(calibrated):
     """The calibrated window (W = 20, q̂ = 0, s = 4, a coarse exact B̄) at N_total = 201 and 2001:
-    the same absolute shift (the overlap sets it, docs/TRUTH.md §3), hence the same reported
+    the same absolute shift (the overlap sets it, docs/theory/truth.md §3), hence the same reported
     error, each equal to the shift over the truth's range over the window computed here."""
     W, out = 20, []
     for N in (201, 2001):
@@ -183,7 +183,7 @@ def test_a_rod_calibrated_at_one_load_shifts_the_window_at_another(calibrated):
     """The κ = 0 rod fitted at fig8's Fx = Fy = 10 kN, run at 5 kN: the continuum's secant
     stiffness is that of 10 kN, K0 = Fx0 D/δn0, so the interface sphere's q_x is off by
     (N_total − 1 − W − s)(δn − (Fx/Fx0) δn0) (the rod's contacts in series from hat_end to the
-    clamp, docs/TRUTH.md §8), up to the B̃ element's share (≤ s|δn − (Fx/Fx0) δn0|) and the
+    clamp, docs/theory/truth.md §8), up to the B̃ element's share (≤ s|δn − (Fx/Fx0) δn0|) and the
     interface's own ≤ 4/7 δn (§5).  Refitted at 5 kN, only the latter stays."""
     N, W, F = 201, 20, 5000.0
     kw = dict(total_particles=N, window=W, continuum_elements=16)
@@ -225,7 +225,7 @@ def _readme_section():
 
 def test_the_readme_command_sequence_gives_the_calibrated_window_error_it_quotes(tmp_path):
     """calibrate with κ = 0 → scene file → window scene including it → `mpdem_petsc.studies.truth`:
-    the printed error is `truth.compare`'s on the same file, the README quotes it and calls the
+    the printed error is `truth.compare`'s on the same file, docs/guide/calibration-truth.md quotes it and calls the
     goal "window error ≤ 1 % at W = 20" met or missed as the number says (the hand-tuned rod's,
     by its bending, > 1: 100 %)."""
     run = lambda *a: subprocess.run([sys.executable, "-m", *a], capture_output=True, text=True, env=ENV,  # noqa: E731

@@ -54,7 +54,7 @@ def test_calibrated_rod_carries_the_chains_long_waves():
 def test_homogenised_mass_is_the_calibrated_rods_in_the_wave_scene(fe_mass):
     """The rod carries the chain's line density and every overlap element holds 4 spheres' worth
     of volume (volume split): ⟨m^e⟩, the spheres' mass spread over the element (eq. 112,
-    docs/DECISIONS.md I20.2), is the rod's own m^e there to round-off, so the scene's masses
+    docs/design/decisions/mass.md MA-4 to MA-8), is the rod's own m^e there to round-off, so the scene's masses
     and numbers are those it had when ⟨m^e⟩ was read as m^e."""
     from mpdem_petsc.model.inertia import element_mass, sphere_mass
     from mpdem_petsc.system.mass import homogenized_mass

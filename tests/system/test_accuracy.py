@@ -4,9 +4,9 @@ residual in np.longdouble, from the default answer; every field of the default a
 be within 1e-8 of it, relative to the field's largest magnitude (the issue's target), and
 at 10⁴ within N·ε: float64 round-off of one part in ε per contact accumulated coherently
 along the chain of N spheres (measured: ≤ 6e-15 at 10⁴, 3e-13 at 10⁵; 1.2e-10 at 10⁴ while
-L·base used L's rounded entries, docs/DECISIONS.md A7).  `refine` takes the project's own
+L·base used L's rounded entries, docs/design/decisions/accuracy.md AC-2).  `refine` takes the project's own
 operators, so this measures float64 solving only; whether the equations are eq. 122 is
-tests/test_independent_reference.py's (issue 20, item 6)."""
+tests/system/test_independent_reference.py's (issue 20, item 6)."""
 
 import numpy as np
 import pytest

@@ -134,7 +134,7 @@ def test_patch_test_partial_overlap():
     """Uniform axial strain through the partial overlap (q̂ = 0, FE matched to DE).
 
     Kinematics: the projection and the ghost interpolation reproduce linear fields exactly.
-    Statics (derived in docs/VERIFICATION.md): every particle is balanced; the only ghost
+    Statics (derived in docs/theory/verification.md): every particle is balanced; the only ghost
     forces are at the B̂/B̃ node (x = 8 cm) and the B̃/B̄ node (x = 12 cm), equal to
     ±(q̃ - ½) f, because the ghost string ends at the middle of the B̃ element (it carries ½ f
     there) while the element carries q̃ f.  So the patch test passes iff q̃ = ½ here; with the

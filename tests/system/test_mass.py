@@ -84,7 +84,7 @@ def test_partition_of_a_rigid_motion(scene, rhat):
     mass/rotary inertia (the scene without its clamp), whatever r̂: the weights 1 - r̂ of the
     overlap's spheres and r̂ of the homogenised ⟨m^e⟩ add up to the spheres' whole mass, so
     the total is Σ m (every sphere) + Σ_B̃ r̃ m^e + Σ_B̄ m^e, counted here from the roles and the
-    element sizes (docs/DECISIONS.md I20.2)."""
+    element sizes (docs/design/decisions/mass.md MA-4 to MA-8)."""
     pb, run = _problem(scene, free_end=True)
     lay = run.layout
     rho_de, rho_fe = 2500.0, 3100.0

@@ -1,7 +1,7 @@
 """The operator builders (`mpdem_petsc.system.operators`) and the contact map (`contactmap`), each
 against a hand or dense computation written here from the report's equations.
 
-Layout: the partial overlap of docs/FORMULATION.md (11 spheres at 0..10 cm, 4 elements of
+Layout: the partial overlap of docs/theory/formulation.md (11 spheres at 0..10 cm, 4 elements of
 4 cm from 4 to 20 cm, B̂ = [4, 8], B̃ = [8, 12] cm; the right node clamped): every role and
 region occurs.  Distinct q̂, q̄ per field so that a field mix-up shows.
 """

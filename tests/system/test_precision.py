@@ -98,7 +98,7 @@ def test_linear_rows_of_the_base_are_the_difference_rows():
     6): at a base of 10³ m (a far-travelled chain) it is that evaluation to the ~1e-19 of the
     float64 pair it is kept in, and it is L (its own contributions summed in extended
     precision) to round-off of L's entries, ~1e-15 of the row's terms |L||x|.  What it avoids, the rounded
-    entries' response to a rigid motion, is tests/test_rigid_rows.py's."""
+    entries' response to a rigid motion, is tests/system/test_rigid_rows.py's."""
     from mpdem_petsc.model.element import MicropolarSection
 
     LD = np.longdouble
