@@ -111,33 +111,10 @@ class _ArrayBlock:
             yield self.rows[a : a + size], self.cols[a : a + size]
 
 
-def csr_pattern(blocks, nrows: int, row0: int = 0, values=None, keep_from: int | None = None) -> Pattern:
-    """The CSR pattern of contributions given as blocks ``(rows, cols)`` of integer arrays:
-    rows local (0 ≤ row < nrows, i.e. global row - row0), columns global; contributions are
-    numbered in block order.  Kept: with ``keep_from``, the contributions from there on in
-    slot order and their slots (`Pattern.order`, `Pattern.order_slot`); with ``values``
-    (one per contribution 0 … len(values) - 1) the sum of the values in each slot and which
-    slots they reach (`Pattern.summed`, `Pattern.covered`; sums in contribution order).
-
-    One in-place sort of T 64-bit keys (T = all contributions: row and band offset col - row
-    above, the contribution number in the low bits, so the sort is the argsort), then one
-    pass over the sorted keys chunk by chunk; ~8 bytes per contribution while it runs.  A
-    list of blocks is emptied: each block is dropped once encoded (pass the only reference
-    to let its memory go)."""
-    given = blocks
-    blocks = [b if hasattr(b, "chunks") else _ArrayBlock(*b) for b in blocks]
-    if isinstance(given, list):
-        given.clear()
-    nrows, row0 = int(nrows), int(row0)
-    T = sum(b.size for b in blocks)
-    nv = 0 if values is None else int(np.size(values))
-    idt = _index_dtype(T + 1)
-    keep = keep_from is not None
-    if T == 0:
-        e = np.zeros(0, idt)
-        return Pattern(np.zeros(nrows + 1, PETSc.IntType), np.zeros(0, PETSc.IntType), e if keep else None,
-                       e if keep else None, None if values is None else np.zeros(0),
-                       None if values is None else np.zeros(0, bool))
+def _sorted_keys(blocks: list, T: int, nrows: int, row0: int):
+    """The T contributions of ``blocks`` (emptied as they are encoded) sorted by their key
+    row * W + (col - row - lo), W the band width: ``decode(a, b)`` gives the sorted keys
+    a … b - 1 and their contribution numbers; returned with W and shift = lo + row0."""
     # band offsets col - row (global): the key is row * W + (col - row - lo), W the band width
     bands = [b.band() for b in blocks if b.size]
     lo = min(x[0] for x in bands) - row0
@@ -167,7 +144,6 @@ def csr_pattern(blocks, nrows: int, row0: int = 0, values=None, keep_from: int |
                 o += r.size
             del blk
         packed.sort()
-        del blocks
         mask = np.uint64((1 << ib) - 1)
 
         def decode(a, b):
@@ -182,13 +158,51 @@ def csr_pattern(blocks, nrows: int, row0: int = 0, values=None, keep_from: int |
         def decode(a, b):
             return key[a:b], korder[a:b]
 
-    # the number of distinct keys first, so every output is allocated once at its size
+    return decode, W, shift
+
+
+def _count_distinct(decode, T: int) -> int:
+    """The number of distinct sorted keys (the slots)."""
     nnz = 0
     last = -1
     for a, b in _chunks(T):
         k = decode(a, b)[0]
         nnz += int(k[0] != last) + int(np.count_nonzero(k[1:] != k[:-1]))
         last = int(k[-1])
+    return nnz
+
+
+def csr_pattern(blocks, nrows: int, row0: int = 0, values=None, keep_from: int | None = None) -> Pattern:
+    """The CSR pattern of contributions given as blocks ``(rows, cols)`` of integer arrays:
+    rows local (0 ≤ row < nrows, i.e. global row - row0), columns global; contributions are
+    numbered in block order.  Kept: with ``keep_from``, the contributions from there on in
+    slot order and their slots (`Pattern.order`, `Pattern.order_slot`); with ``values``
+    (one per contribution 0 … len(values) - 1) the sum of the values in each slot and which
+    slots they reach (`Pattern.summed`, `Pattern.covered`; sums in contribution order).
+
+    One in-place sort of T 64-bit keys (T = all contributions: row and band offset col - row
+    above, the contribution number in the low bits, so the sort is the argsort), then one
+    pass over the sorted keys chunk by chunk; ~8 bytes per contribution while it runs.  A
+    list of blocks is emptied: each block is dropped once encoded (pass the only reference
+    to let its memory go)."""
+    given = blocks
+    blocks = [b if hasattr(b, "chunks") else _ArrayBlock(*b) for b in blocks]
+    if isinstance(given, list):
+        given.clear()
+    nrows, row0 = int(nrows), int(row0)
+    T = sum(b.size for b in blocks)
+    nv = 0 if values is None else int(np.size(values))
+    idt = _index_dtype(T + 1)
+    keep = keep_from is not None
+    if T == 0:
+        e = np.zeros(0, idt)
+        return Pattern(np.zeros(nrows + 1, PETSc.IntType), np.zeros(0, PETSc.IntType), e if keep else None,
+                       e if keep else None, None if values is None else np.zeros(0),
+                       None if values is None else np.zeros(0, bool))
+    decode, W, shift = _sorted_keys(blocks, T, nrows, row0)
+    del blocks
+    # the number of distinct keys first, so every output is allocated once at its size
+    nnz = _count_distinct(decode, T)
     sdt = _index_dtype(nnz + 1)
     indices = np.empty(nnz, dtype=PETSc.IntType)
     counts = np.zeros(nrows, dtype=np.int64)

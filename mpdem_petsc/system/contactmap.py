@@ -267,6 +267,30 @@ class _DirectBlock:
                 yield (rr, cc) if ok.all() else (rr[ok], cc[ok])
 
 
+def _value_sources(order, missing, nd: int, nl: int) -> np.ndarray:
+    """Where each contribution (numbered in its order; the first `nd` direct, then the ghost
+    values) reads its value: direct ones in the (28, nl) entries, skipping the `missing` entry
+    numbers; ghost values after the 28 nl entries."""
+    src = order.copy()
+    if missing.size or nd < src.size:
+        # the j-th direct contribution is entry j + #missing before it; the ghost values
+        # follow the 28 nl entries
+        m = missing - np.arange(missing.size)
+        for a, b in _chunks(src.size):
+            s = src[a:b]
+            d = s < nd
+            if m.size > _FEW_MISSING:
+                s[d] += np.searchsorted(m, s[d], side="right").astype(s.dtype)
+            elif m.size:  # a few (a fixed end, a rank boundary): one pass each
+                sd = s[d]
+                inc = np.zeros_like(sd)
+                for mi in m:
+                    inc += sd >= mi
+                s[d] = sd + inc
+            s[~d] += 28 * nl - nd
+    return src
+
+
 class ContactJacobian:
     """Where this rank's contact tangents go in the Jacobian: its contact rows, as
     contributions to a CSR pattern (`assembly.csr_pattern`) and, once the pattern is made,
@@ -349,24 +373,7 @@ class ContactJacobian:
     def bind(self, order, ss):
         """The contributions (`contributions`, numbered in their order) sorted by slot, and
         their slots (`assembly.Pattern.order`, `order_slot`)."""
-        nd = self.n_direct
-        src = order.copy()
-        if self._missing.size or nd < src.size:
-            # the j-th direct contribution is entry j + #missing before it; the ghost values
-            # follow the 28 nl entries
-            m = self._missing - np.arange(self._missing.size)
-            for a, b in _chunks(src.size):
-                s = src[a:b]
-                d = s < nd
-                if m.size > _FEW_MISSING:
-                    s[d] += np.searchsorted(m, s[d], side="right").astype(s.dtype)
-                elif m.size:  # a few (a fixed end, a rank boundary): one pass each
-                    sd = s[d]
-                    inc = np.zeros_like(sd)
-                    for mi in m:
-                        inc += sd >= mi
-                    s[d] = sd + inc
-                s[~d] += 28 * self.nl - nd
+        src = _value_sources(order, self._missing, self.n_direct, self.nl)
         del self._missing
         # runs of equal slots (ss is sorted): one, two or more values
         first = np.empty(ss.size, dtype=bool)

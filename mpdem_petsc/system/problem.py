@@ -35,7 +35,8 @@ Where each part lives: the fields P, Ď, Z, their offsets, the storage order and
 `dofmap`; the linear rows (everything above but F_w^DE) as triplets in
 `operators.constraint_triplets`; the F_w^DE rows in `contactmap`; the base/increment
 precision scheme in `precision`; forces and the reduced residual of a state in
-`postprocess`.  This module assembles them into PETSc objects and owns the SNES callbacks.
+`postprocess`; L and the Jacobians as PETSc matrices in `matrices`.  This module puts them
+together and owns the SNES callbacks.
 
 The single-model scenes are the same system with one block empty: the string is P alone
 (the last sphere fixed), the beam is Ď alone (linear, one KSP solve).
@@ -47,14 +48,14 @@ import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from mpdem_petsc.la.aij import AIJ, csr_pattern
 from mpdem_petsc.la.petsc import set_function_domain_error
 from mpdem_petsc.model.contact import HertzMindlin
 from mpdem_petsc.model.element import MicropolarSection
 from mpdem_petsc.model.regions import GHOST, Layout
 from mpdem_petsc.system import postprocess
-from mpdem_petsc.system.contactmap import ContactJacobian, Kinematics, build_contact_map, localize
+from mpdem_petsc.system.contactmap import Kinematics, build_contact_map, localize
 from mpdem_petsc.system.dofmap import DofMap
+from mpdem_petsc.system.matrices import SystemMatrices
 from mpdem_petsc.system.operators import (
     DifferenceRows,
     Triplets,
@@ -150,103 +151,26 @@ class CoupledProblem:
         return constraint_triplets(self.dofmap, self.ks, self.K_triplets, self.G_ghost, *self._projection_triplets())
 
     def _build_storage(self):
-        """L and the Jacobian in storage order, distributed by rows (each rank its owned
-        rows).  One CSR pattern (`assembly.csr_pattern`) of every contribution: L's blocks
-        (`operators.constraint_parts`) and the contact rows (`ContactJacobian`).  It is the
-        Jacobian's, fixed for the whole scene; L's is the part L reaches (`Pattern.part`).  L
-        is assembled once; a Jacobian's values start as L's and only its contact slots are
-        refilled (`fill_jacobian`)."""
-        dm = self.dofmap
-        r0, r1 = dm.r0, dm.r1
-        perm = dm.perm.astype(PETSc.IntType)  # storage indices are PETSc's: half the bytes
-        parallel = self.mpisize > 1
-        blocks, vals = [], []
-        for t in constraint_parts(dm, self.ks, self.K_triplets, self.G_ghost, *self._projection_triplets()):
-            r, c, v = perm[t.rows], perm[t.cols], t.vals
-            del t  # (one block of logical triplets at a time)
-            if parallel:
-                own = (r >= r0) & (r < r1)
-                r, c, v = r[own] - r0, c[own], v[own]
-            blocks.append((r, c))
-            vals.append(v)
-        del perm
-        nL = sum(r.size for r, _ in blocks)
-        self.cjac = ContactJacobian(self.contact_map, self.contacts, dm) if self.Nc else None
-        if self.cjac is not None:
-            blocks += self.cjac.contributions()
-        vals = np.concatenate(vals) if vals else np.zeros(0)
-        pat = csr_pattern(blocks, dm.nloc, r0, values=vals, keep_from=nL)
-        del blocks, vals
-        self._J_overlap = None
-        if self.cjac is not None:
-            order, oslot = pat.order, pat.order_slot
-            pat = pat._replace(order=None, order_slot=None)
-            self.cjac.bind(order, oslot)
-            del order, oslot
-            # a contact slot where L has a value too (none in the scenes: contact forces land
-            # on free particle, free FE and Z rows, L's particle columns are elsewhere)
-            cs = self.cjac.slots()
-            ov = np.sort(cs[pat.covered[cs]])
-            del cs
-            self._J_overlap = (ov, pat.summed[ov].copy()) if ov.size else None
-        Lpat, pos = pat.part(pat.covered)
-        Lv = pat.summed[pos]
-        #: L's owned rows with their exact entries (float64 pair, `assembly._SlotSums`)
-        self.L_exact = (Lpat.indptr, Lpat.indices, Lv, pat.summed_lo[pos])
-        del pos
-        shape = (dm.n, dm.n)
-        self.Lop = AIJ(Lpat.indptr, Lpat.indices, Lv, shape, comm=self.comm, row0=r0)
-        self.L = self.Lop.mat
-        self._J_pattern = (pat.indptr, pat.indices)
-        #: the values of a new Jacobian (L's where it has them, 0 elsewhere): handed to the
-        #: first `create_jacobian`; later ones start from a copy of the first's L part
-        self._J_template = pat.summed
-        del pat
-        self._jacobians: list = []
+        """L and the Jacobian in storage order (`matrices.SystemMatrices`)."""
+        parts = constraint_parts(self.dofmap, self.ks, self.K_triplets, self.G_ghost, *self._projection_triplets())
+        self.matrices = m = SystemMatrices(self.dofmap, parts, self.contact_map, self.contacts, self.Nc, self.comm)
+        self.cjac, self.L_exact, self.Lop, self.L = m.cjac, m.L_exact, m.Lop, m.L
 
     def create_jacobian(self) -> PETSc.Mat:
         """A new Jacobian matrix (the pattern of every contribution) holding L; `fill_jacobian`
         (and so `formJacobian`) refills its contact slots in place."""
-        indptr, indices = self._J_pattern
-        if self._J_template is not None:
-            buf, self._J_template = self._J_template, None
-        else:  # the first one's values with its contact slots reset
-            buf = self._jacobians[0][2].copy()
-            if self.cjac is not None:
-                buf[self.cjac.slots()] = 0.0
-                if self._J_overlap is not None:
-                    buf[self._J_overlap[0]] = self._J_overlap[1]
-        A = AIJ(indptr, indices, buf, (self.dofmap.n, self.dofmap.n), comm=self.comm, row0=self.dofmap.r0)
-        # (the first stays: its values are the others' template)
-        self._jacobians = self._jacobians[:1] + [j for j in self._jacobians[1:] if j[0].handle]
-        self._jacobians.append((A.mat, A, buf))
-        return A.mat
+        return self.matrices.create_jacobian()
 
     def jacobian_values(self, P: PETSc.Mat) -> np.ndarray:
-        """The value array (CSR order, owned rows) of a matrix of `create_jacobian`: what
-        `fill_jacobian` writes (the dynamics adds its mass operator to a copy)."""
-        for mat, _, buf in self._jacobians:
-            if mat.handle and mat.handle == P.handle:
-                return buf
-        raise ValueError("jacobian_values: the matrix was not made by this problem's create_jacobian")
+        """The value array (CSR order, owned rows) of a matrix of `create_jacobian`."""
+        return self.matrices.jacobian_values(P)
 
-    @property
-    def jacobian_pattern(self):
-        """(indptr, indices) of the Jacobian's CSR pattern, owned rows (global columns)."""
-        return self._J_pattern
+    #: (indptr, indices) of the Jacobian's CSR pattern, owned rows (global columns)
+    jacobian_pattern = _from("matrices", "jacobian_pattern")
 
     def fill_jacobian(self, k: Kinematics, P: PETSc.Mat):
-        """The Jacobian at contact kinematics k into P (a matrix of `create_jacobian`): its
-        contact slots from the tangent entries, in place."""
-        for mat, A, buf in self._jacobians:
-            if mat.handle and mat.handle == P.handle:
-                break
-        else:
-            raise ValueError("formJacobian: the matrix was not made by this problem's create_jacobian")
-        self.cjac.fill(buf, self.law, k)
-        if self._J_overlap is not None:
-            buf[self._J_overlap[0]] += self._J_overlap[1]
-        A.refresh(P)
+        """The Jacobian at contact kinematics k into P (a matrix of `create_jacobian`)."""
+        self.matrices.fill_jacobian(self.law, k, P)
 
     # ------------------------------------------------------------------ the frozen interface
     # dof layout (`dofmap`)
@@ -400,10 +324,7 @@ class CoupledProblem:
 
     def destroy(self):
         self.state.destroy()
-        self.Lop.destroy()
-        for mat, _, _ in self._jacobians:
-            mat.destroy()  # (a no-op for those their owner destroyed)
-        self._jacobians = []
+        self.matrices.destroy()
         self._gather.destroy()
         self.dofmap.destroy()
         if self.projection is not None:

@@ -1,0 +1,124 @@
+"""The matrices of the augmented system x = [P, Ď, Z] in storage order: L (the linear rows)
+and the Jacobians J = L + contact tangents, distributed by rows (each rank its owned rows).
+
+One CSR pattern (`la.aij.csr_pattern`) of every contribution: L's blocks
+(`operators.constraint_parts`) and the contact rows (`contactmap.ContactJacobian`).  It is the
+Jacobian's, fixed for the whole scene; L's is the part L reaches (`Pattern.part`).  L is
+assembled once; a Jacobian's values start as L's and only its contact slots are refilled
+(`SystemMatrices.fill`).  `problem.CoupledProblem` owns one and hands its matrices to SNES / TS.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from petsc4py import PETSc
+
+from mpdem_petsc.la.aij import AIJ, csr_pattern
+from mpdem_petsc.system.contactmap import ContactJacobian, Kinematics
+
+__all__ = ["SystemMatrices"]
+
+
+class SystemMatrices:
+    """L and the Jacobians of a coupled problem (module docstring), built from the
+    constraint parts (`operators.constraint_parts`: logical triplets, one block at a time)
+    and, with contacts (``Nc`` > 0), the contact map and this rank's share of it."""
+
+    def __init__(self, dm, parts, contact_map, contacts, Nc: int, comm):
+        self.dofmap, self.comm = dm, comm
+        r0, r1 = dm.r0, dm.r1
+        perm = dm.perm.astype(PETSc.IntType)  # storage indices are PETSc's: half the bytes
+        parallel = comm.getSize() > 1
+        blocks, vals = [], []
+        for t in parts:
+            r, c, v = perm[t.rows], perm[t.cols], t.vals
+            del t  # (one block of logical triplets at a time)
+            if parallel:
+                own = (r >= r0) & (r < r1)
+                r, c, v = r[own] - r0, c[own], v[own]
+            blocks.append((r, c))
+            vals.append(v)
+        del perm, parts
+        nL = sum(r.size for r, _ in blocks)
+        self.cjac = ContactJacobian(contact_map, contacts, dm) if Nc else None
+        if self.cjac is not None:
+            blocks += self.cjac.contributions()
+        vals = np.concatenate(vals) if vals else np.zeros(0)
+        pat = csr_pattern(blocks, dm.nloc, r0, values=vals, keep_from=nL)
+        del blocks, vals
+        self._J_overlap = None
+        if self.cjac is not None:
+            order, oslot = pat.order, pat.order_slot
+            pat = pat._replace(order=None, order_slot=None)
+            self.cjac.bind(order, oslot)
+            del order, oslot
+            # a contact slot where L has a value too (none in the scenes: contact forces land
+            # on free particle, free FE and Z rows, L's particle columns are elsewhere)
+            cs = self.cjac.slots()
+            ov = np.sort(cs[pat.covered[cs]])
+            del cs
+            self._J_overlap = (ov, pat.summed[ov].copy()) if ov.size else None
+        Lpat, pos = pat.part(pat.covered)
+        Lv = pat.summed[pos]
+        #: L's owned rows with their exact entries (float64 pair, `assembly._SlotSums`)
+        self.L_exact = (Lpat.indptr, Lpat.indices, Lv, pat.summed_lo[pos])
+        del pos
+        shape = (dm.n, dm.n)
+        self.Lop = AIJ(Lpat.indptr, Lpat.indices, Lv, shape, comm=comm, row0=r0)
+        self.L = self.Lop.mat
+        self._J_pattern = (pat.indptr, pat.indices)
+        #: the values of a new Jacobian (L's where it has them, 0 elsewhere): handed to the
+        #: first `create_jacobian`; later ones start from a copy of the first's L part
+        self._J_template = pat.summed
+        del pat
+        self._jacobians: list = []
+
+    def create_jacobian(self) -> PETSc.Mat:
+        """A new Jacobian matrix (the pattern of every contribution) holding L; `fill_jacobian`
+        (and so `formJacobian`) refills its contact slots in place."""
+        indptr, indices = self._J_pattern
+        if self._J_template is not None:
+            buf, self._J_template = self._J_template, None
+        else:  # the first one's values with its contact slots reset
+            buf = self._jacobians[0][2].copy()
+            if self.cjac is not None:
+                buf[self.cjac.slots()] = 0.0
+                if self._J_overlap is not None:
+                    buf[self._J_overlap[0]] = self._J_overlap[1]
+        A = AIJ(indptr, indices, buf, (self.dofmap.n, self.dofmap.n), comm=self.comm, row0=self.dofmap.r0)
+        # (the first stays: its values are the others' template)
+        self._jacobians = self._jacobians[:1] + [j for j in self._jacobians[1:] if j[0].handle]
+        self._jacobians.append((A.mat, A, buf))
+        return A.mat
+
+    def jacobian_values(self, P: PETSc.Mat) -> np.ndarray:
+        """The value array (CSR order, owned rows) of a matrix of `create_jacobian`: what
+        `fill_jacobian` writes (the dynamics adds its mass operator to a copy)."""
+        for mat, _, buf in self._jacobians:
+            if mat.handle and mat.handle == P.handle:
+                return buf
+        raise ValueError("jacobian_values: the matrix was not made by this problem's create_jacobian")
+
+    @property
+    def jacobian_pattern(self):
+        """(indptr, indices) of the Jacobian's CSR pattern, owned rows (global columns)."""
+        return self._J_pattern
+
+    def fill_jacobian(self, law, k: Kinematics, P: PETSc.Mat):
+        """The Jacobian at contact kinematics k of the contact law into P (a matrix of
+        `create_jacobian`): its contact slots from the tangent entries, in place."""
+        for mat, A, buf in self._jacobians:
+            if mat.handle and mat.handle == P.handle:
+                break
+        else:
+            raise ValueError("formJacobian: the matrix was not made by this problem's create_jacobian")
+        self.cjac.fill(buf, law, k)
+        if self._J_overlap is not None:
+            buf[self._J_overlap[0]] += self._J_overlap[1]
+        A.refresh(P)
+
+    def destroy(self):
+        self.Lop.destroy()
+        for mat, _, _ in self._jacobians:
+            mat.destroy()  # (a no-op for those their owner destroyed)
+        self._jacobians = []
