@@ -34,12 +34,12 @@ from mpdem_petsc.dynamic import driving
 from mpdem_petsc.dynamic.explicit import ExplicitVerlet, massless_free_dofs
 from mpdem_petsc.dynamic.problem import TS_TYPES, DynamicProblem
 from mpdem_petsc.dynamic.recorder import Recorder
+from mpdem_petsc.dynamic.scales import RunScales
 from mpdem_petsc.dynamic.stability import integrator_note
 from mpdem_petsc.errors import ConvergenceError, SceneError
 from mpdem_petsc.io.frames import DynamicRunResult
 from mpdem_petsc.la.defaults import configure_direct, configure_snes
 from mpdem_petsc.la.petsc import alpha2_params
-from mpdem_petsc.model import chain
 from mpdem_petsc.solvers.diagnosis import KSP_REASONS, SNES_REASONS
 from mpdem_petsc.solvers.loadpath import SolveResult, load_path
 from mpdem_petsc.system.energy import Energies, EnergyBook
@@ -48,7 +48,7 @@ from mpdem_petsc.system.mass import mass_model
 TS_REASONS = {v: k for k, v in vars(PETSc.TS.ConvergedReason).items() if isinstance(v, int)}
 
 
-class TimeIntegrator:
+class TimeIntegrator(RunScales):
     """The dynamic run of one `CoupledProblem` ``pb`` (its static ``solver`` makes the preload)
     with the resolved scene parameters ``p`` (module docstring)."""
 
@@ -106,30 +106,6 @@ class TimeIntegrator:
         self.dp.set_time(0.0)
         return U, V
 
-    def _reference_overlap(self) -> float:
-        pb = self.pb
-        if not pb.Nc:
-            return 0.0
-        if self.p["preload"]:
-            dn = pb.state.base_kin[0]
-            med = float(np.median(dn)) if dn.size else 0.0
-            if pb.mpisize > 1:
-                med = pb.comm.tompi4py().allreduce(med) / pb.mpisize
-            return med
-        m = self.mass.particle_unweighted[0, 0]
-        return chain.reference_overlap(pb.law, max(abs(self.p["Fx"]), abs(self.p["Fy"])),
-                                         abs(self.p["pulse_amplitude"]) if self.p["pulse"] != "none" else 0.0, m)
-
-    def _peak_overlap(self) -> float:
-        """The largest overlap the run's motion can make (`driving.peak_overlap`), 0 without
-        contacts."""
-        pb, p = self.pb, self.p
-        if not pb.Nc:
-            return 0.0
-        m = self.mass.particle_unweighted[0, 0]
-        return chain.peak_overlap(pb.law, abs(p["Fx"]), bool(p["preload"]), p["pulse"],
-                                    p["pulse_amplitude"] if p["pulse"] != "none" else 0.0, p["pulse_wavelength"], m)
-
     def _check_explicit(self):
         """Before the run: velocity Verlet needs mass on every freely moving row (r̂ = 1
         leaves the free B̂ spheres with none, eq. 111; `explicit.massless_free_dofs`)."""
@@ -143,62 +119,6 @@ class TimeIntegrator:
                 "dof(s) carry no mass (r-hat = 1 gives the kinetic energy of the free B-hat spheres to the continuum, "
                 "eqs. 110-113), so the explicit integrator has no acceleration for them; allowed: -rhat in [0, 1) "
                 "with the explicit integrator, or the implicit -ts_type alpha2")
-
-    # ------------------------------------------------------------------ time scales
-    def time_scales(self) -> tuple[float, float]:
-        """(dt, final time) defaults: half the axial transit time of the smallest cell, one
-        crossing of the scene by the slowest axial wave."""
-        pb = self.pb
-        c_de, c_fe = driving.wave_speeds(pb, self.mass, self.p.get("fe_rho", 2500.0), 0, 1.0, self.overlap)
-        speeds = [c for c in (c_de, c_fe) if c]
-        if not speeds:
-            raise SceneError("no wave speed: the scene has no stiffness at rest (give -preload or a load)")
-        h = driving.spacing(pb.layout)
-        lo, hi = driving.extent(pb.layout)
-        return 0.5 * h / max(speeds), (hi - lo) / min(speeds)
-
-    def excited_frequency(self, U, V) -> float:
-        """ω_ex (rad/s) of the initial state (issue 20, item 4): the largest of the frequency
-        below which 99.9 % of the packet's energy lies (its profile's spectrum on its branch,
-        `driving.excited_branch_omega`, for each model it lies on) and the
-        energy-weighted rms frequencies of its velocity and displacement shapes against the
-        run's own operators (`driving.rayleigh_omega`: what any part of the state on a higher
-        branch adds).  0 without a packet."""
-        p, pb = self.p, self.pb
-        if p["pulse"] == "none":
-            return 0.0
-        u0 = pb.to_logical(pb.gather_all(U))
-        v0 = pb.to_logical(pb.gather_all(V))
-        width = p["pulse_width"] or 5.0 * driving.spacing(pb.layout)
-        w_de, w_fe = driving.excited_branch_omega(pb, self.mass, p.get("fe_rho", 2500.0), p["pulse"], width,
-                                                  p["pulse_wavelength"], self.overlap)
-        amp = np.abs(v0)
-        on_de = pb.Np and amp[: pb.nP].max(initial=0.0) > 0.0
-        on_fe = pb.Ne and amp[pb.oD : pb.oZ].max(initial=0.0) > 0.0
-        w = max(w_de if on_de and w_de else 0.0, w_fe if on_fe and w_fe else 0.0)
-        scale = 1e-4 * (self.overlap if pb.Nc and self.overlap > 0.0 else 1e-6 * driving.spacing(pb.layout))
-        nd = pb.oZ
-        for shape in (v0, u0):
-            sh = np.zeros(pb.n)
-            sh[:nd] = shape[:nd]
-            w = max(w, driving.rayleigh_omega(self.energies, self.x_base, sh, scale))
-        return float(w)
-
-    def _judge_resolution(self, dt: float):
-        """Record ω_ex and ω_ex·Δt; a step that does not resolve the excited band (ω_ex·Δt above
-        `driving.RESOLVED_OMEGA_DT`) is said on stdout (the summary) and in the results file."""
-        w = getattr(self, "omega_excited", 0.0)
-        self.result.omega_excited = w or None
-        if not w:
-            return
-        wdt = w * dt
-        self.result.omega_dt = wdt
-        if wdt > driving.RESOLVED_OMEGA_DT:
-            self.result.dt_note = (
-                f"the time step {dt:.4g} s does not resolve the frequencies the initial state excites: "
-                f"omega_ex*dt = {wdt:.3g} > {driving.RESOLVED_OMEGA_DT:g} (omega_ex = {w:.4g} rad/s; the trapezoidal "
-                f"rule's frequency error there ~ (omega dt)^2/12 = {wdt * wdt / 12:.2g}); a step <= "
-                f"{driving.RESOLVED_OMEGA_DT / w:.4g} s resolves them")
 
     # ------------------------------------------------------------------ the TS
     def _ts_type(self) -> str:
@@ -222,14 +142,6 @@ class TimeIntegrator:
         scale = max(float(np.linalg.norm(self.history.target)), self._inertia_scale(), 1e-300)
         snes.setTolerances(rtol=1e-10, atol=1e-13 * scale, stol=1e-14, max_it=50)
         snes.setConvergenceHistory(length=200, reset=True)
-
-    def _inertia_scale(self) -> float:
-        """A force scale of the packet: mass·velocity/time step (N)."""
-        if self.p["pulse"] == "none":
-            return 0.0
-        m = float(np.max(self.mass.particle_unweighted)) if self.pb.Np else float(
-            np.max(np.abs(self.mass.blocks_unweighted)))
-        return m * abs(self.p["pulse_amplitude"]) / self._dt0
 
     def make_ts(self, U, V):
         """The TS of the module docstring, configured from the options database."""

@@ -81,7 +81,7 @@ class DynamicRunResult:
         self.dt_stable = None
         self.speeds = None
         self.integrator = ""
-        self.omega_excited = None  # ω_ex of the initial state (rad/s; `integrator.excited_frequency`)
+        self.omega_excited = None  # ω_ex of the initial state (rad/s; `scales.RunScales.excited_frequency`)
         self.omega_dt = None  # ω_ex·Δt
         self.dt_note = ""  # set when the step does not resolve ω_ex
         self.balance_note = ""  # set when T + U + D - W_ext is not a conserved quantity of the model

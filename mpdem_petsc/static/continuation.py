@@ -85,6 +85,37 @@ class _Segment:
             self.frac_try = min(2.0 * self.frac_try, 1.0 - self.frac_done)
 
 
+def _passes(pb, solver, load, max_polish: int):
+    """The first solve of a load step from the current base, then at most ``max_polish``
+    polish passes (`LoadStepper.solve_to`) with the `solver.Solver` ``solver`` of the problem
+    ``pb``.  Returns (reason, iterations, history, ‖R‖, seconds, last increment);
+    the base holds the earlier passes' increments."""
+    atol = solver.snes.getTolerances()[1]
+    floor = 1e-6 * max(float(np.linalg.norm(load)), 1e-300)
+    stopped = PETSc.SNES.ConvergedReason.DIVERGED_USER
+    user = bool(solver.user_tolerances)
+    solver.early_polish = True
+    try:
+        w, reason, its, hist, res, dt = solver.solve_increment(load)
+    finally:
+        solver.early_polish = False
+    solver.reused_passes = solver.reused_iterations
+    passes = 0
+    while (not user and passes < max_polish and np.isfinite(res)
+           and res > atol and (reason == stopped or reason > 0 or res <= floor)):
+        pb.rebase(w)
+        solver.reuse_next = True  # the state barely moves: the current factorization
+        w, reason, its2, hist2, res, dt2 = solver.solve_increment(load)
+        solver.reused_passes += solver.reused_iterations
+        its, hist, dt = its + its2, np.concatenate([hist, hist2]), dt + dt2
+        passes += 1
+    if reason > 0 and not user and not res <= atol:
+        # a solve that SNES calls converged (a linear scene's ksponly, a test's stub)
+        # but that ended above the tolerance even after the polish
+        reason = stopped
+    return reason, its, hist, res, dt, w
+
+
 class LoadStepper:
     """Follows a load path with a `solver.Solver`'s SNES on its problem (see module doc)."""
 
@@ -156,13 +187,13 @@ class LoadStepper:
         pb, solver = self.problem, self.solver
         start = pb.base_state()
         solver.reuse_next = self._trusted
-        reason, its, hist, res, dt, w = self._passes(load)
+        reason, its, hist, res, dt, w = _passes(pb, solver, load, self.max_polish)
         if reason <= 0 and solver.reused_passes:
             # a reused factorization may have misled the line search: the same load, Newton
             pb.restore_base(start)
             solver.fresh_only, solver.reuse_next = True, False
             try:
-                reason, its2, hist2, res, dt2, w = self._passes(load)
+                reason, its2, hist2, res, dt2, w = _passes(pb, solver, load, self.max_polish)
             finally:
                 solver.fresh_only = False
             its, hist, dt = its + its2, np.concatenate([hist, hist2]), dt + dt2
@@ -173,36 +204,6 @@ class LoadStepper:
         pb.rebase(w)
         self._trusted = True
         return reason, its, hist, res, dt
-
-    def _passes(self, load):
-        """The first solve of a load step from the current base, then the polish passes
-        (`solve_to`).  Returns (reason, iterations, history, ‖R‖, seconds, last increment);
-        the base holds the earlier passes' increments."""
-        pb, solver = self.problem, self.solver
-        atol = solver.snes.getTolerances()[1]
-        floor = 1e-6 * max(float(np.linalg.norm(load)), 1e-300)
-        stopped = PETSc.SNES.ConvergedReason.DIVERGED_USER
-        user = bool(solver.user_tolerances)
-        solver.early_polish = True
-        try:
-            w, reason, its, hist, res, dt = solver.solve_increment(load)
-        finally:
-            solver.early_polish = False
-        solver.reused_passes = solver.reused_iterations
-        passes = 0
-        while (not user and passes < self.max_polish and np.isfinite(res)
-               and res > atol and (reason == stopped or reason > 0 or res <= floor)):
-            pb.rebase(w)
-            solver.reuse_next = True  # the state barely moves: the current factorization
-            w, reason, its2, hist2, res, dt2 = solver.solve_increment(load)
-            solver.reused_passes += solver.reused_iterations
-            its, hist, dt = its + its2, np.concatenate([hist, hist2]), dt + dt2
-            passes += 1
-        if reason > 0 and not user and not res <= atol:
-            # a solve that SNES calls converged (a linear scene's ksponly, a test's stub)
-            # but that ended above the tolerance even after the polish
-            reason = stopped
-        return reason, its, hist, res, dt, w
 
     # ------------------------------------------------------------------ admissible start
     def axial(self) -> AxialProblem:
