@@ -17,7 +17,7 @@ size`` of ``/usr/bin/time -v`` over the ranks, CPU the largest user + system tim
   nothing shared): 2·t_alone / t_pair is the speed-up a perfectly parallel code could reach
   on this machine's two cores;
 * strong scaling: 1 rank (natural-order LU), 2 ranks redundant LU (every rank factors the
-  whole matrix, the former default), 2 ranks substructured solve (`spike`, the default);
+  whole matrix, the former default), 2 ranks substructured solve (`la.spike`, the default);
 * Amdahl: where the 2-rank default's time goes against the 1-rank run (PETSc events);
 * 10⁸ estimate: from the measured per-rank costs at 10⁶, the separator sizes and the bytes
   exchanged per application.

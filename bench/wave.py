@@ -240,7 +240,7 @@ def bands_line(pulse):
     at = ", ".join(f"{float(chain.omega(pulse, 2 * np.pi / (lam * h))) / 1e3:.1f}e3 at λ/h = {lam:g}"
                    for lam in BELOW + (3.0,))
     return (f"Short waves, best setting.  The lumped rod's {'first two bands' if len(bands) > 1 else 'band'} (rad/s, "
-            f"`sharp.rod_bands`): " + "; ".join(f"{0 if a < 0.01 * b else a / 1e3:.1f}e3 – {b / 1e3:.1f}e3" for a, b in bands)
+            f"`studies.sharp.rod_bands`): " + "; ".join(f"{0 if a < 0.01 * b else a / 1e3:.1f}e3 – {b / 1e3:.1f}e3" for a, b in bands)
             + f"; the chain's frequency: {at}.")
 
 

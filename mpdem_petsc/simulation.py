@@ -174,11 +174,11 @@ class Simulation:
     (``mpdem_1_``, ``mpdem_2_`` …; its ``options_prefix``) and removed from the options
     database by `destroy`; options of the global database do not reach it.  The driver
     passes ``options_prefix=""``: its options are the command line's, already in the
-    database.  A bad option value, or an ``output`` whose folder is missing or takes no
-    file (`scenes.check_output_path`), raises `SceneError` before the set-up; an option PETSc
+    database.  A bad option value, or an ``io.results`` whose folder is missing or takes no
+    file (`scene.resolve.check_output_path`), raises `SceneError` before the set-up; an option PETSc
     never read is reported after the run by a `UserWarning` (and in
     ``Results.unused_options``).  ``notify``: a callable taking the one-line notes of a run
-    (a dynamic run that replaces the printed moment law, `stability`; the driver prints them on
+    (a dynamic run that replaces the printed moment law, `dynamic.stability`; the driver prints them on
     stdout); None: each is a `UserWarning`."""
 
     def __init__(self, params: dict, monitor=None, *, petsc: dict | None = None, options_prefix: str | None = None,
@@ -221,7 +221,7 @@ class Simulation:
         try:
             with logged("mpdemSetup"):
                 self.runs = build_runs(params)
-                if params.get("dynamics"):  # the printed moment law flutters in time (`stability`)
+                if params.get("dynamics"):  # the printed moment law flutters in time (`dynamic.stability`)
 
                     choose_moment_law(params, self.runs, notify)
                 self._check_run_options()
@@ -257,7 +257,7 @@ class Simulation:
     def _check_run_options(self):
         """Before the set-up, the values of the run-prefixed options of a multi-run scene
         (``-de_snes_max_it``, fig8): the unprefixed ones are checked with the scene's prefix
-        (the driver's `cli`, or `__init__` here); -help prints instead."""
+        (the driver's `cli.driver`, or `__init__` here); -help prints instead."""
 
 
         if PETSc.Options().hasName("help"):
@@ -275,7 +275,7 @@ class Simulation:
 
     def solve(self, on_step=None, write: bool = True) -> Results:
         """Solve every run; the results are plain arrays (they outlive `destroy`).  With the
-        scene's ``output`` set and ``write``, the results file is written (rank 0) as the
+        scene's ``io.results`` set and ``write``, the results file is written (rank 0) as the
         driver writes it; a bad option value PETSc reads only while solving ends the run
         with ``error`` a `SceneError`."""
         if self.params.get("dynamics"):
@@ -318,8 +318,8 @@ class Simulation:
         return results
 
     def _solve_dynamics(self, on_step=None) -> Results:
-        """``-dynamics``: every run integrated in time (`integrator.TimeIntegrator`), its
-        preload solved first by its static solver; the results are `dynresults` frames."""
+        """``-dynamics``: every run integrated in time (`dynamic.integrator.TimeIntegrator`), its
+        preload solved first by its static solver; the results are `io.frames` frames."""
 
         out = []
         results = Results(self.params["scene"], self.params, out, complete=False)
@@ -386,7 +386,7 @@ class Simulation:
 
 def write_output(results) -> str | None:
     """Write the results file of ``results`` when its scene names one (rank 0): the one
-    place the Python API writes results, under the complete/partial policy of `output`
+    place the Python API writes results, under the complete/partial policy of `io.results`
     (an incomplete run goes to ``STEM.partial.EXT``, never over a complete file).  Returns
     the path written, or None."""
 
@@ -403,7 +403,7 @@ def write_output(results) -> str | None:
 def solve(scene: str | None = None, *, petsc: dict | None = None, scene_file=None, **overrides) -> Results:
     """Resolve scene ``scene`` (default fig9) or ``scene_file`` with keyword ``overrides`` and solve it
     (Python API); ``petsc`` is a dict of PETSc options (see `Simulation`).  The results file
-    is written when ``output`` is given.  The PETSc objects are destroyed before returning;
+    is written when ``io.results`` is given.  The PETSc objects are destroyed before returning;
     the results are plain arrays.
 
     Raises `SceneError` for bad input, `ContactOpeningError` for a load that needs tension,

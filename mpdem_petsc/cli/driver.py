@@ -6,7 +6,7 @@ Scene parameters are PETSc-style options (``-name value``; ``-help`` lists those
 chosen scene with defaults and units); every other option goes to PETSc as in any PETSc
 code.  A word that is neither an option nor its value, a double-dash word (``--scene``) and
 an option written ``-name=value`` are refused first, each with a did-you-mean hint.
-Options are checked twice (`options`): before the set-up, a name that is neither a
+Options are checked twice (`solvers.options`): before the set-up, a name that is neither a
 scene parameter nor shaped like a PETSc option, and a value PETSc cannot use (unknown
 type, unreadable number), are bad input; after the run, an option PETSc never read
 (PETSc's own record, as -options_left) is bad input too, reported once the results are
@@ -234,7 +234,7 @@ def _progress(quiet):
     def progress(run, k, rec):
         if quiet:
             return
-        if hasattr(rec, "time"):  # a dynamic run's line (`integrator.TimeRecord`)
+        if hasattr(rec, "time"):  # a dynamic run's line (`dynamic.recorder.TimeRecord`)
             sys.stderr.write(
                 f"[{run}] step {rec.step:6d}  t={rec.time:11.4e} s  dt={rec.dt:9.3e} s  Newton its {rec.iterations:4d}"
                 f"  energy balance error {rec.balance:9.2e}  {rec.seconds:8.2f} s\n")
@@ -252,7 +252,7 @@ def _progress(quiet):
 
 def _report(params, sim, results, elapsed, argv, guard, out, err) -> int:
     """After the run: record the options, write the results (complete or partial policy of
-    `output`), say what happened and return the exit code."""
+    `io.results`), say what happened and return the exit code."""
     from mpdem_petsc.io.results import write_results_safely
     from mpdem_petsc.solvers import options as petsc_options
 

@@ -1,4 +1,4 @@
-"""SIGINT and SIGTERM for the driver: one behaviour from the first line of `cli.main` to the end.
+"""SIGINT and SIGTERM for the driver: one behaviour from the first line of `cli.driver.main` to the end.
 
 `SignalGuard.install()` (the first thing `main` does, before PETSc is even imported) makes
 both signals raise `KeyboardInterrupt` and remembers the first one, so a signal during the

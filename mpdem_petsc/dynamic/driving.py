@@ -1,5 +1,5 @@
 """What drives a dynamic run: the load history, the initial wave packet, the long-wave speeds
-and the time scales of a scene.  Plain numpy on a `problem.CoupledProblem`'s layout.
+and the time scales of a scene.  Plain numpy on a `system.problem.CoupledProblem`'s layout.
 
 Load history (``-load_history``, ``-load_time`` T): the scene's end loads (Fx, Fy, M) times
 h(t), h = 1 (``step``) or min(t/T, 1) (``ramp``).  With ``-preload`` the static solution under
@@ -140,7 +140,7 @@ def wave_speeds(pb, mass_model, rho_fe: float, component: int, wavenumber: float
 
 def _lower_branch_multipliers(ch, k):
     """(V, W) of the lower transverse/rotation branch at wavenumbers k ≥ 0 (Bloch waves
-    y_j = Y e^{ikjd}, ω_j = Φ e^{ikjd}; `wavepacket`): Φ = V·ΔY and ΔY = W·Φ, ΔY the transform of
+    y_j = Y e^{ikjd}, ω_j = Φ e^{ikjd}; `model.chain`): Φ = V·ΔY and ΔY = W·Φ, ΔY the transform of
     the differences y_j - y_{j+1}.  From the second row of the 2×2 dynamic matrix,
     Φ = 4i k_t R s c Y / D, D = 4R²k_t c² + 4k_r s² - I_p ω², and ΔY = (1 - e^{ikd}) Y:
     V = -2 k_t R c e^{-ikd/2}/D (V(0) = -1/d: a rigid rotation is the chain's slope),
@@ -325,7 +325,7 @@ def excited_branch_omega(pb, mass_model, rho_fe, kind: str, width: float, wavele
     """(ω_DE, ω_FE): the frequency below which 99.9 % of a packet's energy lies on each model's
     branch (None for a model the scene lacks): the chain's axial or lower transverse branch (k
     folded into the Brillouin zone kd ≤ π; a v packet's energy per unit of g grows with the
-    rotation it carries, 1 + I_p ρ(k)²/m, `wavepacket`), the rod's axial or Timoshenko bending
+    rotation it carries, 1 + I_p ρ(k)²/m, `model.chain`), the rod's axial or Timoshenko bending
     branch."""
     component = _COMPONENT[kind]
     w_de = w_fe = None
@@ -347,7 +347,7 @@ def excited_branch_omega(pb, mass_model, rho_fe, kind: str, width: float, wavele
 def rayleigh_omega(energies, x_base, shape, scale: float) -> float:
     """√(U_exc/T) of the displacement εs (s = ``shape``, a logical state on the constraint
     manifold, ε·max|s| = ``scale``): the energy-weighted rms frequency of the modes s contains,
-    from the run's own energies (`energy.Energies`, the partitioned masses of eqs. 110-113 and
+    from the run's own energies (`system.energy.Energies`, the partitioned masses of eqs. 110-113 and
     the weighted contacts and elements of eqs. 114-121).  0 for a shape without mass."""
     s = np.asarray(shape, dtype=float)
     top = float(np.max(np.abs(s))) if s.size else 0.0

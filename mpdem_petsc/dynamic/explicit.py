@@ -27,7 +27,7 @@ the iteration's approach from below (on the string it finds 0.998 of the infinit
 largest transverse/rotation frequency); the Hertz
 contacts stiffen under compression, so the default step is 0.9 of it and a larger
 ``-ts_dt`` is refused before the run.  The tangent of the power iteration is taken with every
-overlap at least the largest one the motion can make (`driving.peak_overlap`: the Hertz
+overlap at least the largest one the motion can make (`model.chain.peak_overlap`: the Hertz
 impact of the pulse, twice a suddenly applied Fx): an uncompressed chain has no stiffness at
 t = 0, and its step must come from the impact that follows (issue 20, item 3).
 
@@ -50,7 +50,7 @@ from mpdem_petsc.model.regions import FE_CLAMPED, FE_PRESCRIBED, FIXED, GHOST
 
 def massless_free_dofs(pb, M) -> int:
     """How many freely moving dofs (free particles, free FE dofs) have no mass on their own row of
-    the augmented mass M (a PETSc Mat of `dynamics.DynamicProblem`): velocity Verlet needs
+    the augmented mass M (a PETSc Mat of `dynamic.problem.DynamicProblem`): velocity Verlet needs
     their acceleration from A, which has no diagonal there (a singular A)."""
 
     d = M.getDiagonal()
@@ -60,7 +60,7 @@ def massless_free_dofs(pb, M) -> int:
 
 
 class ExplicitVerlet:
-    """Velocity Verlet on a `dynamics.DynamicProblem` ``dp`` (module docstring): the matrix
+    """Velocity Verlet on a `dynamic.problem.DynamicProblem` ``dp`` (module docstring): the matrix
     A and its KSP, the split RHS functions, the stable step."""
 
     def __init__(self, dp):
@@ -129,7 +129,7 @@ class ExplicitVerlet:
                   overlap_floor: float = 0.0) -> float:
         """The stable step of the module docstring at the initial state (base + ``U``, default
         U = 0), every contact's overlap raised to at least ``overlap_floor`` (m): the largest
-        overlap the motion can make (`driving.peak_overlap`).  Without it an uncompressed
+        overlap the motion can make (`model.chain.peak_overlap`).  Without it an uncompressed
         chain (-Fx 0, no preload) has no stiffness at t = 0, hence no finite stable step,
         while the impact that follows stiffens its contacts (Hertz, eq. 60)."""
         pb, dp = self.pb, self.dp

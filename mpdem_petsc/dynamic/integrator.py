@@ -1,10 +1,10 @@
 """A dynamic run of one model: the initial state, the PETSc TS, its record and its stops.
 
     initial state   the static solution under Fx (``-preload``, the run's static `Solver`)
-                    or the undeformed scene, plus the wave packet (``-pulse``, `driving`)
+                    or the undeformed scene, plus the wave packet (``-pulse``, `dynamic.driving`)
     TS              options prefix = the run's (the static solver's): ``-ts_type``
                     (default ``alpha2``: implicit generalized-α, TSALPHA2 with I2Function /
-                    I2Jacobian; ``basicsymplectic``: explicit velocity Verlet, `explicit`),
+                    I2Jacobian; ``basicsymplectic``: explicit velocity Verlet, `dynamic.explicit`),
                     ``-ts_dt`` (default: half the axial transit time of the smallest cell, at
                     most 0.25/ω_ex for a packet that excites ω_ex (`excited_frequency`; a
                     step above it is noted), or 0.9 of the explicit stable step),
@@ -16,9 +16,9 @@
                     search, one factorization for the run)
                     and reads ``-snes_*``, ``-ksp_*``, ``-pc_*`` like the static solver
     record          frames every ``-output_every`` steps (0: about 200 in all) and the last
-                    (`dynresults.Frame`); external work and dissipation every step (`energy`)
+                    (`io.frames.Frame`); external work and dissipation every step (`system.energy`)
     stops           the final time or step count; a stored state outside the models' validity
-                    (`validity`, exit 2; ``-allow_large_deformation`` accepts it); dynamic relaxation (``-relax_tol`` r with
+                    (`model.validity`, exit 2; ``-allow_large_deformation`` accepts it); dynamic relaxation (``-relax_tol`` r with
                     ``-damping`` > 0): ‖R‖ ≤ r‖F_ext‖ (the report's reduced residual, eqs.
                     122, 125-126) and T ≤ r·max T; a failed step (exit 3, `ConvergenceError`)
 """
@@ -49,7 +49,7 @@ TS_REASONS = {v: k for k, v in vars(PETSc.TS.ConvergedReason).items() if isinsta
 
 
 class TimeIntegrator(RunScales):
-    """The dynamic run of one `CoupledProblem` ``pb`` (its static ``solver`` makes the preload)
+    """The dynamic run of one `CoupledProblem` ``pb`` (its static ``static.solver`` makes the preload)
     with the resolved scene parameters ``p`` (module docstring)."""
 
     def __init__(self, pb, solver, p: dict, *, name: str = "", monitor=None, on_frame=None):
@@ -108,7 +108,7 @@ class TimeIntegrator(RunScales):
 
     def _check_explicit(self):
         """Before the run: velocity Verlet needs mass on every freely moving row (r̂ = 1
-        leaves the free B̂ spheres with none, eq. 111; `explicit.massless_free_dofs`)."""
+        leaves the free B̂ spheres with none, eq. 111; `dynamic.explicit.massless_free_dofs`)."""
 
         if self._ts_type() != "basicsymplectic":
             return

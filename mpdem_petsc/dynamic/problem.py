@@ -1,11 +1,11 @@
 """Time integration of the coupled problem with PETSc TS (report §2.4.2, eqs. 91-113).
 
-The equations of motion in the augmented unknowns x = [P, Ď, Z] of `problem`:
+The equations of motion in the augmented unknowns x = [P, Ď, Z] of `system.problem`:
 
     M_aug (ẍ + a ẋ) + R(x, t) = 0,      R = L x + F_w^DE(x) - F_ext(t)
 
 R is the static residual (`CoupledProblem.formFunction`, eqs. 122, 125-126 in augmented
-form), M_aug the mass operator of `mass` (eqs. 108-113: the inertia of each dof carried
+form), M_aug the mass operator of `system.mass` (eqs. 108-113: the inertia of each dof carried
 where its force goes), a the mass-proportional Rayleigh coefficient (``-damping``, eqs. 91,
 105; applied to the whole kinetic energy, decision DY-2).  The rows of M_aug are zero on the
 linear constraints — ghosts (eq. 78), D̂ (eq. 81), fixed spheres, clamped dofs — and its Z
@@ -22,10 +22,10 @@ union of the static Jacobian's pattern and M_aug's) and the TS callbacks
     I2Function(t, U, V, A) = R(base + U, t) + M_aug (A + a V)
     I2Jacobian             = K_T(base + U) + (s_A + a s_V) M_aug
 
-with U the displacement from the base state of `precision` (the static preload, or the
+with U the displacement from the base state of `system.precision` (the static preload, or the
 undeformed string).  `TimeIntegrator` (`integrate`) runs a TS on it: TSALPHA2 by default,
-an explicit velocity Verlet (``-ts_type basicsymplectic``, `explicit`) as an option; its
-stored frames, energies and stopping rules (`dynresults`, `energy`).
+an explicit velocity Verlet (``-ts_type basicsymplectic``, `dynamic.explicit`) as an option; its
+stored frames, energies and stopping rules (`io.frames`, `system.energy`).
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ TS_TYPES = ("alpha2", "basicsymplectic")
 
 class DynamicProblem:
     """The TS callbacks of the module docstring on a `CoupledProblem` ``pb``, with the mass
-    model ``mass``, damping coefficient ``damping`` (1/s) and load history ``load`` (t → the
+    model ``system.mass``, damping coefficient ``damping`` (1/s) and load history ``load`` (t → the
     (Fx, Fy, M) at x = 0).  Owns M_aug, the static Jacobian it refills and the TS Jacobian."""
 
     def __init__(self, pb, mass: MassModel, damping: float, load):

@@ -1,10 +1,10 @@
-"""The record of a dynamic run (`integrator`): what the TS monitor and post-step do.
+"""The record of a dynamic run (`dynamic.integrator`): what the TS monitor and post-step do.
 
-Every step: the external work and dissipation (`energy.EnergyBook`), and a check that the
+Every step: the external work and dissipation (`system.energy.EnergyBook`), and a check that the
 state, the rates and the work are finite (a NaN or Inf ends the run, exit 3, whatever
 ``-allow_large_deformation`` says).  Every
-``-output_every`` steps and the last: a frame (`dynresults.Frame`: state, rate, energies by
-model and region) and the validity check of the stored state (`validity`, exit 2 unless
+``-output_every`` steps and the last: a frame (`io.frames.Frame`: state, rate, energies by
+model and region) and the validity check of the stored state (`model.validity`, exit 2 unless
 ``-allow_large_deformation``).  Every 10 steps with ``-relax_tol``: dynamic relaxation's stop,
 ‖R‖ ≤ tol‖F_ext‖ (the report's reduced residual, eqs. 122, 125-126) and T ≤ tol·max T.  Every
 few hundred steps: the progress line (`TimeRecord`).
@@ -30,7 +30,7 @@ from mpdem_petsc.system.postprocess import reduced_residual
 
 
 class TimeRecord:
-    """What the progress line shows (`cli`): time, step size, Newton iterations since the
+    """What the progress line shows (`cli.driver`): time, step size, Newton iterations since the
     last line, relative energy balance error, wall seconds."""
 
     def __init__(self, step, time_, dt, iterations, balance, seconds, note=""):
@@ -39,7 +39,7 @@ class TimeRecord:
 
 
 class Recorder:
-    """The TS monitor and post-step of a `integrator.TimeIntegrator` ``run`` (module docstring);
+    """The TS monitor and post-step of a `dynamic.integrator.TimeIntegrator` ``run`` (module docstring);
     its frames go to ``run.result``."""
 
     def __init__(self, run, every: int, progress_every: int):
@@ -140,7 +140,7 @@ class Recorder:
         return True
 
     def _check_validity(self, k, t, x):
-        """A stored state outside the models' validity (`validity`) ends the run (exit 2) unless
+        """A stored state outside the models' validity (`model.validity`) ends the run (exit 2) unless
         -allow_large_deformation; raised after TSSolve returns (an exception inside a TS
         callback would come back as a bare PETSc error)."""
 

@@ -1,4 +1,4 @@
-"""The scales of a dynamic run (`integrator.TimeIntegrator`): the default time step and final
+"""The scales of a dynamic run (`dynamic.integrator.TimeIntegrator`): the default time step and final
 time (half the axial transit time of the smallest cell; one crossing of the scene by the slowest
 axial wave), the frequency ω_ex the initial state excites and whether the step resolves it, the
 reference and the peak overlap of the run's motion, and the force scale of the packet that sets
@@ -17,8 +17,8 @@ __all__ = ["RunScales"]
 
 
 class RunScales:
-    """The scales of the module docstring, as the methods of a `integrator.TimeIntegrator` (its
-    base class): they read its problem ``pb``, scene parameters ``p``, ``mass``, ``energies``,
+    """The scales of the module docstring, as the methods of a `dynamic.integrator.TimeIntegrator` (its
+    base class): they read its problem ``pb``, scene parameters ``p``, ``system.mass``, ``energies``,
     reference ``overlap``, base state ``x_base`` and first step ``_dt0``, and write its ``result``."""
 
     def _reference_overlap(self) -> float:
@@ -36,7 +36,7 @@ class RunScales:
                                          abs(self.p["pulse_amplitude"]) if self.p["pulse"] != "none" else 0.0, m)
 
     def _peak_overlap(self) -> float:
-        """The largest overlap the run's motion can make (`driving.peak_overlap`), 0 without
+        """The largest overlap the run's motion can make (`model.chain.peak_overlap`), 0 without
         contacts."""
         pb, p = self.pb, self.p
         if not pb.Nc:
@@ -60,9 +60,9 @@ class RunScales:
     def excited_frequency(self, U, V) -> float:
         """ω_ex (rad/s) of the initial state (issue 20, item 4): the largest of the frequency
         below which 99.9 % of the packet's energy lies (its profile's spectrum on its branch,
-        `driving.excited_branch_omega`, for each model it lies on) and the
+        `dynamic.driving.excited_branch_omega`, for each model it lies on) and the
         energy-weighted rms frequencies of its velocity and displacement shapes against the
-        run's own operators (`driving.rayleigh_omega`: what any part of the state on a higher
+        run's own operators (`dynamic.driving.rayleigh_omega`: what any part of the state on a higher
         branch adds).  0 without a packet."""
         p, pb = self.p, self.pb
         if p["pulse"] == "none":
@@ -86,7 +86,7 @@ class RunScales:
 
     def _judge_resolution(self, dt: float):
         """Record ω_ex and ω_ex·Δt; a step that does not resolve the excited band (ω_ex·Δt above
-        `driving.RESOLVED_OMEGA_DT`) is said on stdout (the summary) and in the results file."""
+        `dynamic.driving.RESOLVED_OMEGA_DT`) is said on stdout (the summary) and in the results file."""
         w = getattr(self, "omega_excited", 0.0)
         self.result.omega_excited = w or None
         if not w:

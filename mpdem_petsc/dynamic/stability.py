@@ -4,7 +4,7 @@ run says about its cause (issue 20, items 1 and 7; docs/design/decisions/dynamic
 
 **Flutter of the printed moment law** (report eqs. 60-66).  Linearised about a uniform overlap
 δn (the preload; δt = 0, ω = 0), contact ε's tangent K^ε = ∂f^INT,ε/∂q^ε (eqs. 62-65 mended,
-`contact.HertzMindlin.tangent`) has the 3×3 blocks K_αα, K_αβ, K_βα, K_ββ on (q_x, q_y, ω) of
+`model.contact.HertzMindlin.tangent`) has the 3×3 blocks K_αα, K_αβ, K_βα, K_ββ on (q_x, q_y, ω) of
 its spheres α (left) and β (right).  A sphere of the infinite string is α of the contact on its
 right and β of the one on its left, so a Bloch wave q_n = Q e^{i n qd} (d = 2R) has the symbol
 
@@ -32,7 +32,7 @@ printed law and any transverse or rotational motion (Fy, M, a v or θ packet) us
 consistent law instead when the printed law came from a preset (and says so: one line, and
 ``contact_moment`` = consistent with ``contact_moment_requested``/``contact_moment_reason`` in
 the results file's parameters); when the user typed ``contact_moment = seed`` (command line, API
-keyword, own scene file: ``parameter_sources`` of `scenes.resolve`) it is refused (`SceneError`,
+keyword, own scene file: ``parameter_sources`` of `scene.resolve.resolve`) it is refused (`SceneError`,
 exit 2) naming the flutter, its growth rate and the remedy; ``-allow_flutter`` runs the printed
 law anyway (dynamic relaxation) and `integrator_note` says, from the integrator's own
 amplification matrix, whether its step damps the fluttering modes.
@@ -210,7 +210,7 @@ def alpha2_radius(omega2, dt: float, alpha, damping: float = 0.0) -> np.ndarray:
 
 def verlet_radius(omega2, dt: float, damping: float = 0.0) -> np.ndarray:
     """Spectral radius of one velocity-Verlet step (the damping force at the velocity of the
-    start of each kick, `explicit`) on ẍ + a ẋ + ω² x = 0, on (x, Δt ẋ)."""
+    start of each kick, `dynamic.explicit`) on ẍ + a ẋ + ω² x = 0, on (x, Δt ẋ)."""
     W = np.atleast_1d(np.asarray(omega2, dtype=complex)) * dt * dt
     xi = float(damping) * dt
     A = np.zeros(W.shape + (2, 2), dtype=complex)

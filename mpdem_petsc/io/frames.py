@@ -153,7 +153,7 @@ class DynamicRunResult:
 
 # ------------------------------------------------------------------------------ HDF5 / XDMF
 def write_run(g, rr, put):
-    """The datasets of a dynamic run under group ``g``; ``put`` is `output._put` (META of
+    """The datasets of a dynamic run under group ``g``; ``put`` is `io.results._put` (META of
     both modules)."""
     lay = rr.layout
     put(g, "time", rr.time)

@@ -11,7 +11,7 @@ Layout (docs/guide/results-file.md, one table; later versions extend it, never r
     /particles/role (Np,)   /contacts/overlap (S,Nc)  /contacts/region (Nc,)
     /runs/<name>/...  the same groups for every run of a multi-run scene (fig4, fig8)
     /xdmf/<run>/...   with -xdmf only: point coordinates and (u, v, 0) vectors for ParaView
-    a dynamic run (-dynamics): /time, the states and rates, /energy/... (`dynresults`); its
+    a dynamic run (-dynamics): /time, the states and rates, /energy/... (`io.frames`); its
                       XDMF has one grid per stored time
 
 Every dataset has an attribute ``units`` (one entry per component where it has components,
@@ -266,7 +266,7 @@ def _put(g, rel, data, dtype=None, group=None):
 
 def load_factor(load, target, load_steps) -> np.ndarray:
     """The load factor of each recorded load (the XDMF Time): Fx/Fx_target on the axial stage,
-    1 + Fy/Fy_target (or 1 + M/M_target) on the transverse stage (loads of `solver.load_path`).
+    1 + Fy/Fy_target (or 1 + M/M_target) on the transverse stage (loads of `solvers.loadpath.load_path`).
     With Fx_target = 0 (an FE-only scene) the axial steps are k/load_steps."""
     load = np.asarray(load, dtype=float).reshape(-1, 3)
     Fx, Fy, M = (float(v) for v in target)

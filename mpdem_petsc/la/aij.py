@@ -258,7 +258,7 @@ class _SlotSums:
     values make the rows of L annihilate a rigid translation exactly; rounded to float64
     they leave ~1e-16·|L| per entry, which times positions of ~10² m is a spurious force
     whose sum along a 10⁶-sphere chain moves the answer by far more than its own rounding
-    (`precision.IncrementalState`, docs/design/decisions/accuracy.md AC-2)."""
+    (`system.precision.IncrementalState`, docs/design/decisions/accuracy.md AC-2)."""
 
     def __init__(self, hi, lo):
         self.hi, self.lo = hi, lo
@@ -360,7 +360,7 @@ def assemble_aij(triplets, shape, comm=None) -> AIJ:
 
 class COOMatrix:
     """A PETSc AIJ matrix with a fixed COO pattern, refilled from triplet values (the axial
-    problem of `admissible`, built only when a load path needs it)."""
+    problem of `system.admissible`, built only when a load path needs it)."""
 
     def __init__(self, rows, cols, shape, vals=None, comm=None, local_rows=None):
         """Global (row, col) triplets; in parallel each rank passes the triplets of the rows

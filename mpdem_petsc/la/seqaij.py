@@ -7,7 +7,7 @@ themselves; here they are wrapped as numpy views (no copy) for
 * `csr`: the arrays (row pointers, column indices, values) of an assembled SeqAIJ — the
   diagonal block of a distributed Jacobian is read in place this way at every refill;
 * `trailing_lu`: the last k rows and columns of the factors L, U of a SeqAIJ LU factor
-  (PETSc's own, MATSOLVERPETSC), from which `spike` reads a Schur complement: if the matrix
+  (PETSc's own, MATSOLVERPETSC), from which `la.spike` reads a Schur complement: if the matrix
   is [[A, B], [C, D]] with D of order k last, then L₂₂U₂₂ = D − C A⁻¹B.
 
 The layout of PETSc's SeqAIJ LU factor (``MatLUFactorSymbolic_SeqAIJ``, the layout its

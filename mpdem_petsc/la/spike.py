@@ -2,7 +2,7 @@
 petsc4py python PC: ``-pc_type python -pc_python_type mpdem_petsc.la.spike.SpikePC``, the
 parallel default.
 
-With the separators G between neighbouring ranks and the interiors I_p of `substructure`,
+With the separators G between neighbouring ranks and the interiors I_p of `la.substructure`,
 A x = f is block-arrow shaped and eliminates exactly:
 
     S = A_GG − Σ_p A_{G I_p} A_{I_p I_p}⁻¹ A_{I_p G}          (the separator system)
@@ -12,7 +12,7 @@ A x = f is block-arrow shaped and eliminates exactly:
 Each rank factors its local matrix M_p = [[A_II, A_IG], [A_GI, Γ]] once per Jacobian with
 PETSc's natural-order LU (the serial default's factorization, on ≈ n/P rows).  G comes last,
 so the trailing block of the factor is a Schur complement, L₂₂U₂₂ = K_p = Γ − X_p with
-X_p = A_GI A_II⁻¹ A_IG (`seqaij.trailing_lu`): the |G| spikes A_II⁻¹A_IG are never formed.
+X_p = A_GI A_II⁻¹ A_IG (`la.seqaij.trailing_lu`): the |G| spikes A_II⁻¹A_IG are never formed.
 S (≈ 20–40 rows per rank boundary) is summed over the ranks (one allreduce) and solved
 densely on every rank.  One application costs two local solves and one allreduce of |G|
 numbers:

@@ -1,5 +1,5 @@
 """The rank boundaries of a banded distributed matrix as separators: who owns what, the local
-matrices and where every value of them comes from (the structure behind `spike.SpikePC`).
+matrices and where every value of them comes from (the structure behind `la.spike.SpikePC`).
 
 The matrix A (PETSc MPIAIJ, rows of rank p the contiguous range [r₀ₚ, r₁ₚ)) is banded, so
 only neighbouring ranks are coupled, and only through a few unknowns near their boundary.
@@ -11,7 +11,7 @@ Removing every G_k leaves the interiors I_p uncoupled: a row of I_p reads only c
 I_p, G_{p-1} and G_p.  Rank p's *local matrix* is
 
     M_p = [ A_II   A_IG ]      I = I_p,  G = G_{p-1} ∪ G_p (the separators beside it, last)
-          [ A_GI   Γ    ]      Γ = diag(γ): a stand-in for A_GG (`spike` chooses γ)
+          [ A_GI   Γ    ]      Γ = diag(γ): a stand-in for A_GG (`la.spike` chooses γ)
 
 in the *local order*: the interior in storage order (reversed on the last rank, so that on
 every rank of a pair the rows that touch the separator come last; a middle rank, coupled at
@@ -178,7 +178,7 @@ class Substructure:
         interior = np.flatnonzero(~self.is_g)
         # the last rank reversed: the rows beside G_{p-1} come last; a middle rank is coupled at
         # both ends and fills the columns of the separator its elimination starts beside
-        # (`spike`, decision PA-4): it starts beside the smaller one
+        # (`la.spike`, decision PA-4): it starts beside the smaller one
         self.reversed = size > 1 and (p == size - 1 or (0 < p < size - 1 and own_g.size < self.gtop.size))
         if self.reversed:
             interior = interior[::-1]
@@ -266,7 +266,7 @@ class Substructure:
 
     def layout(self, ad, fixes=()) -> LocalCSR:
         """M's CSR in the local order with one augmentation unknown z_j after G for each
-        interior row ``fixes[j]`` (M position) whose pivot `spike` shifts: entries (k, z_j)
+        interior row ``fixes[j]`` (M position) whose pivot `la.spike` shifts: entries (k, z_j)
         and (z_j, k) (values −δ_j, +δ_j) and γ on (z_j, z_j).  A row's diagonal-block entries
         are taken in increasing column order (decreasing in Ad on a reversed rank); the rows
         that touch G or z are sorted one by one."""

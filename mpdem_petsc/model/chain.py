@@ -6,20 +6,20 @@ glued Hertz-Mindlin law (eqs. 60-66, the consistent moment law) is three springs
 
     k_n = ∂f_x/∂δn = 2E₀√R₀ √δ₀,   k_t = 4μ a(δ₀)/(2-ν) (eq. 61),   k_r = B 4μ/(2-ν) R^{5/2} (eq. 66)
 
-and a sphere carries m = ρ(4/3)πR³ and I_p = (2/5)mR² (`mass`).  With spacing d = 2R and
+and a sphere carries m = ρ(4/3)πR³ and I_p = (2/5)mR² (`system.mass`).  With spacing d = 2R and
 wavenumber k (s = sin(kd/2), c = cos(kd/2)) the chain's Bloch waves are
 
     axial (u)                ω = 2√(k_n/m) s
     transverse/rotation (v)  m I_p ω⁴ - 4[k_t I_p s² + m(R²k_t c² + k_r s²)]ω² + 16 k_t k_r s⁴ = 0,
 
-the lower root (issue 14; `driving.de_transverse_omega`), with the rotation of the Bloch wave
+the lower root (issue 14; `dynamic.driving.de_transverse_omega`), with the rotation of the Bloch wave
 y_j = Y e^{ikjd}, ω_j = Φ e^{ikjd} fixed by the first row of the 2×2 dynamic matrix,
 Φ = -i ρ(k) Y, ρ = (mω² - 4k_t s²)/(4 k_t R s c).
 
-The packet (`bloch_packet`): the velocity profile g(x) of `driving.pulse_profile` (Gaussian
+The packet (`bloch_packet`): the velocity profile g(x) of `dynamic.driving.pulse_profile` (Gaussian
 envelope σ, carrier λ) on one field, each of its Fourier components given the displacement
 and the rotation of the right-going Bloch wave of the chosen branch, u(k) = i g(k)/ω(k) for
-e^{i(kx - ωt)}.  Unlike the long-wave construction of `driving` (every component at c₀) this
+e^{i(kx - ωt)}.  Unlike the long-wave construction of `dynamic.driving` (every component at c₀) this
 leaves no left-going part: at λ = 12 d the long-wave packet sends (c₀ - c_φ)/(2c₀) ≈ 0.6 %
 of its amplitude left, which would come back from the free end into the measured reflection.
 """
@@ -222,7 +222,7 @@ def rod_moduli(section, qbar):
     """(E_u, G, E_b, r²) of the q̄-scaled rod (rows scaled by equation, §2.4.3): axial modulus
     q̄_u(λ+2μ+κ), shear modulus of the v equation q̄_v(μ+κ), bending modulus E_b with
     E_b A r² = q̄_θ[(λ+2μ+κ)I + γA] (the couple stress folded in), r² = (I + A j)/A the squared
-    radius of gyration of the rotary inertia (`mass`)."""
+    radius of gyration of the rotary inertia (`system.mass`)."""
     qbar = np.asarray(qbar, dtype=float)
     A = section.area
     r2 = section.inertia / A + micro_inertia(section)

@@ -1,8 +1,8 @@
 """The FE fields u, v, θ at arbitrary points of the mesh (report eqs. 52-53), for comparing a
-continuum answer with particles (`calibration`, `truth`).
+continuum answer with particles (`studies.fitting`, `studies.truth`).
 
 u and θ are linear on the corner nodes, v quadratic on the corner nodes and the middle node
-(`element.shape_u`, `element.shape_v`); the dofs are in the nodal order of §2.4.3 (element e
+(`model.element.shape_u`, `model.element.shape_v`); the dofs are in the nodal order of §2.4.3 (element e
 owns global dofs 4e + [u1, v1, θ1, v3, u2, v2, θ2]).  Vectorized over points and load steps.
 """
 

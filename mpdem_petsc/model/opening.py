@@ -1,13 +1,13 @@
 """Hertz–Mindlin contacts that may open (dynamics): no force at δn ≤ 0.
 
-A static load that needs tension is an error (`diagnosis.ContactOpeningError`); in time a
+A static load that needs tension is an error (`solvers.diagnosis.ContactOpeningError`); in time a
 sphere may bounce off its neighbour (the tail of a solitary wave in an uncompressed chain, a
 tensile reflection): the contact is lost, it carries nothing — normal, tangential and
 rolling parts alike — and its tangent is zero.  At δn > 0 the forces and the tangent are
-exactly `contact.HertzMindlin`'s (eqs. 60-66); the normal force (4/3)E₀√R₀ δn₊^{3/2} and its
+exactly `model.contact.HertzMindlin`'s (eqs. 60-66); the normal force (4/3)E₀√R₀ δn₊^{3/2} and its
 derivative are continuous through δn = 0.
 
-The elastic energy of a contact (for the energy balance, `energy`):
+The elastic energy of a contact (for the energy balance, `system.energy`):
 
     U = (8/15) E₀ √R₀ δn₊^{5/2}  +  ½ k₀ a(δn₊) δt²  +  ½ k_r w²
 

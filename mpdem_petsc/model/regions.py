@@ -61,7 +61,7 @@ class Layout:
     coupled: bool = True
     fix_last_particle: bool = False  # string alone: the last sphere is fixed
     fe_radius: float | None = None  # radius of the rod's cross-section (q̃); None: the sphere's
-    mass_split: str = "centroid"  # a sphere's kinetic-energy weight by its centroid or its volume (`mass`)
+    mass_split: str = "centroid"  # a sphere's kinetic-energy weight by its centroid or its volume (`system.mass`)
     # derived
     particle_role: np.ndarray = field(init=False)
     node_role: np.ndarray = field(init=False)

@@ -4,13 +4,13 @@
               packet's component: vx for u, vy for v, ω for theta): the spheres where there
               are spheres, the FE corner nodes beyond them; the region bounds as lines
     energies  kinetic energy and elastic energy above the preload's tangent plane (the
-              energy of the motion, `energy.Energies.potential_excess`) of each model, their
+              energy of the motion, `system.energy.Energies.potential_excess`) of each model, their
               sum, the dissipated energy, against time (absolute values on the axis, no
               offset, from zero: round-off cannot look like a falling energy)
     regions   the energy of the motion (T + U above the preload) per region (B^DE, B̂, B̃,
               B̄): how a packet enters, crosses and leaves the overlap
 
-`python -m mpdem_petsc.plot FILE.h5` draws these for a dynamic file (`plot.figure`).
+`python -m mpdem_petsc.plot FILE.h5` draws these for a dynamic file (`plot.static.figure`).
 """
 
 from __future__ import annotations

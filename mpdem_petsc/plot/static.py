@@ -19,7 +19,7 @@ projected FE force, which add up to the applied load.  Where a closed form exist
 cantilever of §2.2: beam, fig4, the rod of fig8; the glued string: string, the string of
 fig8) it is drawn as "exact".  fig4 shows the force–displacement curves of every mesh,
 ordered by the number of elements.  A file whose run did not complete (attribute
-``complete`` false) is titled "incomplete: N of M steps".  Needs matplotlib (extra `plot`).
+``complete`` false) is titled "incomplete: N of M steps".  Needs matplotlib (extra `plot.static`).
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ _EXACT = dict(color="k", lw=1.2, zorder=5)  # drawn over the FE curves it is com
 
 # ---------------------------------------------------------------------- reading a file
 def planned_targets(p: dict) -> np.ndarray:
-    """The load path a scene plans (as `solver.load_path`): Fx in ``load_steps`` increments,
+    """The load path a scene plans (as `solvers.loadpath.load_path`): Fx in ``load_steps`` increments,
     then Fy and M with Fx held (only when Fy or M is nonzero).  Shape (M, 3)."""
     n = int(p["load_steps"])
     Fx, Fy, M = float(p["Fx"]), float(p.get("Fy", 0.0)), float(p.get("M", 0.0))
@@ -358,7 +358,7 @@ def _force_split(a, res):
 
 def figure(path):
     """The matplotlib Figure of the results file ``path`` (nothing is written); a dynamic
-    file's is `plot_dynamics.figure`."""
+    file's is `plot.dynamic.figure`."""
 
     with h5py.File(path, "r") as h:
         dynamic = "time" in h

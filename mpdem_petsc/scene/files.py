@@ -16,7 +16,7 @@ inside the package, mpdem_petsc/scene/presets/NAME.toml, found through importlib
   fig13           fig12 with q̂ = (0, 0, 0.9)
   window          a DE window of 20 spheres at the loaded end of a 201-sphere string, then the
                   §2.4.4 overlap and the continuum up to the string's clamp (issue 16)
-  wave            a packet through the overlap into the calibrated rod (issue 15, `wave`)
+  wave            a packet through the overlap into the calibrated rod (issue 15, `scene.wave`)
 
 The list of scenes is the folder's content (`SCENE_NAMES`, read from it): ``-help`` prints it
 with each preset's first comment line, and a test checks the list in docs/guide/driver.md against it.

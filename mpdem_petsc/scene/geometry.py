@@ -17,7 +17,7 @@ end, mesh_end; the load acts at x = 0 (sphere 1, or the beam's first node).
                string of N_total spheres: §2.4.4's overlap after it, the rod up to the clamp at
                x = (N_total − 1) D (issue 16)
 The wave scene's bounds (nodes on sphere centres, B̃ full of ghosts, B̄ to a far clamp)
-follow from its packet and are set by `wave.geometry`.
+follow from its packet and are set by `scene.wave.geometry`.
 
 `automatic` decides when a scene takes `full`'s or `partial`'s bounds instead of its file's
 (a size was given but no bound); `resolve` applies it.  The presets' bounds are these

@@ -4,7 +4,7 @@ A scene is a flat dict of resolved parameters (SI units).  `resolve` composes th
 
   schema      the parameters, their units, ranges and conversion (`PARAMS`, `MODEL_KEYS`)
   scenefile   the TOML scene files and the packaged presets (`load_scene_file`, `to_toml`)
-  layouts     the automatic region bounds (`layouts.full`, `layouts.partial`)
+  layouts     the automatic region bounds (`scene.geometry.full`, `scene.geometry.partial`)
   models      the runs of a resolved scene (`build_runs`)
 
 Resolving reads files and touches none: whether the results file can be created
@@ -55,7 +55,7 @@ def resolve(name: str | None = None, overrides: dict | None = None, where: str =
     a user file's missing keys come from the preset of its model (beam, fig4, string,
     full, partial, fig8).  Overrides (options, keyword arguments) win over the file.  The
     region bounds follow the string's size when a size but no bound is given
-    (`layouts.automatic`).  Creates no file (see `check_output_path`).
+    (`scene.geometry.automatic`).  Creates no file (see `check_output_path`).
     """
     name, path, model, values, petsc, given = _scene_values(name, scene_file)
     allowed = MODEL_KEYS[model]
@@ -113,7 +113,7 @@ def _extent(p) -> tuple[float, float]:
 
 
 def _check_dynamics(p: dict, given: set, where: str) -> None:
-    """The time-integration parameters: only with ``dynamics`` (a value other than the
+    """The time-integration parameters: only with ``dynamic.problem`` (a value other than the
     default without it is bad input), a packet inside the scene (its centre a quarter
     along the open string or rod unless given), a ramp with a duration, relaxation with
     damping, a preload with Fx > 0."""

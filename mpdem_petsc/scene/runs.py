@@ -1,6 +1,6 @@
 """The model factory: a resolved scene → the runs to solve, each a `Run` with its layout
-(`partitioning.Layout` from the positions of `layouts`), contact law (`contact.HertzMindlin`,
-§2.3), cross-section (`element.MicropolarSection`, §2.2) and the q̄ / q̂ factors (§2.4.3).
+(`model.regions.Layout` from the positions of `scene.geometry`), contact law (`model.contact.HertzMindlin`,
+§2.3), cross-section (`model.element.MicropolarSection`, §2.2) and the q̄ / q̂ factors (§2.4.3).
 
   beam, fig4   the FE rod alone, one run per mesh ("ne<Ne>")
   string       the DE string alone, the last sphere fixed ("string")
@@ -8,8 +8,8 @@
   full         coupled, full overlap (eq. 122), one run "full"
   partial      coupled, partial overlap (eqs. 125-126), one run "partial"
   window       coupled, partial overlap: a DE window at the loaded end of a continuum that ends
-               at a long string's clamp (`layouts.window`), one run "window"
-  wave         coupled, partial overlap, the rod calibrated to the string (`wave`): run
+               at a long string's clamp (`scene.geometry.window`), one run "window"
+  wave         coupled, partial overlap, the rod calibrated to the string (`scene.wave`): run
                "wave", then "truth", the same string as particles only up to the clamp
                (``wave_runs``: both, coupled or truth)
 """
@@ -61,7 +61,7 @@ def law_of(p) -> HertzMindlin:
 
 
 def string_positions(p) -> np.ndarray:
-    """Touching spheres from x = 0 at spacing 2R (`layouts.string`)."""
+    """Touching spheres from x = 0 at spacing 2R (`scene.geometry.string`)."""
     return layouts.string(p["particles"], p["de_radius"])
 
 

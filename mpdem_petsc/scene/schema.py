@@ -208,7 +208,7 @@ _P = [
     Param("rhat", "real", "-", "kinetic-energy factor r-hat of the overlap (eqs. 110-113)", 0.0, 1.0),
     Param("mass_split", "choice", "-", "a sphere's kinetic-energy weight: by its centroid's region (the report's) "
           "or averaged over its volume's regions", choices=("centroid", "volume")),
-    # waves through the overlap (issue 15): the scene `wave`
+    # waves through the overlap (issue 15): the scene `scene.wave`
     Param("hat_elements", "int", "-", "elements of the full overlap B-hat (wave scene)", 1, 1000),
     Param("element_spheres", "int", "-", "element length h in sphere spacings 2R (wave scene)", 2, 1000),
     Param("wavelength_h", "real", "-", "carrier wavelength of the packet in element lengths, lambda/h (wave scene; "
@@ -237,7 +237,7 @@ _DYN = ("dynamics", "preload", "load_history", "load_time", "pulse", "pulse_ampl
         "pulse_width", "pulse_wavelength", "damping", "relax_tol", "output_every", "allow_flutter")
 _DYN_DE, _DYN_FE, _DYN_C = ("de_rho",), ("fe_rho", "fe_mass"), ("rhat", "mass_split")
 #: the wave scene (issue 15): the string, the overlap's sizes and factors, the packet; the FE
-#: and the region bounds are set by the scene from these (`wave`), not given
+#: and the region bounds are set by the scene from these (`scene.wave`), not given
 _WAVE = ("Fx", "load_steps") + _DE + ("qhat", "hat_elements", "element_spheres", "wavelength_h", "wave_runs") \
     + _RUN + _DYN + _DYN_DE + ("fe_mass",) + _DYN_C
 #: the parameters each model reads; a scene file or option outside this set is an error
@@ -256,7 +256,7 @@ MODEL_KEYS = {
 }
 #: the run parameters a scene file need not give
 RUN_DEFAULTS = dict(output="", quiet=False, allow_large_deformation=False)
-#: the time-integration parameters a scene file need not give (pulse_center: `scenes` puts
+#: the time-integration parameters a scene file need not give (pulse_center: `scene.resolve` puts
 #: the packet a quarter along the open string or rod unless it is given)
 DYNAMICS_DEFAULTS = dict(dynamics=False, preload=False, load_history="step", load_time=0.0, pulse="none",
                          pulse_amplitude=0.1, pulse_center=0.0, pulse_width=0.0, pulse_wavelength=0.0,

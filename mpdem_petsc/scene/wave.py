@@ -1,7 +1,7 @@
 """The wave scene (issue 15): a long preloaded string that passes a wave packet through the
 overlap into the continuum.  Resolving it sets the rod, the region bounds, the packet and
 the measurement time from the string and its preload (`resolve_wave`, called by
-`scenes.resolve`); pure arithmetic, no PETSc.
+`scene.resolve.resolve`); pure arithmetic, no PETSc.
 
 Along x (d = 2R the spacing, h = n d the element, n = ``element_spheres``):
 
@@ -11,11 +11,11 @@ Along x (d = 2R the spacing, h = n d the element, n = ``element_spheres``):
     B̄     .. x_end (clamped)      the rod only, long enough that the transmitted wave's front
                                   does not reach the clamp before the measurement
 
-Every node lies on a sphere centre (as in the report's layouts, `layouts.partial`); the B̃
+Every node lies on a sphere centre (as in the report's layouts, `scene.geometry.partial`); the B̃
 element is filled with ghosts, so q̃ = r̃ = 0 with the calibrated section (below).
 
-The rod calibrated to the chain (`calibrate`; the chain linearised at the preload,
-`wavepacket.Chain`): per unit length the continuum has the chain's mass, rotary inertia and
+The rod calibrated to the chain (`studies.calibration`; the chain linearised at the preload,
+`model.chain.Chain`): per unit length the continuum has the chain's mass, rotary inertia and
 long-wave stiffnesses,
 
     ρA = m/d,  ρ(I + A j) = I_p/d,  EA = k_n d,  κGA = k_t d,  EI = k_r d.
@@ -25,7 +25,7 @@ element full of ghosts has q̃ = 0), ν and κ/μ the spheres' ν and 0.1, the s
 the v and θ equations (μ + κ)A = k_t d (``beam_form = symmetric``: the classical Timoshenko
 rod, conservative), the axial stiffness through the row factor q̄_u(λ + 2μ + κ)A = k_n d
 (q̄_v = q̄_θ = 1), the bending stiffness (λ+2μ+κ)I + γA = k_r d through γ, and the micro-
-inertia j = ℓ²/10 (`mass`) from the rotary inertia: ℓ² = 10(I_p/(ρd) - I)/A = (7/3)R².
+inertia j = ℓ²/10 (`system.mass`) from the rotary inertia: ℓ² = 10(I_p/(ρd) - I)/A = (7/3)R².
 
 The measurement window (`geometry`): the packet's tail x_c - 4σ must have crossed the
 overlap and the reflection of its last part come back to x_m, t_m = 1.05 (x_t + L - x_c + 4σ)

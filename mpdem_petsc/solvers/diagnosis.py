@@ -4,8 +4,8 @@ Three outcomes of a run that does not complete, decided from the mechanics, neve
 
 * `ContactOpeningError` (bad input, exit 2): the load needs tension in a Hertz contact.  The
   axial stage decouples and its tension-capable extension has exactly one equilibrium
-  (`admissible`), so an inadmissible verdict there is a proof (`judge_axial_failure`);
-* `ValidityError` (bad input, exit 2, from `validity`): an accepted step outside the
+  (`system.admissible`), so an inadmissible verdict there is a proof (`judge_axial_failure`);
+* `ValidityError` (bad input, exit 2, from `model.validity`): an accepted step outside the
   validity bounds of the models (`check_accepted`);
 * `ConvergenceError` (solver failure, exit 3): every other failure, with the SNES reason, the
   load step, the iterations, the residual history, the worst contact and the active linear
@@ -36,7 +36,7 @@ DIRECT_PCS = ("lu", "cholesky", "qr", "svd", "redundant")
 
 def is_direct(pc: PETSc.PC) -> bool:
     """Is ``pc`` a direct solve: one of DIRECT_PCS, or the substructured direct solve of
-    `spike` (a python PC)?"""
+    `la.spike` (a python PC)?"""
 
     return pc.getType() in DIRECT_PCS or is_spike(pc)
 

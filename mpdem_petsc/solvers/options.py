@@ -78,7 +78,7 @@ def looks_like_petsc(name: str) -> bool:
 def is_object_option(name: str) -> bool:
     """Is ``name`` (no leading dash, no prefix to strip) an option of a PETSc object (it has an
     object word: ``snes_rtol``, ``sub_pc_type``), not a global one (``log_view``)?  These are
-    the options a run of a multi-run scene inherits (`solver.RunOptions`)."""
+    the options a run of a multi-run scene inherits (`static.solver.RunOptions`)."""
     return any(t in _OBJECT_WORDS for t in name.lower().split("_"))
 
 
@@ -292,7 +292,7 @@ def stray_message(word, known=(), tokens=(), lists=(), scenes=()) -> str:
     """The one line for a stray command-line word (`stray_arguments`); ``known`` are the
     names a hint may point to (scene parameters, the driver's flags); ``tokens`` the command
     line and ``lists`` the parameters of several comma-separated values (``-qhat 0 0 0.9``
-    gives "did you mean -qhat 0,0,0.9?"); a word in ``scenes`` gets "did you mean -scene
+    gives "did you mean -qhat 0,0,0.9?"); a word in ``scene.resolve`` gets "did you mean -scene
     fig12?"."""
     known = tuple(known) + CLI_FLAGS
     tokens = list(tokens)

@@ -7,22 +7,22 @@ step, and the passes that take a step to the tolerance.
 * **Initial guess**: the closed-form overlap δn(Fx) of the first load at every contact
   (never zero overlap), the FE at rest, the prescribed nodes from the projection of that
   guess; every later step starts from the previous accepted state.
-* **Admissible start** (`admissible`): a failed axial target asks the tension-capable axial
-  problem for its one equilibrium (`diagnosis.judge_axial_failure`).  Admissible: the step
+* **Admissible start** (`system.admissible`): a failed axial target asks the tension-capable axial
+  problem for its one equilibrium (`solvers.diagnosis.judge_axial_failure`).  Admissible: the step
   starts again from that exact equilibrium.  Inadmissible at the path's first step: the
   path starts at the smallest admissible Fx (the steps below it are dropped and reported);
   later in the path: `ContactOpeningError`.
 * **Polish / rebase** (`LoadStepper.solve_to`): the converged increment is folded into the
   problem's base state; with the default tolerances Newton that stops above atol is
   polished from that new base (at most ``max_polish`` passes).
-* **Jacobian reuse** (with the solver's default reuse, `solver` module docstring): a step
+* **Jacobian reuse** (with the solver's default reuse, `static.solver` module docstring): a step
   after an accepted one starts with the factorization of the last Jacobian (the Euler
   predictor from the previous tangent), the polish passes go on with the current one, and a
   step that fails after reusing one is solved again with a fresh Jacobian at every
   iteration before it counts as failed (no cut, no verdict).
 
 The SNES itself (types, tolerances, the convergence test, the zero-pivot fallback) is the
-`solver.Solver`'s; this module only drives it.
+`static.solver.Solver`'s; this module only drives it.
 """
 
 from __future__ import annotations
@@ -87,7 +87,7 @@ class _Segment:
 
 def _passes(pb, solver, load, max_polish: int):
     """The first solve of a load step from the current base, then at most ``max_polish``
-    polish passes (`LoadStepper.solve_to`) with the `solver.Solver` ``solver`` of the problem
+    polish passes (`LoadStepper.solve_to`) with the `static.solver.Solver` ``static.solver`` of the problem
     ``pb``.  Returns (reason, iterations, history, ‖R‖, seconds, last increment);
     the base holds the earlier passes' increments."""
     atol = solver.snes.getTolerances()[1]
@@ -117,7 +117,7 @@ def _passes(pb, solver, load, max_polish: int):
 
 
 class LoadStepper:
-    """Follows a load path with a `solver.Solver`'s SNES on its problem (see module doc)."""
+    """Follows a load path with a `static.solver.Solver`'s SNES on its problem (see module doc)."""
 
     def __init__(self, solver, *, max_cuts: int = 10, max_polish: int = 2, monitor=None,
                  initial_overlap_factor: float = 1.0, allow_large_deformation: bool = False):

@@ -1,13 +1,13 @@
 """The SNES of one run: PETSc solver objects, their defaults and the options prefix of the run.
 
-The problem (`problem.CoupledProblem`) owns residual and Jacobian; `Solver` owns the PETSc
+The problem (`system.problem.CoupledProblem`) owns residual and Jacobian; `Solver` owns the PETSc
 solver objects (SNES, KSP, PC, line search) and their set-up; the load path, step cutting,
-the admissible start and the polish passes are the `stepper.LoadStepper`'s, and every
-failure's verdict and message the `diagnosis` module's (its errors are importable from here).
+the admissible start and the polish passes are the `static.continuation.LoadStepper`'s, and every
+failure's verdict and message the `solvers.diagnosis` module's (its errors are importable from here).
 
 Defaults, all overridable by the usual PETSc options (prefix ``-snes_``, ``-ksp_``, ``-pc_``
 …): Newton with a backtracking line search (`newtonls`, `bt`), a direct LU solve (`preonly`
-+ `lu`; in parallel the substructured direct solve of `spike`), absolute tolerance 5e-11·‖F_ext‖ so the final residual is ≤ 1e-10·‖F_ext‖.  A
++ `lu`; in parallel the substructured direct solve of `la.spike`), absolute tolerance 5e-11·‖F_ext‖ so the final residual is ≤ 1e-10·‖F_ext‖.  A
 linear scene (the beam) uses `ksponly`: one factorization, one back-substitution a step.
 
 Jacobian reuse (default, `Solver._converged`): a Newton iteration costs a Jacobian and an LU
@@ -122,8 +122,8 @@ class RunOptions:
 
 def check_run_options(base: str, prefixes, linear: bool) -> None:
     """Before the set-up: the values of the run-prefixed options (with what each run
-    inherits) on throwaway solver objects, as `options.check_values` does for ``base``;
-    raises `options.PetscOptionError` naming the option."""
+    inherits) on throwaway solver objects, as `solvers.options.check_values` does for ``base``;
+    raises `solvers.options.PetscOptionError` naming the option."""
 
     for rp in prefixes:
         if not rp:

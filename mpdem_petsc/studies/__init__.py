@@ -1,7 +1,7 @@
 """Studies built on `mpdem_petsc.simulation`: the calibration of the continuum against the string
-(`calibration`, with its misfit in `fitting`), the coupled model against the all-particle truth
-(`truth`), and the wave benchmark's measurement (`waves`) with its sharp-interface baseline
-(`sharp`).
+(`studies.fitting`, with its misfit in `fitting`), the coupled model against the all-particle truth
+(`studies.truth`), and the wave benchmark's measurement (`waves`) with its sharp-interface baseline
+(`studies.sharp`).
 """
 
 __all__ = ["calibration", "fitting", "sharp", "truth", "waves"]

@@ -6,7 +6,7 @@
     >>> cal.values, cal.residual, cal.residual_hand
     >>> cal.write_toml("moduli.toml")
 
-The fit itself is `calibration` (misfit, parameter sets, the FE response) and `taofit` (TAO).
+The fit itself is `studies.fitting` (misfit, parameter sets, the FE response) and `la.tao` (TAO).
 The command line's options are listed in `mpdem_petsc.cli.calibrate`.
 """
 

@@ -15,7 +15,7 @@ particle; ``tip``: particle 1, the curves of fig. 8), per component c of (u, v, 
 
     r_{s,i,c} = w_c (F_c(x_i; s) − q_c,i(s)) / (Q_c √n_c)
 
-with F the FE field at the centroid x_i (eqs. 52-53, `fields.fe_field_at`), Q_c the largest
+with F the FE field at the centroid x_i (eqs. 52-53, `model.fields.fe_field_at`), Q_c the largest
 |q_c| of the string over the fitted steps and n_c the number of terms of component c, so that
 ‖r‖² = Σ_c w_c² · (mean squared relative misfit of c): ‖r‖ is a root-mean-square relative
 misfit.  A component the string never moves (Q_c = 0) is left out.

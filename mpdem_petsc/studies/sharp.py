@@ -5,7 +5,7 @@ The spheres 1 … J of the wave scene's B^DE and the sphere J on x_m = mesh_star
 rod from x_m to the clamp: sphere J *is* the rod's first node (its q_x, q_y, ω are the node's
 u, v, θ) and carries half its mass and rotary inertia (the other half of its cell is the
 rod's), so mass per length is the same on both sides.  Contacts are their tangent at the
-preload (`contact.HertzMindlin.tangent`, symmetric for the consistent moment law), elements
+preload (`model.contact.HertzMindlin.tangent`, symmetric for the consistent moment law), elements
 the calibrated K_w = q̄·K^e (eqs. 54-58) and m^e (eqs. 42-48).  M ẍ + K x = 0 is integrated
 by the trapezoidal rule (Newmark β = ¼, γ = ½: what TSALPHA2 with ρ∞ = 1 does to a linear
 system) with the scene's Δt and t_m, from the scene's packet; the energy left of x_m at t_m

@@ -1,7 +1,7 @@
 """The coupled model against the all-particle truth (issue 16).
 
 The truth is a string of N_total spheres solved entirely as particles (scene model string,
-the last sphere fixed); the coupled model is a window scene (`layouts.window`: W spheres at
+the last sphere fixed); the coupled model is a window scene (`scene.geometry.window`: W spheres at
 the loaded end, the §2.4.4 overlap, the rod up to the string's clamp) or the full overlap of
 the same string (model full, §2.4.3: the mesh under every sphere, the report's benchmark for
 nearly homogeneous deformation).  Both are solved through `simulation.Simulation` under the
@@ -12,7 +12,7 @@ same load path; the errors are those of the final step (the report's loads), per
 
 with q* the truth's spheres, range = max − min (the truth's own displacement range over the
 window's spheres 1 … W, or over B̄), F the rod's field at the truth's centroids x_j in the pure
-continuum B̄ = (tilde_end, clamp) of the window layout (`fields.fe_field_at`).  The window's
+continuum B̄ = (tilde_end, clamp) of the window layout (`model.fields.fe_field_at`).  The window's
 displacement error is max(e_qx, e_qy), its rotation error e_ω.  Beside them the window's shift
 in units of the contact overlap, s_c = max_{i ≤ W} |q_c,i − q*_c,i| / δn (c = qx, qy), δn the
 truth's largest overlap q*_x,k − q*_x,k+1 over the window's contacts k = 1 … W.
@@ -161,7 +161,7 @@ class Comparison:
 
 def compare(p: dict, truth: Answer | None = None, model: str = "window") -> Comparison:
     """The window scene ``p`` (resolved), or its full-overlap equivalent (``model = "full"``),
-    against ``truth`` (solved here when None)."""
+    against ``studies.truth`` (solved here when None)."""
     truth = truth or truth_of(p)
     ans = solve_scene("window", {k: p[k] for k in MODEL_KEYS["window"] if k not in ("output", "quiet")}) \
         if model == "window" else full_overlap_of(p)

@@ -1,13 +1,13 @@
 """The wave scene's run and its measurement (issue 15): how much of a packet the overlap
 reflects, transmits and keeps.
 
-`WaveIntegrator` is the `integrator.TimeIntegrator` of a wave scene's runs: the packet is the
-exact right-going Bloch packet of `wavepacket` (on the spheres of B^DE, the same in the
-coupled run and the truth run), the time step and the final time are the scene's (`wave`:
+`WaveIntegrator` is the `dynamic.integrator.TimeIntegrator` of a wave scene's runs: the packet is the
+exact right-going Bloch packet of `model.chain` (on the spheres of B^DE, the same in the
+coupled run and the truth run), the time step and the final time are the scene's (`scene.wave`:
 the final time is the measurement time t_m).
 
 The measurement (`measure`) uses the wave's energy, the kinetic energy plus the elastic
-energy above the preload's tangent plane (`energy.Energies.potential_excess`; with the held
+energy above the preload's tangent plane (`system.energy.Energies.potential_excess`; with the held
 end force this sum is conserved, decision DY-4), by region (partitioned, eqs. 110-121):
 
     E_inc    all of it at t = 0 (the packet lies in B^DE: its share there is reported)
@@ -77,7 +77,7 @@ def _wave_energy(frame) -> np.ndarray:
 
 
 def measure_coupled(rr) -> WaveMeasurement:
-    """E_inc … E_rest of a coupled wave run ``rr`` (`dynresults.DynamicRunResult`)."""
+    """E_inc … E_rest of a coupled wave run ``rr`` (`io.frames.DynamicRunResult`)."""
     f0, f1 = rr.frames[0], rr.frames[-1]
     E0, E1 = _wave_energy(f0), _wave_energy(f1)
     inc = float(E0.sum())
@@ -138,7 +138,7 @@ def transmitted_l2(coupled, truth, p) -> tuple[float, float, float]:
 def measure(results, truth=None) -> WaveMeasurement | None:
     """The measurement of a wave scene's results: the coupled run's energies, with the truth
     run's leakage and the transmitted wave's L2 error when the truth was run too (in the same
-    results, or ``truth``: the truth run of another results of the same scene geometry)."""
+    results, or ``studies.truth``: the truth run of another results of the same scene geometry)."""
     runs = {rr.name: rr for rr in results.runs if rr.frames}
     if truth is not None:
         runs["truth"] = truth
@@ -159,7 +159,7 @@ def measure(results, truth=None) -> WaveMeasurement | None:
 
 def run_wave(petsc: dict | None = None, **overrides):
     """Resolve the wave scene with ``overrides``, run it (Python API, no results file unless
-    ``output``) and measure it: (`WaveMeasurement`, the `simulation.Results`)."""
+    ``io.results``) and measure it: (`WaveMeasurement`, the `simulation.Results`)."""
 
     params = resolve("wave", dict(dict(quiet=True), **overrides), where="argument")
     sim = Simulation(params, petsc=petsc)

@@ -34,7 +34,7 @@ compressed.  `smallest_admissible_fx` brackets the boundary and bisects on the s
 min δn at x_g.
 
 The extended problem is solved by Newton on the axial rows of the augmented system (the same
-operators as `problem`, a third of its unknowns, sparse LU in the spatial order) with a
+operators as `system.problem`, a third of its unknowns, sparse LU in the spatial order) with a
 backtracking line search on Π, which decreases along every step because the tangent (its
 Hertz part floored at 1e-9 of the closed-form stiffness where δn ≈ 0) is positive definite in
 the reduced unknowns.  Every rank solves it redundantly on its own (the triplets are

@@ -1,7 +1,7 @@
 """Where every contact force goes: the nonlinear rows F_w^DE(P) of the augmented system.
 
 Contact ε (0 ≤ ε < Nc) joins sphere α = ε and sphere β = ε + 1; its force vector
-f_ε = (f_x^α, f_y^α, f_ω^α, f_x^β, f_y^β, f_ω^β) (eq. 62, `contact.HertzMindlin.forces`)
+f_ε = (f_x^α, f_y^α, f_ω^α, f_x^β, f_y^β, f_ω^β) (eq. 62, `model.contact.HertzMindlin.forces`)
 acts on the six particle dofs ``ContactMap.dofs[ε]``.  Weighted by the contact's energy
 weight w (1 in B^DE, 1 - q̂_c in B̂ and B̃; eqs. 114-115), it lands in these rows of x = [P, Ď, Z]:
 
@@ -163,7 +163,7 @@ class LocalContacts:
     #: (Tl,) index of each entry's force component in ``f.ravel()`` for the local forces
     #: f (nl, 6) of ``contacts``
     force_index: np.ndarray
-    #: (ng,) storage indices of the particle dofs the contacts read (a `dofmap.Gather`)
+    #: (ng,) storage indices of the particle dofs the contacts read (a `system.dofmap.Gather`)
     gathered: np.ndarray
     #: (nl, 3) positions in the gathered values of sphere α's (q_x, q_y, ω), per contact
     #: (None when `consecutive`: see `alpha`)
@@ -238,7 +238,7 @@ def localize(cmap: ContactMap, dm) -> LocalContacts:
 
 
 class _DirectBlock:
-    """The direct contact contributions as a lazy block of `assembly.csr_pattern`: entry k of
+    """The direct contact contributions as a lazy block of `la.aij.csr_pattern`: entry k of
     contact c, k-major (the (28, nl) order of the tangent entries), those with a row only."""
 
     def __init__(self, d_row, colP, size):
@@ -293,10 +293,10 @@ def _value_sources(order, missing, nd: int, nl: int) -> np.ndarray:
 
 class ContactJacobian:
     """Where this rank's contact tangents go in the Jacobian: its contact rows, as
-    contributions to a CSR pattern (`assembly.csr_pattern`) and, once the pattern is made,
+    contributions to a CSR pattern (`la.aij.csr_pattern`) and, once the pattern is made,
     which value goes to which slot of its value array (`fill`).
 
-    Tangent entries are the 28 that are not identically zero (`contact.TANGENT_ROW`,
+    Tangent entries are the 28 that are not identically zero (`model.contact.TANGENT_ROW`,
     `TANGENT_COL`), stored (28, nl) for the nl local contacts.  A *direct* entry of the map
     (its force component lands on the particle dof itself: a free particle, coefficient 1)
     adds ``w · k[e, c]`` to (its row, dof column e); there is at most one per (contact,
@@ -363,7 +363,7 @@ class ContactJacobian:
         return out
 
     def contributions(self):
-        """The blocks of the contact rows for `assembly.csr_pattern` (local storage rows,
+        """The blocks of the contact rows for `la.aij.csr_pattern` (local storage rows,
         storage columns): the direct entries, generated chunk by chunk (`_DirectBlock`),
         then the others (handed over: asked once)."""
         out = [_DirectBlock(self._d_row, self._colP, self.n_direct), (self._grows, self._gcols)]
@@ -372,7 +372,7 @@ class ContactJacobian:
 
     def bind(self, order, ss):
         """The contributions (`contributions`, numbered in their order) sorted by slot, and
-        their slots (`assembly.Pattern.order`, `order_slot`)."""
+        their slots (`la.aij.Pattern.order`, `order_slot`)."""
         src = _value_sources(order, self._missing, self.n_direct, self.nl)
         del self._missing
         # runs of equal slots (ss is sorted): one, two or more values
@@ -420,7 +420,7 @@ class ContactJacobian:
         blk1, blk2 = blk1[d1], blk2[d2]
         del loc1, loc2a, loc2b
         # blocks are non-decreasing in slot order when the particles are in storage order
-        # (they are, `dofmap.spatial_order`); otherwise sorted here, slots staying in order
+        # (they are, `system.dofmap.spatial_order`); otherwise sorted here, slots staying in order
         if np.any(np.diff(blk1) < 0):
             o = np.argsort(blk1, kind="stable")
             self.slot1, self.src1, blk1 = self.slot1[o], self.src1[o], blk1[o]
@@ -455,7 +455,7 @@ class ContactJacobian:
 
     def fill(self, out: np.ndarray, law, kin):
         """Every contact slot of the value array ``out`` at contact kinematics kin, a block of
-        contacts at a time: its tangent entries (`contact.HertzMindlin.tangent_entries`) times
+        contacts at a time: its tangent entries (`model.contact.HertzMindlin.tangent_entries`) times
         the direct weights, gathered into increasing slots."""
         nl, B = self.nl, self.block
         kb = np.empty((28, B + 1))

@@ -5,7 +5,7 @@ In the spirit of DOLFINx's DofMap/IndexMap or a PETSc ``PetscSection`` with name
 
     x = [ P | Ď | Z ]
           P  nP = 3 Np       every particle's (q_x, q_y, ω): free, ghost and fixed   offset 0
-          D  nD = 4 Ne + 3   every FE dof, numbered as `element.element_dofs`         offset oD
+          D  nD = 4 Ne + 3   every FE dof, numbered as `model.element.element_dofs`         offset oD
           Z  nZ = #D̂         one multiplier per prescribed FE dof (order `hat_dofs`) offset oZ
 
 (field "D" is the report's Ď = [D̂, D, clamped]; the problem module's docstring gives the

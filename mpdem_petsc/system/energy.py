@@ -1,17 +1,17 @@
 """Energies of a dynamic state, by model (DE, FE) and region (B^DE, B̂, B̃, B̄) (report eqs.
 91-95, 110-121), and the discrete work and dissipation of a time step.
 
-Kinetic energy (eqs. 91-93 with the partition of eqs. 110-113, `mass.MassModel`):
+Kinetic energy (eqs. 91-93 with the partition of eqs. 110-113, `system.mass.MassModel`):
 
     T = Σ_p ½ m_w,p v_p²  (every particle dof: free, ghost; region of its centroid)
       + Σ_e ½ v_eᵀ m_w,e v_e  (region of the element)
 
 Potential energy (eqs. 91-94 with the partition of eqs. 114-121): the contact energies of
-`opening.OpeningHertzMindlin.energy_parts` (normal, tangential, rolling) weighted per
+`model.opening.OpeningHertzMindlin.energy_parts` (normal, tangential, rolling) weighted per
 component by the contact weights (1, or 1 - q̂_c in the overlap; region of the contact
-point), and ½ d_eᵀ k_w,e d_e of every element (K_w: region weight and q̄ rows, `problem`).
+point), and ½ d_eᵀ k_w,e d_e of every element (K_w: region weight and q̄ rows, `system.problem`).
 With the unsymmetric K^D of the printed θ equation, or q̄_v ≠ q̄_θ, ½dᵀK_w d is the energy of
-its symmetric part: the FE is then not conservative either (`opening` for the contacts).
+its symmetric part: the FE is then not conservative either (`model.opening` for the contacts).
 
 Work and dissipation of a step t₀ → t₁ of the generalized-α method (stage weight α_f):
 
@@ -94,7 +94,7 @@ class Energies:
 
     def potential(self, x, kinematics=None) -> np.ndarray:
         """(2, 4) potential energies of the logical state x; ``kinematics`` (dn, dt, wsum,
-        wdiff) of every contact, when known more accurately than from x (`precision`)."""
+        wdiff) of every contact, when known more accurately than from x (`system.precision`)."""
         out = np.zeros((2, N_REGIONS))
         x = np.asarray(x, dtype=float)
         if self.Np > 1 and self.law is not None:

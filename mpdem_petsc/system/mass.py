@@ -22,7 +22,7 @@ continuum of the spheres' density carries their rotary inertia per unit mass
 (docs/design/decisions/mass.md MA-2).  The lumped variant (``-fe_mass lumped``) takes row sums: h/2, h/2 for
 u and θ, h/6, h/6, 2h/3 for v (all positive, Simpson's weights).
 
-Partition of the kinetic energy (eqs. 110-113, regions of `partitioning`), one weight per
+Partition of the kinetic energy (eqs. 110-113, regions of `model.regions`), one weight per
 particle and per element:
 
     particles   1 in B^DE (M^{DE,Q}),  1 - r̂ in B̂ (M̂^Q, eq. 111) and for the ghosts in B̃
@@ -51,12 +51,12 @@ element holds whole spheres' worth of volume (the wave scene, `-mass_split volum
 
 The weighted masses are `MassModel`: a (Np, 3) particle mass per dof and the (Ne, 7, 7)
 weighted element blocks; T = ½ Σ m_p v_p² + ½ Σ_e v_eᵀ m_e v_e is its kinetic energy
-(`energy`).
+(`system.energy`).
 
 The coupled equations of motion (eqs. 108-109) carry these masses through the same B
-operators as the forces.  In the augmented system of `problem` (x = [P, Ď, Z]) that means:
+operators as the forces.  In the augmented system of `system.problem` (x = [P, Ď, Z]) that means:
 the inertial force of every particle dof goes where its contact force goes
-(`contactmap._targets`: a free dof to its own row, a ghost dof through N_Q̂Dᵀ to the free FE
+(`system.contactmap._targets`: a free dof to its own row, a ghost dof through N_Q̂Dᵀ to the free FE
 rows and through -N_Q̂D̂ᵀ to the Z rows), and the FE inertial force M_w Ď̈ goes where K_w Ď
 goes (free FE rows +, prescribed rows to their Z row with -, clamped rows nowhere).
 `augmented_mass_triplets` is that operator M_aug; eliminating the linear rows gives back the
@@ -265,7 +265,7 @@ def mass_model(layout: Layout, radius: float | None, rho_de: float, section: Mic
 
 def augmented_mass_triplets(dm, mass: MassModel, G: Triplets) -> Triplets:
     """M_aug in the logical numbering of x = [P, Ď, Z] (module docstring): the inertial force
-    of each particle dof at the rows its contact force reaches (``contactmap._targets``),
+    of each particle dof at the rows its contact force reaches (``system.contactmap._targets``),
     M_w Ď̈ at the rows K_w Ď reaches.  Rows without mass (ghost, fixed, prescribed, clamped)
     get none: they are the algebraic constraints of the augmented system."""
 

@@ -2,10 +2,10 @@
 and the Jacobians J = L + contact tangents, distributed by rows (each rank its owned rows).
 
 One CSR pattern (`la.aij.csr_pattern`) of every contribution: L's blocks
-(`operators.constraint_parts`) and the contact rows (`contactmap.ContactJacobian`).  It is the
+(`system.operators.constraint_parts`) and the contact rows (`system.contactmap.ContactJacobian`).  It is the
 Jacobian's, fixed for the whole scene; L's is the part L reaches (`Pattern.part`).  L is
 assembled once; a Jacobian's values start as L's and only its contact slots are refilled
-(`SystemMatrices.fill`).  `problem.CoupledProblem` owns one and hands its matrices to SNES / TS.
+(`SystemMatrices.fill`).  `system.problem.CoupledProblem` owns one and hands its matrices to SNES / TS.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ __all__ = ["SystemMatrices"]
 
 class SystemMatrices:
     """L and the Jacobians of a coupled problem (module docstring), built from the
-    constraint parts (`operators.constraint_parts`: logical triplets, one block at a time)
+    constraint parts (`system.operators.constraint_parts`: logical triplets, one block at a time)
     and, with contacts (``Nc`` > 0), the contact map and this rank's share of it."""
 
     def __init__(self, dm, parts, contact_map, contacts, Nc: int, comm):
@@ -60,7 +60,7 @@ class SystemMatrices:
             self._J_overlap = (ov, pat.summed[ov].copy()) if ov.size else None
         Lpat, pos = pat.part(pat.covered)
         Lv = pat.summed[pos]
-        #: L's owned rows with their exact entries (float64 pair, `assembly._SlotSums`)
+        #: L's owned rows with their exact entries (float64 pair, `la.aij._SlotSums`)
         self.L_exact = (Lpat.indptr, Lpat.indices, Lv, pat.summed_lo[pos])
         del pos
         shape = (dm.n, dm.n)

@@ -1,10 +1,10 @@
 """The linear operators of the coupled system as COO triplets (plain functions, numpy only).
 
 Each builder returns a `Triplets` (rows, cols, vals) of all its contributions at once;
-repeated (row, col) pairs are summed when assembled (`assembly.csr_pattern`).  Field-local
+repeated (row, col) pairs are summed when assembled (`la.aij.csr_pattern`).  Field-local
 numbering unless said otherwise: particle dof 3p + c (c = q_x, q_y, ω), FE dof of
-`element.element_dofs`, compact D̂ index of `DofMap.zidx`; `constraint_triplets` is in the
-logical numbering of the augmented unknowns x = [P, Ď, Z] (`dofmap`).
+`model.element.element_dofs`, compact D̂ index of `DofMap.zidx`; `constraint_triplets` is in the
+logical numbering of the augmented unknowns x = [P, Ď, Z] (`system.dofmap`).
 
     fe_stiffness_blocks        K_w: element stiffness (eqs. 54-58) × energy weights
                                (eqs. 118-119) × row scaling q̄ (§2.4.3), per element
@@ -273,7 +273,7 @@ def constraint_parts(dm, ks: float, K: Triplets, G: Triplets, N: Triplets, M: Tr
 def constraint_triplets(dm, ks: float, K: Triplets, G: Triplets, N: Triplets, M: Triplets) -> Triplets:
     """L, every linear row of the augmented system (logical numbering; problem docstring):
     `support_rows`, `ghost_rows` (eq. 78), `fe_rows`, `projection_rows` (eqs. 81, 122).
-    The nonlinear rows F_w^DE(P) are added by the contact map (`contactmap`)."""
+    The nonlinear rows F_w^DE(P) are added by the contact map (`system.contactmap`)."""
     parts = list(constraint_parts(dm, ks, K, G, N, M))
     if not parts:
         return Triplets.empty()
@@ -353,7 +353,7 @@ class DifferenceRows:
     ~10² m (v ≈ φ·x along a long chain) it leaves a spurious force of ~1e-16·|L||x| a row,
     coherent along the chain, whose response moved the tip q_y of the full overlap by 6e-10
     (10⁴ spheres), 4.3e-7 (10⁵), 4e-4 (10⁶) relative.  Summing the rounded entries exactly
-    (`assembly._SlotSums`) removes only what the slot sums lose, not the rounding of each
+    (`la.aij._SlotSums`) removes only what the slot sums lose, not the rounding of each
     element's own entries.  Here every row is evaluated from differences instead:
 
     * an element's rows as k_w^e (d^e - r^e), r^e = (u1, v1 + θ1 (x - x1), θ1) its rigid
@@ -372,10 +372,10 @@ class DifferenceRows:
     so float64 arithmetic is enough (`DTYPE`; the same tip q_y at 10⁵ as np.longdouble, to
     1e-13, at a third of the old extended pass's time).  The Jacobian keeps PETSc's rounded
     L (it only decides how Newton steps); an increment's float64 L·w is corrected by the
-    entries' lost parts and `rigid_defects` (`precision.IncrementalState`)."""
+    entries' lost parts and `rigid_defects` (`system.precision.IncrementalState`)."""
 
     #: the arithmetic: float64 is enough (every term is a local difference, so its rounding is
-    #: ε of a local quantity, not of a position); np.longdouble for `reference`
+    #: ε of a local quantity, not of a position); np.longdouble for `system.reference`
     DTYPE = np.float64
 
     def __init__(self, dm, layout: Layout, ks: float, K_blocks, dtype=None):
@@ -412,7 +412,7 @@ class DifferenceRows:
         """(3, n, 7) k_w^e r for the unit rigid motions of elements ``el``: u1 = 1, v1 = 1, and
         θ1 = 1 (v = x - x1 on the v dofs), summed exactly from the float64 entries: zero in
         exact arithmetic, what the rounded entries make of a rigid motion.  L·w -
-        (u1, v1, θ1)·these is L·w in difference coordinates (`precision`)."""
+        (u1, v1, θ1)·these is L·w in difference coordinates (`system.precision`)."""
         kw = self.kw[el].astype(_LD)
         h = (self.h[el]).astype(_LD)[:, None]
         cu = kw[:, :, 0] + kw[:, :, 4]

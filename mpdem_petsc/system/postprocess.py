@@ -1,5 +1,5 @@
 """Quantities of a state for the results file and the checks: forces per particle, the
-report's reduced residual.  Functions of a `problem.CoupledProblem` and a logical state x
+report's reduced residual.  Functions of a `system.problem.CoupledProblem` and a logical state x
 (replicated, serial numpy; the projection's KSP solves where B_D̂Qᵀ is needed).
 
     fe_force            K_w Ď (eqs. 54-58, 118-119, q̄ rows)
@@ -21,7 +21,7 @@ __all__ = ["fe_force", "contact_forces", "weighted_de_force", "projected_fe_forc
 
 def fe_force(pb, D) -> np.ndarray:
     """K_w Ď: the weighted, q̄-scaled FE internal force (rows of every FE dof), element by
-    element (`problem.CoupledProblem.K_blocks`)."""
+    element (`system.problem.CoupledProblem.K_blocks`)."""
     if not pb.Ne:
         return np.zeros(0)
     dofs, kw = pb.K_blocks

@@ -16,14 +16,14 @@ So `IncrementalState` keeps
                exactly (`set_overlaps`, the closed-form first guess) or accumulated from the
                increments' own small differences (`rebase`), never recomputed from base_x
     L_base     L·base for the owned rows as a float64 pair (L_hi + L_lo), every row evaluated
-               in difference coordinates (`operators.DifferenceRows`): L's float64 entries
+               in difference coordinates (`system.operators.DifferenceRows`): L's float64 entries
                are roundings of sums of products (the element's (2A/h)G·7/6, shape functions
                at a ξ from absolute positions) and no longer annihilate a rigid translation
                or rotation; times a base of ~10² m (v ≈ φx along a long chain) they leave a
                spurious force of ~1e-16·|L||base| a row, coherent along the chain, which
                moved the full overlap's tip q_y by 6e-10 (10⁴ spheres), 4.3e-7 (10⁵), 4e-4
                (10⁶) against an independent solve of eq. 122 (tests/eq122.py; summing the
-               rounded entries exactly, `assembly._SlotSums`, removed only what the sums
+               rounded entries exactly, `la.aij._SlotSums`, removed only what the sums
                lose).  Formed from each element's deformation and each particle's
                interpolation error, every row is of the size of its forces, so float64 is
                enough.  A base far from the last (`reset`, `set_overlaps`, an increment
@@ -64,7 +64,7 @@ class IncrementalState:
     ``dm``: the `DofMap`; ``contacts``: this rank's `LocalContacts`; ``law``: the contact law
     (None without contacts); ``L_exact``: the linear rows owned here as CSR (indptr,
     global storage columns, rounded entries, their rounding errors); ``L``: the PETSc Mat
-    of the rounded entries; ``gather``: the `dofmap.Gather` of ``contacts.gathered``."""
+    of the rounded entries; ``gather``: the `system.dofmap.Gather` of ``contacts.gathered``."""
 
     #: an increment this small against the base updates L·base by its float64 L·w (larger
     #: ones are evaluated anew in difference coordinates: a polish increment of 1e-4 of the
@@ -91,7 +91,7 @@ class IncrementalState:
         """What an increment's float64 L·w (PETSc's rounded L) lacks against the difference
         rows, for the owned rows: the rounded entries' lost parts (lo·w) and their response
         to each element's rigid motion (k_w^e r^e(w), `DifferenceRows.rigid_defects`); the
-        few values it reads (element corner dofs, lo columns) through one `dofmap.Gather`."""
+        few values it reads (element corner dofs, lo columns) through one `system.dofmap.Gather`."""
         dm, rows = self.dm, self._rows
         lr, lc, lv = self._lo
         parts = [lc]
@@ -186,7 +186,7 @@ class IncrementalState:
 
     def _linear(self):
         """L·base for the owned rows in extended precision, every row evaluated in difference
-        coordinates (`operators.DifferenceRows`: a rigid translation or rotation of the base
+        coordinates (`system.operators.DifferenceRows`: a rigid translation or rotation of the base
         gives zero to round-off); none at a zero base."""
         self.base_s = self.dm.to_storage(self.base_x)
         if not np.any(self.base_s):

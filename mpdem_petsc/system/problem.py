@@ -29,13 +29,13 @@ steps), the Jacobian is sparse (every block is banded), and its nonzero pattern 
 it is preallocated once and refilled in place.  k_s is a stiffness scale that makes every
 row a force.  F_w^DE is the DE internal force with the contact weights of eq. 114-115
 (1 or 1-q̂_c) and K_w the FE stiffness with the element weights of eqs. 118-119 (q̂_c,
-q̂_c+q̃_e, 1) and the row scaling q̄_c; see `partitioning`.
+q̂_c+q̃_e, 1) and the row scaling q̄_c; see `model.regions`.
 
 Where each part lives: the fields P, Ď, Z, their offsets, the storage order and the ranks in
-`dofmap`; the linear rows (everything above but F_w^DE) as triplets in
-`operators.constraint_triplets`; the F_w^DE rows in `contactmap`; the base/increment
-precision scheme in `precision`; forces and the reduced residual of a state in
-`postprocess`; L and the Jacobians as PETSc matrices in `matrices`.  This module puts them
+`system.dofmap`; the linear rows (everything above but F_w^DE) as triplets in
+`system.operators.constraint_triplets`; the F_w^DE rows in `system.contactmap`; the base/increment
+precision scheme in `system.precision`; forces and the reduced residual of a state in
+`system.postprocess`; L and the Jacobians as PETSc matrices in `matrices`.  This module puts them
 together and owns the SNES callbacks.
 
 The single-model scenes are the same system with one block empty: the string is P alone
@@ -86,11 +86,11 @@ def _from(part: str, name: str):
 class CoupledProblem:
     """Residual and Jacobian of the augmented coupled system (module docstring): the PETSc
     operators L (linear rows) and J (L + contact tangents), the SNES callbacks and the
-    line-search pre-check, built from a `DofMap`, the `operators`, a `ContactMap` and an
+    line-search pre-check, built from a `DofMap`, the `system.operators`, a `ContactMap` and an
     `IncrementalState`."""
 
-    #: dynamics (`dynamics`): an overlap δn ≤ 0 is an open contact (its law carries nothing,
-    #: `opening.OpeningHertzMindlin`), not a domain error
+    #: dynamics (`dynamic.problem`): an overlap δn ≤ 0 is an open contact (its law carries nothing,
+    #: `model.opening.OpeningHertzMindlin`), not a domain error
     allow_opening = False
 
     def __init__(
@@ -146,7 +146,7 @@ class CoupledProblem:
 
     @property
     def L_triplets(self) -> Triplets:
-        """L, the linear rows, as triplets in logical numbering (`operators.constraint_triplets`),
+        """L, the linear rows, as triplets in logical numbering (`system.operators.constraint_triplets`),
         made on each use: the problem keeps L assembled only (storage order, owned rows)."""
         return constraint_triplets(self.dofmap, self.ks, self.K_triplets, self.G_ghost, *self._projection_triplets())
 
@@ -173,13 +173,13 @@ class CoupledProblem:
         self.matrices.fill_jacobian(self.law, k, P)
 
     # ------------------------------------------------------------------ the frozen interface
-    # dof layout (`dofmap`)
+    # dof layout (`system.dofmap`)
     n, nP, nD, nZ, oD, oZ = (_from("dofmap", k) for k in ("n", "nP", "nD", "nZ", "oD", "oZ"))
     Np, Ne, coupled = _from("dofmap", "Np"), _from("dofmap", "Ne"), _from("dofmap", "coupled")
     hat_dofs, zidx, perm = _from("dofmap", "hat_dofs"), _from("dofmap", "zidx"), _from("dofmap", "perm")
     fe_role, pdof_role = _from("dofmap", "fe_role"), _from("dofmap", "pdof_role")
     r0, r1, nloc = _from("dofmap", "r0"), _from("dofmap", "r1"), _from("dofmap", "nloc")
-    # the base state (`precision`)
+    # the base state (`system.precision`)
     base_x, base_kin = _from("state", "base_x"), _from("state", "base_kin")
     L_base, base_s = _from("state", "L_base"), _from("state", "base_s")
 
@@ -216,7 +216,7 @@ class CoupledProblem:
     def restore_base(self, state):
         self.state.restore(state)
 
-    # post-processing (`postprocess`)
+    # post-processing (`system.postprocess`)
     def fe_force(self, D):
         return postprocess.fe_force(self, D)
 
@@ -255,7 +255,7 @@ class CoupledProblem:
     def formFunction(self, snes, X, F):
         """F = L (base + X) - b + F_w^DE(base + X), owned rows, storage order."""
         self.L.mult(X, F)
-        corr = self.state.increment_correction(X)  # L·X in difference coordinates (`precision`)
+        corr = self.state.increment_correction(X)  # L·X in difference coordinates (`system.precision`)
         with F as r:
             r += corr
             self.state.linear_residual(r, self.b_loc)

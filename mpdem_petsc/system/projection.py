@@ -14,7 +14,7 @@ Assembled over particles this gives the three operators of eqs. 78-90 and 123-12
 
 (the list after eq. 124 permutes these names; docs/theory/formulation.md).  N_QD = 0 (eq. 88).
 
-The operators are built as triplets in `operators` (`interpolation_triplets`,
+The operators are built as triplets in `system.operators` (`interpolation_triplets`,
 `projection_triplets`, `projection_normal_triplets`); this module owns the projection's PETSc
 objects (N and M assembled once, made again as triplets on demand).  The discrete L2
 projection (eq. 81, N_QD = 0) is D̂ = M⁻¹ N_QD̂ᵀ Q, M = N_QD̂ᵀ N_QD̂.  It is a
@@ -76,13 +76,13 @@ class L2Projection:
 
     @property
     def N_triplets(self) -> Triplets:
-        """N_QD̂ as triplets (`operators.projection_triplets`; made again on each use once
+        """N_QD̂ as triplets (`system.operators.projection_triplets`; made again on each use once
         `forget_triplets` is called)."""
         return self._cache.get("N") or projection_triplets(self.layout, self.zidx)  # drops clamped columns
 
     @property
     def M_triplets(self) -> Triplets:
-        """M as triplets (`operators.projection_normal_triplets`; as `N_triplets`)."""
+        """M as triplets (`system.operators.projection_normal_triplets`; as `N_triplets`)."""
         return self._cache.get("M") or projection_normal_triplets(self.layout, self.zidx)
 
     def forget_triplets(self):

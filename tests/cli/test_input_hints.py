@@ -105,7 +105,7 @@ def _readme_scenes():
 
 
 def test_scene_list_is_the_presets_everywhere():
-    """-help and the guide listed every scene but `wave`: the list is read from the
+    """-help and the guide listed every scene but `scene.wave`: the list is read from the
     presets folder, -help prints it, and the list in docs/guide/driver.md and its `-scene nope` row must
     equal it."""
     presets = {f.stem for f in (ROOT / "mpdem_petsc" / "scene" / "presets").glob("*.toml")}

@@ -269,7 +269,7 @@ def test_wave_energy_is_conserved_through_the_partial_overlap():
 
 def test_dynamic_figure(tmp_path):
     """The figure of a dynamic file: the x–t picture (spheres, then the FE nodes beyond them),
-    its overlap zoom, the energies and the regions; `plot.figure` picks it."""
+    its overlap zoom, the energies and the regions; `plot.static.figure` picks it."""
     pytest.importorskip("matplotlib")
     from mpdem_petsc.plot import command as plot_command
     from mpdem_petsc.plot import dynamic as plot_dynamics

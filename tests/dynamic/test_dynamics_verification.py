@@ -175,7 +175,7 @@ def test_uncompressed_hertz_chain_solitary_wave_speed():
     """A sphere of the uncompressed chain struck at v₀: the solitary wave that forms travels at
     Nesterenko's V_s = (2/√5) c ξ_m^{1/4}, c² = K d^{5/2}/m (= 2E/(πρ(1-ν²)), f = Kδ^{3/2}),
     ξ_m the peak overlap strain; within 2 % (the discrete wave is ~1.2 % faster).  Contacts
-    behind the wave open (`opening`)."""
+    behind the wave open (`model.opening`)."""
     N = 50
     p = resolve("string")
     law = build_runs(p)[0].law

@@ -1,5 +1,5 @@
 """Parallel runs give the serial answer (issues 7, 13): `mpiexec -n 2` and `-n 4` (oversubscribed)
-against one process, with the default substructured direct solve (`spike`) and with the
+against one process, with the default substructured direct solve (`la.spike`) and with the
 redundant LU."""
 
 import json

@@ -170,7 +170,7 @@ def _verify_start(p, res):
 
 def _measure(rr, radius, step, quantity):
     """The validity quantities recomputed from the results arrays (independently of
-    `validity`: v_,x from the parabola through the two corner nodes and the middle node)."""
+    `model.validity`: v_,x from the parabola through the two corner nodes and the middle node)."""
     q = rr.particles_q[step]
     x = rr.layout.xp
     if quantity == "overlap/radius":

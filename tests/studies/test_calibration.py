@@ -2,7 +2,7 @@
 
 Numbers asserted: recovery of known parameters from an FE-generated target (the misfit is zero
 there and the parameters identifiable); the axial scaling of the fit to the string against its
-closed form q̄_u = Fx·D/(EA·δn) (`exact.StringSolution`: both u fields are linear in x, so the u
+closed form q̄_u = Fx·D/(EA·δn) (`model.exact.StringSolution`: both u fields are linear in x, so the u
 misfit vanishes there); the hand-tuned misfit of fig8 recomputed independently.
 """
 

@@ -225,7 +225,7 @@ def _readme_section():
 
 def test_the_readme_command_sequence_gives_the_calibrated_window_error_it_quotes(tmp_path):
     """calibrate with κ = 0 → scene file → window scene including it → `mpdem_petsc.studies.truth`:
-    the printed error is `truth.compare`'s on the same file, docs/guide/calibration-truth.md quotes it and calls the
+    the printed error is `studies.truth.compare`'s on the same file, docs/guide/calibration-truth.md quotes it and calls the
     goal "window error ≤ 1 % at W = 20" met or missed as the number says (the hand-tuned rod's,
     by its bending, > 1: 100 %)."""
     run = lambda *a: subprocess.run([sys.executable, "-m", *a], capture_output=True, text=True, env=ENV,  # noqa: E731

@@ -41,7 +41,7 @@ def test_default_solve_within_1e_8_of_the_extended_precision_reference(scene, kw
 
 
 def test_reference_residual_is_the_problems_residual():
-    """The extended-precision residual of `reference` equals the problem's own float64
+    """The extended-precision residual of `system.reference` equals the problem's own float64
     residual (an independent evaluation of the same equations) at a converged state."""
     from dense import dense_residual
 

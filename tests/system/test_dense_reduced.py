@@ -2,7 +2,7 @@
 
 For the tiny presets we form B_D̂Q = M⁻¹N_QD̂ᵀ explicitly (numpy) and solve eqs. 122 and
 125-126 in the free dofs (Q, D) with a plain dense Newton: an independent route to the same
-answer, to check the design choice of `problem` (its module docstring; docs/design/decisions/formulation.md FO-9).
+answer, to check the design choice of `system.problem` (its module docstring; docs/design/decisions/formulation.md FO-9).
 """
 
 import numpy as np

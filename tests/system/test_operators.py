@@ -1,4 +1,4 @@
-"""The operator builders (`mpdem_petsc.system.operators`) and the contact map (`contactmap`), each
+"""The operator builders (`mpdem_petsc.system.operators`) and the contact map (`system.contactmap`), each
 against a hand or dense computation written here from the report's equations.
 
 Layout: the partial overlap of docs/theory/formulation.md (11 spheres at 0..10 cm, 4 elements of
