@@ -1,10 +1,10 @@
 """Is the motion a dynamic run is about to integrate stable?  The flutter of the printed moment
 law, the choice of the moment law in time, the energy-growth guard, and what a failing dynamic
-run says about its cause (issue 20, items 1 and 7; docs/DECISIONS.md I20.1.x, I20.7.x).
+run says about its cause (issue 20, items 1 and 7; docs/design/decisions/dynamics.md DY-10 to DY-18).
 
 **Flutter of the printed moment law** (report eqs. 60-66).  Linearised about a uniform overlap
 δn (the preload; δt = 0, ω = 0), contact ε's tangent K^ε = ∂f^INT,ε/∂q^ε (eqs. 62-65 mended,
-`contact.HertzMindlin.tangent`) has the 3×3 blocks K_αα, K_αβ, K_βα, K_ββ on (q_x, q_y, ω) of
+`model.contact.HertzMindlin.tangent`) has the 3×3 blocks K_αα, K_αβ, K_βα, K_ββ on (q_x, q_y, ω) of
 its spheres α (left) and β (right).  A sphere of the infinite string is α of the contact on its
 right and β of the one on its left, so a Bloch wave q_n = Q e^{i n qd} (d = 2R) has the symbol
 
@@ -32,7 +32,7 @@ printed law and any transverse or rotational motion (Fy, M, a v or θ packet) us
 consistent law instead when the printed law came from a preset (and says so: one line, and
 ``contact_moment`` = consistent with ``contact_moment_requested``/``contact_moment_reason`` in
 the results file's parameters); when the user typed ``contact_moment = seed`` (command line, API
-keyword, own scene file: ``parameter_sources`` of `scenes.resolve`) it is refused (`SceneError`,
+keyword, own scene file: ``parameter_sources`` of `scene.resolve.resolve`) it is refused (`SceneError`,
 exit 2) naming the flutter, its growth rate and the remedy; ``-allow_flutter`` runs the printed
 law anyway (dynamic relaxation) and `integrator_note` says, from the integrator's own
 amplification matrix, whether its step damps the fluttering modes.
@@ -57,7 +57,7 @@ from mpdem_petsc.model.regions import FREE_HAT, GHOST
 from mpdem_petsc.scene.runs import law_of
 
 #: the growth guard's tolerance on T + U + D - W_ext - (T + U)(0), relative to the energy put
-#: in (module docstring; docs/DECISIONS.md I20.7.9): a conservative model integrated by the
+#: in (module docstring; docs/design/decisions/dynamics.md DY-16): a conservative model integrated by the
 #: implicit default (the balance closes to the quadrature error of ∫F·dx, ≤ 1e-4 measured), by
 #: velocity Verlet (its energy oscillates by O((ω_max Δt)²) in the top modes: 5e-3 measured on a
 #: θ packet), and a non-conservative one (the printed θ equation of the element, q̄_v ≠ q̄_θ or
@@ -210,7 +210,7 @@ def alpha2_radius(omega2, dt: float, alpha, damping: float = 0.0) -> np.ndarray:
 
 def verlet_radius(omega2, dt: float, damping: float = 0.0) -> np.ndarray:
     """Spectral radius of one velocity-Verlet step (the damping force at the velocity of the
-    start of each kick, `explicit`) on ẍ + a ẋ + ω² x = 0, on (x, Δt ẋ)."""
+    start of each kick, `dynamic.explicit`) on ẍ + a ẋ + ω² x = 0, on (x, Δt ẋ)."""
     W = np.atleast_1d(np.asarray(omega2, dtype=complex)) * dt * dt
     xi = float(damping) * dt
     A = np.zeros(W.shape + (2, 2), dtype=complex)
@@ -286,7 +286,7 @@ def choose_moment_law(p: dict, runs, notify=None) -> None:
         # every sphere of the string hands its kinetic energy to the continuum (r̂ = 1 on a full
         # overlap): no periodic cell has a mass of its own, so no growth rate is defined, but the
         # printed law's tangent is still not symmetric (not a potential): the motion it drives
-        # through the continuum's mass is not conservative either (I20.1.6)
+        # through the continuum's mass is not conservative either (decision DY-15)
         what = ("the printed moment law (contact_moment = seed) is not conservative under transverse or "
                 f"rotational motion ({motion}): its contact tangent is not symmetric; no growth rate is defined "
                 f"here (r-hat = {float(p.get('rhat', 0.0)):g}: the spheres carry no mass of their own)")

@@ -4,9 +4,9 @@ residual in np.longdouble, from the default answer; every field of the default a
 be within 1e-8 of it, relative to the field's largest magnitude (the issue's target), and
 at 10⁴ within N·ε: float64 round-off of one part in ε per contact accumulated coherently
 along the chain of N spheres (measured: ≤ 6e-15 at 10⁴, 3e-13 at 10⁵; 1.2e-10 at 10⁴ while
-L·base used L's rounded entries, docs/DECISIONS.md A7).  `refine` takes the project's own
+L·base used L's rounded entries, docs/design/decisions/accuracy.md AC-2).  `refine` takes the project's own
 operators, so this measures float64 solving only; whether the equations are eq. 122 is
-tests/test_independent_reference.py's (issue 20, item 6)."""
+tests/system/test_independent_reference.py's (issue 20, item 6)."""
 
 import numpy as np
 import pytest
@@ -41,7 +41,7 @@ def test_default_solve_within_1e_8_of_the_extended_precision_reference(scene, kw
 
 
 def test_reference_residual_is_the_problems_residual():
-    """The extended-precision residual of `reference` equals the problem's own float64
+    """The extended-precision residual of `system.reference` equals the problem's own float64
     residual (an independent evaluation of the same equations) at a converged state."""
     from dense import dense_residual
 
