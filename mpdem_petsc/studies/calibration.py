@@ -339,3 +339,7 @@ def _outcome(pb, out, hand, lower, upper, r_hand, fixed, steps, target, weights)
         overrides=cb.scene_overrides(fit, values, p), steps=steps, target=target, weights=weights)
 
 
+
+
+if __name__ == "__main__":  # the API module run as a script: point to the command
+    raise SystemExit("mpdem_petsc.studies.calibration is the API; the command is python -m mpdem_petsc calibrate (or mpdem-calibrate)")

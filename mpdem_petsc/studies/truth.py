@@ -193,3 +193,7 @@ def report(c: Comparison) -> list[str]:
             f"continuum error relative to the truth's range over B-bar: displacement {_e(b['displacement'])} "
             f"(u {_e(b['u'])}, v {_e(b['v'])}), rotation {_e(b['rotation'])}"]
 
+
+
+if __name__ == "__main__":  # the API module run as a script: point to the command
+    raise SystemExit("mpdem_petsc.studies.truth is the API; the command is python -m mpdem_petsc truth (or mpdem-truth)")
