@@ -63,7 +63,7 @@ class ConvergenceError(RuntimeError):
 
 class ContactOpeningError(ValueError):
     """A load the model can carry only with tension in a Hertz contact (Hertz carries none):
-    the unique equilibrium of the tension-capable axial problem pulls contact ``model.contact``
+    the unique equilibrium of the tension-capable axial problem pulls contact ``contact``
     (1-based) with ``tension`` N under ``load``; ``fx_min`` is the smallest admissible Fx."""
 
     def __init__(self, message, *, contact=None, load=None, tension=None, fx_min=None, step=None):

@@ -174,7 +174,7 @@ class Simulation:
     (``mpdem_1_``, ``mpdem_2_`` …; its ``options_prefix``) and removed from the options
     database by `destroy`; options of the global database do not reach it.  The driver
     passes ``options_prefix=""``: its options are the command line's, already in the
-    database.  A bad option value, or an ``io.results`` whose folder is missing or takes no
+    database.  A bad option value, or an ``output`` whose folder is missing or takes no
     file (`scene.resolve.check_output_path`), raises `SceneError` before the set-up; an option PETSc
     never read is reported after the run by a `UserWarning` (and in
     ``Results.unused_options``).  ``notify``: a callable taking the one-line notes of a run
@@ -275,7 +275,7 @@ class Simulation:
 
     def solve(self, on_step=None, write: bool = True) -> Results:
         """Solve every run; the results are plain arrays (they outlive `destroy`).  With the
-        scene's ``io.results`` set and ``write``, the results file is written (rank 0) as the
+        scene's ``output`` set and ``write``, the results file is written (rank 0) as the
         driver writes it; a bad option value PETSc reads only while solving ends the run
         with ``error`` a `SceneError`."""
         if self.params.get("dynamics"):
@@ -403,7 +403,7 @@ def write_output(results) -> str | None:
 def solve(scene: str | None = None, *, petsc: dict | None = None, scene_file=None, **overrides) -> Results:
     """Resolve scene ``scene`` (default fig9) or ``scene_file`` with keyword ``overrides`` and solve it
     (Python API); ``petsc`` is a dict of PETSc options (see `Simulation`).  The results file
-    is written when ``io.results`` is given.  The PETSc objects are destroyed before returning;
+    is written when ``output`` is given.  The PETSc objects are destroyed before returning;
     the results are plain arrays.
 
     Raises `SceneError` for bad input, `ContactOpeningError` for a load that needs tension,

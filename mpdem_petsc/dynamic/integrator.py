@@ -49,7 +49,7 @@ TS_REASONS = {v: k for k, v in vars(PETSc.TS.ConvergedReason).items() if isinsta
 
 
 class TimeIntegrator(RunScales):
-    """The dynamic run of one `CoupledProblem` ``pb`` (its static ``static.solver`` makes the preload)
+    """The dynamic run of one `CoupledProblem` ``pb`` (its static ``solver`` makes the preload)
     with the resolved scene parameters ``p`` (module docstring)."""
 
     def __init__(self, pb, solver, p: dict, *, name: str = "", monitor=None, on_frame=None):

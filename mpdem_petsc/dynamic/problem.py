@@ -42,7 +42,7 @@ TS_TYPES = ("alpha2", "basicsymplectic")
 
 class DynamicProblem:
     """The TS callbacks of the module docstring on a `CoupledProblem` ``pb``, with the mass
-    model ``system.mass``, damping coefficient ``damping`` (1/s) and load history ``load`` (t → the
+    model ``mass``, damping coefficient ``damping`` (1/s) and load history ``load`` (t → the
     (Fx, Fy, M) at x = 0).  Owns M_aug, the static Jacobian it refills and the TS Jacobian."""
 
     def __init__(self, pb, mass: MassModel, damping: float, load):

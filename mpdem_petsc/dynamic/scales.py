@@ -18,7 +18,7 @@ __all__ = ["RunScales"]
 
 class RunScales:
     """The scales of the module docstring, as the methods of a `dynamic.integrator.TimeIntegrator` (its
-    base class): they read its problem ``pb``, scene parameters ``p``, ``system.mass``, ``energies``,
+    base class): they read its problem ``pb``, scene parameters ``p``, ``mass``, ``energies``,
     reference ``overlap``, base state ``x_base`` and first step ``_dt0``, and write its ``result``."""
 
     def _reference_overlap(self) -> float:

@@ -7,13 +7,13 @@ solve (role)              KSP         PC, one rank / several ranks          why
 ``static`` eq. 122 Newton preonly     lu natural / SpikePC (python PC)      exact; banded in storage order
 ``dynamic`` TS Newton     preonly     lu natural / redundant lu             SpikePC is verified on the static
                                                                             Jacobian only (see below)
-``dynamic.explicit`` mass solve   preonly     lu natural / redundant lu             the augmented mass is constant:
+``explicit`` mass solve   preonly     lu natural / redundant lu             the augmented mass is constant:
                                                                             one factorization per run
-``system.projection`` M_D̂D̂       preonly     lu (COMM_SELF, PETSc's ordering)      small SPD block, every rank
-``system.reference``             preonly     lu natural (one rank only)            the extended-precision check
+``projection`` M_D̂D̂       preonly     lu (COMM_SELF, PETSc's ordering)      small SPD block, every rank
+``reference``             preonly     lu natural (one rank only)            the extended-precision check
 ``axial`` (admissible)    preonly     lu natural; gmres + shifted lu when   the tension-capable axial
                                       the plain factorization fails         problem (COMM_SELF)
-``studies.sharp`` (wave baseline) preonly     lu (COMM_SELF)                        the sharp-interface baseline
+``sharp`` (wave baseline) preonly     lu (COMM_SELF)                        the sharp-interface baseline
 ========================  ==========  ====================================  ================================
 
 Natural ordering: the unknowns are stored in spatial order (banded operators), so a

@@ -113,7 +113,7 @@ def _extent(p) -> tuple[float, float]:
 
 
 def _check_dynamics(p: dict, given: set, where: str) -> None:
-    """The time-integration parameters: only with ``dynamic.problem`` (a value other than the
+    """The time-integration parameters: only with ``dynamics`` (a value other than the
     default without it is bad input), a packet inside the scene (its centre a quarter
     along the open string or rod unless given), a ramp with a duration, relaxation with
     damping, a preload with Fx > 0."""

@@ -292,7 +292,7 @@ def stray_message(word, known=(), tokens=(), lists=(), scenes=()) -> str:
     """The one line for a stray command-line word (`stray_arguments`); ``known`` are the
     names a hint may point to (scene parameters, the driver's flags); ``tokens`` the command
     line and ``lists`` the parameters of several comma-separated values (``-qhat 0 0 0.9``
-    gives "did you mean -qhat 0,0,0.9?"); a word in ``scene.resolve`` gets "did you mean -scene
+    gives "did you mean -qhat 0,0,0.9?"); a word in ``scenes`` gets "did you mean -scene
     fig12?"."""
     known = tuple(known) + CLI_FLAGS
     tokens = list(tokens)

@@ -87,7 +87,7 @@ class _Segment:
 
 def _passes(pb, solver, load, max_polish: int):
     """The first solve of a load step from the current base, then at most ``max_polish``
-    polish passes (`LoadStepper.solve_to`) with the `static.solver.Solver` ``static.solver`` of the problem
+    polish passes (`LoadStepper.solve_to`) with the `static.solver.Solver` ``solver`` of the problem
     ``pb``.  Returns (reason, iterations, history, ‖R‖, seconds, last increment);
     the base holds the earlier passes' increments."""
     atol = solver.snes.getTolerances()[1]

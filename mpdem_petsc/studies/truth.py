@@ -161,7 +161,7 @@ class Comparison:
 
 def compare(p: dict, truth: Answer | None = None, model: str = "window") -> Comparison:
     """The window scene ``p`` (resolved), or its full-overlap equivalent (``model = "full"``),
-    against ``studies.truth`` (solved here when None)."""
+    against ``truth`` (solved here when None)."""
     truth = truth or truth_of(p)
     ans = solve_scene("window", {k: p[k] for k in MODEL_KEYS["window"] if k not in ("output", "quiet")}) \
         if model == "window" else full_overlap_of(p)

@@ -32,9 +32,8 @@ import numpy as np
 
 from mpdem_petsc.model.chain import chain_at_preload
 from mpdem_petsc.model.opening import OpeningHertzMindlin
-from mpdem_petsc.scene.resolve import resolve
 from mpdem_petsc.scene.wave import law_of_wave
-from mpdem_petsc.simulation import Simulation
+from mpdem_petsc.simulation import solve
 from mpdem_petsc.studies.sharp import closed_form_reflection, run_sharp
 
 
@@ -138,7 +137,7 @@ def transmitted_l2(coupled, truth, p) -> tuple[float, float, float]:
 def measure(results, truth=None) -> WaveMeasurement | None:
     """The measurement of a wave scene's results: the coupled run's energies, with the truth
     run's leakage and the transmitted wave's L2 error when the truth was run too (in the same
-    results, or ``studies.truth``: the truth run of another results of the same scene geometry)."""
+    results, or ``truth``: the truth run of another results of the same scene geometry)."""
     runs = {rr.name: rr for rr in results.runs if rr.frames}
     if truth is not None:
         runs["truth"] = truth
@@ -159,17 +158,9 @@ def measure(results, truth=None) -> WaveMeasurement | None:
 
 def run_wave(petsc: dict | None = None, **overrides):
     """Resolve the wave scene with ``overrides``, run it (Python API, no results file unless
-    ``io.results``) and measure it: (`WaveMeasurement`, the `simulation.Results`)."""
+    ``output``) and measure it: (`WaveMeasurement`, the `simulation.Results`)."""
 
-    params = resolve("wave", dict(dict(quiet=True), **overrides), where="argument")
-    sim = Simulation(params, petsc=petsc)
-    try:
-        res = sim.solve()
-    finally:
-        sim.destroy()
-    if res.error is not None:
-        res.error.results = res
-        raise res.error
+    res = solve("wave", petsc=petsc, **dict(dict(quiet=True), **overrides))  # raises a failed run's error
     return measure(res), res
 
 
