@@ -436,6 +436,31 @@ class ContactJacobian:
         self._all_entries = any(np.any(a_ < NE) or (isinstance(b_, np.ndarray) and np.any(b_ < NE))
                                 for _, a_, b_ in self.rest)
 
+    def bind_slots(self, kept) -> bool:
+        """As `bind`, from the slots of the contributions in contribution order (`la.band`):
+        the direct ones laid out by blocks by construction (`_direct_layout`), the ghost ones
+        kept as the rest.  False (nothing changed) when the direct slots are not the serial
+        chain's (then `bind` is the way)."""
+        lay = _direct_layout(kept[: self.n_direct], self._missing, self.nl)
+        if lay is None:
+            return False
+        del self._missing
+        self.block = _BLOCK
+        self.slot1, self.src1, self.bound1, self.slot2, self.src2a, self.src2b, self.bound2 = lay
+        g = kept[self.n_direct :]
+        self.rest, self._all_entries = [], False
+        if g.size:
+            # a ghost's FE and Z rows gather many values: the first of each slot assigned, the
+            # others added in contribution order (the sums of `bind`'s runs)
+            _, first = np.unique(g, return_index=True)
+            other = np.ones(g.size, dtype=bool)
+            other[first] = False
+            src = 28 * self.nl + np.arange(g.size)
+            self.rest.append((g[first], src[first], None))
+            if other.any():
+                self.rest.append((g[other], src[other], "add"))
+        return True
+
     def _values(self, law, kin) -> np.ndarray:
         """The values the `rest` reads: the (28, nl) weighted entries (only when some of the
         rest is direct) then the ghost values (weight × unweighted entry)."""
@@ -485,3 +510,65 @@ class ContactJacobian:
     def slots(self) -> np.ndarray:
         """Every contact slot (each once)."""
         return np.concatenate([self.slot1, self.slot2] + [s_ for s_, _, b_ in self.rest if not isinstance(b_, str)])
+
+
+#: the own-block tangent entries of sphere α (row and column α's) and their β twins (row
+#: and column β's): entry _PAIR_A[i] of contact c and _PAIR_B[i] of contact c - 1 are the
+#: same slot (particle c's own 3×3 block, from its two contacts)
+_PAIR_A = np.flatnonzero((TANGENT_ROW < 3) & (TANGENT_COL < 3))
+_PAIR_B = np.array([int(np.flatnonzero((TANGENT_ROW == TANGENT_ROW[k] + 3) & (TANGENT_COL == TANGENT_COL[k] + 3))[0])
+                    for k in _PAIR_A])
+
+
+def _direct_layout(ds, missing, nl: int):
+    """`ContactJacobian.fill`'s blocks from the direct contributions' slots ``ds`` (their
+    order: the (28, nl) entries, k-major, without ``missing``): (slot1, src1, bound1, slot2,
+    src2a, src2b, bound2).  Block b holds the rows of particles bB … bB + B - 1; a value of
+    entry k of contact c sits in column c - bB + 1 of the block's (28, B + 1) window and
+    belongs to the block of its row's particle, c (α, k < 14) or c + 1 (β).  Every layout is
+    written from that, block-major, k-major in a block: no sort.  None when the slots are not
+    the chain's (a pair of twins in different slots, a twin missing)."""
+    B = _BLOCK
+    sdt = ds.dtype
+    S = np.full(28 * nl, -1, dtype=sdt)
+    have = np.ones(28 * nl, dtype=bool)
+    have[missing] = False
+    S[have] = ds
+    S = S.reshape(28, nl)
+    del have
+    a, b = S[_PAIR_A, 1:], S[_PAIR_B, :-1]  # twins: contact c (α) and c - 1 (β)
+    if not np.array_equal(a, b):
+        return None
+    nb = (nl + B) // B
+    j = np.arange(B)
+    k = np.arange(28)[:, None]
+    beta = (k >= 14).astype(np.int64)
+    out1, out2, n1, n2 = [], [], np.zeros(nb, np.int64), np.zeros(nb, np.int64)
+    is_a = np.zeros(28, dtype=bool)
+    is_a[_PAIR_A] = True
+    is_b = np.zeros(28, dtype=bool)
+    is_b[_PAIR_B] = True
+    for bb in range(nb):  # (nb ≈ nl / 4096 steps, each vectorised over a block's 28 B values)
+        c = bb * B + j[None, :] - beta  # (28, B): the contact of each value of the block
+        ok = (c >= 0) & (c < nl)
+        cc = np.where(ok, c, 0)
+        slot = np.where(ok, S[k, cc], -1)
+        src = k * (B + 1) + j[None, :] + 1 - beta
+        twin_a = is_a[:, None] & (c >= 1)  # paired with its β twin of contact c - 1
+        twin_b = is_b[:, None] & (c <= nl - 2)  # the β twin (its value read with the α one)
+        single = (slot >= 0) & ~twin_a & ~twin_b
+        pair = (slot >= 0) & twin_a
+        out1.append((slot[single], src[single]))
+        kb = np.zeros(28, dtype=np.int64)
+        kb[_PAIR_A] = _PAIR_B
+        srcb = kb[:, None] * (B + 1) + j[None, :]
+        out2.append((slot[pair], src[pair], srcb[pair]))
+        n1[bb], n2[bb] = out1[-1][0].size, out2[-1][0].size
+    slot1 = np.concatenate([x[0] for x in out1]).astype(sdt)
+    src1 = np.concatenate([x[1] for x in out1]).astype(sdt)
+    slot2 = np.concatenate([x[0] for x in out2]).astype(sdt)
+    src2a = np.concatenate([x[1] for x in out2]).astype(sdt)
+    src2b = np.concatenate([x[2] for x in out2]).astype(sdt)
+    bound1 = np.concatenate([[0], np.cumsum(n1)])
+    bound2 = np.concatenate([[0], np.cumsum(n2)])
+    return slot1, src1, bound1, slot2, src2a, src2b, bound2

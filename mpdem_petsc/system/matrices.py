@@ -14,6 +14,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from mpdem_petsc.la.aij import AIJ, csr_pattern
+from mpdem_petsc.la.band import band_pattern
 from mpdem_petsc.system.contactmap import ContactJacobian, Kinematics
 
 __all__ = ["SystemMatrices"]
@@ -23,6 +24,10 @@ class SystemMatrices:
     """L and the Jacobians of a coupled problem (module docstring), built from the
     constraint parts (`system.operators.constraint_parts`: logical triplets, one block at a time)
     and, with contacts (``Nc`` > 0), the contact map and this rank's share of it."""
+
+    #: serial: the pattern from the band (`la.band.band_pattern`, no sort); False: always the
+    #: generic sort (`la.aij.csr_pattern`, the test oracle; the parallel path today)
+    BAND = True
 
     def __init__(self, dm, parts, contact_map, contacts, Nc: int, comm):
         self.dofmap, self.comm = dm, comm
@@ -44,14 +49,17 @@ class SystemMatrices:
         if self.cjac is not None:
             blocks += self.cjac.contributions()
         vals = np.concatenate(vals) if vals else np.zeros(0)
-        pat = csr_pattern(blocks, dm.nloc, r0, values=vals, keep_from=nL)
+        pat = self._band(blocks, vals, nL) if self.BAND and not parallel else None
+        if pat is None:
+            pat = csr_pattern(blocks, dm.nloc, r0, values=vals, keep_from=nL)
+            if self.cjac is not None:
+                order, oslot = pat.order, pat.order_slot
+                pat = pat._replace(order=None, order_slot=None)
+                self.cjac.bind(order, oslot)
+                del order, oslot
         del blocks, vals
         self._J_overlap = None
         if self.cjac is not None:
-            order, oslot = pat.order, pat.order_slot
-            pat = pat._replace(order=None, order_slot=None)
-            self.cjac.bind(order, oslot)
-            del order, oslot
             # a contact slot where L has a value too (none in the scenes: contact forces land
             # on free particle, free FE and Z rows, L's particle columns are elsewhere)
             cs = self.cjac.slots()
@@ -72,6 +80,17 @@ class SystemMatrices:
         self._J_template = pat.summed
         del pat
         self._jacobians: list = []
+
+    def _band(self, blocks, vals, nL):
+        """The pattern from the band with the contact slots bound, or None (then the sort)."""
+        got = band_pattern(blocks, self.dofmap.nloc, self.dofmap.r0, values=vals,
+                           keep_from=nL if self.cjac is not None else None)
+        if got is None:
+            return None
+        pat, kept = got
+        if self.cjac is not None and not self.cjac.bind_slots(kept):
+            return None
+        return pat
 
     def create_jacobian(self) -> PETSc.Mat:
         """A new Jacobian matrix (the pattern of every contribution) holding L; `fill_jacobian`
