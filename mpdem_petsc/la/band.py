@@ -30,9 +30,9 @@ from __future__ import annotations
 import numpy as np
 from petsc4py import PETSc
 
-from mpdem_petsc.la.aij import _CHUNK, Pattern, _ArrayBlock
+from mpdem_petsc.la.aij import _CHUNK, AIJ, Pattern, _ArrayBlock, csr_pattern
 
-__all__ = ["band_pattern", "MAX_FILL"]
+__all__ = ["band_pattern", "assemble_banded", "MAX_FILL"]
 
 #: the band is used when it has at most this many cells per contribution (else None:
 #: the caller takes `la.aij.csr_pattern`)
@@ -51,33 +51,42 @@ def _rank(words, cum, k):
     return cum[w] + np.bitwise_count(below)
 
 
-def band_pattern(blocks, nrows: int, row0: int = 0, values=None, keep_from: int | None = None):
+def band_pattern(blocks, nrows: int, row0: int = 0, values=None, keep_from: int | None = None, ref=None):
     """The `la.aij.Pattern` of `csr_pattern(blocks, nrows, row0, values, keep_from)` (same
     arguments, same indptr, indices, summed, summed_lo, covered) built from the band (module
     docstring), or None when the band is too sparse (more than `MAX_FILL` cells a
     contribution).  Instead of ``order``/``order_slot`` it returns the slots of the kept
-    contributions (t ≥ keep_from) in contribution order: ``(pattern, kept_slots)``."""
+    contributions (t ≥ keep_from) in contribution order: ``(pattern, kept_slots)``.
+
+    The band is col - (row0 + row); with ``ref`` (nrows,) it is col - ref[row] (a
+    rectangular operator whose columns follow the rows at another rate)."""
     blocks = _blocks(blocks)
     nrows, row0 = int(nrows), int(row0)
     T = sum(b.size for b in blocks)
     if T == 0 or nrows == 0:
         return None
-    bands = [b.band() for b in blocks if b.size]
-    lo = min(x[0] for x in bands) - row0
-    hi = max(x[1] for x in bands) - row0
+    if ref is None:
+        bands = [b.band() for b in blocks if b.size]
+        lo = min(x[0] for x in bands) - row0
+        hi = max(x[1] for x in bands) - row0
+        ref = np.arange(row0, row0 + nrows, dtype=np.int64)
+    else:
+        ref = np.asarray(ref, dtype=np.int64)
+        d = [c - ref[r] for blk in blocks for r, c in blk.chunks(_CHUNK)]
+        lo, hi = min(int(x.min()) for x in d), max(int(x.max()) for x in d)
+        del d
     W = hi - lo + 1
     cells = nrows * W
     if cells > MAX_FILL * T + (1 << 20):
         return None
-    shift = lo + row0  # cell = row·(W - 1) + col - shift
+    # cell = row·W + col - ref[row] - lo
+    base = np.arange(nrows, dtype=np.int64) * W - ref - lo
 
     def cell_chunks():
         for blk in blocks:
             for r, c in blk.chunks(_CHUNK):
-                k = r.astype(np.int64)
-                k *= W - 1
+                k = base[r]
                 k += c
-                k -= shift
                 yield k
 
     # 1. the cells reached
@@ -97,8 +106,7 @@ def band_pattern(blocks, nrows: int, row0: int = 0, values=None, keep_from: int 
     for a in range(0, cells, step):
         kk = np.flatnonzero(occ[a : min(a + step, cells)])
         kk += a
-        rows = kk // W
-        np.add(kk - rows * (W - 1), shift, out=indices[o : o + kk.size], casting="unsafe")
+        np.subtract(kk, base[kk // W], out=indices[o : o + kk.size], casting="unsafe")
         o += kk.size
     words = np.packbits(occ, bitorder="little").view(np.uint64)
     del occ
@@ -161,3 +169,19 @@ def _slot_sums(slots, values, nnz: int):
         summed[ms] = h
         summed_lo[ms] = (acc - h).astype(float)
     return summed, summed_lo, covered
+
+
+def assemble_banded(triplets, shape, comm=None) -> AIJ:
+    """`la.aij.assemble_aij` (a serial `AIJ` of COO triplets, duplicates summed, the same
+    bits) from the band about each row's first column (a rectangular N follows its rows at
+    its own rate); the sort when that band is too sparse."""
+    r, c, v = triplets
+    r, c = np.asarray(r).ravel(), np.asarray(c).ravel()
+    v = np.asarray(v, dtype=float)
+    n = int(shape[0])
+    ref = np.full(n, np.iinfo(np.int64).max, dtype=np.int64)
+    np.minimum.at(ref, r, c)
+    ref[ref == np.iinfo(np.int64).max] = 0
+    got = band_pattern([(r, c)], n, values=v, ref=ref) if r.size else None
+    pat = got[0] if got is not None else csr_pattern([(r, c)], n, values=v)
+    return AIJ(pat.indptr, pat.indices, pat.summed, shape, comm=comm or PETSc.COMM_SELF)

@@ -26,7 +26,7 @@ from petsc4py import PETSc
 from mpdem_petsc.errors import ModelError
 from mpdem_petsc.model.regions import FE_FREE, FE_PRESCRIBED, FREE_DE, FREE_HAT, R_HAT, Layout
 
-__all__ = ["fe_dof_roles", "spatial_order", "Gather", "DofMap", "FIELDS"]
+__all__ = ["fe_dof_roles", "spatial_order", "spatial_order_sorted", "Gather", "DofMap", "FIELDS"]
 
 FIELDS = ("P", "D", "Z")
 
@@ -45,7 +45,53 @@ def fe_dof_roles(layout: Layout) -> np.ndarray:
 
 def spatial_order(layout: Layout, nD: int, hat_dofs: np.ndarray) -> np.ndarray:
     """``perm`` (logical → storage): unknowns sorted by position along x (particle centroid,
-    corner node, middle node), ties by kind (Z, then Ď, then P) and logical index."""
+    corner node, middle node), ties by kind (Z, then Ď, then P) and logical index.
+
+    Written down from the layout, no sort: the FE points (corner, middle, corner, …) and the
+    particles are each in order along x already, so the storage order is their merge; a
+    point's unknowns are one run (its Z, then its Ď, then nothing else; a particle's three
+    dofs), placed at the number of unknowns of the points before it.  `spatial_order_sorted`
+    (one lexsort of every unknown) is the definition, kept for a layout whose FE points are
+    not increasing and as the test oracle."""
+    Np = layout.n_particles
+    if not nD:
+        return np.arange(3 * Np, dtype=np.int64)
+    Ne = (nD - 3) // 4
+    nodes = layout.nodes
+    pts = np.empty(2 * Ne + 1)  # the FE points along x: corner 0, middle 0, corner 1, …
+    pts[0::2] = nodes
+    pts[1::2] = 0.5 * (nodes[:-1] + nodes[1:])
+    if np.any(np.diff(pts) <= 0):
+        return spatial_order_sorted(layout, nD, hat_dofs)
+    # the FE point of each FE dof (4e + 0..2: corner e, 4e + 3: middle e) and its unknowns
+    dof_pt = np.empty(nD, dtype=np.int64)
+    for k in range(3):
+        dof_pt[k::4] = 2 * np.arange(Ne + 1)
+    dof_pt[3::4] = 2 * np.arange(Ne) + 1
+    nz = np.bincount(dof_pt[hat_dofs], minlength=pts.size)
+    size = np.bincount(dof_pt, minlength=pts.size) + nz
+    fe_before = np.zeros(pts.size + 1, dtype=np.int64)  # unknowns of the FE points before
+    np.cumsum(size, out=fe_before[1:])
+    # the merge: a particle after the FE points at or before it, a point after the particles
+    # strictly before it (ties: Z, Ď, then P)
+    xp = layout.xp
+    p_start = fe_before[np.searchsorted(pts, xp, side="right")] + 3 * np.arange(Np)
+    pt_start = fe_before[:-1] + 3 * np.searchsorted(xp, pts, side="left")
+    perm = np.empty(3 * Np + nD + hat_dofs.size, dtype=np.int64)
+    perm[: 3 * Np] = (p_start[:, None] + np.arange(3)).ravel()
+    # within a point: its Z (hat_dofs order), then its Ď (logical order)
+    zrank = np.zeros(nD, dtype=np.int64)  # a Z's place among its point's Z
+    zrank[hat_dofs] = np.arange(hat_dofs.size) - np.concatenate([[0], np.cumsum(nz)])[dof_pt[hat_dofs]]
+    first = np.concatenate([[0], np.cumsum(np.bincount(dof_pt, minlength=pts.size))])[dof_pt]
+    drank = np.arange(nD) - first  # a Ď's place among its point's Ď
+    perm[3 * Np : 3 * Np + nD] = pt_start[dof_pt] + nz[dof_pt] + drank
+    perm[3 * Np + nD :] = pt_start[dof_pt[hat_dofs]] + zrank[hat_dofs]
+    return perm
+
+
+def spatial_order_sorted(layout: Layout, nD: int, hat_dofs: np.ndarray) -> np.ndarray:
+    """`spatial_order` by its definition: one lexsort of every unknown by (position, kind
+    Z < Ď < P, logical index)."""
     nP = 3 * layout.n_particles
     pos = [np.repeat(layout.xp, 3)]
     kind = [np.full(nP, 2.0)]

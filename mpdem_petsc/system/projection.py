@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 from petsc4py import PETSc
 
-from mpdem_petsc.la.aij import assemble_aij
+from mpdem_petsc.la.band import assemble_banded
 from mpdem_petsc.la.defaults import configure_direct
 from mpdem_petsc.la.petsc import logged
 from mpdem_petsc.model.regions import FE_PRESCRIBED, Layout
@@ -59,9 +59,9 @@ class L2Projection:
         self.shape = (nP, nH)
         self._cache = {}
         self._cache = {"N": self.N_triplets, "M": self.M_triplets}  # until `forget_triplets`
-        self._Nop = assemble_aij(self.N_triplets, self.shape)
+        self._Nop = assemble_banded(self.N_triplets, self.shape)
         self.N = self._Nop.mat
-        self._Mop = assemble_aij(self.M_triplets, (nH, nH))
+        self._Mop = assemble_banded(self.M_triplets, (nH, nH))
         self.M = self._Mop.mat
         self.ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
         self.ksp.setOperators(self.M)

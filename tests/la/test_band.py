@@ -152,3 +152,42 @@ def test_a_band_too_sparse_is_left_to_the_sort(monkeypatch):
     monkeypatch.setattr(band, "MAX_FILL", 0)
     r = np.arange(3000)
     assert band_pattern([(r, np.where(r % 2, r, 5000))], 3000) is None
+
+
+@pytest.mark.parametrize("kind", ["full", "partial", "window"])
+@pytest.mark.parametrize("seed", range(6))
+def test_the_storage_order_written_down_is_the_sorted_one(kind, seed):
+    """`spatial_order` (the merge of the FE points and the particles) is its definition,
+    the lexsort by (position, kind, logical index), also with centroids on nodes."""
+    from mpdem_petsc.system.dofmap import DofMap, spatial_order, spatial_order_sorted
+
+    for name in SCENE_NAMES if seed == 0 and kind == "full" else ():
+        for run in build_runs(resolve(name)):
+            dm = DofMap(run.layout)
+            assert np.array_equal(spatial_order(run.layout, dm.nD, dm.hat_dofs),
+                                  spatial_order_sorted(run.layout, dm.nD, dm.hat_dofs))
+    lay = random_layout(np.random.default_rng(100 * seed + len(kind)), kind)
+    dm = DofMap(lay)
+    assert np.array_equal(dm.perm, spatial_order_sorted(lay, dm.nD, dm.hat_dofs))
+
+
+@pytest.mark.parametrize("kind", ["full", "partial", "window"])
+@pytest.mark.parametrize("seed", range(4))
+def test_the_projection_operators_from_the_band_are_the_sorted_ones(kind, seed):
+    """N_QD̂ (rectangular: its band follows each row's first column) and M, assembled
+    from the band and by the sort: the same CSR, bit for bit."""
+    from mpdem_petsc.la.aij import assemble_aij
+    from mpdem_petsc.la.band import assemble_banded
+    from mpdem_petsc.system.dofmap import DofMap
+    from mpdem_petsc.system.operators import projection_normal_triplets, projection_triplets
+
+    lay = random_layout(np.random.default_rng(100 * seed + len(kind) + 7), kind)
+    dm = DofMap(lay)
+    for trip, shape in ((projection_triplets(lay, dm.zidx), (dm.nP, dm.nZ)),
+                        (projection_normal_triplets(lay, dm.zidx), (dm.nZ, dm.nZ))):
+        a, b = assemble_banded(trip, shape), assemble_aij(trip, shape)
+        for x, y in zip(a.mat.getValuesCSR(), b.mat.getValuesCSR()):
+            assert np.array_equal(x, y)
+        assert a.indices.size == b.indices.size > 0
+        a.destroy()
+        b.destroy()
