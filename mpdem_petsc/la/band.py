@@ -51,6 +51,28 @@ def _rank(words, cum, k):
     return cum[w] + np.bitwise_count(below)
 
 
+def _read_band(occ, nrows: int, W: int, base):
+    """(indptr, indices, words, cum) of the marked band ``occ``: the row counts, the columns
+    of the set cells in order, the band packed to 64-bit words and the set cells before each."""
+    cells = nrows * W
+    counts = np.count_nonzero(occ[:cells].reshape(nrows, W), axis=1)
+    indptr = np.zeros(nrows + 1, dtype=PETSc.IntType)
+    np.cumsum(counts, out=indptr[1:])
+    del counts
+    indices = np.empty(int(indptr[-1]), dtype=PETSc.IntType)
+    step = 1 << 22
+    o = 0
+    for a in range(0, cells, step):
+        kk = np.flatnonzero(occ[a : min(a + step, cells)])
+        kk += a
+        np.subtract(kk, base[kk // W], out=indices[o : o + kk.size], casting="unsafe")
+        o += kk.size
+    words = np.packbits(occ, bitorder="little").view(np.uint64)
+    cum = np.zeros(words.size, dtype=np.int64)
+    np.cumsum(np.bitwise_count(words[:-1]), out=cum[1:])
+    return indptr, indices, words, cum
+
+
 def band_pattern(blocks, nrows: int, row0: int = 0, values=None, keep_from: int | None = None, ref=None):
     """The `la.aij.Pattern` of `csr_pattern(blocks, nrows, row0, values, keep_from)` (same
     arguments, same indptr, indices, summed, summed_lo, covered) built from the band (module
@@ -95,23 +117,9 @@ def band_pattern(blocks, nrows: int, row0: int = 0, values=None, keep_from: int 
     for k in cell_chunks():
         occ[k] = True
     # 2. the pattern: row counts, set cells in order, the rank structure
-    counts = np.count_nonzero(occ[:cells].reshape(nrows, W), axis=1)
-    indptr = np.zeros(nrows + 1, dtype=PETSc.IntType)
-    np.cumsum(counts, out=indptr[1:])
-    del counts
-    nnz = int(indptr[-1])
-    indices = np.empty(nnz, dtype=PETSc.IntType)
-    step = 1 << 22
-    o = 0
-    for a in range(0, cells, step):
-        kk = np.flatnonzero(occ[a : min(a + step, cells)])
-        kk += a
-        np.subtract(kk, base[kk // W], out=indices[o : o + kk.size], casting="unsafe")
-        o += kk.size
-    words = np.packbits(occ, bitorder="little").view(np.uint64)
+    indptr, indices, words, cum = _read_band(occ, nrows, W, base)
     del occ
-    cum = np.zeros(nw, dtype=np.int64)
-    np.cumsum(np.bitwise_count(words[:-1]), out=cum[1:])
+    nnz = int(indptr[-1])
     # 3. every contribution's slot
     sdt = np.int32 if nnz < np.iinfo(np.int32).max else np.int64
     nv = 0 if values is None else int(np.size(values))
