@@ -150,12 +150,11 @@ def _slot_sums(slots, values, nnz: int):
     covered = mult > 0
     summed = np.zeros(nnz)
     summed_lo = np.zeros(nnz)
-    many = mult[slots] > 1
-    one = ~many
-    summed[slots[one]] = values[one]
-    if np.any(many):
+    summed[slots] = values  # (a slot of several: overwritten by its sum below)
+    ms = np.flatnonzero(mult > 1)
+    if ms.size:
+        many = mult[slots] > 1
         s = slots[many]
-        ms = np.flatnonzero(mult > 1)
         where = np.zeros(nnz, dtype=slots.dtype)
         where[ms] = np.arange(ms.size, dtype=slots.dtype)
         w, v = where[s], values[many]
