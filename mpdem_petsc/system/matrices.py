@@ -1,8 +1,11 @@
 """The matrices of the augmented system x = [P, Ď, Z] in storage order: L (the linear rows)
 and the Jacobians J = L + contact tangents, distributed by rows (each rank its owned rows).
 
-One CSR pattern (`la.aij.csr_pattern`) of every contribution: L's blocks
-(`system.operators.constraint_parts`) and the contact rows (`system.contactmap.ContactJacobian`).  It is the
+One CSR pattern of every contribution: L's blocks (`system.operators.constraint_parts`) and
+the contact rows (`system.contactmap.ContactJacobian`), in serial from the band
+(`la.band.band_pattern`: every contribution's slot from its (row, col), no sort; the contact
+slots laid out by `ContactJacobian.bind_slots`), in parallel by the sort (`la.aij.csr_pattern`,
+also the serial path's test oracle: tests/la/test_band.py).  It is the
 Jacobian's, fixed for the whole scene; L's is the part L reaches (`Pattern.part`).  L is
 assembled once; a Jacobian's values start as L's and only its contact slots are refilled
 (`SystemMatrices.fill`).  `system.problem.CoupledProblem` owns one and hands its matrices to SNES / TS.
