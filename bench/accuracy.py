@@ -28,6 +28,7 @@ petsc4py.init(sys.argv[:1] + sys.argv[3:])
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(os.path.dirname(HERE), "tests"))
+sys.path.insert(0, os.path.join(os.path.dirname(HERE), "tests", "system"))  # (the tests mirror the packages)
 
 from mpdem_petsc.system.reference import field_errors, refine
 from mpdem_petsc.scene.resolve import resolve
