@@ -540,35 +540,31 @@ def _direct_layout(ds, missing, nl: int):
     if not np.array_equal(a, b):
         return None
     nb = (nl + B) // B
-    j = np.arange(B)
-    k = np.arange(28)[:, None]
-    beta = (k >= 14).astype(np.int64)
-    out1, out2, n1, n2 = [], [], np.zeros(nb, np.int64), np.zeros(nb, np.int64)
-    is_a = np.zeros(28, dtype=bool)
-    is_a[_PAIR_A] = True
-    is_b = np.zeros(28, dtype=bool)
-    is_b[_PAIR_B] = True
-    for bb in range(nb):  # (nb ≈ nl / 4096 steps, each vectorised over a block's 28 B values)
-        c = bb * B + j[None, :] - beta  # (28, B): the contact of each value of the block
-        ok = (c >= 0) & (c < nl)
-        cc = np.where(ok, c, 0)
-        slot = np.where(ok, S[k, cc], -1)
-        src = k * (B + 1) + j[None, :] + 1 - beta
-        twin_a = is_a[:, None] & (c >= 1)  # paired with its β twin of contact c - 1
-        twin_b = is_b[:, None] & (c <= nl - 2)  # the β twin (its value read with the α one)
-        single = (slot >= 0) & ~twin_a & ~twin_b
-        pair = (slot >= 0) & twin_a
-        out1.append((slot[single], src[single]))
-        kb = np.zeros(28, dtype=np.int64)
-        kb[_PAIR_A] = _PAIR_B
-        srcb = kb[:, None] * (B + 1) + j[None, :]
-        out2.append((slot[pair], src[pair], srcb[pair]))
-        n1[bb], n2[bb] = out1[-1][0].size, out2[-1][0].size
-    slot1 = np.concatenate([x[0] for x in out1]).astype(sdt)
-    src1 = np.concatenate([x[1] for x in out1]).astype(sdt)
-    slot2 = np.concatenate([x[0] for x in out2]).astype(sdt)
-    src2a = np.concatenate([x[1] for x in out2]).astype(sdt)
-    src2b = np.concatenate([x[2] for x in out2]).astype(sdt)
-    bound1 = np.concatenate([[0], np.cumsum(n1)])
-    bound2 = np.concatenate([[0], np.cumsum(n2)])
+    # G[b, k, j]: the slot of value j of entry k in block b (contact bB + j, or bB + j - 1
+    # for β), from S shifted by one column and cut into blocks: views, no index arrays
+    pad = np.full((28, nb * B + 1), -1, dtype=sdt)
+    pad[:, 1 : nl + 1] = S
+    del S
+    beta = np.arange(28) >= 14
+    G = np.where(beta[:, None, None], pad[:, : nb * B].reshape(28, nb, B),
+                 pad[:, 1 : nb * B + 1].reshape(28, nb, B)).transpose(1, 0, 2)
+    del pad
+    kk = np.arange(28)[None, :, None]
+    c = (np.arange(nb) * B)[:, None, None] + np.arange(B)[None, None, :] - beta[None, :, None]
+    is_a = np.isin(kk, _PAIR_A)
+    twin_a = is_a & (c >= 1)  # paired with its β twin of contact c - 1
+    twin_b = np.isin(kk, _PAIR_B) & (c <= nl - 2)  # the β twin (read with the α one)
+    del c
+    have = G >= 0
+    single = have & ~twin_a & ~twin_b
+    pair = have & twin_a
+    del have, twin_a, twin_b
+    src = np.broadcast_to((kk * (B + 1) + np.arange(B)[None, None, :] + 1 - beta[None, :, None]), G.shape)
+    kb = np.zeros(28, dtype=np.int64)
+    kb[_PAIR_A] = _PAIR_B
+    srcb = np.broadcast_to(kb[None, :, None] * (B + 1) + np.arange(B)[None, None, :], G.shape)
+    slot1, src1 = G[single], src[single].astype(sdt)
+    slot2, src2a, src2b = G[pair], src[pair].astype(sdt), srcb[pair].astype(sdt)
+    bound1 = np.concatenate([[0], np.cumsum(np.count_nonzero(single.reshape(nb, -1), axis=1))])
+    bound2 = np.concatenate([[0], np.cumsum(np.count_nonzero(pair.reshape(nb, -1), axis=1))])
     return slot1, src1, bound1, slot2, src2a, src2b, bound2

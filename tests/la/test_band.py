@@ -108,9 +108,14 @@ def random_layout(rng, kind: str) -> Layout:
     return Layout(xp=xp, radius=R, nodes=nodes, hat_end=hat_end, tilde_end=tilde_end, fe_radius=4 * R)
 
 
+@pytest.mark.parametrize("block", [4096, 5])
 @pytest.mark.parametrize("kind", ["full", "partial", "window"])
 @pytest.mark.parametrize("seed", range(6))
-def test_random_layouts_have_the_same_system_from_the_band(monkeypatch, kind, seed):
+def test_random_layouts_have_the_same_system_from_the_band(monkeypatch, kind, seed, block):
+    """(block 5: the refill's blocks of contacts are many, as at scale)"""
+    from mpdem_petsc.system import contactmap
+
+    monkeypatch.setattr(contactmap, "_BLOCK", block)
     rng = np.random.default_rng(100 * seed + len(kind))
     lay = random_layout(rng, kind)
     qhat = tuple(rng.choice([0.0, 0.3, 0.5], 3))  # q̂ = 0: B̂ element rows not assembled
