@@ -155,10 +155,9 @@ def _slot_sums(slots, values, nnz: int):
     if ms.size:
         many = mult[slots] > 1
         s = slots[many]
-        where = np.zeros(nnz, dtype=slots.dtype)
-        where[ms] = np.arange(ms.size, dtype=slots.dtype)
-        w, v = where[s], values[many]
-        del s, where
+        mult[ms] = np.arange(ms.size)  # (the counts, read: now each shared slot's number)
+        w, v = mult[s], values[many]
+        del s, mult
         acc = np.zeros(ms.size, dtype=np.longdouble)
         # by layers: each slot's first remaining contribution (in contribution order) is
         # added, so every sum is sequential in contribution order, as `_SlotSums` sums a run
