@@ -1,8 +1,11 @@
 """The matrices of the augmented system x = [P, Ď, Z] in storage order: L (the linear rows)
 and the Jacobians J = L + contact tangents, distributed by rows (each rank its owned rows).
 
-One CSR pattern (`la.aij.csr_pattern`) of every contribution: L's blocks
-(`system.operators.constraint_parts`) and the contact rows (`system.contactmap.ContactJacobian`).  It is the
+One CSR pattern of every contribution: L's blocks (`system.operators.constraint_parts`) and
+the contact rows (`system.contactmap.ContactJacobian`), in serial from the band
+(`la.band.band_pattern`: every contribution's slot from its (row, col), no sort; the contact
+slots laid out by `ContactJacobian.bind_slots`), in parallel by the sort (`la.aij.csr_pattern`,
+also the serial path's test oracle: tests/la/test_band.py).  It is the
 Jacobian's, fixed for the whole scene; L's is the part L reaches (`Pattern.part`).  L is
 assembled once; a Jacobian's values start as L's and only its contact slots are refilled
 (`SystemMatrices.fill`).  `system.problem.CoupledProblem` owns one and hands its matrices to SNES / TS.
@@ -14,6 +17,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from mpdem_petsc.la.aij import AIJ, csr_pattern
+from mpdem_petsc.la.band import band_pattern
 from mpdem_petsc.system.contactmap import ContactJacobian, Kinematics
 
 __all__ = ["SystemMatrices"]
@@ -23,6 +27,10 @@ class SystemMatrices:
     """L and the Jacobians of a coupled problem (module docstring), built from the
     constraint parts (`system.operators.constraint_parts`: logical triplets, one block at a time)
     and, with contacts (``Nc`` > 0), the contact map and this rank's share of it."""
+
+    #: serial: the pattern from the band (`la.band.band_pattern`, no sort); False: always the
+    #: generic sort (`la.aij.csr_pattern`, the test oracle; the parallel path today)
+    BAND = True
 
     def __init__(self, dm, parts, contact_map, contacts, Nc: int, comm):
         self.dofmap, self.comm = dm, comm
@@ -44,14 +52,17 @@ class SystemMatrices:
         if self.cjac is not None:
             blocks += self.cjac.contributions()
         vals = np.concatenate(vals) if vals else np.zeros(0)
-        pat = csr_pattern(blocks, dm.nloc, r0, values=vals, keep_from=nL)
+        pat = self._band(blocks, vals, nL) if self.BAND and not parallel else None
+        if pat is None:
+            pat = csr_pattern(blocks, dm.nloc, r0, values=vals, keep_from=nL)
+            if self.cjac is not None:
+                order, oslot = pat.order, pat.order_slot
+                pat = pat._replace(order=None, order_slot=None)
+                self.cjac.bind(order, oslot)
+                del order, oslot
         del blocks, vals
         self._J_overlap = None
         if self.cjac is not None:
-            order, oslot = pat.order, pat.order_slot
-            pat = pat._replace(order=None, order_slot=None)
-            self.cjac.bind(order, oslot)
-            del order, oslot
             # a contact slot where L has a value too (none in the scenes: contact forces land
             # on free particle, free FE and Z rows, L's particle columns are elsewhere)
             cs = self.cjac.slots()
@@ -72,6 +83,17 @@ class SystemMatrices:
         self._J_template = pat.summed
         del pat
         self._jacobians: list = []
+
+    def _band(self, blocks, vals, nL):
+        """The pattern from the band with the contact slots bound, or None (then the sort)."""
+        got = band_pattern(blocks, self.dofmap.nloc, self.dofmap.r0, values=vals,
+                           keep_from=nL if self.cjac is not None else None)
+        if got is None:
+            return None
+        pat, kept = got
+        if self.cjac is not None and not self.cjac.bind_slots(kept):
+            return None
+        return pat
 
     def create_jacobian(self) -> PETSc.Mat:
         """A new Jacobian matrix (the pattern of every contribution) holding L; `fill_jacobian`
