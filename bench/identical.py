@@ -127,10 +127,11 @@ folders: 27 of the 28 HDF5 files, both figures, the TOML, XDMF and print-scene f
 identical byte for byte (the files themselves, not only their contents); what differs is only
 the wall times of the logs and of the truth comparison's stdout (with its speed-up ratio), and
 in ``window_k0.h5`` the run folder's path (2 above).  No attribute holds a date, a host or a
-wall time.  Issue 21's move (7e4fa80, and 81b756b, 654fbd5, ab0f5ea, a835424 after it, and
-3a8cebc with issue 22's band pattern) against e56386d: every file and run identical, besides the ignored ``scene_file`` paths (presets/ →
-scene/presets/), the calibration TOML's header command (``mpdem_petsc.calibrate`` →
-``mpdem_petsc calibrate``) and, from ab0f5ea, the page its note cites (5).
+wall time.  Issue 21's move (7e4fa80; 81b756b, 654fbd5, ab0f5ea, a835424 after it; 3a8cebc
+with issue 22's band pattern) against e56386d: every file and run identical, besides the
+ignored ``scene_file`` paths (presets/ → scene/presets/), the calibration TOML's header command
+(``mpdem_petsc.calibrate`` → ``mpdem_petsc calibrate``) and, from ab0f5ea, the page its note
+cites (5).
 """
 
 from __future__ import annotations
