@@ -1,0 +1,454 @@
+"""Issue 22, item 2: the arrays of global length every rank holds, measured, and the
+per-rank layout formulas of docs/design/per-rank.md checked against the global code.
+
+    mpiexec -n 2 python bench/global_arrays.py inventory N [--dynamic STEPS] [--no-trace]
+        builds `Simulation` of the full overlap (N particles, (N-1)//5 elements, one load
+        step) on every rank, walks every numpy array reachable from the simulation, its
+        problems, solvers, results (and, during a dynamic run, the integrator) after the
+        set-up, at the end of the static solve and after the dynamic run's steps; prints one
+        table per phase: attribute path, dtype, shape, bytes on each rank, the global count
+        it matches (Np, Nc, Ne, n, ...) and where it was allocated (tracemalloc: the first
+        frame in mpdem_petsc), with the ranks' VmRSS/VmHWM.  Hold ``flock /tmp/big.lock``
+        at 10⁶.
+    python bench/global_arrays.py layout [NMAX]
+        the arithmetic per-rank ranges (co-ranking of the merged position sequences) against
+        `system.dofmap.spatial_order` and `system.contactmap.localize` for the full, partial,
+        window and string layouts, N = 11 … NMAX (default 10⁴), 1 … 4 ranks.
+
+Nothing here is imported by the package; the numbers go into docs/design/per-rank.md.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import sys
+import time
+import tracemalloc
+from collections import defaultdict
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+sys.path.insert(0, ROOT)
+
+
+# ---------------------------------------------------------------------------------- memory
+def proc_status() -> dict:
+    """VmRSS and VmHWM of this process [MB]."""
+    out = {}
+    with open("/proc/self/status") as f:
+        for ln in f:
+            if ln.startswith(("VmRSS", "VmHWM")):
+                k, v = ln.split(":")
+                out[k] = int(v.split()[0]) / 1024.0
+    return out
+
+
+def _site(arr) -> str:
+    """Where ``arr``'s data was allocated: the innermost frame in mpdem_petsc (tracemalloc)."""
+    if not tracemalloc.is_tracing():
+        return "-"
+    tb = tracemalloc.get_object_traceback(arr)
+    if tb is None:
+        return "?"
+    frames = list(tb)[::-1]  # a Traceback runs from the oldest frame to the most recent
+    for fr in frames:
+        if "mpdem_petsc" in fr.filename:
+            return f"{fr.filename.split('mpdem_petsc/')[-1]}:{fr.lineno}"
+    fr = frames[0]
+    return f"{os.path.basename(fr.filename)}:{fr.lineno}"
+
+
+def _root_array(a):
+    while isinstance(a.base, np.ndarray):
+        a = a.base
+    return a
+
+
+def walk(roots: dict) -> list:
+    """Every ndarray reachable from ``roots`` ({name: object}) through attributes, dicts,
+    lists and tuples of mpdem_petsc objects: (path, array).  Views are reported once, by
+    the path that reaches their largest buffer first."""
+    from petsc4py import PETSc
+
+    seen: set[int] = set()
+    out = []
+
+    def rec(obj, path, depth):
+        if depth > 14 or id(obj) in seen:
+            return
+        if isinstance(obj, np.ndarray):
+            seen.add(id(obj))
+            if obj.dtype != object:
+                out.append((path, obj))
+            return
+        if isinstance(obj, (str, bytes, int, float, complex, bool, type(None), PETSc.Object, type)) \
+                or callable(obj) and not hasattr(obj, "__dict__"):
+            return
+        seen.add(id(obj))
+        if isinstance(obj, dict):
+            for k, v in list(obj.items()):
+                rec(v, f"{path}[{k!r}]" if not isinstance(k, int) else f"{path}[*]", depth + 1)
+            return
+        if isinstance(obj, (list, tuple, set, frozenset)):
+            for v in list(obj):
+                rec(v, f"{path}[*]", depth + 1)
+            return
+        mod = type(obj).__module__ or ""
+        if not (mod.startswith("mpdem_petsc") or mod == "__main__"):
+            return
+        attrs = dict(vars(obj)) if hasattr(obj, "__dict__") else {}
+        for s in getattr(type(obj), "__slots__", ()):
+            if hasattr(obj, s):
+                attrs[s] = getattr(obj, s)
+        for k, v in attrs.items():
+            rec(v, f"{path}.{k}", depth + 1)
+
+    for name, obj in roots.items():
+        rec(obj, name, 0)
+    return out
+
+
+def global_counts(pb) -> dict:
+    """The global counts an array of global length has as a dimension (name: value)."""
+    dm = pb.dofmap
+    c = {"Np": dm.Np, "Nc": pb.Nc, "Ne": dm.Ne, "Ne+1": dm.Ne + 1, "nP=3Np": dm.nP, "nD": dm.nD, "nZ": dm.nZ,
+         "n": dm.n, "T (contact entries)": int(pb.contact_map.row.size), "6Nc": 6 * pb.Nc, "2Ne+1": 2 * dm.Ne + 1,
+         "Np+1": dm.Np + 1}
+    return {k: v for k, v in c.items() if v > 64}
+
+
+def classify(shape, counts) -> str:
+    for d in shape:
+        for k, v in counts.items():
+            if d == v:
+                return k
+    return ""
+
+
+def table(pairs, counts, rank) -> list:
+    """Rows (path with list indices as [*], dtype, shape, bytes, global kind, site), views of
+    an array already listed left out; same path summed."""
+    buf_seen: set[int] = set()
+    rows = {}
+    for path, a in sorted(pairs, key=lambda pa: -pa[1].nbytes):
+        r = _root_array(a)
+        key = id(r)
+        if key in buf_seen:
+            continue
+        buf_seen.add(key)
+        nb = int(r.nbytes) if r.flags.owndata else int(a.nbytes)
+        p = re.sub(r"\[\*\](\[\*\])*", "[*]", path)
+        kind = classify(a.shape, counts)
+        if p in rows:
+            rows[p]["bytes"] += nb
+            rows[p]["count"] += 1
+        else:
+            rows[p] = dict(path=p, dtype=str(a.dtype), shape=list(a.shape), bytes=nb, kind=kind, site=_site(r),
+                           count=1, owns=bool(r.flags.owndata))
+    return sorted(rows.values(), key=lambda r: -r["bytes"])
+
+
+def frame_roots(skip_self=True) -> dict:
+    """Locals of the mpdem_petsc frames on the stack (temporaries of a solve in progress)."""
+    roots = {}
+    f = sys._getframe(1)
+    while f is not None:
+        fn = f.f_code.co_filename
+        if "mpdem_petsc" in fn:
+            where = f"{fn.split('mpdem_petsc/')[-1]}:{f.f_code.co_name}"
+            for k, v in f.f_locals.items():
+                roots[f"<{where}>.{k}"] = v
+        f = f.f_back
+    return roots
+
+
+def inventory(N: int, dyn_steps: int, trace: bool):
+    if trace:
+        tracemalloc.start(12)
+    from mpi4py import MPI
+    from petsc4py import PETSc  # noqa: F401
+
+    from mpdem_petsc.scene.resolve import resolve
+    from mpdem_petsc.simulation import Simulation
+
+    comm = MPI.COMM_WORLD
+    rank, size = comm.Get_rank(), comm.Get_size()
+    over = dict(particles=N, elements=(N - 1) // 5, load_steps=1, allow_large_deformation=True)
+    params = resolve("full", over, where="argument")
+    report = {"N": N, "ranks": size, "phases": {}}
+
+    def record(phase, roots, pb):
+        t = time.perf_counter()
+        rows = table(walk(roots), global_counts(pb), rank)
+        st = proc_status()
+        glob = sum(r["bytes"] for r in rows if r["kind"])
+        allb = sum(r["bytes"] for r in rows)
+        traced = tracemalloc.get_traced_memory() if tracemalloc.is_tracing() else (0, 0)
+        report["phases"][phase] = dict(rows=rows, global_bytes=glob, all_bytes=allb, rss=st,
+                                       traced_mb=[x / 2**20 for x in traced], walk_s=time.perf_counter() - t)
+
+    t0 = time.perf_counter()
+    sim = Simulation(params)
+    report["setup_s"] = time.perf_counter() - t0
+    pb = sim.problems[0]
+    report["counts"] = global_counts(pb)
+    report["local"] = dict(r0=pb.dofmap.r0, r1=pb.dofmap.r1, nloc=pb.dofmap.nloc, nl=int(pb.contacts.contacts.size))
+    record("setup", {"sim": sim}, pb)
+    seen_step = []
+
+    def on_step(results):
+        if not seen_step:
+            seen_step.append(1)
+            record("static (in the solve, after step 1)", {"sim": sim, "results": results, **frame_roots()}, pb)
+
+    res = sim.solve(on_step=on_step, write=False)
+    record("static (solved, results frozen)", {"sim": sim, "results": res}, pb)
+    sim.destroy()
+    del res
+    if dyn_steps:
+        p2 = resolve("full", dict(over, dynamics=True), where="argument")
+        sim = Simulation(p2, petsc={"ts_max_steps": dyn_steps})
+        pb = sim.problems[0]
+        frames = []
+
+        def on_frame(results):
+            frames.append(1)
+            if len(frames) == 2:  # a frame after the first step
+                record("dynamic (in the run)", {"sim": sim, "results": results, **frame_roots()}, pb)
+
+        res = sim.solve(on_step=on_frame, write=False)
+        if len(frames) < 2:
+            record("dynamic (run done)", {"sim": sim, "results": res}, pb)
+        sim.destroy()
+    report["final_rss"] = proc_status()
+    allr = comm.gather(report, root=0)
+    if rank == 0:
+        out = os.environ.get("GA_JSON", os.path.join(HERE, f"global_arrays_{N}_{size}.json"))
+        with open(out, "w") as f:
+            json.dump(allr, f, indent=1)
+        print_inventory(allr)
+
+
+def _mb(b):
+    return f"{b / 2**20:9.1f}"
+
+
+def print_inventory(allr, top=25):
+    r0 = allr[0]
+    print(f"\n## N = {r0['N']} on {r0['ranks']} ranks (full overlap, elements (N-1)//5): set-up "
+          f"{r0['setup_s']:.1f} s on rank 0")
+    print("global counts: " + ", ".join(f"{k} {v}" for k, v in r0["counts"].items()))
+    print("owned rows: " + "; ".join(f"rank {i}: [{r['local']['r0']}, {r['local']['r1']}) contacts {r['local']['nl']}"
+                                      for i, r in enumerate(allr)))
+    for phase in r0["phases"]:
+        ph = [r["phases"][phase] for r in allr]
+        print(f"\n### {phase}")
+        print("rank | global-length arrays MB | all arrays MB | VmRSS MB | VmHWM MB | traced MB (cur, peak)")
+        for i, p in enumerate(ph):
+            print(f"{i} | {_mb(p['global_bytes'])} | {_mb(p['all_bytes'])} | {p['rss']['VmRSS']:.0f} | "
+                  f"{p['rss']['VmHWM']:.0f} | {p['traced_mb'][0]:.0f}, {p['traced_mb'][1]:.0f}")
+        per = defaultdict(lambda: [0] * len(allr))
+        meta = {}
+        for i, p in enumerate(ph):
+            for row in p["rows"]:
+                per[row["path"]][i] += row["bytes"]
+                meta.setdefault(row["path"], row)
+        print("\n| path | dtype | shape (rank 0) | matches | " + " | ".join(f"MB r{i}" for i in range(len(allr)))
+              + " | allocated at |")
+        print("|---|---|---|---|" + "---:|" * len(allr) + "---|")
+        ranked = sorted(per.items(), key=lambda kv: -max(kv[1]))
+        glob = [kv for kv in ranked if meta[kv[0]]["kind"]][:top]
+        loc = [kv for kv in ranked if not meta[kv[0]]["kind"]][:8]
+        for path, b in glob + [("(rank-local or unmatched, largest)", None)] + loc:
+            if b is None:
+                print(f"| {path} | | | | " + " | " * len(allr) + " |")
+                continue
+            m = meta[path]
+            shp = "×".join(str(s) for s in m["shape"]) + (f" (×{m['count']})" if m["count"] > 1 else "")
+            print(f"| `{path}` | {m['dtype']} | {shp} | {m['kind'] or '-'} | "
+                  + " | ".join(_mb(x).strip() for x in b) + f" | {m['site']} |")
+
+
+# ---------------------------------------------------------------------------------- layout
+def ownership(n: int, size: int, rank: int):
+    """PETSc's default split of n rows (PetscSplitOwnership): the first n % size ranks one more."""
+    q, m = divmod(n, size)
+    r0 = rank * q + min(rank, m)
+    return r0, r0 + q + (rank < m)
+
+
+class Sequences:
+    """The three sorted key sequences whose merge is the storage order (per-rank.md §3),
+    each element computed on demand from N, R and the mesh, with the floats of the global
+    code: P dofs (x_i, 2, 3i+c), Ď dofs (node or middle position, 1, oD+j), Z (the D̂ dof's
+    position, 0, oZ+k).  Nothing of global length is built."""
+
+    def __init__(self, Np, R, mesh_segments, hat_node, clamp_right):
+        self.Np, self.D2 = Np, 2.0 * R
+        # mesh: a list of (start, stop, elements) np.linspace pieces, concatenated (the window
+        # joins an arange piece start + h·k: given as ("arange", start, h, count))
+        self.segments = mesh_segments
+        self.Ne = sum(s[-1] for s in mesh_segments) - (len(mesh_segments) - 1) * 0 if mesh_segments else 0
+        self.nP, self.nD = 3 * Np, (4 * self.Ne + 3 if self.Ne else 0)
+        # D̂ dofs: corner nodes 0 … hat_node and middles of elements 0 … hat_node-1, the clamped
+        # node's dofs left out: dofs 0 … 4·hat_node+2 (the clamp at the last node, if hat_node = Ne)
+        if self.Ne and hat_node is not None:
+            nz = 4 * hat_node + 3
+            if clamp_right and hat_node == self.Ne:
+                nz -= 3
+            self.nZ = nz
+        else:
+            self.nZ = 0
+        self.oD, self.oZ = self.nP, self.nP + self.nD
+        self.n = self.oZ + self.nZ
+        self.len = (self.nP, self.nD, self.nZ)
+
+    def node(self, k):
+        """Corner node k (the global code's float)."""
+        for seg in self.segments:
+            if seg[0] == "arange":
+                _, start, h, cnt = seg
+                if k < cnt:
+                    return start + h * float(k)
+                k -= cnt
+            else:
+                start, stop, ne = seg
+                if k <= ne:
+                    if k == ne:
+                        return stop
+                    return float(k) * ((stop - start) / ne) + start
+                k -= ne + 1
+        raise IndexError(k)
+
+    def fe_pos(self, j):
+        k, c = divmod(j, 4)
+        return self.node(k) if c < 3 else 0.5 * (self.node(k) + self.node(k + 1))
+
+    def key(self, q, j):
+        if q == 0:
+            return (self.D2 * float(j // 3), 2, j)
+        if q == 1:
+            return (self.fe_pos(j), 1, self.oD + j)
+        return (self.fe_pos(j), 0, self.oZ + j)  # the k-th D̂ dof is FE dof k (see __init__)
+
+    def count_below(self, q, key):
+        """Number of elements of sequence q with a key < ``key`` (binary search, O(log n))."""
+        lo, hi = 0, self.len[q]
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if self.key(q, mid) < key:
+                lo = mid + 1
+            else:
+                hi = mid
+        return lo
+
+    def storage_index(self, q, j):
+        k = self.key(q, j)
+        return sum(self.count_below(p, k) for p in range(3))
+
+    def split(self, s):
+        """(i_P, i_D, i_Z): how many elements of each sequence lie in storage [0, s)."""
+        out = []
+        for q in range(3):
+            lo, hi = 0, self.len[q]
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if self.storage_index(q, mid) < s:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            out.append(lo)
+        return tuple(out)
+
+    def local_order(self, r0, r1):
+        """Logical indices of storage rows r0 … r1-1, from the three owned index ranges."""
+        a, b = self.split(r0), self.split(r1)
+        keys = []
+        for q in range(3):
+            for j in range(a[q], b[q]):
+                keys.append(self.key(q, j))
+        keys.sort()
+        return np.array([k[2] for k in keys], dtype=np.int64), a, b
+
+
+def _layouts(N):
+    """(name, Layout, Sequences) of the four layouts at N particles."""
+    from mpdem_petsc.scene import geometry as g
+    from mpdem_petsc.model.regions import Layout
+
+    R = 0.005
+    out = []
+    Ne = max(1, (N - 1) // 5)
+    fb = g.full(N, R)
+    lay = Layout(xp=g.string(N, R), radius=R, nodes=g.mesh(fb.mesh_start, fb.mesh_end, Ne), coupled=True)
+    out.append(("full", lay, Sequences(N, R, [(fb.mesh_start, fb.mesh_end, Ne)], Ne, True)))
+    pb_ = g.partial(N, R)
+    lay = Layout(xp=g.string(N, R), radius=R, nodes=g.mesh(pb_.mesh_start, pb_.mesh_end, 4), coupled=True,
+                 hat_end=pb_.hat_end, tilde_end=pb_.tilde_end, fe_radius=0.05)
+    out.append(("partial", lay, Sequences(N, R, [(pb_.mesh_start, pb_.mesh_end, 4)], 1, True)))
+    if N >= 30:
+        W = N - 13  # window + overlap spheres = N
+        tot = 2 * N
+        w = g.window(W, tot, R)
+        lay = Layout(xp=g.string(w.particles, R), radius=R, nodes=w.nodes, coupled=True, hat_end=w.regions.hat_end,
+                     tilde_end=w.regions.tilde_end, fe_radius=0.05)
+        h = 4 * 2 * R
+        segs = [("arange", w.regions.mesh_start, h, 2), (w.regions.tilde_end, w.regions.mesh_end, 2)]
+        out.append(("window", lay, Sequences(w.particles, R, segs, 1, True)))
+    lay = Layout(xp=g.string(N, R), radius=R, nodes=np.zeros(0), coupled=False, fix_last_particle=True)
+    out.append(("string", lay, Sequences(N, R, [], None, True)))
+    return out
+
+
+def check_layout(nmax: int):
+    from mpdem_petsc.system.dofmap import fe_dof_roles, spatial_order
+
+    sizes = sorted({11, 12, 21, 31, 51, 101, 257, 1001, 4096 + 1, nmax} | set(range(11, 40)))
+    sizes = [n for n in sizes if n <= nmax]
+    checked, bad = 0, []
+    t = time.perf_counter()
+    for N in sizes:
+        for name, lay, seq in _layouts(N):
+            if lay.n_elements != seq.Ne:
+                bad.append((name, N, "Ne"))
+                continue
+            nD = 4 * lay.n_elements + 3 if lay.n_elements else 0
+            role = fe_dof_roles(lay) if lay.n_elements else np.zeros(0, np.int64)
+            hat = np.nonzero(role == 0)[0]
+            if hat.size != seq.nZ or not np.array_equal(hat, np.arange(seq.nZ)):
+                bad.append((name, N, "hat_dofs"))
+                continue
+            if lay.n_elements and not all(seq.node(k) == lay.nodes[k] for k in range(lay.nodes.size)):
+                bad.append((name, N, "nodes"))
+                continue
+            perm = spatial_order(lay, nD, hat)
+            order = np.empty_like(perm)
+            order[perm] = np.arange(perm.size)
+            for size in range(1, 5):
+                for rank in range(size):
+                    r0, r1 = ownership(seq.n, size, rank)
+                    loc, a, b = seq.local_order(r0, r1)
+                    checked += 1
+                    if not np.array_equal(loc, order[r0:r1]):
+                        bad.append((name, N, size, rank))
+    dt = time.perf_counter() - t
+    print(f"layout formulas: {checked} (layout, N, ranks, rank) cases, N in {sizes[0]}..{sizes[-1]}, "
+          f"{len(bad)} mismatches {bad[:5]} ({dt:.1f} s)")
+    return not bad
+
+
+if __name__ == "__main__":
+    cmd = sys.argv[1] if len(sys.argv) > 1 else "layout"
+    if cmd == "inventory":
+        N = int(float(sys.argv[2]))
+        dyn = int(sys.argv[sys.argv.index("--dynamic") + 1]) if "--dynamic" in sys.argv else 0
+        inventory(N, dyn, "--no-trace" not in sys.argv)
+    elif cmd == "print":
+        with open(sys.argv[2]) as f:
+            print_inventory(json.load(f))
+    else:
+        sys.exit(0 if check_layout(int(float(sys.argv[2])) if len(sys.argv) > 2 else 10**4) else 1)
