@@ -80,6 +80,11 @@ def walk(roots: dict) -> list:
     def rec(obj, path, depth):
         if depth > 14 or id(obj) in seen:
             return
+        if isinstance(obj, PETSc.Object):
+            seen.add(id(obj))
+            if obj.handle:
+                out.append((path, obj))
+            return
         if isinstance(obj, np.ndarray):
             seen.add(id(obj))
             if obj.dtype != object:
@@ -117,7 +122,10 @@ def global_counts(pb) -> dict:
     dm = pb.dofmap
     c = {"Np": dm.Np, "Nc": pb.Nc, "Ne": dm.Ne, "Ne+1": dm.Ne + 1, "nP=3Np": dm.nP, "nD": dm.nD, "nZ": dm.nZ,
          "n": dm.n, "T (contact entries)": int(pb.contact_map.row.size), "6Nc": 6 * pb.Nc, "2Ne+1": 2 * dm.Ne + 1,
-         "Np+1": dm.Np + 1}
+         "Np+1": dm.Np + 1, "nP+nD (a frame)": dm.nP + dm.nD}
+    if pb.projection is not None:
+        c["nnz N_QD (projection)"] = int(pb.projection._Nop.values.size)
+        c["nnz M (projection)"] = int(pb.projection._Mop.values.size)
     return {k: v for k, v in c.items() if v > 64}
 
 
@@ -129,11 +137,66 @@ def classify(shape, counts) -> str:
     return ""
 
 
+def _mat_bytes(M) -> int:
+    """PETSc's own storage of an AIJ matrix, estimated: 8 + 4 bytes per allocated nonzero and
+    4 per row (PETSc's ``memory`` info is 0 without -malloc_log).  A SeqAIJ made on numpy
+    arrays (`la.aij.AIJ`) shares the arrays the walk lists: counted twice."""
+    from petsc4py import PETSc
+
+    info = M.getInfo(PETSc.Mat.InfoType.LOCAL)
+    return int(12 * info["nz_allocated"] + 4 * (M.getLocalSize()[0] + 1))
+
+
+def _petsc_row(path, o, counts):
+    """A PETSc Vec or Mat (or a KSP's factor) as a row: local bytes, global kind when its
+    local size is a global count (a sequential object of global length)."""
+    from petsc4py import PETSc
+
+    p = re.sub(r"\[\*\](\[\*\])*", "[*]", path)
+    try:
+        if isinstance(o, PETSc.KSP):
+            pc = o.getPC()
+            if pc.getType() not in ("lu", "cholesky"):
+                return None
+            F = pc.getFactorMatrix()
+            if not F.handle:
+                return None
+            return dict(path=p + " (LU factor)", dtype="PETSc " + F.getType(), shape=list(F.getLocalSize()),
+                        bytes=_mat_bytes(F),
+                        kind=classify(F.getLocalSize(), counts) if o.getComm().getSize() == 1 else "", site="PETSc",
+                        count=1, owns=True)
+        if isinstance(o, PETSc.Vec):
+            nl = o.getLocalSize()
+            return dict(path=p, dtype="PETSc Vec", shape=[nl], bytes=8 * nl,
+                        kind=classify((nl,), counts) if o.getComm().getSize() == 1 else "", site="PETSc", count=1,
+                        owns=True)
+        if isinstance(o, PETSc.Mat):
+            (ml, nl), _ = o.getLocalSize(), None
+            kind = classify((ml,), counts) if o.getComm().getSize() == 1 else ""
+            # AIJ on numpy arrays: its values are the arrays the walk lists; PETSc's "memory"
+            # counts what PETSc itself allocated
+            on_arrays = o.getComm().getSize() == 1 and path.endswith(".mat")  # `la.aij.AIJ` (AS-8)
+            return dict(path=p, dtype="PETSc " + o.getType(), shape=[ml, nl], bytes=0 if on_arrays else _mat_bytes(o),
+                        kind=kind, site="PETSc, on the numpy arrays listed" if on_arrays else "PETSc (12 B/nz)",
+                        count=1, owns=True)
+    except PETSc.Error:
+        return None
+    return None
+
+
 def table(pairs, counts, rank) -> list:
     """Rows (path with list indices as [*], dtype, shape, bytes, global kind, site), views of
     an array already listed left out; same path summed."""
     buf_seen: set[int] = set()
     rows = {}
+    from petsc4py import PETSc
+
+    petsc = [(p, o) for p, o in pairs if isinstance(o, PETSc.Object)]
+    pairs = [(p, a) for p, a in pairs if isinstance(a, np.ndarray)]
+    for path, o in petsc:
+        row = _petsc_row(path, o, counts)
+        if row is not None and row["path"] not in rows:
+            rows[row["path"]] = row
     for path, a in sorted(pairs, key=lambda pa: -pa[1].nbytes):
         r = _root_array(a)
         key = id(r)
@@ -375,6 +438,32 @@ class Sequences:
         return np.array([k[2] for k in keys], dtype=np.int64), a, b
 
 
+def local_contacts(seq, lay, a, b):
+    """The contacts whose force reaches an owned row, from the owned index ranges only
+    (P dofs [a0, b0), Ď dofs [a1, b1), Z [a2, b2)): a free particle's contacts ε = i - 1, i;
+    a ghost's contacts when an owned Ď or Z row is one of its element's seven dofs (the
+    interpolation's rows; exact zeros of N are dropped by the global code, so this may be a
+    superset at a ghost on a node)."""
+    from mpdem_petsc.model.regions import FREE_DE, FREE_HAT, GHOST
+
+    Nc = seq.Np - 1
+    out = set()
+    for i in range(a[0] // 3, -(-b[0] // 3)):
+        if lay.particle_role[i] in (FREE_DE, FREE_HAT):  # (elementwise from x_i and the bounds)
+            out.update(c for c in (i - 1, i) if 0 <= c < Nc)
+    els = set()
+    for q in (1, 2):
+        for j in range(a[q], b[q]):
+            k, c = divmod(j, 4)
+            els.update(e for e in ((k, k - 1) if c < 3 else (k,)) if 0 <= e < seq.Ne)
+    for e in els:
+        x0, x1 = seq.node(e), seq.node(e + 1)
+        for i in range(max(0, int(x0 // seq.D2) - 1), min(seq.Np, int(x1 // seq.D2) + 2)):
+            if lay.particle_role[i] == GHOST and x0 <= seq.D2 * i <= x1:
+                out.update(c for c in (i - 1, i) if 0 <= c < Nc)
+    return out
+
+
 def _layouts(N):
     """(name, Layout, Sequences) of the four layouts at N particles."""
     from mpdem_petsc.scene import geometry as g
@@ -404,12 +493,26 @@ def _layouts(N):
     return out
 
 
+def _contact_map(lay, perm):
+    """The global code's ContactMap of a layout (serial DofMap; the oracle)."""
+    from mpdem_petsc.model.regions import GHOST
+    from mpdem_petsc.system.contactmap import build_contact_map
+    from mpdem_petsc.system.dofmap import DofMap
+    from mpdem_petsc.system.operators import Triplets, interpolation_triplets
+
+    dm = DofMap(lay)
+    assert np.array_equal(dm.perm, perm)
+    G = interpolation_triplets(lay, roles=(GHOST,)) if dm.Ne else Triplets.empty()
+    return build_contact_map(dm, dm.Np - 1, lay.contact_weights((0.65, 0.5, 0.5)), G)
+
+
 def check_layout(nmax: int):
     from mpdem_petsc.system.dofmap import fe_dof_roles, spatial_order
 
     sizes = sorted({11, 12, 21, 31, 51, 101, 257, 1001, 4096 + 1, nmax} | set(range(11, 40)))
     sizes = [n for n in sizes if n <= nmax]
     checked, bad = 0, []
+    ccheck, extra = [0], [0]
     t = time.perf_counter()
     for N in sizes:
         for name, lay, seq in _layouts(N):
@@ -426,6 +529,7 @@ def check_layout(nmax: int):
                 bad.append((name, N, "nodes"))
                 continue
             perm = spatial_order(lay, nD, hat)
+            cmap = _contact_map(lay, perm) if lay.n_particles > 1 else None
             order = np.empty_like(perm)
             order[perm] = np.arange(perm.size)
             for size in range(1, 5):
@@ -435,10 +539,110 @@ def check_layout(nmax: int):
                     checked += 1
                     if not np.array_equal(loc, order[r0:r1]):
                         bad.append((name, N, size, rank))
+                    if cmap is not None:
+                        own = (perm[cmap.row] >= r0) & (perm[cmap.row] < r1)
+                        want = set(np.unique(cmap.contact[own]).tolist())
+                        got = local_contacts(seq, lay, a, b)
+                        ccheck[0] += 1
+                        if got != want:
+                            extra[0] += len(got - want)
+                            if want - got:
+                                bad.append((name, N, size, rank, "contacts missing", sorted(want - got)[:3]))
     dt = time.perf_counter() - t
     print(f"layout formulas: {checked} (layout, N, ranks, rank) cases, N in {sizes[0]}..{sizes[-1]}, "
-          f"{len(bad)} mismatches {bad[:5]} ({dt:.1f} s)")
+          f"{len(bad)} mismatches {bad[:5]} ({dt:.1f} s); contact sets: {ccheck[0]} cases, "
+          f"{extra[0]} contacts more than the global code's in total (ghosts on a node)")
     return not bad
+
+
+# ---------------------------------------------------------------------------------- output
+def _split_copy(src, dst_dir, stem, ranks, counts):
+    """Rewrite the results file ``src`` as ``ranks`` piece files (each with its contiguous
+    share of every per-entity axis, as a rank would write it) and a file ``stem``.h5 whose
+    per-entity datasets are HDF5 virtual datasets over the pieces (relative file names);
+    everything else (attributes, per-step arrays) is copied.  Returns the master's path."""
+    import h5py
+
+    master = os.path.join(dst_dir, stem + ".h5")
+    pieces = [h5py.File(os.path.join(dst_dir, f"{stem}.r{r}.h5"), "w") for r in range(ranks)]
+    with h5py.File(src, "r") as h, h5py.File(master, "w", libver="latest") as m:
+        for k, v in h.attrs.items():
+            m.attrs[k] = v
+
+        def visit(name, obj):
+            if isinstance(obj, h5py.Group):
+                g = m.require_group(name)
+                for k, v in obj.attrs.items():
+                    g.attrs[k] = v
+                return
+            data = obj[()]
+            axis = next((a for a, d in enumerate(obj.shape) if d in counts), None)
+            if axis is None or obj.shape[axis] < ranks:
+                m.create_dataset(name, data=data)
+            else:
+                n = obj.shape[axis]
+                layout = h5py.VirtualLayout(shape=obj.shape, dtype=obj.dtype)
+                for r in range(ranks):
+                    a, b = ownership(n, ranks, r)
+                    sl = [slice(None)] * obj.ndim
+                    sl[axis] = slice(a, b)
+                    part = data[tuple(sl)]
+                    pieces[r].create_dataset(name, data=part)
+                    layout[tuple(sl)] = h5py.VirtualSource(f"{stem}.r{r}.h5", name, shape=part.shape)
+                m.create_virtual_dataset(name, layout)
+            for k, v in obj.attrs.items():
+                m[name].attrs[k] = v
+
+        h.visititems(visit)
+    for f in pieces:
+        f.close()
+    return master
+
+
+def _same(a, b, path=""):
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k], f"{path}/{k}") for k in a)
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.array_equal(np.asarray(a), np.asarray(b))
+    return a == b
+
+
+def check_vds(scene="fig9", N=None):
+    """The current readers (`plot.static.read_results`, `io.results.read_parameters`, h5py)
+    on a results file and on its per-rank pieces stitched by a virtual dataset, read from
+    another working directory: the same arrays."""
+    import tempfile
+
+    import h5py
+
+    from mpdem_petsc import solve
+    from mpdem_petsc.io.results import read_parameters
+    from mpdem_petsc.plot.static import read_results
+
+    d = tempfile.mkdtemp(prefix="vds_")
+    out = os.path.join(d, "one.h5")
+    over = {} if N is None else dict(particles=N, elements=(N - 1) // 5, load_steps=2)
+    res = solve(scene, output=out, **over)
+    run = res.runs[0]
+    counts = {run.Np, run.Np - 1, run.Ne, run.Ne + 1} - {0, -1}
+    sub = os.path.join(d, "stitched")
+    os.makedirs(sub)
+    master = _split_copy(out, sub, "vds", 2, counts)
+    here = os.getcwd()
+    os.chdir(tempfile.gettempdir())  # the sources are found beside the master, not in the cwd
+    try:
+        a, b = read_results(out), read_results(master)
+        with h5py.File(out) as h1, h5py.File(master) as h2:
+            ok = _same(a, b) and read_parameters(h1) == read_parameters(h2)
+            names = []
+            h1.visititems(lambda n, o: names.append(n) if isinstance(o, h5py.Dataset) else None)
+            ok = ok and all(np.array_equal(h1[n][()], h2[n][()]) for n in names)
+            virtual = [n for n in names if h2[n].is_virtual]
+    finally:
+        os.chdir(here)
+    print(f"VDS check ({scene}{'' if N is None else f', N = {N}'}): {len(names)} datasets, {len(virtual)} virtual "
+          f"over 2 piece files, readers agree: {ok}; h5py {h5py.version.version}, HDF5 {h5py.version.hdf5_version}")
+    return ok
 
 
 if __name__ == "__main__":
@@ -447,6 +651,9 @@ if __name__ == "__main__":
         N = int(float(sys.argv[2]))
         dyn = int(sys.argv[sys.argv.index("--dynamic") + 1]) if "--dynamic" in sys.argv else 0
         inventory(N, dyn, "--no-trace" not in sys.argv)
+    elif cmd == "vds":
+        sys.exit(0 if check_vds(*(sys.argv[2:3] or ["fig9"]),
+                                *([int(float(sys.argv[3]))] if len(sys.argv) > 3 else [])) else 1)
     elif cmd == "print":
         with open(sys.argv[2]) as f:
             print_inventory(json.load(f))
