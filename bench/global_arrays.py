@@ -229,6 +229,78 @@ def frame_roots(skip_self=True) -> dict:
     return roots
 
 
+#: (module, attribute) of the functions and methods whose transient peak is measured; a
+#: function imported by name is patched where it is used
+PROBES = (
+    ("mpdem_petsc.simulation", "build_runs"),
+    ("mpdem_petsc.system.problem", "CoupledProblem.__init__"),
+    ("mpdem_petsc.system.problem", "DofMap.__init__"),
+    ("mpdem_petsc.system.problem", "L2Projection.__init__"),
+    ("mpdem_petsc.system.problem", "fe_stiffness_blocks"),
+    ("mpdem_petsc.system.problem", "interpolation_triplets"),
+    ("mpdem_petsc.system.problem", "build_contact_map"),
+    ("mpdem_petsc.system.problem", "localize"),
+    ("mpdem_petsc.system.problem", "constraint_parts"),
+    ("mpdem_petsc.system.problem", "SystemMatrices.__init__"),
+    ("mpdem_petsc.system.matrices", "csr_pattern"),
+    ("mpdem_petsc.system.matrices", "ContactJacobian.__init__"),
+    ("mpdem_petsc.system.problem", "DifferenceRows.__init__"),
+    ("mpdem_petsc.system.problem", "IncrementalState.__init__"),
+    ("mpdem_petsc.static.solver", "Solver.__init__"),
+    ("mpdem_petsc.static.solver", "Solver.solve_increment"),
+    ("mpdem_petsc.static.continuation", "LoadStepper.initial_guess"),
+    ("mpdem_petsc.system.problem", "CoupledProblem.formFunction"),
+    ("mpdem_petsc.system.problem", "CoupledProblem.formJacobian"),
+    ("mpdem_petsc.system.problem", "CoupledProblem.rebase"),
+    ("mpdem_petsc.simulation", "RunResult.freeze"),
+    ("mpdem_petsc.simulation", "TimeIntegrator.__init__"),
+    ("mpdem_petsc.dynamic.integrator", "TimeIntegrator.run"),
+    ("mpdem_petsc.dynamic.recorder", "Recorder.monitor_step"),
+)
+_PEAKS: dict = {}
+_STACK: list = []
+
+
+def _probe(name, f):
+    """``f`` recording the peak of traced memory above its entry (and what it keeps)."""
+    import functools
+
+    @functools.wraps(f)
+    def g(*a, **k):
+        cur, pk = tracemalloc.get_traced_memory()
+        if _STACK:
+            _STACK[-1][1] = max(_STACK[-1][1], pk)
+        tracemalloc.reset_peak()
+        _STACK.append([cur, 0])
+        try:
+            return f(*a, **k)
+        finally:
+            cur2, pk2 = tracemalloc.get_traced_memory()
+            start, inner = _STACK.pop()
+            peak = max(pk2, inner)
+            rec = _PEAKS.setdefault(name, [0, 0, 0])
+            rec[0] = max(rec[0], peak - start)
+            rec[1] += cur2 - start
+            rec[2] += 1
+            if _STACK:
+                _STACK[-1][1] = max(_STACK[-1][1], peak)
+            tracemalloc.reset_peak()
+    return g
+
+
+def install_probes():
+    import importlib
+
+    for modname, attr in PROBES:
+        mod = importlib.import_module(modname)
+        owner, _, meth = attr.partition(".")
+        if meth:
+            cls = getattr(mod, owner)
+            setattr(cls, meth, _probe(attr, getattr(cls, meth)))
+        else:
+            setattr(mod, owner, _probe(attr, getattr(mod, owner)))
+
+
 def inventory(N: int, dyn_steps: int, trace: bool):
     if trace:
         tracemalloc.start(12)
@@ -240,6 +312,8 @@ def inventory(N: int, dyn_steps: int, trace: bool):
 
     comm = MPI.COMM_WORLD
     rank, size = comm.Get_rank(), comm.Get_size()
+    if trace:
+        install_probes()
     over = dict(particles=N, elements=(N - 1) // 5, load_steps=1, allow_large_deformation=True)
     params = resolve("full", over, where="argument")
     report = {"N": N, "ranks": size, "phases": {}}
@@ -288,6 +362,7 @@ def inventory(N: int, dyn_steps: int, trace: bool):
             record("dynamic (run done)", {"sim": sim, "results": res}, pb)
         sim.destroy()
     report["final_rss"] = proc_status()
+    report["peaks"] = {k: v for k, v in _PEAKS.items()}
     allr = comm.gather(report, root=0)
     if rank == 0:
         out = os.environ.get("GA_JSON", os.path.join(HERE, f"global_arrays_{N}_{size}.json"))
@@ -307,6 +382,17 @@ def print_inventory(allr, top=25):
     print("global counts: " + ", ".join(f"{k} {v}" for k, v in r0["counts"].items()))
     print("owned rows: " + "; ".join(f"rank {i}: [{r['local']['r0']}, {r['local']['r1']}) contacts {r['local']['nl']}"
                                       for i, r in enumerate(allr)))
+    if r0.get("peaks"):
+        print("\n### transient peaks (tracemalloc: the largest peak of traced memory above a call's entry, "
+              "and what all its calls kept)")
+        print("| function | calls | " + " | ".join(f"peak MB r{i} | kept MB r{i}" for i in range(len(allr))) + " |")
+        print("|---|---:|" + "---:|---:|" * len(allr))
+        for name, v in sorted(r0["peaks"].items(), key=lambda kv: -kv[1][0]):
+            cells = []
+            for r in allr:
+                pv = r["peaks"].get(name, [0, 0, 0])
+                cells += [f"{pv[0] / 2**20:.1f}", f"{pv[1] / 2**20:.1f}"]
+            print(f"| `{name}` | {v[2]} | " + " | ".join(cells) + " |")
     for phase in r0["phases"]:
         ph = [r["phases"][phase] for r in allr]
         print(f"\n### {phase}")
