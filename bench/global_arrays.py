@@ -641,6 +641,51 @@ def check_layout(nmax: int):
     return not bad
 
 
+# ---------------------------------------------------------------------------------- projection
+def check_projection(sizes=(10001, 100001)):
+    """The L2 projection's M (field D̂) solved by CG instead of the replicated LU: iterations
+    to 1e-14 with Jacobi and with block Jacobi (4 blocks, LU each: what 4 ranks' own rows
+    would give), and the difference from the LU solution (a random right-hand side)."""
+    from petsc4py import PETSc
+
+    from mpdem_petsc.scene.resolve import resolve
+    from mpdem_petsc.simulation import Simulation
+
+    for N in sizes:
+        sim = Simulation(resolve("full", dict(particles=N, elements=(N - 1) // 5, load_steps=1), where="argument"))
+        proj = sim.problems[0].projection
+        M = proj.M
+        b = M.createVecLeft()
+        b.setRandom(PETSc.Random().create(comm=PETSc.COMM_SELF))
+        x_lu = M.createVecRight()
+        proj.ksp.solve(b, x_lu)
+        out = []
+        for pc, blocks in (("jacobi", 0), ("bjacobi", 4)):
+            ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
+            ksp.setOperators(M)
+            ksp.setType("cg")
+            ksp.getPC().setType(pc)
+            if blocks:
+                PETSc.Options().setValue("gaproj_pc_bjacobi_local_blocks", blocks)
+                PETSc.Options().setValue("gaproj_sub_ksp_type", "preonly")
+                PETSc.Options().setValue("gaproj_sub_pc_type", "lu")
+                ksp.setOptionsPrefix("gaproj_")
+                ksp.setFromOptions()
+            ksp.setTolerances(rtol=1e-14, atol=0.0, max_it=5000)
+            ksp.setComputeEigenvalues(True)
+            ksp.setUp()
+            x = M.createVecRight()
+            ksp.solve(b, x)
+            ev = ksp.computeEigenvalues()
+            x.axpy(-1.0, x_lu)
+            out.append(f"{pc}{'(' + str(blocks) + ' blocks, LU)' if blocks else ''}: {ksp.getIterationNumber()} its, "
+                       f"|x - x_LU|/|x_LU| = {x.norm() / x_lu.norm():.1e}, "
+                       f"cond ≈ {abs(ev).max() / abs(ev).min():.1f}")
+            ksp.destroy()
+        print(f"projection M at N = {N} (nZ = {M.getSize()[0]}): " + "; ".join(out))
+        sim.destroy()
+
+
 # ---------------------------------------------------------------------------------- output
 def _split_copy(src, dst_dir, stem, ranks, counts):
     """Rewrite the results file ``src`` as ``ranks`` piece files (each with its contiguous
@@ -737,6 +782,8 @@ if __name__ == "__main__":
         N = int(float(sys.argv[2]))
         dyn = int(sys.argv[sys.argv.index("--dynamic") + 1]) if "--dynamic" in sys.argv else 0
         inventory(N, dyn, "--no-trace" not in sys.argv)
+    elif cmd == "projection":
+        check_projection(tuple(int(float(a)) for a in sys.argv[2:]) or (10001, 100001))
     elif cmd == "vds":
         sys.exit(0 if check_vds(*(sys.argv[2:3] or ["fig9"]),
                                 *([int(float(sys.argv[3]))] if len(sys.argv) > 3 else [])) else 1)
