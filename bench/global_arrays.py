@@ -334,6 +334,14 @@ def inventory(N: int, dyn_steps: int, trace: bool):
     pb = sim.problems[0]
     report["counts"] = global_counts(pb)
     report["local"] = dict(r0=pb.dofmap.r0, r1=pb.dofmap.r1, nloc=pb.dofmap.nloc, nl=int(pb.contacts.contacts.size))
+    ip, ix = pb.jacobian_pattern
+    rows = np.repeat(np.arange(pb.dofmap.r0, pb.dofmap.r1), np.diff(ip))
+    d = ix.astype(np.int64) - rows
+    ghosts = np.unique(ix[(ix < pb.dofmap.r0) | (ix >= pb.dofmap.r1)])
+    report["local"].update(band=[int(d.min()), int(d.max())], ghost_columns=int(ghosts.size),
+                           ghost_below=int(np.count_nonzero(ghosts < pb.dofmap.r0)),
+                           gathered_particle_dofs=int(pb.contacts.gathered.size))
+    del rows, d
     record("setup", {"sim": sim}, pb)
     seen_step = []
 
@@ -369,10 +377,52 @@ def inventory(N: int, dyn_steps: int, trace: bool):
         with open(out, "w") as f:
             json.dump(allr, f, indent=1)
         print_inventory(allr)
+        summary(allr)
 
 
 def _mb(b):
     return f"{b / 2**20:9.1f}"
+
+
+#: holder groups of the summary: (label, regular expression on the path)
+GROUPS = (
+    ("layout (Layout: xp, roles, regions, nodes, q̃)", r"layout\."),
+    ("dof map (perm, roles, zidx, hat_dofs)", r"dofmap\."),
+    ("contact map (global entries)", r"contact_map\."),
+    ("projection (N, M, M's LU, work vectors)", r"projection\."),
+    ("element operators (K_blocks, difference rows)", r"K_blocks|difference_rows"),
+    ("base state and load (base_x, base_s, b)", r"state\.base_|\.b$|problems\[\*\]\.b\b"),
+    ("dynamics (masses, energies, recorder, frames)", r"mass\.|energies|recorder|_prev|frames"),
+    ("static results (step states, frozen arrays)", r"^results\.|_solve\.steps"),
+)
+
+
+def summary(allr) -> None:
+    """MB of global-length arrays per holder group, phase and rank."""
+    r0 = allr[0]
+    print(f"\n### summary: global-length arrays by holder, MB per rank (N = {r0['N']}, {r0['ranks']} ranks)")
+    phases = list(r0["phases"])
+    print("| holder | " + " | ".join(phases) + " |")
+    print("|---|" + "---:|" * len(phases))
+    for label, rx in GROUPS + (("other", None),):
+        cells = []
+        for ph in phases:
+            vals = []
+            for r in allr:
+                tot = 0
+                for row in r["phases"][ph]["rows"]:
+                    if not row["kind"]:
+                        continue
+                    hit = [lb for lb, x in GROUPS if re.search(x, row["path"])]
+                    if (rx is None and not hit) or (rx is not None and hit and hit[0] == label):
+                        tot += row["bytes"]
+                vals.append(tot / 2**20)
+            cells.append("/".join(f"{v:.1f}" for v in vals))
+        print(f"| {label} | " + " | ".join(cells) + " |")
+    tot = ["/".join(f"{r['phases'][ph]['global_bytes'] / 2**20:.1f}" for r in allr) for ph in phases]
+    hwm = ["/".join(f"{r['phases'][ph]['rss']['VmHWM']:.0f}" for r in allr) for ph in phases]
+    print("| **all global-length arrays** | " + " | ".join(tot) + " |")
+    print("| VmHWM (peak RSS) so far | " + " | ".join(hwm) + " |")
 
 
 def print_inventory(allr, top=25):
@@ -382,6 +432,11 @@ def print_inventory(allr, top=25):
     print("global counts: " + ", ".join(f"{k} {v}" for k, v in r0["counts"].items()))
     print("owned rows: " + "; ".join(f"rank {i}: [{r['local']['r0']}, {r['local']['r1']}) contacts {r['local']['nl']}"
                                       for i, r in enumerate(allr)))
+    if "band" in r0["local"]:
+        print("Jacobian band (col - row) and ghost columns: " + "; ".join(
+            f"rank {i}: band {r['local']['band']}, {r['local']['ghost_columns']} ghost columns "
+            f"({r['local']['ghost_below']} below r0), {r['local']['gathered_particle_dofs']} particle dofs gathered"
+            for i, r in enumerate(allr)))
     if r0.get("peaks"):
         print("\n### transient peaks (tracemalloc: the largest peak of traced memory above a call's entry, "
               "and what all its calls kept)")
@@ -789,6 +844,8 @@ if __name__ == "__main__":
                                 *([int(float(sys.argv[3]))] if len(sys.argv) > 3 else [])) else 1)
     elif cmd == "print":
         with open(sys.argv[2]) as f:
-            print_inventory(json.load(f))
+            allr = json.load(f)
+        print_inventory(allr)
+        summary(allr)
     else:
         sys.exit(0 if check_layout(int(float(sys.argv[2])) if len(sys.argv) > 2 else 10**4) else 1)
