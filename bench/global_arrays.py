@@ -605,6 +605,20 @@ def local_contacts(seq, lay, a, b):
     return out
 
 
+def local_elements(seq, a, b):
+    """The elements with an owned Ď or Z row among their seven dofs, from the ranges: an FE
+    dof interval [lo, hi) touches elements ⌊lo/4⌋ − [lo mod 4 < 3] … ⌊(hi − 1)/4⌋ (a corner
+    dof belongs to the elements on both sides of its node), clipped to [0, Ne)."""
+    out = set()
+    for q in (1, 2):
+        lo, hi = a[q], b[q]
+        if hi > lo and seq.Ne:
+            e0 = lo // 4 - (1 if lo % 4 < 3 else 0)
+            e1 = (hi - 1) // 4
+            out.update(range(max(e0, 0), min(e1, seq.Ne - 1) + 1))
+    return out
+
+
 def _layouts(N):
     """(name, Layout, Sequences) of the four layouts at N particles."""
     from mpdem_petsc.scene import geometry as g
@@ -653,7 +667,7 @@ def check_layout(nmax: int):
     sizes = sorted({11, 12, 21, 31, 51, 101, 257, 1001, 4096 + 1, nmax} | set(range(11, 40)))
     sizes = [n for n in sizes if n <= nmax]
     checked, bad = 0, []
-    ccheck, extra = [0], [0]
+    ccheck, extra, echeck = [0], [0], [0]
     t = time.perf_counter()
     for N in sizes:
         for name, lay, seq in _layouts(N):
@@ -685,6 +699,15 @@ def check_layout(nmax: int):
                         want = set(np.unique(cmap.contact[own]).tolist())
                         got = local_contacts(seq, lay, a, b)
                         ccheck[0] += 1
+                    if lay.n_elements:
+                        edofs = 4 * np.arange(lay.n_elements)[:, None] + np.arange(7)
+                        own = ((perm[seq.oD + edofs] >= r0) & (perm[seq.oD + edofs] < r1)).any(axis=1)
+                        zd = np.where(edofs < seq.nZ, edofs, 0)
+                        zown = (perm[seq.oZ + zd] >= r0) & (perm[seq.oZ + zd] < r1) & (edofs < seq.nZ)
+                        want_e = set(np.flatnonzero(own | zown.any(axis=1)).tolist())
+                        echeck[0] += 1
+                        if local_elements(seq, a, b) != want_e:
+                            bad.append((name, N, size, rank, "elements"))
                         if got != want:
                             extra[0] += len(got - want)
                             if want - got:
@@ -692,7 +715,8 @@ def check_layout(nmax: int):
     dt = time.perf_counter() - t
     print(f"layout formulas: {checked} (layout, N, ranks, rank) cases, N in {sizes[0]}..{sizes[-1]}, "
           f"{len(bad)} mismatches {bad[:5]} ({dt:.1f} s); contact sets: {ccheck[0]} cases, "
-          f"{extra[0]} contacts more than the global code's in total (ghosts on a node)")
+          f"{extra[0]} contacts more than the global code's in total (ghosts on a node); element sets: "
+          f"{echeck[0]} cases")
     return not bad
 
 
