@@ -317,6 +317,7 @@ def inventory(N: int, dyn_steps: int, trace: bool):
     over = dict(particles=N, elements=(N - 1) // 5, load_steps=1, allow_large_deformation=True)
     params = resolve("full", over, where="argument")
     report = {"N": N, "ranks": size, "phases": {}}
+    out = os.environ.get("GA_JSON", os.path.join(HERE, f"global_arrays_{N}_{size}.json"))
 
     def record(phase, roots, pb):
         t = time.perf_counter()
@@ -327,6 +328,9 @@ def inventory(N: int, dyn_steps: int, trace: bool):
         traced = tracemalloc.get_traced_memory() if tracemalloc.is_tracing() else (0, 0)
         report["phases"][phase] = dict(rows=rows, global_bytes=glob, all_bytes=allb, rss=st,
                                        traced_mb=[x / 2**20 for x in traced], walk_s=time.perf_counter() - t)
+        report["peaks"] = {k: list(v) for k, v in _PEAKS.items()}
+        with open(f"{out}.rank{rank}", "w") as f:  # what a run killed later leaves (``print`` reads them)
+            json.dump(report, f)
 
     t0 = time.perf_counter()
     sim = Simulation(params)
@@ -373,7 +377,6 @@ def inventory(N: int, dyn_steps: int, trace: bool):
     report["peaks"] = {k: v for k, v in _PEAKS.items()}
     allr = comm.gather(report, root=0)
     if rank == 0:
-        out = os.environ.get("GA_JSON", os.path.join(HERE, f"global_arrays_{N}_{size}.json"))
         with open(out, "w") as f:
             json.dump(allr, f, indent=1)
         print_inventory(allr)
@@ -867,8 +870,16 @@ if __name__ == "__main__":
         sys.exit(0 if check_vds(*(sys.argv[2:3] or ["fig9"]),
                                 *([int(float(sys.argv[3]))] if len(sys.argv) > 3 else [])) else 1)
     elif cmd == "print":
-        with open(sys.argv[2]) as f:
-            allr = json.load(f)
+        if os.path.exists(sys.argv[2]):
+            with open(sys.argv[2]) as f:
+                allr = json.load(f)
+        else:  # the per-rank files of a run that did not finish
+            allr = []
+            while os.path.exists(f"{sys.argv[2]}.rank{len(allr)}"):
+                with open(f"{sys.argv[2]}.rank{len(allr)}") as f:
+                    allr.append(json.load(f))
+            for r in allr:
+                r.setdefault("setup_s", float("nan"))
         print_inventory(allr)
         summary(allr)
     else:
