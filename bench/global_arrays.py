@@ -428,6 +428,46 @@ def summary(allr) -> None:
     print("| VmHWM (peak RSS) so far | " + " | ".join(hwm) + " |")
 
 
+#: who reads the largest holders (from the source: the modules that use the attribute)
+READERS = {
+    "K_blocks": "`constraint_parts` (L's K_w rows), `postprocess.fe_force`, `system/energy.py`, `DifferenceRows`",
+    "difference_rows": "`IncrementalState._linear` (L·base in difference coordinates)",
+    "projection": "`LoadStepper.initial_guess` (D̂ of the guess), `postprocess.projected_fe_force`, "
+                  "`dynamic/driving.py` (consistent initial state)",
+    "contact_map": "`localize`, `ContactJacobian.__init__`, `postprocess.weighted_de_force`, `admissible`",
+    "dofmap.perm": "`to_storage`/`to_logical` (state, solver, dynamics), `localize`, `ContactJacobian`, `field_is`",
+    "dofmap.pdof_role": "`free_particle_dofs` (contact map), operators, `dynamic/driving.py`, `explicit`",
+    "state.base": "`IncrementalState.rebase`/`_linear`/`restore`, `LoadStepper`",
+    "problems[*].b": "`set_load` → `b_loc` (3 nonzeros), `postprocess.reduced_residual`",
+    "_frozen": "`io.results._write_run` (rank 0 writes; every rank holds them)",
+    "steps[*].x": "`RunResult.freeze`, the stepper's restarts",
+    "layout.": "operators, mass, the results writer, `studies/*`",
+}
+
+
+def markdown(allr, phase=None, top=10) -> None:
+    """The doc's blocks for a run: the summary, the largest holders of a phase with sites and
+    readers, and the transient peaks of rank 0."""
+    summary(allr)
+    r0 = allr[0]
+    phases = list(r0["phases"])
+    phase = phase or phases[-1]
+    rows = [r for r in r0["phases"][phase]["rows"] if r["kind"]]
+    print(f"\n### largest holders, {phase} (MB per rank, rank 0)")
+    print("| array | shape, dtype | MB | allocated at | read by |")
+    print("|---|---|---:|---|---|")
+    for r in rows[:top]:
+        who = next((v for k, v in READERS.items() if k in r["path"]), "")
+        shp = "×".join(str(x) for x in r["shape"]) + (f" (×{r['count']})" if r["count"] > 1 else "")
+        print(f"| `{r['path']}` | {shp} {r['dtype']} | {r['bytes'] / 2**20:.1f} | `{r['site']}` | {who} |")
+    if r0.get("peaks"):
+        print("\n### transient peaks, rank 0 (MB above entry; kept)")
+        print("| call | calls | peak MB | kept MB |")
+        print("|---|---:|---:|---:|")
+        for name, v in sorted(r0["peaks"].items(), key=lambda kv: -kv[1][0])[:top]:
+            print(f"| `{name}` | {v[2]} | {v[0] / 2**20:.0f} | {v[1] / 2**20:.0f} |")
+
+
 def print_inventory(allr, top=25):
     r0 = allr[0]
     print(f"\n## N = {r0['N']} on {r0['ranks']} ranks (full overlap, elements (N-1)//5): set-up "
@@ -869,7 +909,7 @@ if __name__ == "__main__":
     elif cmd == "vds":
         sys.exit(0 if check_vds(*(sys.argv[2:3] or ["fig9"]),
                                 *([int(float(sys.argv[3]))] if len(sys.argv) > 3 else [])) else 1)
-    elif cmd == "print":
+    elif cmd in ("print", "markdown"):
         if os.path.exists(sys.argv[2]):
             with open(sys.argv[2]) as f:
                 allr = json.load(f)
@@ -880,7 +920,10 @@ if __name__ == "__main__":
                     allr.append(json.load(f))
             for r in allr:
                 r.setdefault("setup_s", float("nan"))
-        print_inventory(allr)
-        summary(allr)
+        if cmd == "markdown":
+            markdown(allr, *sys.argv[3:4])
+        else:
+            print_inventory(allr)
+            summary(allr)
     else:
         sys.exit(0 if check_layout(int(float(sys.argv[2])) if len(sys.argv) > 2 else 10**4) else 1)
