@@ -707,7 +707,8 @@ def _contact_map(lay, perm):
 def check_layout(nmax: int):
     from mpdem_petsc.system.dofmap import fe_dof_roles, spatial_order
 
-    sizes = sorted({11, 12, 21, 31, 51, 101, 257, 1001, 4096 + 1, nmax} | set(range(11, 40)))
+    sizes = sorted({257, 1001, 4096 + 1, nmax} | set(range(11, 101))
+                   | {int(v) for v in np.geomspace(101, nmax, 30)})
     sizes = [n for n in sizes if n <= nmax]
     checked, bad = 0, []
     ccheck, extra, echeck = [0], [0], [0]
