@@ -332,6 +332,7 @@ def inventory(N: int, dyn_steps: int, trace: bool):
         with open(f"{out}.rank{rank}", "w") as f:  # what a run killed later leaves (``print`` reads them)
             json.dump(report, f)
 
+    report["rss_start"] = proc_status()  # imports, MPI and PETSc up, nothing built
     t0 = time.perf_counter()
     sim = Simulation(params)
     report["setup_s"] = time.perf_counter() - t0
@@ -473,6 +474,9 @@ def print_inventory(allr, top=25):
     print(f"\n## N = {r0['N']} on {r0['ranks']} ranks (full overlap, elements (N-1)//5): set-up "
           f"{r0['setup_s']:.1f} s on rank 0")
     print("global counts: " + ", ".join(f"{k} {v}" for k, v in r0["counts"].items()))
+    if "rss_start" in r0:
+        print("VmRSS before the set-up (imports, MPI, PETSc): "
+              + ", ".join(f"rank {i} {r['rss_start']['VmRSS']:.0f} MB" for i, r in enumerate(allr)))
     print("owned rows: " + "; ".join(f"rank {i}: [{r['local']['r0']}, {r['local']['r1']}) contacts {r['local']['nl']}"
                                       for i, r in enumerate(allr)))
     if "band" in r0["local"]:
