@@ -10,6 +10,10 @@ per-rank layout formulas of docs/design/per-rank.md checked against the global c
         it matches (Np, Nc, Ne, n, ...) and where it was allocated (tracemalloc: the first
         frame in mpdem_petsc), with the ranks' VmRSS/VmHWM.  Hold ``flock /tmp/big.lock``
         at 10⁶.
+    mpiexec -n 2 SCRATCH_VENV/bin/python bench/global_arrays.py h5mpi FILE.h5 [NP]
+        parallel HDF5 smoke test with an h5py built with MPI (per-rank.md §5)
+    python bench/global_arrays.py vds [SCENE [N]] | projection [N ...]
+        the readers on per-rank files stitched by a VDS; the projection's M by CG
     python bench/global_arrays.py layout [NMAX]
         the arithmetic per-rank ranges (co-ranking of the merged position sequences) against
         `system.dofmap.spatial_order` and `system.contactmap.localize` for the full, partial,
@@ -903,12 +907,37 @@ def check_vds(scene="fig9", N=None):
     return ok
 
 
+def h5mpi(path: str, Np: int = 1000001, S: int = 2):
+    """Parallel HDF5 smoke test (an h5py built with MPI, per-rank.md §5): every rank writes its
+    slab of one (S, Np, 3) dataset collectively; prints the time and the library versions."""
+    import h5py
+    from mpi4py import MPI
+
+    comm = MPI.COMM_WORLD
+    r, nr = comm.Get_rank(), comm.Get_size()
+    if not h5py.get_config().mpi:
+        raise SystemExit(f"h5py {h5py.version.version} (HDF5 {h5py.version.hdf5_version}) has no MPI")
+    a, b = ownership(Np, nr, r)
+    data = np.arange(a, b, dtype=float)[None, :, None] * np.ones((S, 1, 3))
+    t = time.perf_counter()
+    with h5py.File(path, "w", driver="mpio", comm=comm) as f:
+        ds = f.create_dataset("particles/q", (S, Np, 3), dtype="f8")
+        with ds.collective:
+            ds[:, a:b, :] = data
+    comm.Barrier()
+    if r == 0:
+        print(f"h5py {h5py.version.version}, HDF5 {h5py.version.hdf5_version}: {nr} ranks wrote ({S}, {Np}, 3) "
+              f"collectively in {time.perf_counter() - t:.2f} s")
+
+
 if __name__ == "__main__":
     cmd = sys.argv[1] if len(sys.argv) > 1 else "layout"
     if cmd == "inventory":
         N = int(float(sys.argv[2]))
         dyn = int(sys.argv[sys.argv.index("--dynamic") + 1]) if "--dynamic" in sys.argv else 0
         inventory(N, dyn, "--no-trace" not in sys.argv)
+    elif cmd == "h5mpi":
+        h5mpi(sys.argv[2], *(int(float(a)) for a in sys.argv[3:4]))
     elif cmd == "projection":
         check_projection(tuple(int(float(a)) for a in sys.argv[2:]) or (10001, 100001))
     elif cmd == "vds":
