@@ -325,6 +325,13 @@ def inventory(N: int, dyn_steps: int, trace: bool):
 
     def record(phase, roots, pb):
         t = time.perf_counter()
+        for i, sv in enumerate(getattr(roots.get("sim"), "solvers", ())):  # the python PC (SpikePC)
+            try:
+                pc = sv.snes.getKSP().getPC()
+                if pc.getType() == "python":
+                    roots[f"sim.solvers[{i}].pc(python)"] = pc.getPythonContext()
+            except Exception:  # noqa: BLE001 (a solver without a KSP yet)
+                pass
         rows = table(walk(roots), global_counts(pb), rank)
         st = proc_status()
         glob = sum(r["bytes"] for r in rows if r["kind"])
