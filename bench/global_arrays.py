@@ -7,9 +7,13 @@ per-rank layout formulas of docs/design/per-rank.md checked against the global c
         problems, solvers, results (and, during a dynamic run, the integrator) after the
         set-up, at the end of the static solve and after the dynamic run's steps; prints one
         table per phase: attribute path, dtype, shape, bytes on each rank, the global count
-        it matches (Np, Nc, Ne, n, ...) and where it was allocated (tracemalloc: the first
-        frame in mpdem_petsc), with the ranks' VmRSS/VmHWM.  Hold ``flock /tmp/big.lock``
-        at 10⁶.
+        it matches (Np, Nc, Ne, n, ...) and where it was allocated (tracemalloc: the
+        innermost frame in mpdem_petsc), with the ranks' VmRSS/VmHWM, the transient peaks of
+        the set-up's and the solve's calls, and a summary by holder; the JSON goes to
+        $GA_JSON (default: the temporary folder), one file per rank after every phase.
+        Hold ``flock /tmp/big.lock`` at 10⁶.
+    python bench/global_arrays.py print|markdown FILE.json [PHASE]
+        the tables again (markdown: the blocks of per-rank.md) from a run's JSON
     mpiexec -n 2 SCRATCH_VENV/bin/python bench/global_arrays.py h5mpi FILE.h5 [NP]
         parallel HDF5 smoke test with an h5py built with MPI (per-rank.md §5)
     python bench/global_arrays.py vds [SCENE [N]] | projection [N ...]
@@ -29,6 +33,7 @@ import os
 import re
 import sys
 import time
+import tempfile
 import tracemalloc
 from collections import defaultdict
 
@@ -321,7 +326,7 @@ def inventory(N: int, dyn_steps: int, trace: bool):
     over = dict(particles=N, elements=(N - 1) // 5, load_steps=1, allow_large_deformation=True)
     params = resolve("full", over, where="argument")
     report = {"N": N, "ranks": size, "phases": {}}
-    out = os.environ.get("GA_JSON", os.path.join(HERE, f"global_arrays_{N}_{size}.json"))
+    out = os.environ.get("GA_JSON", os.path.join(tempfile.gettempdir(), f"global_arrays_{N}_{size}.json"))
 
     def record(phase, roots, pb):
         t = time.perf_counter()
