@@ -65,10 +65,37 @@ def main(scene, N):
         A.mult(Xv, R)
         return float(np.max(np.abs(R.getArray() - b_full)) / (norm_A * np.max(np.abs(v)) + np.max(np.abs(b_full))))
 
+    rows = np.repeat(np.arange(n), np.diff(ai))
+
+    def residual_ld(v):  # b − A v with products and sums in extended precision
+        prod = av.astype(np.longdouble) * np.asarray(v, dtype=np.longdouble)[aj]
+        return b_full - np.bincount(rows, weights=prod.astype(np.float64), minlength=n) \
+            - np.bincount(rows, weights=(prod - prod.astype(np.float64)).astype(np.float64), minlength=n)
+
+    x_exact = x_ref.copy()  # iterative refinement of the serial LU's answer: exact to round-off
+    for _ in range(3):
+        bs.setArray(residual_ld(x_exact))
+        lu.apply(bs, xs)
+        x_exact = x_exact + xs.getArray()
+    scale = np.max(np.abs(x_exact))
     shifts = comm.tompi4py().allreduce(len(ctx.shifts))
     out = dict(backward=backward(x_all), backward_lu=backward(x_ref), shifts=shifts, reason=ctx.reason,
-               difference=float(np.max(np.abs(x_all - x_ref)) / np.max(np.abs(x_ref))))
+               difference=float(np.max(np.abs(x_all - x_ref)) / np.max(np.abs(x_ref))),
+               error=float(np.max(np.abs(x_all - x_exact)) / scale),
+               error_lu=float(np.max(np.abs(x_ref - x_exact)) / scale))
+    out.update(residual=float(np.max(np.abs(residual_ld(x_all))) / np.max(np.abs(b_full))))
+    if ctx.sub is not None:  # the structure the PC chose, for the test to check independently
+        sub = ctx.sub
+        per_rank = comm.tompi4py().gather((sub.nG, len(ctx.shifts), ctx.tidx.size, ctx.S.stored), root=0)
+        out.update(separators=[s.tolist() for s in sub.seps], ranges=[int(r) for r in J.getOwnershipRanges()],
+                   trailing=[q[0] for q in per_rank or []], rank_shifts=[q[1] for q in per_rank or []],
+                   message=[q[2] for q in per_rank or []], stored=[q[3] for q in per_rank or []])
     if comm.getRank() == 0:
+        # the Jacobian's edges across each rank boundary b (read from the whole matrix's pattern):
+        # (i, j) with i < b ≤ j, from a nonzero at (i, j) or (j, i)
+        lo, hi = np.minimum(rows, aj), np.maximum(rows, aj)
+        out["cross_edges"] = [np.unique(np.stack([lo, hi], 1)[(lo < b) & (hi >= b)], axis=0).tolist()
+                              for b in J.getOwnershipRanges()[1:-1]]
         print("SPIKE" + json.dumps(out))
     ksp.destroy()
     sim.destroy()

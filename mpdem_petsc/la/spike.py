@@ -53,6 +53,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from mpdem_petsc.la import seqaij
+from mpdem_petsc.la.blocktri import BlockTridiagonal
 from mpdem_petsc.la.petsc import logged
 from mpdem_petsc.la.substructure import Substructure
 
@@ -186,7 +187,8 @@ class SpikePC:
             if not self.sub.comm.allreduce(bool(ok), op=_mpi().LAND):
                 self._give_up(pc, P, "a local factorization failed its check")
                 return
-            self._schur()
+            if not self._schur():
+                self._give_up(pc, P, "a diagonal block of the separator system is singular")
 
     def _give_up(self, pc, P, why):
         self.reason = why
@@ -201,11 +203,7 @@ class SpikePC:
         ad = seqaij.csr(P.getDiagonalBlock())
         ad_vals = ad[2]
         self.bvals = sub.boundary_values(P)
-        null = _mpi().PROC_NULL
-        self.rvals = sub.comm.sendrecv(self.bvals[sub.send_src], dest=sub.rank + 1 if sub.rank + 1 < sub.size else null,
-                                       source=sub.rank - 1 if sub.rank > 0 else null)
-        if self.rvals is None:
-            self.rvals = np.zeros(0)
+        self.rvals = sub.received_values(self.bvals)
         w = self._window(P)
         B, rowmax = sub.window_block(ad, w)
         new = shifted_pivots(B, rowmax, self.shifts)
@@ -218,9 +216,9 @@ class SpikePC:
         if self.gamma is None:
             self.gamma = self._first_gamma()
         self._set_gamma()
-        self.S_own = np.zeros((sub.nGt, sub.nGt))
-        np.add.at(self.S_own, (sub.S_d.row, sub.S_d.col), ad_vals[sub.S_d.src])
-        np.add.at(self.S_own, (sub.S_b.row, sub.S_b.col), self.bvals[sub.S_b.src])
+        #: this rank's entries of A_GG: (separator row, separator column, value)
+        self.S_own = (np.concatenate([sub.S_d.row, sub.S_b.row]), np.concatenate([sub.S_d.col, sub.S_b.col]),
+                      np.concatenate([ad_vals[sub.S_d.src], self.bvals[sub.S_b.src]]))
 
     def _window(self, P: PETSc.Mat) -> int:
         """How many leading pivots to simulate: `WINDOW` past the first (nearly) zero diagonal
@@ -315,21 +313,26 @@ class SpikePC:
         r.destroy()
         return bool(err <= 1e-10)
 
-    def _schur(self):
-        """S over the separators and every rank's shift unknowns z: A_GG, the z rows' own −δ
-        (the true trailing block T₀) and −X_p of each rank, summed by one allreduce."""
+    def _schur(self) -> bool:
+        """S over the separators and every rank's shift unknowns z, in the blocks B_k = [G_k, z_k]
+        of `la.blocktri`: A_GG, the z rows' own −δ (the true trailing block T₀) and −X_p of
+        each rank, summed into the blocks on the root and factored there."""
         sub = self.sub
         nz = sub.comm.allgather(len(self.shifts))
-        first = sub.nGt + sum(nz[: sub.rank])
-        self.tidx = np.concatenate([sub.gidx, first + np.arange(nz[sub.rank])])
-        n = sub.nGt + sum(nz)
-        S = np.zeros((n, n))
-        S[: sub.nGt, : sub.nGt] = self.S_own
-        S[np.ix_(self.tidx, self.tidx)] -= self.X
-        zi = self.tidx[sub.nG:]
-        S[zi, zi] -= self.delta
-        self.S = np.empty_like(S)
-        sub.comm.Allreduce(S, self.S)
+        gsz = [s.size for s in sub.seps] + [0]
+        sizes = [g + z for g, z in zip(gsz, nz)]
+        off = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        blk = np.repeat(np.arange(sub.size), gsz)  # separator number → its block
+        s_index = off[blk] + np.arange(sub.nGt) - sub.sep_offsets[blk]  # separator number → S number
+        p = sub.rank
+        self.tidx = np.concatenate([s_index[sub.gidx], off[p] + gsz[p] + np.arange(nz[p])]).astype(np.int64)
+        self.own_pos = np.searchsorted(sub.gidx, sub.own_gidx)  # own separator rows' place in tidx
+        C = -self.X.copy()
+        C[sub.nG:, sub.nG:] -= np.diag(self.delta)
+        rows, cols, vals = self.S_own
+        self.S = BlockTridiagonal(sub.comm, sizes)
+        self.S.assemble(self.tidx, C, s_index[rows], s_index[cols], vals)
+        return self.S.factor()
 
     # ------------------------------------------------------------------ application
     def apply(self, pc: PETSc.PC, b: PETSc.Vec, x: PETSc.Vec):
@@ -345,20 +348,18 @@ class SpikePC:
         r[nI:] = 0.0
         self.lu.apply(self.rhs, self.sol)
         c = -(self.K @ self.sol.getArray(readonly=True)[nI:])
-        g = np.zeros(self.S.shape[0])
-        g[sub.own_gidx] = f[sub.own_g]
-        g[self.tidx] -= c
-        sub.comm.Allreduce(_mpi().IN_PLACE, g)
-        y = np.linalg.solve(self.S, g)
+        g = -c
+        g[self.own_pos] += f[sub.own_g]
+        y = self.S.solve(g)  # y at tidx
         r = self.rhs.getArray()
         for i, j, sl in sub.interior_runs:
             r[i:j] = f[sl]
-        r[nI:] = self.K @ y[self.tidx] + c
+        r[nI:] = self.K @ y + c
         self.lu.apply(self.rhs, self.sol)
         out, sol = x.getArray(), self.sol.getArray(readonly=True)
         for i, j, sl in sub.interior_runs:
             out[sl] = sol[i:j]
-        out[sub.own_g] = y[sub.own_gidx]
+        out[sub.own_g] = y[self.own_pos]
 
     # ------------------------------------------------------------------ the rest
     def view(self, pc: PETSc.PC, viewer: PETSc.Viewer):

@@ -38,7 +38,7 @@ from petsc4py import PETSc
 
 from mpdem_petsc.la import seqaij
 
-__all__ = ["SEntries", "LocalCSR", "index_runs", "Substructure", "MIN_INTERIOR"]
+__all__ = ["SEntries", "LocalCSR", "index_runs", "min_vertex_cover", "Substructure", "MIN_INTERIOR"]
 
 #: the smallest interior a rank may have (rows) for the substructured solve
 MIN_INTERIOR = 256
@@ -111,9 +111,58 @@ def index_runs(idx: np.ndarray) -> list[tuple[int, int, slice]]:
     return out
 
 
+def min_vertex_cover(edges: np.ndarray) -> np.ndarray:
+    """A minimum vertex cover of the bipartite graph with ``edges`` (k, 2) = (low, high) vertex
+    pairs (the two sides are disjoint sets of numbers): a maximum matching by augmenting paths
+    (Kuhn), then König's construction — Z = the low vertices left unmatched and all that
+    alternating paths reach from them; the cover is (low ∖ Z) ∪ (high ∩ Z), as many vertices
+    as the matching has edges.  Sorted; deterministic (the same edges give the same cover on
+    every rank)."""
+    edges = np.unique(np.asarray(edges, dtype=np.int64).reshape(-1, 2), axis=0)
+    if not edges.size:
+        return np.zeros(0, np.int64)
+    low = np.unique(edges[:, 0])
+    adj = {int(u): [int(v) for v in edges[edges[:, 0] == u, 1]] for u in low}
+    match_hi: dict[int, int] = {}
+
+    def augment(u, seen):
+        for v in adj[u]:
+            if v not in seen:
+                seen.add(v)
+                if v not in match_hi or augment(match_hi[v], seen):
+                    match_hi[v] = u
+                    return True
+        return False
+
+    for u in adj:
+        augment(u, set())
+    matched_lo = set(match_hi.values())
+    z_lo = [u for u in adj if u not in matched_lo]
+    seen_lo, seen_hi, stack = set(z_lo), set(), list(z_lo)
+    while stack:  # alternating paths: low → high by any edge, high → low by the matching
+        for v in adj[stack.pop()]:
+            if v not in seen_hi:
+                seen_hi.add(v)
+                w = match_hi.get(v)
+                if w is not None and w not in seen_lo:
+                    seen_lo.add(w)
+                    stack.append(w)
+    cover = [u for u in adj if u not in seen_lo] + sorted(seen_hi)
+    assert len(cover) == len(match_hi)
+    return np.array(sorted(cover), dtype=np.int64)
+
+
 def _proc_null():
 
     return MPI.PROC_NULL
+
+
+def _neighbour(comm, obj, up: bool):
+    """Send ``obj`` to the next rank (``up``) or the previous one and receive the other's."""
+    p, size = comm.rank, comm.size
+    nxt = p + 1 if p + 1 < size else _proc_null()
+    prv = p - 1 if p > 0 else _proc_null()
+    return comm.sendrecv(obj, dest=nxt if up else prv, source=prv if up else nxt)
 
 
 class Substructure:
@@ -133,35 +182,47 @@ class Substructure:
         bnd = _boundary_rows(P, r0, r1, n_off)
         self.brows = np.array(sorted(bnd), dtype=np.int64)
         self.bcols = [bnd[r] for r in self.brows]
-        low = np.unique(np.concatenate([c[c < r0] for c in self.bcols] + [np.zeros(0, np.int64)]))
-        up_rows = np.array([r for r, c in zip(self.brows, self.bcols) if (c >= r1).any()], dtype=np.int64)
-        lows = comm.allgather(low)
-        nxt = lows[self.rank + 1] if self.rank + 1 < self.size else np.zeros(0, np.int64)
-        mine = np.union1d(up_rows, nxt) if self.rank + 1 < self.size else np.zeros(0, np.int64)
+        b_rows = np.concatenate([np.full(c.size, r, np.int64) for r, c in zip(self.brows, self.bcols)]
+                                + [np.zeros(0, np.int64)])
+        b_cols = np.concatenate(self.bcols + [np.zeros(0, np.int64)])
+        up, down = b_cols >= r1, b_cols < r0
+        # the cross edges of the boundary with the next rank: (low vertex, high vertex), both
+        # directions of the pattern (mine upwards, the next rank's downwards)
+        got = _neighbour(comm, np.stack([b_cols[down], b_rows[down]], axis=1), up=False)
+        mine = np.zeros(0, np.int64)
+        if self.rank + 1 < self.size:
+            mine = min_vertex_cover(np.concatenate([np.stack([b_rows[up], b_cols[up]], axis=1), got]))
         self.seps = [np.asarray(s, dtype=np.int64) for s in comm.allgather(mine)][: self.size - 1]
-        reason = self._check(low, min_interior)
+        reason = self._check(min_interior)
         reasons = comm.allgather(reason)
         if any(reasons):
             return None, next(r for r in reasons if r)
         self._order()
-        self._sources(ia, ja)
+        self._sources(ia, ja, b_rows, b_cols)
         return self, None
 
-    def _check(self, low, min_interior):
+    def _check(self, min_interior):
         p, size = self.rank, self.size
-        own = self.seps[p] if p + 1 < size else np.zeros(0, np.int64)
-        if own.size and (own.min() < self.r0 or own.max() >= self.r1):
-            return "a separator reaches beyond its rank (too few rows per rank)"
         lo_ok, hi_ok = self.ranges[max(p - 1, 0)], self.ranges[min(p + 2, size)]
         if any((c < lo_ok).any() or (c >= hi_ok).any() for c in self.bcols):
             return "a rank is coupled to a rank that is not its neighbour (not banded)"
-        if p > 0 and not np.isin(low, self.seps[p - 1]).all():
-            return "a row reads columns of the previous rank outside the separator"
-        prev = self.seps[p - 1] if p > 0 else np.zeros(0, np.int64)
+        below = self.seps[p - 1] if p > 0 else np.zeros(0, np.int64)
+        above = self.seps[p] if p + 1 < size else np.zeros(0, np.int64)
+        if np.intersect1d(below, above).size:
+            return "two separators share an unknown (too few rows per rank)"
+        if (below.size and below.max() >= self.ranges[min(p + 2, size)]) or (above.size and above.min() < self.r0):
+            return "a separator reaches beyond its ranks (too few rows per rank)"
+        both = np.union1d(below, above)
         for r, c in zip(self.brows, self.bcols):
-            if np.isin(r, own) and ((c < self.r0) & ~np.isin(c, prev)).any():
-                return "a separator row reads the previous rank's interior"
-        n_int = self.nloc - own.size
+            remote = c[(c < self.r0) | (c >= self.r1)]
+            inner = remote[~np.isin(remote, both)]
+            if not np.isin(r, both):
+                if inner.size:
+                    return "an interior row reads another rank's columns outside the separators"
+            elif inner.size and not ((np.isin(r, below) and (inner < self.r0).all())
+                                     or (np.isin(r, above) and (inner >= self.r1).all())):
+                return "a separator row reads the interior of a rank it does not border"
+        n_int = self.nloc - int(np.isin(both, np.arange(self.r0, self.r1)).sum())
         if n_int < min_interior:
             return f"an interior of {n_int} rows (< {min_interior}): too few rows per rank"
         return None
@@ -171,28 +232,43 @@ class Substructure:
         p, size, r0 = self.rank, self.size, self.r0
         self.sep_offsets = np.concatenate([[0], np.cumsum([s.size for s in self.seps])]).astype(np.int64)
         self.nGt = int(self.sep_offsets[-1])
-        own_g = self.seps[p] if p + 1 < size else np.zeros(0, np.int64)
         self.gtop = self.seps[p - 1] if p > 0 else np.zeros(0, np.int64)
+        gbot = self.seps[p] if p + 1 < size else np.zeros(0, np.int64)
+        #: G = G_{p-1} ∪ G_p (global numbers, M's last nG rows in this order)
+        self.g_all = np.concatenate([self.gtop, gbot])
+        own = (self.g_all >= r0) & (self.g_all < self.r1)
         self.is_g = np.zeros(self.nloc, dtype=bool)
-        self.is_g[own_g - r0] = True
+        self.is_g[self.g_all[own] - r0] = True
         interior = np.flatnonzero(~self.is_g)
         # the last rank reversed: the rows beside G_{p-1} come last; a middle rank is coupled at
         # both ends and fills the columns of the separator its elimination starts beside
         # (`la.spike`, decision PA-4): it starts beside the smaller one
-        self.reversed = size > 1 and (p == size - 1 or (0 < p < size - 1 and own_g.size < self.gtop.size))
+        self.reversed = size > 1 and (p == size - 1 or (0 < p < size - 1 and gbot.size < self.gtop.size))
         if self.reversed:
             interior = interior[::-1]
-        self.nI, self.ntop, self.nG = interior.size, self.gtop.size, self.gtop.size + own_g.size
-        #: M position of every own row: interior ones first, own separator rows after G_{p-1}
+        self.nI, self.ntop, self.nG = interior.size, self.gtop.size, self.g_all.size
+        #: M position of every own row: interior ones first, own separator rows at their place in G
         self.lpos = np.empty(self.nloc, dtype=np.int64)
         self.lpos[interior] = np.arange(self.nI)
-        self.lpos[own_g - r0] = self.nI + self.ntop + np.arange(own_g.size)
-        self.interior, self.own_g = interior, own_g - r0  # local row numbers
+        self.lpos[self.g_all[own] - r0] = self.nI + np.flatnonzero(own)
+        self.interior, self.own_g = interior, self.g_all[own] - r0  # local row numbers
         self.interior_runs = index_runs(interior)
         first = self.sep_offsets[p - 1] if p > 0 else 0
         #: numbers in S of G = G_{p-1} ∪ G_p (M's last nG rows), and of the own separator rows
         self.gidx = np.arange(first, first + self.nG, dtype=np.int64)
-        self.own_gidx = self.gidx[self.ntop:]
+        self.own_gidx = self.gidx[own]
+
+    def g_position(self, cols) -> np.ndarray:
+        """The position in G (0 … nG−1) of global columns (-1: not in G)."""
+        cols = np.asarray(cols, dtype=np.int64)
+        order = np.argsort(self.g_all, kind="stable")
+        srt = self.g_all[order]
+        out = np.full(cols.shape, -1, dtype=np.int64)
+        if srt.size:
+            i = np.minimum(np.searchsorted(srt, cols), srt.size - 1)
+            hit = srt[i] == cols
+            out[hit] = order[i[hit]]
+        return out
 
     def sep_number(self, rows) -> np.ndarray:
         """The number in S of global separator rows (-1: not a separator row)."""
@@ -207,9 +283,9 @@ class Substructure:
         return out
 
     # ------------------------------------------------------------------ value sources
-    def _sources(self, ia, ja):
+    def _sources(self, ia, ja, b_rows, b_cols):
         """The entries of M outside the diagonal block, and the own entries of S."""
-        p, r0, r1, nI = self.rank, self.r0, self.r1, self.nI
+        r0, r1, nI = self.r0, self.r1, self.nI
         # own separator rows: their entries in own separator columns go to S
         g_rows = self.own_g
         ks = [np.arange(ia[a], ia[a + 1]) for a in g_rows]
@@ -218,31 +294,35 @@ class Substructure:
         gg = self.is_g[ja[ks]]
         self.S_d = SEntries(ks[gg], self.sep_number(r0 + rows_k[gg]), self.sep_number(r0 + ja[ks[gg]]))
         # boundary rows: entries in other ranks' columns, in `boundary_values` order
-        b_rows = np.concatenate([np.full(c.size, r, np.int64) for r, c in zip(self.brows, self.bcols)]
-                                + [np.zeros(0, np.int64)])
-        b_cols = np.concatenate(self.bcols + [np.zeros(0, np.int64)])
         remote = (b_cols < r0) | (b_cols >= r1)
         rsep, csep = self.sep_number(b_rows), self.sep_number(b_cols)
-        top_pos = np.searchsorted(self.gtop, b_cols)
-        to_m = remote & (rsep < 0)  # interior rows: columns of G_{p-1}
+        to_m = remote & (rsep < 0)  # interior rows: columns of G on the neighbours' side
         to_s = remote & (rsep >= 0) & (csep >= 0)
-        to_next = remote & (rsep >= 0) & (csep < 0)  # A_{G_p, I_{p+1}}: rank p+1's
+        to_up = remote & (rsep >= 0) & (csep < 0) & (b_cols >= r1)  # A_{G_p, I_{p+1}}: rank p+1's
+        to_down = remote & (rsep >= 0) & (csep < 0) & (b_cols < r0)  # A_{G_{p-1}, I_{p-1}}: rank p−1's
         self.S_b = SEntries(np.flatnonzero(to_s), rsep[to_s], csep[to_s])
-        self.send_src = np.flatnonzero(to_next)
+        self.send_up, self.send_down = np.flatnonzero(to_up), np.flatnonzero(to_down)
         #: the extra (row, col, kind, src) entries of M (kind 1 boundary, 2 received, 3 γ)
-        extra = [(self.lpos[b_rows[to_m] - r0], nI + top_pos[to_m], 1, np.flatnonzero(to_m))]
-        got = self.comm.sendrecv((b_rows[to_next], b_cols[to_next]),
-                                 dest=p + 1 if p + 1 < self.size else _proc_null(),
-                                 source=p - 1 if p > 0 else _proc_null())
-        self.n_recv = 0
-        if p > 0 and got is not None and got[0].size:
-            grow, gcol = got
-            self.n_recv = grow.size
-            extra.append((nI + np.searchsorted(self.gtop, grow), self.lpos[gcol - r0], 2, np.arange(grow.size)))
+        extra = [(self.lpos[b_rows[to_m] - r0], nI + self.g_position(b_cols[to_m]), 1, np.flatnonzero(to_m))]
+        from_below = _neighbour(self.comm, (b_rows[to_up], b_cols[to_up]), up=True)
+        from_above = _neighbour(self.comm, (b_rows[to_down], b_cols[to_down]), up=False)
+        got = [g for g in (from_below, from_above) if g is not None]
+        grow = np.concatenate([g[0] for g in got] + [np.zeros(0, np.int64)])
+        gcol = np.concatenate([g[1] for g in got] + [np.zeros(0, np.int64)])
+        self.n_recv = grow.size
+        if grow.size:
+            extra.append((nI + self.g_position(grow), self.lpos[gcol - r0], 2, np.arange(grow.size)))
         gi = nI + np.arange(self.nG, dtype=np.int64)
         extra.append((gi, gi, 3, np.arange(self.nG)))
         self.extra = tuple(np.concatenate([np.asarray(e[i]) if i != 2 else np.full(len(e[0]), e[2], np.int8)
                                            for e in extra]) for i in range(4))
+
+    def received_values(self, bvals: np.ndarray) -> np.ndarray:
+        """The neighbours' separator rows' entries in this rank's interior columns (collective),
+        in the order of `_sources` (from the rank below, then from the rank above)."""
+        a = _neighbour(self.comm, bvals[self.send_up], up=True)
+        b = _neighbour(self.comm, bvals[self.send_down], up=False)
+        return np.concatenate([v for v in (a, b) if v is not None] + [np.zeros(0)])
 
     def boundary_values(self, P: PETSc.Mat) -> np.ndarray:
         """The values of the boundary rows' entries (the order of `bcols`)."""
