@@ -13,12 +13,14 @@ Each rank factors its local matrix M_p = [[A_II, A_IG], [A_GI, Γ]] once per Jac
 PETSc's natural-order LU (the serial default's factorization, on ≈ n/P rows).  G comes last,
 so the trailing block of the factor is a Schur complement, L₂₂U₂₂ = K_p = Γ − X_p with
 X_p = A_GI A_II⁻¹ A_IG (`la.seqaij.trailing_lu`): the |G| spikes A_II⁻¹A_IG are never formed.
-S (≈ 20–40 rows per rank boundary) is summed over the ranks (one allreduce) and solved
-densely on every rank.  One application costs two local solves and one allreduce of |G|
-numbers:
+S (the minimum separators, 9–12 rows per rank boundary, and the shift unknowns) is block
+tridiagonal, each rank adding to the blocks of its two separators; its blocks are summed on
+one rank and factored there by block LU (`la.blocktri`: O(P) small blocks, never a dense S).
+One application costs two local solves, one gather and one scatter of |G| + shifts numbers
+per rank:
 
     [x¹; η¹] = M_p⁻¹ [f_I; 0]           ⇒  c_p := A_GI A_II⁻¹ f_I = −K_p η¹
-    y = S⁻¹ (f_G − Σ_p c_p)
+    y = S⁻¹ (f_G − Σ_p c_p)              (the block-tridiagonal sweeps on the root)
     [x; y]   = M_p⁻¹ [f_I; K_p y + c_p]   ⇒  x = A_II⁻¹ (f_I − A_IG y).
 
 The factorization work is divided by P, the triangular solves are not (two solves of n/P

@@ -3,9 +3,13 @@ matrices and where every value of them comes from (the structure behind `la.spik
 
 The matrix A (PETSc MPIAIJ, rows of rank p the contiguous range [r₀ₚ, r₁ₚ)) is banded, so
 only neighbouring ranks are coupled, and only through a few unknowns near their boundary.
-The separator G_k of the boundary between ranks k and k+1 is taken on rank k's side:
-
-    G_k = {rows of rank k with a column of rank k+1} ∪ {columns of rank k read by rank k+1}.
+The separator G_k of the boundary between ranks k and k+1 is a *minimum vertex separator* of
+the edges that cross it (an edge (i, j): a nonzero at (i, j) or (j, i) with i on rank k, j on
+rank k+1): a minimum vertex cover of that bipartite graph (`min_vertex_cover`, König's
+construction from a maximum matching), so it holds unknowns of both ranks, as few as a
+maximum matching has edges (9–12 in the full overlap, by where the boundary falls; 3 in the
+string and in the partial overlap's chain).  Until issue 22 G_k was every unknown of rank k with an
+edge to rank k+1 (rows of rank k reading rank k+1 ∪ columns of rank k read by it: 10–26).
 
 Removing every G_k leaves the interiors I_p uncoupled: a row of I_p reads only columns of
 I_p, G_{p-1} and G_p.  Rank p's *local matrix* is
@@ -18,9 +22,9 @@ every rank of a pair the rows that touch the separator come last; a middle rank,
 both ends, starts beside its smaller separator), then G.  Its values come
 from four sources, mapped once here and gathered at every refill: the diagonal block of the
 Jacobian (own rows and columns: most entries, slice copies), the few own rows that read
-other ranks' columns (``MatGetRow``), the rows of G_{p-1} sent by rank p−1 (their entries in
-columns of I_p) and γ.  The entries of separator rows in separator columns (A_GG) go to the
-separator system S instead (`SEntries`).
+other ranks' columns (``MatGetRow``), the neighbours' rows of G_{p-1} and G_p sent by them
+(their entries in columns of I_p) and γ.  The entries of separator rows in separator columns
+(A_GG) go to the separator system S instead (`SEntries`).
 
 `Substructure.build` is collective and refuses (``None`` and the reason) a matrix that is not
 of this shape: a rank coupled to a non-neighbour, an interior row reading another rank's
@@ -152,6 +156,19 @@ def min_vertex_cover(edges: np.ndarray) -> np.ndarray:
     return np.array(sorted(cover), dtype=np.int64)
 
 
+def _position_in(arr: np.ndarray, values) -> np.ndarray:
+    """The index in ``arr`` (distinct numbers) of each of ``values`` (-1: not there)."""
+    values = np.asarray(values, dtype=np.int64)
+    order = np.argsort(arr, kind="stable")
+    srt = arr[order]
+    out = np.full(values.shape, -1, dtype=np.int64)
+    if srt.size:
+        i = np.minimum(np.searchsorted(srt, values), srt.size - 1)
+        hit = srt[i] == values
+        out[hit] = order[i[hit]]
+    return out
+
+
 def _proc_null():
 
     return MPI.PROC_NULL
@@ -260,15 +277,7 @@ class Substructure:
 
     def g_position(self, cols) -> np.ndarray:
         """The position in G (0 … nG−1) of global columns (-1: not in G)."""
-        cols = np.asarray(cols, dtype=np.int64)
-        order = np.argsort(self.g_all, kind="stable")
-        srt = self.g_all[order]
-        out = np.full(cols.shape, -1, dtype=np.int64)
-        if srt.size:
-            i = np.minimum(np.searchsorted(srt, cols), srt.size - 1)
-            hit = srt[i] == cols
-            out[hit] = order[i[hit]]
-        return out
+        return _position_in(self.g_all, cols)
 
     def sep_number(self, rows) -> np.ndarray:
         """The number in S of global separator rows (-1: not a separator row)."""

@@ -1,6 +1,8 @@
-"""The substructured parallel direct solve (issue 13): the Schur complement read off PETSc's
-LU factor, the shifted pivots, and one application against a serial LU on 2–4 ranks."""
+"""The substructured parallel direct solve (issues 13, 22): the Schur complement read off PETSc's
+LU factor, the shifted pivots, the minimum separators, the block-tridiagonal separator system,
+and one application against a serial LU on 2–4 ranks."""
 
+import itertools
 import json
 import os
 import shutil
@@ -13,7 +15,8 @@ from petsc4py import PETSc
 
 from mpdem_petsc.la import seqaij
 from mpdem_petsc.la.spike import SHIFT_TOL, shifted_pivots
-from mpdem_petsc.la.substructure import index_runs
+from mpdem_petsc.la.blocktri import BlockTridiagonal
+from mpdem_petsc.la.substructure import index_runs, min_vertex_cover
 
 from paths import DOCS, ROOT, TESTS  # noqa: E402,F401 (tests/conftest.py puts tests/ on sys.path)
 
@@ -90,25 +93,130 @@ def test_index_runs_reproduce_fancy_indexing(idx):
     assert np.array_equal(out, a[idx])
 
 
+_APPLIED = {}
+
+
 def apply_once(nproc, scene, particles):
-    p = subprocess.run([MPIEXEC, "-n", str(nproc), sys.executable, os.path.join(HERE, "spike_apply.py"), scene,
-                        str(particles)], capture_output=True, text=True, env=ENV, timeout=300)
-    assert p.returncode == 0, p.stderr[-2000:]
-    return json.loads(next(ln for ln in p.stdout.splitlines() if ln.startswith("SPIKE"))[5:])
+    key = (nproc, scene, particles)
+    if key not in _APPLIED:
+        p = subprocess.run([MPIEXEC, "-n", str(nproc), sys.executable, os.path.join(HERE, "spike_apply.py"), scene,
+                            str(particles)], capture_output=True, text=True, env=ENV, timeout=300)
+        assert p.returncode == 0, p.stderr[-2000:]
+        _APPLIED[key] = json.loads(next(ln for ln in p.stdout.splitlines() if ln.startswith("SPIKE"))[5:])
+    return _APPLIED[key]
+
+
+CASES = [(n, scene, N) for n in (2, 3, 4) for scene, N in (("full", 2001), ("partial", 3001), ("string", 3001))]
 
 
 @pytest.mark.skipif(MPIEXEC is None, reason="no mpiexec")
-@pytest.mark.parametrize("nproc,scene,particles", [(2, "full", 2001), (3, "string", 3001), (4, "full", 2001),
-                                                   (3, "partial", 3001)])
+@pytest.mark.parametrize("nproc,scene,particles", CASES)
 def test_one_application_is_an_exact_solve(nproc, scene, particles):
     """Backward stable like the serial LU (normwise backward error at round-off, where an
-    inexact PC such as one-level ASM is at 1e-3), and the serial LU's answer to the
-    condition number's resolution; the rank boundaries need shifted pivots."""
+    inexact PC such as one-level ASM is at 1e-3), and the exact solution (the serial LU's,
+    iteratively refined in extended precision) to the condition number's resolution, as the
+    serial LU itself (whose own forward error is 2e-13 … 6e-11 here); a middle rank's block
+    starts at a rank boundary, where a pivot must be shifted."""
     r = apply_once(nproc, scene, particles)
     assert r["reason"] is None  # the substructured solve, not the fallback
     assert r["backward"] <= 1e-14 and r["backward_lu"] <= 1e-14
-    assert r["difference"] <= 1e-9
-    assert r["shifts"] >= 1
+    assert r["error"] <= 1e-10 and r["difference"] <= 1e-10
+    assert r["shifts"] >= nproc - 2
+
+
+def max_matching(edges):
+    """The size of a maximum matching of the bipartite graph (scipy's Hopcroft–Karp)."""
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import maximum_bipartite_matching
+
+    e = np.asarray(edges)
+    lo, li = np.unique(e[:, 0], return_inverse=True)
+    hi, hj = np.unique(e[:, 1], return_inverse=True)
+    G = csr_matrix((np.ones(len(e)), (li, hj)), shape=(lo.size, hi.size))
+    return int((maximum_bipartite_matching(G, perm_type="column") >= 0).sum())
+
+
+@pytest.mark.skipif(MPIEXEC is None, reason="no mpiexec")
+@pytest.mark.parametrize("nproc,scene,particles", CASES)
+def test_separators_are_minimum_vertex_separators(nproc, scene, particles):
+    """From the Jacobian's pattern alone: each rank boundary's separator touches every edge
+    across the boundary (removing it leaves the two sides uncoupled), and it has as many
+    unknowns as a maximum matching of those edges has edges, which no vertex separator can
+    undercut (König): 9–12 in the full overlap, where the former one-sided separator (every
+    lower-side unknown of a crossing edge) had 10–23."""
+    r = apply_once(nproc, scene, particles)
+    assert len(r["separators"]) == len(r["cross_edges"]) == nproc - 1
+    for sep, edges in zip(r["separators"], r["cross_edges"]):
+        e = np.asarray(edges)
+        assert e.size and np.isin(e, sep).any(axis=1).all()
+        assert len(sep) == max_matching(edges)
+        assert len(sep) <= min(np.unique(e[:, 0]).size, np.unique(e[:, 1]).size)
+
+
+@pytest.mark.skipif(MPIEXEC is None, reason="no mpiexec")
+@pytest.mark.parametrize("nproc,scene,particles", [c for c in CASES if c[0] >= 3])
+def test_the_separator_system_does_not_grow_with_the_middle_ranks(nproc, scene, particles):
+    """What each rank holds of S and sends per application is its two separators and its
+    shifts, whatever the number of ranks; the root holds S's block-tridiagonal blocks only
+    (D'_k, L_k, W_k: Σ b_k² + 2 Σ b_k b_{k+1}, b_k = |G_k| + shifts of rank k), the other
+    ranks none.  The separator sizes are the maximum matchings of the pattern's crossing
+    edges (previous test)."""
+    r = apply_once(nproc, scene, particles)
+    g = [max_matching(e) for e in r["cross_edges"]]
+    below, above = [0] + g, g + [0]
+    z = r["rank_shifts"]
+    assert r["trailing"] == [below[p] + above[p] for p in range(nproc)]
+    assert r["message"] == [below[p] + above[p] + z[p] for p in range(nproc)]
+    b = [above[p] + z[p] for p in range(nproc)]
+    assert r["stored"] == [sum(x * x for x in b) + 2 * sum(x * y for x, y in zip(b, b[1:]))] + [0] * (nproc - 1)
+
+
+def _brute_min_cover(edges, verts):
+    for k in range(len(verts) + 1):
+        for c in itertools.combinations(verts, k):
+            if all(a in c or b in c for a, b in edges):
+                return k
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_min_vertex_cover_is_a_minimum_cover(seed):
+    """Random bipartite graphs (≤ 6 + 6 vertices): a cover, of the size of the smallest one
+    found by enumeration."""
+    rng = np.random.default_rng(seed)
+    lo, hi = rng.integers(1, 7, 2)
+    edges = np.array([(a, 100 + b) for a in range(lo) for b in range(hi) if rng.random() < 0.4] or [(0, 100)])
+    cover = min_vertex_cover(edges)
+    assert all(a in cover or b in cover for a, b in edges)
+    assert cover.size == _brute_min_cover([tuple(e) for e in edges], sorted(set(edges.ravel())))
+
+
+@pytest.mark.parametrize("sizes", [[3, 4, 2, 5], [9, 10, 10, 1], [4, 0, 3], [2], [6, 1]])
+def test_block_tridiagonal_solve_is_the_dense_solve(sizes):
+    """`BlockTridiagonal` (one rank) against numpy's dense solve of the same S, contributions
+    given both as dense blocks over index sets and as triplets."""
+    from mpi4py import MPI
+
+    rng = np.random.default_rng(sum(sizes))
+    off = np.concatenate([[0], np.cumsum(sizes)])
+    n = int(off[-1])
+    S = np.zeros((n, n))
+    for k in range(len(sizes)):
+        lo, hi = off[max(k - 1, 0)], off[min(k + 2, len(sizes))]
+        S[off[k]:off[k + 1], lo:hi] = rng.standard_normal((sizes[k], hi - lo))
+    S += 4 * np.sqrt(n) * np.eye(n)
+    idx = np.arange(off[min(2, len(sizes))])  # a first contribution: the leading blocks, dense
+    dense = S[np.ix_(idx, idx)] / 2
+    rest = S.copy()
+    rest[np.ix_(idx, idx)] -= dense
+    r, c = np.nonzero(rest)
+    T = BlockTridiagonal(MPI.COMM_SELF, sizes)
+    T.assemble(idx, dense, r, c, rest[r, c])
+    assert T.factor()
+    g = np.zeros(n)
+    g[idx] = rng.standard_normal(idx.size)  # the right-hand side and the answer at the contributor's numbers
+    y = T.solve(g[idx])
+    assert np.max(np.abs(y - np.linalg.solve(S, g)[idx])) <= 1e-13 * np.max(np.abs(y))
+    assert T.stored == sum(b * b for b in sizes) + 2 * sum(a * b for a, b in zip(sizes, sizes[1:]))
 
 
 @pytest.mark.skipif(MPIEXEC is None, reason="no mpiexec")
