@@ -1,8 +1,9 @@
 """PETSc linear algebra underneath the coupled system: the one module of ctypes calls and log events
 (`petsc`), the start of PETSc with a command line (`start`), AIJ matrices from a CSR pattern built
-in numpy (`aij`), the raw CSR of a SeqAIJ (`la.seqaij`), rank boundaries as separators (`la.substructure`)
-and the exact parallel direct solve built on them (`la.spike`), the one table of solver defaults
+in numpy (`aij`), the raw CSR of a SeqAIJ (`la.seqaij`), rank boundaries as separators (`la.substructure`),
+their block-tridiagonal system (`la.blocktri`) and the exact parallel direct solve built on them
+(`la.spike`), the one table of solver defaults
 (`defaults`), and a bound-constrained least-squares fit with TAO (`tao`).
 """
 
-__all__ = ["aij", "defaults", "petsc", "seqaij", "spike", "start", "substructure", "tao"]
+__all__ = ["aij", "blocktri", "defaults", "petsc", "seqaij", "spike", "start", "substructure", "tao"]
