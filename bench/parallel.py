@@ -258,7 +258,7 @@ def part_parallel(lines):
                   f"applications costs two local solves ({est['local_solve']:.3f} s each at 10⁶, "
                   f"×{est['arrow_nnz']:.1f} for the middle rank's larger factor) and one allreduce of "
                   f"|S| = {est['nS']:.0f} numbers (separators of {est['g']:.0f} rows per boundary, measured). "
-                  f"With S factored densely and redundantly, as implemented, S alone costs {est['dense_S']:.2f} s "
+                  f"With S factored densely and redundantly, as implemented then (issue 13; since issue 22 it is not, section q), S alone costs {est['dense_S']:.2f} s "
                   f"per Jacobian (its (2/3)|S|³ flops), so ≈ {est['per_it_dense']:.1f} s per iteration; with "
                   f"S's block-tridiagonal structure (block cyclic reduction, log₂P neighbour steps) "
                   f"{est['block_S'] * 1e3:.1f} ms, so ≈ {est['per_it_block']:.1f} s per iteration, the 10⁶ serial "
@@ -275,8 +275,11 @@ def main():
              f"Machine: {os.cpu_count()} cores, python {sys.version.split()[0]}; generated "
              f"{time.strftime('%Y-%m-%d %H:%M')}; best of {REPEAT} interleaved repetitions.", ""]
     res = part_parallel(lines)
-    with open(os.path.join(HERE, "PARALLEL.md"), "w") as f:
-        f.write("\n".join(lines) + "\n")
+    path = os.path.join(HERE, "PARALLEL.md")
+    old = open(path).read() if os.path.exists(path) else ""
+    keep = old.find("\n## q. ")  # section q is bench/separators.py's: kept as it is
+    with open(path, "w") as f:
+        f.write("\n".join(lines) + "\n" + (old[keep:] if keep >= 0 else ""))
     with open(os.path.join(HERE, "parallel.json"), "w") as f:
         json.dump({str(k): v for k, v in res.items()}, f, indent=1)
     print("wrote bench/PARALLEL.md")

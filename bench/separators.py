@@ -4,6 +4,7 @@ dense redundant S of before (the code of another checkout, ``BENCH_BEFORE``).
 
     flock /tmp/big.lock python bench/separators.py     (the whole series holds the lock: one sitting)
     BENCH_BEFORE=/path/to/checkout                      the code to compare with (default: none)
+    BENCH_BEFORE_RANKS=2,4                              the rank counts it runs on
     BENCH_REPEAT=3  BENCH_N=1000001  BENCH_RANKS=1,2,4
 
 Every run is a whole process (``python -m mpdem_petsc``, full overlap, one load step,
@@ -30,6 +31,7 @@ REPEAT = int(os.environ.get("BENCH_REPEAT", "3"))
 N = int(os.environ.get("BENCH_N", "1000001"))
 RANKS = [int(r) for r in os.environ.get("BENCH_RANKS", "1,2,4").split(",")]
 BEFORE = os.environ.get("BENCH_BEFORE")
+BEFORE_RANKS = [int(r) for r in os.environ.get("BENCH_BEFORE_RANKS", "2,4").split(",")]
 EVENTS = ("mpdemSetup", "mpdemSolve", "PCSetUp", "PCApply", "MatLUFactorNum", "MatSolve", "spikeAnalysis",
           "spikeLayout", "spikeRefill", "spikeFactor", "spikeSchur")
 HEADING = "## q. Minimum separators and the block-tridiagonal separator system (issue 22)"
@@ -103,7 +105,7 @@ def median_of(runs):
 def configs():
     out = [(f"{r} rank{'s' if r > 1 else ''}", ROOT, r) for r in RANKS]
     if BEFORE:
-        out += [(f"{r} ranks, before", BEFORE, r) for r in RANKS if r > 1]
+        out += [(f"{r} ranks, before", BEFORE, r) for r in BEFORE_RANKS]
     return out
 
 
