@@ -33,7 +33,7 @@ RANKS = [int(r) for r in os.environ.get("BENCH_RANKS", "1,2,4").split(",")]
 BEFORE = os.environ.get("BENCH_BEFORE")
 BEFORE_RANKS = [int(r) for r in os.environ.get("BENCH_BEFORE_RANKS", "2,4").split(",")]
 EVENTS = ("mpdemSetup", "mpdemSolve", "PCSetUp", "PCApply", "MatLUFactorNum", "MatSolve", "spikeAnalysis",
-          "spikeLayout", "spikeRefill", "spikeFactor", "spikeSchur")
+          "spikeLayout", "spikeRefill", "spikeFactor", "spikeWait", "spikeSchur", "spikeSweep")
 HEADING = "## q. Minimum separators and the block-tridiagonal separator system (issue 22)"
 
 
@@ -82,9 +82,14 @@ def run(root, ranks):
     seps = grab(r"separators of \[([0-9, ]*)\] rows")
     nnz = grab(r"factor nonzeros \[([0-9, ]*)\]")
     cpu = grab(r"their CPU seconds \[([0-9., ]*)\]")
+    schur = re.findall(r"blocks of \[([0-9, ]*)\] rows, (\d+) numbers on rank 0; its CPU seconds: block LU "
+                       r"([0-9.]+), (\d+) sweeps ([0-9.]+)", p.stdout)
     return dict(wall=wall, rss=max(rss or [float("nan")]), events=ev, ok=p.returncode == 0,
                 seps=[int(x) for x in lst(seps[0])] if seps else None, nnz=[int(x) for x in lst(nnz[0])] if nnz else None,
                 factor_cpu=lst(cpu[0]) if cpu else None,
+                schur=dict(blocks=[int(x) for x in lst(schur[-1][0])], stored=int(schur[-1][1]),
+                           lu_cpu=float(schur[-1][2]), sweeps=int(schur[-1][3]), sweep_cpu=float(schur[-1][4]))
+                if schur else None,
                 error=None if p.returncode == 0 else (p.stderr.strip().splitlines() or ["?"])[-1][:160])
 
 
@@ -111,7 +116,7 @@ def configs():
 
 def section(res):
     ev_cols = ("mpdemSetup", "mpdemSolve", "PCSetUp", "PCApply", "spikeAnalysis", "spikeRefill", "spikeFactor",
-               "spikeSchur")
+               "spikeWait", "spikeSchur", "spikeSweep")
     one = res.get("1 rank")
     lines = [HEADING, "", f"`flock /tmp/big.lock python bench/separators.py` ({time.strftime('%Y-%m-%d %H:%M')} UTC): "
              f"full overlap, {N} particles, one load step, whole process, median of {REPEAT} interleaved runs "
@@ -131,6 +136,13 @@ def section(res):
         lines.append(f"| {name} | {r['wall']:.2f} ({', '.join(map(str, r['walls']))}) | {sp:.2f} | {r['rss']:.0f} | "
                      f"{r['seps'] or '–'} | " + " | ".join(f"{r['events'].get(k, 0.0):.3f}" for k in ev_cols)
                      + f" | {r['nnz'] or '–'} | {[round(c, 3) for c in cpu] if cpu else '–'} |")
+    lines.append("")
+    for name, r in res.items():
+        if r["ok"] and r.get("schur"):
+            q = r["schur"]
+            lines.append(f"* {name}: S in blocks of {q['blocks']} rows, {q['stored']} numbers on rank 0 (none on the "
+                         f"others); the root's CPU for S: block LU {q['lu_cpu'] * 1e3:.2f} ms over the run, "
+                         f"{q['sweeps']} sweeps {q['sweep_cpu'] * 1e3:.2f} ms.")
     lines.append("")
     return lines
 

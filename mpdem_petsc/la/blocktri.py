@@ -15,14 +15,19 @@ end), with partial pivoting inside each diagonal block (LAPACK's ``gesv`` throug
 and solves S y = g by one forward and one backward sweep.  Cost: P·O(b³) flops per Jacobian and
 P·O(b²) per solve on the root (b the block order: microseconds per block), storage P·3b²; each
 rank sends its contribution (its |G_{p-1}| + |G_p| + shifts numbers) to the root and gets its
-part of y back (one gather, one scatter per application).  Block cyclic reduction would do the
+part of y back (one ``MPI_Gatherv``, one ``MPI_Scatterv`` per application).  Block cyclic reduction would do the
 same work in log₂P parallel steps instead of P sequential ones; at b ≈ 15 the sweep costs
 ≈ 10 µs per block, so the sequential sweep stays below a millisecond to P ≈ 100 (decision PA-13).
 """
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
+from mpi4py import MPI
+
+_DOUBLE = MPI.DOUBLE
 
 __all__ = ["BlockTridiagonal"]
 
@@ -38,6 +43,10 @@ class BlockTridiagonal:
         self.block_of = np.repeat(np.arange(len(self.sizes)), self.sizes)
         self.index = None  # on the root: every rank's S numbers (the order of its contributions)
         self.D = self.U = self.L = self.W = None
+        #: CPU seconds of the root's own work (summing the blocks and the block LU; the sweeps) and
+        #: the number of solves (`la.spike`'s -ksp_view)
+        self.cpu_factor = self.cpu_solve = 0.0
+        self.solves = 0
 
     @property
     def stored(self) -> int:
@@ -51,18 +60,23 @@ class BlockTridiagonal:
         """Collective: rank p's contribution, a dense block over the S numbers ``idx`` and the
         triplets (rows, cols, vals), summed into the blocks on the root."""
         parts = self.comm.gather((idx, dense, rows, cols, vals), root=self.root)
+        self.count = self.comm.bcast([p[0].size for p in parts] if parts else None, root=self.root)
+        self.displ = np.concatenate([[0], np.cumsum(self.count)]).astype(np.int64)
         if self.comm.rank != self.root:
             return
+        t = time.process_time()
         sz = self.sizes
         nb = len(sz)
         self.D = [np.zeros((sz[k], sz[k])) for k in range(nb)]
         self.U = [np.zeros((sz[k], sz[k + 1])) for k in range(nb - 1)]
         self.L = [np.zeros((sz[k + 1], sz[k])) for k in range(nb - 1)]
         self.index = [p[0] for p in parts]
+        self.all_index = np.concatenate(self.index).astype(np.int64)
         for idx_p, dense_p, r, c, v in parts:
             ii, jj = np.meshgrid(idx_p, idx_p, indexing="ij")
             self._add(ii.ravel(), jj.ravel(), np.asarray(dense_p).ravel())
             self._add(np.asarray(r), np.asarray(c), np.asarray(v))
+        self.cpu_factor += time.process_time() - t
 
     def _add(self, r, c, v):
         br, bc = self.block_of[r], self.block_of[c]
@@ -80,6 +94,7 @@ class BlockTridiagonal:
         """Block LU on the root (False on a singular diagonal block); the verdict on every rank."""
         ok = True
         if self.comm.rank == self.root:
+            t = time.process_time()
             nb = len(self.sizes)
             self.Dp, self.W = [None] * nb, [None] * (nb - 1)
             try:
@@ -91,17 +106,21 @@ class BlockTridiagonal:
             except np.linalg.LinAlgError:
                 ok = False
             self.D = self.U = None  # the sweeps need D', L and W only
+            self.cpu_factor += time.process_time() - t
         return bool(self.comm.bcast(ok, root=self.root))
 
     def solve(self, idx_vals: np.ndarray) -> np.ndarray:
         """Collective: S y = g, g the sum of every rank's ``idx_vals`` (at its S numbers given to
         `assemble`); returns y at this rank's S numbers."""
-        parts = self.comm.gather(idx_vals, root=self.root)
-        out = None
-        if self.comm.rank == self.root:
+        root = self.comm.rank == self.root
+        cnt, dsp = self.count, self.displ[:-1]
+        buf = np.empty(int(self.displ[-1])) if root else None
+        self.comm.Gatherv(np.ascontiguousarray(idx_vals, dtype=np.float64), [buf, cnt, dsp, _DOUBLE] if root else None,
+                          root=self.root)
+        if root:
+            t = time.process_time()
             g = np.zeros(self.n)
-            for idx_p, v in zip(self.index, parts):
-                np.add.at(g, idx_p, v)
+            np.add.at(g, self.all_index, buf)
             o, nb = self.offsets, len(self.sizes)
             h = [None] * nb
             for k in range(nb):
@@ -111,8 +130,12 @@ class BlockTridiagonal:
             y[o[nb - 1]:] = h[nb - 1]
             for k in range(nb - 2, -1, -1):
                 y[o[k]:o[k + 1]] = h[k] - self.W[k] @ y[o[k + 1]:o[k + 2]]
-            out = [y[idx_p] for idx_p in self.index]
-        return self.comm.scatter(out, root=self.root)
+            buf = y[self.all_index]
+            self.cpu_solve += time.process_time() - t
+            self.solves += 1
+        out = np.empty(cnt[self.comm.rank])
+        self.comm.Scatterv([buf, cnt, dsp, _DOUBLE] if root else None, out, root=self.root)
+        return out
 
 
 def _solve(A, B):

@@ -157,6 +157,7 @@ class SpikePC:
         self.reason: str | None = None  # why the fallback, if any
         self.fallback = None  # _GatherLU, or _SerialLU on one rank
         self.M = self.lu = self.rhs = self.sol = None
+        self.S = None  # the separator system (la.blocktri)
         self.shifts: list[int] = []  # interior rows (M positions) with a shifted pivot
         self.gamma = self.window = None
         self.verified = False
@@ -185,10 +186,12 @@ class SpikePC:
             ok = self._factor()
             if ok and not self.verified:
                 ok = self.verified = self._verify()
+        with logged("spikeWait"):  # the slowest rank's factorization
+            ok = self.sub.comm.allreduce(bool(ok), op=_mpi().LAND)
+        if not ok:
+            self._give_up(pc, P, "a local factorization failed its check")
+            return
         with logged("spikeSchur"):
-            if not self.sub.comm.allreduce(bool(ok), op=_mpi().LAND):
-                self._give_up(pc, P, "a local factorization failed its check")
-                return
             if not self._schur():
                 self._give_up(pc, P, "a diagonal block of the separator system is singular")
 
@@ -332,7 +335,8 @@ class SpikePC:
         C = -self.X.copy()
         C[sub.nG:, sub.nG:] -= np.diag(self.delta)
         rows, cols, vals = self.S_own
-        self.S = BlockTridiagonal(sub.comm, sizes)
+        if self.S is None or self.S.sizes != sizes:  # (kept otherwise: its CPU counters run on)
+            self.S = BlockTridiagonal(sub.comm, sizes)
         self.S.assemble(self.tidx, C, s_index[rows], s_index[cols], vals)
         return self.S.factor()
 
@@ -352,7 +356,8 @@ class SpikePC:
         c = -(self.K @ self.sol.getArray(readonly=True)[nI:])
         g = -c
         g[self.own_pos] += f[sub.own_g]
-        y = self.S.solve(g)  # y at tidx
+        with logged("spikeSweep"):  # gather, the block sweeps on the root, scatter
+            y = self.S.solve(g)  # y at tidx
         r = self.rhs.getArray()
         for i, j, sl in sub.interior_runs:
             r[i:j] = f[sl]
@@ -377,6 +382,8 @@ class SpikePC:
                            f"    rows per rank {list(rows)}, shifted pivots {list(shifts)}, factor nonzeros "
                            f"{list(nnz)}\n    factorizations {list(nfac)}, their CPU seconds "
                            f"{[round(c, 3) for c in cpu]}\n")
+        if self.sub.rank == self.S.root:
+            _view_schur(self.S, viewer)
 
     def _destroy_local(self):
         for name in ("lu", "M", "rhs", "sol"):
@@ -390,6 +397,12 @@ class SpikePC:
         if self.fallback is not None:
             self.fallback.destroy()
             self.fallback = None
+
+
+def _view_schur(S: BlockTridiagonal, viewer: PETSc.Viewer):
+    viewer.printfASCII(f"    separator system: block tridiagonal, blocks of {S.sizes} rows, {S.stored} numbers "
+                       f"on rank {S.root}; its CPU seconds: block LU {S.cpu_factor:.6f}, {S.solves} sweeps "
+                       f"{S.cpu_solve:.6f}\n")
 
 
 def _mpi():
