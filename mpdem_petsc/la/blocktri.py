@@ -13,11 +13,14 @@ end), with partial pivoting inside each diagonal block (LAPACK's ``gesv`` throug
     D'_0 = D_0,   W_k = D'_k⁻¹ U_k,   D'_{k+1} = D_{k+1} − L_k W_k,
 
 and solves S y = g by one forward and one backward sweep.  Cost: P·O(b³) flops per Jacobian and
-P·O(b²) per solve on the root (b the block order: microseconds per block), storage P·3b²; each
-rank sends its contribution (its |G_{p-1}| + |G_p| + shifts numbers) to the root and gets its
-part of y back (one ``MPI_Gatherv``, one ``MPI_Scatterv`` per application).  Block cyclic reduction would do the
-same work in log₂P parallel steps instead of P sequential ones; at b ≈ 15 the sweep costs
-≈ 10 µs per block, so the sequential sweep stays below a millisecond to P ≈ 100 (decision PA-13).
+P·O(b²) per solve on the root (b the block order), storage P·3b²; each rank sends its
+contribution (its |G_{p-1}| + |G_p| + shifts numbers) to the root and gets its part of y back
+(one ``MPI_Gatherv``, one ``MPI_Scatterv`` per application).  Measured (root CPU, numpy's
+per-call overhead included): ≈ 0.22 ms per block per Jacobian (summing and block LU) and
+≈ 55 µs per block per sweep, so ≈ 20 ms and 5 ms at P = 100, where a dense S of
+(Σb)² numbers cost ≈ 0.5 s on every rank.  Block cyclic reduction would do the work in log₂P
+parallel steps instead of P sequential ones; it pays back only at thousands of ranks
+(decision PA-13).
 """
 
 from __future__ import annotations
