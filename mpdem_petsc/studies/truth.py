@@ -161,7 +161,7 @@ class Comparison:
 
 def compare(p: dict, truth: Answer | None = None, model: str = "window") -> Comparison:
     """The window scene ``p`` (resolved), or its full-overlap equivalent (``model = "full"``),
-    against ``studies.truth`` (solved here when None)."""
+    against ``truth`` (solved here when None)."""
     truth = truth or truth_of(p)
     ans = solve_scene("window", {k: p[k] for k in MODEL_KEYS["window"] if k not in ("output", "quiet")}) \
         if model == "window" else full_overlap_of(p)
@@ -193,3 +193,7 @@ def report(c: Comparison) -> list[str]:
             f"continuum error relative to the truth's range over B-bar: displacement {_e(b['displacement'])} "
             f"(u {_e(b['u'])}, v {_e(b['v'])}), rotation {_e(b['rotation'])}"]
 
+
+
+if __name__ == "__main__":  # the API module run as a script: point to the command
+    raise SystemExit("mpdem_petsc.studies.truth is the API; the command is python -m mpdem_petsc truth (or mpdem-truth)")
