@@ -13,12 +13,14 @@ Each rank factors its local matrix M_p = [[A_II, A_IG], [A_GI, Γ]] once per Jac
 PETSc's natural-order LU (the serial default's factorization, on ≈ n/P rows).  G comes last,
 so the trailing block of the factor is a Schur complement, L₂₂U₂₂ = K_p = Γ − X_p with
 X_p = A_GI A_II⁻¹ A_IG (`la.seqaij.trailing_lu`): the |G| spikes A_II⁻¹A_IG are never formed.
-S (≈ 20–40 rows per rank boundary) is summed over the ranks (one allreduce) and solved
-densely on every rank.  One application costs two local solves and one allreduce of |G|
-numbers:
+S (the minimum separators, 9–12 rows per rank boundary, and the shift unknowns) is block
+tridiagonal, each rank adding to the blocks of its two separators; its blocks are summed on
+one rank and factored there by block LU (`la.blocktri`: O(P) small blocks, never a dense S).
+One application costs two local solves, one gather and one scatter of |G| + shifts numbers
+per rank:
 
     [x¹; η¹] = M_p⁻¹ [f_I; 0]           ⇒  c_p := A_GI A_II⁻¹ f_I = −K_p η¹
-    y = S⁻¹ (f_G − Σ_p c_p)
+    y = S⁻¹ (f_G − Σ_p c_p)              (the block-tridiagonal sweeps on the root)
     [x; y]   = M_p⁻¹ [f_I; K_p y + c_p]   ⇒  x = A_II⁻¹ (f_I − A_IG y).
 
 The factorization work is divided by P, the triangular solves are not (two solves of n/P
@@ -53,6 +55,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from mpdem_petsc.la import seqaij
+from mpdem_petsc.la.blocktri import BlockTridiagonal
 from mpdem_petsc.la.petsc import logged
 from mpdem_petsc.la.substructure import Substructure
 
@@ -154,6 +157,7 @@ class SpikePC:
         self.reason: str | None = None  # why the fallback, if any
         self.fallback = None  # _GatherLU, or _SerialLU on one rank
         self.M = self.lu = self.rhs = self.sol = None
+        self.S = None  # the separator system (la.blocktri)
         self.shifts: list[int] = []  # interior rows (M positions) with a shifted pivot
         self.gamma = self.window = None
         self.verified = False
@@ -182,11 +186,14 @@ class SpikePC:
             ok = self._factor()
             if ok and not self.verified:
                 ok = self.verified = self._verify()
+        with logged("spikeWait"):  # the slowest rank's factorization
+            ok = self.sub.comm.allreduce(bool(ok), op=_mpi().LAND)
+        if not ok:
+            self._give_up(pc, P, "a local factorization failed its check")
+            return
         with logged("spikeSchur"):
-            if not self.sub.comm.allreduce(bool(ok), op=_mpi().LAND):
-                self._give_up(pc, P, "a local factorization failed its check")
-                return
-            self._schur()
+            if not self._schur():
+                self._give_up(pc, P, "a diagonal block of the separator system is singular")
 
     def _give_up(self, pc, P, why):
         self.reason = why
@@ -201,11 +208,7 @@ class SpikePC:
         ad = seqaij.csr(P.getDiagonalBlock())
         ad_vals = ad[2]
         self.bvals = sub.boundary_values(P)
-        null = _mpi().PROC_NULL
-        self.rvals = sub.comm.sendrecv(self.bvals[sub.send_src], dest=sub.rank + 1 if sub.rank + 1 < sub.size else null,
-                                       source=sub.rank - 1 if sub.rank > 0 else null)
-        if self.rvals is None:
-            self.rvals = np.zeros(0)
+        self.rvals = sub.received_values(self.bvals)
         w = self._window(P)
         B, rowmax = sub.window_block(ad, w)
         new = shifted_pivots(B, rowmax, self.shifts)
@@ -218,9 +221,9 @@ class SpikePC:
         if self.gamma is None:
             self.gamma = self._first_gamma()
         self._set_gamma()
-        self.S_own = np.zeros((sub.nGt, sub.nGt))
-        np.add.at(self.S_own, (sub.S_d.row, sub.S_d.col), ad_vals[sub.S_d.src])
-        np.add.at(self.S_own, (sub.S_b.row, sub.S_b.col), self.bvals[sub.S_b.src])
+        #: this rank's entries of A_GG: (separator row, separator column, value)
+        self.S_own = (np.concatenate([sub.S_d.row, sub.S_b.row]), np.concatenate([sub.S_d.col, sub.S_b.col]),
+                      np.concatenate([ad_vals[sub.S_d.src], self.bvals[sub.S_b.src]]))
 
     def _window(self, P: PETSc.Mat) -> int:
         """How many leading pivots to simulate: `WINDOW` past the first (nearly) zero diagonal
@@ -315,21 +318,27 @@ class SpikePC:
         r.destroy()
         return bool(err <= 1e-10)
 
-    def _schur(self):
-        """S over the separators and every rank's shift unknowns z: A_GG, the z rows' own −δ
-        (the true trailing block T₀) and −X_p of each rank, summed by one allreduce."""
+    def _schur(self) -> bool:
+        """S over the separators and every rank's shift unknowns z, in the blocks B_k = [G_k, z_k]
+        of `la.blocktri`: A_GG, the z rows' own −δ (the true trailing block T₀) and −X_p of
+        each rank, summed into the blocks on the root and factored there."""
         sub = self.sub
         nz = sub.comm.allgather(len(self.shifts))
-        first = sub.nGt + sum(nz[: sub.rank])
-        self.tidx = np.concatenate([sub.gidx, first + np.arange(nz[sub.rank])])
-        n = sub.nGt + sum(nz)
-        S = np.zeros((n, n))
-        S[: sub.nGt, : sub.nGt] = self.S_own
-        S[np.ix_(self.tidx, self.tidx)] -= self.X
-        zi = self.tidx[sub.nG:]
-        S[zi, zi] -= self.delta
-        self.S = np.empty_like(S)
-        sub.comm.Allreduce(S, self.S)
+        gsz = [s.size for s in sub.seps] + [0]
+        sizes = [g + z for g, z in zip(gsz, nz)]
+        off = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        blk = np.repeat(np.arange(sub.size), gsz)  # separator number → its block
+        s_index = off[blk] + np.arange(sub.nGt) - sub.sep_offsets[blk]  # separator number → S number
+        p = sub.rank
+        self.tidx = np.concatenate([s_index[sub.gidx], off[p] + gsz[p] + np.arange(nz[p])]).astype(np.int64)
+        self.own_pos = np.searchsorted(sub.gidx, sub.own_gidx)  # own separator rows' place in tidx
+        C = -self.X.copy()
+        C[sub.nG:, sub.nG:] -= np.diag(self.delta)
+        rows, cols, vals = self.S_own
+        if self.S is None or self.S.sizes != sizes:  # (kept otherwise: its CPU counters run on)
+            self.S = BlockTridiagonal(sub.comm, sizes)
+        self.S.assemble(self.tidx, C, s_index[rows], s_index[cols], vals)
+        return self.S.factor()
 
     # ------------------------------------------------------------------ application
     def apply(self, pc: PETSc.PC, b: PETSc.Vec, x: PETSc.Vec):
@@ -345,20 +354,19 @@ class SpikePC:
         r[nI:] = 0.0
         self.lu.apply(self.rhs, self.sol)
         c = -(self.K @ self.sol.getArray(readonly=True)[nI:])
-        g = np.zeros(self.S.shape[0])
-        g[sub.own_gidx] = f[sub.own_g]
-        g[self.tidx] -= c
-        sub.comm.Allreduce(_mpi().IN_PLACE, g)
-        y = np.linalg.solve(self.S, g)
+        g = -c
+        g[self.own_pos] += f[sub.own_g]
+        with logged("spikeSweep"):  # gather, the block sweeps on the root, scatter
+            y = self.S.solve(g)  # y at tidx
         r = self.rhs.getArray()
         for i, j, sl in sub.interior_runs:
             r[i:j] = f[sl]
-        r[nI:] = self.K @ y[self.tidx] + c
+        r[nI:] = self.K @ y + c
         self.lu.apply(self.rhs, self.sol)
         out, sol = x.getArray(), self.sol.getArray(readonly=True)
         for i, j, sl in sub.interior_runs:
             out[sl] = sol[i:j]
-        out[sub.own_g] = y[sub.own_gidx]
+        out[sub.own_g] = y[self.own_pos]
 
     # ------------------------------------------------------------------ the rest
     def view(self, pc: PETSc.PC, viewer: PETSc.Viewer):
@@ -374,6 +382,8 @@ class SpikePC:
                            f"    rows per rank {list(rows)}, shifted pivots {list(shifts)}, factor nonzeros "
                            f"{list(nnz)}\n    factorizations {list(nfac)}, their CPU seconds "
                            f"{[round(c, 3) for c in cpu]}\n")
+        if self.sub.rank == self.S.root:
+            _view_schur(self.S, viewer)
 
     def _destroy_local(self):
         for name in ("lu", "M", "rhs", "sol"):
@@ -387,6 +397,12 @@ class SpikePC:
         if self.fallback is not None:
             self.fallback.destroy()
             self.fallback = None
+
+
+def _view_schur(S: BlockTridiagonal, viewer: PETSc.Viewer):
+    viewer.printfASCII(f"    separator system: block tridiagonal, blocks of {S.sizes} rows, {S.stored} numbers "
+                       f"on rank {S.root}; its CPU seconds: block LU {S.cpu_factor:.6f}, {S.solves} sweeps "
+                       f"{S.cpu_solve:.6f}\n")
 
 
 def _mpi():
