@@ -26,7 +26,7 @@ export OMPI_MCA_rmaps_base_oversubscribe := 1
 SYSTEM_PACKAGES := libopenblas-dev libopenmpi-dev openmpi-bin gfortran \
   libmumps-dev libscalapack-openmpi-dev libsuperlu-dist-dev
 
-.PHONY: install system-deps check-petsc run test docs bench bench-truth bench-dynamics bench-wave bench-parallel fuzz plots clean
+.PHONY: install system-deps check-petsc run test docs bench bench-truth bench-dynamics bench-wave bench-parallel bench-scale fuzz plots clean
 
 install: $(STAMP)
 
@@ -42,7 +42,7 @@ $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip setuptools wheel
 	$(PY) -m pip install -q numpy cython
-	$(PY) -m pip install -e '.[test,plot,docs]'
+	$(PY) -m pip install -e '.[test,plot,docs,bench]'
 	$(MAKE) check-petsc
 	touch $@
 
@@ -81,6 +81,7 @@ bench: $(STAMP)
 	$(PY) bench/dynamics.py
 	$(PY) bench/wave.py
 	$(PY) bench/parallel.py
+	$(PY) bench/scale.py
 
 # bench part i alone (waves through the overlap, issue 15): its section of bench/REPORT.md, ~5 min
 bench-wave: $(STAMP)
@@ -98,6 +99,13 @@ bench-dynamics: $(STAMP)
 # (bench/PARALLEL.md; the 10^6 runs hold /tmp/big.lock); part p of the report once wired in
 bench-parallel: $(STAMP)
 	$(PY) bench/parallel.py
+
+# bench part l alone (issue 22): whole-process time and memory at 10^4 … 10^6 against the plain
+# scipy.sparse code of eq. 122 (bench/scipy_eq122.py), 1/2/4 ranks and the weak-scaling run, the
+# issue's targets, bench/scale.json and the 10^8 projection (bench/PARALLEL.md section q); every
+# 10^6 run holds /tmp/big.lock.  SCALE_ARGS="--sizes 10001,100001 --ranks 1 --repeat 2 --no-weak" is quick.
+bench-scale: $(STAMP)
+	$(PY) bench/scale.py $(SCALE_ARGS)
 
 fuzz: $(STAMP)
 	$(PY) bench/fuzz.py

@@ -9,7 +9,11 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 def write_section(heading: str, lines: list[str]) -> None:
     """``lines`` (starting with ``heading``) in place of the section under ``heading``: up to
     the next "## " heading, or at the end when the report has no such section yet."""
-    path = os.path.join(HERE, "REPORT.md")
+    write_section_in(os.path.join(HERE, "REPORT.md"), heading, lines)
+
+
+def write_section_in(path: str, heading: str, lines: list[str]) -> None:
+    """`write_section` in another bench file (bench/PARALLEL.md's section q: bench/projection.py)."""
     old = open(path).read() if os.path.exists(path) else "# Benchmark report (`make bench`)\n"
     if heading in old:
         head, rest = old.split(heading, 1)

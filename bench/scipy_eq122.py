@@ -255,14 +255,16 @@ class FullOverlap:
         return x
 
     def newton(self, x, load, max_iterations=40):
-        """Newton from x at ``load``: until ‖R‖∞ ≤ 1e-13 ‖F‖∞, or once it is below 1e-9 ‖F‖∞
-        and stops halving (the float64 floor).  A step that would open a contact is halved."""
+        """Newton from x at ``load``: until ‖R‖∞ ≤ 1e-13 ‖F‖∞, or once it is below 1e-6 ‖F‖∞
+        (the quadratic phase) and stops halving: the float64 floor of the residual, which grows
+        with N (≈ 3e-11 at 10⁴, 3e-10 at 10⁵, 3e-9 at 10⁶).  A step that would open a contact
+        is halved."""
         Fn = float(np.max(np.abs(load)))
         best, its = np.inf, 0
         r = self.residual(x, load)
         for its in range(max_iterations + 1):
             rn = float(np.max(np.abs(r))) / Fn
-            if rn <= 1e-13 or (rn <= 1e-9 and rn > 0.5 * best):
+            if rn <= 1e-13 or (rn <= 1e-6 and rn > 0.5 * best):
                 break
             best = min(best, rn)
             if its == max_iterations:
