@@ -87,7 +87,7 @@ def counts(N: int = 100001, ranks: int = 4) -> dict | None:
 def _fit(y1, y2, N=N6):
     """(replicated per particle, distributed per particle) from y(1 rank), y(2 ranks) at N:
     y = a·N + b·N/P."""
-    b = 2.0 * (y1 - y2) / N
+    b = min(max(2.0 * (y1 - y2) / N, 0.0), y1 / N)  # (clamped: a noisy pair cannot make either < 0)
     return (y1 / N - b), b
 
 
@@ -249,9 +249,10 @@ def section(m: dict | None, pr: dict | None) -> list[str]:
           "(1) no array of global length on any rank and the set-up built by each rank for its own rows (only the "
           "distributed parts b and s_b above remain), (2) output written per rank, (3) S solved by block cyclic "
           "reduction and (4) middle ranks no dearer than end ranks (minimum separators, issue 22 item 3) — one rank "
-          f"would hold {f['memory'] / 1024:.1f} GB and the run take ≈ {f['wall']:.0f} s, the 10⁶-a-rank weak run's "
-          f"{m['weak_wall']:.0f} s plus {f['S'] * 1e3:.0f} ms for S and {(pr['residual_comm'] + pr['refill_comm']) * 1e3:.0f} ms "
-          "of messages: weak scaling holds once the set-up is distributed.  What the projection assumes fixed is "
+          f"would hold {f['memory'] / 1024:.1f} GB and the run take ≈ {f['wall']:.0f} s (set-up {f['setup']:.1f} s, solve "
+          f"{f['solve']:.1f} s of which {f['S'] * 1e3:.0f} ms for S and {(pr['residual_comm'] + pr['refill_comm']) * 1e3:.1f} ms "
+          f"of messages) against {m['weak_wall']:.0f} s measured for 10⁶ a rank on 2 ranks: weak scaling holds once the "
+          "set-up is distributed.  What the projection assumes fixed is "
           "exactly (1)–(4); everything else is measured at 10⁶ a rank on this 2-core machine (two ranks share its "
           "memory bandwidth, a node's cores would too).", ""]
     return L

@@ -171,16 +171,21 @@ def measure(args) -> dict:
     runs, comparisons = {}, {}
     confs = configurations(args)
     keep = tempfile.mkdtemp(prefix="scale")
-    for N in sorted({c[1] for c in confs}):
-        mine = [c for c in confs if c[1] == N]
+    top = max(args.sizes)
+    t0 = time.perf_counter()
+    for N in sorted(args.sizes):
+        # the weak-scaling run goes with the largest size's round: an interrupted run still has
+        # every configuration of it measured as often as the others
+        mine = [c for c in confs if c[1] == N or (N == top and c[1] not in args.sizes)]
         for rep in range(args.repeat):
-            for label, _, kind, ranks, steps in mine:
+            for label, Nc, kind, ranks, steps in mine:
                 first = rep == 0 and ranks == 1 and steps == 1
-                ans = os.path.join(keep, f"{kind}{N}.{'npz' if kind == 'scipy' else 'h5'}") if first else None
-                r = run_mpdem(N, ranks, steps, ans) if kind == "mpdem" else run_scipy(N, steps, ans)
-                runs.setdefault(f"{label} @ {N}", []).append(r)
-                print(f"  {label} @ {N} [{rep + 1}/{args.repeat}]: {r['wall']:.2f} s, {r['rss']:.0f} MB"
+                ans = os.path.join(keep, f"{kind}{Nc}.{'npz' if kind == 'scipy' else 'h5'}") if first else None
+                r = run_mpdem(Nc, ranks, steps, ans) if kind == "mpdem" else run_scipy(Nc, steps, ans)
+                runs.setdefault(f"{label} @ {Nc}", []).append(r)
+                print(f"  {label} @ {r['N']} [{rep + 1}/{args.repeat}]: {r['wall']:.2f} s, {r['rss']:.0f} MB"
                       + ("" if r["ok"] else f" FAILED {r['error']}"), flush=True)
+                _partial(args, runs, comparisons, t0)
             a, b = os.path.join(keep, f"scipy{N}.npz"), os.path.join(keep, f"mpdem{N}.h5")
             if rep == 0 and os.path.exists(a) and os.path.exists(b):
                 comparisons[N] = compare(a, b)
@@ -189,6 +194,15 @@ def measure(args) -> dict:
                     os.remove(f)
     shutil.rmtree(keep, ignore_errors=True)
     return dict(runs=runs, comparisons={str(k): v for k, v in comparisons.items()})
+
+
+def _partial(args, runs, comparisons, t0):
+    """bench/scale.json after every run (``--from-json`` reports what an interrupted run has)."""
+    data = dict(runs=runs, comparisons={str(k): v for k, v in comparisons.items()}, partial=True,
+                args=dict(sizes=args.sizes, ranks=args.ranks, repeat=args.repeat, weak=args.weak,
+                          date=time.strftime("%Y-%m-%d %H:%M"), seconds=time.perf_counter() - t0))
+    with open(os.path.join(HERE, "scale.json"), "w") as f:
+        json.dump(data, f, indent=1)
 
 
 def median(runs: list[dict], key) -> float:
@@ -343,7 +357,7 @@ def section(data: dict, S: dict, args) -> list[str]:
             ok = v == v and (v <= lim if kind == "le" else v >= lim)
             factor = v / lim if kind == "le" else lim / v if v else float("inf")
             val = f"{v:.2e}" if unit == "" else f"{v:.2f} {unit}".strip()
-            lines.append(f"| {name} | {val} | {'met' if ok else '**missed**'} | {factor:.2f} |")
+            lines.append(f"| {name} | {val} | {'met' if ok else '**missed**'} | {factor:.2g} |")
         lines += ["", "Not measured here: the dynamics targets (bench/DYNAMICS.md, `make bench-dynamics`) and the "
                   "accuracy against the extended-precision reference (part f).  The weak-scaling projection to 10⁸ "
                   "particles is bench/PARALLEL.md section q.", ""]
