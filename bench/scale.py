@@ -116,6 +116,7 @@ def run_mpdem(N: int, ranks: int = 1, load_steps: int | None = 1, keep: str | No
     cpu = re.findall(r"their CPU seconds \[([0-9., ]*)\]", p.stdout)
     nnz = re.findall(r"factor nonzeros \[([0-9, ]*)\]", p.stdout)
     return dict(code="mpdem_petsc", N=N, ranks=ranks, load_steps=load_steps or "default", ok=p.returncode == 0,
+                loadavg=os.getloadavg()[0],
                 error=None if p.returncode == 0 else (p.stderr.strip().splitlines() or ["?"])[-1][:160],
                 wall=whole["wall"] if whole else float("nan"), rss_ranks=[r["rss"] for r in ranks_ru],
                 rss=max([r["rss"] for r in ranks_ru] or [float("nan")]), cpu_ranks=[r["cpu"] for r in ranks_ru],
@@ -132,6 +133,7 @@ def run_scipy(N: int, load_steps: int | None = 1, keep: str | None = None) -> di
     ru = _rusage(p.stderr)
     line = [ln for ln in p.stdout.splitlines() if ln.startswith("SCIPY")]
     r = dict(code="scipy", N=N, ranks=1, load_steps=load_steps or "default", ok=p.returncode == 0 and bool(line),
+             loadavg=os.getloadavg()[0],
              error=None if line else (p.stderr.strip().splitlines() or ["?"])[-1][:160],
              wall=ru[-1]["wall"] if ru else float("nan"), rss=ru[-1]["rss"] if ru else float("nan"))
     if line:
@@ -294,7 +296,10 @@ def section(data: dict, S: dict, args) -> list[str]:
              "Newton, a fresh `splu` every iteration, the same load path; its answer saved as npz).  Wall: "
              "`/usr/bin/time -v` of the whole command; peak: the largest rank's maximum resident set size; "
              "phases: `-log_view` (max over ranks).  The 10⁶ runs held /tmp/big.lock (the machine is shared: "
-             "compare within the table).", "",
+             "compare within the table)." + (
+                 "  **Interrupted**: the run list was not completed (the deadline of the sitting); each row's "
+                 "median is over the runs listed in it." if data.get("partial") else "") +
+             (f"  {args.note}" if getattr(args, "note", None) else ""), "",
              "| code | N | ranks | load steps | wall [s] | peak per rank [MB] | runs' walls [s] | set-up [s] | "
              "solve [s] | output [s] | residuals | LU numeric (n) | LU symbolic (n) | triangular solves |",
              "|---|---:|---:|---|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
@@ -376,6 +381,7 @@ def main(argv=None):
     ap.add_argument("--no-scipy", action="store_true")
     ap.add_argument("--no-report", action="store_true", help="bench/scale.json only")
     ap.add_argument("--from-json", action="store_true", help="no runs: the report from bench/scale.json")
+    ap.add_argument("--note", help="a sentence for the section's header (e.g. the machine's load)")
     args = ap.parse_args(argv)
     args.weak = None if args.no_weak or not args.weak else tuple(int(v) for v in args.weak.split(":"))
     if args.from_json:
