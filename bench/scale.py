@@ -155,22 +155,25 @@ def configurations(args) -> list[tuple]:
         out.append(("mpdem_petsc", N, "mpdem", 1, 1))
         if not args.no_scipy:
             out.append(("scipy", N, "scipy", 1, 1))
-        if not args.no_default:
-            out.append(("mpdem_petsc, default load steps", N, "mpdem", 1, None))
         if N == max(args.sizes):
             for k in args.ranks:
                 if k > 1:
                     out.append((f"mpdem_petsc, {k} ranks", N, "mpdem", k, 1))
-    if args.weak:
-        Nw, kw = args.weak
-        out.append((f"mpdem_petsc, {kw} ranks (weak)", Nw, "mpdem", kw, 1))
+                if (k == 2 or k == max(args.ranks)) and args.weak and not any("(weak)" in c[0] for c in out):
+                    Nw, kw = args.weak
+                    out.append((f"mpdem_petsc, {kw} ranks (weak)", Nw, "mpdem", kw, 1))
+        if not args.no_default:
+            out.append(("mpdem_petsc, default load steps", N, "mpdem", 1, None))
     return out
 
 
-def measure(args) -> dict:
+def measure(args, prior: dict | None = None) -> dict:
     """Every configuration ``args.repeat`` times, the sizes one after the other and the
-    configurations of a size interleaved; the scipy answer compared after the first round."""
-    runs, comparisons = {}, {}
+    configurations of a size interleaved; the scipy answer compared with mpdem_petsc's as soon as
+    both exist.  With ``prior`` (``--resume``: bench/scale.json) the runs made are kept and
+    only the missing ones run."""
+    runs = dict(prior["runs"]) if prior else {}
+    comparisons = dict(prior.get("comparisons", {})) if prior else {}
     confs = configurations(args)
     keep = tempfile.mkdtemp(prefix="scale")
     top = max(args.sizes)
@@ -179,23 +182,28 @@ def measure(args) -> dict:
         # the weak-scaling run goes with the largest size's round: an interrupted run still has
         # every configuration of it measured as often as the others
         mine = [c for c in confs if c[1] == N or (N == top and c[1] not in args.sizes)]
+        a, b = os.path.join(keep, f"scipy{N}.npz"), os.path.join(keep, f"mpdem{N}.h5")
         for rep in range(args.repeat):
             for label, Nc, kind, ranks, steps in mine:
-                first = rep == 0 and ranks == 1 and steps == 1
-                ans = os.path.join(keep, f"{kind}{Nc}.{'npz' if kind == 'scipy' else 'h5'}") if first else None
+                key = f"{label} @ {Nc}"
+                if len(runs.get(key, [])) > rep:
+                    continue
+                want = str(Nc) not in comparisons and ranks == 1 and steps == 1
+                ans = (a if kind == "scipy" else b) if want and not os.path.exists(a if kind == "scipy" else b) \
+                    else None
                 r = run_mpdem(Nc, ranks, steps, ans) if kind == "mpdem" else run_scipy(Nc, steps, ans)
-                runs.setdefault(f"{label} @ {Nc}", []).append(r)
-                print(f"  {label} @ {r['N']} [{rep + 1}/{args.repeat}]: {r['wall']:.2f} s, {r['rss']:.0f} MB"
+                runs.setdefault(key, []).append(r)
+                print(f"  {label} @ {Nc} [{rep + 1}/{args.repeat}]: {r['wall']:.2f} s, {r['rss']:.0f} MB"
                       + ("" if r["ok"] else f" FAILED {r['error']}"), flush=True)
+                if os.path.exists(a) and os.path.exists(b) and str(N) not in comparisons:
+                    comparisons[str(N)] = compare(a, b)
+                    print(f"  scipy vs mpdem_petsc @ {N}: {comparisons[str(N)].get('max', comparisons[str(N)])}",
+                          flush=True)
+                    for f in (a, b):
+                        os.remove(f)
                 _partial(args, runs, comparisons, t0)
-            a, b = os.path.join(keep, f"scipy{N}.npz"), os.path.join(keep, f"mpdem{N}.h5")
-            if rep == 0 and os.path.exists(a) and os.path.exists(b):
-                comparisons[N] = compare(a, b)
-                print(f"  scipy vs mpdem_petsc @ {N}: {comparisons[N].get('max', comparisons[N])}", flush=True)
-                for f in (a, b):
-                    os.remove(f)
     shutil.rmtree(keep, ignore_errors=True)
-    return dict(runs=runs, comparisons={str(k): v for k, v in comparisons.items()})
+    return dict(runs=runs, comparisons=comparisons)
 
 
 def _partial(args, runs, comparisons, t0):
@@ -381,6 +389,7 @@ def main(argv=None):
     ap.add_argument("--no-scipy", action="store_true")
     ap.add_argument("--no-report", action="store_true", help="bench/scale.json only")
     ap.add_argument("--from-json", action="store_true", help="no runs: the report from bench/scale.json")
+    ap.add_argument("--resume", action="store_true", help="keep the runs of bench/scale.json, make the missing ones")
     ap.add_argument("--note", help="a sentence for the section's header (e.g. the machine's load)")
     args = ap.parse_args(argv)
     args.weak = None if args.no_weak or not args.weak else tuple(int(v) for v in args.weak.split(":"))
@@ -391,7 +400,11 @@ def main(argv=None):
             setattr(args, k, data["args"][k])
     else:
         t = time.perf_counter()
-        data = measure(args)
+        prior = None
+        if args.resume and os.path.exists(os.path.join(HERE, "scale.json")):
+            with open(os.path.join(HERE, "scale.json")) as f:
+                prior = json.load(f)
+        data = measure(args, prior)
         data["args"] = dict(sizes=args.sizes, ranks=args.ranks, repeat=args.repeat, weak=args.weak,
                             date=time.strftime("%Y-%m-%d %H:%M"), seconds=time.perf_counter() - t)
     S = summary(data)
