@@ -84,11 +84,12 @@ def counts(N: int = 100001, ranks: int = 4) -> dict | None:
     return json.loads(line[0][8:]) if line else None
 
 
-def _fit(y1, y2, N=N6):
-    """(replicated per particle, distributed per particle) from y(1 rank), y(2 ranks) at N:
+def _fit(y1, y2, N=N6, P1=1, P2=2):
+    """(replicated per particle, distributed per particle) from y at P1 and P2 ranks, both at N:
     y = a·N + b·N/P."""
-    b = min(max(2.0 * (y1 - y2) / N, 0.0), y1 / N)  # (clamped: a noisy pair cannot make either < 0)
-    return (y1 / N - b), b
+    b = (y1 - y2) / N / (1.0 / P1 - 1.0 / P2)
+    b = min(max(b, 0.0), y1 / N * P1)  # (clamped: a noisy pair cannot make either < 0)
+    return (y1 / N - b / P1), b
 
 
 def model(S: dict, bc: dict | None) -> dict | None:
@@ -100,11 +101,19 @@ def model(S: dict, bc: dict | None) -> dict | None:
     if not (one and two and one.get("events") and two.get("events")):
         return None
     m0 = small["rss"] if small else 0.0
-    a, b = _fit(one["rss"] - m0, two["rss"] - m0)
+    # memory: fitted to the two largest rank counts (what P = 100 extrapolates from), checked
+    # on the others
+    if four:
+        a, b = _fit(two["rss"] - m0, four["rss"] - m0, P1=2, P2=4)
+        mem_fit = "2 and 4 ranks"
+    else:
+        a, b = _fit(one["rss"] - m0, two["rss"] - m0)
+        mem_fit = "1 and 2 ranks"
     e1, e2 = one["events"], two["events"]
     sa, sb = _fit(e1["mpdemSetup"], e2["mpdemSetup"])
     oa, ob = _fit(e1.get("mpdemOutput", 0.0), e2.get("mpdemOutput", 0.0))
-    out = dict(m0=m0, a=a, b=b, sa=sa, sb=sb, oa=oa, ob=ob, rss1=one["rss"], rss2=two["rss"], setup1=e1["mpdemSetup"],
+    a12, b12 = _fit(one["rss"] - m0, two["rss"] - m0)
+    out = dict(m0=m0, a=a, b=b, a12=a12, b12=b12, mem_fit=mem_fit, rss1_model=m0 + a * N6 + b * N6, sa=sa, sb=sb, oa=oa, ob=ob, rss1=one["rss"], rss2=two["rss"], setup1=e1["mpdemSetup"],
                setup2=e2["mpdemSetup"], wall1=one["wall"], wall2=two["wall"])
     if four:
         out.update(rss4=four["rss"], rss4_model=m0 + a * N6 + b * N6 / 4, factor_cpu4=four.get("factor_cpu"),
@@ -153,9 +162,13 @@ def project(m: dict) -> dict | None:
     refill = max((r["refill_send"] or 0 for r in bc.get("per_rank", [])), default=0)
     residual_comm = m["weak_residuals"] * 2 * (ALPHA + ghosts * 8 / BETA)
     refill_comm = nf * 2 * (ALPHA + refill * 8 / BETA)
+    # the set-up's growth with the total N at a fixed share per rank, measured: the weak run
+    # (2·10⁶ on 2 ranks) against 10⁶ on 2 ranks; the linear fit of 1 → 2 ranks where larger
+    grow = max(m["sa"], (m["weak_setup"] - m["setup2"]) / N6 - m["sb"] / 2)
+    m["setup_growth"] = grow
     today = dict(
         memory=m["m0"] + m["a"] * N + m["b"] * n + nS * nS * 8 / 2**20,
-        setup=m["sa"] * N + m["sb"] * n, output=m["oa"] * N + m["ob"] * n, solve=solve_local + dense_S + residual_comm +
+        setup=grow * N + m["sb"] * n, output=m["oa"] * N + m["ob"] * n, solve=solve_local + dense_S + residual_comm +
         refill_comm, S=dense_S)
     fixed = dict(memory=m["m0"] + m["b"] * n, setup=m["sb"] * n, output=m["ob"] * n,
                  solve=solve_local - (mid - 1) * m["weak_factor"] - (mid_nnz - 1) * m["weak_solves"] + block_S +
@@ -208,21 +221,40 @@ def section(m: dict | None, pr: dict | None) -> list[str]:
           f"Separator rows a boundary: {pr['g'] - 1:.0f} (+1 shifted pivot) → |S| = {pr['nS']:.0f} at "
           f"{pr['P']} ranks.", "",
           "**Per-rank model, fitted and checked** (m₀ = the 10⁴ run's peak, "
-          f"{m['m0']:.0f} MB, for the interpreter and libraries):", "",
+          f"{m['m0']:.0f} MB, for the interpreter and libraries; memory fitted to the runs on {m['mem_fit']} at 10⁶, "
+          "set-up and output to 1 and 2 ranks):", "",
           "| quantity | replicated (every rank, ∝ total N) | distributed (∝ N/P) | check: model / measured |",
           "|---|---:|---:|---|"]
     chk = []
-    if "rss4" in m:
+    if "rss4" in m and m["mem_fit"] != "2 and 4 ranks":
         chk.append(f"4 ranks at 10⁶: {m['rss4_model']:.0f} / {m['rss4']:.0f} MB")
+    else:
+        chk.append(f"1 rank at 10⁶: {m['rss1_model']:.0f} / {m['rss1']:.0f} MB")
     chk.append(f"2·10⁶ on 2 ranks: {m['weak_rss_model']:.0f} / {m['weak_rss']:.0f} MB")
     L.append(f"| peak memory [MB per 10⁶ particles] | {m['a'] * N6:.0f} | {m['b'] * N6:.0f} | {'; '.join(chk)} |")
     L.append(f"| set-up `mpdemSetup` [s per 10⁶] | {m['sa'] * N6:.2f} | {m['sb'] * N6:.2f} | 2·10⁶ on 2 ranks: "
              f"{m['weak_setup_model']:.2f} / {m['weak_setup']:.2f} s |")
     L.append(f"| output `mpdemOutput` [s per 10⁶] | {m['oa'] * N6:.2f} | {m['ob'] * N6:.2f} | |")
+    if m["setup_growth"] > m["sa"] * 1.2:
+        L += ["", f"The set-up fails the check: at a fixed share per rank (10⁶ on 2 ranks {m['setup2']:.1f} s, 2·10⁶ "
+              f"on 2 ranks {m['weak_setup']:.1f} s) it grows by {m['setup_growth'] * N6:.1f} s per 10⁶ of the total "
+              "N, more than the 1 → 2-rank fit says: the projection uses that measured growth for today's set-up "
+              "(whether contention on the shared machine inflated the weak run shows in its repetitions, part l)."]
+    if m["mem_fit"] == "2 and 4 ranks":
+        L += ["", f"The peak is not linear in 1/P (its phase changes with P): fitted to 1 and 2 ranks instead, the "
+              f"replicated part is {m['a12'] * N6:.0f} MB and the distributed part {m['b12'] * N6:.0f} MB per 10⁶, so at "
+              f"10⁸ on {P_TARGET} ranks a rank would hold {(m['m0'] + m['a12'] * N_TARGET + m['b12'] * N_TARGET / P_TARGET) / 1024:.0f} GB "
+              f"today and {(m['m0'] + m['b12'] * N_TARGET / P_TARGET) / 1024:.1f} GB with the walls removed: the two fits "
+              "bracket the projection below."]
     t, f = pr["today"], pr["fixed"]
-    L += ["", f"Middle ranks (4-rank run at 10⁶, `-ksp_view`): local factorization CPU {m.get('factor_cpu4')} s, "
-          f"factor nonzeros {m.get('factor_nnz4')}: a middle rank's factorization costs {pr['mid']:.1f}× an end "
-          f"rank's, its triangular solves ≈ {pr['mid_nnz']:.1f}×.  The weak run has only end ranks: its solve "
+    if m.get("factor_cpu4"):
+        mid_text = (f"Middle ranks (4-rank run at 10⁶, `-ksp_view`): local factorization CPU {m.get('factor_cpu4')} s, "
+                    f"factor nonzeros {m.get('factor_nnz4')}: a middle rank's factorization costs {pr['mid']:.1f}× an "
+                    f"end rank's, its triangular solves ≈ {pr['mid_nnz']:.1f}×.")
+    else:
+        mid_text = ("Middle ranks: no 4-rank run at 10⁶ in this sitting, so a middle rank is taken as an end rank "
+                    "(an underestimate: bench part p measured 3.4× for its factorizations at 10⁵).")
+    L += ["", mid_text + "  The weak run has only end ranks: its solve "
           f"({m['weak_solve']:.1f} s, {pr['factors']} factorizations, {pr['applies']} applications, "
           f"{m['weak_residuals']} residuals) is scaled by these for a middle rank ({pr['solve_local']:.1f} s).  "
           "The 4-rank run shares 2 cores: its times are not used, only its memory and its factorization CPU.", "",
@@ -240,9 +272,9 @@ def section(m: dict | None, pr: dict | None) -> list[str]:
           f"(⌈log₂ P⌉ = {math.ceil(math.log2(pr['P']))} neighbour steps of {pr['g']:.0f}×{pr['g']:.0f} blocks).", "",
           "**Conclusion.**  "
           f"Today 10⁸ particles cannot run on any number of nodes: every rank holds the replicated part, "
-          f"{m['a'] * N6:.0f} MB per 10⁶ particles of the whole problem (global arrays of the layout, the storage "
-          f"order, the contact map built on every rank), so {t['memory'] / 1024:.0f} GB a rank whatever the number of "
-          f"ranks, and every rank repeats the replicated set-up, {m['sa'] * N6:.1f} s per 10⁶ of the whole problem, "
+          f"{m['a'] * N6:.0f} MB per 10⁶ particles of the whole problem (the fit's replicated part; by the README's "
+          f"analysis the global arrays of the layout, the storage order and the contact map built on every rank), so {t['memory'] / 1024:.0f} GB a rank whatever the number of "
+          f"ranks, and every rank repeats the replicated set-up, {m['setup_growth'] * N6:.1f} s per 10⁶ of the whole problem, "
           f"≈ {t['setup'] / 60:.0f} min; the output gathers the whole answer on one rank ({t['output']:.0f} s).  The "
           "solve itself is not the wall: per rank it stays that of 10⁶ with the middle ranks' larger factors, and "
           f"the dense redundant S costs {t['S']:.1f} s.  With the walls removed — "
@@ -284,6 +316,10 @@ if __name__ == "__main__":
         sys.path.insert(0, HERE)
         with open(os.path.join(HERE, "scale.json")) as f:
             d = json.load(f)
+        if "summary" not in d:
+            from scale import summary
+
+            d["summary"] = summary(d)
         write(d)
         with open(os.path.join(HERE, "scale.json"), "w") as f:
             json.dump(d, f, indent=1)
