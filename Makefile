@@ -102,7 +102,7 @@ bench-parallel: $(STAMP)
 
 # bench part l alone (issue 22): whole-process time and memory at 10^4 … 10^6 against the plain
 # scipy.sparse code of eq. 122 (bench/scipy_eq122.py), 1/2/4 ranks and the weak-scaling run, the
-# issue's targets, bench/scale.json and the 10^8 projection (bench/PARALLEL.md section q); every
+# issue's targets, bench/scale.json and the 10^8 projection (bench/PARALLEL.md section r); every
 # 10^6 run holds /tmp/big.lock.  SCALE_ARGS="--sizes 10001,100001 --ranks 1 --repeat 2 --no-weak" is quick.
 bench-scale: $(STAMP)
 	$(PY) bench/scale.py $(SCALE_ARGS)

@@ -1,7 +1,7 @@
 """The weak-scaling projection to 10⁸ particles on 100 ranks (issue 22), from bench/scale.py's
-measurements: section q of bench/PARALLEL.md.
+measurements: section r of bench/PARALLEL.md.
 
-    python bench/projection.py                 section q from bench/scale.json (and the counts)
+    python bench/projection.py                 section r from bench/scale.json (and the counts)
     mpiexec -n 4 python bench/projection.py boundary N
                                                what crosses each rank boundary, counted from
                                                the structure (prints "BOUNDARY {json}")
@@ -31,7 +31,7 @@ import os
 import sys
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-HEADING = "## q. Weak-scaling projection to 10⁸ particles on 100 ranks (issue 22)"
+HEADING = "## r. Weak-scaling projection to 10⁸ particles on 100 ranks (issue 22)"
 ALPHA, BETA, FLOPS = 20e-6, 1e10, 2e10  # assumed: latency [s], bandwidth [B/s], dense flop rate [flop/s]
 N6, P_TARGET, N_TARGET = 1000001, 100, 10**8
 
@@ -323,4 +323,4 @@ if __name__ == "__main__":
         write(d)
         with open(os.path.join(HERE, "scale.json"), "w") as f:
             json.dump(d, f, indent=1)
-        print("wrote section q of bench/PARALLEL.md")
+        print("wrote section r of bench/PARALLEL.md")

@@ -8,7 +8,7 @@ issue's targets.
 
 Writes section "l. Scale (issue 22)" of bench/REPORT.md (the other sections kept), the raw
 numbers of every run to bench/scale.json, and the weak-scaling projection to 10⁸ particles on
-100 ranks (section q of bench/PARALLEL.md, `bench/projection.py`) when the runs it needs were
+100 ranks (section r of bench/PARALLEL.md, `bench/projection.py`) when the runs it needs were
 made.
 
 Every run is a whole process (interpreter, imports, MPI, set-up, solve, output), full overlap
@@ -373,7 +373,7 @@ def section(data: dict, S: dict, args) -> list[str]:
             lines.append(f"| {name} | {val} | {'met' if ok else '**missed**'} | {factor:.2g} |")
         lines += ["", "Not measured here: the dynamics targets (bench/DYNAMICS.md, `make bench-dynamics`) and the "
                   "accuracy against the extended-precision reference (part f).  The weak-scaling projection to 10⁸ "
-                  "particles is bench/PARALLEL.md section q.", ""]
+                  "particles is bench/PARALLEL.md section r.", ""]
     return lines
 
 
