@@ -206,12 +206,18 @@ def measure(args, prior: dict | None = None) -> dict:
     return dict(runs=runs, comparisons=comparisons)
 
 
+def _commit() -> str:
+    """The measured tree's commit (and whether mpdem_petsc/ differs from it)."""
+    git = lambda *a: subprocess.run(["git", "-C", ROOT, *a], capture_output=True, text=True).stdout.strip()  # noqa: E731
+    return git("rev-parse", "--short", "HEAD") + (" + local changes" if git("status", "--porcelain", "mpdem_petsc") else "")
+
+
 def _partial(args, runs, comparisons, t0):
     """bench/scale.json after every run (``--from-json`` reports what an interrupted run has)."""
     data = dict(runs=runs, comparisons={str(k): v for k, v in comparisons.items()}, partial=True,
                 args=dict(sizes=args.sizes, ranks=args.ranks, repeat=args.repeat, weak=args.weak,
-                          date=time.strftime("%Y-%m-%d %H:%M"), seconds=time.perf_counter() - t0))
-    with open(os.path.join(HERE, "scale.json"), "w") as f:
+                          date=time.strftime("%Y-%m-%d %H:%M"), seconds=time.perf_counter() - t0, commit=_commit()))
+    with open(args.out, "w") as f:
         json.dump(data, f, indent=1)
 
 
@@ -297,7 +303,8 @@ def targets(S: dict, data: dict, sizes: list[int]) -> list[tuple]:
 
 def section(data: dict, S: dict, args) -> list[str]:
     lines = [HEADING, "",
-             f"`python bench/scale.py` (measured {getattr(args, 'date', None) or time.strftime('%Y-%m-%d %H:%M')}; sizes {', '.join(map(str, args.sizes))}, "
+             f"`python bench/scale.py` (measured {getattr(args, 'date', None) or time.strftime('%Y-%m-%d %H:%M')} on "
+             f"{data.get('args', {}).get('commit') or _commit()}; sizes {', '.join(map(str, args.sizes))}, "
              f"ranks {', '.join(map(str, args.ranks))}, medians of {args.repeat} interleaved whole-process runs in one "
              "sitting; raw numbers: bench/scale.json).  Full overlap, `-scene full -particles N -elements (N-1)/5 "
              "-load_steps 1 -allow_large_deformation -output r.h5`; the scipy code is bench/scipy_eq122.py (float64 "
@@ -390,26 +397,28 @@ def main(argv=None):
     ap.add_argument("--no-report", action="store_true", help="bench/scale.json only")
     ap.add_argument("--from-json", action="store_true", help="no runs: the report from bench/scale.json")
     ap.add_argument("--resume", action="store_true", help="keep the runs of bench/scale.json, make the missing ones")
+    ap.add_argument("--out", default=os.path.join(HERE, "scale.json"), help="the JSON file (default bench/scale.json)")
     ap.add_argument("--note", help="a sentence for the section's header (e.g. the machine's load)")
     args = ap.parse_args(argv)
     args.weak = None if args.no_weak or not args.weak else tuple(int(v) for v in args.weak.split(":"))
     if args.from_json:
-        with open(os.path.join(HERE, "scale.json")) as f:
+        with open(args.out) as f:
             data = json.load(f)
         for k in ("sizes", "ranks", "repeat", "date"):
             setattr(args, k, data["args"][k])
+        args.weak = tuple(data["args"]["weak"]) if data["args"].get("weak") else None
     else:
         t = time.perf_counter()
         prior = None
-        if args.resume and os.path.exists(os.path.join(HERE, "scale.json")):
-            with open(os.path.join(HERE, "scale.json")) as f:
+        if args.resume and os.path.exists(args.out):
+            with open(args.out) as f:
                 prior = json.load(f)
         data = measure(args, prior)
         data["args"] = dict(sizes=args.sizes, ranks=args.ranks, repeat=args.repeat, weak=args.weak,
-                            date=time.strftime("%Y-%m-%d %H:%M"), seconds=time.perf_counter() - t)
+                            date=time.strftime("%Y-%m-%d %H:%M"), seconds=time.perf_counter() - t, commit=_commit())
     S = summary(data)
     data["summary"] = S
-    with open(os.path.join(HERE, "scale.json"), "w") as f:
+    with open(args.out, "w") as f:
         json.dump(data, f, indent=1)
     if not args.no_report:
         from report_section import write_section
@@ -418,7 +427,7 @@ def main(argv=None):
         import projection
 
         projection.write(data)
-        with open(os.path.join(HERE, "scale.json"), "w") as f:
+        with open(args.out, "w") as f:
             json.dump(data, f, indent=1)
     print("wrote bench/scale.json" + ("" if args.no_report else " and section l of bench/REPORT.md"))
 
