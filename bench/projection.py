@@ -62,7 +62,8 @@ def boundary(N: int) -> dict:
                 boundary_rows_below=int(np.unique(rows[below]).size), boundary_rows_above=int(np.unique(rows[above]).size),
                 entries_below=int(below.sum()), entries_above=int(above.sum()),
                 ghosts_below=int(np.unique(ja[below]).size), ghosts_above=int(np.unique(ja[above]).size),
-                refill_send=int(sub.send_src.size) if sub else None, refill_recv=int(sub.n_recv) if sub else None,
+                refill_send=(int(sub.send_src.size) if hasattr(sub, "send_src") else
+                             int(sub.send_up.size + sub.send_down.size)) if sub else None, refill_recv=int(sub.n_recv) if sub else None,
                 seps=[int(s.size) for s in sub.seps] if sub else None, fallback=why)
     got = comm.gather(mine, root=0)
     J.destroy()
@@ -114,7 +115,8 @@ def model(S: dict, bc: dict | None) -> dict | None:
     oa, ob = _fit(e1.get("mpdemOutput", 0.0), e2.get("mpdemOutput", 0.0))
     a12, b12 = _fit(one["rss"] - m0, two["rss"] - m0)
     out = dict(m0=m0, a=a, b=b, a12=a12, b12=b12, mem_fit=mem_fit, rss1_model=m0 + a * N6 + b * N6, sa=sa, sb=sb, oa=oa, ob=ob, rss1=one["rss"], rss2=two["rss"], setup1=e1["mpdemSetup"],
-               setup2=e2["mpdemSetup"], wall1=one["wall"], wall2=two["wall"])
+               setup2=e2["mpdemSetup"], wall1=one["wall"], wall2=two["wall"],
+               solve1=e1["mpdemSolve"])
     if four:
         out.update(rss4=four["rss"], rss4_model=m0 + a * N6 + b * N6 / 4, factor_cpu4=four.get("factor_cpu"),
                    factor_nnz4=four.get("factor_nnz"), seps4=four.get("seps"))
@@ -154,9 +156,12 @@ def project(m: dict) -> dict | None:
     lg = math.ceil(math.log2(P))
     dense_S = nf * ((2 / 3) * nS**3 / FLOPS + 2 * lg * ALPHA + 2 * nS * nS * 8 / BETA) + \
         na * (nS * nS * 2 / FLOPS + 2 * lg * ALPHA + 2 * nS * 8 / BETA)
-    block_S = nf * lg * (2 * (8 / 3) * g**3 / FLOPS + ALPHA + g * g * 8 / BETA) + \
-        na * 2 * lg * (2 * g * g / FLOPS + ALPHA + g * 8 / BETA)
     bc = m.get("bc") or {}
+    # with the walls removed: the separators of the counted tree (minimum separators once merged)
+    bseps = [x for r in bc.get("per_rank", [])[:1] for x in (r["seps"] or [])]
+    gf = (sum(bseps) / len(bseps) + 1) if bseps else g
+    block_S = nf * lg * (2 * (8 / 3) * gf**3 / FLOPS + ALPHA + gf * gf * 8 / BETA) + \
+        na * 2 * lg * (2 * gf * gf / FLOPS + ALPHA + gf * 8 / BETA)
     mids = [r for r in bc.get("per_rank", []) if 0 < r["rank"] < bc["ranks"] - 1]
     ghosts = max((r["ghosts_below"] + r["ghosts_above"] for r in mids), default=float("nan"))
     refill = max((r["refill_send"] or 0 for r in bc.get("per_rank", [])), default=0)
@@ -175,7 +180,7 @@ def project(m: dict) -> dict | None:
                  residual_comm + refill_comm, S=block_S)
     for d in (today, fixed):
         d["wall"] = m["weak_start"] + d["setup"] + d["solve"] + d["output"]
-    return dict(P=P, N=N, g=g, nS=nS, factors=nf, applies=na, mid=mid, mid_nnz=mid_nnz, ghosts=ghosts, refill=refill,
+    return dict(P=P, N=N, g=g, gf=gf, nS=nS, factors=nf, applies=na, mid=mid, mid_nnz=mid_nnz, ghosts=ghosts, refill=refill,
                 residual_comm=residual_comm, refill_comm=refill_comm, dense_S=dense_S, block_S=block_S,
                 today=today, fixed=fixed, solve_local=solve_local)
 
@@ -269,7 +274,10 @@ def section(m: dict | None, pr: dict | None) -> list[str]:
           f"{pr['refill_comm'] * 1e3:.1f} ms ({pr['refill']} entries); S: dense and redundant as implemented "
           f"{pr['dense_S']:.2f} s (its (2/3)|S|³ flops on every rank and an allreduce of {pr['nS'] ** 2 * 8 / 1e6:.0f} MB a "
           f"factorization), by block cyclic reduction of its block-tridiagonal structure {pr['block_S'] * 1e3:.1f} ms "
-          f"(⌈log₂ P⌉ = {math.ceil(math.log2(pr['P']))} neighbour steps of {pr['g']:.0f}×{pr['g']:.0f} blocks).", "",
+          f"(⌈log₂ P⌉ = {math.ceil(math.log2(pr['P']))} neighbour steps of {pr['gf']:.0f}×{pr['gf']:.0f} blocks: the "
+          "separators of the counted tree).  The timed runs used the separators their `-ksp_view` shows "
+          f"({pr['g'] - 1:.0f} rows); the counts above are of the tree this section was written from "
+          "(`bench/projection.py boundary`), which may be newer.", "",
           "**Conclusion.**  "
           f"Today 10⁸ particles cannot run on any number of nodes: every rank holds the replicated part, "
           f"{m['a'] * N6:.0f} MB per 10⁶ particles of the whole problem (the fit's replicated part; by the README's "
@@ -283,8 +291,12 @@ def section(m: dict | None, pr: dict | None) -> list[str]:
           "reduction and (4) middle ranks no dearer than end ranks (minimum separators, issue 22 item 3) — one rank "
           f"would hold {f['memory'] / 1024:.1f} GB and the run take ≈ {f['wall']:.0f} s (set-up {f['setup']:.1f} s, solve "
           f"{f['solve']:.1f} s of which {f['S'] * 1e3:.0f} ms for S and {(pr['residual_comm'] + pr['refill_comm']) * 1e3:.1f} ms "
-          f"of messages) against {m['weak_wall']:.0f} s measured for 10⁶ a rank on 2 ranks: weak scaling holds once the "
-          "set-up is distributed.  What the projection assumes fixed is "
+          f"of messages): {f['wall'] / m['wall1']:.1f}× the 10⁶ one-rank run ({m['wall1']:.0f} s), against "
+          f"{m['weak_wall']:.0f} s measured today for 10⁶ a rank on 2 ranks.  The time per rank stops growing with the "
+          "total N once the set-up is distributed, but that alone does not reach the 1.3× weak-scaling target: the "
+          f"weak run's solve of 10⁶ a rank ({m['weak_solve']:.1f} s) is {m['weak_solve'] / m['solve1']:.1f}× the "
+          f"one-rank solve of 10⁶ ({m['solve1']:.1f} s) — more Newton work at 2·10⁶ and two ranks sharing this "
+          "machine's memory bandwidth.  What the projection assumes fixed is "
           "exactly (1)–(4); everything else is measured at 10⁶ a rank on this 2-core machine (two ranks share its "
           "memory bandwidth, a node's cores would too).", ""]
     return L
@@ -296,7 +308,7 @@ def write(data: dict) -> None:
 
     S = data.get("summary") or {}
     bcs = data.get("boundary")
-    if not bcs and f"mpdem_petsc @ {N6}" in S:
+    if (not bcs or None in bcs) and f"mpdem_petsc @ {N6}" in S:
         bcs = data["boundary"] = [counts(10001), counts(100001)]
     bc = bcs[-1] if bcs else None
     m = model(S, bc)
