@@ -15,9 +15,13 @@ Every run is a whole process (interpreter, imports, MPI, set-up, solve, output),
 ``-scene full -particles N -elements (N-1)/5 -allow_large_deformation`` with one load step a
 stage (``-load_steps 1``) or the scene's default (4), mpdem_petsc writing its results file
 (``-output``) and the scipy code its answer (npz).  The runs of one size are interleaved
-(mpdem, scipy, mpdem with the default load steps, the parallel runs), ``--repeat`` times, and
-the medians are reported; after the first repetition the scipy answer is compared with
-mpdem_petsc's results file field by field (bench/scipy_eq122.py compare).
+(mpdem, scipy, at the largest size the 2-rank run, the weak-scaling run and the other rank
+counts, then mpdem with the default load steps), ``--repeat`` times, and the medians are
+reported; as soon as a scipy answer and a one-rank results file of the same size exist they are
+compared field by field (bench/scipy_eq122.py compare).  bench/scale.json is rewritten after
+every run: ``--resume`` keeps its runs and makes only the missing ones, ``--from-json`` writes
+the report from it without running anything (``--note`` adds a sentence, e.g. the machine's
+load), ``--out`` writes another file.
 
 * wall: ``/usr/bin/time -v``'s elapsed time of the whole command (of ``mpiexec`` for the
   parallel runs), peak memory: its ``Maximum resident set size`` of every rank (each rank runs
