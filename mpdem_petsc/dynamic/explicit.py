@@ -38,12 +38,13 @@ make A singular: such a run is refused before it starts (`massless_free_dofs`).
 from __future__ import annotations
 
 import numpy as np
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from mpdem_petsc.dynamic.driving import free_dofs
+from mpdem_petsc.dynamic.masssolve import AccelerationSolve
 from mpdem_petsc.errors import SceneError
 from mpdem_petsc.la.aij import AIJ, csr_pattern
-from mpdem_petsc.la.defaults import configure_direct
 from mpdem_petsc.la.petsc import set_velocity_verlet
 from mpdem_petsc.model.regions import FE_CLAMPED, FE_PRESCRIBED, FIXED, GHOST
 
@@ -61,7 +62,11 @@ def massless_free_dofs(pb, M) -> int:
 
 class ExplicitVerlet:
     """Velocity Verlet on a `dynamic.problem.DynamicProblem` ``dp`` (module docstring): the matrix
-    A and its KSP, the split RHS functions, the stable step."""
+    A and its solve (`dynamic.masssolve`), the split RHS functions, the stable step."""
+
+    #: the path before issue 22 (one factorization of all of A, a residual and a solve at
+    #: every force evaluation, boolean masks): the tests' oracle for the fast path (DY-26, DY-27)
+    reference = False
 
     def __init__(self, dp):
         self.dp = dp
@@ -81,6 +86,7 @@ class ExplicitVerlet:
         alg_s[dm.perm], z_s[dm.perm] = alg, zcol
         self.alg_local = alg_s[dm.r0 : dm.r1]
         self.z_local = z_s[dm.r0 : dm.r1]
+        self.alg_idx, self.z_idx = np.flatnonzero(self.alg_local), np.flatnonzero(self.z_local)
         ai, aj, av = pb.L.getValuesCSR()
         rows = np.repeat(np.arange(dm.nloc), np.diff(ai))
         keep = self.alg_local[rows] | z_s[aj]
@@ -89,34 +95,78 @@ class ExplicitVerlet:
         vals = np.concatenate([av[keep], mv])
         pat = csr_pattern([(rows[keep], aj[keep]), (mrows, mj)], dm.nloc, dm.r0, values=vals)
         self.Aop = AIJ(pat.indptr, pat.indices, pat.summed, (dm.n, dm.n), comm=pb.comm, row0=dm.r0)
-        self.ksp = PETSc.KSP().create(comm=pb.comm)
-        self.ksp.setOperators(self.Aop.mat)
-        configure_direct(self.ksp, "explicit", pb.mpisize)
+        self.solver = AccelerationSolve(self.Aop, pb, whole=self.reference)
         self.rhs, self.sol = pb.create_vec(), pb.create_vec()
         self.R = pb.create_vec()
         self.dt_stable = None
         self.omega_max = None
         self.X = None
-        self._objects = [self.ksp, self.rhs, self.sol, self.R]
+        self._objects = [self.rhs, self.sol, self.R]
+        # the last force evaluation (`_cached`): its U, load, residual and acceleration
+        self._last, self._have_acc, self._have_R = None, False, False
+        self._U, self._Rc, self._acc = pb.create_vec(), pb.create_vec(), pb.create_vec()
+        self._objects += [self._U, self._Rc, self._acc]
 
     # ------------------------------------------------------------------ accelerations
     def acceleration(self, t, U, V, out):
         """``out`` = ẍ at (base + U, V, t) on the constraint manifold (module docstring); its
-        Z entries 0."""
+        Z entries 0.  Velocity Verlet evaluates it twice a step at the same U (the last kick
+        of a step, the first of the next): the second time the residual (and, undamped, the
+        acceleration) of the first is reused, the same numbers (DY-26)."""
         dp = self.dp
         dp.set_time(t)
-        dp.pb.formFunction(None, U, self.R)
-        if dp.damping and V is not None:
+        damped = bool(dp.damping) and V is not None
+        if self.reference:
+            dp.pb.formFunction(None, U, self.R)
+            if damped:
+                dp.M.multAdd(self._scaled(V), self.R, self.R)
+            with self.R as r, self.rhs as b:
+                b[:] = -r
+                b[self.alg_local] = 0.0
+            self.solver.solve(self.rhs, out)
+            with out as a:
+                a[self.z_local] = 0.0
+            return
+        hit = self._cached(U)
+        if hit and not damped and self._have_acc:
+            self._acc.copy(out)
+            return
+        if hit and damped and self._have_R:
+            self._Rc.copy(self.R)
+        else:
+            dp.pb.formFunction(None, U, self.R)
+            self._remember(U, damped)
+        if damped:
             dp.M.multAdd(self._scaled(V), self.R, self.R)
         with self.R as r, self.rhs as b:
-            b[:] = -r
-            b[self.alg_local] = 0.0
-        self.ksp.solve(self.rhs, out)
-        if self.ksp.getConvergedReason() < 0:
-            raise RuntimeError(f"explicit integrator: the acceleration solve failed (KSP reason "
-                               f"{self.ksp.getConvergedReason()})")
+            np.negative(r, out=b)
+            b[self.alg_idx] = 0.0
+        self.solver.solve(self.rhs, out)
         with out as a:
-            a[self.z_local] = 0.0
+            a[self.z_idx] = 0.0
+        if not damped:
+            out.copy(self._acc)
+            self._have_acc = True
+
+    def _cached(self, U) -> bool:
+        """Is U (and the load) that of the last force evaluation?"""
+        if self._last is None or not np.array_equal(self._last, self.dp._load_now):
+            return False
+        u, c = U.getArray(readonly=True), self._U.getArray(readonly=True)
+        step = max(1, u.size // 64)
+        same = bool(np.array_equal(u[::step], c[::step]) and np.array_equal(u, c))
+        if self.pb.mpisize > 1:
+            same = bool(self.pb.comm.tompi4py().allreduce(same, op=MPI.LAND))
+        return same
+
+    def _remember(self, U, damped: bool):
+        """The residual self.R just evaluated at U (and the current load) is the cache's."""
+        U.copy(self._U)
+        self._last = np.array(self.dp._load_now, dtype=float)
+        self._have_acc = False
+        self._have_R = damped
+        if damped:
+            self.R.copy(self._Rc)
 
     def _scaled(self, V):
         W = self.dp.W
@@ -148,16 +198,16 @@ class ExplicitVerlet:
         start = pb.to_storage(np.random.default_rng(12345).standard_normal(pb.n))  # the same on any ranks
         with x as a:
             a[:] = start[pb.r0 : pb.r1]
-            a[self.z_local] = 0.0
+            a[self.z_idx] = 0.0
         lam, history = 0.0, []
         for _ in range(iterations):
             K.mult(x, y)
             with y as b, self.rhs as r:
-                r[:] = -b
-                r[self.alg_local] = 0.0
-            self.ksp.solve(self.rhs, y)
+                np.negative(b, out=r)
+                r[self.alg_idx] = 0.0
+            self.solver.solve(self.rhs, y)
             with y as b:
-                b[self.z_local] = 0.0
+                b[self.z_idx] = 0.0
             nx, ny = x.norm(), y.norm()
             lam = ny / max(nx, 1e-300)
             history.append(lam)
@@ -215,8 +265,9 @@ class ExplicitVerlet:
 
     def _position(self, ts, t, P, F):
         P.copy(F)
-        with F as f:
-            f[self.z_local] = 0.0
+        if self.z_idx.size:
+            with F as f:
+                f[self.z_idx] = 0.0
 
     def _momentum(self, ts, t, Q, F):
         V = None
@@ -240,6 +291,7 @@ class ExplicitVerlet:
         for obj in self._objects:
             obj.destroy()
         self._objects = []
+        self.solver.destroy()
         self.Aop.destroy()
 
 

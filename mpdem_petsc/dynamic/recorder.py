@@ -42,6 +42,9 @@ class Recorder:
     """The TS monitor and post-step of a `dynamic.integrator.TimeIntegrator` ``run`` (module docstring);
     its frames go to ``run.result``."""
 
+    #: False: every step gathers the whole logical state (the path before issue 22; the tests' oracle)
+    fast = True
+
     def __init__(self, run, every: int, progress_every: int):
         self.run, self.every, self.progress_every = run, every, progress_every
         self.pb, self.p, self.result = run.pb, run.p, run.result
@@ -50,6 +53,9 @@ class Recorder:
         self.alpha_f = run.alpha[1]
         self.x_base = run.x_base
         self._stop, self.error = False, None
+        #: the load dofs (logical, and their storage rows) of the light steps (`_light_step`)
+        self._ld = np.asarray(self.book.load_dofs)
+        self._ld_s = self.pb.perm[self._ld] - self.pb.r0
 
         self.guard = GrowthGuard(self)  # energy that grows without a source ends the run (exit 3)
         if not self.guard.conservative:
@@ -77,14 +83,46 @@ class Recorder:
                      int(self.run.ts.getSNESIterations()) if self.run.explicit is None else 0,
                      excess=self.energies.potential_excess(x, kin))
 
+    def _wanted(self, ts, k) -> bool:
+        """Does step k need the whole logical state (a frame, a guard check, the relaxation's
+        test, a progress line, the dissipation of a damped run, the last step)?"""
+        if not self.fast or k == 0 or self.run.damping or self.pb.mpisize > 1 or ts.getConvergedReason() != 0:
+            return True
+        if k % self.guard.every == 0 or k % self.every == 0:
+            return True
+        if self.p.get("relax_tol", 0.0) > 0.0 and k % 10 == 0:
+            return True
+        return self.monitor is not None and k % self.progress_every == 0
+
+    def _light_step(self, k, t, X) -> None:
+        """A step that needs no frame (DY-28): the external work from the load dofs alone,
+        W += (x₁ - x₀)[load dofs]·F_ext(stage), the same numbers as `EnergyBook.step` (x = base
+        + u at those dofs); a finite state checked by the sum of [U; V] (an Inf or NaN anywhere
+        makes it non-finite), the whole check only when it is not."""
+        a = X.getArray(readonly=True)  # [U; V] (explicit) or U (implicit)
+        xl = self.x_base[self._ld] + a[: self.pb.nloc][self._ld_s]
+        tp, xlp = self._prev_load
+        af = self.alpha_f
+        self.book.work_step(xlp, xl, self.history(tp + af * (t - tp)))
+        self._prev_load = (t, xl)
+        self.result.steps_taken = k
+        total = a.sum() if self.run.explicit is not None else a.sum() + self.run.ts.getSolution2()[1].sum()
+        if not (np.isfinite(total) and np.isfinite(self.book.work).all()):
+            x, v, _ = self._state(X)
+            self._not_finite(k, t, x, v)
+
     def monitor_step(self, ts, k, t, X):
         if k == 0 and self.result.frames:  # TSSolve's call after a failed first step
+            return
+        if not self._wanted(ts, k):
+            self._light_step(k, t, X)
             return
         x, v, U = self._state(X)
         last = ts.getConvergedReason() != 0  # (TSSolve monitors the last step after its loop)
         if k == 0:
             self._t0 = time.perf_counter()
             self._prev = (t, x, v)
+            self._prev_load = (t, x[self._ld])
             self._store(self._frame(t, x, v, U))
             f0 = self.result.frames[0]
             self._E0 = float(f0.kinetic.sum() + f0.potential.sum())
@@ -95,9 +133,14 @@ class Recorder:
             return
         tp, xp, vp = self._prev
         af = self.alpha_f
-        self.book.step(xp, x, vp, v, self.history(tp + af * (t - tp)), af, self.run.damping, self.run.mass,
-                       self.pb.nD)
+        if self.fast and not self.run.damping:  # (the previous step may have been a light one)
+            tp = self._prev_load[0]
+            self.book.work_step(self._prev_load[1], x[self._ld], self.history(tp + af * (t - tp)))
+        else:
+            self.book.step(xp, x, vp, v, self.history(tp + af * (t - tp)), af, self.run.damping, self.run.mass,
+                           self.pb.nD)
         self._prev = (t, x, v)
+        self._prev_load = (t, x[self._ld])
         self.result.steps_taken = k
         if self._not_finite(k, t, x, v):
             return

@@ -115,24 +115,36 @@ class HertzMindlin:
         """
         return self.force_rows(dn, dt, wsum, wdiff).T.copy()
 
-    def force_rows(self, dn, dt, wsum, wdiff):
-        """The same forces as rows, shape (6, Nc) (each component contiguous)."""
+    def force_rows(self, dn, dt, wsum, wdiff, out=None):
+        """The same forces as rows, shape (6, Nc) (each component contiguous); into ``out``
+        (a (6, Nc) float array, e.g. a residual's work array) when given: the same numbers,
+        bit for bit, without a temporary of length Nc."""
         R = self.radius
-        fx = self.normal_force(dn)
-        fy = self.k0 * self.contact_radius(dn) * dt
-        f = np.empty((6, np.size(dn)))
-        f[0] = fx
-        f[1] = fy
+        f = np.empty((6, np.size(dn))) if out is None else out
+        # f_x = ((4/3) E0 √R0) δn^{3/2} (the scalar first, as `normal_force`)
+        fx = np.power(dn, 1.5, out=f[0])
+        fx *= (4.0 / 3.0) * self.E0 * np.sqrt(self.R0)
+        # f_y = (k0 a) δt (as `tangential_stiffness`)
+        fy = f[1]
+        if self.radius_law == "seed":
+            np.sqrt(dn, out=fy)
+        else:
+            np.multiply(self.R0, dn, out=fy)
+            np.sqrt(fy, out=fy)
+        np.multiply(self.k0, fy, out=fy)
+        fy *= dt
+        np.multiply(R, fy, out=f[5])  # R f_y
+        if self.moment_law == "seed":
+            fw = np.multiply(self.k_roll, wsum, out=f[2])
+            fw += f[5]  # k_r(ω^α+ω^β) + R f_y
+            np.negative(fw, out=f[5])
+        else:  # f_ω^α = k_r(ω^α-ω^β) + R f_y, f_ω^β = R f_y - k_r(ω^α-ω^β) (f[3] as scratch)
+            np.multiply(self.k_roll, wdiff, out=f[2])
+            np.multiply(self.k_roll, wdiff, out=f[3])
+            f[2] += f[5]
+            f[5] -= f[3]
         np.negative(fx, out=f[3])
         np.negative(fy, out=f[4])
-        if self.moment_law == "seed":
-            fw = self.k_roll * wsum + R * fy
-            f[2] = fw
-            np.negative(fw, out=f[5])
-        else:
-            roll = self.k_roll * wdiff
-            f[2] = roll + R * fy
-            f[5] = -roll + R * fy
         return f
 
     def tangent_entries(self, dn, dt, out=None):
@@ -180,10 +192,20 @@ class HertzMindlin:
         k[:, TANGENT_ROW, TANGENT_COL] = e.T
         return k
 
-    def kinematics(self, qa, qb):
-        """(δn, δt, ω^α+ω^β, ω^α-ω^β) from the (Nc, 3) states of the two spheres."""
+    def kinematics(self, qa, qb, out=None):
+        """(δn, δt, ω^α+ω^β, ω^α-ω^β) from the (Nc, 3) states of the two spheres; into the rows
+        of ``out`` ((4, Nc) float) when given (the same numbers, no temporary)."""
         qa = np.asarray(qa, dtype=float)
         qb = np.asarray(qb, dtype=float)
+        if out is not None:
+            dn, dt, wsum, wdiff = out
+            np.subtract(qa[:, 0], qb[:, 0], out=dn)
+            np.add(qa[:, 2], qb[:, 2], out=wsum)
+            np.multiply(self.radius, wsum, out=wdiff)  # (wdiff as scratch: R(ω^α+ω^β))
+            np.subtract(qa[:, 1], qb[:, 1], out=dt)
+            dt += wdiff
+            np.subtract(qa[:, 2], qb[:, 2], out=wdiff)
+            return dn, dt, wsum, wdiff
         dn = qa[:, 0] - qb[:, 0]
         wsum = qa[:, 2] + qb[:, 2]
         dt = qa[:, 1] - qb[:, 1] + self.radius * wsum

@@ -36,12 +36,12 @@ class OpeningHertzMindlin(HertzMindlin):
     def of(cls, law: HertzMindlin) -> "OpeningHertzMindlin":
         return law if isinstance(law, cls) else cls(**asdict(law))
 
-    def force_rows(self, dn, dt, wsum, wdiff):
+    def force_rows(self, dn, dt, wsum, wdiff, out=None):
         dn = np.asarray(dn, dtype=float)
+        if not dn.size or dn.min() > 0.0:  # every contact closed (a NaN is not: min is NaN)
+            return super().force_rows(dn, dt, wsum, wdiff, out=out)
         closed = dn > 0.0
-        if closed.all():
-            return super().force_rows(dn, dt, wsum, wdiff)
-        f = super().force_rows(np.where(closed, dn, 1.0), dt, wsum, wdiff)
+        f = super().force_rows(np.where(closed, dn, 1.0), dt, wsum, wdiff, out=out)
         f[:, ~closed] = 0.0
         return f
 

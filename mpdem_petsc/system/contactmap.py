@@ -188,12 +188,18 @@ class LocalContacts:
         """(nl, 3) the same for sphere β."""
         return self.beta_index if self.beta_index is not None else self.alpha + 3
 
-    def kinematics_gathered(self, law, g) -> np.ndarray:
-        """(4, nl) (δn, δt, ω^α+ω^β, ω^α-ω^β) from gathered values g."""
+    def kinematics_gathered(self, law, g, out=None) -> np.ndarray:
+        """(4, nl) (δn, δt, ω^α+ω^β, ω^α-ω^β) from gathered values g; into ``out`` (4, nl)
+        when given (the same numbers, no temporaries when `consecutive`)."""
         if self.consecutive:
             g3 = np.asarray(g).reshape(-1, 3)
-            return np.stack(law.kinematics(g3[:-1], g3[1:]))
-        return np.stack(law.kinematics(g[self.alpha_index], g[self.beta_index]))
+            qa, qb = g3[:-1], g3[1:]
+        else:
+            qa, qb = g[self.alpha_index], g[self.beta_index]
+        if out is not None:
+            law.kinematics(qa, qb, out=out)
+            return out
+        return np.stack(law.kinematics(qa, qb))
 
     def kinematics_full(self, law, P) -> np.ndarray:
         """(4, nl) the same from the full (Np, 3) particle states P."""

@@ -75,11 +75,20 @@ class Gather:
         self.indices = np.asarray(indices, dtype=np.int64)
         self.serial = comm.getSize() == 1
         self._scatter = None
+        #: serial and the indices a contiguous run: the values are a slice (a view, no copy)
+        i = self.indices
+        self._run = None
+        if self.serial and i.size and i[-1] - i[0] == i.size - 1 and np.all(np.diff(i) == 1):
+            self._run = slice(int(i[0]), int(i[-1]) + 1)
         if not self.serial:
             self._vec = PETSc.Vec().createSeq(self.indices.size, comm=PETSc.COMM_SELF)
             self._is = PETSc.IS().createGeneral(self.indices.astype(PETSc.IntType), comm=PETSc.COMM_SELF)
 
     def __call__(self, X: PETSc.Vec) -> np.ndarray:
+        """The values (read-only; a view of X or of this gather's own buffer, valid until X
+        or the next call changes them)."""
+        if self._run is not None:
+            return X.getArray(readonly=True)[self._run]
         if self.serial:
             return X.getArray(readonly=True)[self.indices]
         if self._scatter is None:

@@ -122,6 +122,11 @@ class EnergyBook:
         self.work = np.zeros(2)
         self.dissipated = np.zeros(2)
 
+    def work_step(self, xl0, xl1, load_a):
+        """The external work of a step from the load dofs' values alone (x[load_dofs] before and
+        after): the same number as `step`'s without the whole state."""
+        self.work[self.load_model] += float((np.asarray(xl1) - np.asarray(xl0)) @ load_a)
+
     def step(self, x0, x1, v0, v1, load_a, alpha_f, damping, mass: MassModel, nD: int):
         """Add the work and dissipation of one step (logical states, the load at the stage)."""
         dx = np.asarray(x1) - np.asarray(x0)

@@ -84,6 +84,7 @@ class IncrementalState:
         k = np.flatnonzero(lo)
         self._lo = (np.searchsorted(ai, k, side="right") - 1, aj[k], lo[k])
         self._w, self._Lw = L.createVecRight(), L.createVecLeft()
+        self._crows = None  # (`add_increment_correction`: made on first use)
         self._setup_correction()
         self.reset(np.zeros(dm.n))
 
@@ -129,6 +130,35 @@ class IncrementalState:
     def increment_correction(self, X) -> np.ndarray:
         """`_correction` of the increment X (storage order, distributed Vec)."""
         return self._correction(self._cgather(X))
+
+    def add_increment_correction(self, X, r, fast: bool = True):
+        """r += `increment_correction` (X) on the rows it touches only (the same sums, in the
+        same order, as the full-length array of the old path, ``fast=False``: no array of nloc
+        a call)."""
+        if not fast:
+            r += self.increment_correction(X)
+            return
+        rows = self._crows
+        if rows is None:
+            lr, _, _ = self._lo
+            parts = [lr] + ([self._defect[0].ravel()] if self._defect is not None else [])
+            idx = np.concatenate(parts) if parts else np.zeros(0, np.int64)
+            u, inv = np.unique(idx, return_inverse=True)
+            self._crows = rows = (u, inv[: lr.size], inv[lr.size :])
+        u, inv_lo, inv_d = rows
+        if not u.size:
+            return
+        vals = self._cgather(X)
+        out = np.zeros(u.size)
+        lr, _, lv = self._lo
+        if lr.size:
+            out += np.bincount(inv_lo, weights=lv * vals[self._cinv_lo], minlength=u.size)
+        if self._defect is not None:
+            _, D = self._defect
+            g = vals[self._cinv_el]
+            f = g[:, 0:1] * D[0] + g[:, 1:2] * D[1] + g[:, 2:3] * D[2]
+            out -= np.bincount(inv_d, weights=f.ravel(), minlength=u.size)
+        r[u] += out
 
     # ------------------------------------------------------------------ the base
     def _kin(self, x) -> np.ndarray:
@@ -218,8 +248,14 @@ class IncrementalState:
         """(4, nl) contact quantities of an increment Y alone (storage order, distributed)."""
         return self.contacts.kinematics_gathered(self.law, self.gather(Y))
 
-    def kinematics(self, X) -> Kinematics:
+    def kinematics(self, X, out=None) -> Kinematics:
         """Kinematics of this rank's contacts at base + increment X (distributed): each is a
-        stored relative quantity plus the increment's, none a difference of large values."""
+        stored relative quantity plus the increment's, none a difference of large values.
+        With ``out`` ((4, nl) float, a work array) the same numbers are formed in it, without
+        temporaries; the result's arrays are its rows (overwritten by the next such call)."""
+        if out is not None:
+            self.contacts.kinematics_gathered(self.law, self.gather(X), out=out)
+            np.add(self.base_kin, out, out=out)
+            return Kinematics(*out)
         dn, dt, ws, wd = self.base_kin + self.increment_kinematics(X)
         return Kinematics(dn, dt, ws, wd)

@@ -54,6 +54,7 @@ from mpdem_petsc.model.element import MicropolarSection
 from mpdem_petsc.model.regions import GHOST, Layout
 from mpdem_petsc.system import postprocess
 from mpdem_petsc.system.contactmap import Kinematics, build_contact_map, localize
+from mpdem_petsc.system.contactresidual import ContactResidual
 from mpdem_petsc.system.dofmap import DofMap
 from mpdem_petsc.system.matrices import SystemMatrices
 from mpdem_petsc.system.operators import (
@@ -92,6 +93,8 @@ class CoupledProblem:
     #: dynamics (`dynamic.problem`): an overlap δn ≤ 0 is an open contact (its law carries nothing,
     #: `model.opening.OpeningHertzMindlin`), not a domain error
     allow_opening = False
+    #: False: `formFunction` by the old path's arrays (the tests' oracle, issue 22 item 4)
+    fast_residual = True
 
     def __init__(
         self,
@@ -134,6 +137,7 @@ class CoupledProblem:
         self.state = IncrementalState(dm, self.contacts, law, self.L_exact, self.L, self._gather,
                                       self.difference_rows)
         self.n_jacobian = 0
+        self._contact_residual = ContactResidual(self.cjac, self.contacts.consecutive) if self.Nc else None
 
     def _projection_triplets(self):
         return (self.projection.N_triplets, self.projection.M_triplets) if self.dofmap.coupled \
@@ -253,21 +257,22 @@ class CoupledProblem:
         return bool(self.comm.tompi4py().allreduce(bool(flag), op=_mpi().LOR))
 
     def formFunction(self, snes, X, F):
-        """F = L (base + X) - b + F_w^DE(base + X), owned rows, storage order."""
+        """F = L (base + X) - b + F_w^DE(base + X), owned rows, storage order; the contact rows
+        and the increment correction added in place (`system.contactresidual`)."""
+        fast = self.fast_residual
         self.L.mult(X, F)
-        corr = self.state.increment_correction(X)  # L·X in difference coordinates (`system.precision`)
         with F as r:
-            r += corr
+            self.state.add_increment_correction(X, r, fast)  # L·X in difference coordinates
             self.state.linear_residual(r, self.b_loc)
             if self.Nc:
-                k = self.state.kinematics(X)
+                k = self.state.kinematics(X, out=self._contact_residual.kin if fast else None)
                 self.last_kinematics = k
-                if not self.allow_opening and self._any(np.any(k.dn <= 0.0)):
+                if not self.allow_opening and self._any(k.dn.min(initial=np.inf) <= 0.0):
                     # Hertz is undefined for δn ≤ 0: a domain error, never a NaN
                     set_function_domain_error(snes)
                     r[:] = np.inf
                     return
-                r += self.cjac.residual(self.law, k)
+                self._contact_residual.add(self.law, k, r, fast)
 
     def formJacobian(self, snes, X, J, P):
         """P (a matrix of `create_jacobian`): L, and the contact tangents at base + X.  A
