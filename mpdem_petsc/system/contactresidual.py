@@ -9,9 +9,9 @@ residual.  `ContactResidual.add` gives the same numbers, bit for bit, with:
 * the forces formed in a (6, nl) work array (`model.contact.HertzMindlin.force_rows` ``out=``);
 * the direct part summed per particle: free particle dof x of sphere j receives w f_x^α of
   contact j, then w f_x^β of contact j - 1 (the order the old loop added them in, components
-  0-2 before 3-5), into a (nl + 1, 3) work array when the local contacts are consecutive;
-* that array added to the residual by slices where the particle rows run contiguously in
-  storage order (the string: one slice), the few other rows by one fancy-indexed add;
+  0-2 before 3-5), into a (3, nl + 1) work array when the local contacts are consecutive;
+* each component added to the residual by stride-3 slices where the spheres' rows run on in
+  storage order (the string: one run), the few other rows by one fancy-indexed add;
 * the ghost entries (a ghost's force carried to free FE rows and Z rows with ±N) summed per
   row by ``bincount`` over their own rows only, then added.
 
@@ -28,18 +28,8 @@ import numpy as np
 
 __all__ = ["ContactResidual"]
 
-#: a contiguous run of at least this many particle rows is added as a slice
+#: a run of at least this many spheres is added as slices
 _MIN_RUN = 96
-
-
-def _runs(rows: np.ndarray):
-    """(starts, stops) in ``rows`` (increasing positions) of its maximal runs of consecutive values."""
-    if not rows.size:
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    brk = np.flatnonzero(np.diff(rows) != 1) + 1
-    starts = np.concatenate([[0], brk])
-    stops = np.concatenate([brk, [rows.size]])
-    return starts, stops
 
 
 class ContactResidual:
@@ -71,21 +61,26 @@ class ContactResidual:
         if not ok:
             return
         self.weight = [None if np.all(cjac.weight[c] == 1.0) else cjac.weight[c].copy() for c in range(6)]
-        self.P = np.zeros((nl + 1, 3))
+        self.P = np.zeros((3, nl + 1))  # component x of particle j: P[x, j]
         self.tmp = np.empty(nl)
-        flat = prow.ravel()
-        src = np.flatnonzero(flat >= 0)
-        rows = flat[src]
-        starts, stops = _runs(rows)
-        # a run must also be contiguous in the (nl + 1, 3) array (it is: src increasing by 1
-        # where rows do, unless a missing dof interrupts src: then split there)
-        long_ = [(int(a), int(b)) for a, b in zip(starts, stops) if b - a >= _MIN_RUN
-                 and src[b - 1] - src[a] == b - a - 1]
-        self.slices = [(int(rows[a]), int(rows[b - 1]) + 1, int(src[a]), int(src[b - 1]) + 1) for a, b in long_]
-        rest = np.ones(rows.size, dtype=bool)
-        for a, b in long_:
-            rest[a:b] = False
-        self.rest_rows, self.rest_src = rows[rest], src[rest]
+        # particles whose three rows are consecutive, in runs of particles whose rows follow on:
+        # component x of such a run is a stride-3 slice of the residual
+        whole = np.all(prow >= 0, axis=1) & (prow[:, 1] == prow[:, 0] + 1) & (prow[:, 2] == prow[:, 0] + 2)
+        j = np.flatnonzero(whole)
+        self.slices = []
+        taken = np.zeros(nl + 1, dtype=bool)
+        if j.size:
+            brk = np.flatnonzero((np.diff(j) != 1) | (np.diff(prow[j, 0]) != 3)) + 1
+            for a, b in zip(np.concatenate([[0], brk]).tolist(), np.concatenate([brk, [j.size]]).tolist()):
+                if b - a >= _MIN_RUN:
+                    j0, j1 = int(j[a]), int(j[b - 1]) + 1
+                    self.slices.append((int(prow[j0, 0]), j0, j1))
+                    taken[j0:j1] = True
+        # the other particle rows, one fancy-indexed add (P flat: x (nl + 1) + j)
+        rest = (prow >= 0) & ~taken[:, None]
+        jj, xx = np.nonzero(rest)
+        self.rest_rows, self.rest_src = prow[jj, xx], xx * (nl + 1) + jj
+        rows = prow[prow >= 0]
         # the ghost entries, summed per target row (their rows only)
         self.ghost = None
         if cjac._res_ghost is not None:
@@ -107,22 +102,22 @@ class ContactResidual:
         nl = self.nl
         f = law.force_rows(kin.dn, kin.dt, kin.wsum, kin.wdiff, out=self.f)
         P, tmp, w = self.P, self.tmp, self.weight
-        P[nl] = 0.0
         for x in range(3):
+            Px = P[x]
             if w[x] is None:
-                P[:nl, x] = f[x]
+                Px[:nl] = f[x]
             else:
-                np.multiply(w[x], f[x], out=P[:nl, x])
+                np.multiply(w[x], f[x], out=Px[:nl])
+            Px[nl] = 0.0
             if w[x + 3] is None:
-                P[1:, x] += f[x + 3]
+                Px[1:] += f[x + 3]
             else:
                 np.multiply(w[x + 3], f[x + 3], out=tmp)
-                P[1:, x] += tmp
-        flat = P.ravel()
-        for r0, r1, s0, s1 in self.slices:
-            r[r0:r1] += flat[s0:s1]
+                Px[1:] += tmp
+            for r0, j0, j1 in self.slices:
+                r[r0 + x : r0 + 3 * (j1 - j0) : 3] += Px[j0:j1]
         if self.rest_rows.size:
-            r[self.rest_rows] += flat[self.rest_src]
+            r[self.rest_rows] += P.ravel()[self.rest_src]
         if self.ghost is not None:
             uniq, inv, gw, gfi, vals = self.ghost
             np.multiply(gw, f.ravel()[gfi], out=vals)
