@@ -71,6 +71,9 @@ class DynamicProblem:
         pat = csr_pattern(blocks, dm.nloc, dm.r0, keep_from=0)
         slots = pat.slots()
         self._posK, self._posM = slots[:nJ], slots[nJ:]
+        # M_aug's pattern inside the static Jacobian's (every particle and FE row has its diagonal
+        # block there): the union is the static pattern, and K's values go over by a plain copy
+        self._same_pattern = bool(pat.nnz == nJ and np.array_equal(self._posK, np.arange(nJ)))
         self._mvals = pm.summed
         self.Jk = pb.create_jacobian()
         self._kvals = pb.jacobian_values(self.Jk)
@@ -78,6 +81,7 @@ class DynamicProblem:
         self._objects.append(self.Jop)
         self.J = self.Jop.mat
         self.W = pb.create_vec()
+        self._kin_jac = np.empty((4, pb.contacts.contacts.size))  # (the Jacobian's kinematics, a work array)
         self._shift = None
         self._load_now = None
         self.n_function = self.n_jacobian = 0
@@ -110,7 +114,7 @@ class DynamicProblem:
             return
         self.n_jacobian += 1
         if self.pb.Nc:
-            self.pb.fill_jacobian(self.pb.state.kinematics(U), self.Jk)
+            self.pb.fill_jacobian(self.pb.state.kinematics(U, out=self._kin_jac), self.Jk)
         self.assemble_shifted(shift, P)
         if J.handle != P.handle:
             J.assemble()
@@ -118,8 +122,11 @@ class DynamicProblem:
     def assemble_shifted(self, shift: float, P=None):
         """P (default the TS Jacobian) = the static Jacobian's current values + shift·M_aug."""
         vals = self.Jop.values
-        vals[:] = 0.0
-        vals[self._posK] = self._kvals
+        if self._same_pattern:  # (the same values: 0 + k = k)
+            np.copyto(vals, self._kvals)
+        else:
+            vals[:] = 0.0
+            vals[self._posK] = self._kvals
         vals[self._posM] += shift * self._mvals
         self._shift = shift
         self.Jop.refresh(P if P is not None else self.J)
