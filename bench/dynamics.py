@@ -6,6 +6,8 @@
        acceleration matrix per step, at 0.9 of its stable step), with peak memory
     h. step size against pulse-speed accuracy (the 400-sphere string, σ = 10 d): the speed of
        the packet's peak against the converged one, for each integrator and step
+    k. the cost of one time step from inside the run, before and after issue 22's item 4
+       (`bench/dynamics_step.py`; BENCH_BEFORE=<tree> for the before column)
 
 Each measurement runs in a fresh interpreter (`/usr/bin/time -v` for the peak RSS); runs
 above 2·10⁵ spheres take /tmp/big.lock (one big run at a time on a shared machine).
@@ -179,7 +181,7 @@ def _sections(path) -> dict:
         return {}
     out, key = {}, None
     for ln in open(path).read().splitlines():
-        if ln.startswith("## ") and ln[3:5] in ("g.", "h."):
+        if ln.startswith("## ") and ln[3:5] in ("g.", "h.", "k."):
             key = ln[3]
             out[key] = []
         if key:
@@ -191,10 +193,12 @@ def main():
     lines = ["# Dynamics benchmark (`make bench-dynamics`)", "",
              f"Machine: {os.cpu_count()} cores, python {sys.version.split()[0]}; generated "
              f"{time.strftime('%Y-%m-%d %H:%M')}.  Quote ratios, not absolute times.", ""]
-    only = os.environ.get("BENCH_PARTS", "gh")
+    only = os.environ.get("BENCH_PARTS", "ghk")
     path = os.path.join(HERE, "DYNAMICS.md")
     old = _sections(path)
-    for key, part in (("g", part_g), ("h", part_h)):
+    from dynamics_step import part_k
+
+    for key, part in (("g", part_g), ("h", part_h), ("k", lambda lines: part_k(lines, MAX_N))):
         if key in only:
             part(lines)
         elif key in old:  # a part not run this time keeps its last report

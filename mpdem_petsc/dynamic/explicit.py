@@ -17,7 +17,10 @@ factored once, and each force evaluation is one residual and one solve,
 rows keep the accelerations, hence the velocities and displacements, on the constraint
 manifold; the Z part of the solution is not integrated (the position update ignores it).
 With a diagonal M_aug (the DE string, a lumped rod) A is diagonal on the particle rows;
-with the projection it is banded, like the static Jacobian.
+with the projection it is banded, like the static Jacobian.  The solve takes A's isolated
+rows (the spheres of B^DE: all of the string) by one multiply and factors only the coupled
+block (`dynamic.masssolve`, DY-27); velocity Verlet's two force evaluations a step at the
+same displacement cost one residual (DY-26).
 
 Stable step: velocity Verlet (central differences) is stable for Δt ≤ (2/ω_max)(√(1+ξ²) - ξ),
 ξ = a/(2ω_max) the mass-proportional damping ratio of the fastest mode.  ω_max² is the

@@ -4,16 +4,16 @@
 The constant matrix A of `dynamic.explicit` (M_aug on the rows with mass, L on the constraint
 rows, L's Z columns) is block diagonal after a symmetric permutation: a row whose only entry
 is its own diagonal *and* whose column has no other entry is an unknown nothing else touches.
-Those are
+Found from A itself (`isolated_rows`), they are
 
-    every particle dof of B^DE (free: its mass m, m or I_p alone on the row; fixed: k_s),
+    every particle dof of B^DE: a free sphere's m, m, I_p alone on its row, the fixed sphere's k_s;
+    with ``-fe_mass lumped``, the free FE dofs of B̄ away from B̃ (their row-sum masses);
+    a clamped node's k_s where no ghost or mass row reads it.
 
-and, with ``-fe_mass lumped``, nothing of the rod: a free FE dof of B̃/B̄ carries a ghost's
-mass through N_Q̂D (B̃) or sits in a column of a D̂ or ghost row (B̂, B̃), and its lumped mass
-is diagonal only in B̄'s interior, where the Z columns do not reach but the ghost and D̂ rows do
-not either — so B̄'s interior FE dofs are diagonal too.  Everything else (the free spheres of
-B̂ with their k_s N_QD̂ Z columns, the ghosts, the D̂ and Z rows, the FE dofs they couple, a
-consistent rod mass) is the *coupled block* C.
+Everything else is the *coupled block* C: the free spheres of B̂ (their k_s N_QD̂ Z columns),
+the ghosts (eq. 78), the D̂ rows (eq. 81), the Z rows, the FE dofs these read, and a
+consistent rod mass.  (The 301-sphere partial scene: 882 of 949 rows isolated, 902 with a lumped
+rod; the full overlap: only the fixed sphere's and the clamped node's 6.)
 
 A solve is then x_D = b_D · (1/A_DD) on the diagonal rows and x_C = A_CC⁻¹ b_C with A_CC
 (PETSc ``MatCreateSubMatrix``) factored once, LU in the natural (storage) order as before.  This
