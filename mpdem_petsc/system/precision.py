@@ -146,9 +146,11 @@ class IncrementalState:
             u, inv = np.unique(idx, return_inverse=True)
             self._crows = rows = (u, inv[: lr.size], inv[lr.size :])
         u, inv_lo, inv_d = rows
+        if not u.size and self.dm.comm.getSize() == 1:
+            return
+        vals = self._cgather(X)  # (collective in parallel: every rank takes part)
         if not u.size:
             return
-        vals = self._cgather(X)
         out = np.zeros(u.size)
         lr, _, lv = self._lo
         if lr.size:

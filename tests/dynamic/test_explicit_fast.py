@@ -5,6 +5,12 @@ one LU of the whole matrix, the residual reused by the next kick, the light moni
 old paths are the oracle: the trajectories, energies and work must agree to 1e-12 (they agree
 bit for bit today; the bound leaves room for a PETSc whose LU rounds differently)."""
 
+import os
+import shutil
+import subprocess
+import sys
+
+import h5py
 import numpy as np
 import pytest
 
@@ -169,3 +175,23 @@ def test_contact_residual_in_place_is_the_old_sum_with_open_contacts(scene, kw):
             np.testing.assert_array_equal(new, old)
     finally:
         sim.destroy()
+
+
+@pytest.mark.skipif(shutil.which("mpiexec") is None, reason="no mpiexec (make install provides Open MPI)")
+def test_explicit_dynamics_on_two_ranks_gives_the_serial_trajectory(tmp_path):
+    """On 2 ranks the fast residual runs per rank, the solve is the whole-matrix one and the monitor
+    the whole one (DY-27, DY-28): the frames of the serial run (split solve, light steps)."""
+    args = ["-scene", "partial", "-particles", "201", "-elements", "8", "-dynamics", "-preload", "-pulse", "u",
+            "-Fy", "0", "-load_steps", "1", "-ts_type", "basicsymplectic", "-ts_max_steps", "60",
+            "-output_every", "20", "-quiet"]
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_rmaps_base_oversubscribe="1")
+    for name, pre in (("s.h5", []), ("p.h5", [shutil.which("mpiexec"), "-n", "2"])):
+        p = subprocess.run(pre + [sys.executable, "-m", "mpdem_petsc", *args, "-output", str(tmp_path / name)],
+                           capture_output=True, text=True, env=env, timeout=300)
+        assert p.returncode == 0, p.stderr[-2000:]
+    with h5py.File(tmp_path / "s.h5") as A, h5py.File(tmp_path / "p.h5") as B:
+        assert np.array_equal(A["time"][()], B["time"][()])
+        for name in ("particles/q", "particles/v", "fe/d", "fe/v", "energy/kinetic", "energy/external_work"):
+            x, y = A[name][()], B[name][()]
+            assert np.max(np.abs(x - y)) <= 1e-12 * np.max(np.abs(y)), name
