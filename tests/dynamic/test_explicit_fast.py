@@ -192,6 +192,11 @@ def test_explicit_dynamics_on_two_ranks_gives_the_serial_trajectory(tmp_path):
         assert p.returncode == 0, p.stderr[-2000:]
     with h5py.File(tmp_path / "s.h5") as A, h5py.File(tmp_path / "p.h5") as B:
         assert np.array_equal(A["time"][()], B["time"][()])
+        # each against its kind's scale: the rod barely moves before the packet reaches it
+        # (its velocities 1e-13 m/s of round-off), the parallel LU rounds differently
+        scale = {k: max(np.max(np.abs(A[f"particles/{k}"][()])), np.max(np.abs(A[f"fe/{f}"][()])))
+                 for k, f in (("q", "d"), ("v", "v"))}
         for name in ("particles/q", "particles/v", "fe/d", "fe/v", "energy/kinetic", "energy/external_work"):
             x, y = A[name][()], B[name][()]
-            assert np.max(np.abs(x - y)) <= 1e-12 * np.max(np.abs(y)), name
+            ref = scale["q"] if name.endswith(("q", "d")) else scale["v"] if name.endswith("v") else np.max(np.abs(y))
+            assert np.max(np.abs(x - y)) <= 1e-12 * ref, name
