@@ -1,8 +1,8 @@
 """Dynamics with PETSc TS (report §2.4.2, eqs. 91-113): the TS callbacks of the coupled problem
 (`system.problem`), the implicit generalized-α run (`dynamic.integrator`) and explicit velocity Verlet
-(`dynamic.explicit`), what drives a run (load history, wave packets; `dynamic.driving`), the record and stops of a
+(`dynamic.explicit`) with its split acceleration solve (`dynamic.masssolve`), what drives a run (load history, wave packets; `dynamic.driving`), the record and stops of a
 run (`dynamic.recorder`), its time step, final time and excited frequency (`scales`), the stability verdict and growth guard (`dynamic.stability`), and the wave scene's
 integrator (`scene.wave`).
 """
 
-__all__ = ["driving", "explicit", "integrator", "problem", "recorder", "scales", "stability", "wave"]
+__all__ = ["driving", "explicit", "integrator", "masssolve", "problem", "recorder", "scales", "stability", "wave"]

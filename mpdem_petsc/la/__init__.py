@@ -2,7 +2,7 @@
 (`petsc`), the start of PETSc with a command line (`start`), AIJ matrices from a CSR pattern built
 in numpy (`aij`), the raw CSR of a SeqAIJ (`la.seqaij`), rank boundaries as separators (`la.substructure`)
 and the exact parallel direct solve built on them (`la.spike`), the one table of solver defaults
-(`defaults`), and a bound-constrained least-squares fit with TAO (`tao`).
+(`defaults`), fixed index arrays as slices (`la.runs`), and a bound-constrained least-squares fit with TAO (`tao`).
 """
 
-__all__ = ["aij", "defaults", "petsc", "seqaij", "spike", "start", "substructure", "tao"]
+__all__ = ["aij", "defaults", "petsc", "runs", "seqaij", "spike", "start", "substructure", "tao"]
