@@ -90,7 +90,8 @@ def part_k(lines, max_n):
     lines += ["## k. Dynamics: the cost of one time step (issue 22, item 4)", "",
               "From the TS monitor: the wall time from step 1 to the last step over the steps between "
               "(each step's share of the energy guard every 10 steps included; the first and last frames, "
-              f"the preload, the set-up and the stable-step search not).  Medians of {repeat} runs"
+              f"the preload, the set-up and the stable-step search not), wall and CPU (process) time (on a shared "
+              f"machine the CPU time is the steadier).  Medians of {repeat} runs"
               + (", the two trees alternating in one sitting" if before else "") + ".  The string, and the "
               "full overlap with -elements N/5; preloaded, an axial packet.  Explicit: velocity Verlet at "
               "0.9 of its stable step.  Implicit: the default TSALPHA2 (ρ∞ = 1), Newton with LU.", "",
