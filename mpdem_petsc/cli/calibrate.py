@@ -37,7 +37,7 @@ __all__ = ["main"]
 
 
 def _fail(msg, code=2):
-    sys.stderr.write(f"mpdem_petsc.studies.calibration: error: {msg}\n")
+    sys.stderr.write(f"mpdem_petsc.calibrate: error: {msg}\n")
     return code
 
 

@@ -32,7 +32,7 @@ def main(argv=None) -> int:
     from mpdem_petsc.studies.truth import compare, report
 
     def fail(msg, code=2):
-        sys.stderr.write(f"mpdem_petsc.studies.truth: error: {msg}\n")
+        sys.stderr.write(f"mpdem_petsc.truth: error: {msg}\n")
         return code
 
     opts = PETSc.Options()

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import itertools
 import os
+import sys
 import warnings
 from dataclasses import dataclass, field
 
@@ -342,4 +343,6 @@ def _outcome(pb, out, hand, lower, upper, r_hand, fixed, steps, target, weights)
 
 
 if __name__ == "__main__":  # the API module run as a script: point to the command
-    raise SystemExit("mpdem_petsc.studies.calibration is the API; the command is python -m mpdem_petsc calibrate (or mpdem-calibrate)")
+    sys.stderr.write("mpdem_petsc.studies.calibration: error: this module is the API; the command is "
+                     "python -m mpdem_petsc calibrate (or mpdem-calibrate)\n")
+    sys.exit(2)

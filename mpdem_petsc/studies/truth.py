@@ -32,6 +32,7 @@ The command line (``mpdem-truth``, ``python -m mpdem_petsc truth``) is `mpdem_pe
 
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -196,4 +197,6 @@ def report(c: Comparison) -> list[str]:
 
 
 if __name__ == "__main__":  # the API module run as a script: point to the command
-    raise SystemExit("mpdem_petsc.studies.truth is the API; the command is python -m mpdem_petsc truth (or mpdem-truth)")
+    sys.stderr.write("mpdem_petsc.studies.truth: error: this module is the API; the command is "
+                     "python -m mpdem_petsc truth (or mpdem-truth)\n")
+    sys.exit(2)
