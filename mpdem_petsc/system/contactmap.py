@@ -11,8 +11,9 @@ weight w (1 in B^DE, 1 - q̂_c in B̂ and B̃; eqs. 114-115), it lands in these 
     fixed particle dof          nowhere (its row is k_s P)
 
 `ContactMap` lists these contributions as *entries* (one per contact component and target
-row); `LocalContacts` is the share of the entries a rank assembles (target rows it owns)
-with the particle values it reads.  Residual rows: ``bincount(row, weight·f.ravel()[force_index])``;
+row) for every contact: the serial oracle (`global_contact_map`); a rank builds only its share,
+the entries whose target rows it owns with the particle values it reads
+(`system.localcontacts.LocalContacts`, `rank_contacts`), never the whole map.  Residual rows: ``bincount(row, weight·f.ravel()[force_index])``;
 Jacobian rows: weight × the tangent entries of that force component (`ContactJacobian`).
 """
 
@@ -24,9 +25,10 @@ import numpy as np
 
 from mpdem_petsc.model.contact import TANGENT_COL, TANGENT_ROW
 from mpdem_petsc.model.regions import FE_FREE, FE_PRESCRIBED
+from mpdem_petsc.system.localcontacts import LocalContacts, localize
 
-__all__ = ["Kinematics", "contact_kinematics", "ContactMap", "build_contact_map", "LocalContacts",
-           "localize", "ContactJacobian"]
+__all__ = ["Kinematics", "contact_kinematics", "ContactMap", "build_contact_map", "global_contact_map",
+           "LocalContacts", "localize", "ContactJacobian"]
 
 
 #: up to this many missing direct entries are counted one by one (else a binary search)
@@ -147,100 +149,13 @@ def build_contact_map(dm, Nc: int, contact_weights, G) -> ContactMap:
     return ContactMap(dofs, contact.astype(idt), component.astype(np.int8), tr[tidx].astype(idt), weight)
 
 
-@dataclass(frozen=True)
-class LocalContacts:
-    """The entries of a `ContactMap` this rank assembles (their target rows are owned) and
-    the particle values it reads for them (its own and other ranks' rows)."""
-
-    #: (Tl,) indices into the ContactMap's entries
-    entries: np.ndarray
-    #: (nl,) global numbers of the contacts these entries need, increasing
-    contacts: np.ndarray
-    #: (Tl,) target row of each entry, local storage index (storage row - r0)
-    row: np.ndarray
-    #: (Tl,) weight of each entry (ContactMap.weight[entries])
-    weight: np.ndarray
-    #: (Tl,) index of each entry's force component in ``f.ravel()`` for the local forces
-    #: f (nl, 6) of ``contacts``
-    force_index: np.ndarray
-    #: (ng,) storage indices of the particle dofs the contacts read (a `system.dofmap.Gather`)
-    gathered: np.ndarray
-    #: (nl, 3) positions in the gathered values of sphere α's (q_x, q_y, ω), per contact
-    #: (None when `consecutive`: see `alpha`)
-    alpha_index: np.ndarray | None
-    #: (nl, 3) the same for sphere β
-    beta_index: np.ndarray | None
-    #: number of rows this rank owns (length of its residual)
-    nloc: int
-    #: the gathered values are the particles contacts[0] … contacts[-1] + 1 in order (so α's
-    #: and β's values are two overlapping slices, no index arrays needed)
-    consecutive: bool = False
-
-    @property
-    def alpha(self) -> np.ndarray:
-        """(nl, 3) positions in the gathered values of sphere α's (q_x, q_y, ω), per contact."""
-        if self.alpha_index is not None:
-            return self.alpha_index
-        return 3 * np.arange(self.contacts.size)[:, None] + np.arange(3)
-
-    @property
-    def beta(self) -> np.ndarray:
-        """(nl, 3) the same for sphere β."""
-        return self.beta_index if self.beta_index is not None else self.alpha + 3
-
-    def kinematics_gathered(self, law, g, out=None) -> np.ndarray:
-        """(4, nl) (δn, δt, ω^α+ω^β, ω^α-ω^β) from gathered values g; into ``out`` (4, nl)
-        when given (the same numbers, no temporaries when `consecutive`)."""
-        if self.consecutive:
-            g3 = np.asarray(g).reshape(-1, 3)
-            qa, qb = g3[:-1], g3[1:]
-        else:
-            qa, qb = g[self.alpha_index], g[self.beta_index]
-        if out is not None:
-            law.kinematics(qa, qb, out=out)
-            return out
-        return np.stack(law.kinematics(qa, qb))
-
-    def kinematics_full(self, law, P) -> np.ndarray:
-        """(4, nl) the same from the full (Np, 3) particle states P."""
-        if not self.contacts.size:
-            return np.zeros((4, 0))
-        return np.stack(law.kinematics(P[self.contacts], P[self.contacts + 1]))
-
-    def residual(self, f) -> np.ndarray:
-        """The owned rows' contact part Σ weight·f of local forces f (nl, 6)."""
-        return np.bincount(self.row, self.weight * f.ravel()[self.force_index], minlength=self.nloc)
-
-
-def localize(cmap: ContactMap, dm) -> LocalContacts:
-    """This rank's `LocalContacts` of ``cmap`` under the ownership of ``dm`` (the map's own
-    arrays where the rank has all its entries)."""
-    row_s = dm.perm[cmap.row]
-    own = dm.owned(row_s)
-    everything = bool(own.all())
-    loc = np.arange(own.size, dtype=cmap.contact.dtype) if everything else np.flatnonzero(own).astype(cmap.contact.dtype)
-    c = cmap.contact if everything else cmap.contact[loc]
-    # contact is non-decreasing: its distinct values without a sort
-    lc = c[np.concatenate([[True], c[1:] != c[:-1]])] if c.size else c
-    force_index = (np.searchsorted(lc, c) * 6).astype(np.intp)
-    force_index += cmap.component if everything else cmap.component[loc]
-    mark = np.zeros(dm.Np + 1, dtype=bool)
-    mark[lc] = True
-    mark[lc + 1] = True
-    parts = np.nonzero(mark)[0]
-    gdof = (3 * parts[:, None] + np.arange(3)).ravel()
-    pos = np.searchsorted(parts, lc)
-    consecutive = bool(lc.size and parts.size == lc.size + 1 and np.array_equal(pos, np.arange(lc.size)))
-    row = (row_s if everything else row_s[loc]).astype(np.intp)
-    row -= dm.r0
-    del row_s
-    idx3 = np.arange(3, dtype=pos.dtype)
-    return LocalContacts(entries=loc, contacts=lc, row=row,
-                         weight=cmap.weight if everything else cmap.weight[loc], force_index=force_index,
-                         gathered=dm.perm[gdof],
-                         alpha_index=None if consecutive else 3 * pos[:, None] + idx3,
-                         beta_index=None if consecutive else 3 * (pos + 1)[:, None] + idx3,
-                         nloc=dm.nloc, consecutive=consecutive)
+def global_contact_map(pb) -> ContactMap:
+    """The whole `ContactMap` of a `system.problem.CoupledProblem` (global length, built anew on
+    each call and not kept): the serial oracle of `system.localcontacts.rank_contacts`, and the
+    replicated axial problem's (`system.admissible`) and the extended-precision reference's
+    (`system.reference`, serial) entries."""
+    weights = pb.layout.contact_weights(pb.qhat) if pb.Nc else np.zeros((0, 3))
+    return build_contact_map(pb.dofmap, pb.Nc, weights, pb.G_ghost)
 
 
 class _DirectBlock:
@@ -314,18 +229,19 @@ class ContactJacobian:
     block's entries and scattered into increasing slots; nothing is zeroed first and nothing
     is scattered at random."""
 
-    def __init__(self, cmap: ContactMap, local: LocalContacts, dm):
+    def __init__(self, local: LocalContacts, dm):
         nl = local.contacts.size
         self.nl = nl
         lc, comp = np.divmod(local.force_index, 6)
-        direct = cmap.row[local.entries] < dm.nP
+        direct = local.target < dm.nP
         idt = np.int32 if dm.n < np.iinfo(np.int32).max else np.int64
         d_row = np.full((6, nl), -1, dtype=idt)
         d_row[comp[direct], lc[direct]] = local.row[direct]
         #: (6, nl) weight of the direct entry of each (component, contact); 0 where none
         self.weight = np.zeros((6, nl))
         self.weight[comp[direct], lc[direct]] = local.weight[direct]
-        colP = np.ascontiguousarray(dm.perm[cmap.dofs[local.contacts]].T, dtype=idt)  # (6, nl)
+        # the six particle dofs 3c … 3c + 5 of contact c (α's then β's): the tangent's columns
+        colP = np.ascontiguousarray(dm.storage_index(3 * local.contacts[:, None] + np.arange(6)).T, dtype=idt)
         # the (k, contact) without a direct entry (a fixed or ghost particle's components,
         # another rank's rows), flat in the (28, nl) entries: few, so kept as a list
         missing = [np.flatnonzero(d_row[c] < 0) for c in range(6)]

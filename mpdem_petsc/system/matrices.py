@@ -26,13 +26,13 @@ __all__ = ["SystemMatrices"]
 class SystemMatrices:
     """L and the Jacobians of a coupled problem (module docstring), built from the
     constraint parts (`system.operators.constraint_parts`: logical triplets, one block at a time)
-    and, with contacts (``Nc`` > 0), the contact map and this rank's share of it."""
+    and, with contacts (``Nc`` > 0), this rank's share of them (`system.localcontacts.LocalContacts`)."""
 
     #: serial: the pattern from the band (`la.band.band_pattern`, no sort); False: always the
     #: generic sort (`la.aij.csr_pattern`, the test oracle; the parallel path today)
     BAND = True
 
-    def __init__(self, dm, parts, contact_map, contacts, Nc: int, comm):
+    def __init__(self, dm, parts, contacts, Nc: int, comm):
         self.dofmap, self.comm = dm, comm
         r0, r1 = dm.r0, dm.r1
         perm = dm.perm.astype(PETSc.IntType)  # storage indices are PETSc's: half the bytes
@@ -48,7 +48,7 @@ class SystemMatrices:
             vals.append(v)
         del perm, parts
         nL = sum(r.size for r, _ in blocks)
-        self.cjac = ContactJacobian(contact_map, contacts, dm) if Nc else None
+        self.cjac = ContactJacobian(contacts, dm) if Nc else None
         if self.cjac is not None:
             blocks += self.cjac.contributions()
         vals = np.concatenate(vals) if vals else np.zeros(0)

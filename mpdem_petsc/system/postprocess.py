@@ -42,8 +42,12 @@ def weighted_de_force(pb, x) -> np.ndarray:
     f = contact_forces(pb, x)
     w = pb.layout.contact_weights(pb.qhat)
     fw = f * np.concatenate([w, w], axis=1)
-    F = np.bincount(pb.contact_map.dofs.ravel(), weights=fw.ravel(), minlength=pb.nP)
-    return F.reshape(-1, 3)
+    # contact ε acts on spheres ε (α, components 0-2) and ε + 1 (β, 3-5): a sphere's two terms
+    # summed from zero, as a bincount over the contacts' six dofs 3ε … 3ε + 5 sums them
+    F = np.zeros((pb.Np, 3))
+    F[1:] += fw[:, 3:]
+    F[:-1] += fw[:, :3]
+    return F
 
 
 def projected_fe_force(pb, x) -> np.ndarray:

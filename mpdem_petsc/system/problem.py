@@ -53,9 +53,10 @@ from mpdem_petsc.model.contact import HertzMindlin
 from mpdem_petsc.model.element import MicropolarSection
 from mpdem_petsc.model.regions import GHOST, Layout
 from mpdem_petsc.system import postprocess
-from mpdem_petsc.system.contactmap import Kinematics, build_contact_map, localize
+from mpdem_petsc.system.contactmap import Kinematics, global_contact_map
 from mpdem_petsc.system.contactresidual import ContactResidual
 from mpdem_petsc.system.dofmap import DofMap
+from mpdem_petsc.system.localcontacts import rank_contacts
 from mpdem_petsc.system.matrices import SystemMatrices
 from mpdem_petsc.system.operators import (
     DifferenceRows,
@@ -87,8 +88,8 @@ def _from(part: str, name: str):
 class CoupledProblem:
     """Residual and Jacobian of the augmented coupled system (module docstring): the PETSc
     operators L (linear rows) and J (L + contact tangents), the SNES callbacks and the
-    line-search pre-check, built from a `DofMap`, the `system.operators`, a `ContactMap` and an
-    `IncrementalState`."""
+    line-search pre-check, built from a `DofMap`, the `system.operators`, this rank's contacts
+    (`system.localcontacts.LocalContacts`) and an `IncrementalState`."""
 
     #: dynamics (`dynamic.problem`): an overlap δn ≤ 0 is an open contact (its law carries nothing,
     #: `model.opening.OpeningHertzMindlin`), not a domain error
@@ -122,9 +123,7 @@ class CoupledProblem:
         #: K_w element by element (dofs (Ne, 7), kw (Ne, 7, 7)); `K_triplets` as triplets
         self.K_blocks = fe_stiffness_blocks(layout, section, beam_form, self.qhat, self.qbar) if dm.Ne else None
         self.G_ghost = interpolation_triplets(layout, roles=(GHOST,)) if dm.Ne else Triplets.empty()
-        weights = layout.contact_weights(self.qhat) if self.Nc else np.zeros((0, 3))
-        self.contact_map = build_contact_map(dm, self.Nc, weights, self.G_ghost)
-        self.contacts = localize(self.contact_map, dm)  # this rank's share
+        self.contacts = rank_contacts(dm, layout, self.Nc, self.qhat)  # this rank's share, from its rows
         self._gather = dm.gather(self.contacts.gathered)
         self._build_storage()
         if self.projection is not None:
@@ -138,6 +137,8 @@ class CoupledProblem:
                                       self.difference_rows)
         self.n_jacobian = 0
         self._contact_residual = ContactResidual(self.cjac, self.contacts.consecutive) if self.Nc else None
+
+    contact_map = property(global_contact_map)  # (its docstring: built on each use, never kept)
 
     def _projection_triplets(self):
         return (self.projection.N_triplets, self.projection.M_triplets) if self.dofmap.coupled \
@@ -157,7 +158,7 @@ class CoupledProblem:
     def _build_storage(self):
         """L and the Jacobian in storage order (`matrices.SystemMatrices`)."""
         parts = constraint_parts(self.dofmap, self.ks, self.K_triplets, self.G_ghost, *self._projection_triplets())
-        self.matrices = m = SystemMatrices(self.dofmap, parts, self.contact_map, self.contacts, self.Nc, self.comm)
+        self.matrices = m = SystemMatrices(self.dofmap, parts, self.contacts, self.Nc, self.comm)
         self.cjac, self.L_exact, self.Lop, self.L = m.cjac, m.L_exact, m.Lop, m.L
 
     def create_jacobian(self) -> PETSc.Mat:

@@ -1,0 +1,248 @@
+"""This rank's contacts, built from its own rows (issue 22 item 2; docs/design/per-rank.md §3, §6 step 4).
+
+`system.contactmap.ContactMap` lists every contribution of every contact force to the residual
+rows of x = [P, Ď, Z] (≈ 6 Nc entries): a free particle dof q receives w f on its own row
+(F_w^DE,Q, eqs. 122 / 125), a ghost particle dof q̂ sends w N f to the free FE rows and -w N f to
+the Z rows of the D̂ dofs of the element that interpolates it (N_Q̂Dᵀ F_w^DE,Q̂ and -N_Q̂D̂ᵀ F_w^DE,Q̂,
+eq. 126), w the contact's energy weight (1 in B^DE, 1 - q̂_c in B̂ and B̃; eqs. 114-115).  A rank
+assembles the entries whose target row it owns: `LocalContacts`.
+
+`rank_contacts` builds them without the global map.  From the rank's owned index ranges of the
+three fields (`DofMap.owned_range`) it takes the candidate contacts [c_lo, c_hi] (`contact_interval`):
+both contacts of every particle with an owned dof, and of every particle inside an element with
+an owned Ď or Z row among its seven dofs (one sphere more at each end: a ghost on a region bound
+is interpolated by the element next to it).  For the particles of those contacts it forms the
+targets as `build_contact_map` does, the ghosts' from their own interpolation triplets (eqs.
+74-77, `_ghost_interpolation`), keeps the entries whose target storage row is owned
+(`DofMap.storage_index`) and lays them out as `localize` does with the global map: the same
+entries in the same order, so the same sums to the bit.  Everything here is O(the rank's rows);
+`localize` (the global map's share) stays as the test oracle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from mpdem_petsc.model.element import shape_u, shape_v
+from mpdem_petsc.model.regions import FE_FREE, FE_PRESCRIBED, FREE_DE, FREE_HAT, GHOST, R_DE, R_TILDE
+from mpdem_petsc.system.operators import _INTERP
+
+__all__ = ["LocalContacts", "localize", "contact_interval", "rank_contacts"]
+
+
+@dataclass(frozen=True)
+class LocalContacts:
+    """The contact entries this rank assembles (their target rows are owned) and the particle
+    values it reads for them (its own and other ranks' rows)."""
+
+    #: (nl,) global numbers of the contacts these entries need, increasing
+    contacts: np.ndarray
+    #: (Tl,) target row of each entry, local storage index (storage row - r0)
+    row: np.ndarray
+    #: (Tl,) target row of each entry, logical index (a free particle dof, a free FE dof, a Z row)
+    target: np.ndarray
+    #: (Tl,) weight of each entry: the contact's energy weight × the target coefficient (1, ±N)
+    weight: np.ndarray
+    #: (Tl,) index of each entry's force component in ``f.ravel()`` for the local forces
+    #: f (nl, 6) of ``contacts``
+    force_index: np.ndarray
+    #: (ng,) storage indices of the particle dofs the contacts read (a `system.dofmap.Gather`)
+    gathered: np.ndarray
+    #: (nl, 3) positions in the gathered values of sphere α's (q_x, q_y, ω), per contact
+    #: (None when `consecutive`: see `alpha`)
+    alpha_index: np.ndarray | None
+    #: (nl, 3) the same for sphere β
+    beta_index: np.ndarray | None
+    #: number of rows this rank owns (length of its residual)
+    nloc: int
+    #: the gathered values are the particles contacts[0] … contacts[-1] + 1 in order (so α's
+    #: and β's values are two overlapping slices, no index arrays needed)
+    consecutive: bool = False
+    #: (Tl,) indices into a global `ContactMap`'s entries (`localize` only; None per rank)
+    entries: np.ndarray | None = None
+
+    @property
+    def alpha(self) -> np.ndarray:
+        """(nl, 3) positions in the gathered values of sphere α's (q_x, q_y, ω), per contact."""
+        if self.alpha_index is not None:
+            return self.alpha_index
+        return 3 * np.arange(self.contacts.size)[:, None] + np.arange(3)
+
+    @property
+    def beta(self) -> np.ndarray:
+        """(nl, 3) the same for sphere β."""
+        return self.beta_index if self.beta_index is not None else self.alpha + 3
+
+    def kinematics_gathered(self, law, g, out=None) -> np.ndarray:
+        """(4, nl) (δn, δt, ω^α+ω^β, ω^α-ω^β) from gathered values g; into ``out`` (4, nl)
+        when given (the same numbers, no temporaries when `consecutive`)."""
+        if self.consecutive:
+            g3 = np.asarray(g).reshape(-1, 3)
+            qa, qb = g3[:-1], g3[1:]
+        else:
+            qa, qb = g[self.alpha_index], g[self.beta_index]
+        if out is not None:
+            law.kinematics(qa, qb, out=out)
+            return out
+        return np.stack(law.kinematics(qa, qb))
+
+    def kinematics_full(self, law, P) -> np.ndarray:
+        """(4, nl) the same from the full (Np, 3) particle states P."""
+        if not self.contacts.size:
+            return np.zeros((4, 0))
+        return np.stack(law.kinematics(P[self.contacts], P[self.contacts + 1]))
+
+    def residual(self, f) -> np.ndarray:
+        """The owned rows' contact part Σ weight·f of local forces f (nl, 6)."""
+        return np.bincount(self.row, self.weight * f.ravel()[self.force_index], minlength=self.nloc)
+
+
+def _assemble(dm, c, component, target, weight, row_s, entries=None) -> LocalContacts:
+    """`LocalContacts` of the owned entries (contact c non-decreasing, its component, logical
+    and storage target rows, weight), in the order given."""
+    # c is non-decreasing: its distinct values without a sort
+    lc = c[np.concatenate([[True], c[1:] != c[:-1]])] if c.size else c
+    force_index = (np.searchsorted(lc, c) * 6).astype(np.intp)
+    force_index += component
+    if lc.size:  # (the particles lc[0] … lc[-1] + 1 only are marked)
+        mark = np.zeros(int(lc[-1]) - int(lc[0]) + 2, dtype=bool)
+        mark[lc - lc[0]] = True
+        mark[lc - lc[0] + 1] = True
+        parts = np.nonzero(mark)[0] + lc[0]
+    else:
+        parts = np.zeros(0, dtype=np.intp)
+    gdof = (3 * parts[:, None] + np.arange(3)).ravel()
+    pos = np.searchsorted(parts, lc)
+    consecutive = bool(lc.size and parts.size == lc.size + 1 and np.array_equal(pos, np.arange(lc.size)))
+    row = row_s.astype(np.intp)
+    row -= dm.r0
+    idx3 = np.arange(3, dtype=pos.dtype)
+    return LocalContacts(contacts=lc, row=row, target=target, weight=weight, force_index=force_index,
+                         gathered=dm.storage_index(gdof),
+                         alpha_index=None if consecutive else 3 * pos[:, None] + idx3,
+                         beta_index=None if consecutive else 3 * (pos + 1)[:, None] + idx3,
+                         nloc=dm.nloc, consecutive=consecutive, entries=entries)
+
+
+def localize(cmap, dm) -> LocalContacts:
+    """This rank's `LocalContacts` of the global `system.contactmap.ContactMap` ``cmap`` under
+    the ownership of ``dm`` (the map's own arrays where the rank has all its entries): the
+    oracle of `rank_contacts`."""
+    row_s = dm.storage_index(cmap.row)
+    own = dm.owned(row_s)
+    if own.all():
+        loc = np.arange(own.size, dtype=cmap.contact.dtype)
+        return _assemble(dm, cmap.contact, cmap.component, cmap.row, cmap.weight, row_s, loc)
+    loc = np.flatnonzero(own).astype(cmap.contact.dtype)
+    return _assemble(dm, cmap.contact[loc], cmap.component[loc], cmap.row[loc], cmap.weight[loc], row_s[loc], loc)
+
+
+def contact_interval(dm, layout):
+    """(c_lo, c_hi), inclusive: the contacts whose force may reach a row this rank owns (module
+    docstring), from its owned index ranges alone; None when none can."""
+    ends = []
+    a, b = dm.owned_range("P")
+    if b > a:  # contacts i - 1 and i of the particles i with an owned dof
+        ends += [a // 3 - 1, (b - 1) // 3]
+    for name in ("D", "Z") if dm.Ne else ():
+        a, b = dm.owned_range(name) if dm.sizes[name] else (0, 0)
+        if b <= a:
+            continue
+        lo, hi = (a, b) if name == "D" else (int(dm.hat_dofs[a]), int(dm.hat_dofs[b - 1]) + 1)
+        # the elements of FE dofs lo … hi - 1 (a corner dof is in the elements on both sides)
+        e0 = max(lo // 4 - (1 if lo % 4 < 3 else 0), 0)
+        e1 = min((hi - 1) // 4, dm.Ne - 1)
+        if e1 < e0:
+            continue
+        # the particles in [ξ_e0, ξ_e1+1] and one more at each end, and their two contacts
+        i0 = int(np.searchsorted(layout.xp, layout.nodes[e0], side="left")) - 1
+        i1 = int(np.searchsorted(layout.xp, layout.nodes[e1 + 1], side="right"))
+        ends += [i0 - 1, i1]
+    if not ends:
+        return None
+    c_lo, c_hi = max(min(ends), 0), min(max(ends), dm.Np - 2)
+    return (c_lo, c_hi) if c_hi >= c_lo else None
+
+
+def _ghost_interpolation(layout, p0: int, p1: int):
+    """(rows, cols, vals): the ghost interpolation N_Q̂D̂, N_Q̂D (eqs. 74-77) of particles
+    p0 … p1 - 1, i.e. the triplets of ``system.operators.interpolation_triplets(layout,
+    roles=(GHOST,))`` whose particle is among them, in their order and with their numbers (each
+    triplet is its particle's own: ξ = 2(x - x1)/h - 1 in the B̃ element holding the centroid)."""
+    empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
+    if not layout.n_elements:
+        return empty
+    pid = p0 + np.flatnonzero(layout.particle_role[p0:p1] == GHOST)
+    reg = layout.element_region  # B̂, B̃, B̄ in this order along x: the B̃ elements are one run
+    t0, t1 = int(np.searchsorted(reg, R_TILDE, side="left")), int(np.searchsorted(reg, R_TILDE, side="right"))
+    if pid.size == 0 or t1 <= t0:
+        return empty
+    nodes = layout.nodes
+    x = layout.xp[pid]
+    e = np.clip(np.searchsorted(nodes, x, side="right") - 1, t0, t1 - 1)
+    xi = 2.0 * ((x - nodes[e]) / (nodes[e + 1] - nodes[e])) - 1.0
+    Nu, Nv = shape_u(xi), shape_v(xi)
+    rows, cols, vals = [], [], []
+    for c, dofs, kind, col in _INTERP:
+        S = Nu if kind == "u" else Nv
+        for d, k in zip(dofs, col):
+            rows.append(3 * pid + c)
+            cols.append(4 * e + d)
+            vals.append(S[:, k])
+    rows, cols, vals = np.concatenate(rows).astype(np.int64), np.concatenate(cols).astype(np.int64), np.concatenate(vals)
+    keep = vals != 0.0
+    return rows[keep], cols[keep], vals[keep]
+
+
+def _entries(dm, layout, qhat, c_lo: int, c_hi: int):
+    """(contact, component, logical target row, weight) of every entry of contacts c_lo … c_hi,
+    in the global map's order (`system.contactmap.build_contact_map`: by contact, component,
+    then target: a particle dof's own row, or a ghost's free FE rows then its Z rows)."""
+    idt = np.int32 if dm.n < np.iinfo(np.int32).max else np.int64
+    p0, p1 = 3 * c_lo, 3 * (c_hi + 2)  # the dofs of particles c_lo … c_hi + 1
+    role = np.repeat(layout.particle_role[c_lo : c_hi + 2], 3)
+    free = p0 + np.flatnonzero((role == FREE_DE) | (role == FREE_HAT))
+    tp, tr, tw = [free], [free], [np.ones(free.size)]
+    gr, gc, gv = _ghost_interpolation(layout, c_lo, c_hi + 2)
+    if gr.size:
+        fr = dm.fe_role[gc]
+        m = fr == FE_FREE
+        tp.append(gr[m])
+        tr.append(dm.fe_index(gc[m]))
+        tw.append(gv[m])
+        m = fr == FE_PRESCRIBED
+        tp.append(gr[m])
+        tr.append(dm.z_index_of_fe(gc[m]))
+        tw.append(-gv[m])
+    tp, tr, tw = np.concatenate(tp), np.concatenate(tr), np.concatenate(tw)
+    order = np.argsort(tp, kind="stable")
+    tp, tr, tw = tp[order] - p0, tr[order], tw[order]
+    counts = np.bincount(tp, minlength=p1 - p0)
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    nlc = c_hi - c_lo + 1
+    pc = np.arange(6 * nlc) - 3 * (np.arange(6 * nlc) // 6)  # dof 3c + k of (c, k), minus p0
+    nt = counts[pc]
+    rep = np.repeat(np.arange(pc.size), nt)  # the (contact, component) of each entry
+    tidx = starts[pc[rep]] + np.arange(rep.size) - np.repeat(np.cumsum(nt) - nt, nt)
+    contact, component = np.divmod(rep, 6)
+    w = np.ones((nlc, 3))  # `Layout.contact_weights` of these contacts
+    w[layout.contact_region[c_lo : c_hi + 1] != R_DE] = 1.0 - np.asarray(qhat, dtype=float)[None, :]
+    weight = tw[tidx] * w[contact, component % 3]
+    return (contact + c_lo).astype(idt), component.astype(np.int8), tr[tidx].astype(idt), weight
+
+
+def rank_contacts(dm, layout, Nc: int, qhat) -> LocalContacts:
+    """This rank's `LocalContacts` of the ``Nc`` contacts of ``layout`` with the coupling
+    weights ``qhat`` (module docstring): the entries `localize` keeps of the global map, built
+    from the rank's contact interval only."""
+    iv = contact_interval(dm, layout) if Nc else None
+    if iv is None:
+        idt = np.int32 if dm.n < np.iinfo(np.int32).max else np.int64
+        e = np.zeros(0, idt)
+        return _assemble(dm, e, np.zeros(0, np.int8), e, np.zeros(0), np.zeros(0, np.int64))
+    contact, component, target, weight = _entries(dm, layout, qhat, *iv)
+    row_s = dm.storage_index(target)
+    own = dm.owned(row_s)
+    return _assemble(dm, contact[own], component[own], target[own], weight[own], row_s[own])
