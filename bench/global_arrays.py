@@ -20,7 +20,7 @@ per-rank layout formulas of docs/design/per-rank.md checked against the global c
         the readers on per-rank files stitched by a VDS; the projection's M by CG
     python bench/global_arrays.py layout [NMAX]
         the arithmetic per-rank ranges (co-ranking of the merged position sequences) against
-        `system.dofmap.spatial_order` and `system.contactmap.localize` for the full, partial,
+        `system.dofmap.spatial_order` and `system.localcontacts.localize` for the full, partial,
         window and string layouts, N = 11 … NMAX (default 10⁴), 1 … 4 ranks.
 
 Nothing here is imported by the package; the numbers go into docs/design/per-rank.md.
@@ -247,8 +247,7 @@ PROBES = (
     ("mpdem_petsc.system.problem", "L2Projection.__init__"),
     ("mpdem_petsc.system.problem", "fe_stiffness_blocks"),
     ("mpdem_petsc.system.problem", "interpolation_triplets"),
-    ("mpdem_petsc.system.problem", "build_contact_map"),
-    ("mpdem_petsc.system.problem", "localize"),
+    ("mpdem_petsc.system.problem", "rank_contacts"),
     ("mpdem_petsc.system.problem", "constraint_parts"),
     ("mpdem_petsc.system.problem", "SystemMatrices.__init__"),
     ("mpdem_petsc.system.matrices", "csr_pattern"),

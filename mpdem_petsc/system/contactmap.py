@@ -25,10 +25,10 @@ import numpy as np
 
 from mpdem_petsc.model.contact import TANGENT_COL, TANGENT_ROW
 from mpdem_petsc.model.regions import FE_FREE, FE_PRESCRIBED
-from mpdem_petsc.system.localcontacts import LocalContacts, localize
+from mpdem_petsc.system.localcontacts import LocalContacts
 
 __all__ = ["Kinematics", "contact_kinematics", "ContactMap", "build_contact_map", "global_contact_map",
-           "LocalContacts", "localize", "ContactJacobian"]
+           "ContactJacobian"]
 
 
 #: up to this many missing direct entries are counted one by one (else a binary search)

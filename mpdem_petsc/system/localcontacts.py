@@ -9,9 +9,9 @@ assembles the entries whose target row it owns: `LocalContacts`.
 
 `rank_contacts` builds them without the global map.  From the rank's owned index ranges of the
 three fields (`DofMap.owned_range`) it takes the candidate contacts [c_lo, c_hi] (`contact_interval`):
-both contacts of every particle with an owned dof, and of every particle inside an element with
-an owned Ď or Z row among its seven dofs (one sphere more at each end: a ghost on a region bound
-is interpolated by the element next to it).  For the particles of those contacts it forms the
+both contacts of every particle with an owned dof, and of every particle inside a B̃ element
+with an owned Ď or Z row among its seven dofs (one sphere more at each end: a ghost on a region
+bound is interpolated by the element next to it).  For the particles of those contacts it forms the
 targets as `build_contact_map` does, the ghosts' from their own interpolation triplets (eqs.
 74-77, `_ghost_interpolation`), keeps the entries whose target storage row is owned
 (`DofMap.storage_index`) and lays them out as `localize` does with the global map: the same
@@ -146,14 +146,15 @@ def contact_interval(dm, layout):
     a, b = dm.owned_range("P")
     if b > a:  # contacts i - 1 and i of the particles i with an owned dof
         ends += [a // 3 - 1, (b - 1) // 3]
-    for name in ("D", "Z") if dm.Ne else ():
+    t0, t1 = _tilde_elements(layout)  # (only a ghost, in a B̃ element, sends forces to FE rows)
+    for name in ("D", "Z") if t1 > t0 else ():
         a, b = dm.owned_range(name) if dm.sizes[name] else (0, 0)
         if b <= a:
             continue
         lo, hi = (a, b) if name == "D" else (int(dm.hat_dofs[a]), int(dm.hat_dofs[b - 1]) + 1)
         # the elements of FE dofs lo … hi - 1 (a corner dof is in the elements on both sides)
-        e0 = max(lo // 4 - (1 if lo % 4 < 3 else 0), 0)
-        e1 = min((hi - 1) // 4, dm.Ne - 1)
+        e0 = max(lo // 4 - (1 if lo % 4 < 3 else 0), t0)
+        e1 = min((hi - 1) // 4, t1 - 1)
         if e1 < e0:
             continue
         # the particles in [ξ_e0, ξ_e1+1] and one more at each end, and their two contacts
@@ -166,6 +167,12 @@ def contact_interval(dm, layout):
     return (c_lo, c_hi) if c_hi >= c_lo else None
 
 
+def _tilde_elements(layout):
+    """[t0, t1): the B̃ elements (regions B̂, B̃, B̄ come in this order along x: one run)."""
+    reg = layout.element_region
+    return int(np.searchsorted(reg, R_TILDE, side="left")), int(np.searchsorted(reg, R_TILDE, side="right"))
+
+
 def _ghost_interpolation(layout, p0: int, p1: int):
     """(rows, cols, vals): the ghost interpolation N_Q̂D̂, N_Q̂D (eqs. 74-77) of particles
     p0 … p1 - 1, i.e. the triplets of ``system.operators.interpolation_triplets(layout,
@@ -175,8 +182,7 @@ def _ghost_interpolation(layout, p0: int, p1: int):
     if not layout.n_elements:
         return empty
     pid = p0 + np.flatnonzero(layout.particle_role[p0:p1] == GHOST)
-    reg = layout.element_region  # B̂, B̃, B̄ in this order along x: the B̃ elements are one run
-    t0, t1 = int(np.searchsorted(reg, R_TILDE, side="left")), int(np.searchsorted(reg, R_TILDE, side="right"))
+    t0, t1 = _tilde_elements(layout)
     if pid.size == 0 or t1 <= t0:
         return empty
     nodes = layout.nodes

@@ -45,7 +45,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from mpdem_petsc.system.contactmap import Kinematics, LocalContacts
+from mpdem_petsc.system.contactmap import Kinematics
+from mpdem_petsc.system.localcontacts import LocalContacts
 
 __all__ = ["IncrementalState"]
 

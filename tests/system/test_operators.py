@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from mpdem_petsc.model.contact import HertzMindlin
-from mpdem_petsc.system.contactmap import build_contact_map, localize
+from mpdem_petsc.system.contactmap import build_contact_map
+from mpdem_petsc.system.localcontacts import localize
 from mpdem_petsc.system.dofmap import DofMap
 from mpdem_petsc.model.element import MicropolarSection, dof_field, element_dofs, element_stiffness
 from mpdem_petsc.system.operators import (
