@@ -202,39 +202,48 @@ def _ghost_interpolation(layout, p0: int, p1: int):
     return rows[keep], cols[keep], vals[keep]
 
 
+def _targets(dm, layout, c_lo: int, c_hi: int):
+    """(particle dof, logical row, coefficient) of every place the force on a dof of particles
+    c_lo … c_hi + 1 goes, sorted by dof (stably: a ghost's free FE rows, then its Z rows), as
+    `system.contactmap._targets` of the global map; None when no ghost is among them (then
+    each free dof's force goes to its own row only)."""
+    gr, gc, gv = _ghost_interpolation(layout, c_lo, c_hi + 2)
+    if not gr.size:
+        return None
+    role = np.repeat(layout.particle_role[c_lo : c_hi + 2], 3)
+    free = 3 * c_lo + np.flatnonzero((role == FREE_DE) | (role == FREE_HAT))
+    fr = dm.fe_role[gc]
+    m, z = fr == FE_FREE, fr == FE_PRESCRIBED
+    tp = np.concatenate([free, gr[m], gr[z]])
+    tr = np.concatenate([free, dm.fe_index(gc[m]), dm.z_index_of_fe(gc[z])])
+    tw = np.concatenate([np.ones(free.size), gv[m], -gv[z]])
+    order = np.argsort(tp, kind="stable")
+    return tp[order], tr[order], tw[order]
+
+
 def _entries(dm, layout, qhat, c_lo: int, c_hi: int):
     """(contact, component, logical target row, weight) of every entry of contacts c_lo … c_hi,
     in the global map's order (`system.contactmap.build_contact_map`: by contact, component,
-    then target: a particle dof's own row, or a ghost's free FE rows then its Z rows)."""
+    then target) and with its numbers (the same products, or none where it has none)."""
     idt = np.int32 if dm.n < np.iinfo(np.int32).max else np.int64
-    p0, p1 = 3 * c_lo, 3 * (c_hi + 2)  # the dofs of particles c_lo … c_hi + 1
-    role = np.repeat(layout.particle_role[c_lo : c_hi + 2], 3)
-    free = p0 + np.flatnonzero((role == FREE_DE) | (role == FREE_HAT))
-    tp, tr, tw = [free], [free], [np.ones(free.size)]
-    gr, gc, gv = _ghost_interpolation(layout, c_lo, c_hi + 2)
-    if gr.size:
-        fr = dm.fe_role[gc]
-        m = fr == FE_FREE
-        tp.append(gr[m])
-        tr.append(dm.fe_index(gc[m]))
-        tw.append(gv[m])
-        m = fr == FE_PRESCRIBED
-        tp.append(gr[m])
-        tr.append(dm.z_index_of_fe(gc[m]))
-        tw.append(-gv[m])
-    tp, tr, tw = np.concatenate(tp), np.concatenate(tr), np.concatenate(tw)
-    order = np.argsort(tp, kind="stable")
-    tp, tr, tw = tp[order] - p0, tr[order], tw[order]
-    counts = np.bincount(tp, minlength=p1 - p0)
-    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
-    nlc = c_hi - c_lo + 1
+    p0, nlc = 3 * c_lo, c_hi - c_lo + 1  # the dofs of particles c_lo … c_hi + 1 from p0
     pc = np.arange(6 * nlc) - 3 * (np.arange(6 * nlc) // 6)  # dof 3c + k of (c, k), minus p0
+    w = np.ones((nlc, 3))  # `Layout.contact_weights` of these contacts
+    w[layout.contact_region[c_lo : c_hi + 1] != R_DE] = 1.0 - np.asarray(qhat, dtype=float)[None, :]
+    t = _targets(dm, layout, c_lo, c_hi)
+    if t is None:  # no ghosts: a free particle dof's force goes to its own row
+        role = layout.particle_role[c_lo : c_hi + 2]
+        rep = np.flatnonzero(np.repeat((role == FREE_DE) | (role == FREE_HAT), 3)[pc])
+        contact, component = np.divmod(rep, 6)
+        return ((contact + c_lo).astype(idt), component.astype(np.int8), (pc[rep] + p0).astype(idt),
+                w[contact, component % 3])
+    tp, tr, tw = t
+    counts = np.bincount(tp - p0, minlength=3 * (nlc + 1))
+    starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
     nt = counts[pc]
     rep = np.repeat(np.arange(pc.size), nt)  # the (contact, component) of each entry
     tidx = starts[pc[rep]] + np.arange(rep.size) - np.repeat(np.cumsum(nt) - nt, nt)
     contact, component = np.divmod(rep, 6)
-    w = np.ones((nlc, 3))  # `Layout.contact_weights` of these contacts
-    w[layout.contact_region[c_lo : c_hi + 1] != R_DE] = 1.0 - np.asarray(qhat, dtype=float)[None, :]
     weight = tw[tidx] * w[contact, component % 3]
     return (contact + c_lo).astype(idt), component.astype(np.int8), tr[tidx].astype(idt), weight
 
