@@ -102,9 +102,15 @@ class LocalContacts:
 def _assemble(dm, c, component, target, weight, row_s, entries=None) -> LocalContacts:
     """`LocalContacts` of the owned entries (contact c non-decreasing, its component, logical
     and storage target rows, weight), in the order given."""
-    # c is non-decreasing: its distinct values without a sort
-    lc = c[np.concatenate([[True], c[1:] != c[:-1]])] if c.size else c
-    force_index = (np.searchsorted(lc, c) * 6).astype(np.intp)
+    # c is non-decreasing: its distinct values, and each entry's place among them, without a
+    # sort or a search (the count of the distinct values up to it)
+    first = np.empty(c.size, dtype=bool)
+    first[:1] = True
+    np.not_equal(c[1:], c[:-1], out=first[1:])
+    lc = c[first]
+    force_index = np.cumsum(first, dtype=np.intp)
+    force_index -= 1
+    force_index *= 6
     force_index += component
     if lc.size:  # (the particles lc[0] … lc[-1] + 1 only are marked)
         mark = np.zeros(int(lc[-1]) - int(lc[0]) + 2, dtype=bool)
@@ -227,7 +233,7 @@ def _entries(dm, layout, qhat, c_lo: int, c_hi: int):
     then target) and with its numbers (the same products, or none where it has none)."""
     idt = np.int32 if dm.n < np.iinfo(np.int32).max else np.int64
     p0, nlc = 3 * c_lo, c_hi - c_lo + 1  # the dofs of particles c_lo … c_hi + 1 from p0
-    pc = np.arange(6 * nlc) - 3 * (np.arange(6 * nlc) // 6)  # dof 3c + k of (c, k), minus p0
+    pc = (3 * np.arange(nlc, dtype=idt)[:, None] + np.arange(6, dtype=idt)).ravel()  # dof 3c + k of (c, k), - p0
     w = np.ones((nlc, 3))  # `Layout.contact_weights` of these contacts
     w[layout.contact_region[c_lo : c_hi + 1] != R_DE] = 1.0 - np.asarray(qhat, dtype=float)[None, :]
     t = _targets(dm, layout, c_lo, c_hi)
@@ -260,4 +266,6 @@ def rank_contacts(dm, layout, Nc: int, qhat) -> LocalContacts:
     contact, component, target, weight = _entries(dm, layout, qhat, *iv)
     row_s = dm.storage_index(target)
     own = dm.owned(row_s)
+    if own.all():  # (one rank: every entry, no copies)
+        return _assemble(dm, contact, component, target, weight, row_s)
     return _assemble(dm, contact[own], component[own], target[own], weight[own], row_s[own])
