@@ -51,7 +51,13 @@ def layouts(N):
 
 
 def _mb(*objs) -> float:
-    return sum(v.nbytes for o in objs for v in vars(o).values() if isinstance(v, np.ndarray)) / 1e6
+    """MB of the numpy arrays of ``objs``' attributes, an array two of them share counted once."""
+    seen = {}
+    for o in objs:
+        for v in vars(o).values():
+            if isinstance(v, np.ndarray):
+                seen[(v.__array_interface__["data"][0], v.nbytes)] = v.nbytes
+    return sum(seen.values()) / 1e6
 
 
 def measure(f):
