@@ -29,6 +29,7 @@ from mpdem_petsc.errors import (
     SceneError,
     ValidityError,
 )
+from mpdem_petsc.io.pieces import owned_entities
 from mpdem_petsc.io.results import write_results_safely
 from mpdem_petsc.la.petsc import logged
 from mpdem_petsc.scene.resolve import check_output_path, resolve
@@ -73,6 +74,7 @@ class RunResult:
         self.layout = problem.layout
         self.Np, self.Ne, self.n, self.coupled = problem.Np, problem.Ne, problem.n, bool(problem.coupled)
         self.seconds = seconds
+        self.owned = owned_entities(problem.dofmap, problem.Np, problem.Ne)  # this rank's output slabs
         self._solve = solve
         self._problem = problem
         self._frozen: dict | None = None
@@ -385,14 +387,14 @@ class Simulation:
 
 
 def write_output(results) -> str | None:
-    """Write the results file of ``results`` when its scene names one (rank 0): the one
+    """Write the results file of ``results`` when its scene names one (collective): the one
     place the Python API writes results, under the complete/partial policy of `io.results`
     (an incomplete run goes to ``STEM.partial.EXT``, never over a complete file).  Returns
     the path written, or None."""
 
 
     path = results.parameters.get("output")
-    if not path or PETSc.COMM_WORLD.getRank() != 0:
+    if not path:
         return None
     saved = write_results_safely(path, results, xdmf=bool(results.parameters.get("xdmf")))
     if saved.partial:

@@ -261,7 +261,7 @@ def _report(params, sim, results, elapsed, argv, guard, out, err) -> int:
     params["petsc_options"] = petsc_options.record(srcs)
     unknown = petsc_options.unused(srcs)
     saved, failed = None, None
-    if params["output"] and _ROOT[0] and results is not None:
+    if params["output"] and results is not None:  # collective: every rank writes its piece
         try:
             saved = write_results_safely(params["output"], results, xdmf=params["xdmf"])
         except OutputError as exc:

@@ -38,6 +38,7 @@ from mpdem_petsc.dynamic.scales import RunScales
 from mpdem_petsc.dynamic.stability import integrator_note
 from mpdem_petsc.errors import ConvergenceError, SceneError
 from mpdem_petsc.io.frames import DynamicRunResult
+from mpdem_petsc.io.pieces import owned_entities
 from mpdem_petsc.la.defaults import configure_direct, configure_snes
 from mpdem_petsc.la.petsc import alpha2_params
 from mpdem_petsc.solvers.diagnosis import KSP_REASONS, SNES_REASONS
@@ -68,6 +69,7 @@ class TimeIntegrator(RunScales):
         load_model = 0 if pb.Np else 1
         self.book = EnergyBook(pb.nP, pb.load_dofs, load_model)
         self.result = DynamicRunResult(name, lay, pb.nP, pb.nD, pb.coupled)
+        self.result.owned = owned_entities(pb.dofmap, pb.Np, pb.Ne)  # this rank's output slabs
         self.ts = None
         self.explicit = None
         self._vecs = []

@@ -72,6 +72,7 @@ class DynamicRunResult:
         self.name, self.layout, self.nP, self.nD, self.coupled = name, layout, nP, nD, bool(coupled)
         self.Np, self.Ne = layout.n_particles, layout.n_elements
         self.frames: list[Frame] = []
+        self.owned: dict | None = None  # this rank's output slabs (`io.pieces.owned_entities`), set by its integrator
         self.complete = False
         self.seconds = 0.0  # the run: preload, set-up of the TS, the time steps
         self.ts_seconds = 0.0  # the time steps alone (TSSolve)
@@ -152,9 +153,10 @@ class DynamicRunResult:
 
 
 # ------------------------------------------------------------------------------ HDF5 / XDMF
-def write_run(g, rr, put):
-    """The datasets of a dynamic run under group ``g``; ``put`` is `io.results._put` (META of
-    both modules)."""
+def write_run(g, rr, put, small=True):
+    """The datasets of a dynamic run under group ``g``; ``put`` writes one dataset (META of
+    both modules) as `io.results._put` or a sink of `io.pieces` does; ``small``: the energies
+    and the run's attributes too (not in a piece)."""
     lay = rr.layout
     put(g, "time", rr.time)
     if rr.Np:
@@ -172,6 +174,12 @@ def write_run(g, rr, put):
         put(g, "fe/v", rr.fe_v)
         put(g, "fe/v_mid", rr.fe_v_mid)
         put(g, "fe/vdot_mid", rr.fe_vdot_mid)
+    if small:
+        _write_energies(g, rr, put)
+
+
+def _write_energies(g, rr, put):
+    """The energies, iterations and attributes of a dynamic run (the master's or a plain file's)."""
     for kind in ("kinetic", "potential", "external_work", "dissipated", "potential_excess"):
         put(g, f"energy/{kind}", rr.energy(kind))
         for model in MODELS:

@@ -58,6 +58,7 @@ from mpdem_petsc.errors import OutputError, SceneError
 from mpdem_petsc.io.atomic import fsync_dir, write_temp
 from mpdem_petsc.io.frames import META as dyn
 from mpdem_petsc.io.frames import write_run
+from mpdem_petsc.io.pieces import MasterSink, Plain, check_pieces, remove_stale, slab_of, write_parallel
 from mpdem_petsc.la.petsc import logged
 from mpdem_petsc.solvers.diagnosis import SNES_REASONS
 
@@ -173,8 +174,8 @@ def write_results_safely(path, results, xdmf: bool = False) -> Saved:
 
     Complete: ``path`` (and its .xdmf companion with ``xdmf``) replaced atomically, a stale
     ``STEM.partial.*`` removed.  Incomplete with ≥ 1 step: ``STEM.partial.EXT`` (+ .xdmf),
-    ``path`` untouched.  Zero steps: nothing.  On rank 0 only (other ranks: nothing, the
-    returned `Saved` says so).  Raises `SceneError` for a colliding name (check it before the
+    ``path`` untouched.  Zero steps: nothing.  Collective: on one rank a plain file, on more
+    ranks a master and one piece per rank (`io.pieces`); every rank returns the same `Saved`.  Raises `SceneError` for a colliding name (check it before the
     run with `check_output_names`) and `OutputError` when the write fails."""
 
     check_output_names(path, xdmf)
@@ -182,13 +183,13 @@ def write_results_safely(path, results, xdmf: bool = False) -> Saved:
     steps = sum(len(rr.steps) for rr in results.runs)
     complete = bool(results.complete) and results.error is None
     what = "stored time" if getattr(results, "dynamic", False) else "load step"
-    if PETSc.COMM_WORLD.getRank() != 0 or (not complete and steps == 0):
+    if not complete and steps == 0:
         return Saved(None, None, not complete, steps, names["h5"], what=what)
     h5 = names["h5"] if complete else names["partial"]
     xd = (names["xdmf"] if complete else names["partial_xdmf"]) if xdmf else None
     _write_files(h5, xd, results, complete)
     removed = []
-    if complete:
+    if complete and PETSc.COMM_WORLD.getRank() == 0:
         for stale in (names["partial"], names["partial_xdmf"]):
             try:
                 if os.path.isfile(stale):
@@ -196,6 +197,7 @@ def write_results_safely(path, results, xdmf: bool = False) -> Saved:
                     removed.append(stale)
             except OSError:
                 pass  # a stale partial that cannot be removed is harmless beside a complete file
+        removed += remove_stale(names["partial"])  # a parallel partial's pieces
     return Saved(h5, xd, not complete, steps, names["h5"], removed, what)
 
 
@@ -209,31 +211,53 @@ def write_results(path, results, xdmf: bool = False) -> str:
 
 
 def _write_files(h5path, xdmf_path, results, complete):
-
+    """One plain file (one rank: as always), or a master and its pieces (more ranks, `io.pieces`)."""
+    ref = os.path.basename(h5path) if xdmf_path else None
+    comm = PETSc.COMM_WORLD
     with logged("mpdemOutput"):
-        image, xml = _build(results, complete, os.path.basename(h5path) if xdmf_path else None)
-        tmps, done = [], []
-        try:
-            tmps.append(write_temp(h5path, image))
-            if xdmf_path:
-                tmps.append(write_temp(xdmf_path, xml.encode()))
-            for tmp, final in zip(list(tmps), (h5path, xdmf_path)):
-                os.replace(tmp, final)  # a rename in one folder: does not need space
-                tmps.remove(tmp)
-                done.append(final)
-            fsync_dir(os.path.dirname(os.path.abspath(h5path)))
-        except OSError as exc:
-            if done:  # the HDF5 file is in place, its companion could not be renamed
-                raise OutputError(f"cannot write XDMF companion {xdmf_path!r}: {_reason(exc)}; "
-                                  f"{h5path!r} was written") from None
-            raise OutputError(f"cannot write results file {h5path!r}: {_reason(exc)}; "
-                              "no file written, earlier files untouched") from None
-        finally:
-            for tmp in tmps:
-                try:
-                    os.unlink(tmp)
-                except OSError:
-                    pass
+        if comm.getSize() == 1:
+            image, xml = _build(results, complete, ref, Plain(_put))
+            _place([(h5path, image)] + ([(xdmf_path, xml.encode())] if xdmf_path else []))
+            remove_stale(h5path)  # the pieces of an earlier parallel run of this name
+            return
+
+        def piece(sink, attrs):
+            return _build(results, complete, ref, sink, attrs)[0]
+
+        def master(sink):
+            image, xml = _build(results, complete, ref, sink)
+            return [(h5path, image)] + ([(xdmf_path, xml.encode())] if xdmf_path else [])
+
+        write_parallel(comm.tompi4py(), h5path, _put, piece, master, _place)
+
+
+def _place(files):
+    """``files`` (final path, bytes) written to temporary files, then renamed in order, the
+    folder fsync'ed; on a failure `OutputError` (``written``: the paths already in place)."""
+    h5path, xdmf_path = files[0][0], files[1][0] if len(files) > 1 else None
+    tmps, done = [], []
+    try:
+        for final, data in files:
+            tmps.append(write_temp(final, data))
+        for tmp, (final, _) in zip(list(tmps), files):
+            os.replace(tmp, final)  # a rename in one folder: does not need space
+            tmps.remove(tmp)
+            done.append(final)
+        fsync_dir(os.path.dirname(os.path.abspath(h5path)))
+    except OSError as exc:
+        if done:  # the HDF5 file is in place, its companion could not be renamed
+            err = OutputError(f"cannot write XDMF companion {xdmf_path!r}: {_reason(exc)}; {h5path!r} was written")
+        else:
+            err = OutputError(f"cannot write results file {h5path!r}: {_reason(exc)}; "
+                              "no file written, earlier files untouched")
+        err.written = done
+        raise err from None
+    finally:
+        for tmp in tmps:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
 
 
 def _reason(exc: OSError) -> str:
@@ -244,9 +268,9 @@ def _reason(exc: OSError) -> str:
 
 
 # ------------------------------------------------------------------------------ contents
-def _put(g, rel, data, dtype=None, group=None):
+def _put(g, rel, data, dtype=None, group=None, like=None):
     """Dataset ``rel`` of META (``group/name``) under ``g`` (or directly in ``group``), with
-    its attributes."""
+    its attributes.  (``like``: the dataset whose slab a derived one shares, `io.pieces`.)"""
     units, comps, desc = META[rel]
     grp, name = rel.split("/") if "/" in rel else ("", rel)
     where = group if group is not None else (g.require_group(grp) if grp else g)
@@ -283,97 +307,116 @@ def load_factor(load, target, load_steps) -> np.ndarray:
     return lam
 
 
-def _write_run(g, rr, params, particles=True, fe=True, steps=True):
+def _write_run(g, rr, params, sink, particles=True, fe=True, steps=True):
+    """The datasets of run ``rr`` (whole, or this rank's slabs) under ``g``, each written as
+    ``sink`` says (`io.pieces`: plain, a piece's slab or the master's VDS)."""
+    put = sink.bind(rr)
     if getattr(rr, "dynamic", False):
 
-        write_run(g, rr, _put)
+        write_run(g, rr, put, sink.small)
         return
-    if steps:
-        _put(g, "steps/load", rr.load)
+    if steps and sink.small:
+        put(g, "steps/load", rr.load)
         target = (params.get("Fx", 0.0), params.get("Fy", 0.0), params.get("M", 0.0))
-        _put(g, "steps/load_factor", load_factor(rr.load, target, params.get("load_steps", 1)))
-        _put(g, "steps/iterations", rr.iterations)
-        _put(g, "steps/reason", rr.reason)
-        _put(g, "steps/residual", rr.residual)
+        put(g, "steps/load_factor", load_factor(rr.load, target, params.get("load_steps", 1)))
+        put(g, "steps/iterations", rr.iterations)
+        put(g, "steps/reason", rr.reason)
+        put(g, "steps/residual", rr.residual)
     lay = rr.layout
     if particles and rr.Np:
-        _put(g, "particles/x", lay.xp)
-        _put(g, "particles/role", lay.particle_role, np.int64)
-        _put(g, "particles/q", rr.particles_q)
-        _put(g, "particles/f_de", rr.particles_f_de)
-        _put(g, "particles/f_fe", rr.particles_f_fe)
-        _put(g, "contacts/overlap", rr.overlap)
-        _put(g, "contacts/region", lay.contact_region, np.int64)
+        put(g, "particles/x", lay.xp)
+        put(g, "particles/role", lay.particle_role, np.int64)
+        put(g, "particles/q", rr.particles_q)
+        put(g, "particles/f_de", rr.particles_f_de)
+        put(g, "particles/f_fe", rr.particles_f_fe)
+        put(g, "contacts/overlap", rr.overlap)
+        put(g, "contacts/region", lay.contact_region, np.int64)
     if fe and rr.Ne:
-        _put(g, "fe/x", lay.nodes)
-        _put(g, "fe/role", lay.node_role, np.int64)
-        _put(g, "fe/qtilde", lay.qtilde)
-        _put(g, "fe/region", lay.element_region, np.int64)
-        _put(g, "fe/d", rr.fe_d)
-        _put(g, "fe/v_mid", rr.fe_v_mid)
+        put(g, "fe/x", lay.nodes)
+        put(g, "fe/role", lay.node_role, np.int64)
+        put(g, "fe/qtilde", lay.qtilde)
+        put(g, "fe/region", lay.element_region, np.int64)
+        put(g, "fe/d", rr.fe_d)
+        put(g, "fe/v_mid", rr.fe_v_mid)
 
 
 def _jsonable(params):
     return {k: (list(v) if isinstance(v, tuple) else v) for k, v in params.items()}
 
 
-def _build(results, complete, xdmf_ref):
+def _build(results, complete, xdmf_ref, sink, piece=None):
     """The HDF5 file image (bytes-like) and, with ``xdmf_ref`` (the name the XDMF refers to),
-    the XDMF text."""
+    the XDMF text.  ``sink`` (`io.pieces`): a plain file; ``piece`` given: rank
+    ``piece["rank"]``'s piece (its attributes: master, tag, rank, ranks); else the master."""
 
     bio = io.BytesIO()
     params = results.parameters
     with h5py.File(bio, "w") as h:
-        h.attrs["scene"] = results.scene
-        h.attrs["version"] = version("mpdem_petsc")
-        h.attrs["petsc_version"] = "%d.%d.%d" % PETSc.Sys.getVersion()
-        h.attrs["parameters"] = json.dumps(_jsonable(params), sort_keys=True)
-        h.attrs["complete"] = bool(complete)
-        if results.error is not None:
-            h.attrs["error"] = str(results.error)
-        runs = results.runs
+        if piece is not None:
+            for k, v in piece.items():
+                h.attrs[k] = v
+        else:
+            h.attrs["scene"] = results.scene
+            h.attrs["version"] = version("mpdem_petsc")
+            h.attrs["petsc_version"] = "%d.%d.%d" % PETSc.Sys.getVersion()
+            h.attrs["parameters"] = json.dumps(_jsonable(params), sort_keys=True)
+            h.attrs["complete"] = bool(complete)
+            if results.error is not None:
+                h.attrs["error"] = str(results.error)
+        if isinstance(sink, MasterSink):
+            h.attrs["pieces"] = json.dumps(sink.pieces)
+        runs = results.runs if isinstance(sink, Plain) else [slab_of(rr) for rr in results.runs]
         groups = {}  # run name → its group path
         if runs:
-            primary = _primary(results)
-            _write_run(h, primary, params)
+            primary = runs[results.runs.index(_primary(results))]
+            _write_run(h, primary, params, sink)
             groups[primary.name] = "/"
             if params.get("model") == "fig8":
                 for rr in runs:
                     if rr is not primary:
-                        _write_run(h, rr, params, steps=False)
+                        _write_run(h, rr, params, sink, steps=False)
             if len(runs) > 1:
                 for rr in runs:
-                    _write_run(h.require_group("runs").require_group(rr.name), rr, params)
+                    _write_run(h.require_group("runs").require_group(rr.name), rr, params, sink)
                 groups = {rr.name: f"/runs/{rr.name}/" for rr in runs}
         xml = None
         if xdmf_ref is not None:
             for name, base in groups.items():
-                _xdmf_arrays(h, h.require_group("xdmf").require_group(name), base)
-            xml = _xdmf_text(h, groups, xdmf_ref)
+                _xdmf_arrays(h, h.require_group("xdmf").require_group(name), base, sink)
+            xml = _xdmf_text(h, groups, xdmf_ref) if sink.small else None
     return bio.getbuffer(), xml
 
 
-def _xdmf_arrays(h, g, base):
-    """/xdmf/<run>/: point coordinates on the x axis and (x, y, 0) vectors for ParaView."""
-    def vec3(a):
-        return np.concatenate([a[..., :2], np.zeros(a.shape[:-1] + (1,))], axis=-1)
+def _xdmf_arrays(h, g, base, sink):
+    """/xdmf/<run>/: point coordinates on the x axis and (x, y, 0) vectors for ParaView (in
+    the master: VDS over the pieces' own, which each piece derives from its slabs)."""
+    put = sink.bind(None)
 
-    dynamic = base + "time" in h
+    def read(rel):
+        return None if sink.virtual else h[base + rel][()]
+
+    def vec3(a):
+        return None if a is None else np.concatenate([a[..., :2], np.zeros(a.shape[:-1] + (1,))], axis=-1)
+
+    def xyz(x):
+        return None if x is None else np.stack([x, 0 * x, 0 * x], axis=1)
+
+    dynamic = any(base + rel in h for rel in ("time", "particles/v", "fe/v"))  # a piece has no /time
     if base + "particles" in h:
-        x = h[base + "particles/x"][()]
-        _put(h, "xdmf/particles_xyz", np.stack([x, 0 * x, 0 * x], axis=1), group=g)
-        _put(h, "xdmf/particles_displacement", vec3(h[base + "particles/q"][()]), group=g)
+        p = dict(group=g, like=base + "particles/x")
+        put(h, "xdmf/particles_xyz", xyz(read("particles/x")), **p)
+        put(h, "xdmf/particles_displacement", vec3(read("particles/q")), **p)
         if dynamic:
-            _put(h, "xdmf/particles_velocity", vec3(h[base + "particles/v"][()]), group=g)
+            put(h, "xdmf/particles_velocity", vec3(read("particles/v")), **p)
         else:
-            _put(h, "xdmf/particles_force_de", vec3(h[base + "particles/f_de"][()]), group=g)
-            _put(h, "xdmf/particles_force_fe", vec3(h[base + "particles/f_fe"][()]), group=g)
+            put(h, "xdmf/particles_force_de", vec3(read("particles/f_de")), **p)
+            put(h, "xdmf/particles_force_fe", vec3(read("particles/f_fe")), **p)
     if base + "fe" in h:
-        x = h[base + "fe/x"][()]
-        _put(h, "xdmf/fe_xyz", np.stack([x, 0 * x, 0 * x], axis=1), group=g)
-        _put(h, "xdmf/fe_displacement", vec3(h[base + "fe/d"][()]), group=g)
+        p = dict(group=g, like=base + "fe/x")
+        put(h, "xdmf/fe_xyz", xyz(read("fe/x")), **p)
+        put(h, "xdmf/fe_displacement", vec3(read("fe/d")), **p)
         if dynamic:
-            _put(h, "xdmf/fe_velocity", vec3(h[base + "fe/v"][()]), group=g)
+            put(h, "xdmf/fe_velocity", vec3(read("fe/v")), **p)
 
 
 def _xdmf_text(h, groups, ref) -> str:
@@ -440,6 +483,9 @@ def _primary(results):
 
 
 def read_parameters(h5file) -> dict:
+    """The scene parameters of an open results file (a parallel run's master: refused unless
+    its pieces are all beside it, `io.pieces.check_pieces`)."""
+    check_pieces(h5file)
     return json.loads(h5file.attrs["parameters"])
 
 

@@ -202,6 +202,17 @@ class DofMap:
         o = self.offsets[name]
         return slice(o, o + self.sizes[name])
 
+    def owned_range(self, name):
+        """The field-local indices [a, b) of field ``name`` (P, D, Z) whose storage rows this
+        rank owns (each field's storage index increases with its index: one range)."""
+        s = self.perm[self.field_slice(name)]
+        a, b = np.searchsorted(s, [self.r0, self.r1])
+        return int(a), int(b)
+
+    def storage_index(self, logical):
+        """Storage index of arbitrary logical indices (ghosts included)."""
+        return self.perm[np.asarray(logical)]
+
     def block(self, x, name: str) -> np.ndarray:
         """The part of a logical state (or stack of states, last axis) in field ``name``."""
         return np.asarray(x)[..., self.field_slice(name)]
