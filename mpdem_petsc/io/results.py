@@ -169,13 +169,14 @@ def check_output_names(path, xdmf: bool = False) -> None:
 
 
 # ------------------------------------------------------------------------------ the policy
-def write_results_safely(path, results, xdmf: bool = False) -> Saved:
+def write_results_safely(path, results, xdmf: bool = False, *, comm=None) -> Saved:
     """Write ``results`` under the complete/partial policy of this module's docstring.
 
     Complete: ``path`` (and its .xdmf companion with ``xdmf``) replaced atomically, a stale
     ``STEM.partial.*`` removed.  Incomplete with ≥ 1 step: ``STEM.partial.EXT`` (+ .xdmf),
     ``path`` untouched.  Zero steps: nothing.  Collective: on one rank a plain file, on more
-    ranks a master and one piece per rank (`io.pieces`); every rank returns the same `Saved`.  Raises `SceneError` for a colliding name (check it before the
+    ranks a master and one piece per rank (`io.pieces`); every rank returns the same `Saved`.
+    ``comm``: the run's ranks as an mpi4py communicator (default: PETSc's COMM_WORLD).  Raises `SceneError` for a colliding name (check it before the
     run with `check_output_names`) and `OutputError` when the write fails."""
 
     check_output_names(path, xdmf)
@@ -187,9 +188,9 @@ def write_results_safely(path, results, xdmf: bool = False) -> Saved:
         return Saved(None, None, not complete, steps, names["h5"], what=what)
     h5 = names["h5"] if complete else names["partial"]
     xd = (names["xdmf"] if complete else names["partial_xdmf"]) if xdmf else None
-    _write_files(h5, xd, results, complete)
+    _write_files(h5, xd, results, complete, comm)
     removed = []
-    if complete and PETSc.COMM_WORLD.getRank() == 0:
+    if complete and (comm.Get_rank() if comm is not None else PETSc.COMM_WORLD.getRank()) == 0:
         for stale in (names["partial"], names["partial_xdmf"]):
             try:
                 if os.path.isfile(stale):
@@ -210,12 +211,13 @@ def write_results(path, results, xdmf: bool = False) -> str:
     return path
 
 
-def _write_files(h5path, xdmf_path, results, complete):
+def _write_files(h5path, xdmf_path, results, complete, comm=None):
     """One plain file (one rank: as always), or a master and its pieces (more ranks, `io.pieces`)."""
     ref = os.path.basename(h5path) if xdmf_path else None
-    comm = PETSc.COMM_WORLD
     with logged("mpdemOutput"):
-        if comm.getSize() == 1:
+        if comm is None:
+            comm = PETSc.COMM_WORLD.tompi4py() if PETSc.COMM_WORLD.getSize() > 1 else None
+        if comm is None or comm.Get_size() == 1:
             image, xml = _build(results, complete, ref, Plain(_put))
             _place([(h5path, image)] + ([(xdmf_path, xml.encode())] if xdmf_path else []))
             remove_stale(h5path)  # the pieces of an earlier parallel run of this name
@@ -228,7 +230,7 @@ def _write_files(h5path, xdmf_path, results, complete):
             image, xml = _build(results, complete, ref, sink)
             return [(h5path, image)] + ([(xdmf_path, xml.encode())] if xdmf_path else [])
 
-        write_parallel(comm.tompi4py(), h5path, _put, piece, master, _place)
+        write_parallel(comm, h5path, _put, piece, master, _place)
 
 
 def _place(files):

@@ -8,6 +8,8 @@ import sys
 
 import h5py
 
+from mpdem_petsc.errors import OutputError
+from mpdem_petsc.io.pieces import check_pieces
 from mpdem_petsc.plot.static import figure
 
 __all__ = ["main", "plot_file"]
@@ -38,6 +40,11 @@ def main(argv=None):
         if ours:
             with h5py.File(path, "r") as f:
                 ours = "parameters" in f.attrs
+                try:
+                    check_pieces(f, path)
+                except OutputError as exc:
+                    sys.stderr.write(f"mpdem_petsc.plot: error: {exc}\n")
+                    return 2
         if not ours:
             sys.stderr.write(f"mpdem_petsc.plot: error: {path}: not a results file of mpdem_petsc "
                              "(HDF5 with a 'parameters' attribute)\n")

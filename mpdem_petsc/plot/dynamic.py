@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import json
 
-import h5py
 import numpy as np
 
+from mpdem_petsc.io.pieces import open_results
 from mpdem_petsc.plot.figure import new_figure
 
 _COMPONENT = {"u": (0, "axial velocity", "m/s"), "v": (1, "transverse velocity", "m/s"),
@@ -31,7 +31,7 @@ _MODELS_WITH_REGIONS = ("full", "partial", "wave")  # the coupled scenes: their 
 def read(path) -> dict:
     """The arrays the figures need from a dynamic results file."""
 
-    with h5py.File(path, "r") as h:
+    with open_results(path) as h:
         if "time" not in h:
             raise ValueError(f"{path}: not a dynamic results file (no /time)")
         r = {"params": json.loads(h.attrs["parameters"]), "scene": h.attrs["scene"], "t": h["time"][()],

@@ -26,9 +26,9 @@ from __future__ import annotations
 
 import json
 
-import h5py
 import numpy as np
 
+from mpdem_petsc.io.pieces import open_results
 from mpdem_petsc.model.element import shape_u, shape_v
 from mpdem_petsc.model.exact import CantileverSolution, StringSolution
 from mpdem_petsc.plot.dynamic import figure as dynamic_figure
@@ -81,7 +81,7 @@ def _read_group(g, load=None) -> dict:
 def read_results(path) -> dict:
     """What the figures need from a results file, as plain arrays."""
 
-    with h5py.File(path, "r") as h:
+    with open_results(path) as h:
         p = json.loads(h.attrs["parameters"])
         out = {
             "scene": str(h.attrs["scene"]),
@@ -360,7 +360,7 @@ def figure(path):
     """The matplotlib Figure of the results file ``path`` (nothing is written); a dynamic
     file's is `plot.dynamic.figure`."""
 
-    with h5py.File(path, "r") as h:
+    with open_results(path) as h:
         dynamic = "time" in h
     if dynamic:
 
