@@ -1,6 +1,8 @@
 """Parallel runs give the serial answer (issues 7, 13): `mpiexec -n 2` and `-n 4` (oversubscribed)
 against one process, with the default substructured direct solve (`la.spike`) and with the
-redundant LU."""
+redundant LU.  A parallel run's results file is a master of virtual datasets over one piece
+per rank (issue 22 step 9, `io.pieces`): every dataset of the master is compared with the
+serial file's, through h5py and through the readers."""
 
 import json
 import os
@@ -13,6 +15,12 @@ import numpy as np
 import pytest
 
 from paths import DOCS, ROOT, TESTS  # noqa: E402,F401 (tests/conftest.py puts tests/ on sys.path)
+
+from mpdem_petsc.errors import OutputError
+from mpdem_petsc.io.pieces import ENTITY
+from mpdem_petsc.io.results import read_parameters
+from mpdem_petsc.plot import dynamic as plot_dynamic
+from mpdem_petsc.plot.static import read_results
 
 MPIEXEC = shutil.which("mpiexec")
 pytestmark = pytest.mark.skipif(MPIEXEC is None, reason="no mpiexec (make install provides Open MPI)")
@@ -31,7 +39,36 @@ def run(out, args, nproc=None):
     return p
 
 
-def compare(a, b, tol_state=1e-10, tol_force=1e-9):
+def check_master(path, ranks):
+    """``path`` is the master of ``ranks`` pieces, all beside it and no other piece of its
+    name; its per-entity datasets are virtual, none reads a fill value (NaN, -1), and the
+    readers accept it."""
+    folder, name = os.path.split(str(path))
+    with h5py.File(path) as h:
+        pieces = json.loads(h.attrs["pieces"])
+        assert len(pieces) == ranks
+        names = []
+        h.visititems(lambda n, o: names.append(n) if isinstance(o, h5py.Dataset) else None)
+        for n in names:
+            entity = "/".join(n.split("/")[-2:]) in ENTITY or n.startswith("xdmf/")
+            assert h[n].is_virtual == entity, n
+            if entity:
+                x = h[n][()]
+                assert not (np.isnan(x).any() if x.dtype.kind == "f" else (x == -1).any()), n
+        dynamic = bool(read_parameters(h).get("dynamics"))
+    stem = os.path.splitext(name)[0]
+    assert sorted(f for f in os.listdir(folder) if f.startswith(stem + ".") and f.count(".") == 3) == sorted(pieces)
+    (plot_dynamic.read if dynamic else read_results)(path)
+    return pieces
+
+
+def compare(a, b, tol_state=1e-10, tol_force=1e-9, ranks=None):
+    """Every dataset of ``a`` (a parallel run's: the master of ``ranks`` pieces) against the
+    serial file ``b``: the states to ``tol_state``, the forces to ``tol_force``, every other
+    floating dataset (positions, q̃, load factors, the XDMF arrays) to ``tol_state``, the
+    integer codes equal; only the residuals and iteration counts of the solver may differ."""
+    if ranks:
+        check_master(a, ranks)
     with h5py.File(a) as A, h5py.File(b) as B:
         assert A.attrs["complete"] and B.attrs["complete"]
         pa, pb = json.loads(A.attrs["parameters"]), json.loads(B.attrs["parameters"])
@@ -46,8 +83,8 @@ def compare(a, b, tol_state=1e-10, tol_force=1e-9):
                 continue
             x, y = A[name][()], B[name][()]
             assert x.shape == y.shape, name
-            if name.endswith(STATES) or name.endswith(FORCES):
-                tol = tol_state if name.endswith(STATES) else tol_force
+            if x.dtype.kind == "f" and not name.endswith("residual"):
+                tol = tol_force if name.endswith(FORCES) or "force" in name else tol_state
                 scale = max(float(np.max(np.abs(y))), 1e-300) if y.size else 1.0
                 assert np.max(np.abs(x - y), initial=0.0) <= tol * scale, name
             elif x.dtype.kind in "iub" and not name.endswith(("iterations", "reason")):
@@ -57,16 +94,25 @@ def compare(a, b, tol_state=1e-10, tol_force=1e-9):
 @pytest.mark.parametrize("scene", ["beam", "fig4", "string", "fig8", "fig9", "fig10", "fig12",
                                    "fig12_unscaled", "fig13"])
 def test_preset_on_two_ranks_matches_serial(tmp_path, scene):
-    run(tmp_path / "s.h5", ["-scene", scene])
-    run(tmp_path / "p.h5", ["-scene", scene], nproc=2)
-    compare(tmp_path / "p.h5", tmp_path / "s.h5")
+    run(tmp_path / "s.h5", ["-scene", scene, "-xdmf"])
+    (tmp_path / "p").mkdir()
+    run(tmp_path / "p" / "s.h5", ["-scene", scene, "-xdmf"], nproc=2)
+    compare(tmp_path / "p" / "s.h5", tmp_path / "s.h5", ranks=2)
+    assert (tmp_path / "p" / "s.xdmf").read_text() == (tmp_path / "s.xdmf").read_text()
+    if scene == "fig9":  # a master without one of its pieces is refused, in one line, naming it
+        with h5py.File(tmp_path / "p" / "s.h5") as h:
+            gone = json.loads(h.attrs["pieces"])[0]
+        os.remove(tmp_path / "p" / gone)
+        with pytest.raises(OutputError, match=f"its piece '{gone}' \\(rank 0 of 2\\) is missing") as err:
+            read_results(tmp_path / "p" / "s.h5")
+        assert "\n" not in str(err.value)
 
 
 def test_1e5_full_overlap_on_two_ranks(tmp_path):
     args = ["-scene", "full", "-particles", "100001", "-elements", "20000", "-load_steps", "1"]
     run(tmp_path / "s.h5", args)
     run(tmp_path / "p.h5", args, nproc=2)
-    compare(tmp_path / "p.h5", tmp_path / "s.h5")
+    compare(tmp_path / "p.h5", tmp_path / "s.h5", ranks=2)
 
 
 FULL_1E4 = ["-scene", "full", "-particles", "10001", "-elements", "2000", "-load_steps", "1"]
@@ -84,9 +130,11 @@ def serial_1e4(tmp_path_factory):
     (3, ["-pc_type", "python", "-pc_python_type", "mpdem_petsc.la.spike.SpikePC"]),  # chosen by name
     (2, ["-pc_type", "redundant"]),  # the former default, every rank factoring everything
 ])
-def test_1e4_full_overlap_on_more_ranks(tmp_path, serial_1e4, nproc, extra):
-    p = run(tmp_path / "p.h5", FULL_1E4 + extra + ["-ksp_view"], nproc=nproc)
-    compare(tmp_path / "p.h5", serial_1e4)
+def test_1e4_full_overlap_on_more_ranks(serial_1e4, nproc, extra):
+    """On 4, 3, then 2 ranks into one name beside the serial file: each run's master names
+    exactly its own pieces, the earlier run's are gone (a rerun on fewer ranks)."""
+    p = run(serial_1e4.parent / "p.h5", FULL_1E4 + extra + ["-ksp_view"], nproc=nproc)
+    compare(serial_1e4.parent / "p.h5", serial_1e4, ranks=nproc)
     assert "type: preonly" in p.stdout  # a direct solve keeps KSP preonly
     if not extra or "python" in extra:
         assert f"substructured direct solve on {nproc} ranks" in p.stdout
@@ -98,7 +146,7 @@ def test_scalable_solver_option_reaches_the_same_answer(tmp_path):
     run(tmp_path / "p.h5", ["-scene", "fig13", "-ksp_type", "fgmres", "-ksp_gmres_restart", "200",
                             "-pc_type", "asm", "-sub_pc_type", "lu", "-sub_pc_factor_mat_ordering_type", "natural",
                             "-sub_pc_factor_shift_type", "nonzero", "-ksp_rtol", "1e-13"], nproc=2)
-    compare(tmp_path / "p.h5", tmp_path / "s.h5", tol_state=1e-9, tol_force=1e-8)
+    compare(tmp_path / "p.h5", tmp_path / "s.h5", tol_state=1e-9, tol_force=1e-8, ranks=2)
 
 
 _PATTERN_SCRIPT = r"""
@@ -155,12 +203,17 @@ def test_dynamics_on_two_ranks_gives_the_serial_trajectory(tmp_path):
     """-dynamics (implicit, the partial overlap under a packet): the same frames on 2 ranks."""
     args = ["-scene", "partial", "-particles", "61", "-dynamics", "-preload", "-pulse", "u", "-Fy", "0",
             "-load_steps", "1", "-ts_max_steps", "60", "-output_every", "20"]
-    run(tmp_path / "s.h5", args)
-    run(tmp_path / "p.h5", args, nproc=2)
+    run(tmp_path / "s.h5", args + ["-xdmf"])
+    run(tmp_path / "p.h5", args + ["-xdmf"], nproc=2)
+    check_master(tmp_path / "p.h5", 2)
+    assert (tmp_path / "p.xdmf").read_text() == (tmp_path / "s.xdmf").read_text().replace("s.h5", "p.h5")
     with h5py.File(tmp_path / "s.h5") as A, h5py.File(tmp_path / "p.h5") as B:
         assert np.array_equal(A["time"][()], B["time"][()])
-        for name in ("particles/q", "particles/v", "fe/d", "fe/v", "energy/kinetic", "energy/potential_excess"):
+        names = ["energy/kinetic", "energy/potential_excess"]
+        B.visititems(lambda n, o: names.append(n) if isinstance(o, h5py.Dataset) and o.is_virtual else None)
+        assert len(names) == 2 + 19  # every per-entity dataset: 13 of the run, 6 for ParaView
+        for name in names:
             x, y = A[name][()], B[name][()]
             # the rates are the Newmark differences of states within Newton's tolerance: / Δt
-            tol = 1e-10 if name.endswith(("q", "d")) else 1e-8
-            assert np.max(np.abs(x - y)) <= tol * np.max(np.abs(y)), name
+            tol = 1e-8 if name.endswith(("v", "vdot_mid", "velocity")) or name.startswith("energy") else 1e-10
+            assert x.shape == y.shape and np.max(np.abs(x - y)) <= tol * max(np.max(np.abs(y)), 1e-300), name
