@@ -277,7 +277,7 @@ class Simulation:
 
     def solve(self, on_step=None, write: bool = True) -> Results:
         """Solve every run; the results are plain arrays (they outlive `destroy`).  With the
-        scene's ``output`` set and ``write``, the results file is written (rank 0) as the
+        scene's ``output`` set and ``write``, the results file is written (collective) as the
         driver writes it; a bad option value PETSc reads only while solving ends the run
         with ``error`` a `SceneError`."""
         if self.params.get("dynamics"):

@@ -1,6 +1,7 @@
 """Results files: the HDF5 layout of a static run and its XDMF companion (`results`), the frames of a
-dynamic run (`frames`), and the atomic writer both use, so that a results file is never left half
-written and a failed run never replaces a complete one.
+dynamic run (`frames`), a parallel run's pieces and their master of virtual datasets (`pieces`), and
+the atomic writer they use, so that a results file is never left half written and a failed run
+never replaces a complete one.
 """
 
-__all__ = ["atomic", "frames", "results"]
+__all__ = ["atomic", "frames", "pieces", "results"]

@@ -56,6 +56,14 @@ def check_master(path, ranks):
                 x = h[n][()]
                 assert not (np.isnan(x).any() if x.dtype.kind == "f" else (x == -1).any()), n
         dynamic = bool(read_parameters(h).get("dynamics"))
+        state = "particles/q" if "particles/q" in h else "fe/d"
+        total = h[state].shape[1]
+    slabs = []
+    for piece in pieces:  # each rank wrote its slab only, and the slabs add up
+        with h5py.File(os.path.join(folder, piece)) as g:
+            assert "parameters" not in g.attrs and "steps" not in g
+            slabs.append(g[state].shape[1])
+    assert sum(slabs) == total and max(slabs) < total, slabs
     stem = os.path.splitext(name)[0]
     assert sorted(f for f in os.listdir(folder) if f.startswith(stem + ".") and f.count(".") == 3) == sorted(pieces)
     (plot_dynamic.read if dynamic else read_results)(path)
