@@ -121,6 +121,10 @@ tree (a difference there is printed as ``ignored: …`` on the file's line, neve
    per axial load (… section 8)"), in the logs, the ``*.txt`` files and the comment lines of the
    TOML files: replaced by ``<doc>`` (issue 21 moves the documentation; the page a message cites
    is no result).  In the files the differing pairs are shown as ignored.
+6. The TAG in the piece names of a parallel run's master (its root attribute ``pieces``,
+   ``STEM.TAG.rK.h5``, IO-9 of docs/design/decisions/io.md): new for every write; the number of
+   pieces and the names without the TAG are compared.  The master's datasets are compared
+   through its virtual datasets (the pieces' data); the piece files themselves are not listed.
 
 Measured on the commit before issue 21's move (e56386d), two runs of the same tree into two
 folders: 27 of the 28 HDF5 files, both figures, the TOML, XDMF and print-scene files are
@@ -396,6 +400,13 @@ def _compare_attrs(where, A, B, ignored, outs=(None, None)):
         if where == "/" and k == "version":  # excluded (docstring, 1)
             if a != b:
                 ignored.append(f"{name} {a!r} vs {b!r}")
+            continue
+        if where == "/" and k == "pieces" and isinstance(a, str) and isinstance(b, str):  # (docstring, 6)
+            tags = re.compile(r"\.[0-9a-f]{8}\.r(\d+)")
+            if tags.sub(r".<tag>.r\1", a) != tags.sub(r".<tag>.r\1", b):
+                raise Diff(f"{name}: {a[:200]!r} vs {b[:200]!r}")
+            if a != b:
+                ignored.append(f"{name}: the pieces' tags")
             continue
         if isinstance(a, str) and isinstance(b, str):
             if a == b and k != "parameters":
