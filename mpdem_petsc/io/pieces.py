@@ -289,7 +289,10 @@ def write_parallel(comm, h5path, put, build_piece, build_master, place) -> None:
     got = comm.gather((failure, keys, lohi), root=0)  # the barrier: every piece complete, or why not
     outcome = None
     if rank == 0:
-        outcome = _master(got, h5path, names, tag, sink, image, (put, build_master), place)
+        try:
+            outcome = _master(got, h5path, names, tag, sink, image, (put, build_master), place)
+        except Exception as exc:  # noqa: BLE001 (every rank must reach the broadcast)
+            outcome, bug = (f"rank 0 could not build the master: {type(exc).__name__}: {exc}", False), exc
     outcome = comm.bcast(outcome, root=0)
     if outcome is not None:
         message, keep = outcome

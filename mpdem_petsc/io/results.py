@@ -125,16 +125,18 @@ class Saved:
     target: str
     removed: list = field(default_factory=list)
     what: str = "load step"  # a dynamic run's are stored times
+    pieces: int = 0  # a parallel run's: the master reads its data from this many piece files beside it
 
     @property
     def note(self) -> str:
         """One sentence for stderr about where the completed steps went."""
         if self.path is None:
             return f"no {self.what} completed: nothing written, {self.target!r} untouched"
+        where = f" (with its {self.pieces} per-rank piece files beside it)" if self.pieces else ""
         if self.partial:
-            return (f"{self.steps} completed {self.what}(s) kept in {self.path!r} (marked incomplete); "
+            return (f"{self.steps} completed {self.what}(s) kept in {self.path!r}{where} (marked incomplete); "
                     f"{self.target!r} untouched")
-        return f"results written to {self.path!r}"
+        return f"results written to {self.path!r}{where}"
 
 
 # ------------------------------------------------------------------------------ names
@@ -199,7 +201,8 @@ def write_results_safely(path, results, xdmf: bool = False, *, comm=None) -> Sav
             except OSError:
                 pass  # a stale partial that cannot be removed is harmless beside a complete file
         removed += remove_stale(names["partial"])  # a parallel partial's pieces
-    return Saved(h5, xd, not complete, steps, names["h5"], removed, what)
+    ranks = comm.Get_size() if comm is not None else PETSc.COMM_WORLD.getSize()
+    return Saved(h5, xd, not complete, steps, names["h5"], removed, what, ranks if ranks > 1 else 0)
 
 
 def write_results(path, results, xdmf: bool = False) -> str:

@@ -169,6 +169,7 @@ def test_master_reads_as_the_serial_file(tmp_path, solved, key, R, monkeypatch):
     write_results_safely(str(tmp_path / "serial" / "s.h5"), res, True)
     saved = write_on_ranks(R, tmp_path / "run.h5", res, maps)
     assert all(not isinstance(s, BaseException) and s.path == str(tmp_path / "run.h5") for s in saved), saved
+    assert saved[0].note == f"results written to {str(tmp_path / 'run.h5')!r} (with its {R} per-rank piece files beside it)"
     (a, attrs_a), (b, attrs_b) = datasets(tmp_path / "serial" / "s.h5"), datasets(tmp_path / "run.h5")
     assert a.keys() == b.keys()
     for name, (x, xattrs, _) in a.items():
