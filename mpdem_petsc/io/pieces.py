@@ -36,6 +36,7 @@ rank's slab); `slab_of` is the adapter that slices today's global arrays of a ru
 
 from __future__ import annotations
 
+import hashlib
 import io
 import json
 import os
@@ -284,9 +285,9 @@ def write_parallel(comm, h5path, put, build_piece, build_master, place) -> None:
         failure = f"cannot write piece {mine!r} of rank {rank}: {os.strerror(exc.errno) if exc.errno else exc}"
     except Exception as exc:  # noqa: BLE001 (reported after the collective, not a deadlock)
         failure, bug = f"rank {rank} could not build its piece: {type(exc).__name__}: {exc}", exc
-    keys = list(sink.record)
+    digest = hashlib.sha1("\n".join(sink.record).encode()).hexdigest()  # the datasets, in order
     lohi = np.array([v[1:3] for v in sink.record.values()], dtype=np.int64).reshape(-1, 2)
-    got = comm.gather((failure, keys, lohi), root=0)  # the barrier: every piece complete, or why not
+    got = comm.gather((failure, digest, lohi), root=0)  # the barrier: every piece complete, or why not
     outcome = None
     if rank == 0:
         try:
@@ -310,8 +311,8 @@ def _master(got, h5path, names, tag, sink, image, builder, place):
     """Rank 0, after the barrier: the master written and renamed, stale pieces removed; None,
     or (message, whether the new pieces stay: the master is in place)."""
     bad = [f for f, _, _ in got if f]
-    keys = got[0][1]
-    if not bad and any(k != keys for _, k, _ in got):
+    keys = list(sink.record)
+    if not bad and any(d != got[0][1] for _, d, _ in got):
         bad = ["the ranks' pieces hold different datasets"]
     if bad:
         return (f"{bad[0]}; results file {os.fspath(h5path)!r} not replaced, earlier files untouched", False)

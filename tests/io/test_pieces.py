@@ -10,7 +10,6 @@ master under real `mpiexec -n 2/3/4` runs against their serial files."""
 import contextlib
 import copy
 import dataclasses
-import io
 import json
 import os
 import threading
