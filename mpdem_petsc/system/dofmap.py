@@ -252,14 +252,6 @@ class DofMap:
     def to_logical(self, xs) -> np.ndarray:
         return np.asarray(xs)[self.perm]
 
-    def owned_range(self, name):
-        s = self.perm[self.field_slice(name)]
-        a, b = np.searchsorted(s, [self.r0, self.r1])
-        return int(a), int(b)
-
-    def storage_index(self, logical):
-        return self.perm[np.asarray(logical)]
-
     def owned(self, rows_s) -> np.ndarray:
         """Mask of the storage rows this rank owns."""
         return (rows_s >= self.r0) & (rows_s < self.r1)
