@@ -11,20 +11,25 @@ In the spirit of DOLFINx's DofMap/IndexMap or a PETSc ``PetscSection`` with name
 (field "D" is the report's Ď = [D̂, D, clamped]; the problem module's docstring gives the
 rows).  The *storage* order (PETSc's rows and columns) sorts the unknowns by position along
 x, so every operator is banded and LU in the natural order fills only the band:
-``perm[i]`` is the storage index of logical unknown i.  Each rank owns the contiguous
-storage range [r0, r1) (PETSc's default split), i.e. a contiguous run of particles and
-elements; `Gather` brings the values of other ranks' rows that a rank's contacts read.
+``perm[i]`` is the storage index of logical unknown i (global length, made on first use).
+Each rank owns the contiguous storage range [r0, r1) (PETSc's default split), i.e. a
+contiguous run of particles and elements, whose field ranges, rows and storage indices
+`system.rankmap.RankMap` computes by arithmetic without ``perm`` (`owned_range`,
+`storage_index`); `Gather` brings the values of other ranks' rows that a rank's contacts read.
 `field_is` gives one PETSc IS per non-empty field (owned storage rows) for
 ``-pc_type fieldsplit`` with the named splits P, D, Z.
 """
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 from petsc4py import PETSc
 
 from mpdem_petsc.errors import ModelError
 from mpdem_petsc.model.regions import FE_FREE, FE_PRESCRIBED, FREE_DE, FREE_HAT, R_HAT, Layout
+from mpdem_petsc.system.rankmap import RankMap, split_ownership
 
 __all__ = ["fe_dof_roles", "spatial_order", "spatial_order_sorted", "Gather", "DofMap", "FIELDS"]
 
@@ -173,12 +178,39 @@ class DofMap:
         self.n = self.oZ + self.nZ
         self.sizes = {"P": self.nP, "D": self.nD, "Z": self.nZ}
         self.offsets = {"P": 0, "D": self.oD, "Z": self.oZ}
-        self.perm = spatial_order(layout, self.nD, self.hat_dofs)
-        v = PETSc.Vec().createMPI(self.n, comm=self.comm)
-        self.r0, self.r1 = v.getOwnershipRange()
-        v.destroy()
+        rank, size = self.comm.getRank(), self.comm.getSize()
+        #: this rank's rows by arithmetic (`system.rankmap`, per-rank.md §3); None for a layout
+        #: whose fields are not sorted in their own indices (then `perm` answers everything)
+        self.rankmap = RankMap.of_layout(layout, rank, size)
+        if self.rankmap is not None and self.rankmap.nZ != self.nZ:
+            self.rankmap = None  # (D̂ not the FE dofs 0 … nZ − 1: not a layout of `Layout`)
+        #: PETSc's default split of the storage rows (`Vec.createMPI(n)`'s ownership range)
+        self.r0, self.r1 = split_ownership(self.n, size, rank)
         self.nloc = self.r1 - self.r0
         self._field_is: dict | None = None
+
+    @cached_property
+    def perm(self) -> np.ndarray:
+        """Logical → storage index of every unknown (global length, `spatial_order`), made
+        on first use: the oracle and the code not yet per rank; `owned_range`,
+        `storage_index` and `field_is` do not need it."""
+        return spatial_order(self.layout, self.nD, self.hat_dofs)
+
+    def owned_range(self, name: str) -> tuple[int, int]:
+        """The field-local indices [a, b) of field ``name`` (P, D, Z) whose storage rows this
+        rank owns (each field's storage index increases with its own index: one range)."""
+        if self.rankmap is not None:
+            return self.rankmap.owned_range(name)
+        s = self.perm[self.field_slice(name)]
+        a, b = np.searchsorted(s, [self.r0, self.r1])
+        return int(a), int(b)
+
+    def storage_index(self, logical) -> np.ndarray:
+        """Storage index of arbitrary logical unknown(s), ghosts included (by counting,
+        `RankMap.storage_index`, without `perm`)."""
+        if self.rankmap is not None:
+            return self.rankmap.storage_index(logical)
+        return self.perm[np.asarray(logical)]
 
     @property
     def coupled(self) -> bool:
@@ -263,14 +295,18 @@ class DofMap:
     # ------------------------------------------------------------------ fieldsplit
     def field_is(self) -> dict:
         """{name: PETSc IS of the owned storage rows of that field} for the non-empty fields
-        (global indices, increasing), made once."""
+        (global indices, increasing), made once: the positions of the field's owned range in
+        the rank's local merge (`RankMap.owned_rows`), + r0."""
         if self._field_is is None:
             self._field_is = {}
             for name in FIELDS:
                 if not self.sizes[name]:
                     continue
-                rows = np.sort(self.perm[self.field_slice(name)])
-                rows = rows[self.owned(rows)]
+                if self.rankmap is not None:
+                    rows = self.rankmap.owned_rows(name)
+                else:
+                    rows = np.sort(self.perm[self.field_slice(name)])
+                    rows = rows[self.owned(rows)]
                 self._field_is[name] = PETSc.IS().createGeneral(rows.astype(PETSc.IntType), comm=self.comm)
         return self._field_is
 

@@ -1,0 +1,360 @@
+"""The rows of one rank, by arithmetic: the storage order as the merge of three sorted key
+sequences (docs/design/per-rank.md §3), no array of global length, no PETSc.
+
+The storage order (`system.dofmap.spatial_order`) sorts every unknown by the key
+(position, kind, logical index), kind Z = 0 < Ď = 1 < P = 2.  Each field is sorted in its
+own index already:
+
+    P  j = 3i + c      ↦ (x_i, 2, j)                 x_i = (2R)·i (`scene.geometry.string`)
+    Ď  j = 4k + c      ↦ (ξ_k, 1, oD + j), c < 3;  (½(ξ_k + ξ_{k+1}), 1, oD + j), c = 3
+    Z  m               ↦ (position of FE dof m, 0, oZ + m)   (the D̂ dofs are FE dofs 0 … nZ − 1)
+
+so the storage index of element j of field q is s_q(j) = Σ_p #{l : key_p(l) < key_q(j)}, each
+count a bisection over l with the keys computed on demand.  Rank r of nr owns PETSc's
+default split [r0, r1) of the n rows (PetscSplitOwnership), i.e. the three contiguous index
+ranges [a_q, b_q) with a_q = #{j : s_q(j) < r0} (the co-ranking of a parallel merge); its
+rows in storage order are the merge (one local lexsort) of the keys of those ranges.
+
+The keys are the global code's floats (node ξ_k = k·((b − a)/E) + a of `np.linspace`, the
+window's arange piece start + h·k), not a closed form of them: a sphere on a node in exact
+arithmetic is ordered by the roundings, as in the serial order.  The positions come from
+scalars (`Positions`); `positions_of` is the one remaining read of the `Layout`'s global
+arrays, to find those scalars (step 3 of per-rank.md §6, the layout per rank, removes it).
+
+Owners of output entities (per-rank.md §3, disjoint): particle i → owner of P dof 3i, FE
+node k → owner of Ď dof 4k, element e → owner of Ď dof 4e + 3, contact ε → owner of
+particle ε; each a contiguous range of the entity's index.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+__all__ = ["split_ownership", "owner_of", "Positions", "positions_of", "RankMap", "FIELD_INDEX", "KIND"]
+
+#: field name → sequence index q; the kind of each sequence in the storage key (ties: Z, Ď, P)
+FIELD_INDEX = {"P": 0, "D": 1, "Z": 2}
+KIND = (2, 1, 0)
+
+
+def split_ownership(n: int, size: int, rank: int) -> tuple[int, int]:
+    """PETSc's default split of n rows (PetscSplitOwnership): rank r of ``size`` owns
+    [r·⌊n/size⌋ + min(r, n mod size), r0 + ⌊n/size⌋ + [r < n mod size])."""
+    q, m = divmod(int(n), int(size))
+    r0 = rank * q + min(rank, m)
+    return r0, r0 + q + (rank < m)
+
+
+def owner_of(s, n: int, size: int) -> np.ndarray:
+    """Rank owning storage row(s) s under `split_ownership` (vectorised)."""
+    s = np.asarray(s, dtype=np.int64)
+    q, m = divmod(int(n), int(size))
+    big = m * (q + 1)  # the first m ranks hold q + 1 rows
+    return np.where(s < big, s // (q + 1), m + (s - big) // max(q, 1))
+
+
+def _ceil_div(a, b: int):
+    return -(-np.asarray(a) // b)
+
+
+@dataclass(frozen=True)
+class Positions:
+    """Particle centroids and mesh nodes computed elementwise, with the global code's floats.
+
+    From scalars: ``spacing`` D (x_i = D·i, `scene.geometry.string`) and ``pieces``, the mesh
+    as node-disjoint pieces (k0, count, start, step, last): ξ_k = (k − k0)·step + start for
+    k0 ≤ k < k0 + count, the piece's last node ``last`` when it is not NaN (`np.linspace`
+    sets its end exactly; the window's arange piece has none).  A layout that no formula
+    reproduces bit for bit keeps its arrays instead (``xp``, ``nodes``: references to the
+    `Layout`'s own, the fallback of `positions_of`)."""
+
+    n_particles: int
+    n_nodes: int
+    spacing: float | None = None
+    pieces: tuple = ()
+    xp: np.ndarray | None = None
+    nodes: np.ndarray | None = None
+
+    @property
+    def from_scalars(self) -> bool:
+        """True when no global array is held (every position by formula)."""
+        return self.xp is None and self.nodes is None
+
+    def particle(self, i) -> np.ndarray:
+        i = np.asarray(i, dtype=np.int64)
+        if self.xp is not None:
+            return self.xp[i]
+        return self.spacing * i.astype(float)
+
+    def node(self, k) -> np.ndarray:
+        k = np.asarray(k, dtype=np.int64)
+        if self.nodes is not None:
+            return self.nodes[k]
+        out = np.empty(k.shape)
+        for k0, count, start, step, last in self.pieces:
+            on = (k >= k0) & (k < k0 + count)
+            out[on] = (k[on] - k0).astype(float) * step + start
+            if last == last:  # not NaN: the linspace's end, exact
+                out[k == k0 + count - 1] = last
+        return out
+
+    def fe(self, j) -> np.ndarray:
+        """Position of FE dof(s) j: corner node ⌊j/4⌋ for j mod 4 < 3, else the element's middle."""
+        j = np.asarray(j, dtype=np.int64)
+        k, c = j // 4, j % 4
+        a = self.node(k)
+        b = self.node(np.minimum(k + 1, self.n_nodes - 1))
+        return np.where(c < 3, a, 0.5 * (a + b))
+
+
+def _pieces_candidates(nodes: np.ndarray, D: float, tilde_end):
+    """Mesh descriptions to try, from a few of the node values: one linspace (beam, full,
+    partial, wave meshes), one arange, the window's arange piece up to the B̃ end's node
+    then a linspace to the clamp (`scene.geometry.window`)."""
+    m = nodes.size
+    nan = float("nan")
+    a, b = float(nodes[0]), float(nodes[-1])
+    yield ((0, m, a, (b - a) / (m - 1), b),)
+    h = round((float(nodes[1]) - a) / D) * D if D > 0 else float(nodes[1]) - a
+    yield ((0, m, a, h, nan),)
+    if tilde_end is not None:
+        kt = int(np.argmin(np.abs(nodes - tilde_end)))
+        if 0 < kt < m - 1:
+            t = float(nodes[kt])
+            yield ((0, kt, a, h, nan), (kt, m - kt, t, (b - t) / (m - 1 - kt), b))
+
+
+def positions_of(layout) -> Positions:
+    """THE REMAINING GLOBAL READ of the per-rank arithmetic (per-rank.md §6 step 3, the
+    `Layout` per rank, replaces it by the scene's scalars): the formulas of
+    `scene.geometry` whose floats reproduce the layout's centroids and nodes bit for bit,
+    found by comparing with ``layout.xp`` and ``layout.nodes``; a layout no formula
+    reproduces (random or hand-made test layouts) keeps references to those arrays."""
+    xp, nodes = layout.xp, layout.nodes
+    D = 2.0 * float(layout.radius)
+    Np, Nn = xp.size, nodes.size
+    spacing, xp_kept = None, xp
+    if D > 0 and np.array_equal(xp, D * np.arange(Np, dtype=float)):
+        spacing, xp_kept = D, None
+    pieces, nodes_kept = (), nodes
+    if Nn >= 2:
+        for cand in _pieces_candidates(nodes, D, layout.tilde_end):
+            trial = Positions(0, Nn, pieces=cand)
+            if all(p[3] > 0 for p in cand) and np.array_equal(trial.node(np.arange(Nn)), nodes):
+                pieces, nodes_kept = cand, None
+                break
+    elif Nn == 0:
+        nodes_kept = None
+    return Positions(Np, Nn, spacing, pieces, xp_kept, nodes_kept)
+
+
+def mergeable(pos: Positions) -> bool:
+    """Whether each field's keys are sorted in its own index (the merge's premise): centroids
+    and FE points (corner, middle, corner, …) non-decreasing.  By formula: positive steps and
+    ordered piece junctions (O(pieces)); for kept arrays, one pass over them (global read)."""
+    if pos.xp is not None and np.any(np.diff(pos.xp) < 0):
+        return False
+    if pos.nodes is not None:
+        pts = np.empty(2 * pos.n_nodes - 1) if pos.n_nodes else np.empty(0)
+        pts[0::2] = pos.nodes
+        pts[1::2] = 0.5 * (pos.nodes[:-1] + pos.nodes[1:])
+        return not np.any(np.diff(pts) < 0)
+    ends = [p[0] + p[1] - 1 for p in pos.pieces]
+    k = np.array(sorted({e for e in ends} | {e + 1 for e in ends if e + 1 < pos.n_nodes}), dtype=np.int64)
+    return all(p[3] > 0 for p in pos.pieces) and not np.any(np.diff(pos.node(k)) < 0)
+
+
+def _less(x1, k1, l1, x2, k2, l2):
+    """Key (x1, k1, l1) < (x2, k2, l2), lexicographic, elementwise."""
+    return (x1 < x2) | ((x1 == x2) & ((k1 < k2) | ((k1 == k2) & (l1 < l2))))
+
+
+class RankMap:
+    """The storage layout of rank ``rank`` of ``size`` (module docstring): r0, r1, the owned
+    index range [a_q, b_q) of each field, its rows in storage order, the storage index of any
+    logical unknown, the owners of particles, nodes, elements and contacts.  Holds scalars
+    (and, for a layout no formula reproduces, the `Layout`'s arrays by reference)."""
+
+    def __init__(self, positions: Positions, n_elements: int, nZ: int, rank: int = 0, size: int = 1):
+        self.pos = positions
+        self.Np, self.Ne = positions.n_particles, int(n_elements)
+        self.nP = 3 * self.Np
+        self.nD = 4 * self.Ne + 3 if self.Ne else 0
+        self.nZ = int(nZ)
+        self.oD, self.oZ = self.nP, self.nP + self.nD
+        self.n = self.oZ + self.nZ
+        self.lengths = (self.nP, self.nD, self.nZ)
+        self.offsets = (0, self.oD, self.oZ)
+        self.rank, self.size = int(rank), int(size)
+        self.r0, self.r1 = split_ownership(self.n, self.size, self.rank)
+        self.nloc = self.r1 - self.r0
+        self.a, self.b = self.split(np.array([self.r0, self.r1]))
+
+    @classmethod
+    def of_layout(cls, layout, rank: int = 0, size: int = 1) -> "RankMap | None":
+        """The rank map of a `model.regions.Layout`, or None when its fields are not sorted
+        in their own indices (the caller keeps the global `spatial_order`)."""
+        pos = positions_of(layout)
+        if not mergeable(pos):
+            return None
+        Ne = layout.n_elements
+        return cls(pos, Ne, hat_count(layout, pos), rank, size)
+
+    # ------------------------------------------------------------------ keys and counts
+    def key(self, q: int, j):
+        """(position, kind, logical index) of element(s) j of sequence q (0 P, 1 Ď, 2 Z)."""
+        j = np.asarray(j, dtype=np.int64)
+        x = self.pos.particle(j // 3) if q == 0 else self.pos.fe(j)
+        return x, KIND[q], self.offsets[q] + j
+
+    def count_below(self, p: int, x, kind, logical) -> np.ndarray:
+        """#{l : key_p(l) < (x, kind, logical)} elementwise, by bisection over l."""
+        x = np.asarray(x, dtype=float)
+        L = self.lengths[p]
+        lo = np.zeros(x.shape, dtype=np.int64)
+        hi = np.full(x.shape, L, dtype=np.int64)
+        while L:
+            act = lo < hi
+            if not act.any():
+                break
+            mid = (lo + hi) // 2
+            px, pk, pl = self.key(p, np.minimum(mid, L - 1))
+            below = _less(px, pk, pl, x, kind, logical)
+            lo = np.where(act & below, mid + 1, lo)
+            hi = np.where(act & ~below, mid, hi)
+        return lo
+
+    def field_storage_index(self, q: int, j) -> np.ndarray:
+        """s_q(j): the storage index of element(s) j of sequence q (its own count is j)."""
+        j = np.asarray(j, dtype=np.int64)
+        x, kind, logical = self.key(q, j)
+        s = j.copy()
+        for p in range(3):
+            if p != q:
+                s += self.count_below(p, x, kind, logical)
+        return s
+
+    def split(self, s) -> tuple[np.ndarray, np.ndarray]:
+        """For storage bound(s) s: the (3, …) counts #{j : s_q(j) < s} per sequence q (the
+        co-ranking), by bisection over j; returned as one tuple per bound of ``s``."""
+        s = np.atleast_1d(np.asarray(s, dtype=np.int64))
+        out = np.empty((3, s.size), dtype=np.int64)
+        for q in range(3):
+            L = self.lengths[q]
+            lo, hi = np.zeros(s.size, dtype=np.int64), np.full(s.size, L, dtype=np.int64)
+            while L and (lo < hi).any():
+                act = lo < hi
+                mid = (lo + hi) // 2
+                below = self.field_storage_index(q, np.minimum(mid, L - 1)) < s
+                lo = np.where(act & below, mid + 1, lo)
+                hi = np.where(act & ~below, mid, hi)
+            out[q] = lo
+        return tuple(tuple(int(v) for v in out[:, i]) for i in range(s.size))
+
+    # ------------------------------------------------------------------ the owned rows
+    def owned_range(self, name: str) -> tuple[int, int]:
+        """The field-local indices [a, b) of field ``name`` (P, D, Z) owned by this rank."""
+        q = FIELD_INDEX[name]
+        return self.a[q], self.b[q]
+
+    @cached_property
+    def _local(self) -> tuple[np.ndarray, np.ndarray]:
+        """(logical index, sequence q) of the owned rows r0 … r1 − 1, in storage order: one
+        lexsort of the three owned ranges' keys."""
+        xs, ks, ls, qs = [], [], [], []
+        for q in range(3):
+            x, kind, logical = self.key(q, np.arange(self.a[q], self.b[q]))
+            xs.append(x)
+            ks.append(np.full(x.size, kind))
+            ls.append(logical)
+            qs.append(np.full(x.size, q))
+        x, k, lg, qq = (np.concatenate(v) for v in (xs, ks, ls, qs))
+        order = np.lexsort((lg, k, x))
+        return lg[order], qq[order]
+
+    @property
+    def owned_logical(self) -> np.ndarray:
+        """Logical index of each owned storage row r0 … r1 − 1 (length nloc)."""
+        return self._local[0]
+
+    def owned_rows(self, name: str) -> np.ndarray:
+        """Storage rows (global, increasing) of field ``name`` owned by this rank."""
+        return self.r0 + np.flatnonzero(self._local[1] == FIELD_INDEX[name])
+
+    def storage_index(self, logical) -> np.ndarray:
+        """Storage index of arbitrary logical unknown(s) (ghosts included): per field, the
+        counts of `field_storage_index` (≈ 2·log₂ n vectorised steps per call)."""
+        logical = np.asarray(logical, dtype=np.int64)
+        flat = logical.ravel()
+        if flat.size and (flat.min() < 0 or flat.max() >= self.n):
+            raise IndexError(f"logical index outside [0, {self.n})")
+        q = np.searchsorted(np.array([self.oD, self.oZ]), flat, side="right")
+        out = np.empty(flat.shape, dtype=np.int64)
+        for f in range(3):
+            on = q == f
+            if on.any():
+                out[on] = self.field_storage_index(f, flat[on] - self.offsets[f])
+        return out.reshape(logical.shape)
+
+    def owner(self, s) -> np.ndarray:
+        """Rank owning storage row(s) s."""
+        return owner_of(s, self.n, self.size)
+
+    # ------------------------------------------------------------------ output entities
+    def particle_range(self) -> tuple[int, int]:
+        """Particles i this rank writes: its P dof 3i owned."""
+        a, b = self.owned_range("P")
+        return int(_ceil_div(a, 3)), int(_ceil_div(b, 3))
+
+    def node_range(self) -> tuple[int, int]:
+        """FE nodes k this rank writes: its Ď dof 4k owned."""
+        a, b = self.owned_range("D")
+        return int(_ceil_div(a, 4)), int(_ceil_div(b, 4))
+
+    def element_range(self) -> tuple[int, int]:
+        """Elements e this rank writes: its middle Ď dof 4e + 3 owned."""
+        a, b = self.owned_range("D")
+        return (min(max(int(_ceil_div(a - 3, 4)), 0), self.Ne),
+                min(max(int(_ceil_div(b - 3, 4)), 0), self.Ne))
+
+    def contact_range(self) -> tuple[int, int]:
+        """Contacts ε this rank writes: particle ε its own (ε < Np − 1)."""
+        i0, i1 = self.particle_range()
+        Nc = max(self.Np - 1, 0)
+        return min(i0, Nc), min(i1, Nc)
+
+    def elements_touched(self) -> tuple[int, int]:
+        """[e0, e1): the elements with an owned Ď or Z row among their seven dofs (an FE dof
+        range [lo, hi) touches elements ⌊lo/4⌋ − [lo mod 4 < 3] … ⌊(hi − 1)/4⌋, a corner dof
+        belonging to the elements on both sides of its node), clipped to [0, Ne)."""
+        e0, e1 = self.Ne, 0
+        for q in (1, 2):
+            lo, hi = self.a[q], self.b[q]
+            if hi > lo and self.Ne:
+                e0 = min(e0, max(lo // 4 - (1 if lo % 4 < 3 else 0), 0))
+                e1 = max(e1, min((hi - 1) // 4, self.Ne - 1) + 1)
+        return (e0, e1) if e1 > e0 else (0, 0)
+
+
+def hat_count(layout, pos: Positions) -> int:
+    """nZ, the number of D̂ dofs: FE dofs 0 … 4k_h + 2 (the corners of nodes 0 … k_h and the
+    middles of the B̂ elements 0 … k_h − 1), the clamped node's three left out when k_h = Ne;
+    none unless the layout couples particles and elements (`Layout._classify`).  k_h, the
+    node at hat_end, by bisection over the nodes (the node nearest hat_end)."""
+    Ne = layout.n_elements
+    if not (layout.coupled and layout.n_particles and Ne):
+        return 0
+    x = float(layout.hat_end)
+    lo, hi = 0, Ne + 1
+    while lo < hi:  # the first node ≥ x
+        mid = (lo + hi) // 2
+        if pos.node(mid) < x:
+            lo = mid + 1
+        else:
+            hi = mid
+    cand = [k for k in (lo - 1, lo) if 0 <= k <= Ne]
+    kh = min(cand, key=lambda k: abs(float(pos.node(k)) - x))
+    return 4 * kh + 3 - (3 if layout.clamp_right and kh == Ne else 0)
