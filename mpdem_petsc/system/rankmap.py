@@ -89,10 +89,30 @@ class Positions:
             return self.xp[i]
         return self.spacing * i.astype(float)
 
+    def particle1(self, i: int) -> float:
+        """`particle` of one index, in Python floats (the same IEEE operations)."""
+        return float(self.xp[i]) if self.xp is not None else self.spacing * float(i)
+
+    def node1(self, k: int) -> float:
+        if self.nodes is not None:
+            return float(self.nodes[k])
+        for k0, count, start, step, last in self.pieces:
+            if k < k0 + count:
+                return last if k == k0 + count - 1 and last == last else float(k - k0) * step + start
+        raise IndexError(k)
+
+    def fe1(self, j: int) -> float:
+        k, c = divmod(j, 4)
+        return self.node1(k) if c < 3 else 0.5 * (self.node1(k) + self.node1(k + 1))
+
     def node(self, k) -> np.ndarray:
         k = np.asarray(k, dtype=np.int64)
         if self.nodes is not None:
             return self.nodes[k]
+        if len(self.pieces) == 1:  # one linspace or arange over every node
+            _, count, start, step, last = self.pieces[0]
+            out = k.astype(float) * step + start
+            return np.where(k == count - 1, last, out) if last == last else out
         out = np.empty(k.shape)
         for k0, count, start, step, last in self.pieces:
             on = (k >= k0) & (k < k0 + count)
@@ -104,10 +124,11 @@ class Positions:
     def fe(self, j) -> np.ndarray:
         """Position of FE dof(s) j: corner node ⌊j/4⌋ for j mod 4 < 3, else the element's middle."""
         j = np.asarray(j, dtype=np.int64)
-        k, c = j // 4, j % 4
-        a = self.node(k)
-        b = self.node(np.minimum(k + 1, self.n_nodes - 1))
-        return np.where(c < 3, a, 0.5 * (a + b))
+        k = j // 4
+        mid = j % 4 == 3
+        x = np.array(self.node(k), dtype=float)
+        x[mid] = 0.5 * (x[mid] + self.node(k[mid] + 1))
+        return x
 
 
 def _pieces_candidates(nodes: np.ndarray, D: float, tilde_end):
@@ -188,10 +209,11 @@ class RankMap:
         self.n = self.oZ + self.nZ
         self.lengths = (self.nP, self.nD, self.nZ)
         self.offsets = (0, self.oD, self.oZ)
+        self._offsets, self._lengths = np.array(self.offsets), np.array(self.lengths)
         self.rank, self.size = int(rank), int(size)
         self.r0, self.r1 = split_ownership(self.n, self.size, self.rank)
         self.nloc = self.r1 - self.r0
-        self.a, self.b = self.split(np.array([self.r0, self.r1]))
+        self.a, self.b = self.split(self.r0), self.split(self.r1)
 
     @classmethod
     def of_layout(cls, layout, rank: int = 0, size: int = 1) -> "RankMap | None":
@@ -204,55 +226,80 @@ class RankMap:
         return cls(pos, Ne, hat_count(layout, pos), rank, size)
 
     # ------------------------------------------------------------------ keys and counts
-    def key(self, q: int, j):
-        """(position, kind, logical index) of element(s) j of sequence q (0 P, 1 Ď, 2 Z)."""
+    # The vectorised bisections run on "lanes": one (sequence, index) pair per array element,
+    # all advanced together, so a batch of storage indices costs ~log₂ n numpy steps.
+    def key(self, q, j):
+        """(position, kind, logical index) of element(s) j of sequence(s) q (0 P, 1 Ď, 2 Z)."""
         j = np.asarray(j, dtype=np.int64)
-        x = self.pos.particle(j // 3) if q == 0 else self.pos.fe(j)
-        return x, KIND[q], self.offsets[q] + j
+        if np.ndim(q) == 0:
+            x = self.pos.particle(j // 3) if q == 0 else self.pos.fe(j)
+            return x, KIND[q], self.offsets[q] + j
+        q = np.asarray(q, dtype=np.int64)
+        x = np.empty(j.shape)
+        onp = q == 0
+        x[onp] = self.pos.particle(j[onp] // 3)
+        x[~onp] = self.pos.fe(j[~onp])
+        return x, np.array(KIND)[q], self._offsets[q] + j
 
-    def count_below(self, p: int, x, kind, logical) -> np.ndarray:
-        """#{l : key_p(l) < (x, kind, logical)} elementwise, by bisection over l."""
-        x = np.asarray(x, dtype=float)
-        L = self.lengths[p]
+    def count_below(self, p, x, kind, logical) -> np.ndarray:
+        """#{l : key_p(l) < (x, kind, logical)} per lane (the arguments broadcast together,
+        the result flat), by bisection over l."""
+        p, x, kind, logical = (a.ravel() for a in np.broadcast_arrays(p, x, kind, logical))
         lo = np.zeros(x.shape, dtype=np.int64)
-        hi = np.full(x.shape, L, dtype=np.int64)
-        while L:
-            act = lo < hi
-            if not act.any():
-                break
-            mid = (lo + hi) // 2
-            px, pk, pl = self.key(p, np.minimum(mid, L - 1))
-            below = _less(px, pk, pl, x, kind, logical)
-            lo = np.where(act & below, mid + 1, lo)
-            hi = np.where(act & ~below, mid, hi)
+        hi = self._lengths[p]
+        act = np.flatnonzero(lo < hi)
+        while act.size:
+            mid = (lo[act] + hi[act]) // 2
+            below = _less(*self.key(p[act], mid), x[act], kind[act], logical[act])
+            lo[act] = np.where(below, mid + 1, lo[act])
+            hi[act] = np.where(below, hi[act], mid)
+            act = act[lo[act] < hi[act]]
         return lo
 
-    def field_storage_index(self, q: int, j) -> np.ndarray:
-        """s_q(j): the storage index of element(s) j of sequence q (its own count is j)."""
+    def field_storage_index(self, q, j) -> np.ndarray:
+        """s_q(j): the storage index of element(s) j of sequence(s) q, Σ_p of the counts of
+        sequence p below its key (sequence q's own count is j: its keys increase)."""
         j = np.asarray(j, dtype=np.int64)
-        x, kind, logical = self.key(q, j)
-        s = j.copy()
+        q = np.broadcast_to(np.asarray(q, dtype=np.int64), j.shape).ravel()
+        jf = j.ravel()
+        x, kind, logical = self.key(q, jf)
+        p = (q[:, None] + np.array([1, 2])) % 3  # (lanes, 2): the two other sequences
+        c = self.count_below(p, x[:, None], kind[:, None], logical[:, None]).reshape(-1, 2)
+        return (jf + c.sum(axis=1)).reshape(j.shape)
+
+    # the co-ranking, in Python scalars (a handful of lanes: numpy's per-call cost would dominate)
+    def _key1(self, q: int, j: int) -> tuple:
+        x = self.pos.particle1(j // 3) if q == 0 else self.pos.fe1(j)
+        return (x, KIND[q], self.offsets[q] + j)
+
+    def _storage1(self, q: int, j: int) -> int:
+        """s_q(j) for one element: j plus the bisection counts of the two other sequences."""
+        key, s = self._key1(q, j), j
         for p in range(3):
-            if p != q:
-                s += self.count_below(p, x, kind, logical)
+            lo, hi = 0, self.lengths[p] if p != q else 0
+            while lo < hi:
+                mid = (lo + hi) // 2
+                if self._key1(p, mid) < key:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            s += lo
         return s
 
-    def split(self, s) -> tuple[np.ndarray, np.ndarray]:
-        """For storage bound(s) s: the (3, …) counts #{j : s_q(j) < s} per sequence q (the
-        co-ranking), by bisection over j; returned as one tuple per bound of ``s``."""
-        s = np.atleast_1d(np.asarray(s, dtype=np.int64))
-        out = np.empty((3, s.size), dtype=np.int64)
+    def split(self, s: int) -> tuple[int, int, int]:
+        """(a_P, a_Ď, a_Z) = #{j : s_q(j) < s} per sequence q, the co-ranking of storage bound
+        s: a bisection over j of `_storage1` (≈ 2·log₂² n key evaluations in all)."""
+        out = []
         for q in range(3):
-            L = self.lengths[q]
-            lo, hi = np.zeros(s.size, dtype=np.int64), np.full(s.size, L, dtype=np.int64)
-            while L and (lo < hi).any():
-                act = lo < hi
+            lo, hi = 0, self.lengths[q]
+            while lo < hi:
                 mid = (lo + hi) // 2
-                below = self.field_storage_index(q, np.minimum(mid, L - 1)) < s
-                lo = np.where(act & below, mid + 1, lo)
-                hi = np.where(act & ~below, mid, hi)
-            out[q] = lo
-        return tuple(tuple(int(v) for v in out[:, i]) for i in range(s.size))
+                if self._storage1(q, mid) < s:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            out.append(lo)
+        return tuple(out)
 
     # ------------------------------------------------------------------ the owned rows
     def owned_range(self, name: str) -> tuple[int, int]:
@@ -286,17 +333,13 @@ class RankMap:
 
     def storage_index(self, logical) -> np.ndarray:
         """Storage index of arbitrary logical unknown(s) (ghosts included): per field, the
-        counts of `field_storage_index` (≈ 2·log₂ n vectorised steps per call)."""
+        counts of `field_storage_index` (≈ log₂ n vectorised steps per call)."""
         logical = np.asarray(logical, dtype=np.int64)
         flat = logical.ravel()
         if flat.size and (flat.min() < 0 or flat.max() >= self.n):
             raise IndexError(f"logical index outside [0, {self.n})")
         q = np.searchsorted(np.array([self.oD, self.oZ]), flat, side="right")
-        out = np.empty(flat.shape, dtype=np.int64)
-        for f in range(3):
-            on = q == f
-            if on.any():
-                out[on] = self.field_storage_index(f, flat[on] - self.offsets[f])
+        out = self.field_storage_index(q, flat - self._offsets[q])
         return out.reshape(logical.shape)
 
     def owner(self, s) -> np.ndarray:
