@@ -4,7 +4,9 @@ P, D, Z reaching the default solver's answer (serial and on two ranks)."""
 
 from __future__ import annotations
 
+import json
 import os
+import pathlib
 import shutil
 import subprocess
 import sys
@@ -183,3 +185,58 @@ def test_field_index_sets_and_fieldsplit_on_two_ranks(tmp_path):
                        env=env, timeout=300)
     assert p.returncode == 0, p.stderr[-3000:]
     assert "ranks ok: 2 " in p.stdout, p.stdout
+
+
+def test_owned_range_storage_index_and_field_is_do_not_make_perm():
+    """Serial, the fig13 partial overlap and a 1001-sphere full overlap: the rank map's
+    field ranges, storage indices and index sets are ``perm``'s, and asking for them does
+    not make ``perm`` (a property made on first use)."""
+    for lay in (build_runs(resolve("fig13", dict(quiet=True)))[0].layout,
+                build_runs(resolve("full", dict(quiet=True, particles=1001)))[0].layout):
+        dm = DofMap(lay)
+        fis = {name: iset.getIndices().copy() for name, iset in dm.field_is().items()}
+        ranges = {name: dm.owned_range(name) for name in FIELDS}
+        si = dm.storage_index(np.arange(dm.n))
+        assert dm.rankmap is not None and "perm" not in vars(dm)
+        np.testing.assert_array_equal(si, dm.perm)
+        assert "perm" in vars(dm)
+        for name in FIELDS:
+            np.testing.assert_array_equal(fis[name], np.sort(dm.perm[dm.field_slice(name)]))
+            assert ranges[name] == (0, dm.sizes[name])
+        dm.destroy()
+
+
+def _launch(ranks: int, script) -> dict:
+    here = os.path.dirname(os.path.abspath(__file__))
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_rmaps_base_oversubscribe="1",
+               PYTHONPATH=os.pathsep.join([here, str(TESTS), str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    p = subprocess.run([MPIEXEC, "-n", str(ranks), sys.executable, str(script)], capture_output=True, text=True,
+                       env=env, timeout=300)
+    assert p.returncode == 0, p.stderr[-3000:]
+    return json.loads(p.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.skipif(MPIEXEC is None, reason="no mpiexec")
+@pytest.mark.parametrize("ranks", [2, 4])
+def test_the_rank_map_on_real_ranks_is_the_global_code(ranks):
+    """2 and 4 ranks (one launch each, tests/system/rankmap_mpi.py): for every preset's runs
+    and a full (1001) and partial (501) overlap, r0, r1 are PETSc's ``Vec.createMPI``
+    ownership, the field IS, owned ranges and storage indices of 3000 probes are those of
+    ``perm``, ``perm`` was not made for them, and the rank map holds nothing longer than
+    the rank's rows, each position from the scene's formulas."""
+    out = _launch(ranks, pathlib.Path(__file__).with_name("rankmap_mpi.py"))
+    assert out["size"] == ranks and len(out["cases"]) == 13
+    for case, per_rank in out["cases"].items():
+        n = per_rank[0]["n"]
+        assert [r["r"] for r in per_rank] == [list(divmod_split(n, ranks, k)) for k in range(ranks)], case
+        for r in per_rank:
+            assert r["bad"] == [] and r["lazy"] and r["rankmap"] and r["scalars"], (case, r)
+            assert r["held"] == r["r"][1] - r["r"][0] <= -(-n // ranks), (case, r)
+
+
+def divmod_split(n: int, size: int, rank: int) -> tuple[int, int]:
+    """The rows [r0, r1) of ``rank``: the first n mod size ranks one more (PetscSplitOwnership's
+    rule, written here again as the test's own count)."""
+    counts = [n // size + (k < n % size) for k in range(size)]
+    return sum(counts[:rank]), sum(counts[: rank + 1])

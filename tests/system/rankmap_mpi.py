@@ -1,0 +1,71 @@
+"""Run under ``mpiexec -n 2`` and ``-n 4`` by tests/system/test_dofmap.py: `DofMap`'s r0, r1,
+field index sets, owned ranges and storage indices from `system.rankmap` on real ranks,
+against the global code they replace (PETSc's ownership of ``Vec.createMPI(n)``, the rows of
+``perm``), and ``perm`` not made by them.  Every scene preset's runs plus a full overlap of
+1001 and a partial of 501 spheres.  Rank 0 prints one JSON line: {case: [per-rank dict]}."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from mpdem_petsc.scene.resolve import resolve
+from mpdem_petsc.scene.runs import build_runs
+from mpdem_petsc.system.dofmap import FIELDS, DofMap
+
+SCENES = [(name, {}) for name in ("beam", "fig8", "fig9", "fig13", "full", "partial", "string", "window", "wave")]
+SCENES += [("full", dict(particles=1001)), ("partial", dict(particles=501))]
+
+
+def check(lay) -> dict:
+    dm = DofMap(lay)
+    fis = {name: iset.getIndices().copy() for name, iset in dm.field_is().items()}
+    ranges = {name: dm.owned_range(name) for name in FIELDS}
+    probe = np.unique(np.linspace(0, dm.n - 1, min(dm.n, 3000)).astype(np.int64))  # ghosts and owned rows
+    si = dm.storage_index(probe)
+    lazy = "perm" not in vars(dm)
+    rm = dm.rankmap
+    held = max([a.size for a in vars(rm).values() if isinstance(a, np.ndarray)]
+               + [a.size for v in vars(rm).values() if isinstance(v, tuple) for a in v if isinstance(a, np.ndarray)]
+               ) if rm is not None else None
+    # the global code, the oracle
+    v = PETSc.Vec().createMPI(dm.n, comm=dm.comm)
+    r0, r1 = v.getOwnershipRange()
+    v.destroy()
+    perm = dm.perm
+    bad = []
+    if (dm.r0, dm.r1, dm.nloc) != (r0, r1, r1 - r0):
+        bad.append("r0, r1")
+    for name in FIELDS:
+        rows = np.sort(perm[dm.field_slice(name)])
+        mine = rows[(rows >= r0) & (rows < r1)]
+        if dm.sizes[name] and (name not in fis or not np.array_equal(fis[name], mine)):
+            bad.append("field_is " + name)
+        a, b = np.searchsorted(rows, [r0, r1])
+        if ranges[name] != (int(a), int(b)):
+            bad.append("owned_range " + name)
+    if list(fis) != [f for f in FIELDS if dm.sizes[f]]:
+        bad.append("fields")
+    if not np.array_equal(si, perm[probe]):
+        bad.append("storage_index")
+    dm.destroy()
+    return dict(r=[dm.r0, dm.r1], n=dm.n, lazy=lazy, rankmap=rm is not None, held=held, bad=bad,
+                scalars=rm is not None and rm.pos.from_scalars)
+
+
+def main():
+    comm = MPI.COMM_WORLD
+    out = {}
+    for name, over in SCENES:
+        for run in build_runs(resolve(name, dict(quiet=True, **over))):
+            key = f"{name}{over.get('particles', '')}/{run.name}"
+            out[key] = comm.gather(check(run.layout))
+    if comm.rank == 0:
+        print(json.dumps(dict(size=comm.size, cases=out)))
+
+
+if __name__ == "__main__":
+    main()
