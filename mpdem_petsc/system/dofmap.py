@@ -163,31 +163,47 @@ class DofMap:
         self.Np, self.Ne = layout.n_particles, layout.n_elements
         self.nP = 3 * self.Np
         self.nD = 4 * self.Ne + 3 if self.Ne else 0
-        #: role of every particle dof (FREE_DE, FREE_HAT, GHOST, FIXED), of every FE dof
-        #: (FE_PRESCRIBED, FE_FREE, FE_CLAMPED)
-        self.pdof_role = np.repeat(layout.particle_role, 3)
-        self.fe_role = fe_dof_roles(layout) if self.Ne else np.zeros(0, dtype=np.int64)
-        #: the prescribed FE dofs D̂ (field-D numbering); Z's k-th unknown belongs to hat_dofs[k]
-        self.hat_dofs = np.nonzero(self.fe_role == FE_PRESCRIBED)[0]
-        self.nZ = self.hat_dofs.size
-        #: compact D̂ index of every FE dof (-1: not prescribed)
-        self.zidx = np.full(self.nD, -1, dtype=np.int64)
-        self.zidx[self.hat_dofs] = np.arange(self.nZ)
+        rank, size = self.comm.getRank(), self.comm.getSize()
+        #: this rank's rows by arithmetic (`system.rankmap`, per-rank.md §3); None for a layout
+        #: whose fields are not sorted in their own indices (then `perm` answers everything)
+        self.rankmap = RankMap.of_layout(layout, rank, size)
+        #: the number of D̂ dofs (by arithmetic: they are the FE dofs 0 … nZ − 1)
+        self.nZ = (self.rankmap.nZ if self.rankmap is not None
+                   else int(np.count_nonzero(self.fe_role == FE_PRESCRIBED)))
         self.oD = self.nP
         self.oZ = self.nP + self.nD
         self.n = self.oZ + self.nZ
         self.sizes = {"P": self.nP, "D": self.nD, "Z": self.nZ}
         self.offsets = {"P": 0, "D": self.oD, "Z": self.oZ}
-        rank, size = self.comm.getRank(), self.comm.getSize()
-        #: this rank's rows by arithmetic (`system.rankmap`, per-rank.md §3); None for a layout
-        #: whose fields are not sorted in their own indices (then `perm` answers everything)
-        self.rankmap = RankMap.of_layout(layout, rank, size)
-        if self.rankmap is not None and self.rankmap.nZ != self.nZ:
-            self.rankmap = None  # (D̂ not the FE dofs 0 … nZ − 1: not a layout of `Layout`)
         #: PETSc's default split of the storage rows (`Vec.createMPI(n)`'s ownership range)
         self.r0, self.r1 = split_ownership(self.n, size, rank)
         self.nloc = self.r1 - self.r0
         self._field_is: dict | None = None
+
+    # the arrays of global length, made on first use (the code not yet per rank reads them)
+    @cached_property
+    def pdof_role(self) -> np.ndarray:
+        """Role of every particle dof (FREE_DE, FREE_HAT, GHOST, FIXED)."""
+        return np.repeat(self.layout.particle_role, 3)
+
+    @cached_property
+    def fe_role(self) -> np.ndarray:
+        """Role of every FE dof (FE_PRESCRIBED, FE_FREE, FE_CLAMPED)."""
+        return fe_dof_roles(self.layout) if self.Ne else np.zeros(0, dtype=np.int64)
+
+    @cached_property
+    def hat_dofs(self) -> np.ndarray:
+        """The prescribed FE dofs D̂ (field-D numbering); Z's k-th unknown belongs to hat_dofs[k]."""
+        if self.rankmap is not None:
+            return np.arange(self.nZ, dtype=np.int64)
+        return np.nonzero(self.fe_role == FE_PRESCRIBED)[0]
+
+    @cached_property
+    def zidx(self) -> np.ndarray:
+        """Compact D̂ index of every FE dof (-1: not prescribed)."""
+        zidx = np.full(self.nD, -1, dtype=np.int64)
+        zidx[self.hat_dofs] = np.arange(self.nZ)
+        return zidx
 
     @cached_property
     def perm(self) -> np.ndarray:

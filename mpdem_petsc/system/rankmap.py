@@ -33,7 +33,11 @@ from functools import cached_property
 
 import numpy as np
 
-__all__ = ["split_ownership", "owner_of", "Positions", "positions_of", "RankMap", "FIELD_INDEX", "KIND"]
+from mpdem_petsc.model.regions import (FE_CLAMPED, FE_FREE, FE_PRESCRIBED, FIXED, FREE_DE, FREE_HAT, GHOST, R_BAR,
+                                       R_DE, R_HAT, R_TILDE)
+
+__all__ = ["split_ownership", "owner_of", "Positions", "positions_of", "mergeable", "RankMap", "Roles", "hat_count",
+           "FIELD_INDEX", "KIND"]
 
 #: field name → sequence index q; the kind of each sequence in the storage key (ties: Z, Ď, P)
 FIELD_INDEX = {"P": 0, "D": 1, "Z": 2}
@@ -214,6 +218,8 @@ class RankMap:
         self.r0, self.r1 = split_ownership(self.n, self.size, self.rank)
         self.nloc = self.r1 - self.r0
         self.a, self.b = self.split(self.r0), self.split(self.r1)
+        #: roles and regions by index (`Roles`), when made from a `Layout`
+        self.roles: Roles | None = None
 
     @classmethod
     def of_layout(cls, layout, rank: int = 0, size: int = 1) -> "RankMap | None":
@@ -222,8 +228,9 @@ class RankMap:
         pos = positions_of(layout)
         if not mergeable(pos):
             return None
-        Ne = layout.n_elements
-        return cls(pos, Ne, hat_count(layout, pos), rank, size)
+        rm = cls(pos, layout.n_elements, hat_count(layout, pos), rank, size)
+        rm.roles = Roles.of_layout(layout, pos)
+        return rm
 
     # ------------------------------------------------------------------ keys and counts
     # The vectorised bisections run on "lanes": one (sequence, index) pair per array element,
@@ -382,22 +389,101 @@ class RankMap:
         return (e0, e1) if e1 > e0 else (0, 0)
 
 
-def hat_count(layout, pos: Positions) -> int:
-    """nZ, the number of D̂ dofs: FE dofs 0 … 4k_h + 2 (the corners of nodes 0 … k_h and the
-    middles of the B̂ elements 0 … k_h − 1), the clamped node's three left out when k_h = Ne;
-    none unless the layout couples particles and elements (`Layout._classify`).  k_h, the
-    node at hat_end, by bisection over the nodes (the node nearest hat_end)."""
-    Ne = layout.n_elements
-    if not (layout.coupled and layout.n_particles and Ne):
-        return 0
-    x = float(layout.hat_end)
+def _node_index(pos: Positions, Ne: int, x: float) -> int:
+    """The node nearest x (`Layout._node_index`'s argmin, first on a tie), by bisection."""
     lo, hi = 0, Ne + 1
     while lo < hi:  # the first node ≥ x
         mid = (lo + hi) // 2
-        if pos.node(mid) < x:
+        if pos.node1(mid) < x:
             lo = mid + 1
         else:
             hi = mid
     cand = [k for k in (lo - 1, lo) if 0 <= k <= Ne]
-    kh = min(cand, key=lambda k: abs(float(pos.node(k)) - x))
+    return min(cand, key=lambda k: abs(pos.node1(k) - x))
+
+
+def hat_count(layout, pos: Positions) -> int:
+    """nZ, the number of D̂ dofs: FE dofs 0 … 4k_h + 2 (the corners of nodes 0 … k_h and the
+    middles of the B̂ elements 0 … k_h − 1), the clamped node's three left out when k_h = Ne;
+    none unless the layout couples particles and elements (`Layout._classify`)."""
+    Ne = layout.n_elements
+    if not (layout.coupled and layout.n_particles and Ne):
+        return 0
+    kh = _node_index(pos, Ne, float(layout.hat_end))
     return 4 * kh + 3 - (3 if layout.clamp_right and kh == Ne else 0)
+
+
+@dataclass(frozen=True)
+class Roles:
+    """Roles and regions by index (per-rank.md §3; the rules of `Layout._classify`), from the
+    layout's scalars and `Positions`: each an elementwise function of the index, for the
+    owned and ghost ranges of a rank.  τ = 1e-9·max(1, |ξ_Ne|), `Layout`'s tolerance."""
+
+    pos: Positions
+    Ne: int
+    coupled: bool  # coupled, with particles and elements: the overlap regions exist
+    clamp_right: bool
+    fix_last: bool
+    kh: int = 0
+    kt: int = 0
+    x0: float = 0.0
+    hat_end: float = 0.0
+    tilde_end: float = 0.0
+    xL: float = 0.0
+    tol: float = 0.0
+
+    @classmethod
+    def of_layout(cls, layout, pos: Positions) -> "Roles":
+        Ne = layout.n_elements
+        coupled = bool(layout.coupled and layout.n_particles and Ne)
+        base = dict(pos=pos, Ne=Ne, coupled=coupled, clamp_right=layout.clamp_right,
+                    fix_last=layout.fix_last_particle)
+        if not coupled:
+            return cls(**base)
+        x0, xL = pos.node1(0), pos.node1(Ne)
+        hat, tilde = float(layout.hat_end), float(layout.tilde_end)
+        return cls(**base, kh=_node_index(pos, Ne, hat), kt=_node_index(pos, Ne, tilde), x0=x0, hat_end=hat,
+                   tilde_end=tilde, xL=xL, tol=1e-9 * max(1.0, abs(xL)))
+
+    def _overlap(self, x, inner, outer):
+        """inner where x0 − τ ≤ x ≤ hat_end + τ, outer where hat_end + τ < x ≤ tilde_end + τ."""
+        t = self.tol
+        out = np.full(x.shape, -1, dtype=np.int64)
+        out[(x >= self.x0 - t) & (x <= self.hat_end + t)] = inner
+        out[(x > self.hat_end + t) & (x <= self.tilde_end + t)] = outer
+        return out
+
+    def particle(self, i) -> np.ndarray:
+        """FREE_DE, FREE_HAT, GHOST or FIXED of particle(s) i."""
+        i = np.asarray(i, dtype=np.int64)
+        role = np.full(i.shape, FREE_DE, dtype=np.int64)
+        if self.fix_last:
+            role[i == self.pos.n_particles - 1] = FIXED
+        if self.coupled:
+            x = self.pos.particle(i)
+            r = self._overlap(x, FREE_HAT, GHOST)
+            role[r >= 0] = r[r >= 0]
+            if self.clamp_right:
+                role[np.abs(x - self.xL) <= self.tol] = FIXED
+        return role
+
+    def node(self, k) -> np.ndarray:
+        """FE_PRESCRIBED (k ≤ k_h), FE_CLAMPED (k = Ne, clamped) or FE_FREE of node(s) k."""
+        k = np.asarray(k, dtype=np.int64)
+        role = np.where(self.coupled & (k <= self.kh), FE_PRESCRIBED, FE_FREE)
+        return np.where(self.clamp_right & (k == self.Ne), FE_CLAMPED, role)
+
+    def element(self, e) -> np.ndarray:
+        """R_HAT (e < k_h), R_TILDE (k_h ≤ e < k_t) or R_BAR of element(s) e."""
+        e = np.asarray(e, dtype=np.int64)
+        if not self.coupled:
+            return np.full(e.shape, R_BAR, dtype=np.int64)
+        return np.where(e < self.kh, R_HAT, np.where(e < self.kt, R_TILDE, R_BAR))
+
+    def contact(self, c) -> np.ndarray:
+        """R_DE, R_HAT or R_TILDE of contact(s) c, by its point ½(x_c + x_{c+1})."""
+        c = np.asarray(c, dtype=np.int64)
+        if not self.coupled:
+            return np.full(c.shape, R_DE, dtype=np.int64)
+        r = self._overlap(0.5 * (self.pos.particle(c) + self.pos.particle(c + 1)), R_HAT, R_TILDE)
+        return np.where(r >= 0, r, R_DE)

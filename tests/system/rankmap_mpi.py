@@ -1,7 +1,8 @@
 """Run under ``mpiexec -n 2`` and ``-n 4`` by tests/system/test_dofmap.py: `DofMap`'s r0, r1,
 field index sets, owned ranges and storage indices from `system.rankmap` on real ranks,
 against the global code they replace (PETSc's ownership of ``Vec.createMPI(n)``, the rows of
-``perm``), and ``perm`` not made by them.  Every scene preset's runs plus a full overlap of
+``perm``), and neither ``perm`` nor the roles made by them: what the DofMap holds is the
+rank's rows, nothing of global length.  Every scene preset's runs plus a full overlap of
 1001 and a partial of 501 spheres.  Rank 0 prints one JSON line: {case: [per-rank dict]}."""
 
 from __future__ import annotations
@@ -20,17 +21,33 @@ SCENES = [(name, {}) for name in ("beam", "fig8", "fig9", "fig13", "full", "part
 SCENES += [("full", dict(particles=1001)), ("partial", dict(particles=501))]
 
 
+def shapes(obj, seen=None) -> list[int]:
+    """The largest dimension of every numpy array the DofMap reaches (its attributes, the
+    rank map's, their tuples, lists, dicts and dataclasses), the Layout left out (step 3)."""
+    seen = set() if seen is None else seen
+    if id(obj) in seen:
+        return []
+    seen.add(id(obj))
+    if isinstance(obj, np.ndarray):
+        return [max(obj.shape, default=1)]
+    if isinstance(obj, (tuple, list)):
+        return [d for v in obj for d in shapes(v, seen)]
+    if isinstance(obj, dict):
+        return [d for v in obj.values() for d in shapes(v, seen)]
+    if hasattr(obj, "__dict__") and type(obj).__module__.startswith("mpdem_petsc"):
+        return [d for k, v in vars(obj).items() if k != "layout" for d in shapes(v, seen)]
+    return []
+
+
 def check(lay) -> dict:
     dm = DofMap(lay)
     fis = {name: iset.getIndices().copy() for name, iset in dm.field_is().items()}
     ranges = {name: dm.owned_range(name) for name in FIELDS}
     probe = np.unique(np.linspace(0, dm.n - 1, min(dm.n, 3000)).astype(np.int64))  # ghosts and owned rows
     si = dm.storage_index(probe)
-    lazy = "perm" not in vars(dm)
+    lazy = not {"perm", "pdof_role", "fe_role", "hat_dofs", "zidx"} & set(vars(dm))
     rm = dm.rankmap
-    held = max([a.size for a in vars(rm).values() if isinstance(a, np.ndarray)]
-               + [a.size for v in vars(rm).values() if isinstance(v, tuple) for a in v if isinstance(a, np.ndarray)]
-               ) if rm is not None else None
+    held = max(shapes(dm), default=0)
     # the global code, the oracle
     v = PETSc.Vec().createMPI(dm.n, comm=dm.comm)
     r0, r1 = v.getOwnershipRange()
@@ -51,6 +68,9 @@ def check(lay) -> dict:
         bad.append("fields")
     if not np.array_equal(si, perm[probe]):
         bad.append("storage_index")
+    fe_role = dm.fe_role
+    if not np.array_equal(dm.hat_dofs, np.flatnonzero(fe_role == 0)):  # FE_PRESCRIBED
+        bad.append("hat_dofs")
     dm.destroy()
     return dict(r=[dm.r0, dm.r1], n=dm.n, lazy=lazy, rankmap=rm is not None, held=held, bad=bad,
                 scalars=rm is not None and rm.pos.from_scalars)

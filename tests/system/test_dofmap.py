@@ -190,15 +190,17 @@ def test_field_index_sets_and_fieldsplit_on_two_ranks(tmp_path):
 def test_owned_range_storage_index_and_field_is_do_not_make_perm():
     """Serial, the fig13 partial overlap and a 1001-sphere full overlap: the rank map's
     field ranges, storage indices and index sets are ``perm``'s, and asking for them does
-    not make ``perm`` (a property made on first use)."""
+    not make ``perm`` nor the roles (properties made on first use); the D̂ dofs by
+    arithmetic are the prescribed ones of the roles."""
     for lay in (build_runs(resolve("fig13", dict(quiet=True)))[0].layout,
                 build_runs(resolve("full", dict(quiet=True, particles=1001)))[0].layout):
         dm = DofMap(lay)
         fis = {name: iset.getIndices().copy() for name, iset in dm.field_is().items()}
         ranges = {name: dm.owned_range(name) for name in FIELDS}
         si = dm.storage_index(np.arange(dm.n))
-        assert dm.rankmap is not None and "perm" not in vars(dm)
+        assert dm.rankmap is not None and not {"perm", "pdof_role", "fe_role", "hat_dofs", "zidx"} & set(vars(dm))
         np.testing.assert_array_equal(si, dm.perm)
+        np.testing.assert_array_equal(dm.hat_dofs, np.flatnonzero(dm.fe_role == FE_PRESCRIBED))
         assert "perm" in vars(dm)
         for name in FIELDS:
             np.testing.assert_array_equal(fis[name], np.sort(dm.perm[dm.field_slice(name)]))
@@ -223,8 +225,9 @@ def test_the_rank_map_on_real_ranks_is_the_global_code(ranks):
     """2 and 4 ranks (one launch each, tests/system/rankmap_mpi.py): for every preset's runs
     and a full (1001) and partial (501) overlap, r0, r1 are PETSc's ``Vec.createMPI``
     ownership, the field IS, owned ranges and storage indices of 3000 probes are those of
-    ``perm``, ``perm`` was not made for them, and the rank map holds nothing longer than
-    the rank's rows, each position from the scene's formulas."""
+    ``perm``, neither ``perm`` nor the roles were made for them, and the DofMap (with its
+    rank map) holds no array longer than the rank's rows, each position from the scene's
+    formulas."""
     out = _launch(ranks, pathlib.Path(__file__).with_name("rankmap_mpi.py"))
     assert out["size"] == ranks and len(out["cases"]) == 13
     for case, per_rank in out["cases"].items():

@@ -100,9 +100,21 @@ def mismatches(lay: Layout, perm: np.ndarray, order: np.ndarray, hat: np.ndarray
     return bad
 
 
+def role_mismatches(lay: Layout) -> list:
+    """The roles and regions by index (`RankMap.roles`) that differ from the Layout's arrays."""
+    roles = RankMap.of_layout(lay).roles
+    Np, Ne = lay.n_particles, lay.n_elements
+    got = dict(particle=roles.particle(np.arange(Np)), contact=roles.contact(np.arange(max(Np - 1, 0))),
+               node=roles.node(np.arange(Ne + 1 if Ne else 0)), element=roles.element(np.arange(Ne)))
+    want = dict(particle=lay.particle_role, contact=lay.contact_region, node=lay.node_role,
+                element=lay.element_region)
+    return [k for k in want if not np.array_equal(got[k], want[k])]
+
+
 def test_every_layout_and_size_on_one_to_four_ranks_is_the_global_order():
     """The four layouts, N = 11 … 10⁴, 1 … 4 ranks: rows, field ranges, field rows, owners
-    and the touched elements equal the global code's; every storage index equals ``perm``;
+    and the touched elements equal the global code's, and the roles and regions by index the
+    Layout's; every storage index equals ``perm``;
     the positions come from scalars (the formulas reproduce the layouts' floats bit for bit)."""
     bad, cases = [], 0
     for N in SIZES:
@@ -113,6 +125,7 @@ def test_every_layout_and_size_on_one_to_four_ranks_is_the_global_order():
             rm = RankMap.of_layout(lay)
             np.testing.assert_array_equal(rm.storage_index(np.arange(perm.size)), perm)
             bad += [(name, N) + b for b in mismatches(lay, perm, order, hat)]
+            bad += [(name, N, "roles", k) for k in role_mismatches(lay)]
             cases += 10
     assert cases == 10 * sum(len(layouts(N)) for N in SIZES) and not bad, bad[:10]
 
@@ -156,7 +169,7 @@ def test_random_layouts_keep_their_arrays_and_the_global_order():
             pos = positions_of(lay)
             assert pos.xp is None or pos.xp is lay.xp
             kept += pos.xp is not None
-            assert not mismatches(lay, perm, order, hat)
+            assert not mismatches(lay, perm, order, hat) and not role_mismatches(lay)
             np.testing.assert_array_equal(RankMap.of_layout(lay, 1, 3).storage_index(np.arange(perm.size)), perm)
     assert 0 < kept < 18
 
