@@ -187,8 +187,8 @@ def mergeable(pos: Positions) -> bool:
         pts[0::2] = pos.nodes
         pts[1::2] = 0.5 * (pos.nodes[:-1] + pos.nodes[1:])
         return not np.any(np.diff(pts) < 0)
-    ends = [p[0] + p[1] - 1 for p in pos.pieces]
-    k = np.array(sorted({e for e in ends} | {e + 1 for e in ends if e + 1 < pos.n_nodes}), dtype=np.int64)
+    ends = [p[0] + p[1] - 1 for p in pos.pieces]  # a piece's last node (linspace: set to its end)
+    k = np.array(sorted({e + d for e in ends for d in (-1, 0, 1) if 0 <= e + d < pos.n_nodes}), dtype=np.int64)
     return all(p[3] > 0 for p in pos.pieces) and not np.any(np.diff(pos.node(k)) < 0)
 
 
