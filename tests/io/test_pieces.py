@@ -60,7 +60,7 @@ def split(n, R, r):
 
 def rank_view(dm, R, r):
     """The dof map of rank r of R: the serial storage order, rows [r0, r1)."""
-    view = SimpleNamespace(perm=dm.perm, field_slice=dm.field_slice)
+    view = SimpleNamespace(perm=dm.perm, field_slice=dm.field_slice, rankmap=None)  # the perm oracle
     view.r0, view.r1 = split(dm.n, R, r)
     view.owned_range = lambda name: DofMap.owned_range(view, name)
     return view

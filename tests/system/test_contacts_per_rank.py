@@ -18,6 +18,8 @@ import subprocess
 import sys
 
 import numpy as np
+
+from mpdem_petsc.system.rankmap import RankMap
 import pytest
 
 from mpdem_petsc.model.regions import GHOST, Layout
@@ -57,6 +59,9 @@ def _rank(dm, nr, r):
     d.r0 = r * q + min(r, m)
     d.r1 = d.r0 + q + (r < m)
     d.nloc = d.r1 - d.r0
+    if dm.rankmap is not None:  # the rank map of that rank (what `owned_range` reads)
+        d.rankmap = RankMap.of_layout(dm.layout, r, nr)
+        assert (d.rankmap.r0, d.rankmap.r1) == (d.r0, d.r1)
     return d
 
 
