@@ -241,6 +241,17 @@ class DofMap:
     def to_logical(self, xs) -> np.ndarray:
         return np.asarray(xs)[self.perm]
 
+    def owned_range(self, name: str):
+        """(a, b): the field-local indices j of field ``name`` ("P", "D", "Z") whose storage
+        rows this rank owns (each field's storage index increases with j: one range)."""
+        s = self.perm[self.field_slice(name)]
+        a, b = np.searchsorted(s, [self.r0, self.r1])
+        return int(a), int(b)
+
+    def storage_index(self, logical) -> np.ndarray:
+        """The storage index of logical indices ``logical`` (ghosts included)."""
+        return self.perm[np.asarray(logical)]
+
     def owned(self, rows_s) -> np.ndarray:
         """Mask of the storage rows this rank owns."""
         return (rows_s >= self.r0) & (rows_s < self.r1)

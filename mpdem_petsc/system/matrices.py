@@ -2,10 +2,11 @@
 and the Jacobians J = L + contact tangents, distributed by rows (each rank its owned rows).
 
 One CSR pattern of every contribution: L's blocks (`system.operators.constraint_parts`) and
-the contact rows (`system.contactmap.ContactJacobian`), in serial from the band
+the contact rows (`system.contactmap.ContactJacobian`), from the band
 (`la.band.band_pattern`: every contribution's slot from its (row, col), no sort; the contact
-slots laid out by `ContactJacobian.bind_slots`), in parallel by the sort (`la.aij.csr_pattern`,
-also the serial path's test oracle: tests/la/test_band.py).  It is the
+slots laid out by `ContactJacobian.bind_slots`; the sort, `la.aij.csr_pattern`, is the
+fallback and the test oracle: tests/la/test_band.py).  In parallel each rank is given the
+contributions of its own part only (`system.operators.rank_part`) and keeps its owned rows.  It is the
 Jacobian's, fixed for the whole scene; L's is the part L reaches (`Pattern.part`).  L is
 assembled once; a Jacobian's values start as L's and only its contact slots are refilled
 (`SystemMatrices.fill`).  `system.problem.CoupledProblem` owns one and hands its matrices to SNES / TS.
@@ -28,31 +29,35 @@ class SystemMatrices:
     constraint parts (`system.operators.constraint_parts`: logical triplets, one block at a time)
     and, with contacts (``Nc`` > 0), the contact map and this rank's share of it."""
 
-    #: serial: the pattern from the band (`la.band.band_pattern`, no sort); False: always the
-    #: generic sort (`la.aij.csr_pattern`, the test oracle; the parallel path today)
+    #: the pattern from the band (`la.band.band_pattern`, no sort; in parallel too, of the
+    #: owned rows); False: always the generic sort (`la.aij.csr_pattern`, the test oracle)
     BAND = True
 
     def __init__(self, dm, parts, contact_map, contacts, Nc: int, comm):
         self.dofmap, self.comm = dm, comm
         r0, r1 = dm.r0, dm.r1
-        perm = dm.perm.astype(PETSc.IntType)  # storage indices are PETSc's: half the bytes
         parallel = comm.getSize() > 1
         blocks, vals = [], []
         for t in parts:
-            r, c, v = perm[t.rows], perm[t.cols], t.vals
+            # (storage indices are PETSc's: half the bytes)
+            r = dm.storage_index(t.rows).astype(PETSc.IntType)
+            c = dm.storage_index(t.cols).astype(PETSc.IntType)
+            v = t.vals
             del t  # (one block of logical triplets at a time)
             if parallel:
                 own = (r >= r0) & (r < r1)
                 r, c, v = r[own] - r0, c[own], v[own]
             blocks.append((r, c))
             vals.append(v)
-        del perm, parts
+        del parts
         nL = sum(r.size for r, _ in blocks)
         self.cjac = ContactJacobian(contact_map, contacts, dm) if Nc else None
         if self.cjac is not None:
             blocks += self.cjac.contributions()
         vals = np.concatenate(vals) if vals else np.zeros(0)
-        pat = self._band(blocks, vals, nL) if self.BAND and not parallel else None
+        pat = self._band(blocks, vals, nL) if self.BAND else None
+        #: whether the pattern came from the band (else from the sort)
+        self.from_band = pat is not None
         if pat is None:
             pat = csr_pattern(blocks, dm.nloc, r0, values=vals, keep_from=nL)
             if self.cjac is not None:

@@ -21,7 +21,7 @@ logical numbering of the augmented unknowns x = [P, Ď, Z] (`system.dofmap`).
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import NamedTuple, Optional
 
 import numpy as np
 
@@ -41,7 +41,8 @@ from mpdem_petsc.model.regions import (
 __all__ = ["Triplets", "stiffness_scale", "fe_stiffness_blocks", "blocks_to_triplets",
            "fe_stiffness_triplets", "interpolation_points", "interpolation_triplets", "projection_triplets",
            "normal_matrix_triplets", "projection_normal_triplets", "support_rows", "ghost_rows", "fe_rows",
-           "projection_rows", "constraint_parts", "constraint_triplets", "DifferenceRows"]
+           "projection_rows", "constraint_parts", "constraint_triplets", "DifferenceRows", "RankPart",
+           "rank_part", "rank_projection_triplets"]
 
 _EMPTY_I = np.zeros(0, dtype=np.int64)
 
@@ -68,14 +69,19 @@ def stiffness_scale(law, section, layout: Layout) -> float:
     return 1.0
 
 
-def fe_stiffness_blocks(layout: Layout, section, beam_form: str, qhat, qbar):
+def fe_stiffness_blocks(layout: Layout, section, beam_form: str, qhat, qbar, elements=None):
     """K_w element by element: (dofs (Ne, 7), kw (Ne, 7, 7)), the element stiffness of eqs.
     54-58 times the energy weight of its region (q̂_c in B̂, q̂_c + q̃_e in B̃, 1 in B̄; eqs.
-    118-119) and the row scaling q̄_c, per field c of the row."""
+    118-119) and the row scaling q̄_c, per field c of the row.  With ``elements`` (e0, e1)
+    the blocks of elements e0 … e1 - 1 only (the same numbers: every block is elementwise)."""
     Ne = layout.n_elements
-    ke = element_stiffness(section, layout.h, beam_form)
-    ew = layout.element_weights(np.asarray(qhat, dtype=float)) * np.asarray(qbar, dtype=float)[None, :]
-    return element_dofs(Ne), ew[:, LOCAL_FIELD][:, :, None] * ke
+    e0, e1 = (0, Ne) if elements is None else elements
+    whole = (e0, e1) == (0, Ne)
+    ke = element_stiffness(section, layout.h if whole else layout.h[e0:e1], beam_form)
+    ew = layout.element_weights(np.asarray(qhat, dtype=float))
+    ew = (ew if whole else ew[e0:e1]) * np.asarray(qbar, dtype=float)[None, :]
+    dofs = element_dofs(Ne) if whole else 4 * np.arange(e0, e1)[:, None] + np.arange(7)[None, :]
+    return dofs, ew[:, LOCAL_FIELD][:, :, None] * ke
 
 
 def blocks_to_triplets(dofs, kw) -> Triplets:
@@ -96,19 +102,30 @@ def fe_stiffness_triplets(layout: Layout, section, beam_form: str, qhat, qbar) -
     return blocks_to_triplets(*fe_stiffness_blocks(layout, section, beam_form, qhat, qbar))
 
 
-def interpolation_points(layout: Layout, role: int, region: int):
+def interpolation_points(layout: Layout, role: int, region: int, part: Optional["RankPart"] = None):
     """(pid, e, N^u (n, 2), N^v (n, 3)) of the particles of ``role`` interpolated by the
     elements of ``region`` (eqs. 74-77): the element e holding each centroid x^α and the
     shape functions at ξ(x^α) = (2/h)[x^α - (x1+x2)/2] = 2(x^α - x1)/h - 1 (N^θ = N^u).
-    None when there are none."""
+    None when there are none.  With a `RankPart`, the particles of its range whose element
+    is in its element range (the same numbers: each is the particle's own)."""
     nodes = layout.nodes
-    pid = np.nonzero(layout.particle_role == role)[0]
+    p0 = 0 if part is None else part.particles[0]
+    roles = layout.particle_role if part is None else layout.particle_role[p0 : part.particles[1]]
+    pid = np.nonzero(roles == role)[0]
+    if p0:
+        pid += p0
     els = np.nonzero(layout.element_region == region)[0]
     if pid.size == 0 or els.size == 0:
         return None
     x = layout.xp[pid]
     e = np.searchsorted(nodes, x, side="right") - 1
     e = np.clip(e, els[0], els[-1])
+    if part is not None:
+        inside = (e >= part.elements[0]) & (e < part.elements[1])
+        if not inside.all():
+            pid, x, e = pid[inside], x[inside], e[inside]
+        if pid.size == 0:
+            return None
     h = nodes[e + 1] - nodes[e]
     # ξ = 2(x - x1)/h - 1 from the exact difference x - x1 (the midpoint (x1 + x2)/2 would
     # carry its rounding, ε|x|/h: a position error growing along the chain)
@@ -121,16 +138,17 @@ def interpolation_points(layout: Layout, role: int, region: int):
 _INTERP = ((0, (0, 4), "u", (0, 1)), (1, (1, 5, 3), "v", (0, 1, 2)), (2, (2, 6), "u", (0, 1)))
 
 
-def interpolation_triplets(layout: Layout, roles=(FREE_HAT, GHOST)) -> Triplets:
+def interpolation_triplets(layout: Layout, roles=(FREE_HAT, GHOST), part: Optional["RankPart"] = None) -> Triplets:
     """COO triplets (particle dof, FE dof, N) of the FE interpolation at particle centroids
     (eqs. 74-77): q^α = N^α d^e with ξ(x^α) = (2/h)[x^α - (x1+x2)/2].
 
     Free particles in B̂ are interpolated by the B̂ element holding them, ghosts by the B̃
     element holding them (a centroid on a shared node takes its own region's element).
+    With a `RankPart`, its particles only (`interpolation_points`).
     """
     rows, cols, vals = [], [], []
     for role, region in ((FREE_HAT, R_HAT), (GHOST, R_TILDE)):
-        pts = interpolation_points(layout, role, region) if role in roles else None
+        pts = interpolation_points(layout, role, region, part) if role in roles else None
         if pts is None:
             continue
         pid, e, Nu, Nv = pts
@@ -151,10 +169,11 @@ def interpolation_triplets(layout: Layout, roles=(FREE_HAT, GHOST)) -> Triplets:
     return Triplets(rows[keep], cols[keep], vals[keep])
 
 
-def projection_triplets(layout: Layout, zidx: np.ndarray) -> Triplets:
+def projection_triplets(layout: Layout, zidx: np.ndarray, part: Optional["RankPart"] = None) -> Triplets:
     """N_QD̂ (eq. 81): the interpolation at the free particles of B̂, columns the compact D̂
-    index ``zidx`` of the FE dof; clamped columns are dropped (neither D̂ nor projected)."""
-    r, c, v = interpolation_triplets(layout, roles=(FREE_HAT,))
+    index ``zidx`` of the FE dof; clamped columns are dropped (neither D̂ nor projected).
+    With a `RankPart`, the rows of its particles only."""
+    r, c, v = interpolation_triplets(layout, roles=(FREE_HAT,), part=part)
     keep = zidx[c] >= 0
     return Triplets(r[keep], zidx[c[keep]], v[keep])
 
@@ -180,13 +199,14 @@ def normal_matrix_triplets(rows, cols, vals) -> Triplets:
     return Triplets(np.concatenate(I), np.concatenate(J), np.concatenate(V))
 
 
-def projection_normal_triplets(layout: Layout, zidx: np.ndarray) -> Triplets:
+def projection_normal_triplets(layout: Layout, zidx: np.ndarray, part: Optional["RankPart"] = None) -> Triplets:
     """M = N_QD̂ᵀ N_QD̂ (eqs. 81, 89-90) element by element: for each B̂ element and field,
     the sums over the free particles it holds of the products of their shape functions
     (the same matrix as ``normal_matrix_triplets(*projection_triplets(layout, zidx))``, about
     17 triplets per element instead of 17 per particle).  Rows and columns are the compact
-    D̂ index ``zidx``; clamped dofs are dropped."""
-    pts = interpolation_points(layout, FREE_HAT, R_HAT)
+    D̂ index ``zidx``; clamped dofs are dropped.  With a `RankPart`, the sums of its elements
+    only (its particle range holds every particle of them: each sum is the serial one)."""
+    pts = interpolation_points(layout, FREE_HAT, R_HAT, part)
     if pts is None:
         return Triplets.empty()
     _, e, Nu, Nv = pts
@@ -213,34 +233,43 @@ def _t(r, c, v) -> Triplets:
                     np.broadcast_to(np.asarray(v, dtype=float), r.shape).ravel())
 
 
+def _of_role(roles, role, span):
+    """The indices in ``span`` (a, b), or all when None, whose entry of ``roles`` is ``role``."""
+    if span is None:
+        return np.nonzero(roles == role)[0]
+    return np.nonzero(roles[span[0] : span[1]] == role)[0] + span[0]
+
+
 # Each builder yields its blocks one at a time, so a caller that converts and drops each block
-# holds one block's arrays at a time.
-def support_rows(dm, ks: float):
+# holds one block's arrays at a time.  With a `RankPart` (``part``) each yields the rows of
+# the rank's particles and elements only (a superset of its owned rows, each owned row whole).
+def support_rows(dm, ks: float, part=None):
     """k_s P on fixed particle dofs (a sphere on the clamp, the string's last sphere)."""
-    fixed = np.nonzero(dm.pdof_role == FIXED)[0]
+    fixed = _of_role(dm.pdof_role, FIXED, None if part is None else part.pdofs)
     yield _t(fixed, fixed, ks)
 
 
-def ghost_rows(dm, ks: float, G: Triplets):
+def ghost_rows(dm, ks: float, G: Triplets, part=None):
     """Eq. 78: k_s (P - N_Q̂D̂ D̂ - N_Q̂D D) on the ghost particle dofs (G: their interpolation)."""
-    ghost = np.nonzero(dm.pdof_role == GHOST)[0]
+    ghost = _of_role(dm.pdof_role, GHOST, None if part is None else part.pdofs)
     yield _t(ghost, ghost, ks)
     if dm.Ne:
         yield _t(G.rows, dm.fe_index(G.cols), -ks * G.vals)
 
 
-def fe_rows(dm, ks: float, K: Triplets):
+def fe_rows(dm, ks: float, K: Triplets, part=None):
     """k_s Ď on the clamped FE dofs, (K_w Ď) on the free ones (the FE part of eq. 126)."""
     if not dm.Ne:
         return
-    clamped = np.nonzero(dm.fe_role == FE_CLAMPED)[0]
+    span = None if part is None else part.fedofs
+    clamped = _of_role(dm.fe_role, FE_CLAMPED, span)
     yield _t(dm.fe_index(clamped), dm.fe_index(clamped), ks)
     free = dm.fe_role[K.rows] == FE_FREE
     yield _t(dm.fe_index(K.rows[free]), dm.fe_index(K.cols[free]), K.vals[free])
     # every free row holds its diagonal, if only as a zero: an element of weight 0 (q̂ = 0 in
     # a B̃ element full of ghosts, q̃ = 0) assembles nothing, and natural-order LU needs the
     # entry in the pattern (its pivot fills in from the ghost rows eliminated before it)
-    own = dm.fe_index(np.nonzero(dm.fe_role == FE_FREE)[0])
+    own = dm.fe_index(_of_role(dm.fe_role, FE_FREE, span))
     yield _t(own, own, 0.0)
 
 
@@ -262,11 +291,13 @@ def projection_rows(dm, ks: float, K: Triplets, N: Triplets, M: Triplets):
     yield _t(dm.z_index_of_fe(K.rows[hat]), dm.fe_index(K.cols[hat]), -K.vals[hat])
 
 
-def constraint_parts(dm, ks: float, K: Triplets, G: Triplets, N: Triplets, M: Triplets):
-    """The blocks of `constraint_triplets` (logical numbering), one at a time."""
-    yield from support_rows(dm, ks)
-    yield from ghost_rows(dm, ks, G)
-    yield from fe_rows(dm, ks, K)
+def constraint_parts(dm, ks: float, K: Triplets, G: Triplets, N: Triplets, M: Triplets, part=None):
+    """The blocks of `constraint_triplets` (logical numbering), one at a time; with a
+    `RankPart` (K, G, N, M then of its elements and particles: `rank_projection_triplets`),
+    the blocks of the rank's rows (every owned row whole, in the serial order)."""
+    yield from support_rows(dm, ks, part)
+    yield from ghost_rows(dm, ks, G, part)
+    yield from fe_rows(dm, ks, K, part)
     yield from projection_rows(dm, ks, K, N, M)
 
 
@@ -280,6 +311,75 @@ def constraint_triplets(dm, ks: float, K: Triplets, G: Triplets, N: Triplets, M:
     return Triplets(*(np.concatenate(a) for a in zip(*parts)))
 
 
+# ---------------------------------------------------------------------- a rank's part
+class RankPart(NamedTuple):
+    """The particles p0 … p1 - 1 and elements e0 … e1 - 1 whose contributions a rank builds
+    (`rank_part`): every element with an owned row among its 7 dofs or holding an owned
+    particle, one more element on each side, and every particle inside those elements."""
+
+    particles: tuple
+    elements: tuple
+
+    @property
+    def pdofs(self):
+        return 3 * self.particles[0], 3 * self.particles[1]
+
+    @property
+    def fedofs(self):
+        e0, e1 = self.elements
+        return (4 * e0, 4 * e1 + 3) if e1 > e0 else (0, 0)
+
+
+def _element_of(nodes, x):
+    return np.clip(np.searchsorted(nodes, x, side="right") - 1, 0, nodes.size - 2)
+
+
+def rank_part(dm, layout: Layout) -> RankPart | None:
+    """This rank's `RankPart` from its owned ranges (`DofMap.owned_range`, per-rank.md §3), or
+    None in serial (the whole scene).  Elements: for each owned FE dof range [lo, hi) (its Ď
+    rows, and its Z rows through ``hat_dofs``) ⌊lo/4⌋ - [lo mod 4 < 3] … ⌊(hi - 1)/4⌋ (a
+    corner dof belongs to the elements on both sides of its node), and the elements holding
+    its first and last owned particle; then one element more on each side.  Particles: those
+    between the first and last node of those elements, one more on each side (a centroid
+    within the layout's tolerance past a region's end is interpolated from inside it)."""
+    if dm.comm.getSize() == 1:
+        return None
+    aP, bP = dm.owned_range("P")
+    Np, Ne = dm.Np, dm.Ne
+    owned_p = (aP // 3, (bP + 2) // 3) if bP > aP else (0, 0)
+    if not Ne:
+        return RankPart(owned_p, (0, 0))
+    nodes, lo, hi = layout.nodes, [], []
+    spans = [dm.owned_range("D")]
+    aZ, bZ = dm.owned_range("Z")
+    if bZ > aZ:
+        spans.append((int(dm.hat_dofs[aZ]), int(dm.hat_dofs[bZ - 1]) + 1))
+    for a, b in spans:
+        if b > a:
+            lo.append(a // 4 - int(a % 4 < 3))
+            hi.append((b - 1) // 4)
+    xa, xb = layout.xp[owned_p[0]], layout.xp[owned_p[1] - 1]
+    if bP > aP and xb >= nodes[0] and xa <= nodes[-1]:  # (owned particles inside the mesh)
+        e = _element_of(nodes, np.clip([xa, xb], nodes[0], nodes[-1]))
+        lo.append(int(e[0]))
+        hi.append(int(e[1]))
+    if not lo:
+        return RankPart(owned_p, (0, 0))
+    e0, e1 = max(min(lo) - 1, 0), min(max(hi) + 1, Ne - 1) + 1
+    xp = layout.xp
+    p0 = max(int(np.searchsorted(xp, nodes[e0], side="left")) - 1, 0)
+    p1 = min(int(np.searchsorted(xp, nodes[e1], side="right")) + 1, Np)
+    if owned_p[1] > owned_p[0]:
+        p0, p1 = min(p0, owned_p[0]), max(p1, owned_p[1])
+    return RankPart((p0, p1), (e0, e1))
+
+
+def rank_projection_triplets(layout: Layout, zidx: np.ndarray, part: RankPart | None):
+    """(N_QD̂, M) as triplets (`projection_triplets`, `projection_normal_triplets`) for a rank's
+    part: the rows of its particles and the sums of its elements (the whole with None)."""
+    return projection_triplets(layout, zidx, part), projection_normal_triplets(layout, zidx, part)
+
+
 # ---------------------------------------------------------------------- L·x in difference coordinates
 _LD = np.longdouble
 
@@ -291,8 +391,8 @@ class _Interpolation:
     carries the rounding of the midpoint, ε·|x|/h: a position error that grows along the
     chain)."""
 
-    def __init__(self, layout: Layout, role: int, region: int, dtype=_LD):
-        pts = interpolation_points(layout, role, region)
+    def __init__(self, layout: Layout, role: int, region: int, dtype=_LD, part=None):
+        pts = interpolation_points(layout, role, region, part)
         self.empty = pts is None
         if self.empty:
             return
@@ -306,7 +406,9 @@ class _Interpolation:
         xi = 2 * t - 1
         self.Nu = np.stack([1 - t, t])  # N^u = N^θ (eq. 52): corners 1, 2
         self.Nv = np.stack([xi * (xi - 1) / 2, xi * (xi + 1) / 2, 1 - xi * xi])  # eq. 53: 1, 2, middle
-        self.dofs = element_dofs(layout.n_elements)[e]  # (n, 7) u1 v1 θ1 v3 u2 v2 θ2
+        # (n, 7) u1 v1 θ1 v3 u2 v2 θ2, as indices of the FE dofs from the part's first, 4 e0
+        f0 = 0 if part is None else part.fedofs[0]
+        self.dofs = 4 * e[:, None] + (np.arange(7) - f0)[None, :]
         # runs of particles in one element (centroids increase along x)
         self.starts = np.flatnonzero(np.concatenate([[True], e[1:] != e[:-1]]))
 
@@ -314,7 +416,7 @@ class _Interpolation:
         """(3, n) N d - q at the particles, written against the element's rigid motion
         r = (u1, v1 + θ1 (x - x1), θ1): N (d - r) - (q - r(x^α)) (N reproduces r exactly), so
         every term is a difference and a rigid translation or rotation gives zero to round-off
-        of the differences (d (nD,), P (Np, 3))."""
+        of the differences (d the FE dofs from the part's first, P (Np, 3))."""
         u1, v1, t1, v3, u2, v2, t2 = d[self.dofs].T
         q = P[self.pid]
         eu = self.Nu[1] * (u2 - u1) - (q[:, 0] - u1)
@@ -333,7 +435,8 @@ class _Interpolation:
     def transpose(self, c, out, rows):
         """out[rows[dof]] += (Nᵀ c)[dof] for per-particle values c (3, n): summed element by
         element (one run of particles each), then added one local dof at a time (distinct
-        rows within a local dof); ``rows`` (nD,) maps an FE dof to its row, -1 for none."""
+        rows within a local dof); ``rows`` maps an FE dof (from the part's first) to its row,
+        -1 for none."""
         Nu, Nv = self.Nu, self.Nv
         parts = (Nu[0] * c[0], Nv[0] * c[1], Nu[0] * c[2], Nv[2] * c[1], Nu[1] * c[0], Nv[1] * c[1], Nu[1] * c[2])
         edofs = self.dofs[self.starts]
@@ -378,15 +481,20 @@ class DifferenceRows:
     #: ε of a local quantity, not of a position); np.longdouble for `system.reference`
     DTYPE = np.float64
 
-    def __init__(self, dm, layout: Layout, ks: float, K_blocks, dtype=None):
+    def __init__(self, dm, layout: Layout, ks: float, K_blocks, dtype=None, part: RankPart | None = None):
         self.dtype = dt = self.DTYPE if dtype is None else dtype
         self.dm, self.ks = dm, dt(ks)
-        self.fixed = np.nonzero(dm.pdof_role == FIXED)[0]
+        pd = None if part is None else part.pdofs
+        self.fixed = _of_role(dm.pdof_role, FIXED, pd)
         self.Ne = dm.Ne
         if not dm.Ne:
             return
-        self.clamped = np.nonzero(dm.fe_role == FE_CLAMPED)[0]
-        nodes = layout.nodes
+        #: the part's FE dofs [f0, f1) and elements [e0, e1) (every one in serial): with a
+        #: `RankPart` the rows of its elements and particles only, its owned rows whole
+        self.f0, self.f1 = (0, dm.nD) if part is None else part.fedofs
+        e0, e1 = (0, dm.Ne) if part is None else part.elements
+        self.clamped = _of_role(dm.fe_role, FE_CLAMPED, None if part is None else (self.f0, self.f1))
+        nodes = layout.nodes if part is None else layout.nodes[e0 : e1 + 1]
         self.h = nodes[1:].astype(dt) - nodes[:-1].astype(dt)
         self.edofs, self.kw = K_blocks
         # where an element row goes: a free FE row (+), a Z row (-, the B_D̂Qᵀ K_w Ď part), or
@@ -401,12 +509,14 @@ class DifferenceRows:
             hat = role == FE_PRESCRIBED
             self.erow[hat] = dm.z_index_of_fe(self.edofs[hat])
             self.esign[hat] = -1.0
-        self.ghost = _Interpolation(layout, GHOST, R_TILDE, dt)
-        self.hat = _Interpolation(layout, FREE_HAT, R_HAT, dt) if dm.coupled else None
+        self.ghost = _Interpolation(layout, GHOST, R_TILDE, dt, part)
+        self.hat = _Interpolation(layout, FREE_HAT, R_HAT, dt, part) if dm.coupled else None
         if self.hat is not None:
-            self.prescribed = dm.fe_role == FE_PRESCRIBED
-            self.d_rows = np.where(self.prescribed, dm.fe_index(np.arange(dm.nD)), -1)
-            self.z_rows = np.where(self.prescribed, dm.z_index(np.maximum(dm.zidx, 0)), -1)
+            f0, f1 = self.f0, self.f1
+            self.prescribed = dm.fe_role[f0:f1] == FE_PRESCRIBED
+            self.zloc = dm.zidx[f0:f1]
+            self.d_rows = np.where(self.prescribed, dm.fe_index(np.arange(f0, f1)), -1)
+            self.z_rows = np.where(self.prescribed, dm.z_index(np.maximum(self.zloc, 0)), -1)
 
     def rigid_defects(self, el):
         """(3, n, 7) k_w^e r for the unit rigid motions of elements ``el``: u1 = 1, v1 = 1, and
@@ -431,7 +541,8 @@ class DifferenceRows:
         return f
 
     def apply(self, x) -> np.ndarray:
-        """L·x (logical, in `dtype`) of a logical state x."""
+        """L·x (logical, in `dtype`) of a logical state x: with a `RankPart`, right on the
+        part's owned rows only (the others may miss contributions)."""
         dm, ks = self.dm, self.ks
         x = np.asarray(x, dtype=self.dtype)
         out = np.zeros(dm.n, dtype=self.dtype)
@@ -446,15 +557,16 @@ class DifferenceRows:
             r = self.erow[:, j]
             ok = r >= 0
             out[r[ok]] += self.esign[ok, j] * f[ok, j]
-        g = self.ghost
+        g, dl = self.ghost, d[self.f0 : self.f1]
         if not g.empty:
             rows = 3 * g.pid[:, None] + np.arange(3)
-            out[rows] -= ks * g.error(P, d).T
+            out[rows] -= ks * g.error(P, dl).T
         h = self.hat
         if h is not None and not h.empty:
-            dh = np.where(self.prescribed, d, 0)  # the projection's columns are D̂ only
-            zf = np.zeros(dm.nD, dtype=self.dtype)
-            zf[dm.hat_dofs] = Z
+            dh = np.where(self.prescribed, dl, 0)  # the projection's columns are D̂ only
+            zf = np.zeros(self.f1 - self.f0, dtype=self.dtype)
+            z = self.zloc >= 0
+            zf[z] = Z[self.zloc[z]]
             NZ = h.interpolate(zf)
             rows = 3 * h.pid[:, None] + np.arange(3)
             out[rows] += ks * NZ.T  # k_s N_QD̂ Z on the free particles

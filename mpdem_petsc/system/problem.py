@@ -65,6 +65,8 @@ from mpdem_petsc.system.operators import (
     constraint_triplets,
     fe_stiffness_blocks,
     interpolation_triplets,
+    rank_part,
+    rank_projection_triplets,
     stiffness_scale,
 )
 from mpdem_petsc.system.precision import IncrementalState
@@ -106,12 +108,13 @@ class CoupledProblem:
         qhat=(0.0, 0.0, 0.0),
         step_fraction: float = 0.9,
         options_prefix: str = "",
+        comm=None,
     ):
         self.layout, self.law, self.section, self.beam_form = layout, law, section, beam_form
         self.qbar = np.asarray(qbar, dtype=float)
         self.qhat = np.asarray(qhat, dtype=float)
         self.step_fraction = step_fraction
-        self.comm = PETSc.COMM_WORLD
+        self.comm = comm or PETSc.COMM_WORLD  # (COMM_SELF: the serial problem on any rank, a test's oracle)
         self.mpisize, self.rank = self.comm.getSize(), self.comm.getRank()
         self.dofmap = dm = DofMap(layout, self.comm)
         self.Nc = max(dm.Np - 1, 0) if law is not None else 0
@@ -119,8 +122,14 @@ class CoupledProblem:
         self.projection = L2Projection(layout, dm.fe_role, options_prefix=options_prefix + "proj_") \
             if dm.coupled else None
         # operators (logical numbering)
-        #: K_w element by element (dofs (Ne, 7), kw (Ne, 7, 7)); `K_triplets` as triplets
-        self.K_blocks = fe_stiffness_blocks(layout, section, beam_form, self.qhat, self.qbar) if dm.Ne else None
+        #: the particles and elements whose rows this rank builds (`system.operators.rank_part`;
+        #: None in serial: all of them)
+        self.part = rank_part(dm, layout)
+        #: K_w of the part's elements (dofs (ne, 7), kw (ne, 7, 7)): what assembly reads;
+        #: `K_blocks` is every element's
+        self.K_local = fe_stiffness_blocks(layout, section, beam_form, self.qhat, self.qbar,
+                                           None if self.part is None else self.part.elements) if dm.Ne else None
+        self._K_global = None
         self.G_ghost = interpolation_triplets(layout, roles=(GHOST,)) if dm.Ne else Triplets.empty()
         weights = layout.contact_weights(self.qhat) if self.Nc else np.zeros((0, 3))
         self.contact_map = build_contact_map(dm, self.Nc, weights, self.G_ghost)
@@ -133,7 +142,7 @@ class CoupledProblem:
         self.load_dofs = dm.load_dofs()
         self.b = np.zeros(dm.n)
         self.last_kinematics: Kinematics | None = None
-        self.difference_rows = DifferenceRows(dm, layout, self.ks, self.K_blocks)
+        self.difference_rows = DifferenceRows(dm, layout, self.ks, self.K_local, part=self.part)
         self.state = IncrementalState(dm, self.contacts, law, self.L_exact, self.L, self._gather,
                                       self.difference_rows)
         self.n_jacobian = 0
@@ -142,6 +151,18 @@ class CoupledProblem:
     def _projection_triplets(self):
         return (self.projection.N_triplets, self.projection.M_triplets) if self.dofmap.coupled \
             else (Triplets.empty(), Triplets.empty())
+
+    @property
+    def K_blocks(self):
+        """K_w element by element, every element (dofs (Ne, 7), kw (Ne, 7, 7)): in serial the
+        assembled `K_local` itself; in parallel computed on first use and kept, for the readers
+        of every element until the results are per rank (`postprocess.fe_force`,
+        `system.energy`, `system.reference`, `K_triplets`)."""
+        if self.part is None or self.K_local is None:
+            return self.K_local
+        if self._K_global is None:
+            self._K_global = fe_stiffness_blocks(self.layout, self.section, self.beam_form, self.qhat, self.qbar)
+        return self._K_global
 
     @property
     def K_triplets(self) -> Triplets:
@@ -156,7 +177,14 @@ class CoupledProblem:
 
     def _build_storage(self):
         """L and the Jacobian in storage order (`matrices.SystemMatrices`)."""
-        parts = constraint_parts(self.dofmap, self.ks, self.K_triplets, self.G_ghost, *self._projection_triplets())
+        part, dm = self.part, self.dofmap
+        if part is None:
+            parts = constraint_parts(dm, self.ks, self.K_triplets, self.G_ghost, *self._projection_triplets())
+        else:  # the rows of this rank's particles and elements only
+            K = blocks_to_triplets(*self.K_local) if self.K_local is not None else Triplets.empty()
+            G = interpolation_triplets(self.layout, roles=(GHOST,), part=part) if dm.Ne else Triplets.empty()
+            NM = rank_projection_triplets(self.layout, dm.zidx, part) if dm.coupled else (Triplets.empty(),) * 2
+            parts = constraint_parts(dm, self.ks, K, G, *NM, part=part)
         self.matrices = m = SystemMatrices(self.dofmap, parts, self.contact_map, self.contacts, self.Nc, self.comm)
         self.cjac, self.L_exact, self.Lop, self.L = m.cjac, m.L_exact, m.Lop, m.L
 
