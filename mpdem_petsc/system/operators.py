@@ -42,7 +42,7 @@ __all__ = ["Triplets", "stiffness_scale", "fe_stiffness_blocks", "blocks_to_trip
            "fe_stiffness_triplets", "interpolation_points", "interpolation_triplets", "projection_triplets",
            "normal_matrix_triplets", "projection_normal_triplets", "support_rows", "ghost_rows", "fe_rows",
            "projection_rows", "constraint_parts", "constraint_triplets", "DifferenceRows", "RankPart",
-           "rank_part", "rank_projection_triplets"]
+           "rank_part", "rank_projection_triplets", "rank_constraint_parts"]
 
 _EMPTY_I = np.zeros(0, dtype=np.int64)
 
@@ -378,6 +378,17 @@ def rank_projection_triplets(layout: Layout, zidx: np.ndarray, part: RankPart | 
     """(N_QD̂, M) as triplets (`projection_triplets`, `projection_normal_triplets`) for a rank's
     part: the rows of its particles and the sums of its elements (the whole with None)."""
     return projection_triplets(layout, zidx, part), projection_normal_triplets(layout, zidx, part)
+
+
+def rank_constraint_parts(dm, layout: Layout, ks: float, K_blocks, part: RankPart):
+    """`constraint_parts` of a rank's part: K_w of its elements (``K_blocks``, of
+    `fe_stiffness_blocks` with ``part.elements``), the ghost interpolation and the projection's
+    N_QD̂ and M of its particles and elements; every owned row whole, in the serial order."""
+    empty = Triplets.empty()
+    K = blocks_to_triplets(*K_blocks) if K_blocks is not None else empty
+    G = interpolation_triplets(layout, roles=(GHOST,), part=part) if dm.Ne else empty
+    NM = rank_projection_triplets(layout, dm.zidx, part) if dm.coupled else (empty, empty)
+    return constraint_parts(dm, ks, K, G, *NM, part=part)
 
 
 # ---------------------------------------------------------------------- L·x in difference coordinates

@@ -65,8 +65,8 @@ from mpdem_petsc.system.operators import (
     constraint_triplets,
     fe_stiffness_blocks,
     interpolation_triplets,
+    rank_constraint_parts,
     rank_part,
-    rank_projection_triplets,
     stiffness_scale,
 )
 from mpdem_petsc.system.precision import IncrementalState
@@ -84,6 +84,26 @@ def _from(part: str, name: str):
     """A read-only attribute of the problem that is ``part.name`` (the names solver.py and
     simulation.py use, kept on the problem)."""
     return property(lambda self: getattr(getattr(self, part), name), doc=f"``{part}.{name}``")
+
+
+def _every_element_blocks(pb):
+    """K_w of every element (dofs (Ne, 7), kw (Ne, 7, 7)): in serial `K_local`; in parallel made
+    on first use for the readers of every element (`postprocess.fe_force`, `system.energy`,
+    `system.reference`, `K_triplets`) until the results are per rank."""
+    if pb.part is not None and pb.K_local is not None and pb._K_global is None:
+        pb._K_global = fe_stiffness_blocks(pb.layout, pb.section, pb.beam_form, pb.qhat, pb.qbar)
+    return pb._K_global or pb.K_local
+
+
+def _post(name: str):
+    """The method ``name`` of the problem: `system.postprocess`'s function of that name."""
+    f = getattr(postprocess, name)
+
+    def method(self, x):
+        return f(self, x)
+
+    method.__name__, method.__doc__ = name, f.__doc__
+    return method
 
 
 class CoupledProblem:
@@ -121,15 +141,11 @@ class CoupledProblem:
         self.ks = stiffness_scale(law, section, layout)
         self.projection = L2Projection(layout, dm.fe_role, options_prefix=options_prefix + "proj_") \
             if dm.coupled else None
-        # operators (logical numbering)
-        #: the particles and elements whose rows this rank builds (`system.operators.rank_part`;
-        #: None in serial: all of them)
-        self.part = rank_part(dm, layout)
-        #: K_w of the part's elements (dofs (ne, 7), kw (ne, 7, 7)): what assembly reads;
-        #: `K_blocks` is every element's
+        # operators (logical numbering); `part`: the particles and elements whose rows this rank
+        # builds (`system.operators.rank_part`; None in serial: all); `K_local` their K_w blocks
+        self.part, self._K_global = rank_part(dm, layout), None
         self.K_local = fe_stiffness_blocks(layout, section, beam_form, self.qhat, self.qbar,
-                                           None if self.part is None else self.part.elements) if dm.Ne else None
-        self._K_global = None
+                                           self.part and self.part.elements) if dm.Ne else None
         self.G_ghost = interpolation_triplets(layout, roles=(GHOST,)) if dm.Ne else Triplets.empty()
         weights = layout.contact_weights(self.qhat) if self.Nc else np.zeros((0, 3))
         self.contact_map = build_contact_map(dm, self.Nc, weights, self.G_ghost)
@@ -152,17 +168,7 @@ class CoupledProblem:
         return (self.projection.N_triplets, self.projection.M_triplets) if self.dofmap.coupled \
             else (Triplets.empty(), Triplets.empty())
 
-    @property
-    def K_blocks(self):
-        """K_w element by element, every element (dofs (Ne, 7), kw (Ne, 7, 7)): in serial the
-        assembled `K_local` itself; in parallel computed on first use and kept, for the readers
-        of every element until the results are per rank (`postprocess.fe_force`,
-        `system.energy`, `system.reference`, `K_triplets`)."""
-        if self.part is None or self.K_local is None:
-            return self.K_local
-        if self._K_global is None:
-            self._K_global = fe_stiffness_blocks(self.layout, self.section, self.beam_form, self.qhat, self.qbar)
-        return self._K_global
+    K_blocks = property(_every_element_blocks, doc=_every_element_blocks.__doc__)
 
     @property
     def K_triplets(self) -> Triplets:
@@ -177,14 +183,8 @@ class CoupledProblem:
 
     def _build_storage(self):
         """L and the Jacobian in storage order (`matrices.SystemMatrices`)."""
-        part, dm = self.part, self.dofmap
-        if part is None:
-            parts = constraint_parts(dm, self.ks, self.K_triplets, self.G_ghost, *self._projection_triplets())
-        else:  # the rows of this rank's particles and elements only
-            K = blocks_to_triplets(*self.K_local) if self.K_local is not None else Triplets.empty()
-            G = interpolation_triplets(self.layout, roles=(GHOST,), part=part) if dm.Ne else Triplets.empty()
-            NM = rank_projection_triplets(self.layout, dm.zidx, part) if dm.coupled else (Triplets.empty(),) * 2
-            parts = constraint_parts(dm, self.ks, K, G, *NM, part=part)
+        parts = constraint_parts(self.dofmap, self.ks, self.K_triplets, self.G_ghost, *self._projection_triplets()) \
+            if self.part is None else rank_constraint_parts(self.dofmap, self.layout, self.ks, self.K_local, self.part)
         self.matrices = m = SystemMatrices(self.dofmap, parts, self.contact_map, self.contacts, self.Nc, self.comm)
         self.cjac, self.L_exact, self.Lop, self.L = m.cjac, m.L_exact, m.Lop, m.L
 
@@ -248,21 +248,9 @@ class CoupledProblem:
     def restore_base(self, state):
         self.state.restore(state)
 
-    # post-processing (`system.postprocess`)
-    def fe_force(self, D):
-        return postprocess.fe_force(self, D)
-
-    def contact_forces(self, x):
-        return postprocess.contact_forces(self, x)
-
-    def weighted_de_force(self, x):
-        return postprocess.weighted_de_force(self, x)
-
-    def projected_fe_force(self, x):
-        return postprocess.projected_fe_force(self, x)
-
-    def reduced_residual(self, x):
-        return postprocess.reduced_residual(self, x)
+    # post-processing (`system.postprocess`: each ``f(x)`` is ``postprocess.f(problem, x)``)
+    fe_force, contact_forces, weighted_de_force, projected_fe_force, reduced_residual = (
+        _post(k) for k in ("fe_force", "contact_forces", "weighted_de_force", "projected_fe_force", "reduced_residual"))
 
     # ------------------------------------------------------------------ PETSc objects
     def create_vec(self) -> PETSc.Vec:
