@@ -358,9 +358,9 @@ def rank_part(dm, layout: Layout) -> RankPart | None:
         if b > a:
             lo.append(a // 4 - int(a % 4 < 3))
             hi.append((b - 1) // 4)
-    xa, xb = layout.xp[owned_p[0]], layout.xp[owned_p[1] - 1]
-    if bP > aP and xb >= nodes[0] and xa <= nodes[-1]:  # (owned particles inside the mesh)
-        e = _element_of(nodes, np.clip([xa, xb], nodes[0], nodes[-1]))
+    xab = layout.xp[[owned_p[0], owned_p[1] - 1]] if bP > aP else None
+    if xab is not None and xab[1] >= nodes[0] and xab[0] <= nodes[-1]:  # (owned particles in the mesh)
+        e = _element_of(nodes, np.clip(xab, nodes[0], nodes[-1]))
         lo.append(int(e[0]))
         hi.append(int(e[1]))
     if not lo:

@@ -24,6 +24,7 @@ SCENES = {
     "partial": ("partial", dict(particles=301)),
     "fig13": ("fig13", {}),
     "window": ("window", {}),
+    "fig8": ("fig8", {}),  # a string alone (no elements) and a rod alone (no particles)
 }
 
 

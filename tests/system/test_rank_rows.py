@@ -3,7 +3,7 @@
 tests/system/rank_rows.py) every rank's L (pattern, rounded entries, their lost parts:
 `L_exact`), its Jacobian pattern and a refilled Jacobian's values, and L·base of the difference
 rows equal the serial problem's rows [r0, r1) built on the same rank, for full (with and without
-node–sphere ties), partial (fig13: q̂ ≠ 0) and window scenes; and what the rank built is its
+node–sphere ties), partial (fig13: q̂ ≠ 0), window and fig8 (a string alone, a rod alone) scenes; and what the rank built is its
 share, not the scene."""
 
 import json
@@ -31,7 +31,7 @@ def test_rank_rows_equal_the_serial_rows(nproc):
     ranks = [json.loads(ln[5:]) for ln in p.stdout.splitlines() if ln.startswith("RANK ")]
     assert sorted(r["rank"] for r in ranks) == list(range(nproc))
     for r in ranks:
-        assert len(r["scenes"]) == 5, r["scenes"].keys()
+        assert len(r["scenes"]) == 7, r["scenes"].keys()
         for name, s in r["scenes"].items():
             where = f"rank {r['rank']} of {nproc}, {name}"
             assert s["L_pattern"] and s["J_pattern"], where
