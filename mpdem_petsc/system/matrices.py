@@ -24,6 +24,16 @@ from mpdem_petsc.system.contactmap import ContactJacobian, Kinematics
 __all__ = ["SystemMatrices"]
 
 
+def _storage(dm, logical) -> np.ndarray:
+    """The storage indices of ``logical`` as PETSc.IntType, converted a chunk at a time (no
+    int64 copy of a whole block)."""
+    out = np.empty(logical.size, dtype=PETSc.IntType)
+    step = 1 << 18
+    for a in range(0, logical.size, step):
+        out[a : a + step] = dm.storage_index(logical[a : a + step])
+    return out
+
+
 class SystemMatrices:
     """L and the Jacobians of a coupled problem (module docstring), built from the
     constraint parts (`system.operators.constraint_parts`: logical triplets, one block at a time)
@@ -40,8 +50,7 @@ class SystemMatrices:
         blocks, vals = [], []
         for t in parts:
             # (storage indices are PETSc's: half the bytes)
-            r = dm.storage_index(t.rows).astype(PETSc.IntType)
-            c = dm.storage_index(t.cols).astype(PETSc.IntType)
+            r, c = _storage(dm, t.rows), _storage(dm, t.cols)
             v = t.vals
             del t  # (one block of logical triplets at a time)
             if parallel:
