@@ -6,7 +6,9 @@ peak RSS of each rank at the end of the set-up, for two source trees interleaved
 Each run is ``mpiexec -n R python bench/setup_ranks.py --child N`` with PYTHONPATH = the tree: a
 `Simulation` of the full overlap (N particles, (N - 1)/5 elements, one load step) is built and
 nothing solved; each rank reports the event's time (`PETSc.Log.Event("mpdemSetup")`), its
-VmHWM (the kernel's peak RSS of the process so far) and VmRSS before the set-up.  The 10⁶ runs
+the CPU seconds of the process over the set-up (`time.process_time`: on a loaded machine
+the wall time of a rank waits for a core, its CPU time does not), its VmHWM (the kernel's
+peak RSS of the process so far) and VmRSS before the set-up.  The 10⁶ runs
 hold /tmp/big.lock.  Prints one JSON line per run and a table of medians.
 """
 
@@ -42,14 +44,18 @@ def child(N: int):
     from mpdem_petsc.scene.resolve import resolve
     from mpdem_petsc.simulation import Simulation
 
+    import time
+
     PETSc.Log.begin()
     before = _vm("VmRSS")
+    cpu0 = time.process_time()
     sim = Simulation(resolve("full", dict(particles=N, elements=(N - 1) // 5, load_steps=1, quiet=True),
                              where="argument"), options_prefix="")
     t = PETSc.Log.Event("mpdemSetup").getPerfInfo()["time"]
+    cpu = time.process_time() - cpu0
     hwm = _vm("VmHWM")
     comm = PETSc.COMM_WORLD.tompi4py()
-    got = comm.gather(dict(rank=comm.rank, setup=t, hwm=hwm, rss_before=before), root=0)
+    got = comm.gather(dict(rank=comm.rank, setup=t, cpu=cpu, hwm=hwm, rss_before=before), root=0)
     if comm.rank == 0:
         print("CHILD", json.dumps(got), flush=True)
     sim.destroy() if hasattr(sim, "destroy") else None
@@ -68,6 +74,7 @@ def run(tree: str, N: int, ranks: int) -> dict:
         return dict(tree=tree, N=N, ranks=ranks, ok=False, error=p.stderr[-500:])
     per = json.loads(line[6:])
     return dict(tree=tree, N=N, ranks=ranks, ok=True, setup=max(r["setup"] for r in per),
+                cpu=[r["cpu"] for r in per],
                 hwm=[r["hwm"] for r in per], rss_before=[r["rss_before"] for r in per], loadavg=os.getloadavg()[0])
 
 
@@ -89,8 +96,9 @@ def main(argv=None):
                     r = run(tree, N, R)
                     print(json.dumps(r), flush=True)
                     rows.append(r)
-    print("| tree | N | ranks | mpdemSetup [s] (runs) | peak RSS per rank at the end of the set-up [MB] (median per rank) |")
-    print("|---|---:|---:|---|---|")
+    print("| tree | N | ranks | mpdemSetup [s] (runs) | set-up CPU per rank [s] (median per rank) | "
+          "peak RSS per rank at the end of the set-up [MB] (median per rank) |")
+    print("|---|---:|---:|---|---|---|")
     for N in a.sizes:
         for R in a.ranks:
             for tree in a.trees:
@@ -99,8 +107,9 @@ def main(argv=None):
                     continue
                 t = [r["setup"] for r in rs]
                 hw = [statistics.median(r["hwm"][k] for r in rs) for k in range(R)]
+                cp = [statistics.median(r["cpu"][k] for r in rs) for k in range(R)]
                 print(f"| {tree} | {N} | {R} | {statistics.median(t):.3g} ({', '.join(f'{x:.3g}' for x in t)}) | "
-                      f"{', '.join(f'{h:.0f}' for h in hw)} |")
+                      f"{', '.join(f'{c:.3g}' for c in cp)} | {', '.join(f'{h:.0f}' for h in hw)} |")
 
 
 if __name__ == "__main__":

@@ -17,6 +17,9 @@ logical numbering of the augmented unknowns x = [P, Ď, Z] (`system.dofmap`).
     constraint_triplets        L, the linear rows of the augmented system (problem docstring):
                                supports, ghost rows (eq. 78), K_w on the free FE rows, the
                                projection rows (eq. 81) and the Z rows (B_D̂Qᵀ of eq. 122)
+    rank_part                  the particles and elements whose rows a rank builds (its owned
+                               rows whole: docs/design/per-rank.md §3); every builder above
+                               takes it (`rank_constraint_parts`), as `DifferenceRows` does
 """
 
 from __future__ import annotations
