@@ -117,12 +117,13 @@ def interpolation_points(layout: Layout, role: int, region: int, part: Optional[
     pid = np.nonzero(roles == role)[0]
     if p0:
         pid += p0
-    els = np.nonzero(layout.element_region == region)[0]
-    if pid.size == 0 or els.size == 0:
+    inr = layout.element_region == region
+    if pid.size == 0 or not inr.any():
         return None
+    first, last = int(inr.argmax()), inr.size - 1 - int(inr[::-1].argmax())  # the region's elements
     x = layout.xp[pid]
     e = np.searchsorted(nodes, x, side="right") - 1
-    e = np.clip(e, els[0], els[-1])
+    e = np.clip(e, first, last)
     if part is not None:
         inside = (e >= part.elements[0]) & (e < part.elements[1])
         if not inside.all():
