@@ -1,12 +1,12 @@
 """Run under mpiexec (tests/system/test_rank_rows.py): each rank's L and Jacobian rows, built
 from its own part only (`system.operators.rank_part`), against the serial problem built on
-the same rank over PETSc.COMM_SELF (every element, every particle: the serial path).  Prints
-one JSON line per rank: per scene the largest relative difference of L's rounded entries, of
-L_exact's lost parts and of a refilled Jacobian's values, whether the patterns are equal, the
-sizes of what the rank built against the whole scene, and L·base of the difference rows."""
+the same rank over PETSc.COMM_SELF (every element, every particle: the serial path).  Rank 0
+prints one JSON line, the list of every rank's report: per scene whether L's pattern, its
+rounded entries and their lost parts (`L_exact`) and the Jacobian's pattern are equal, the
+largest relative difference of L's entries, of a refilled Jacobian's values and of L·base,
+whether the band made the pattern, and the sizes of what the rank built against the scene's."""
 
 import json
-import sys
 
 import numpy as np
 import petsc4py
@@ -108,12 +108,10 @@ def main():
     report = {}
     for name, (scene, extra) in SCENES.items():
         report.update(check(name, scene, extra))
-    line = json.dumps(dict(rank=comm.getRank(), size=comm.getSize(), scenes=report))
-    for r in range(comm.getSize()):
-        comm.tompi4py().Barrier()
-        if r == comm.getRank():
-            print("RANK", line, flush=True)
-    sys.stdout.flush()
+    mine = dict(rank=comm.getRank(), size=comm.getSize(), scenes=report)
+    every = comm.tompi4py().gather(mine, root=0)  # one line from rank 0 (ranks' lines may interleave)
+    if comm.getRank() == 0:
+        print("RANKS", json.dumps(every), flush=True)
 
 
 if __name__ == "__main__":

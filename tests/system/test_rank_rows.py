@@ -28,7 +28,9 @@ def test_rank_rows_equal_the_serial_rows(nproc):
     p = subprocess.run([MPIEXEC, "-n", str(nproc), sys.executable, str(TESTS / "system" / "rank_rows.py")],
                        capture_output=True, text=True, env=ENV, timeout=300)
     assert p.returncode == 0, p.stderr[-2000:]
-    ranks = [json.loads(ln[5:]) for ln in p.stdout.splitlines() if ln.startswith("RANK ")]
+    lines = [ln for ln in p.stdout.splitlines() if ln.startswith("RANKS ")]
+    assert len(lines) == 1, p.stdout[-2000:]
+    ranks = json.loads(lines[0][6:])
     assert sorted(r["rank"] for r in ranks) == list(range(nproc))
     for r in ranks:
         assert len(r["scenes"]) == 7, r["scenes"].keys()
