@@ -92,7 +92,10 @@ def check(name, scene, extra):
         res["elements"] = [int(part.elements[1] - part.elements[0]), int(par.Ne)]
         res["particles"] = [int(part.particles[1] - part.particles[0]), int(par.Np)]
         res["K_local"] = int(par.K_local[0].shape[0]) if par.K_local is not None else 0
-        res["diff_rows_elements"] = int(par.difference_rows.edofs.shape[0]) if par.Ne else 0
+        dr = par.difference_rows
+        res["diff_rows_elements"] = int(dr.edofs.shape[0]) if par.Ne else 0
+        # its per-FE-dof arrays: of the part's FE dofs (4 ne + 3), not of the scene's nD
+        res["diff_rows_fe"] = [int(dr.d_rows.size), int(dr.f1 - dr.f0)] if par.Ne and dr.hat is not None else [0, 0]
         out[f"{name}/{run.name}"] = res
         for M in (Pp, Ps):
             M.destroy()

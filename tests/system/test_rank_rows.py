@@ -45,6 +45,8 @@ def test_rank_rows_equal_the_serial_rows(nproc):
             ne, Ne = s["elements"]
             npart, Np = s["particles"]
             assert s["K_local"] == ne == s["diff_rows_elements"], where
+            nfe, span = s["diff_rows_fe"]
+            assert nfe == span and (span == 0 or span == 4 * ne + 3), (where, s["diff_rows_fe"])
             if name.startswith("full"):
                 assert ne <= Ne // nproc + 4, (where, s["elements"])
                 assert npart <= ne * ((Np - 1) // Ne) + 3, (where, s["particles"])  # 5 spheres an element
