@@ -26,7 +26,7 @@ HOLDERS = (
     ("dofmap", r"\.dofmap\b|\.perm\b|\._perm\b"),
     ("contact map", r"\.contact_map\b|\.cmap\b"),
     ("projection", r"\.projection\b"),
-    ("element operators", r"\.K_blocks\b|\.difference_rows\b|\.G_ghost\b"),
+    ("element operators", r"\.K_blocks\b|\._K_global\b|\.difference_rows\b|\.G_ghost\b"),
     ("base state and load", r"\.state\.|\.b$|\.load_vec\b"),
     ("dynamics", r"\.mass\b|\.energies\b|\.recorder\b|\.integrator\b|\.frames\b|\._prev\b|\.x_base\b"
                  r"|^<(monitor_step|_store)>"),

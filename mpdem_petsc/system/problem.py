@@ -66,6 +66,8 @@ from mpdem_petsc.system.operators import (
     constraint_triplets,
     fe_stiffness_blocks,
     interpolation_triplets,
+    rank_constraint_parts,
+    rank_part,
     stiffness_scale,
 )
 from mpdem_petsc.system.precision import IncrementalState
@@ -83,6 +85,26 @@ def _from(part: str, name: str):
     """A read-only attribute of the problem that is ``part.name`` (the names solver.py and
     simulation.py use, kept on the problem)."""
     return property(lambda self: getattr(getattr(self, part), name), doc=f"``{part}.{name}``")
+
+
+def _every_element_blocks(pb):
+    """K_w of every element (dofs (Ne, 7), kw (Ne, 7, 7)): in serial `K_local`; in parallel made
+    on first use for the readers of every element (`postprocess.fe_force`, `system.energy`,
+    `system.reference`, `K_triplets`) until the results are per rank."""
+    if pb.part is not None and pb.K_local is not None and pb._K_global is None:
+        pb._K_global = fe_stiffness_blocks(pb.layout, pb.section, pb.beam_form, pb.qhat, pb.qbar)
+    return pb._K_global or pb.K_local
+
+
+def _post(name: str):
+    """The method ``name`` of the problem: `system.postprocess`'s function of that name."""
+    f = getattr(postprocess, name)
+
+    def method(self, x):
+        return f(self, x)
+
+    method.__name__, method.__doc__ = name, f.__doc__
+    return method
 
 
 class CoupledProblem:
@@ -107,21 +129,24 @@ class CoupledProblem:
         qhat=(0.0, 0.0, 0.0),
         step_fraction: float = 0.9,
         options_prefix: str = "",
+        comm=None,
     ):
         self.layout, self.law, self.section, self.beam_form = layout, law, section, beam_form
         self.qbar = np.asarray(qbar, dtype=float)
         self.qhat = np.asarray(qhat, dtype=float)
         self.step_fraction = step_fraction
-        self.comm = PETSc.COMM_WORLD
+        self.comm = comm or PETSc.COMM_WORLD  # (COMM_SELF: the serial problem on any rank, a test's oracle)
         self.mpisize, self.rank = self.comm.getSize(), self.comm.getRank()
         self.dofmap = dm = DofMap(layout, self.comm)
         self.Nc = max(dm.Np - 1, 0) if law is not None else 0
         self.ks = stiffness_scale(law, section, layout)
         self.projection = L2Projection(layout, dm.fe_role, options_prefix=options_prefix + "proj_") \
             if dm.coupled else None
-        # operators (logical numbering)
-        #: K_w element by element (dofs (Ne, 7), kw (Ne, 7, 7)); `K_triplets` as triplets
-        self.K_blocks = fe_stiffness_blocks(layout, section, beam_form, self.qhat, self.qbar) if dm.Ne else None
+        # operators (logical numbering); `part`: the particles and elements whose rows this rank
+        # builds (`system.operators.rank_part`; None in serial: all); `K_local` their K_w blocks
+        self.part, self._K_global = rank_part(dm, layout), None
+        self.K_local = fe_stiffness_blocks(layout, section, beam_form, self.qhat, self.qbar,
+                                           self.part and self.part.elements) if dm.Ne else None
         self.G_ghost = interpolation_triplets(layout, roles=(GHOST,)) if dm.Ne else Triplets.empty()
         self.contacts = rank_contacts(dm, layout, self.Nc, self.qhat)  # this rank's share, from its rows
         self._gather = dm.gather(self.contacts.gathered)
@@ -132,7 +157,7 @@ class CoupledProblem:
         self.load_dofs = dm.load_dofs()
         self.b = np.zeros(dm.n)
         self.last_kinematics: Kinematics | None = None
-        self.difference_rows = DifferenceRows(dm, layout, self.ks, self.K_blocks)
+        self.difference_rows = DifferenceRows(dm, layout, self.ks, self.K_local, part=self.part)
         self.state = IncrementalState(dm, self.contacts, law, self.L_exact, self.L, self._gather,
                                       self.difference_rows)
         self.n_jacobian = 0
@@ -143,6 +168,8 @@ class CoupledProblem:
     def _projection_triplets(self):
         return (self.projection.N_triplets, self.projection.M_triplets) if self.dofmap.coupled \
             else (Triplets.empty(), Triplets.empty())
+
+    K_blocks = property(_every_element_blocks, doc=_every_element_blocks.__doc__)
 
     @property
     def K_triplets(self) -> Triplets:
@@ -157,7 +184,8 @@ class CoupledProblem:
 
     def _build_storage(self):
         """L and the Jacobian in storage order (`matrices.SystemMatrices`)."""
-        parts = constraint_parts(self.dofmap, self.ks, self.K_triplets, self.G_ghost, *self._projection_triplets())
+        parts = constraint_parts(self.dofmap, self.ks, self.K_triplets, self.G_ghost, *self._projection_triplets()) \
+            if self.part is None else rank_constraint_parts(self.dofmap, self.layout, self.ks, self.K_local, self.part)
         self.matrices = m = SystemMatrices(self.dofmap, parts, self.contacts, self.Nc, self.comm)
         self.cjac, self.L_exact, self.Lop, self.L = m.cjac, m.L_exact, m.Lop, m.L
 
@@ -221,21 +249,9 @@ class CoupledProblem:
     def restore_base(self, state):
         self.state.restore(state)
 
-    # post-processing (`system.postprocess`)
-    def fe_force(self, D):
-        return postprocess.fe_force(self, D)
-
-    def contact_forces(self, x):
-        return postprocess.contact_forces(self, x)
-
-    def weighted_de_force(self, x):
-        return postprocess.weighted_de_force(self, x)
-
-    def projected_fe_force(self, x):
-        return postprocess.projected_fe_force(self, x)
-
-    def reduced_residual(self, x):
-        return postprocess.reduced_residual(self, x)
+    # post-processing (`system.postprocess`: each ``f(x)`` is ``postprocess.f(problem, x)``)
+    fe_force, contact_forces, weighted_de_force, projected_fe_force, reduced_residual = (
+        _post(k) for k in ("fe_force", "contact_forces", "weighted_de_force", "projected_fe_force", "reduced_residual"))
 
     # ------------------------------------------------------------------ PETSc objects
     def create_vec(self) -> PETSc.Vec:
