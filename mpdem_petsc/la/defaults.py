@@ -9,7 +9,8 @@ solve (role)              KSP         PC, one rank / several ranks          why
                                                                             Jacobian only (see below)
 ``explicit`` mass solve   preonly     lu natural / redundant lu             the augmented mass is constant:
                                                                             one factorization per run
-``projection`` M_D̂D̂       preonly     lu (COMM_SELF, PETSc's ordering)      small SPD block, every rank
+``projection`` M_D̂D̂       preonly /   lu (COMM_SELF, PETSc's ordering) /    SPD, banded, condition ≈ 3: a
+                          cg          bjacobi (an LU block a rank)          few CG steps, rows distributed
 ``reference``             preonly     lu natural (one rank only)            the extended-precision check
 ``axial`` (admissible)    preonly     lu natural; gmres + shifted lu when   the tension-capable axial
                                       the plain factorization fails         problem (COMM_SELF)
@@ -42,17 +43,20 @@ ROLES = {
     "static": ("preonly", "lu", "spike", True),
     "dynamic": ("preonly", "lu", "redundant", True),
     "explicit": ("preonly", "lu", "redundant", True),
-    "projection": ("preonly", "lu", "lu", False),
+    "projection": ("preonly", "lu", "bjacobi", False),
     "reference": ("preonly", "lu", None, True),
     "axial": ("preonly", "lu", "lu", True),
     "sharp": ("preonly", "lu", "lu", False),
 }
 
+#: role → KSP type on several ranks, where it is not the one of `ROLES`
+PARALLEL_KSP = {"projection": "cg"}
+
 
 def configure_direct(ksp: PETSc.KSP, role: str, mpisize: int = 1) -> PETSc.KSP:
     """Set the default KSP and PC of solve ``role`` (the table above) on ``ksp``."""
     ksp_type, serial, parallel, natural = ROLES[role]
-    ksp.setType(ksp_type)
+    ksp.setType(PARALLEL_KSP.get(role, ksp_type) if mpisize > 1 else ksp_type)
     pc = ksp.getPC()
     kind = serial if mpisize == 1 else parallel
     if kind is None:

@@ -117,7 +117,7 @@ class CoupledProblem:
         self.dofmap = dm = DofMap(layout, self.comm)
         self.Nc = max(dm.Np - 1, 0) if law is not None else 0
         self.ks = stiffness_scale(law, section, layout)
-        self.projection = L2Projection(layout, dm.fe_role, options_prefix=options_prefix + "proj_") \
+        self.projection = L2Projection(layout, dm.fe_role, options_prefix=options_prefix + "proj_", dofmap=dm) \
             if dm.coupled else None
         # operators (logical numbering)
         #: K_w element by element (dofs (Ne, 7), kw (Ne, 7, 7)); `K_triplets` as triplets

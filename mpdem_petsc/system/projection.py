@@ -18,7 +18,17 @@ The operators are built as triplets in `system.operators` (`interpolation_triple
 `projection_triplets`, `projection_normal_triplets`); this module owns the projection's PETSc
 objects (N and M assembled once, made again as triplets on demand).  The discrete L2
 projection (eq. 81, N_QD = 0) is D̂ = M⁻¹ N_QD̂ᵀ Q, M = N_QD̂ᵀ N_QD̂.  It is a
-KSP solve with M, factored once per scene; B_D̂Q = M⁻¹N_QD̂ᵀ is never formed.
+KSP solve with M, set up once per scene; B_D̂Q = M⁻¹N_QD̂ᵀ is never formed.
+
+One rank: N and M whole, M factored by LU (KSP preonly).  Several ranks (issue 22, per-rank
+step 6): N and M are MPIAIJ whose rows are distributed as the unknowns they belong to, N's
+rows over the owners of the particle dofs (``dm.owned_range("P")``), M's rows and every
+D̂-sized vector over the owners of the D̂ rows (``dm.owned_range("Z")``, the Z field's rows:
+one multiplier per D̂ dof, in the same order).  Each rank builds the triplets of its own rows
+only, from its own particles (`owned_projection_triplets`) and the B̂ elements that touch its
+D̂ rows (`owned_normal_triplets`), and M is solved by CG with block Jacobi, an LU of each
+rank's diagonal block of M (M is banded, SPD and well conditioned: a handful of iterations,
+independent of N; docs/design/decisions/assembly.md AS-13).
 """
 
 from __future__ import annotations
@@ -26,29 +36,190 @@ from __future__ import annotations
 import numpy as np
 from petsc4py import PETSc
 
-from mpdem_petsc.la.band import assemble_banded
+from mpdem_petsc.la.aij import csr_pattern
+from mpdem_petsc.la.band import assemble_banded, band_pattern
 from mpdem_petsc.la.defaults import configure_direct
 from mpdem_petsc.la.petsc import logged
-from mpdem_petsc.model.regions import FE_PRESCRIBED, Layout
+from mpdem_petsc.model.element import shape_u, shape_v
+from mpdem_petsc.model.regions import FE_PRESCRIBED, FREE_HAT, R_HAT, Layout
 from mpdem_petsc.system.dofmap import fe_dof_roles
 from mpdem_petsc.system.operators import (
+    _INTERP,
     Triplets,
     projection_normal_triplets,
     projection_triplets,
 )
 
-__all__ = ["L2Projection"]
+__all__ = ["L2Projection", "owned_projection_triplets", "owned_normal_triplets", "RTOL"]
+
+#: the relative tolerance of the distributed CG (preconditioned residual norm): the solution
+#: lands ~1e-16 from the LU's (measured in docs/design/per-rank.md §2; AS-13)
+RTOL = 1e-14
 
 
+# ---------------------------------------------------------------------- the rows of one rank
+def _hat_points(layout: Layout, i0: int, i1: int, k_hat: int):
+    """`operators.interpolation_points(layout, FREE_HAT, R_HAT)` restricted to the particles
+    i0 … i1 - 1 (the same floats: e by the same search, clipped to the B̂ elements 0 … k_hat - 1,
+    ξ = 2(x - x1)/h - 1).  None when there are none."""
+    i0, i1 = max(int(i0), 0), min(int(i1), layout.n_particles)
+    if k_hat <= 0 or i1 <= i0:
+        return None
+    pid = i0 + np.flatnonzero(layout.particle_role[i0:i1] == FREE_HAT)
+    if not pid.size:
+        return None
+    nodes = layout.nodes
+    x = layout.xp[pid]
+    e = np.clip(np.searchsorted(nodes, x, side="right") - 1, 0, k_hat - 1)
+    h = nodes[e + 1] - nodes[e]
+    xi = 2.0 * ((x - nodes[e]) / h) - 1.0
+    return pid, e, shape_u(xi), shape_v(xi)
+
+
+def _hat_elements(layout: Layout, nZ: int) -> int:
+    """k̂, the number of B̂ elements: they are elements 0 … k̂ - 1 and the D̂ dofs are FE dofs
+    0 … nZ - 1 (per-rank.md §3: nZ = 4k̂ + 3, or 4k̂ when the clamped node closes B̂), so the
+    compact D̂ index of an FE dof is the dof itself.  Checked at O(1) cost."""
+    k = nZ // 4
+    reg = layout.element_region
+    if k < 1 or reg[k - 1] != R_HAT or (k < reg.size and reg[k] == R_HAT) or nZ - 4 * k not in (0, 3):
+        raise RuntimeError("the distributed projection needs the B̂ elements first (docs/design/per-rank.md §3)")
+    return k
+
+
+def owned_projection_triplets(layout: Layout, rows: tuple[int, int], nZ: int) -> Triplets:
+    """The rows [a, b) of N_QD̂ (eq. 81; particle dofs 3i + c) as triplets, built from the
+    particles ⌊a/3⌋ … ⌈b/3⌉ - 1 only: the entries of `operators.projection_triplets` whose
+    row is in [a, b), in the same order, with the same values (compact D̂ columns)."""
+    a, b = rows
+    pts = _hat_points(layout, a // 3, -(-b // 3), _hat_elements(layout, nZ))
+    if pts is None or b <= a:
+        return Triplets.empty()
+    pid, e, Nu, Nv = pts
+    base = 4 * e
+    r, c, v = [], [], []
+    for comp, dofs, kind, col in _INTERP:
+        S = Nu if kind == "u" else Nv
+        for d, k in zip(dofs, col):
+            r.append(3 * pid + comp)
+            c.append(base + d)
+            v.append(S[:, k])
+    r, c, v = np.concatenate(r), np.concatenate(c), np.concatenate(v)
+    keep = (v != 0.0) & (c < nZ) & (r >= a) & (r < b)  # (c ≥ nZ: the clamped node, not D̂)
+    return Triplets(r[keep], c[keep], v[keep])
+
+
+def owned_normal_triplets(layout: Layout, rows: tuple[int, int], nZ: int) -> Triplets:
+    """The rows [a, b) of M = N_QD̂ᵀ N_QD̂ (compact D̂ index) as triplets, from the B̂ elements
+    holding a dof in [a, b) (a corner dof belongs to the elements on both sides of its node)
+    and the particles inside them: the entries of `operators.projection_normal_triplets` whose
+    row is in [a, b), each element's sums over the same particles in the same order."""
+    a, b = rows
+    k_hat = _hat_elements(layout, nZ)
+    if b <= a:
+        return Triplets.empty()
+    e0 = max(a // 4 - (a % 4 < 3), 0)
+    e1 = min((b - 1) // 4, k_hat - 1)
+    nodes, xp = layout.nodes, layout.xp
+    # the particles of elements e0 … e1 (two more each side: a centroid within the tolerance
+    # of a node, clipped into the first or last B̂ element, is still seen)
+    i0 = int(np.searchsorted(xp, nodes[e0], side="left")) - 2
+    i1 = int(np.searchsorted(xp, nodes[e1 + 1], side="right")) + 2
+    pts = _hat_points(layout, i0, i1, k_hat)
+    if pts is None:
+        return Triplets.empty()
+    _, e, Nu, Nv = pts
+    sel = (e >= e0) & (e <= e1)
+    e, Nu, Nv = e[sel], Nu[sel], Nv[sel]
+    if not e.size:
+        return Triplets.empty()
+    start = np.flatnonzero(np.concatenate([[True], e[1:] != e[:-1]]))
+    base = 4 * e[start]
+    r, c, v = [], [], []
+    for _, dofs, kind, col in _INTERP:
+        S = Nu if kind == "u" else Nv
+        for da, ka in zip(dofs, col):
+            for db, kb in zip(dofs, col):
+                r.append(base + da)
+                c.append(base + db)
+                v.append(np.add.reduceat(S[:, ka] * S[:, kb], start))
+    r, c, v = np.concatenate(r), np.concatenate(c), np.concatenate(v)
+    keep = (r >= a) & (r < b) & (c < nZ) & (v != 0.0)
+    return Triplets(r[keep], c[keep], v[keep])
+
+
+def _distributed_aij(t: Triplets, rows, cols, shape, comm) -> PETSc.Mat:
+    """The MPIAIJ of this rank's rows [rows) (triplets of global rows and columns; duplicates
+    summed as `la.band.assemble_banded` sums them: the same bits), columns owned as [cols)."""
+    (r0, r1), (c0, c1) = rows, cols
+    n = r1 - r0
+    r = np.asarray(t.rows, dtype=np.int64) - r0
+    c = np.asarray(t.cols, dtype=np.int64)
+    v = np.asarray(t.vals, dtype=float)
+    got = None
+    if r.size:
+        ref = np.full(n, np.iinfo(np.int64).max, dtype=np.int64)
+        np.minimum.at(ref, r, c)
+        ref[ref == np.iinfo(np.int64).max] = 0
+        got = band_pattern([(r, c)], n, values=v, ref=ref)
+    pat = got[0] if got is not None else csr_pattern([(r, c)], n, row0=r0, values=v)
+    vals = pat.summed if pat.summed is not None else np.zeros(0)
+    A = PETSc.Mat().createAIJWithArrays(((n, shape[0]), (c1 - c0, shape[1])), (pat.indptr, pat.indices, vals),
+                                        comm=comm)
+    A.assemble()
+    return A
+
+
+def _default_sub_lu(ksp: PETSc.KSP, prefix: str):
+    """Block Jacobi's blocks by LU (PETSc's default is ILU) unless ``-<prefix>sub_pc_type`` says
+    otherwise; the blocks' options are read again once the type is set."""
+    pc = ksp.getPC()
+    if pc.getType() != PETSc.PC.Type.BJACOBI or PETSc.Options().hasName(prefix + "sub_pc_type"):
+        return
+    for sub in pc.getBJacobiSubKSP():
+        sub.getPC().setType(PETSc.PC.Type.LU)
+        sub.setFromOptions()
+
+
+# ---------------------------------------------------------------------- the projection
 class L2Projection:
-    """D̂ = M⁻¹ N_QD̂ᵀ Q (eq. 81) with M = N_QD̂ᵀ N_QD̂ factored once by a KSP.
+    """D̂ = M⁻¹ N_QD̂ᵀ Q (eq. 81) with M = N_QD̂ᵀ N_QD̂, solved by a KSP set up once.
 
     ``N`` acts between the full particle dof space (3 Np) and the compact space of the
-    prescribed FE dofs ``hat_dofs``.  The KSP has options prefix ``proj_`` (default LU).
+    prescribed FE dofs ``hat_dofs``.  The KSP has options prefix ``proj_`` (default: LU on one
+    rank; CG with block Jacobi, LU blocks, on several: module docstring).  ``project`` and
+    ``apply_BT`` take and return whole numpy vectors on every rank; ``project_vec`` and
+    ``apply_BT_vec`` take and return Vecs of the distributed layout (Q: N's rows, the owned
+    particle dofs; D̂: M's rows, the owned D̂ dofs).
     """
 
-    def __init__(self, layout: Layout, fe_role=None, options_prefix: str = "proj_"):
+    def __init__(self, layout: Layout, fe_role=None, options_prefix: str = "proj_", dofmap=None):
         self.layout = layout
+        comm = dofmap.comm if dofmap is not None else PETSc.COMM_SELF
+        self.distributed = comm.getSize() > 1
+        self._cache = {}
+        if self.distributed:
+            self._init_distributed(dofmap, comm)
+        else:
+            self._init_serial(fe_role)
+        self.ksp = PETSc.KSP().create(comm=comm if self.distributed else PETSc.COMM_SELF)
+        self.ksp.setOperators(self.M)
+        configure_direct(self.ksp, "projection", comm.getSize())
+        if self.distributed:
+            self.ksp.setTolerances(rtol=RTOL)
+        self.ksp.setOptionsPrefix(options_prefix)
+        self.ksp.setFromOptions()
+        with logged("mpdemProjFactor"):
+            self.ksp.setUp()  # factor once per scene
+            if self.distributed:
+                _default_sub_lu(self.ksp, options_prefix)
+                self.ksp.setUpOnBlocks()
+        self._rhs = self.M.createVecLeft()
+        self._sol = self.M.createVecRight()
+        self._q = self.N.createVecLeft()
+
+    def _init_serial(self, fe_role):
+        layout = self.layout
         fe_role = fe_dof_roles(layout) if fe_role is None else fe_role
         self.hat_dofs = np.nonzero(fe_role == FE_PRESCRIBED)[0]
         n_fe = fe_role.size
@@ -57,53 +228,84 @@ class L2Projection:
         nP = 3 * layout.n_particles
         nH = self.hat_dofs.size
         self.shape = (nP, nH)
-        self._cache = {}
+        self.rows_P, self.rows_Z = (0, nP), (0, nH)
         self._cache = {"N": self.N_triplets, "M": self.M_triplets}  # until `forget_triplets`
         self._Nop = assemble_banded(self.N_triplets, self.shape)
         self.N = self._Nop.mat
         self._Mop = assemble_banded(self.M_triplets, (nH, nH))
         self.M = self._Mop.mat
-        self.ksp = PETSc.KSP().create(comm=PETSc.COMM_SELF)
-        self.ksp.setOperators(self.M)
-        configure_direct(self.ksp, "projection")
-        self.ksp.setOptionsPrefix(options_prefix)
-        self.ksp.setFromOptions()
-        with logged("mpdemProjFactor"):
-            self.ksp.setUp()  # factor once per scene
-        self._rhs = self.M.createVecLeft()
-        self._sol = self.M.createVecRight()
-        self._q = self.N.createVecLeft()
+
+    def _init_distributed(self, dm, comm):
+        """N's rows over the particle dofs' owners, M's over the D̂ rows' owners (module docstring)."""
+        self._dm = dm
+        self.shape = (dm.nP, dm.nZ)
+        #: the owned rows of N (particle dofs) and of M (compact D̂ index = Z field index)
+        self.rows_P, self.rows_Z = dm.owned_range("P"), dm.owned_range("Z")
+        N = owned_projection_triplets(self.layout, self.rows_P, dm.nZ)
+        self.N = _distributed_aij(N, self.rows_P, self.rows_Z, self.shape, comm)
+        del N
+        M = owned_normal_triplets(self.layout, self.rows_Z, dm.nZ)
+        self.M = _distributed_aij(M, self.rows_Z, self.rows_Z, (dm.nZ, dm.nZ), comm)
 
     @property
     def N_triplets(self) -> Triplets:
-        """N_QD̂ as triplets (`system.operators.projection_triplets`; made again on each use once
-        `forget_triplets` is called)."""
-        return self._cache.get("N") or projection_triplets(self.layout, self.zidx)  # drops clamped columns
+        """N_QD̂ as triplets, all rows (`system.operators.projection_triplets`; made again on each
+        use once `forget_triplets` is called, and always on several ranks)."""
+        zidx = self.zidx if not self.distributed else self._dm.zidx
+        return self._cache.get("N") or projection_triplets(self.layout, zidx)  # drops clamped columns
 
     @property
     def M_triplets(self) -> Triplets:
-        """M as triplets (`system.operators.projection_normal_triplets`; as `N_triplets`)."""
-        return self._cache.get("M") or projection_normal_triplets(self.layout, self.zidx)
+        """M as triplets, all rows (`system.operators.projection_normal_triplets`; as `N_triplets`)."""
+        zidx = self.zidx if not self.distributed else self._dm.zidx
+        return self._cache.get("M") or projection_normal_triplets(self.layout, zidx)
 
     def forget_triplets(self):
         """Keep no triplets (the problem's set-up is done with them): N and M stay assembled."""
         self._cache = {}
 
-    def project(self, q):
-        """D̂ (compact, ordered as ``hat_dofs``) from the particle dofs q (3 Np)."""
-        self._q.setArray(q)
-        self.N.multTranspose(self._q, self._rhs)
-        self.ksp.solve(self._rhs, self._sol)
+    # ------------------------------------------------------------------ distributed layout
+    def project_vec(self, Q: PETSc.Vec, out: PETSc.Vec | None = None) -> PETSc.Vec:
+        """D̂ = M⁻¹ N_QD̂ᵀ Q (eq. 81) for Q in N's row layout (the owned particle dofs); the
+        result in M's layout (the owned D̂ rows), into ``out`` (a new Vec when None)."""
+        out = self.M.createVecRight() if out is None else out
+        self.N.multTranspose(Q, self._rhs)
+        self.ksp.solve(self._rhs, out)
         self._check()
-        return self._sol.getArray().copy()
+        return out
+
+    def apply_BT_vec(self, G: PETSc.Vec, out: PETSc.Vec | None = None) -> PETSc.Vec:
+        """B_D̂Qᵀ G = N_QD̂ M⁻¹ G for G in M's layout; the particle forces in N's row layout."""
+        out = self.N.createVecLeft() if out is None else out
+        self.ksp.solve(G, self._sol)
+        self._check()
+        self.N.mult(self._sol, out)
+        return out
+
+    # ------------------------------------------------------------------ whole vectors
+    def project(self, q):
+        """D̂ (compact, ordered as ``hat_dofs``) from the particle dofs q (3 Np), on every rank."""
+        a, b = self.rows_P
+        self._q.setArray(np.asarray(q)[a:b])
+        return self._whole(self.project_vec(self._q, self._sol))
 
     def apply_BT(self, g):
-        """B_D̂Qᵀ g = N_QD̂ M⁻¹ g: the particle forces of a force g on the prescribed nodes."""
-        self._rhs.setArray(g)
-        self.ksp.solve(self._rhs, self._sol)
-        self._check()
-        self.N.mult(self._sol, self._q)
-        return self._q.getArray().copy()
+        """B_D̂Qᵀ g = N_QD̂ M⁻¹ g: the particle forces (3 Np, on every rank) of a force g on the
+        prescribed nodes."""
+        a, b = self.rows_Z
+        self._rhs.setArray(np.asarray(g)[a:b])
+        return self._whole(self.apply_BT_vec(self._rhs, self._q))
+
+    def _whole(self, X: PETSc.Vec) -> np.ndarray:
+        """The whole of a distributed Vec on every rank (a copy)."""
+        if not self.distributed:
+            return X.getArray().copy()
+        sc, full = PETSc.Scatter.toAll(X)
+        sc.scatter(X, full, addv=PETSc.InsertMode.INSERT_VALUES, mode=PETSc.ScatterMode.FORWARD)
+        out = full.getArray().copy()
+        sc.destroy()
+        full.destroy()
+        return out
 
     def _check(self):
         reason = self.ksp.getConvergedReason()
