@@ -28,7 +28,7 @@ one multiplier per D̂ dof, in the same order).  Each rank builds the triplets o
 only, from its own particles (`owned_projection_triplets`) and the B̂ elements that touch its
 D̂ rows (`owned_normal_triplets`), and M is solved by CG with block Jacobi, an LU of each
 rank's diagonal block of M (M is banded, SPD and well conditioned: a handful of iterations,
-independent of N; docs/design/decisions/assembly.md AS-13).
+independent of N; docs/design/decisions/assembly.md AS-17).
 """
 
 from __future__ import annotations
@@ -53,7 +53,7 @@ from mpdem_petsc.system.operators import (
 __all__ = ["L2Projection", "owned_projection_triplets", "owned_normal_triplets", "RTOL"]
 
 #: the relative tolerance of the distributed CG (preconditioned residual norm): the solution
-#: lands ~1e-16 from the LU's (measured in docs/design/per-rank.md §2; AS-13)
+#: lands ~1e-16 from the LU's (measured in docs/design/per-rank.md §2; AS-17)
 RTOL = 1e-14
 
 
