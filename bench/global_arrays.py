@@ -132,9 +132,10 @@ def global_counts(pb) -> dict:
     c = {"Np": dm.Np, "Nc": pb.Nc, "Ne": dm.Ne, "Ne+1": dm.Ne + 1, "nP=3Np": dm.nP, "nD": dm.nD, "nZ": dm.nZ,
          "n": dm.n, "T (contact entries)": int(pb.contact_map.row.size), "6Nc": 6 * pb.Nc, "2Ne+1": 2 * dm.Ne + 1,
          "Np+1": dm.Np + 1, "nP+nD (a frame)": dm.nP + dm.nD}
-    if pb.projection is not None:
-        c["nnz N_QD (projection)"] = int(pb.projection._Nop.values.size)
-        c["nnz M (projection)"] = int(pb.projection._Mop.values.size)
+    if pb.projection is not None:  # (several ranks: N and M are distributed, no _Nop: the global count)
+        nnz = lambda A: pb.comm.tompi4py().allreduce(int(A.getValuesCSR()[1].size))  # noqa: E731
+        c["nnz N_QD (projection)"] = nnz(pb.projection.N) if getattr(pb.projection, "distributed", False) else int(pb.projection._Nop.values.size)
+        c["nnz M (projection)"] = nnz(pb.projection.M) if getattr(pb.projection, "distributed", False) else int(pb.projection._Mop.values.size)
     return {k: v for k, v in c.items() if v > 64}
 
 

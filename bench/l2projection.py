@@ -9,7 +9,11 @@ problem builds them; then, per rank, `system.projection.L2Projection` alone is m
 * set-up: the wall time of the constructor (N, M assembled, the KSP set up: M's LU, or the
   block Jacobi LU blocks), without tracemalloc;
 * numpy memory of the set-up: tracemalloc's peak above the constructor's entry and what it
-  keeps (a second construction, traced);
+  keeps once `forget_triplets` has dropped the cached triplets, as the problem does after
+  building L (a second construction, traced).  On several ranks L's set-up still makes the
+  whole triplets of N and M once, on demand (`N_triplets`, `M_triplets`: step 5 of
+  docs/design/per-rank.md replaces that): a transient of the problem's set-up outside this
+  count (before, the constructor made them);
 * PETSc memory: 12 bytes a stored nonzero (8 value + 4 column index) plus 4 bytes a row, of
   N, M and every LU factor the rank holds (PETSc does not track the bytes itself in this
   build; a serial AIJ made on numpy arrays is counted as numpy memory);
@@ -54,7 +58,9 @@ def build(lay, dm):
     from mpdem_petsc.system.projection import L2Projection
 
     kw = {"dofmap": dm} if "dofmap" in inspect.signature(L2Projection).parameters else {}
-    return L2Projection(lay, dm.fe_role, options_prefix="proj_", **kw)
+    proj = L2Projection(lay, dm.fe_role, options_prefix="proj_", **kw)
+    proj.forget_triplets()  # as the problem does once its L is built
+    return proj
 
 
 def main(N: int, calls: int):
