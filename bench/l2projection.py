@@ -1,7 +1,8 @@
 """The L2 projection's per-rank memory and time (issue 22, per-rank step 6; bench/PARALLEL.md part s).
 
     mpiexec -n 2 python bench/l2projection.py N CALLS [PETSc options]   # one JSON line (rank 0)
-    python bench/l2projection.py sitting N REPS BEFORE_TREE AFTER_TREE   # interleaved, a table
+    python bench/l2projection.py sitting N REPS BEFORE_TREE AFTER_TREE   # interleaved: RAW line + table
+    python bench/l2projection.py table FILE ...     # the tables of saved RAW lines (bench/l2projection.json)
 
 Full overlap, N particles, (N - 1)/5 elements.  The layout and the dof map are built as the
 problem builds them; then, per rank, `system.projection.L2Projection` alone is measured:
@@ -121,10 +122,9 @@ def per_rank_MB(row) -> float:
     return row["numpy_kept_MB"] + sum(row["petsc_MB"].values())
 
 
-def sitting(N: int, reps: int, before: str, after: str, ranks: int = 2, calls: int = 7):
+def sitting(N: int, reps: int, before: str, after: str, ranks: int = 2, calls: int = 7) -> dict:
     """``reps`` interleaved launches of each tree (PYTHONPATH ``before``, ``after``) in one
-    sitting; prints the raw rows (JSON) and a markdown table: medians over the launches of
-    the worst rank, and after/before."""
+    sitting: the raw rows of every launch, printed as one JSON line (``RAW ...``) and returned."""
     import os
     import subprocess
 
@@ -137,30 +137,63 @@ def sitting(N: int, reps: int, before: str, after: str, ranks: int = 2, calls: i
             p = subprocess.run(["mpiexec", "-n", str(ranks), sys.executable, __file__, str(N), str(calls)],
                                env=dict(env, PYTHONPATH=tree), capture_output=True, text=True, check=True)
             got[name].append(json.loads(next(ln for ln in p.stdout.splitlines() if ln.startswith("JSON "))[5:]))
-    load1 = os.getloadavg()
-    print("RAW " + json.dumps({"N": N, "ranks": ranks, "load": [load0, load1], **got}))
+    raw = {"N": N, "ranks": ranks, "load": [load0, os.getloadavg()], **got}
+    print("RAW " + json.dumps(raw), flush=True)
+    return raw
+
+
+def medians(raw) -> dict:
+    """Per tree, the median over the launches of the worst rank's figure."""
     med = {}
-    for name, runs in got.items():
-        worst = lambda key: float(np.median([max(r[key] for r in run["rows"]) for run in runs]))  # noqa: E731
-        med[name] = {k: worst(k) for k in KEYS}
-        med[name]["MB"] = float(np.median([max(per_rank_MB(r) for r in run["rows"]) for run in runs]))
-        med[name]["peak"] = float(np.median([max(r["numpy_peak_MB"] for r in run["rows"]) for run in runs]))
+    for name in ("before", "after"):
+        runs = raw[name]
+
+        def worst(f):
+            return float(np.median([max(f(r) for r in run["rows"]) for run in runs]))
+
+        med[name] = {k: worst(lambda r, k=k: r[k]) for k in KEYS}
+        med[name]["MB"] = worst(per_rank_MB)
+        med[name]["peak"] = worst(lambda r: r["numpy_peak_MB"])
+        for part in ("N", "M", "LU factors"):
+            med[name][part] = worst(lambda r, part=part: r["petsc_MB"][part])
+        med[name]["numpy"] = worst(lambda r: r["numpy_kept_MB"])
         med[name]["solver"] = runs[0]["rows"][0]["solver"]
         med[name]["its"] = runs[0]["rows"][0]["iterations"]
-    print(f"| N = {N}, {ranks} ranks | before ({med['before']['solver']}) | after ({med['after']['solver']}, "
-          f"{med['after']['its']} its) | after / before |")
-    print("|---|---:|---:|---:|")
-    rows = [("held per rank [MB] (numpy kept + PETSc)", "MB", 1.0, "{:.2f}"),
-            ("set-up numpy peak per rank [MB]", "peak", 1.0, "{:.1f}")]
-    rows += [(f"{k.replace('_cpu_s', ' CPU').replace('_s', ' wall')} [ms]", k, 1e3, "{:.2f}") for k in KEYS]
+    return med
+
+
+def table(raw) -> list[str]:
+    """The markdown table of one sitting (medians, after / before)."""
+    med = medians(raw)
+    b, a = med["before"], med["after"]
+    out = [f"| {raw['N']} particles, {raw['ranks']} ranks | before ({b['solver']}) | "
+           f"after ({a['solver']}, {a['its']} iterations) | after / before |", "|---|---:|---:|---:|"]
+    rows = [("**held per rank** [MB]: numpy kept + PETSc", "MB", 1.0, "{:.2f}"),
+            ("  numpy kept (N, M on numpy arrays; index maps) [MB]", "numpy", 1.0, "{:.2f}"),
+            ("  PETSc N / M (MPIAIJ copies) [MB]", None, 1.0, None),
+            ("  LU factor(s) of M [MB]", "LU factors", 1.0, "{:.2f}"),
+            ("set-up: numpy peak per rank [MB]", "peak", 1.0, "{:.1f}")]
+    rows += [(f"{k.replace('_cpu_s', ', CPU').replace('_s', ', wall').replace('setup', 'set-up')} [ms]", k, 1e3,
+              "{:.1f}" if k.startswith("setup") else "{:.2f}") for k in KEYS]
     for label, k, f, fmt in rows:
-        b, a = med["before"][k] * f, med["after"][k] * f
-        print(f"| {label} | {fmt.format(b)} | {fmt.format(a)} | {a / b:.2f} |")
-    print(f"(load average at the start / end: {load0[0]:.1f} / {load1[0]:.1f})")
+        if k is None:
+            out.append(f"| {label} | {b['N']:.2f} / {b['M']:.2f} | {a['N']:.2f} / {a['M']:.2f} | |")
+            continue
+        x, y = b[k] * f, a[k] * f
+        out.append(f"| {label} | {fmt.format(x)} | {fmt.format(y)} | {y / x:.2f} |" if x else
+                   f"| {label} | {fmt.format(x)} | {fmt.format(y)} | |")
+    lo, hi = raw["load"]
+    out.append(f"| (load average of the machine, start / end) | | | {lo[0]:.1f} / {hi[0]:.1f} |")
+    return out
 
 
 if __name__ == "__main__":
     if sys.argv[1] == "sitting":
-        sitting(int(float(sys.argv[2])), int(sys.argv[3]), sys.argv[4], sys.argv[5])
+        print("\n".join(table(sitting(int(float(sys.argv[2])), int(sys.argv[3]), sys.argv[4], sys.argv[5]))))
+    elif sys.argv[1] == "table":
+        for path in sys.argv[2:]:
+            for line in open(path):  # RAW lines of a sitting's output, or bench/l2projection.json's lines
+                if line.strip():
+                    print("\n".join(table(json.loads(line.removeprefix("RAW ")))) + "\n")
     else:
         main(int(float(sys.argv[1])), int(sys.argv[2]))
