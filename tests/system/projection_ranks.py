@@ -85,6 +85,9 @@ def main():
         r["owned_P"], r["owned_Z"] = [pa, pb_], [za, zb]
         r["N_local"] = [list(proj.N.getLocalSize()), list(proj.N.getSize())]
         r["M_local"] = [list(proj.M.getLocalSize()), list(proj.M.getSize())]
+        # the projection's own arrays (the layout and the dof map are their steps' holders)
+        r["arrays"] = {k: list(v.shape) for k, v in vars(proj).items() if isinstance(v, np.ndarray)}
+        r["vec_local"] = [proj._q.getLocalSize(), proj._rhs.getLocalSize(), proj._sol.getLocalSize()]
         r["N_rows_equal"] = rows_equal(proj.N, ser.N, proj.rows_P)
         r["M_rows_equal"] = rows_equal(proj.M, ser.M, proj.rows_Z)
         pc = proj.ksp.getPC()

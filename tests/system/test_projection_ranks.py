@@ -66,6 +66,8 @@ def test_each_rank_holds_its_own_rows_only(report):
             assert r["N_local"] == [[pb - pa, zb - za], [nP, nZ]], name
             assert r["M_local"] == [[zb - za, zb - za], [nZ, nZ]], name
             assert r["N_rows_equal"] and r["M_rows_equal"], name
+            assert r["arrays"] == {}, name  # no index map of global length (serial: zidx, hat_dofs)
+            assert r["vec_local"] == [pb - pa, zb - za, zb - za], name
         if name == "full":  # D̂ spans the whole chain: every rank has a share, none the whole
             assert all(0 < r["M_local"][0][0] < nZ for r in ranks)
             assert all(r["N_local"][0][0] <= -(-nP // nr) + 2 for r in ranks)
