@@ -237,7 +237,6 @@ class L2Projection:
 
     def _init_distributed(self, dm, comm):
         """N's rows over the particle dofs' owners, M's over the D̂ rows' owners (module docstring)."""
-        self._dm = dm
         self.shape = (dm.nP, dm.nZ)
         #: the owned rows of N (particle dofs) and of M (compact D̂ index = Z field index)
         self.rows_P, self.rows_Z = dm.owned_range("P"), dm.owned_range("Z")
@@ -250,15 +249,18 @@ class L2Projection:
     @property
     def N_triplets(self) -> Triplets:
         """N_QD̂ as triplets, all rows (`system.operators.projection_triplets`; made again on each
-        use once `forget_triplets` is called, and always on several ranks)."""
-        zidx = self.zidx if not self.distributed else self._dm.zidx
-        return self._cache.get("N") or projection_triplets(self.layout, zidx)  # drops clamped columns
+        use once `forget_triplets` is called, and always on several ranks, where they are
+        `owned_projection_triplets` of all rows: the same arrays)."""
+        if self.distributed:
+            return owned_projection_triplets(self.layout, (0, self.shape[0]), self.shape[1])
+        return self._cache.get("N") or projection_triplets(self.layout, self.zidx)  # drops clamped columns
 
     @property
     def M_triplets(self) -> Triplets:
         """M as triplets, all rows (`system.operators.projection_normal_triplets`; as `N_triplets`)."""
-        zidx = self.zidx if not self.distributed else self._dm.zidx
-        return self._cache.get("M") or projection_normal_triplets(self.layout, zidx)
+        if self.distributed:
+            return owned_normal_triplets(self.layout, (0, self.shape[1]), self.shape[1])
+        return self._cache.get("M") or projection_normal_triplets(self.layout, self.zidx)
 
     def forget_triplets(self):
         """Keep no triplets (the problem's set-up is done with them): N and M stay assembled."""
