@@ -50,7 +50,7 @@ from mpdem_petsc.system.operators import (
     projection_triplets,
 )
 
-__all__ = ["L2Projection", "owned_projection_triplets", "owned_normal_triplets", "RTOL"]
+__all__ = ["L2Projection", "owned_projection_triplets", "owned_normal_triplets", "owned_projection_columns", "RTOL"]
 
 #: the relative tolerance of the distributed CG (preconditioned residual norm): the solution
 #: lands ~1e-16 from the LU's (measured in docs/design/per-rank.md §2; AS-17)
@@ -87,15 +87,9 @@ def _hat_elements(layout: Layout, nZ: int) -> int:
     return k
 
 
-def owned_projection_triplets(layout: Layout, rows: tuple[int, int], nZ: int) -> Triplets:
-    """The rows [a, b) of N_QD̂ (eq. 81; particle dofs 3i + c) as triplets, built from the
-    particles ⌊a/3⌋ … ⌈b/3⌉ - 1 only: the entries of `operators.projection_triplets` whose
-    row is in [a, b), in the same order, with the same values (compact D̂ columns)."""
-    a, b = rows
-    pts = _hat_points(layout, a // 3, -(-b // 3), _hat_elements(layout, nZ))
-    if pts is None or b <= a:
-        return Triplets.empty()
-    pid, e, Nu, Nv = pts
+def _rows_of(pid, e, Nu, Nv) -> Triplets:
+    """The interpolation rows of these particles (`operators.interpolation_triplets`' loop:
+    component, element dof, shape function), FE dof columns, nothing dropped."""
     base = 4 * e
     r, c, v = [], [], []
     for comp, dofs, kind, col in _INTERP:
@@ -104,35 +98,49 @@ def owned_projection_triplets(layout: Layout, rows: tuple[int, int], nZ: int) ->
             r.append(3 * pid + comp)
             c.append(base + d)
             v.append(S[:, k])
-    r, c, v = np.concatenate(r), np.concatenate(c), np.concatenate(v)
+    return Triplets(np.concatenate(r), np.concatenate(c), np.concatenate(v))
+
+
+def owned_projection_triplets(layout: Layout, rows: tuple[int, int], nZ: int) -> Triplets:
+    """The rows [a, b) of N_QD̂ (eq. 81; particle dofs 3i + c) as triplets, built from the
+    particles ⌊a/3⌋ … ⌈b/3⌉ - 1 only: the entries of `operators.projection_triplets` whose
+    row is in [a, b), in the same order, with the same values (compact D̂ columns)."""
+    a, b = rows
+    pts = _hat_points(layout, a // 3, -(-b // 3), _hat_elements(layout, nZ)) if b > a else None
+    if pts is None:
+        return Triplets.empty()
+    r, c, v = _rows_of(*pts)
     keep = (v != 0.0) & (c < nZ) & (r >= a) & (r < b)  # (c ≥ nZ: the clamped node, not D̂)
     return Triplets(r[keep], c[keep], v[keep])
 
 
-def owned_normal_triplets(layout: Layout, rows: tuple[int, int], nZ: int) -> Triplets:
-    """The rows [a, b) of M = N_QD̂ᵀ N_QD̂ (compact D̂ index) as triplets, from the B̂ elements
-    holding a dof in [a, b) (a corner dof belongs to the elements on both sides of its node)
-    and the particles inside them: the entries of `operators.projection_normal_triplets` whose
-    row is in [a, b), each element's sums over the same particles in the same order."""
-    a, b = rows
-    k_hat = _hat_elements(layout, nZ)
-    if b <= a:
-        return Triplets.empty()
+def _element_points(layout: Layout, a: int, b: int, k_hat: int):
+    """`_hat_points` of the particles inside the B̂ elements that hold a D̂ dof in [a, b) (a
+    corner dof belongs to the elements on both sides of its node), in order.  None if none."""
     e0 = max(a // 4 - (a % 4 < 3), 0)
     e1 = min((b - 1) // 4, k_hat - 1)
     nodes, xp = layout.nodes, layout.xp
-    # the particles of elements e0 … e1 (two more each side: a centroid within the tolerance
-    # of a node, clipped into the first or last B̂ element, is still seen)
+    # two more particles each side: a centroid within the tolerance of a node, clipped into
+    # the first or last B̂ element, is still seen
     i0 = int(np.searchsorted(xp, nodes[e0], side="left")) - 2
     i1 = int(np.searchsorted(xp, nodes[e1 + 1], side="right")) + 2
     pts = _hat_points(layout, i0, i1, k_hat)
     if pts is None:
+        return None
+    sel = (pts[1] >= e0) & (pts[1] <= e1)
+    return None if not sel.any() else tuple(x[sel] for x in pts)
+
+
+def owned_normal_triplets(layout: Layout, rows: tuple[int, int], nZ: int) -> Triplets:
+    """The rows [a, b) of M = N_QD̂ᵀ N_QD̂ (compact D̂ index) as triplets, from the B̂ elements
+    holding a dof in [a, b) and the particles inside them: the entries of
+    `operators.projection_normal_triplets` whose row is in [a, b), each element's sums over
+    the same particles in the same order."""
+    a, b = rows
+    pts = _element_points(layout, a, b, _hat_elements(layout, nZ)) if b > a else None
+    if pts is None:
         return Triplets.empty()
     _, e, Nu, Nv = pts
-    sel = (e >= e0) & (e <= e1)
-    e, Nu, Nv = e[sel], Nu[sel], Nv[sel]
-    if not e.size:
-        return Triplets.empty()
     start = np.flatnonzero(np.concatenate([[True], e[1:] != e[:-1]]))
     base = 4 * e[start]
     r, c, v = [], [], []
@@ -146,6 +154,20 @@ def owned_normal_triplets(layout: Layout, rows: tuple[int, int], nZ: int) -> Tri
     r, c, v = np.concatenate(r), np.concatenate(c), np.concatenate(v)
     keep = (r >= a) & (r < b) & (c < nZ) & (v != 0.0)
     return Triplets(r[keep], c[keep], v[keep])
+
+
+def owned_projection_columns(layout: Layout, cols: tuple[int, int], nZ: int) -> Triplets:
+    """The entries of N_QD̂ whose column (compact D̂ index) is in [a, b): what the D̂ rows
+    k_s(M D̂ - N_QD̂ᵀ P) of eq. 81 read of N (`operators.projection_rows`), from the particles of
+    the B̂ elements holding those dofs: `operators.projection_triplets`' entries of those
+    columns, in the same order."""
+    a, b = cols
+    pts = _element_points(layout, a, b, _hat_elements(layout, nZ)) if b > a else None
+    if pts is None:
+        return Triplets.empty()
+    t = _rows_of(*pts)
+    keep = (t.vals != 0.0) & (t.cols >= a) & (t.cols < b)
+    return Triplets(t.rows[keep], t.cols[keep], t.vals[keep])
 
 
 def _distributed_aij(t: Triplets, rows, cols, shape, comm) -> PETSc.Mat:

@@ -1,5 +1,5 @@
-"""The per-rank builders of the projection's rows (issue 22, per-rank step 6) against the
-operators' builders of all rows (`system.operators.projection_triplets`,
+"""The per-rank builders of the projection's rows and columns (issue 22, per-rank step 6)
+against the operators' builders of all rows (`system.operators.projection_triplets`,
 `projection_normal_triplets`): over all rows the same arrays, bit for bit; over a split of
 the rows (emulated ranks) exactly the global triplets of those rows, in the same order."""
 
@@ -11,7 +11,7 @@ from mpdem_petsc.scene.resolve import resolve
 from mpdem_petsc.scene.runs import build_runs
 from mpdem_petsc.system.dofmap import fe_dof_roles
 from mpdem_petsc.system.operators import projection_normal_triplets, projection_triplets
-from mpdem_petsc.system.projection import owned_normal_triplets, owned_projection_triplets
+from mpdem_petsc.system.projection import owned_normal_triplets, owned_projection_columns, owned_projection_triplets
 
 SCENES = [("full", dict(particles=1001, elements=200)), ("full", dict(particles=1000, elements=37)),
           ("partial", dict(particles=61)), ("window", dict(total_particles=401, overlap_elements=6)),
@@ -33,8 +33,9 @@ def same(a, b):
     return all(np.array_equal(x, y) and x.dtype == y.dtype for x, y in zip(a, b))
 
 
-def rows_of(t, a, b):
-    keep = (t.rows >= a) & (t.rows < b)
+def rows_of(t, a, b, by="rows"):
+    key = getattr(t, by)
+    keep = (key >= a) & (key < b)
     return tuple(x[keep] for x in t)
 
 
@@ -55,3 +56,5 @@ def test_owned_rows_are_the_global_rows(scene, kw):
             cuts = np.concatenate([[0], np.sort(rng.integers(0, n + 1, parts - 1)), [n]])
             for a, b in zip(cuts[:-1], cuts[1:]):
                 assert same(build(lay, (int(a), int(b)), nZ), rows_of(full, a, b)), (scene, parts, a, b)
+                if build is owned_normal_triplets:  # N's entries of these D̂ columns (the D̂ rows of L read them)
+                    assert same(owned_projection_columns(lay, (int(a), int(b)), nZ), rows_of(N, a, b, "cols"))
