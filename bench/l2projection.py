@@ -1,4 +1,4 @@
-"""The L2 projection's per-rank memory and time (issue 22, per-rank step 6; bench/PARALLEL.md part s).
+"""The L2 projection's per-rank memory and time (issue 22, per-rank step 6; bench/PARALLEL.md part t).
 
     mpiexec -n 2 python bench/l2projection.py N CALLS [PETSc options]   # one JSON line (rank 0)
     python bench/l2projection.py sitting N REPS BEFORE_TREE AFTER_TREE   # interleaved: RAW line + table
