@@ -140,7 +140,7 @@ class CoupledProblem:
         self.dofmap = dm = DofMap(layout, self.comm)
         self.Nc = max(dm.Np - 1, 0) if law is not None else 0
         self.ks = stiffness_scale(law, section, layout)
-        self.projection = L2Projection(layout, dm.fe_role, options_prefix=options_prefix + "proj_") \
+        self.projection = L2Projection(layout, dm.fe_role, options_prefix=options_prefix + "proj_", dofmap=dm) \
             if dm.coupled else None
         # operators (logical numbering); `part`: the particles and elements whose rows this rank
         # builds (`system.operators.rank_part`; None in serial: all); `K_local` their K_w blocks
