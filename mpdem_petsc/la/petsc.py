@@ -18,7 +18,7 @@ import numpy as np
 import petsc4py
 from petsc4py import PETSc
 
-__all__ = ["alpha2_params", "library", "logged", "petsc_message", "seqaij_arrays",
+__all__ = ["alpha2_params", "library", "logged", "petsc_message", "seqaij_arrays", "vec_to_all",
            "set_function_domain_error", "set_lag_jacobian", "set_velocity_verlet", "update_mpiaij"]
 
 _LIBRARY: list = []  # [CDLL or None] once opened
@@ -129,6 +129,19 @@ def seqaij_arrays(mat: PETSc.Mat, nnz: int | None):
     if nnz == 0:
         return ia, np.zeros(0, dtype=PETSc.IntType), np.zeros(0)
     return ia, np.ctypeslib.as_array(pj, shape=(nnz,)), np.ctypeslib.as_array(pa, shape=(nnz,))
+
+
+def vec_to_all(X: PETSc.Vec) -> np.ndarray:
+    """The whole of a Vec on every rank, a numpy copy (a `VecScatterCreateToAll` on more than
+    one rank).  Global length on every rank: only for the code not yet per rank."""
+    if X.getComm().getSize() == 1:
+        return X.getArray(readonly=True).copy()
+    sc, full = PETSc.Scatter.toAll(X)
+    sc.scatter(X, full, addv=PETSc.InsertMode.INSERT_VALUES, mode=PETSc.ScatterMode.FORWARD)
+    out = full.getArray().copy()
+    sc.destroy()
+    full.destroy()
+    return out
 
 
 def petsc_message(exc) -> str:

@@ -28,6 +28,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from mpdem_petsc.errors import ModelError
+from mpdem_petsc.la.petsc import vec_to_all
 from mpdem_petsc.model.regions import FE_FREE, FE_PRESCRIBED, FREE_DE, FREE_HAT, R_HAT, Layout
 from mpdem_petsc.system.rankmap import RankMap, split_ownership
 
@@ -299,14 +300,7 @@ class DofMap:
 
     def gather_all(self, X: PETSc.Vec) -> np.ndarray:
         """The whole of X (storage order) on every rank."""
-        if self.comm.getSize() == 1:
-            return X.getArray(readonly=True).copy()
-        sc, full = PETSc.Scatter.toAll(X)
-        sc.scatter(X, full, addv=PETSc.InsertMode.INSERT_VALUES, mode=PETSc.ScatterMode.FORWARD)
-        out = full.getArray().copy()
-        sc.destroy()
-        full.destroy()
-        return out
+        return vec_to_all(X)
 
     # ------------------------------------------------------------------ fieldsplit
     def field_is(self) -> dict:

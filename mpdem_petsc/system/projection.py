@@ -39,7 +39,7 @@ from petsc4py import PETSc
 from mpdem_petsc.la.aij import csr_pattern
 from mpdem_petsc.la.band import assemble_banded, band_pattern
 from mpdem_petsc.la.defaults import configure_direct
-from mpdem_petsc.la.petsc import logged
+from mpdem_petsc.la.petsc import logged, vec_to_all
 from mpdem_petsc.model.element import shape_u, shape_v
 from mpdem_petsc.model.regions import FE_PRESCRIBED, FREE_HAT, R_HAT, Layout
 from mpdem_petsc.system.dofmap import fe_dof_roles
@@ -322,14 +322,7 @@ class L2Projection:
 
     def _whole(self, X: PETSc.Vec) -> np.ndarray:
         """The whole of a distributed Vec on every rank (a copy)."""
-        if not self.distributed:
-            return X.getArray().copy()
-        sc, full = PETSc.Scatter.toAll(X)
-        sc.scatter(X, full, addv=PETSc.InsertMode.INSERT_VALUES, mode=PETSc.ScatterMode.FORWARD)
-        out = full.getArray().copy()
-        sc.destroy()
-        full.destroy()
-        return out
+        return X.getArray().copy() if not self.distributed else vec_to_all(X)
 
     def _check(self):
         reason = self.ksp.getConvergedReason()
