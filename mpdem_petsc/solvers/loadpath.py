@@ -3,12 +3,14 @@ stepper (`mpdem_petsc.static.continuation`), by a dynamic run's static preload, 
 calibration and by the results writer.
 
 * `load_path`: Fx first in ``steps`` increments, then Fy (and M) with Fx held.
-* `StepRecord`: one accepted load step (load, state, Newton iterations, reason, residual).
+* `StepRecord`: one accepted load step (load, state on the rank's owned rows, Newton iterations,
+  reason, residual).
 * `SolveResult`: the steps of a path, whether it completed, and the error that stopped it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -19,7 +21,7 @@ __all__ = ["SolveResult", "StepRecord", "load_path"]
 @dataclass
 class StepRecord:
     load: np.ndarray
-    x: np.ndarray
+    rows: np.ndarray  # the state on this rank's owned rows (storage order)
     iterations: int
     reason: int
     residual: float
@@ -27,6 +29,14 @@ class StepRecord:
     seconds: float
     note: str = ""  # e.g. why the load path starts where it does (first step only)
     jacobians: int = 0  # Jacobian evaluations (numeric factorizations) of the step, failures included
+    #: owned rows → the whole logical state (the problem's `whole_state`; collective on several ranks)
+    whole: Callable | None = None
+
+    @property
+    def x(self) -> np.ndarray:
+        """The whole logical state of the step, made on each use (collective on several ranks:
+        the readers not yet per rank)."""
+        return self.rows if self.whole is None else self.whole(self.rows)
 
 
 @dataclass

@@ -116,6 +116,24 @@ def _passes(pb, solver, load, max_polish: int):
     return reason, its, hist, res, dt, w
 
 
+def _guess_hat(pb, q):
+    """(local positions, values) of the owned D̂ rows of the first guess: the projection of the
+    particle dofs q (owned, field order; `L2Projection.project_vec`), gathered from M's layout."""
+    dm, proj = pb.dofmap, pb.projection
+    aD, bD = dm.owned_range("D")
+    j = np.arange(aD, bD)
+    m = dm.zidx[aD:bD] if dm.rankmap is None else np.where(j < dm.nZ, j, -1)  # hat_dofs[m] = m
+    hat = m >= 0
+    Q = proj.N.createVecLeft()
+    Q.setArray(q)
+    Z = proj.project_vec(Q)
+    gather = dm.gather(m[hat])
+    values = np.array(gather(Z))
+    for obj in (gather, Q, Z):
+        obj.destroy()
+    return dm.field_is()["D"].getIndices()[hat] - pb.r0, values
+
+
 class LoadStepper:
     """Follows a load path with a `static.solver.Solver`'s SNES on its problem (see module doc)."""
 
@@ -136,23 +154,33 @@ class LoadStepper:
     # ------------------------------------------------------------------ initial guess
     def initial_guess(self, load):
         """Closed-form overlap δn(Fx) at every contact (never zero overlap), FE at rest,
-        prescribed nodes from the projection of that guess.  Sets the problem's base state
-        (overlaps stored exactly) and returns the guess."""
+        prescribed nodes from the projection of that guess (`L2Projection.project_vec`).
+        Sets the problem's base state (overlaps stored exactly) and returns the guess on this
+        rank's owned rows (storage order)."""
         pb = self.problem
-        x = np.zeros(pb.n)
-        if pb.Nc:
-            Fx = float(load[0])
-            if Fx <= 0.0:
-                raise nonpositive_fx_error(Fx)
-            d = float(pb.law.overlap_for_force(Fx)) * self.initial_overlap_factor
-            # overlaps d counted from the right end of the string, which stays at rest
-            x[0 : pb.nP : 3] = d * np.arange(pb.Np - 1, -1, -1, dtype=float)
-            if pb.coupled:
-                x[pb.oD + pb.hat_dofs] = pb.projection.project(x[: pb.nP])
-            pb.set_base_overlaps(x, np.full(pb.Nc, d))
-        else:
-            pb.reset_base(x)
-        return x
+        rows = np.zeros(pb.nloc)
+        if not pb.Nc:
+            pb.reset_base_rows(rows)
+            return rows
+        Fx = float(load[0])
+        if Fx <= 0.0:
+            raise nonpositive_fx_error(Fx)
+        d = float(pb.law.overlap_for_force(Fx)) * self.initial_overlap_factor
+        dm = pb.dofmap
+        fields = dm.field_is()
+        # overlaps d counted from the right end of the string, which stays at rest: q_x of
+        # particle i is d (Np - 1 - i), on the owned particle dofs [aP, bP)
+        aP, bP = dm.owned_range("P")
+        j = np.arange(aP, bP)
+        q = np.zeros(j.size)
+        qx = j % 3 == 0
+        q[qx] = d * (pb.Np - 1 - j[qx] // 3).astype(float)
+        rows[fields["P"].getIndices() - pb.r0] = q
+        if pb.coupled:
+            pos, values = _guess_hat(pb, q)
+            rows[pos] = values
+        pb.set_base_overlaps(rows, d, rows=True)
+        return rows
 
     def _start_step(self, walk: _Walk, load):
         """The base state a load starts from: the exact axial equilibrium of this load when
@@ -288,7 +316,7 @@ class LoadStepper:
         if not self.allow_large_deformation:
             check_accepted(pb, pb.base_x, step=walk.step_no + 1, load=load)
         walk.step_no += 1
-        rec.x = pb.base_x.copy()
+        rec.rows, rec.whole = pb.state.base_rows.copy(), pb.state.owned.whole
         rec.note = walk.note if walk.step_no == 1 else ""
         result.steps.append(rec)
         if self.monitor:

@@ -311,7 +311,9 @@ class Solver:
     # ------------------------------------------------------------------ solves
     def solve_increment(self, load):
         """One SNES solve from the problem's base state (increment 0) to ``load``: the
-        logical increment, the reason, iterations, residual history, final ‖R‖, seconds."""
+        increment on this rank's owned rows (storage order, a copy: `CoupledProblem.rebase`
+        folds it into the base locally), the reason, iterations, residual history, final ‖R‖,
+        seconds."""
         pb = self.problem
         pb.set_load(load)
         self.X.set(0.0)
@@ -325,7 +327,7 @@ class Solver:
             # ksponly records no final norm: evaluate the residual at the solution
             self.snes.computeFunction(self.X, self.F)
             hist = np.append(hist, self.F.norm())
-        return pb.to_logical(pb.gather_all(self.X)), reason, its, hist, float(hist[-1]), dt
+        return self.X.getArray(readonly=True).copy(), reason, its, hist, float(hist[-1]), dt
 
     def solve(self, path, result: SolveResult | None = None, on_step=None) -> SolveResult:
         """Follow the load path (`LoadStepper.run`), configured first if not yet."""

@@ -10,13 +10,17 @@ and Newton cannot reach the 5e-11 tolerance.  Likewise the constraint rows (k_s 
 
 So `IncrementalState` keeps
 
-    base_x     the logical base state (absolute, replicated)
+    base_rows  the base state on this rank's owned rows (storage order, absolute); the
+               values its rows read beyond them (the ghost window of
+               `system.differencerows.DifferenceRows`) by one VecScatter when L·base is formed;
+               `base_x`, the whole logical state, is made on use only (the readers not yet per
+               rank: docs/design/per-rank.md §6)
     base_kin   (4, nl) the contact quantities (δn, δt, ω^α+ω^β, ω^α-ω^β) of the base, for this
                rank's contacts, stored directly: taken once from base_x (`reset`), given
                exactly (`set_overlaps`, the closed-form first guess) or accumulated from the
                increments' own small differences (`rebase`), never recomputed from base_x
     L_base     L·base for the owned rows as a float64 pair (L_hi + L_lo), every row evaluated
-               in difference coordinates (`system.operators.DifferenceRows`): L's float64 entries
+               in difference coordinates (`system.differencerows.DifferenceRows`): L's float64 entries
                are roundings of sums of products (the element's (2A/h)G·7/6, shape functions
                at a ξ from absolute positions) and no longer annihilate a rigid translation
                or rotation; times a base of ~10² m (v ≈ φx along a long chain) they leave a
@@ -48,7 +52,7 @@ import numpy as np
 from mpdem_petsc.system.contactmap import Kinematics
 from mpdem_petsc.system.localcontacts import LocalContacts
 
-__all__ = ["IncrementalState"]
+__all__ = ["IncrementalState", "OwnedRows"]
 
 
 def _two_sum(a, b):
@@ -57,6 +61,73 @@ def _two_sum(a, b):
     bb = s - a
     e = (a - (s - bb)) + (b - bb)
     return s, e
+
+
+class OwnedRows:
+    """This rank's owned rows (storage order) against logical vectors and the difference rows'
+    window: in serial the storage permutation itself (``dm.to_storage``/``to_logical``, the
+    old path's arithmetic, bit for bit); on several ranks the owned rows' logical indices
+    (`system.rankmap.RankMap.owned_logical`) and a `system.dofmap.Gather` of the window's
+    storage indices, no array of global length."""
+
+    def __init__(self, dm, rows):
+        self.dm = dm
+        self.serial = dm.comm.getSize() == 1 or dm.rankmap is None
+        self._comm = dm.comm.tompi4py() if dm.comm.getSize() > 1 else None
+        if self.serial:
+            self.window = None
+            return
+        self.logical = dm.rankmap.owned_logical
+        self.window = dm.gather(dm.storage_index(rows.window_logical))
+        self.own_pos = rows.position(self.logical)
+        if self.own_pos.size and (self.own_pos.min() < 0 or self.own_pos.max() >= rows.window_logical.size):
+            raise AssertionError("an owned row outside the difference rows' window")
+
+    def of_logical(self, x) -> np.ndarray:
+        """The owned rows of a whole logical vector x."""
+        x = np.asarray(x, dtype=float)
+        return self.dm.to_storage(x) if self.serial else x[self.logical]
+
+    def window_values(self, X) -> np.ndarray:
+        """The window's values (the logical state in serial) of a distributed storage Vec X
+        (collective on several ranks)."""
+        if self.serial:
+            return self.dm.to_logical(X.getArray(readonly=True))
+        return self.window(X)
+
+    def rows_of_window(self, w) -> np.ndarray:
+        """The owned rows (storage order) of a vector on the window."""
+        if self.serial:
+            out = np.empty(self.dm.n, dtype=w.dtype)
+            out[self.dm.perm] = w
+            return out[self.dm.r0 : self.dm.r1]
+        return w[self.own_pos]
+
+    def whole(self, rows) -> np.ndarray:
+        """The whole logical vector of everyone's owned rows ``rows`` (collective; a global
+        array, for the readers not yet per rank)."""
+        if self.serial:
+            return self.dm.to_logical(rows)
+        parts = self._comm.allgather((self.logical, np.asarray(rows)))
+        x = np.empty(self.dm.n)
+        for lg, v in parts:
+            x[lg] = v
+        return x
+
+    def max_abs(self, *arrays) -> list:
+        """max |a| over every rank, for each array (one allreduce)."""
+        m = np.array([np.max(np.abs(a), initial=0.0) for a in arrays], dtype=float)
+        if self._comm is not None:
+            from mpi4py import MPI
+
+            out = np.empty_like(m)
+            self._comm.Allreduce(m, out, op=MPI.MAX)
+            m = out
+        return [float(v) for v in m]
+
+    def destroy(self):
+        if self.window is not None:
+            self.window.destroy()
 
 
 class IncrementalState:
@@ -85,9 +156,10 @@ class IncrementalState:
         k = np.flatnonzero(lo)
         self._lo = (np.searchsorted(ai, k, side="right") - 1, aj[k], lo[k])
         self._w, self._Lw = L.createVecRight(), L.createVecLeft()
+        self.owned = OwnedRows(dm, rows)
         self._crows = None  # (`add_increment_correction`: made on first use)
         self._setup_correction()
-        self.reset(np.zeros(dm.n))
+        self.reset_rows(np.zeros(dm.nloc))
 
     def _setup_correction(self):
         """What an increment's float64 L·w (PETSc's rounded L) lacks against the difference
@@ -100,7 +172,7 @@ class IncrementalState:
         self._defect = None
         if getattr(rows, "Ne", 0) and rows.Ne:
             er = rows.erow
-            rs = np.where(er >= 0, dm.perm[np.maximum(er, 0)], -1)
+            rs = np.where(er >= 0, dm.storage_index(np.maximum(er, 0)), -1)
             own = (rs >= dm.r0) & (rs < dm.r1)
             el = np.flatnonzero(own.any(axis=1))
             if el.size:
@@ -108,7 +180,7 @@ class IncrementalState:
                 own = own[el]
                 sign = np.where(own, rows.esign[el], 0.0)
                 self._defect = (np.where(own, rs[el] - dm.r0, 0), D * sign[None])
-                parts.append(dm.perm[dm.oD + rows.edofs[el][:, :3]].ravel())
+                parts.append(dm.storage_index(dm.oD + rows.edofs[el][:, :3]).ravel())
         idx = np.concatenate(parts) if parts else np.zeros(0, np.int64)
         uniq, inv = np.unique(idx, return_inverse=True)
         self._cgather = self.dm.gather(uniq)
@@ -170,24 +242,54 @@ class IncrementalState:
             return np.zeros((4, 0))
         return self.contacts.kinematics_full(self.law, self.dm.particles(x))
 
+    def _kin_rows(self, rows) -> np.ndarray:
+        """The same at the state of everyone's owned rows ``rows`` (collective: the contacts'
+        `system.dofmap.Gather`); the same numbers as `_kin` of the whole state."""
+        self._w.setArray(rows)
+        if self.law is None:
+            return np.zeros((4, 0))
+        return self.contacts.kinematics_gathered(self.law, self.gather(self._w)).copy()
+
+    @property
+    def base_x(self) -> np.ndarray:
+        """The whole logical base state, made on each use (collective on several ranks): for
+        the readers not yet per rank."""
+        return self.owned.whole(self.base_rows)
+
+    @property
+    def base_s(self) -> np.ndarray:
+        """The base on the owned rows (storage order)."""
+        return self.base_rows
+
     def reset(self, x):
-        """Make the logical state x the base (its contact quantities taken once, here)."""
-        self.base_x = np.asarray(x, dtype=float).copy()
-        self.base_kin = self._kin(self.base_x)
+        """Make the whole logical state x the base (its contact quantities taken once, here)."""
+        x = np.asarray(x, dtype=float)
+        self.base_rows = self.owned.of_logical(x)
+        self.base_kin = self._kin(x)
         self._linear()
 
-    def set_overlaps(self, x, dn):
-        """Base state x whose overlaps are *exactly* dn (Nc,) (the closed-form first guess)."""
-        self.reset(x)
-        self.base_kin[0] = np.asarray(dn, dtype=float)[self.contacts.contacts]
+    def reset_rows(self, rows):
+        """Make the state of the owned rows ``rows`` (storage order) the base (collective)."""
+        self.base_rows = np.array(rows, dtype=float)
+        self.base_kin = self._kin_rows(self.base_rows)
+        self._linear()
+
+    def set_overlaps(self, x, dn, rows: bool = False):
+        """Base state x (whole logical; owned rows with ``rows``) whose overlaps are *exactly*
+        dn (a scalar, or (Nc,): the closed-form first guess)."""
+        (self.reset_rows if rows else self.reset)(x)
+        dn = np.asarray(dn, dtype=float)
+        self.base_kin[0] = dn if dn.ndim == 0 else dn[self.contacts.contacts]
 
     def rebase(self, w):
-        """Fold the increment w (logical) into the base: the contact quantities accumulate the
-        increment's own (small) differences, never differences of large absolute values."""
+        """Fold the increment w (owned rows, storage order) into the base: the contact
+        quantities accumulate the increment's own (small) differences, never differences of
+        large absolute values."""
         w = np.asarray(w, dtype=float)
-        small = np.max(np.abs(w), initial=0.0) <= self.INCREMENTAL * np.max(np.abs(self.base_x), initial=0.0)
-        self.base_kin = self.base_kin + self._kin(w)
-        self.base_x = self.base_x + w
+        mw, mb = self.owned.max_abs(w, self.base_rows)
+        small = mw <= self.INCREMENTAL * mb
+        self.base_kin = self.base_kin + self._kin_rows(w)
+        self.base_rows = self.base_rows + w
         if small:
             self._increment_linear(w)
         else:
@@ -195,11 +297,10 @@ class IncrementalState:
 
     def snapshot(self):
         """A copy of the base (to restore after a failed solve)."""
-        return (self.base_x.copy(), self.base_kin.copy(), self.L_hi.copy(), self.L_lo.copy())
+        return (self.base_rows.copy(), self.base_kin.copy(), self.L_hi.copy(), self.L_lo.copy())
 
     def restore(self, state):
-        self.base_x, self.base_kin, self.L_hi, self.L_lo = (a.copy() for a in state)
-        self.base_s = self.dm.to_storage(self.base_x)
+        self.base_rows, self.base_kin, self.L_hi, self.L_lo = (a.copy() for a in state)
 
     @property
     def L_base(self) -> np.ndarray:
@@ -207,11 +308,9 @@ class IncrementalState:
         return self.L_hi.astype(np.longdouble) + self.L_lo
 
     def _increment_linear(self, w):
-        """L·base += L·w for a small increment w (module docstring): float64 product,
-        error-free sum into the pair."""
-        self.base_s = self.dm.to_storage(self.base_x)
-        ws = self.dm.to_storage(w)
-        self._w.setArray(ws[self.dm.r0 : self.dm.r1])
+        """L·base += L·w for a small increment w (owned rows; module docstring): float64
+        product, error-free sum into the pair."""
+        self._w.setArray(w)
         self._L.mult(self._w, self._Lw)
         Lw = self._Lw.getArray() + self.increment_correction(self._w)
         s, e = _two_sum(self.L_hi, Lw)
@@ -219,17 +318,15 @@ class IncrementalState:
 
     def _linear(self):
         """L·base for the owned rows in extended precision, every row evaluated in difference
-        coordinates (`system.operators.DifferenceRows`: a rigid translation or rotation of the base
-        gives zero to round-off); none at a zero base."""
-        self.base_s = self.dm.to_storage(self.base_x)
-        if not np.any(self.base_s):
+        coordinates (`system.differencerows.DifferenceRows`, on the rank's window of the base:
+        one VecScatter): a rigid translation or rotation of the base gives zero to round-off;
+        none at a zero window."""
+        self._w.setArray(self.base_rows)
+        xw = self.owned.window_values(self._w)
+        if not np.any(xw):
             self.L_hi, self.L_lo = np.zeros(self.dm.nloc), np.zeros(self.dm.nloc)
             return
-        logical = self._rows.apply(self.base_x)
-        out = np.empty(self.dm.n, dtype=np.longdouble)
-        out[self.dm.perm] = logical
-        del logical
-        out = out[self.dm.r0 : self.dm.r1]
+        out = self.owned.rows_of_window(self._rows.apply(xw)).astype(np.longdouble)
         self.L_hi = out.astype(float)
         self.L_lo = (out - self.L_hi).astype(float)
 
@@ -245,6 +342,7 @@ class IncrementalState:
         self._w.destroy()
         self._Lw.destroy()
         self._cgather.destroy()
+        self.owned.destroy()
 
     # ------------------------------------------------------------------ base + increment
     def increment_kinematics(self, Y) -> np.ndarray:

@@ -55,11 +55,11 @@ from mpdem_petsc.model.regions import GHOST, Layout
 from mpdem_petsc.system import postprocess
 from mpdem_petsc.system.contactmap import Kinematics, global_contact_map
 from mpdem_petsc.system.contactresidual import ContactResidual
+from mpdem_petsc.system.differencerows import DifferenceRows
 from mpdem_petsc.system.dofmap import DofMap
 from mpdem_petsc.system.localcontacts import rank_contacts
 from mpdem_petsc.system.matrices import SystemMatrices
 from mpdem_petsc.system.operators import (
-    DifferenceRows,
     Triplets,
     blocks_to_triplets,
     constraint_parts,
@@ -94,6 +94,13 @@ def _every_element_blocks(pb):
     if pb.part is not None and pb.K_local is not None and pb._K_global is None:
         pb._K_global = fe_stiffness_blocks(pb.layout, pb.section, pb.beam_form, pb.qhat, pb.qbar)
     return pb._K_global or pb.K_local
+
+
+def _whole_load(pb) -> np.ndarray:
+    """F^EXT in storage order, every row (made on each use: the serial readers)."""
+    b = np.zeros(pb.dofmap.n)
+    b[pb._load_rows] = pb.load
+    return b
 
 
 def _post(name: str):
@@ -155,7 +162,8 @@ class CoupledProblem:
             self.projection.forget_triplets()
         self.load = np.zeros(3)
         self.load_dofs = dm.load_dofs()
-        self.b = np.zeros(dm.n)
+        self._load_rows = dm.storage_index(self.load_dofs)  # their storage rows
+        self.b_loc = np.zeros(dm.nloc)
         self.last_kinematics: Kinematics | None = None
         self.difference_rows = DifferenceRows(dm, layout, self.ks, self.K_local, part=self.part)
         self.state = IncrementalState(dm, self.contacts, law, self.L_exact, self.L, self._gather,
@@ -216,31 +224,21 @@ class CoupledProblem:
     base_x, base_kin = _from("state", "base_x"), _from("state", "base_kin")
     L_base, base_s = _from("state", "L_base"), _from("state", "base_s")
 
-    def to_storage(self, x):
-        return self.dofmap.to_storage(x)
-
-    def to_logical(self, xs):
-        return self.dofmap.to_logical(xs)
-
-    def gather_all(self, X):
-        """The whole of X (storage order) on every rank."""
-        return self.dofmap.gather_all(X)
-
-    def particles(self, x):
-        """(Np, 3) particle states of a logical state vector."""
-        return self.dofmap.particles(x)
-
-    def split(self, x):
-        """Named blocks of a state: particles (Np, 3), FE dofs (nD,), Z (nZ,)."""
-        return self.dofmap.split(x)
+    # the dof map's conversions (whole vectors: the readers not yet per rank) and blocks
+    to_storage, to_logical, gather_all, particles, split = (
+        _from("dofmap", k) for k in ("to_storage", "to_logical", "gather_all", "particles", "split"))
 
     def reset_base(self, x):
         self.state.reset(x)
 
-    def set_base_overlaps(self, x, dn):
-        self.state.set_overlaps(x, dn)
+    def reset_base_rows(self, rows):
+        """The base from this rank's owned rows (storage order; collective)."""
+        self.state.reset_rows(rows)
 
-    def rebase(self, w):
+    def set_base_overlaps(self, x, dn, rows: bool = False):
+        self.state.set_overlaps(x, dn, rows)
+
+    def rebase(self, w):  # w: this rank's owned rows (storage order), `Solver.solve_increment`'s
         self.state.rebase(w)
 
     def base_state(self):
@@ -258,10 +256,14 @@ class CoupledProblem:
         return self.L.createVecRight()
 
     def set_load(self, load):
+        """F^EXT: the three load dofs (`DofMap.load_dofs`) on the owned rows ``b_loc``."""
         self.load = np.asarray(load, dtype=float)
-        self.b = np.zeros(self.dofmap.n)  # storage order, full
-        self.b[self.dofmap.perm[self.load_dofs]] = self.load
-        self.b_loc = self.b[self.dofmap.r0 : self.dofmap.r1]
+        dm, s = self.dofmap, self._load_rows
+        own = dm.owned(s)
+        self.b_loc = np.zeros(dm.nloc)
+        self.b_loc[s[own] - dm.r0] = self.load[own]
+
+    b = property(_whole_load, doc=_whole_load.__doc__)
 
     @property
     def is_linear(self) -> bool:

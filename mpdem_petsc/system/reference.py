@@ -3,7 +3,7 @@
 `refine(problem, x)` takes a converged state x of a `CoupledProblem` (serial) and improves it
 by Newton iterations whose *residual* is evaluated in np.longdouble (x86-64: 64-bit mantissa,
 ε = 1.1e-19) from positions kept in np.longdouble: the linear rows through the problem's own
-difference-coordinate evaluation (`system.operators.DifferenceRows`, the rows the solver's base uses),
+difference-coordinate evaluation (`system.differencerows.DifferenceRows`, the rows the solver's base uses),
 and the contact kinematics and forces (eqs. 60-62, 66, written out again here in extended
 precision, independently of `model.contact.HertzMindlin`) formed from the extended positions.  The
 correction is solved with the float64 Jacobian (LU): it only has to be good enough for the
@@ -29,7 +29,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from mpdem_petsc.la.defaults import configure_direct
-from mpdem_petsc.system.operators import DifferenceRows
+from mpdem_petsc.system.differencerows import DifferenceRows
 
 __all__ = ["residual", "refine", "field_errors", "LD", "FIELDS"]
 

@@ -94,7 +94,7 @@ def test_worst_contact_and_median_overlap_of_the_last_residual():
 
 
 def test_linear_rows_of_the_base_are_the_difference_rows():
-    """L·base is formed in difference coordinates (`system.operators.DifferenceRows`, issue 20 item
+    """L·base is formed in difference coordinates (`system.differencerows.DifferenceRows`, issue 20 item
     6): at a base of 10³ m (a far-travelled chain) it is that evaluation to the ~1e-19 of the
     float64 pair it is kept in, and it is L (its own contributions summed in extended
     precision) to round-off of L's entries, ~1e-15 of the row's terms |L||x|.  What it avoids, the rounded
