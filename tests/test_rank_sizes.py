@@ -20,7 +20,7 @@ MPIEXEC = shutil.which("mpiexec")
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
            OMPI_MCA_rmaps_base_oversubscribe="1", PYTHONPATH=str(ROOT))
 
-_COMMON = {"layout", "dofmap", "base state and load"}
+_COMMON = {"layout", "dofmap"}
 #: the holders of per-rank.md §1 that still hold arrays of global length, by phase (the element
 #: operators: K_w of every element made on first use by the post-processing of the results)
 ALLOWED = {
