@@ -39,6 +39,7 @@ from mpdem_petsc.solvers import options as petsc_options
 from mpdem_petsc.solvers.loadpath import SolveResult, load_path
 from mpdem_petsc.static.solver import Solver, check_run_options, run_prefixes
 from mpdem_petsc.system.problem import CoupledProblem
+from mpdem_petsc.system.slabs import SlabStates
 
 __all__ = ["RunResult", "Results", "Simulation", "write_output", "solve"]
 
@@ -62,6 +63,21 @@ def _run_error(exc: Exception, ours: tuple):
     return None
 
 
+def _heads(pb, frozen, owned) -> dict:
+    """{key: the last step's row of entity 0} of the slabbed arrays, from the rank whose slab
+    holds entity 0 (one allreduce: the others add zeros)."""
+    keys = (("particles_q", "particles"), ("particles_f_de", "particles"), ("particles_f_fe", "particles"),
+            ("fe_d", "nodes"))
+    vals = np.zeros((len(keys), 3))
+    for i, (k, entity) in enumerate(keys):
+        lo, hi, _ = owned[entity]
+        if frozen[k].shape[0] and hi > lo and lo == 0:
+            vals[i] = frozen[k][-1, 0]
+    total = np.empty_like(vals)
+    pb.comm.tompi4py().Allreduce(vals, total)
+    return {k: total[i] for i, (k, _) in enumerate(keys)}
+
+
 class RunResult:
     """Arrays of one run, one row per recorded load step (results contract: docs/guide/results-file.md).
 
@@ -78,6 +94,9 @@ class RunResult:
         self._solve = solve
         self._problem = problem
         self._frozen: dict | None = None
+        #: True once frozen on several ranks: the per-entity arrays are this rank's slabs
+        #: (``owned``), the other arrays whole
+        self.sliced = False
 
     @property
     def steps(self) -> list:
@@ -95,11 +114,29 @@ class RunResult:
         """Compute every array now (projected forces need the live projection) and let the
         problem go."""
         if self._frozen is None:
-            X = self._states()
-            self._frozen = {k: self._compute(k, X) for k in _ARRAYS}
+            pb = self._problem
+            if pb.mpisize > 1:  # this rank's slabs (`system.slabs`), the writer's pieces
+                slabs = SlabStates(pb, self.owned)
+                self._frozen = {k: self._compute(k) for k in _ARRAYS[:4]}
+                self._frozen.update(slabs.arrays([s.rows for s in self.steps]))
+                slabs.destroy()
+                self.sliced = True
+                self._heads = _heads(pb, self._frozen, self.owned)
+            else:
+                X = self._states()
+                self._frozen = {k: self._compute(k, X) for k in _ARRAYS}
             self._problem = None
 
+    def head(self, key):
+        """The last step's value of entity 0 (particle 1, node 1) of array ``key``: on several
+        ranks from its owner (frozen results: every rank has it)."""
+        if self.sliced:
+            return self._heads[key]
+        return self._get(key)[-1, 0]
+
     def _get(self, key):
+        if self.sliced and key not in self._frozen:
+            raise KeyError(f"{key}: not kept by a run frozen on several ranks (its slabs: `system.slabs`)")
         return self._frozen[key] if self._frozen is not None else self._compute(key)
 
     def _states(self):
@@ -107,13 +144,13 @@ class RunResult:
 
     def _compute(self, key, X=None):
         pb, steps, S = self._problem, self.steps, len(self.steps)
-        X = self._states() if X is None else X
         if key == "load":
             return np.array([s.load for s in steps], dtype=float).reshape(-1, 3)
         if key in ("iterations", "reason"):
             return np.array([getattr(s, key) for s in steps], dtype=np.int64)
         if key == "residual":
             return np.array([s.residual for s in steps], dtype=float)
+        X = self._states() if X is None else X
         if key == "particles_q":
             return X[:, : pb.nP].reshape(S, pb.Np, 3)
         if key == "particles_f_de":

@@ -22,10 +22,10 @@ ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIR
 
 _COMMON = {"layout", "dofmap"}
 #: the holders of per-rank.md §1 that still hold arrays of global length, by phase (the element
-#: operators: K_w of every element made on first use by the post-processing of the results)
+#: operators: K_w of every element made on first use by the dynamics' energies)
 ALLOWED = {
     "setup": _COMMON,
-    "static": _COMMON | {"static results", "element operators"},
+    "static": _COMMON,
     "dynamic": _COMMON | {"dynamics", "element operators"},
 }
 

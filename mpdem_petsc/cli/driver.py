@@ -348,16 +348,16 @@ def _summary(results, elapsed, out):
         its = int(rr.iterations.sum())
         line = f"  [{rr.name}] SNES iterations {its}, final |R| {rr.residual[-1]:.2e}"
         if rr.Np:
-            q = rr.particles_q[-1, 0]
+            q = rr.head("particles_q")
             line += (f"; particle 1 (x = {rr.layout.xp[0]:g} m) q = ({q[0]:.6e} m, {q[1]:.6e} m, "
                      f"{q[2]:.6e} rad)")
         if rr.Ne:
-            d = rr.fe_d[-1, 0]  # the first FE node: at the load only where the mesh starts at x = 0
+            d = rr.head("fe_d")  # the first FE node: at the load only where the mesh starts at x = 0
             line += (f"; FE node 1 (x = {rr.layout.nodes[0]:g} m) d = ({d[0]:.6e} m, {d[1]:.6e} m, "
                      f"{d[2]:.6e} rad)")
         out.write(line + "\n")
         if rr.coupled:
-            fde, ffe = rr.particles_f_de[-1, 0], rr.particles_f_fe[-1, 0]
+            fde, ffe = rr.head("particles_f_de"), rr.head("particles_f_fe")
             out.write(
                 f"      particle 1 force split: DE (1-q^)F_INT = ({fde[0]:.1f}, {fde[1]:.1f}) N, "
                 f"projected FE = ({ffe[0]:.1f}, {ffe[1]:.1f}) N\n"

@@ -115,9 +115,10 @@ class _Slab:
 
 def slab_of(rr):
     """The adapter of issue 22 step 9: a run's results whose arrays are global (gathered on
-    every rank), seen as this rank's slabs with their bounds ``owned``.  Step 8 makes the
-    results slabs at the source and deletes this function."""
-    return _Slab(rr, rr.owned, _RUN)
+    every rank), seen as this rank's slabs with their bounds ``owned``.  A static run frozen on
+    several ranks (``rr.sliced``, step 8) holds its slabs already: only its layout is cut here
+    (until the layout is per rank, step 3); the dynamic runs' arrays until step 10."""
+    return _Slab(rr, rr.owned, {} if getattr(rr, "sliced", False) else _RUN)
 
 
 # ------------------------------------------------------------------------------ names

@@ -29,7 +29,7 @@ import numpy as np
 
 from mpdem_petsc.errors import ValidityError
 
-__all__ = ["measures", "check_state", "check_string_before_solving", "OVERLAP_RATIO", "ROTATION", "STRAIN",
+__all__ = ["WholeState", "measures", "check_state", "check_string_before_solving", "OVERLAP_RATIO", "ROTATION", "STRAIN",
            "QUANTITIES"]
 
 OVERLAP_RATIO = 0.2
@@ -61,18 +61,38 @@ def _worst(values, offset):
     return (top, offset + i + 1)
 
 
-def measures(pb, x, rank=0, size=1):
+class WholeState:
+    """A logical state of every unknown checked by shares (`_share`): the view `measures`
+    reads (``shares``: entity → [a, b); ``P(a, b)``: the particles' (q_x, q_y, ω); ``D(j)``: FE
+    dofs).  `system.slabs.SlabStates.view` is the other one: a rank's own slabs."""
+
+    def __init__(self, pb, x, rank=0, size=1):
+        dm = pb.dofmap
+        self._P, self._D = dm.particles(x), dm.block(x, "D")
+        n = {"contacts": pb.Nc, "particles": dm.Np, "nodes": dm.Ne + 1 if dm.Ne else 0, "elements": dm.Ne}
+        self.shares = {k: _share(v, rank, size) for k, v in n.items()}
+
+    def P(self, a, b):
+        return self._P[a:b]
+
+    def D(self, j):
+        return self._D[j]
+
+
+def measures(pb, x, rank=0, size=1, view=None):
     """The worst value and its 1-based location of every quantity of `QUANTITIES` over this
-    rank's share of the logical state ``x`` of problem ``pb``: a list of (value, index)."""
+    rank's share of the logical state ``x`` of problem ``pb`` (or of a ``view``'s shares, x
+    unused): a list of (value, index)."""
     out = []
-    dm = pb.dofmap
-    P = dm.particles(x)
-    Np, Ne = dm.Np, dm.Ne
+    view = WholeState(pb, x, rank, size) if view is None else view
+    sh = view.shares
+    Np, Ne = pb.dofmap.Np, pb.dofmap.Ne
     # contacts
-    a, b = _share(pb.Nc, rank, size)
+    a, b = sh["contacts"]
     if pb.Nc:
         R = pb.law.radius
-        Pa, Pb = P[a:b], P[a + 1 : b + 1]
+        Pab = view.P(a, b + 1)
+        Pa, Pb = Pab[:-1], Pab[1:]
         dn = Pa[:, 0] - Pb[:, 0]
         dx = np.abs(pb.layout.xp[a + 1 : b + 1] - pb.layout.xp[a:b])
         chord = np.abs(Pa[:, 1] - Pb[:, 1]) / dx
@@ -80,23 +100,22 @@ def measures(pb, x, rank=0, size=1):
     else:
         out.append((-1.0, 0))
         chord = np.zeros(0)
-    pa, pb_ = _share(Np, rank, size)
-    out.append(_worst(np.abs(P[pa:pb_, 2]), pa) if Np else (-1.0, 0))
+    pa, pb_ = sh["particles"]
+    out.append(_worst(np.abs(view.P(pa, pb_)[:, 2]), pa) if Np else (-1.0, 0))
     out.append(_worst(chord, a))
     # FE: corner-node θ, v_,x at both ends of every element, u_,x per element
     if Ne:
-        D = dm.block(x, "D")
-        na, nb = _share(Ne + 1, rank, size)
-        out.append(_worst(np.abs(D[4 * np.arange(na, nb) + 2]), na))
-        ea, eb = _share(Ne, rank, size)
+        na, nb = sh["nodes"]
+        out.append(_worst(np.abs(view.D(4 * np.arange(na, nb) + 2)), na))
+        ea, eb = sh["elements"]
         e = np.arange(ea, eb)
         h = pb.layout.h[ea:eb]
-        v1, v2, v3 = D[4 * e + 1], D[4 * e + 5], D[4 * e + 3]
+        v1, v2, v3 = view.D(4 * e + 1), view.D(4 * e + 5), view.D(4 * e + 3)
         # B^v = (2/h)[ξ-½, ξ+½, -2ξ] (eq. 53) at ξ = -1 and ξ = +1
         left = (2.0 / h) * (-1.5 * v1 - 0.5 * v2 + 2.0 * v3)
         right = (2.0 / h) * (0.5 * v1 + 1.5 * v2 - 2.0 * v3)
         out.append(_worst(np.maximum(np.abs(left), np.abs(right)), ea))
-        out.append(_worst(np.abs(D[4 * e + 4] - D[4 * e]) / h, ea))
+        out.append(_worst(np.abs(view.D(4 * e + 4) - view.D(4 * e)) / h, ea))
     else:
         out += [(-1.0, 0)] * 3
     return out
@@ -118,12 +137,13 @@ def _step_text(step, load):
     return f"load step {step} (Fx={Fx:g} N, Fy={Fy:g} N, M={M:g} N*m)"
 
 
-def check_state(pb, x, *, step, load):
-    """Raise `ValidityError` if the accepted state ``x`` (logical, replicated on every rank)
-    of load step ``step`` lies outside the validity bounds.  Collective."""
+def check_state(pb, x, *, step, load, view=None):
+    """Raise `ValidityError` if the accepted state ``x`` (logical, replicated on every rank;
+    or this rank's ``view`` of it: its slabs) of load step ``step`` lies outside the validity
+    bounds.  Collective."""
     comm = pb.comm
     size, rank = comm.getSize(), comm.getRank()
-    mine = measures(pb, x, rank, size)
+    mine = measures(pb, x, rank, size, view)
     per_rank = comm.tompi4py().allgather(mine) if size > 1 else [mine]
     for (name, unit, bound, where, theory), (value, index) in zip(QUANTITIES, _combine(per_rank)):
         if value > bound:

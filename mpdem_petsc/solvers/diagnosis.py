@@ -118,7 +118,8 @@ def judge_axial_failure(axial, target, start, *, step: int, may_move_start: bool
     return verdict, None
 
 
-def check_accepted(problem, x, *, step: int, load) -> None:
+def check_accepted(problem, x, *, step: int, load, view=None) -> None:
     """A converged step is accepted only inside the validity bounds of the models: else
-    `ValidityError` (bad input: the answer is outside what the models describe)."""
-    check_state(problem, x, step=step, load=load)
+    `ValidityError` (bad input: the answer is outside what the models describe).  ``view``:
+    this rank's slabs of the state instead of the whole x (`system.slabs.SlabStates.view`)."""
+    check_state(problem, x, step=step, load=load, view=view)

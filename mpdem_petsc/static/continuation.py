@@ -33,6 +33,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from mpdem_petsc.errors import AxialFailure, InadmissibleStart
+from mpdem_petsc.io.pieces import owned_entities
 from mpdem_petsc.model.validity import check_string_before_solving
 from mpdem_petsc.solvers.diagnosis import (
     check_accepted,
@@ -43,6 +44,7 @@ from mpdem_petsc.solvers.diagnosis import (
 )
 from mpdem_petsc.solvers.loadpath import SolveResult, StepRecord
 from mpdem_petsc.system.admissible import AxialProblem, AxialSolution, admissible_above, smallest_admissible_fx
+from mpdem_petsc.system.slabs import SlabStates
 
 __all__ = ["LoadStepper"]
 
@@ -148,6 +150,7 @@ class LoadStepper:
         self.allow_large_deformation = allow_large_deformation
         self.why = ""  # why the mechanics could not decide, for the failure message
         self._axial = None
+        self._slab_states = None  # (the validity check's slabs on several ranks: first use)
         self._last = None
         self._trusted = False  # the solver's factorization is of an accepted state's neighbourhood
 
@@ -314,7 +317,10 @@ class LoadStepper:
         """A converged step: checked against the validity bounds, then recorded."""
         pb = self.problem
         if not self.allow_large_deformation:
-            check_accepted(pb, pb.base_x, step=walk.step_no + 1, load=load)
+            if pb.mpisize > 1:  # on this rank's slabs (`system.slabs`), no whole state
+                check_accepted(pb, None, step=walk.step_no + 1, load=load, view=self._slabs().view(pb.state.base_rows))
+            else:
+                check_accepted(pb, pb.base_x, step=walk.step_no + 1, load=load)
         walk.step_no += 1
         rec.rows, rec.whole = pb.state.base_rows.copy(), pb.state.owned.whole
         rec.note = walk.note if walk.step_no == 1 else ""
@@ -361,7 +367,16 @@ class LoadStepper:
         return convergence_error(self.problem, solver.snes.getKSP(), solver.prefix, load, step, cuts, reason, its,
                                  hist, res, why=self.why)
 
+    def _slabs(self) -> SlabStates:
+        if self._slab_states is None:
+            pb = self.problem
+            self._slab_states = SlabStates(pb, owned_entities(pb.dofmap, pb.Np, pb.Ne))
+        return self._slab_states
+
     def destroy(self):
+        if self._slab_states is not None:
+            self._slab_states.destroy()
+            self._slab_states = None
         if self._axial is not None:
             self._axial.destroy()
             self._axial = None

@@ -73,3 +73,46 @@ def test_serial_window_is_the_logical_state():
     assert np.array_equal(rows.window_logical, np.arange(sim.problems[0].n))
     assert np.array_equal(rows.position(rows.window_logical), rows.window_logical)
     sim.destroy()
+
+
+@pytest.mark.parametrize("scene", ["full", "partial"])
+def test_slabs_equal_the_serial_results_rows(scene):
+    """`system.slabs.SlabStates` (what `RunResult.freeze` keeps on several ranks) on slabs of a
+    serial run (the whole, and inner slabs as 3 ranks' owners would cut them): every array
+    equals the serial result's rows bit for bit (the same sums in the same order)."""
+    from mpdem_petsc.io.pieces import owned_entities
+    from mpdem_petsc.model.validity import _combine, measures
+    from mpdem_petsc.system.slabs import SlabStates
+
+    sim = Simulation(resolve(scene, dict(particles=201, load_steps=2), where="argument"))
+    pb = sim.problems[0]
+    res = sim.solve(write=False)
+    rr = res.runs[0]
+    rows = [s.rows for s in rr.steps]
+    whole = {k: getattr(rr, k) for k in ("particles_q", "overlap", "particles_f_de", "particles_f_fe",
+                                          "fe_d", "fe_v_mid")}
+    cuts = [owned_entities(pb.dofmap, pb.Np, pb.Ne)]
+    for r in range(3):  # the owners of rank r of 3, the rows still all this process's
+        d = _rank(pb.dofmap, 3, r)
+        cuts.append(owned_entities(d, pb.Np, pb.Ne))
+    entity = {"particles_q": "particles", "particles_f_de": "particles", "particles_f_fe": "particles",
+              "overlap": "contacts", "fe_d": "nodes", "fe_v_mid": "elements"}
+    views = []
+    for owned in cuts:
+        s = SlabStates(pb, owned)
+        got = s.arrays(rows)
+        s.destroy()
+        for k, e in entity.items():
+            lo, hi, _ = owned[e]
+            assert np.array_equal(got[k], whole[k][:, lo:hi]), (scene, owned, k)
+        # the validity check's view of the same slabs: the measures of the whole state's
+        s = SlabStates(pb, owned)
+        v = s.view(rows[-1])
+        s.destroy()
+        views.append(measures(pb, None, view=v))
+    # the validity measures of the slabs, combined over the ranks as `check_state` does: the
+    # whole state's (so the same ValidityError on any number of ranks)
+    full = measures(pb, rr.steps[-1].x)
+    assert views[0] == full and _combine(views[1:]) == full
+    assert len(cuts[1]) and cuts[1]["particles"][1] < pb.Np  # (the inner cuts are slabs)
+    sim.destroy()
