@@ -124,6 +124,20 @@ def _residuals(pb, ref, x) -> dict:
     return out, kin
 
 
+def _median(pb) -> dict:
+    """`median_overlap` (a distributed selection over the contacts each rank owns) against the
+    median of every rank's (contact, δn) gathered, each contact once."""
+    comm = pb.comm.tompi4py()
+    c, dn = pb.contacts.contacts, pb.last_kinematics.dn
+    lo, hi = pb.dofmap.rankmap.contact_range()
+    parts = comm.allgather((c, dn))
+    call = np.concatenate([p[0] for p in parts])
+    _, first = np.unique(call, return_index=True)
+    want = float(np.median(np.concatenate([p[1] for p in parts])[first]))
+    return {"median_overlap": pb.median_overlap() == want,
+            "median_owners_partition": comm.allreduce(int(np.count_nonzero((c >= lo) & (c < hi)))) == pb.Nc}
+
+
 def _jacobians(pb, ref, kin) -> dict:
     """The Jacobian's pattern and values from the rank's build and from the oracle's share."""
     parts = constraint_parts(pb.dofmap, pb.ks, pb.K_triplets, pb.G_ghost, *pb._projection_triplets())
@@ -149,6 +163,7 @@ def check(scene, kw):
     del cmap
     r, kin = _residuals(pb, ref, _state(pb, 11))
     res.update(r)
+    res.update(_median(pb))
     res.update(_jacobians(pb, ref, kin))
     found = {"maps": 0, "arrays": []}
     _walk(pb, set(), found)

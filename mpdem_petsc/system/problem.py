@@ -49,6 +49,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from mpdem_petsc.la.petsc import set_function_domain_error
+from mpdem_petsc.la.selection import median
 from mpdem_petsc.model.contact import HertzMindlin
 from mpdem_petsc.model.element import MicropolarSection
 from mpdem_petsc.model.regions import GHOST, Layout
@@ -112,6 +113,29 @@ def _post(name: str):
 
     method.__name__, method.__doc__ = name, f.__doc__
     return method
+
+
+def _median_overlap(pb):
+    """`CoupledProblem.median_overlap`: on several ranks each contact counted by the owner of its
+    sphere α (`RankMap.contact_range`) and the median by a distributed selection
+    (`la.selection.median`: one allreduce of a count per halving, no gather of the δn); the
+    allgather of every (contact, δn) only if those counts do not add up to Nc."""
+    k = pb.last_kinematics
+    c, dn = (pb.contacts.contacts, k.dn) if k is not None else (np.zeros(0, np.int64), np.zeros(0))
+    if pb.mpisize == 1:
+        return float(np.median(dn)) if dn.size else None
+    comm = pb.comm.tompi4py()
+    if pb.dofmap.rankmap is not None:
+        lo, hi = pb.dofmap.rankmap.contact_range()
+        mine = dn[(c >= lo) & (c < hi)]
+        if comm.allreduce(int(mine.size)) == (pb.Nc if k is not None else 0):
+            return median(mine, comm)
+    parts = comm.allgather((c, dn))
+    c = np.concatenate([p[0] for p in parts])
+    dn = np.concatenate([p[1] for p in parts])
+    c, first = np.unique(c, return_index=True)
+    dn = dn[first]
+    return float(np.median(dn)) if dn.size else None
 
 
 class CoupledProblem:
@@ -336,15 +360,7 @@ class CoupledProblem:
     def median_overlap(self):
         """Median overlap δn over every contact at the last residual (all ranks; a contact
         two ranks evaluate counted once), or None before any residual / without contacts."""
-        k = self.last_kinematics
-        c, dn = (self.contacts.contacts, k.dn) if k is not None else (np.zeros(0, np.int64), np.zeros(0))
-        if self.mpisize > 1:
-            parts = self.comm.tompi4py().allgather((c, dn))
-            c = np.concatenate([p[0] for p in parts])
-            dn = np.concatenate([p[1] for p in parts])
-            c, first = np.unique(c, return_index=True)
-            dn = dn[first]
-        return float(np.median(dn)) if dn.size else None
+        return _median_overlap(self)
 
     def destroy(self):
         self.state.destroy()
