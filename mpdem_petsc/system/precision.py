@@ -72,12 +72,15 @@ class OwnedRows:
 
     def __init__(self, dm, rows):
         self.dm = dm
-        self.serial = dm.comm.getSize() == 1 or dm.rankmap is None
+        self.serial = dm.comm.getSize() == 1
         self._comm = dm.comm.tompi4py() if dm.comm.getSize() > 1 else None
         if self.serial:
             self.window = None
             return
-        self.logical = dm.rankmap.owned_logical
+        if dm.rankmap is not None:
+            self.logical = dm.rankmap.owned_logical
+        else:  # (a layout whose fields are not sorted in their own indices: the oracle's order)
+            self.logical = np.argsort(dm.perm)[dm.r0 : dm.r1]
         self.window = dm.gather(dm.storage_index(rows.window_logical))
         self.own_pos = rows.position(self.logical)
         if self.own_pos.size and (self.own_pos.min() < 0 or self.own_pos.max() >= rows.window_logical.size):
