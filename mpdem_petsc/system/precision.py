@@ -52,7 +52,7 @@ import numpy as np
 from mpdem_petsc.system.contactmap import Kinematics
 from mpdem_petsc.system.localcontacts import LocalContacts
 
-__all__ = ["IncrementalState", "OwnedRows"]
+__all__ = ["IncrementalState", "OwnedRows", "storage_of"]
 
 
 def _two_sum(a, b):
@@ -61,6 +61,20 @@ def _two_sum(a, b):
     bb = s - a
     e = (a - (s - bb)) + (b - bb)
     return s, e
+
+
+def storage_of(dm, logical, chunk: int = 1 << 14) -> np.ndarray:
+    """`DofMap.storage_index` of many logical indices, ``chunk`` at a time (its bisection's
+    temporaries are a few arrays per lane: the peak stays that of one chunk); in serial the
+    storage permutation (which the serial path holds anyway: `to_storage`)."""
+    logical = np.asarray(logical, dtype=np.int64)
+    if dm.comm.getSize() == 1:
+        return dm.perm[logical]
+    flat = logical.ravel()
+    if flat.size <= chunk:
+        return dm.storage_index(logical)
+    out = np.concatenate([dm.storage_index(flat[i : i + chunk]) for i in range(0, flat.size, chunk)])
+    return out.reshape(logical.shape)
 
 
 class OwnedRows:
@@ -81,7 +95,7 @@ class OwnedRows:
             self.logical = dm.rankmap.owned_logical
         else:  # (a layout whose fields are not sorted in their own indices: the oracle's order)
             self.logical = np.argsort(dm.perm)[dm.r0 : dm.r1]
-        self.window = dm.gather(dm.storage_index(rows.window_logical))
+        self.window = dm.gather(storage_of(dm, rows.window_logical))
         self.own_pos = rows.position(self.logical)
         if self.own_pos.size and (self.own_pos.min() < 0 or self.own_pos.max() >= rows.window_logical.size):
             raise AssertionError("an owned row outside the difference rows' window")
@@ -175,7 +189,7 @@ class IncrementalState:
         self._defect = None
         if getattr(rows, "Ne", 0) and rows.Ne:
             er = rows.erow
-            rs = np.where(er >= 0, dm.storage_index(np.maximum(er, 0)), -1)
+            rs = np.where(er >= 0, storage_of(dm, np.maximum(er, 0)), -1)
             own = (rs >= dm.r0) & (rs < dm.r1)
             el = np.flatnonzero(own.any(axis=1))
             if el.size:
@@ -183,7 +197,7 @@ class IncrementalState:
                 own = own[el]
                 sign = np.where(own, rows.esign[el], 0.0)
                 self._defect = (np.where(own, rs[el] - dm.r0, 0), D * sign[None])
-                parts.append(dm.storage_index(dm.oD + rows.edofs[el][:, :3]).ravel())
+                parts.append(storage_of(dm, dm.oD + rows.edofs[el][:, :3]).ravel())
         idx = np.concatenate(parts) if parts else np.zeros(0, np.int64)
         uniq, inv = np.unique(idx, return_inverse=True)
         self._cgather = self.dm.gather(uniq)

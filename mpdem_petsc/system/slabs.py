@@ -27,6 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from mpdem_petsc.system.precision import storage_of
+
 __all__ = ["SlabStates"]
 
 
@@ -43,7 +45,7 @@ class SlabStates:
         self.b = min(p_hi + 1, Np) if p_hi > p_lo else p_lo
         self.f0, self.f1 = pb.part.fedofs if (pb.Ne and pb.part is not None) else (0, pb.nD)
         logical = np.concatenate([np.arange(3 * self.a, 3 * self.b), dm.oD + np.arange(self.f0, self.f1)])
-        self._gather = dm.gather(dm.storage_index(logical))
+        self._gather = dm.gather(storage_of(dm, logical))
         self._X = pb.create_vec()
         self._fe = None
         if pb.coupled:
