@@ -49,17 +49,18 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from mpdem_petsc.la.petsc import set_function_domain_error
+from mpdem_petsc.la.selection import median
 from mpdem_petsc.model.contact import HertzMindlin
 from mpdem_petsc.model.element import MicropolarSection
 from mpdem_petsc.model.regions import GHOST, Layout
 from mpdem_petsc.system import postprocess
 from mpdem_petsc.system.contactmap import Kinematics, global_contact_map
 from mpdem_petsc.system.contactresidual import ContactResidual
+from mpdem_petsc.system.differencerows import DifferenceRows
 from mpdem_petsc.system.dofmap import DofMap
 from mpdem_petsc.system.localcontacts import rank_contacts
 from mpdem_petsc.system.matrices import SystemMatrices
 from mpdem_petsc.system.operators import (
-    DifferenceRows,
     Triplets,
     blocks_to_triplets,
     constraint_parts,
@@ -96,6 +97,13 @@ def _every_element_blocks(pb):
     return pb._K_global or pb.K_local
 
 
+def _whole_load(pb) -> np.ndarray:
+    """F^EXT in storage order, every row (made on each use: the serial readers)."""
+    b = np.zeros(pb.dofmap.n)
+    b[pb._load_rows] = pb.load
+    return b
+
+
 def _post(name: str):
     """The method ``name`` of the problem: `system.postprocess`'s function of that name."""
     f = getattr(postprocess, name)
@@ -105,6 +113,29 @@ def _post(name: str):
 
     method.__name__, method.__doc__ = name, f.__doc__
     return method
+
+
+def _median_overlap(pb):
+    """`CoupledProblem.median_overlap`: on several ranks each contact counted by the owner of its
+    sphere α (`RankMap.contact_range`) and the median by a distributed selection
+    (`la.selection.median`: one allreduce of a count per halving, no gather of the δn); the
+    allgather of every (contact, δn) only if those counts do not add up to Nc."""
+    k = pb.last_kinematics
+    c, dn = (pb.contacts.contacts, k.dn) if k is not None else (np.zeros(0, np.int64), np.zeros(0))
+    if pb.mpisize == 1:
+        return float(np.median(dn)) if dn.size else None
+    comm = pb.comm.tompi4py()
+    if pb.dofmap.rankmap is not None:
+        lo, hi = pb.dofmap.rankmap.contact_range()
+        mine = dn[(c >= lo) & (c < hi)]
+        if comm.allreduce(int(mine.size)) == (pb.Nc if k is not None else 0):
+            return median(mine, comm)
+    parts = comm.allgather((c, dn))
+    c = np.concatenate([p[0] for p in parts])
+    dn = np.concatenate([p[1] for p in parts])
+    c, first = np.unique(c, return_index=True)
+    dn = dn[first]
+    return float(np.median(dn)) if dn.size else None
 
 
 class CoupledProblem:
@@ -155,7 +186,8 @@ class CoupledProblem:
             self.projection.forget_triplets()
         self.load = np.zeros(3)
         self.load_dofs = dm.load_dofs()
-        self.b = np.zeros(dm.n)
+        self._load_rows = dm.storage_index(self.load_dofs)  # their storage rows
+        self.b_loc = np.zeros(dm.nloc)
         self.last_kinematics: Kinematics | None = None
         self.difference_rows = DifferenceRows(dm, layout, self.ks, self.K_local, part=self.part)
         self.state = IncrementalState(dm, self.contacts, law, self.L_exact, self.L, self._gather,
@@ -216,31 +248,21 @@ class CoupledProblem:
     base_x, base_kin = _from("state", "base_x"), _from("state", "base_kin")
     L_base, base_s = _from("state", "L_base"), _from("state", "base_s")
 
-    def to_storage(self, x):
-        return self.dofmap.to_storage(x)
-
-    def to_logical(self, xs):
-        return self.dofmap.to_logical(xs)
-
-    def gather_all(self, X):
-        """The whole of X (storage order) on every rank."""
-        return self.dofmap.gather_all(X)
-
-    def particles(self, x):
-        """(Np, 3) particle states of a logical state vector."""
-        return self.dofmap.particles(x)
-
-    def split(self, x):
-        """Named blocks of a state: particles (Np, 3), FE dofs (nD,), Z (nZ,)."""
-        return self.dofmap.split(x)
+    # the dof map's conversions (whole vectors: the readers not yet per rank) and blocks
+    to_storage, to_logical, gather_all, particles, split = (
+        _from("dofmap", k) for k in ("to_storage", "to_logical", "gather_all", "particles", "split"))
 
     def reset_base(self, x):
         self.state.reset(x)
 
-    def set_base_overlaps(self, x, dn):
-        self.state.set_overlaps(x, dn)
+    def reset_base_rows(self, rows):
+        """The base from this rank's owned rows (storage order; collective)."""
+        self.state.reset_rows(rows)
 
-    def rebase(self, w):
+    def set_base_overlaps(self, x, dn, rows: bool = False):
+        self.state.set_overlaps(x, dn, rows)
+
+    def rebase(self, w):  # w: this rank's owned rows (storage order), `Solver.solve_increment`'s
         self.state.rebase(w)
 
     def base_state(self):
@@ -258,10 +280,14 @@ class CoupledProblem:
         return self.L.createVecRight()
 
     def set_load(self, load):
+        """F^EXT: the three load dofs (`DofMap.load_dofs`) on the owned rows ``b_loc``."""
         self.load = np.asarray(load, dtype=float)
-        self.b = np.zeros(self.dofmap.n)  # storage order, full
-        self.b[self.dofmap.perm[self.load_dofs]] = self.load
-        self.b_loc = self.b[self.dofmap.r0 : self.dofmap.r1]
+        dm, s = self.dofmap, self._load_rows
+        own = dm.owned(s)
+        self.b_loc = np.zeros(dm.nloc)
+        self.b_loc[s[own] - dm.r0] = self.load[own]
+
+    b = property(_whole_load, doc=_whole_load.__doc__)
 
     @property
     def is_linear(self) -> bool:
@@ -334,15 +360,7 @@ class CoupledProblem:
     def median_overlap(self):
         """Median overlap δn over every contact at the last residual (all ranks; a contact
         two ranks evaluate counted once), or None before any residual / without contacts."""
-        k = self.last_kinematics
-        c, dn = (self.contacts.contacts, k.dn) if k is not None else (np.zeros(0, np.int64), np.zeros(0))
-        if self.mpisize > 1:
-            parts = self.comm.tompi4py().allgather((c, dn))
-            c = np.concatenate([p[0] for p in parts])
-            dn = np.concatenate([p[1] for p in parts])
-            c, first = np.unique(c, return_index=True)
-            dn = dn[first]
-        return float(np.median(dn)) if dn.size else None
+        return _median_overlap(self)
 
     def destroy(self):
         self.state.destroy()
