@@ -22,11 +22,12 @@ ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIR
 
 _COMMON = {"layout", "dofmap", "base state and load"}
 #: the holders of per-rank.md §1 that still hold arrays of global length, by phase (the element
-#: operators: K_w of every element made on first use by the post-processing of the results)
+#: operators: K_w of every element made on first use by the post-processing of the results; the
+#: dynamic phase holds none of its own since step 10: masses, energies, recorder and frames per rank)
 ALLOWED = {
     "setup": _COMMON,
     "static": _COMMON | {"static results", "element operators"},
-    "dynamic": _COMMON | {"dynamics", "element operators"},
+    "dynamic": _COMMON,
 }
 
 

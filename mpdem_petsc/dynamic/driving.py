@@ -98,6 +98,18 @@ def free_dofs(pb) -> np.ndarray:
     return m
 
 
+def free_at(pb, logical) -> np.ndarray:
+    """Mask of the logical unknowns ``logical`` that move freely (`free_dofs` at those only)."""
+    j = np.asarray(logical, dtype=np.int64)
+    m = np.zeros(j.shape, dtype=bool)
+    inP = j < pb.nP
+    m[inP] = np.isin(pb.pdof_role[j[inP]], (FREE_DE, FREE_HAT))
+    if pb.Ne:
+        inD = (j >= pb.oD) & (j < pb.oZ)
+        m[inD] = pb.fe_role[j[inD] - pb.oD] == FE_FREE
+    return m
+
+
 def consistent_state(pb, x) -> np.ndarray:
     """x with its prescribed dofs made to follow the free ones (a new array): D̂ = the
     projection of the free particles (eq. 81), ghosts = N_Q̂D̂ D̂ + N_Q̂D D (eq. 78), fixed and
@@ -123,7 +135,7 @@ def wave_speeds(pb, mass_model, rho_fe: float, component: int, wavenumber: float
     models at ``wavenumber`` (module docstring); None for a model the scene lacks."""
     c_de = c_fe = None
     if pb.Np and pb.law is not None:
-        m, _, Ip = mass_model.particle_unweighted[0]
+        m, _, Ip = mass_model.sphere
         if component == 0:
             c_de = de_axial_speed(pb.law, m, overlap)
         else:
@@ -283,7 +295,7 @@ def pulse_state(pb, mass_model, rho_fe, kind, amplitude, center, width, waveleng
         iy = idx[free[idx] & (comps[idx] == 1)]
         ith = idx[free[idx] & (comps[idx] == 2)]
         if spheres:  # the spheres: y and ω of the same free spheres (contiguous, spacing 2R)
-            m, _, Ip = mass_model.particle_unweighted[0]
+            m, _, Ip = mass_model.sphere
             sph = np.intersect1d(iy // 3, ith // 3)
             if sph.size < 2:
                 continue
@@ -330,7 +342,7 @@ def excited_branch_omega(pb, mass_model, rho_fe, kind: str, width: float, wavele
     component = _COMPONENT[kind]
     w_de = w_fe = None
     if pb.Np and pb.law is not None:
-        m, _, Ip = mass_model.particle_unweighted[0]
+        m, _, Ip = mass_model.sphere
         ch = de_chain(pb.law, m, Ip, overlap)
         weight = None
         if kind == "v":
@@ -345,12 +357,12 @@ def excited_branch_omega(pb, mass_model, rho_fe, kind: str, width: float, wavele
 
 
 def rayleigh_omega(energies, x_base, shape, scale: float) -> float:
-    """√(U_exc/T) of the displacement εs (s = ``shape``, a logical state on the constraint
-    manifold, ε·max|s| = ``scale``): the energy-weighted rms frequency of the modes s contains,
+    """√(U_exc/T) of the displacement εs (s = ``shape``, a state on the constraint manifold, on
+    the energies' window of the unknowns (`system.window.RankWindow`) as ``x_base``, ε·max|s| = ``scale``): the energy-weighted rms frequency of the modes s contains,
     from the run's own energies (`system.energy.Energies`, the partitioned masses of eqs. 110-113 and
     the weighted contacts and elements of eqs. 114-121).  0 for a shape without mass."""
     s = np.asarray(shape, dtype=float)
-    top = float(np.max(np.abs(s))) if s.size else 0.0
+    top = energies.w.max(float(np.max(np.abs(s))) if s.size else 0.0)  # (the window's: the whole's max)
     if not top > 0.0:
         return 0.0
     eps = scale / top
@@ -378,6 +390,6 @@ def spacing(layout) -> float:
 
 
 __all__ = ["LOAD_HISTORIES", "PULSES", "LoadHistory", "dof_positions", "dof_components", "free_dofs",
-           "consistent_state", "wave_speeds", "pulse_state", "de_lower_branch_state", "profile_wavenumber",
+           "free_at", "consistent_state", "wave_speeds", "pulse_state", "de_lower_branch_state", "profile_wavenumber",
            "excited_branch_omega", "rayleigh_omega", "RESOLVED_OMEGA_DT", "EXCITED_SHARE", "extent",
            "spacing"]

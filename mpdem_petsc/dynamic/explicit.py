@@ -44,12 +44,13 @@ import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from mpdem_petsc.dynamic.driving import free_dofs
+from mpdem_petsc.dynamic.driving import free_at
 from mpdem_petsc.dynamic.masssolve import AccelerationSolve
 from mpdem_petsc.errors import SceneError
 from mpdem_petsc.la.aij import AIJ, csr_pattern
 from mpdem_petsc.la.petsc import set_velocity_verlet
 from mpdem_petsc.model.regions import FE_CLAMPED, FE_PRESCRIBED, FIXED, GHOST
+from mpdem_petsc.system.window import owned_logical
 
 
 def massless_free_dofs(pb, M) -> int:
@@ -58,9 +59,28 @@ def massless_free_dofs(pb, M) -> int:
     their acceleration from A, which has no diagonal there (a singular A)."""
 
     d = M.getDiagonal()
-    diag = pb.to_logical(pb.gather_all(d))
+    diag = d.getArray(readonly=True)  # the owned rows, in storage order
+    n = int(np.count_nonzero(free_at(pb, owned_logical(pb.dofmap)) & (diag == 0.0)))
     d.destroy()
-    return int(np.count_nonzero(free_dofs(pb) & (diag == 0.0)))
+    return int(pb.comm.tompi4py().allreduce(n)) if pb.mpisize > 1 else n
+
+
+#: the seed of the power iteration's start vector (`start_vector`)
+START_SEED = 12345
+
+
+def start_vector(logical) -> np.ndarray:
+    """The power iteration's start vector at logical unknowns ``logical``: SplitMix64 (Steele,
+    Lea, Flood 2014) of seed + (j + 1)·γ, γ = 0x9E3779B97F4A7C15, mapped to [-1, 1) by its top
+    53 bits.  A function of the logical index alone, so every rank builds its own rows of the
+    same vector without building it whole (DY-30)."""
+    j = np.asarray(logical, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        z = np.uint64(START_SEED) + (j + np.uint64(1)) * np.uint64(0x9E3779B97F4A7C15)
+        z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+        z = z ^ (z >> np.uint64(31))
+    return (z >> np.uint64(11)).astype(np.float64) * (2.0 / 2.0**53) - 1.0
 
 
 class ExplicitVerlet:
@@ -198,9 +218,8 @@ class ExplicitVerlet:
             if zero is not None:
                 zero.destroy()
         x, y = pb.create_vec(), pb.create_vec()
-        start = pb.to_storage(np.random.default_rng(12345).standard_normal(pb.n))  # the same on any ranks
-        with x as a:
-            a[:] = start[pb.r0 : pb.r1]
+        with x as a:  # the same vector on any number of ranks, each its own rows (DY-30)
+            a[:] = start_vector(owned_logical(self.dm))
             a[self.z_idx] = 0.0
         lam, history = 0.0, []
         for _ in range(iterations):
@@ -298,4 +317,4 @@ class ExplicitVerlet:
         self.Aop.destroy()
 
 
-__all__ = ["ExplicitVerlet", "massless_free_dofs"]
+__all__ = ["ExplicitVerlet", "massless_free_dofs", "start_vector", "START_SEED"]

@@ -45,6 +45,7 @@ from mpdem_petsc.solvers.diagnosis import KSP_REASONS, SNES_REASONS
 from mpdem_petsc.solvers.loadpath import SolveResult, load_path
 from mpdem_petsc.system.energy import Energies, EnergyBook
 from mpdem_petsc.system.mass import mass_model
+from mpdem_petsc.system.window import RankWindow, owned_logical
 
 TS_REASONS = {v: k for k, v in vars(PETSc.TS.ConvergedReason).items() if isinstance(v, int)}
 
@@ -59,16 +60,20 @@ class TimeIntegrator(RunScales):
         self.monitor, self.on_frame = monitor, on_frame
         lay = pb.layout
         radius = pb.law.radius if pb.law is not None else None
+        # the masses of the rank's part (every one in serial), its window of the state (`system.window`)
         self.mass = mass_model(lay, radius, p.get("de_rho", 2500.0), pb.section, p.get("fe_rho", 2500.0),
-                               p.get("rhat", 0.0), p.get("fe_mass", "consistent") == "lumped")
+                               p.get("rhat", 0.0), p.get("fe_mass", "consistent") == "lumped", part=pb.part)
+        self.window = RankWindow.of(pb.dofmap)
+        self._read = pb.dofmap.gather(pb.dofmap.storage_index(self.window.logical()))
         self.history = driving.LoadHistory((p["Fx"], p["Fy"], p.get("M", 0.0)), p["load_history"],
                                            p["load_time"], p["preload"])
         self.damping = float(p.get("damping", 0.0))
         self.dp = DynamicProblem(pb, self.mass, self.damping, self.history)
-        self.energies = Energies(lay, self.mass, pb.law, pb.qhat, pb.K_blocks)
+        self.energies = Energies(lay, self.mass, pb.law, pb.qhat, pb.K_local, self.window)
         load_model = 0 if pb.Np else 1
-        self.book = EnergyBook(pb.nP, pb.load_dofs, load_model)
+        self.book = EnergyBook(pb.nP, pb.load_dofs, load_model, self.window)
         self.result = DynamicRunResult(name, lay, pb.nP, pb.nD, pb.coupled)
+        self.result.window = self.window
         self.result.owned = owned_entities(pb.dofmap, pb.Np, pb.Ne)  # this rank's output slabs
         self.ts = None
         self.explicit = None
@@ -77,6 +82,7 @@ class TimeIntegrator(RunScales):
         try:
             self._check_explicit()
         except SceneError:
+            self._read.destroy()
             self.dp.destroy()
             raise
 
@@ -90,7 +96,7 @@ class TimeIntegrator(RunScales):
             self.solver.snes.getKSP().reset()  # its factorization is not needed again: memory
         else:
             pb.reset_base(np.zeros(pb.n))
-        self.x_base = pb.base_x.copy()
+        self.x_base = self.base_on_window()
         kin0 = tuple(pb.state.base_kin) if pb.Nc and pb.mpisize == 1 else None
         self.energies.set_reference(self.x_base, kin0)
         self.overlap = self._reference_overlap()
@@ -101,12 +107,22 @@ class TimeIntegrator(RunScales):
                 pb, self.mass, p.get("fe_rho", 2500.0), p["pulse"], p["pulse_amplitude"], p["pulse_center"], width,
                 p["pulse_wavelength"], self.overlap)
         U, V = pb.create_vec(), pb.create_vec()
-        r0, r1 = pb.r0, pb.r1
-        U.setArray(pb.to_storage(u0)[r0:r1])
-        V.setArray(pb.to_storage(v0)[r0:r1])
+        rows = owned_logical(pb.dofmap)  # the owned rows' logical unknowns, in storage order
+        U.setArray(u0[rows])
+        V.setArray(v0[rows])
         self._vecs += [U, V]
         self.dp.set_time(0.0)
         return U, V
+
+    def read_window(self, X) -> np.ndarray:
+        """The values of a storage-order Vec X (U, V) on the rank's window (read-only, valid
+        until the next call)."""
+        return self._read(X)
+
+    def base_on_window(self) -> np.ndarray:
+        """The base state (`system.precision`) on the rank's window (a copy).  (The base is still
+        a logical array of global length on every rank: issue 22 step 7.)"""
+        return np.asarray(self.pb.base_x)[self.window.logical()]
 
     def _check_explicit(self):
         """Before the run: velocity Verlet needs mass on every freely moving row (r̂ = 1
@@ -247,6 +263,7 @@ class TimeIntegrator(RunScales):
         for v in self._vecs:
             v.destroy()
         self._vecs = []
+        self._read.destroy()
         self.dp.destroy()
 
 

@@ -53,11 +53,11 @@ class DynamicProblem:
         if pb.law is not None:
             pb.law = OpeningHertzMindlin.of(pb.law)
         self._objects = []
-        perm = dm.perm
+        # (the masses of the rank's part on several ranks: its rows whole, `system.mass`)
         t = augmented_mass_triplets(dm, mass, pb.G_ghost)
-        r, c, v = perm[t.rows], perm[t.cols], t.vals
+        r = dm.storage_index(t.rows)
         own = dm.owned(r)
-        r, c, v = r[own] - dm.r0, c[own], v[own]
+        r, c, v = r[own] - dm.r0, dm.storage_index(t.cols[own]), t.vals[own]
         shape = (dm.n, dm.n)
         pm = csr_pattern([(r, c)], dm.nloc, dm.r0, values=v)
         self.Mop = AIJ(pm.indptr, pm.indices, pm.summed, shape, comm=pb.comm, row0=dm.r0)

@@ -51,25 +51,25 @@ class Recorder:
         self.energies, self.book, self.history = run.energies, run.book, run.history
         self.monitor, self.on_frame = run.monitor, run.on_frame
         self.alpha_f = run.alpha[1]
-        self.x_base = run.x_base
+        self.x_base = run.x_base  # the base state on the rank's window (`system.window`)
+        self.window, self.read = run.window, run.read_window
         self._stop, self.error = False, None
-        #: the load dofs (logical, and their storage rows) of the light steps (`_light_step`)
+        #: the load dofs (logical, and their storage rows) of the light steps (`_light_step`, serial)
         self._ld = np.asarray(self.book.load_dofs)
-        self._ld_s = self.pb.perm[self._ld] - self.pb.r0
+        self._ld_s = self.pb.dofmap.storage_index(self._ld) - self.pb.r0
 
         self.guard = GrowthGuard(self)  # energy that grows without a source ends the run (exit 3)
         if not self.guard.conservative:
             self.result.balance_note = self.guard.nonconservative_note()
 
     def _state(self, X):
-        pb = self.pb
+        """(x, v, U): the state and rate on the rank's window (every P and Ď unknown in
+        serial, logical order), read from the TS's Vecs by the window's gather, and U."""
         if self.run.explicit is not None:
             U, V = self.run.explicit.split(X)
         else:
             U, V = self.run.ts.getSolution2()
-        u = pb.to_logical(pb.gather_all(U))
-        v = pb.to_logical(pb.gather_all(V))
-        return self.x_base + u, v, U
+        return self.x_base + self.read(U), self.read(V).copy(), U
 
     def _frame(self, t, x, v, U):
         pb = self.pb
@@ -77,8 +77,7 @@ class Recorder:
         if U is not None and pb.Nc and pb.mpisize == 1:
             k = pb.state.kinematics(U)
             kin = (k.dn, k.dt, k.wsum, k.wdiff)
-        nd = pb.oZ
-        return Frame(float(t), x[:nd].copy(), v[:nd].copy(), self.energies.kinetic(v),
+        return Frame(float(t), x.copy(), v.copy(), self.energies.kinetic(v),
                      self.energies.potential(x, kin), self.book.work.copy(), self.book.dissipated.copy(),
                      int(self.run.ts.getSNESIterations()) if self.run.explicit is None else 0,
                      excess=self.energies.potential_excess(x, kin))
@@ -100,7 +99,7 @@ class Recorder:
         + u at those dofs); a finite state checked by the sum of [U; V] (an Inf or NaN anywhere
         makes it non-finite), the whole check only when it is not."""
         a = X.getArray(readonly=True)  # [U; V] (explicit) or U (implicit)
-        xl = self.x_base[self._ld] + a[: self.pb.nloc][self._ld_s]
+        xl = self.x_base[self.book.load_pos] + a[: self.pb.nloc][self._ld_s]
         tp, xlp = self._prev_load
         af = self.alpha_f
         self.book.work_step(xlp, xl, self.history(tp + af * (t - tp)))
@@ -122,7 +121,7 @@ class Recorder:
         if k == 0:
             self._t0 = time.perf_counter()
             self._prev = (t, x, v)
-            self._prev_load = (t, x[self._ld])
+            self._prev_load = (t, self.book.load_values(x))
             self._store(self._frame(t, x, v, U))
             f0 = self.result.frames[0]
             self._E0 = float(f0.kinetic.sum() + f0.potential.sum())
@@ -135,12 +134,12 @@ class Recorder:
         af = self.alpha_f
         if self.fast and not self.run.damping:  # (the previous step may have been a light one)
             tp = self._prev_load[0]
-            self.book.work_step(self._prev_load[1], x[self._ld], self.history(tp + af * (t - tp)))
+            self.book.work_step(self._prev_load[1], self.book.load_values(x), self.history(tp + af * (t - tp)))
         else:
             self.book.step(xp, x, vp, v, self.history(tp + af * (t - tp)), af, self.run.damping, self.run.mass,
-                           self.pb.nD)
+                           self.pb.nD, self.energies)
         self._prev = (t, x, v)
-        self._prev_load = (t, x[self._ld])
+        self._prev_load = (t, self.book.load_values(x))
         self.result.steps_taken = k
         if self._not_finite(k, t, x, v):
             return
@@ -166,7 +165,8 @@ class Recorder:
         """A NaN or Inf in the state, the rate or the work ends the run (exit 3, ConvergenceError),
         whatever -allow_large_deformation says: no run completes with a non-finite result
         (issue 20, item 3).  The state that is not finite is not stored."""
-        if np.isfinite(self.book.work).all() and np.isfinite(x).all() and np.isfinite(v).all():
+        bad = not (np.isfinite(self.book.work).all() and np.isfinite(x).all() and np.isfinite(v).all())
+        if not self.window.any(bad):  # (every rank the same answer: each sees its window)
             return False
         if self.error is not None and getattr(self.error, "not_finite", False):
             return True  # (TSSolve's monitor call after its loop: the same step again)
@@ -190,7 +190,7 @@ class Recorder:
         if self.p.get("allow_large_deformation") or self.error is not None:
             return
         try:
-            check_state(self.pb, x, step=k, load=self.history(t))
+            check_state(self.pb, x, step=k, load=self.history(t), window=None if self.window.whole else self.window)
         except ValidityError as exc:
             self.error = ValidityError(str(exc).replace(f"load step {k} ", f"time step {k} at t = {t:.6g} s "),
                                         quantity=exc.quantity, value=exc.value, bound=exc.bound, index=exc.index,
@@ -216,7 +216,7 @@ class Recorder:
         F = self.history(t)
         self.pb.set_load(F)
         self.run.dp._load_now = F
-        RQ, RD = reduced_residual(self.pb, x)
+        RQ, RD = reduced_residual(self.pb, self._whole_state(x))
         r = float(np.sqrt(RQ @ RQ + RD @ RD))
         tol = self.p["relax_tol"]
         if r <= tol * max(float(np.linalg.norm(F)), 1e-300) and T <= tol * self._Tmax:
@@ -224,6 +224,16 @@ class Recorder:
             self.result.stop_reason = f"relaxed: |R| = {r:.3e} N, T = {T:.3e} J at t = {t:.6g} s"
             return True
         return False
+
+    def _whole_state(self, x):
+        """The whole logical state (relaxation's reduced residual, `system.postprocess`, is not
+        per rank yet): x itself in serial; on several ranks gathered (every 10 steps, only
+        with -relax_tol)."""
+        if self.window.whole:
+            return x
+        pb = self.pb
+        U = self.run.explicit.split(self.run.X)[0] if self.run.explicit is not None else self.run.ts.getSolution2()[0]
+        return pb.base_x + pb.to_logical(pb.gather_all(U))
 
     def post_step(self, ts):
         if self._stop:

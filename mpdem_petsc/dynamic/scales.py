@@ -31,7 +31,7 @@ class RunScales:
             if pb.mpisize > 1:
                 med = pb.comm.tompi4py().allreduce(med) / pb.mpisize
             return med
-        m = self.mass.particle_unweighted[0, 0]
+        m = self.mass.sphere[0]
         return chain.reference_overlap(pb.law, max(abs(self.p["Fx"]), abs(self.p["Fy"])),
                                          abs(self.p["pulse_amplitude"]) if self.p["pulse"] != "none" else 0.0, m)
 
@@ -41,7 +41,7 @@ class RunScales:
         pb, p = self.pb, self.p
         if not pb.Nc:
             return 0.0
-        m = self.mass.particle_unweighted[0, 0]
+        m = self.mass.sphere[0]
         return chain.peak_overlap(pb.law, abs(p["Fx"]), bool(p["preload"]), p["pulse"],
                                     p["pulse_amplitude"] if p["pulse"] != "none" else 0.0, p["pulse_wavelength"], m)
 
@@ -67,21 +67,18 @@ class RunScales:
         p, pb = self.p, self.pb
         if p["pulse"] == "none":
             return 0.0
-        u0 = pb.to_logical(pb.gather_all(U))
-        v0 = pb.to_logical(pb.gather_all(V))
+        win = self.window  # the rank's window of the state (`system.window`)
+        u0, v0 = self.read_window(U).copy(), self.read_window(V).copy()
         width = p["pulse_width"] or 5.0 * driving.spacing(pb.layout)
         w_de, w_fe = driving.excited_branch_omega(pb, self.mass, p.get("fe_rho", 2500.0), p["pulse"], width,
                                                   p["pulse_wavelength"], self.overlap)
         amp = np.abs(v0)
-        on_de = pb.Np and amp[: pb.nP].max(initial=0.0) > 0.0
-        on_fe = pb.Ne and amp[pb.oD : pb.oZ].max(initial=0.0) > 0.0
+        on_de = pb.Np and win.max(amp[: win.nPw].max(initial=0.0)) > 0.0
+        on_fe = pb.Ne and win.max(amp[win.nPw :].max(initial=0.0)) > 0.0
         w = max(w_de if on_de and w_de else 0.0, w_fe if on_fe and w_fe else 0.0)
         scale = 1e-4 * (self.overlap if pb.Nc and self.overlap > 0.0 else 1e-6 * driving.spacing(pb.layout))
-        nd = pb.oZ
         for shape in (v0, u0):
-            sh = np.zeros(pb.n)
-            sh[:nd] = shape[:nd]
-            w = max(w, driving.rayleigh_omega(self.energies, self.x_base, sh, scale))
+            w = max(w, driving.rayleigh_omega(self.energies, self.x_base, shape, scale))
         return float(w)
 
     def _judge_resolution(self, dt: float):
@@ -104,6 +101,6 @@ class RunScales:
         """A force scale of the packet: mass·velocity/time step (N)."""
         if self.p["pulse"] == "none":
             return 0.0
-        m = float(np.max(self.mass.particle_unweighted)) if self.pb.Np else float(
-            np.max(np.abs(self.mass.blocks_unweighted)))
+        m = float(np.max(self.mass.sphere)) if self.pb.Np else self.window.max(float(
+            np.max(np.abs(self.mass.blocks_unweighted), initial=0.0)))
         return m * abs(self.p["pulse_amplitude"]) / self._dt0

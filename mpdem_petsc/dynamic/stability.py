@@ -55,6 +55,7 @@ from mpdem_petsc.model.chain import reference_overlap
 from mpdem_petsc.model.inertia import sphere_mass
 from mpdem_petsc.model.regions import FREE_HAT, GHOST
 from mpdem_petsc.scene.runs import law_of
+from mpdem_petsc.system.mass import particle_mass_weights
 
 #: the growth guard's tolerance on T + U + D - W_ext - (T + U)(0), relative to the energy put
 #: in (module docstring; docs/design/decisions/dynamics.md DY-16): a conservative model integrated by the
@@ -332,9 +333,12 @@ def integrator_note(integ, notify=None) -> None:
     if not transverse_motion(p):
         return
     mass = integ.mass
-    m, _, inertia = mass.particle_unweighted[0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        mw = np.where(mass.particle_unweighted[:, 0] > 0, mass.particle[:, 0] / mass.particle_unweighted[:, 0], 0.0)
+    m, _, inertia = mass.sphere
+    if mass.particle.shape[0] == pb.Np:
+        with np.errstate(divide="ignore", invalid="ignore"):
+            mw = np.where(mass.particle_unweighted[:, 0] > 0, mass.particle[:, 0] / mass.particle_unweighted[:, 0], 0.0)
+    else:  # (a rank's part's masses: the weights of every sphere, eqs. 110-111)
+        mw = particle_mass_weights(pb.layout, p.get("rhat", 0.0))
     law = pb.law
     dn = max(integ.overlap, 1e-300)
     found = [(w, x) for w, x in cells(pb.layout, pb.qhat, mw)]

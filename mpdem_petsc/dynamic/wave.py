@@ -14,6 +14,7 @@ from mpdem_petsc.dynamic.driving import consistent_state
 from mpdem_petsc.dynamic.integrator import TimeIntegrator
 from mpdem_petsc.model.chain import bloch_packet, chain_at_preload
 from mpdem_petsc.scene.wave import law_of_wave
+from mpdem_petsc.system.window import owned_logical
 
 __all__ = ["WaveIntegrator"]
 
@@ -37,8 +38,9 @@ class WaveIntegrator(TimeIntegrator):
         u0, v0 = np.zeros(pb.n), np.zeros(pb.n)
         u0[idx], v0[idx] = disp.ravel(), vel.ravel()
         u0, v0 = consistent_state(pb, u0), consistent_state(pb, v0)
-        U.setArray(pb.to_storage(u0)[pb.r0 : pb.r1])
-        V.setArray(pb.to_storage(v0)[pb.r0 : pb.r1])
+        rows = owned_logical(pb.dofmap)
+        U.setArray(u0[rows])
+        V.setArray(v0[rows])
         c = float(chain.omega(p["pulse"], 2 * np.pi / p["pulse_wavelength"]) * p["pulse_wavelength"] / (2 * np.pi))
         self.result.speeds = (c, c)
         self.result.x_base = self.x_base.copy()

@@ -49,7 +49,8 @@ META = {
 
 @dataclass
 class Frame:
-    """One stored time: state and rate (logical P and Ď blocks), energies (2, 4) by model ×
+    """One stored time: state and rate (logical P and Ď blocks; on several ranks the rank's
+    window, `system.window.RankWindow`), energies (2, 4) by model ×
     region, work and dissipation (2,) by model, cumulative Newton iterations."""
 
     time: float
@@ -73,6 +74,9 @@ class DynamicRunResult:
         self.Np, self.Ne = layout.n_particles, layout.n_elements
         self.frames: list[Frame] = []
         self.owned: dict | None = None  # this rank's output slabs (`io.pieces.owned_entities`), set by its integrator
+        #: the rank's window (`system.window.RankWindow`) the frames' x and v are states of; None:
+        #: every P and Ď unknown in logical order (serial)
+        self.window = None
         self.complete = False
         self.seconds = 0.0  # the run: preload, set-up of the TS, the time steps
         self.ts_seconds = 0.0  # the time steps alone (TSSolve)
@@ -99,22 +103,46 @@ class DynamicRunResult:
         return np.array([f.time for f in self.frames])
 
     def _stack(self, attr):
-        return np.array([getattr(f, attr) for f in self.frames]) if self.frames else np.zeros((0, self.nP + self.nD))
+        w = self.window
+        size = self.nP + self.nD if w is None else w.size
+        return np.array([getattr(f, attr) for f in self.frames]) if self.frames else np.zeros((0, size))
+
+    def _bounds(self):
+        """(first particle, window P length, first FE dof) of the frames' states and this
+        rank's particles, nodes, elements (the whole in serial)."""
+        w = self.window
+        if w is None:
+            return 0, self.nP, 0, (0, self.Np), (0, self.Ne + 1 if self.Ne else 0), (0, self.Ne)
+        return w.particles[0], w.nPw, w.d0, w.particles, w.nodes, w.elements
+
+    def _particles(self, attr):
+        p0, _, _, (i0, i1), _, _ = self._bounds()
+        return self._stack(attr)[:, 3 * (i0 - p0) : 3 * (i1 - p0)].reshape(-1, i1 - i0, 3)
 
     @property
     def particles_q(self):
-        return self._stack("x")[:, : self.nP].reshape(-1, self.Np, 3)
+        return self._particles("x")
 
     @property
     def particles_v(self):
-        return self._stack("v")[:, : self.nP].reshape(-1, self.Np, 3)
+        return self._particles("v")
+
+    def _fe(self, attr):
+        _, nPw, d0, _, _, _ = self._bounds()
+        return self._stack(attr)[:, nPw:], d0
 
     def _nodes(self, attr):
-        D = self._stack(attr)[:, self.nP : self.nP + self.nD]
-        nn = self.Ne + 1
+        D, d0 = self._fe(attr)
+        k0, k1 = self._bounds()[4]
         if not self.Ne:
             return np.zeros((D.shape[0], 0, 3))
-        return np.stack([D[:, 0::4][:, :nn], D[:, 1::4][:, :nn], D[:, 2::4][:, :nn]], axis=-1)
+        a, nn = 4 * k0 - d0, k1 - k0
+        return np.stack([D[:, a::4][:, :nn], D[:, a + 1::4][:, :nn], D[:, a + 2::4][:, :nn]], axis=-1)
+
+    def _mid(self, attr):
+        D, d0 = self._fe(attr)
+        e0, e1 = self._bounds()[5]
+        return D[:, 4 * e0 + 3 - d0 :: 4][:, : e1 - e0]
 
     @property
     def fe_d(self):
@@ -126,11 +154,18 @@ class DynamicRunResult:
 
     @property
     def fe_v_mid(self):
-        return self._stack("x")[:, self.nP : self.nP + self.nD][:, 3::4]
+        return self._mid("x")
 
     @property
     def fe_vdot_mid(self):
-        return self._stack("v")[:, self.nP : self.nP + self.nD][:, 3::4]
+        return self._mid("v")
+
+    def slabs(self) -> dict:
+        """The per-entity arrays of the frames: this rank's slabs on several ranks (its owned
+        particles, nodes, elements: `window`), every one in serial; what `write_run` writes
+        (already slabs: `io.pieces.slab_of` does not cut them again)."""
+        return {"particles/q": self.particles_q, "particles/v": self.particles_v, "fe/d": self.fe_d,
+                "fe/v": self.fe_v, "fe/v_mid": self.fe_v_mid, "fe/vdot_mid": self.fe_vdot_mid}
 
     def energy(self, kind: str, model: str | None = None, by_region: bool = False) -> np.ndarray:
         """kind ∈ kinetic, potential, external_work, dissipated; model None (sum), DE or FE."""
@@ -158,22 +193,21 @@ def write_run(g, rr, put, small=True):
     both modules) as `io.results._put` or a sink of `io.pieces` does; ``small``: the energies
     and the run's attributes too (not in a piece)."""
     lay = rr.layout
+    a = rr.slabs()  # (the frames hold this rank's slabs: not cut again by `io.pieces.slab_of`)
     put(g, "time", rr.time)
     if rr.Np:
         put(g, "particles/x", lay.xp)
         put(g, "particles/role", lay.particle_role, np.int64)
-        put(g, "particles/q", rr.particles_q)
-        put(g, "particles/v", rr.particles_v)
+        put(g, "particles/q", a["particles/q"])
+        put(g, "particles/v", a["particles/v"])
         put(g, "contacts/region", lay.contact_region, np.int64)
     if rr.Ne:
         put(g, "fe/x", lay.nodes)
         put(g, "fe/role", lay.node_role, np.int64)
         put(g, "fe/qtilde", lay.qtilde)
         put(g, "fe/region", lay.element_region, np.int64)
-        put(g, "fe/d", rr.fe_d)
-        put(g, "fe/v", rr.fe_v)
-        put(g, "fe/v_mid", rr.fe_v_mid)
-        put(g, "fe/vdot_mid", rr.fe_vdot_mid)
+        for name in ("fe/d", "fe/v", "fe/v_mid", "fe/vdot_mid"):
+            put(g, name, a[name])
     if small:
         _write_energies(g, rr, put)
 

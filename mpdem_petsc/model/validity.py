@@ -61,18 +61,34 @@ def _worst(values, offset):
     return (top, offset + i + 1)
 
 
-def measures(pb, x, rank=0, size=1):
+def _shares(pb, rank, size, window):
+    """(contacts, particles, nodes, elements) ranges a rank checks: an even split, or the
+    window's own entities (a dynamic run's `system.window.RankWindow`, duck-typed here)."""
+    dm = pb.dofmap
+    if window is None:
+        return (_share(pb.Nc, rank, size), _share(dm.Np, rank, size), _share(dm.Ne + 1, rank, size),
+                _share(dm.Ne, rank, size))
+    c0, c1 = window.contacts
+    return (min(c0, pb.Nc), min(c1, pb.Nc)), window.particles, window.nodes, window.elements
+
+
+def measures(pb, x, rank=0, size=1, window=None):
     """The worst value and its 1-based location of every quantity of `QUANTITIES` over this
-    rank's share of the logical state ``x`` of problem ``pb``: a list of (value, index)."""
+    rank's share of the logical state ``x`` of problem ``pb``: a list of (value, index).  With
+    a ``window`` (a rank's window of a dynamic run's state, `system.window`): ``x`` is that
+    window's state, and the share its own contacts, particles, nodes and elements."""
     out = []
     dm = pb.dofmap
-    P = dm.particles(x)
     Np, Ne = dm.Np, dm.Ne
+    if window is None:
+        P, p0, d0 = dm.particles(x), 0, 0
+    else:
+        P, p0, d0 = window.P(x), window.particles[0], window.d0
+    (a, b), (pa, pb_), (na, nb), (ea, eb) = _shares(pb, rank, size, window)
     # contacts
-    a, b = _share(pb.Nc, rank, size)
     if pb.Nc:
         R = pb.law.radius
-        Pa, Pb = P[a:b], P[a + 1 : b + 1]
+        Pa, Pb = P[a - p0 : b - p0], P[a + 1 - p0 : b + 1 - p0]
         dn = Pa[:, 0] - Pb[:, 0]
         dx = np.abs(pb.layout.xp[a + 1 : b + 1] - pb.layout.xp[a:b])
         chord = np.abs(Pa[:, 1] - Pb[:, 1]) / dx
@@ -80,23 +96,21 @@ def measures(pb, x, rank=0, size=1):
     else:
         out.append((-1.0, 0))
         chord = np.zeros(0)
-    pa, pb_ = _share(Np, rank, size)
-    out.append(_worst(np.abs(P[pa:pb_, 2]), pa) if Np else (-1.0, 0))
+    out.append(_worst(np.abs(P[pa - p0 : pb_ - p0, 2]), pa) if Np else (-1.0, 0))
     out.append(_worst(chord, a))
     # FE: corner-node θ, v_,x at both ends of every element, u_,x per element
     if Ne:
-        D = dm.block(x, "D")
-        na, nb = _share(Ne + 1, rank, size)
-        out.append(_worst(np.abs(D[4 * np.arange(na, nb) + 2]), na))
-        ea, eb = _share(Ne, rank, size)
+        D = dm.block(x, "D") if window is None else window.D(x)
+        out.append(_worst(np.abs(D[4 * np.arange(na, nb) + 2 - d0]), na))
         e = np.arange(ea, eb)
         h = pb.layout.h[ea:eb]
-        v1, v2, v3 = D[4 * e + 1], D[4 * e + 5], D[4 * e + 3]
+        f = 4 * e - d0
+        v1, v2, v3 = D[f + 1], D[f + 5], D[f + 3]
         # B^v = (2/h)[ξ-½, ξ+½, -2ξ] (eq. 53) at ξ = -1 and ξ = +1
         left = (2.0 / h) * (-1.5 * v1 - 0.5 * v2 + 2.0 * v3)
         right = (2.0 / h) * (0.5 * v1 + 1.5 * v2 - 2.0 * v3)
         out.append(_worst(np.maximum(np.abs(left), np.abs(right)), ea))
-        out.append(_worst(np.abs(D[4 * e + 4] - D[4 * e]) / h, ea))
+        out.append(_worst(np.abs(D[f + 4] - D[f]) / h, ea))
     else:
         out += [(-1.0, 0)] * 3
     return out
@@ -118,12 +132,13 @@ def _step_text(step, load):
     return f"load step {step} (Fx={Fx:g} N, Fy={Fy:g} N, M={M:g} N*m)"
 
 
-def check_state(pb, x, *, step, load):
-    """Raise `ValidityError` if the accepted state ``x`` (logical, replicated on every rank)
-    of load step ``step`` lies outside the validity bounds.  Collective."""
+def check_state(pb, x, *, step, load, window=None):
+    """Raise `ValidityError` if the accepted state ``x`` (logical, replicated on every rank;
+    or a rank's ``window`` of it, `measures`) of load step ``step`` lies outside the validity
+    bounds.  Collective."""
     comm = pb.comm
     size, rank = comm.getSize(), comm.getRank()
-    mine = measures(pb, x, rank, size)
+    mine = measures(pb, x, rank, size, window)
     per_rank = comm.tompi4py().allgather(mine) if size > 1 else [mine]
     for (name, unit, bound, where, theory), (value, index) in zip(QUANTITIES, _combine(per_rank)):
         if value > bound:

@@ -28,6 +28,7 @@ import numpy as np
 
 from mpdem_petsc.model.regions import Layout
 from mpdem_petsc.system.mass import MassModel, particle_regions
+from mpdem_petsc.system.window import RankWindow
 
 N_REGIONS = 4
 MODELS = ("DE", "FE")
@@ -35,30 +36,51 @@ MODELS = ("DE", "FE")
 
 class Energies:
     """Kinetic and potential energies of states of one problem, (2, 4) arrays: model (DE,
-    FE) × region (B^DE, B̂, B̃, B̄)."""
+    FE) × region (B^DE, B̂, B̃, B̄).  The states are a rank's window (`system.window.RankWindow`:
+    every P and Ď unknown in serial); each energy is the sum over the rank's own particles,
+    contacts and elements, and the whole system's one allreduce of those (2, 4) sums (a
+    collective call on several ranks).  ``mass`` and ``K_blocks`` (dofs (n, 7), kw (n, 7, 7))
+    may be a rank's part's (`system.mass.mass_model`'s ``part``, the problem's ``K_local``):
+    they must hold the window's own elements and particles."""
 
-    def __init__(self, layout: Layout, mass: MassModel, law, qhat, K_blocks):
+    def __init__(self, layout: Layout, mass: MassModel, law, qhat, K_blocks, window: RankWindow | None = None):
         self.layout, self.mass, self.law = layout, mass, law
         self.Np, self.Ne = layout.n_particles, layout.n_elements
+        self.w = w = window if window is not None else RankWindow(self.Np, self.Ne)
         self.nP = 3 * self.Np
         self.nD = 4 * self.Ne + 3 if self.Ne else 0
-        self.p_region = particle_regions(layout)
-        self.c_region = layout.contact_region
-        self.c_weight = layout.contact_weights(qhat) if self.Np > 1 else np.zeros((0, 3))
-        self.e_region = layout.element_region
+        (i0, i1), (c0, c1), (e0, e1) = w.particles, w.contacts, w.elements
+        self.p_region = particle_regions(layout)[i0:i1]
+        self.mp = mass.particle[i0 - mass.p0 : i1 - mass.p0] if self.Np else mass.particle
+        self.c_region = layout.contact_region[c0:c1]
+        self.c_weight = layout.contact_weights(qhat)[c0:c1] if self.Np > 1 else np.zeros((0, 3))
+        #: the own contacts' particles (α, β) as rows of the window's particles
+        self._ca, self._cb = slice(c0 - i0, c1 - i0), slice(c0 - i0 + 1, c1 - i0 + 1)
+        self.e_region = layout.element_region[e0:e1]
+        self.edofs = w.element_dofs() if self.Ne else None
+        self.me = mass.blocks[e0 - mass.e0 : e1 - mass.e0] if self.Ne else None
+        self.kw = None
+        if self.Ne and K_blocks is not None:
+            dofs, kw = K_blocks
+            k0 = int(dofs[0, 0]) // 4 if dofs.size else 0
+            self.kw = kw[e0 - k0 : e1 - k0]
         self.K_blocks = K_blocks
         self._ref = None
 
     def set_reference(self, x0, kinematics0=None):
-        """The state the excess energies are measured from (the preloaded one)."""
+        """The state the excess energies are measured from (the preloaded one; a window state)."""
         x0 = np.asarray(x0, dtype=float).copy()
         self._ref = (x0, self._kin(x0, kinematics0))
 
+    def _contacts(self) -> bool:
+        c0, c1 = self.w.contacts
+        return self.Np > 1 and self.law is not None and c1 > c0
+
     def _kin(self, x, kinematics):
-        if kinematics is not None or not (self.Np > 1 and self.law is not None):
+        if kinematics is not None or not self._contacts():
             return kinematics
-        P = np.asarray(x[: self.nP]).reshape(-1, 3)
-        return self.law.kinematics(P[:-1], P[1:])
+        P = self.w.P(x)
+        return self.law.kinematics(P[self._ca], P[self._cb])
 
     def potential_excess(self, x, kinematics=None) -> np.ndarray:
         """(2, 4) elastic energy above the tangent plane at the reference state (`set_reference`):
@@ -67,72 +89,105 @@ class Energies:
         out = np.zeros((2, N_REGIONS))
         x = np.asarray(x, dtype=float)
         x0, kin0 = self._ref
-        if self.Np > 1 and self.law is not None:
+        if self._contacts():
             parts = self.law.excess_parts(self._kin(x, kinematics), kin0)
             out[0] = self._by_region(np.einsum("cn,nc->n", parts, self.c_weight), self.c_region)
-        if self.Ne:
-            dofs, kw = self.K_blocks
-            d = (x - x0)[self.nP : self.nP + self.nD][dofs]
-            out[1] = self._by_region(0.5 * np.einsum("ea,eab,eb->e", d, kw, d), self.e_region)
-        return out
+        if self.kw is not None and self.kw.size:
+            d = self.w.D(x - x0)[self.edofs]
+            out[1] = self._by_region(0.5 * np.einsum("ea,eab,eb->e", d, self.kw, d), self.e_region)
+        return self.w.sum(out)
 
     def _by_region(self, values, region) -> np.ndarray:
         return np.bincount(region, weights=values, minlength=N_REGIONS)[:N_REGIONS]
 
     def kinetic(self, v) -> np.ndarray:
-        """(2, 4) kinetic energies of the logical velocity v."""
+        """(2, 4) kinetic energies of the (window) velocity v."""
         out = np.zeros((2, N_REGIONS))
         v = np.asarray(v, dtype=float)
-        if self.Np:
-            tp = 0.5 * (self.mass.particle * v[: self.nP].reshape(-1, 3) ** 2).sum(axis=1)
+        i0, i1 = self.w.particles
+        if i1 > i0:
+            tp = 0.5 * (self.mp * self.w.P(v)[: i1 - i0] ** 2).sum(axis=1)
             out[0] = self._by_region(tp, self.p_region)
-        if self.Ne:
-            ve = v[self.nP : self.nP + self.nD][self.mass.dofs]
-            te = 0.5 * np.einsum("ea,eab,eb->e", ve, self.mass.blocks, ve)
+        if self.Ne and self.me.size:
+            ve = self.w.D(v)[self.edofs]
+            te = 0.5 * np.einsum("ea,eab,eb->e", ve, self.me, ve)
             out[1] = self._by_region(te, self.e_region)
-        return out
+        return self.w.sum(out)
 
     def potential(self, x, kinematics=None) -> np.ndarray:
-        """(2, 4) potential energies of the logical state x; ``kinematics`` (dn, dt, wsum,
-        wdiff) of every contact, when known more accurately than from x (`system.precision`)."""
+        """(2, 4) potential energies of the (window) state x; ``kinematics`` (dn, dt, wsum,
+        wdiff) of every own contact, when known more accurately than from x (`system.precision`)."""
         out = np.zeros((2, N_REGIONS))
         x = np.asarray(x, dtype=float)
-        if self.Np > 1 and self.law is not None:
+        if self._contacts():
             if kinematics is None:
-                P = x[: self.nP].reshape(-1, 3)
-                kinematics = self.law.kinematics(P[:-1], P[1:])
+                kinematics = self._kin(x, None)
             parts = self.law.energy_parts(*kinematics)  # (3, Nc)
             uc = np.einsum("cn,nc->n", parts, self.c_weight)
             out[0] = self._by_region(uc, self.c_region)
-        if self.Ne:
-            dofs, kw = self.K_blocks
-            d = x[self.nP : self.nP + self.nD][dofs]
-            ue = 0.5 * np.einsum("ea,eab,eb->e", d, kw, d)
+        if self.kw is not None and self.kw.size:
+            d = self.w.D(x)[self.edofs]
+            ue = 0.5 * np.einsum("ea,eab,eb->e", d, self.kw, d)
             out[1] = self._by_region(ue, self.e_region)
-        return out
+        return self.w.sum(out)
+
+    def mass_work(self, dx, va) -> np.ndarray:
+        """(2,) dxᵀ M va by model (window states): the whole system's, summed over the own
+        particles and elements on several ranks (`EnergyBook.step`'s dissipation)."""
+        out = np.zeros(2)
+        i0, i1 = self.w.particles
+        if i1 > i0:
+            n = 3 * (i1 - i0)
+            out[0] = float(np.asarray(dx)[:n] @ (self.mp.ravel() * np.asarray(va)[:n]))
+        if self.Ne and self.me.size:
+            de, ve = self.w.D(dx)[self.edofs], self.w.D(va)[self.edofs]
+            out[1] = float(np.einsum("ea,eab,eb->", de, self.me, ve))
+        return self.w.sum(out)
 
 
 class EnergyBook:
-    """The running external work and dissipation of a run, by model (module docstring)."""
+    """The running external work and dissipation of a run, by model (module docstring).  The
+    states are a rank's window (``window``, `system.window.RankWindow`; the whole in serial):
+    the load's work is added by the rank that owns the loaded particle (or node) and summed."""
 
-    def __init__(self, nP: int, load_dofs, load_model: int):
+    def __init__(self, nP: int, load_dofs, load_model: int, window: RankWindow | None = None):
         self.nP = nP
         self.load_dofs = np.asarray(load_dofs)
         self.load_model = load_model  # 0: the load acts on a particle, 1: on an FE node
+        self.window = window
+        #: the load dofs' positions in the window (None on a rank that does not own them)
+        self.load_pos = self.load_dofs
+        if window is not None and not window.whole:
+            pos = window.position(self.load_dofs)
+            lo, hi = window.particles if load_model == 0 else window.nodes
+            self.load_pos = pos if lo <= 0 < hi and (pos >= 0).all() else None
         self.work = np.zeros(2)
         self.dissipated = np.zeros(2)
 
-    def work_step(self, xl0, xl1, load_a):
-        """The external work of a step from the load dofs' values alone (x[load_dofs] before and
-        after): the same number as `step`'s without the whole state."""
-        self.work[self.load_model] += float((np.asarray(xl1) - np.asarray(xl0)) @ load_a)
+    def _sum(self, a):
+        return a if self.window is None or self.window.whole else self.window.sum(a)
 
-    def step(self, x0, x1, v0, v1, load_a, alpha_f, damping, mass: MassModel, nD: int):
-        """Add the work and dissipation of one step (logical states, the load at the stage)."""
+    def load_values(self, x) -> np.ndarray:
+        """x at the load dofs (zeros on a rank that does not own them)."""
+        return np.asarray(x)[self.load_pos] if self.load_pos is not None else np.zeros(self.load_dofs.size)
+
+    def work_step(self, xl0, xl1, load_a):
+        """The external work of a step from the load dofs' values alone (`load_values` before
+        and after): the same number as `step`'s without the whole state."""
+        dw = float((np.asarray(xl1) - np.asarray(xl0)) @ load_a) if self.load_pos is not None else 0.0
+        self.work[self.load_model] += self._sum(dw)
+
+    def step(self, x0, x1, v0, v1, load_a, alpha_f, damping, mass: MassModel, nD: int, energies=None):
+        """Add the work and dissipation of one step (window states, the load at the stage); on
+        several ranks the dissipation's sums over the own entities (``energies.mass_work``)."""
         dx = np.asarray(x1) - np.asarray(x0)
-        self.work[self.load_model] += float(dx[self.load_dofs] @ load_a)
+        dw = float(dx[self.load_pos] @ load_a) if self.load_pos is not None else 0.0
+        self.work[self.load_model] += self._sum(dw)
         if damping:
             va = np.asarray(v0) + alpha_f * (np.asarray(v1) - np.asarray(v0))
+            if self.window is not None and not self.window.whole:
+                self.dissipated += damping * energies.mass_work(dx, va)
+                return
             mv = mass.times(va, self.nP, nD)
             self.dissipated[0] += damping * float(dx[: self.nP] @ mv[: self.nP])
             self.dissipated[1] += damping * float(dx[self.nP : self.nP + nD] @ mv[self.nP : self.nP + nD])

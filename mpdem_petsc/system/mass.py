@@ -200,7 +200,9 @@ def homogenized_mass(layout: Layout, m: float, Ip: float, lumped: bool = False) 
 class MassModel:
     """The partitioned masses of a scene: ``particle`` (Np, 3) the weighted mass of every
     particle dof (m, m, I_p times its weight), ``dofs`` (Ne, 7) and ``blocks`` (Ne, 7, 7) the
-    weighted element masses, and the unweighted ones for reference."""
+    weighted element masses, and the unweighted ones for reference.  Built for a rank's part
+    (`mass_model`'s ``part``), the arrays hold the particles p0 … and elements e0 … of the part
+    only; ``nP``, ``nD``, `fe_times`, `times` and `total` are the whole scene's (serial)."""
 
     layout: Layout
     particle: np.ndarray
@@ -208,6 +210,11 @@ class MassModel:
     blocks: np.ndarray
     particle_unweighted: np.ndarray
     blocks_unweighted: np.ndarray
+    #: (m, m, I_p) of one sphere (every sphere's, unweighted; zeros without spheres)
+    sphere: np.ndarray = None
+    #: the first particle and element of the arrays (a rank's part, `system.operators.rank_part`; 0: all)
+    p0: int = 0
+    e0: int = 0
 
     @property
     def nP(self) -> int:
@@ -244,30 +251,54 @@ class MassModel:
 
 
 def mass_model(layout: Layout, radius: float | None, rho_de: float, section: MicropolarSection | None,
-               rho_fe: float, rhat: float = 0.0, lumped: bool = False) -> MassModel:
+               rho_fe: float, rhat: float = 0.0, lumped: bool = False, part=None) -> MassModel:
     """The `MassModel` of a layout: spheres of ``radius`` and density ``rho_de``, the rod of
     ``section`` and density ``rho_fe`` (consistent or ``lumped`` element mass), kinetic-energy
     factor ``rhat`` (r̂, eqs. 110-113): element blocks r̂⟨m^e⟩ + w_e m^e (`homogenized_mass`,
-    `element_mass_weights`)."""
+    `element_mass_weights`).  ``part`` (`system.operators.RankPart`): the arrays of its
+    particles and elements only (a rank's; None: every one)."""
     Np, Ne = layout.n_particles, layout.n_elements
-    mp = np.zeros((Np, 3))
     m = Ip = 0.0
     if Np:
         m, Ip = sphere_mass(radius, rho_de)
+    sphere = np.array([m, m, Ip])
+    if part is not None:
+        return _part_mass_model(layout, part, sphere, section, rho_fe, rhat, lumped)
+    mp = np.zeros((Np, 3))
+    if Np:
         mp[:] = (m, m, Ip)
     me = element_mass(section, layout.h, rho_fe, lumped) if Ne else np.zeros((0, 7, 7))
     wp = particle_mass_weights(layout, rhat) if Np else np.zeros(0)
     blocks = me * element_mass_weights(layout, rhat)[:, None, None] if Ne else me
     if Ne and Np and rhat != 0.0:
         blocks = blocks + rhat * homogenized_mass(layout, m, Ip, lumped)
-    return MassModel(layout, mp * wp[:, None], element_dofs(Ne), blocks, mp, me)
+    return MassModel(layout, mp * wp[:, None], element_dofs(Ne), blocks, mp, me, sphere)
+
+
+def _part_mass_model(layout: Layout, part, sphere, section, rho_fe, rhat, lumped) -> MassModel:
+    """`mass_model` for a rank's part (particles p0 … p1 − 1, elements e0 … e1 − 1): every
+    number the one of the whole scene's model (each is particle- or element-wise; the weights
+    and the homogenised masses are computed on the whole layout, then cut)."""
+    (p0, p1), (e0, e1) = part.particles, part.elements
+    Np, Ne = layout.n_particles, layout.n_elements
+    mp = np.zeros((p1 - p0, 3))
+    mp[:] = sphere
+    wp = particle_mass_weights(layout, rhat)[p0:p1] if Np else np.zeros(0)
+    me = element_mass(section, layout.h[e0:e1], rho_fe, lumped) if Ne else np.zeros((0, 7, 7))
+    blocks = me * element_mass_weights(layout, rhat)[e0:e1, None, None] if Ne else me
+    if Ne and Np and rhat != 0.0:
+        blocks = blocks + rhat * homogenized_mass(layout, sphere[0], sphere[2], lumped)[e0:e1]
+    dofs = 4 * np.arange(e0, e1)[:, None] + np.arange(7)[None, :]
+    return MassModel(layout, mp * wp[:, None], dofs, blocks, mp, me, sphere, p0, e0)
 
 
 def augmented_mass_triplets(dm, mass: MassModel, G: Triplets) -> Triplets:
     """M_aug in the logical numbering of x = [P, Ď, Z] (module docstring): the inertial force
     of each particle dof at the rows its contact force reaches (``system.contactmap._targets``),
     M_w Ď̈ at the rows K_w Ď reaches.  Rows without mass (ghost, fixed, prescribed, clamped)
-    get none: they are the algebraic constraints of the augmented system."""
+    get none: they are the algebraic constraints of the augmented system.  With a part's
+    masses (`mass_model`'s ``part``) the triplets of its particles and elements: every row of
+    the rank whole (its part holds every particle and element that reaches its rows)."""
 
     rows, cols, vals = [], [], []
     if dm.Np:
@@ -277,10 +308,15 @@ def augmented_mass_triplets(dm, mass: MassModel, G: Triplets) -> Triplets:
         else:
             tp = dm.free_particle_dofs()
             tr, tw = tp, np.ones(tp.size)
-        keep = mp[tp] != 0.0
+        q0, q1 = 3 * mass.p0, 3 * mass.p0 + mp.size  # (a rank's part: its particles' dofs only)
+        if (q0, q1) != (0, dm.nP):
+            inside = (tp >= q0) & (tp < q1)
+            tp, tr, tw = tp[inside], tr[inside], tw[inside]
+        mt = mp[tp - q0]
+        keep = mt != 0.0
         rows.append(tr[keep])
         cols.append(tp[keep])
-        vals.append((tw * mp[tp])[keep])
+        vals.append((tw * mt)[keep])
     if dm.Ne:
         r = np.broadcast_to(mass.dofs[:, :, None], mass.blocks.shape).ravel()
         c = np.broadcast_to(mass.dofs[:, None, :], mass.blocks.shape).ravel()
