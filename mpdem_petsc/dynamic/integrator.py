@@ -33,7 +33,7 @@ from petsc4py import PETSc
 from mpdem_petsc.dynamic import driving
 from mpdem_petsc.dynamic.explicit import ExplicitVerlet, massless_free_dofs
 from mpdem_petsc.dynamic.problem import TS_TYPES, DynamicProblem
-from mpdem_petsc.dynamic.recorder import Recorder
+from mpdem_petsc.dynamic.recorder import Recorder, own_rows
 from mpdem_petsc.dynamic.scales import RunScales
 from mpdem_petsc.dynamic.stability import integrator_note
 from mpdem_petsc.errors import ConvergenceError, SceneError
@@ -97,7 +97,11 @@ class TimeIntegrator(RunScales):
         else:
             pb.reset_base(np.zeros(pb.n))
         self.x_base = self.base_on_window()
-        kin0 = tuple(pb.state.base_kin) if pb.Nc and pb.mpisize == 1 else None
+        kin0 = None
+        if pb.Nc:  # the base's own contact kinematics, not differences of its positions
+            kin0 = tuple(pb.state.base_kin) if pb.mpisize == 1 else own_rows(
+                np.asarray(pb.state.base_kin), pb.contacts.contacts, self.window,
+                lambda: self.energies._kin(self.x_base, None))
         self.energies.set_reference(self.x_base, kin0)
         self.overlap = self._reference_overlap()
         u0, v0 = np.zeros(pb.n), np.zeros(pb.n)

@@ -29,6 +29,21 @@ from mpdem_petsc.solvers.diagnosis import SNES_REASONS
 from mpdem_petsc.system.postprocess import reduced_residual
 
 
+def own_rows(kin, local, window, from_x):
+    """The rows of the own contacts [c0, c1) of ``window`` in kinematics ``kin`` (4, nl) of the
+    rank's local contacts ``local`` (sorted contact indices); a contact not among them takes its
+    row of ``from_x()`` (the kinematics of x).  A tuple of four arrays."""
+    c0, c1 = window.contacts
+    own = np.arange(c0, c1)
+    pos = np.minimum(np.searchsorted(local, own), max(local.size - 1, 0))
+    found = (local[pos] == own) if local.size else np.zeros(own.size, dtype=bool)
+    out = np.empty((4, own.size))
+    if not found.all():
+        out[:] = np.stack(from_x())
+    out[:, found] = kin[:, pos[found]]
+    return tuple(out)
+
+
 class TimeRecord:
     """What the progress line shows (`cli.driver`): time, step size, Newton iterations since the
     last line, relative energy balance error, wall seconds."""
@@ -71,12 +86,22 @@ class Recorder:
             U, V = self.run.ts.getSolution2()
         return self.x_base + self.read(U), self.read(V).copy(), U
 
-    def _frame(self, t, x, v, U):
+    def kinematics(self, x, U):
+        """The own contacts' kinematics (δn, δt, ω^α+ω^β, ω^α-ω^β) at base + U from the increment
+        (`system.precision`: no difference of large positions), or None (the energies take them
+        from x); on several ranks each own contact among the rank's local contacts takes them
+        from there, any other from x (`own_rows`)."""
         pb = self.pb
-        kin = None
-        if U is not None and pb.Nc and pb.mpisize == 1:
-            k = pb.state.kinematics(U)
-            kin = (k.dn, k.dt, k.wsum, k.wdiff)
+        if U is None or not pb.Nc:
+            return None
+        k = pb.state.kinematics(U)
+        if pb.mpisize == 1:
+            return (k.dn, k.dt, k.wsum, k.wdiff)
+        return own_rows(np.stack((k.dn, k.dt, k.wsum, k.wdiff)), pb.contacts.contacts, self.window,
+                        lambda: self.energies._kin(x, None))
+
+    def _frame(self, t, x, v, U):
+        kin = self.kinematics(x, U)
         return Frame(float(t), x.copy(), v.copy(), self.energies.kinetic(v),
                      self.energies.potential(x, kin), self.book.work.copy(), self.book.dissipated.copy(),
                      int(self.run.ts.getSNESIterations()) if self.run.explicit is None else 0,
@@ -240,4 +265,4 @@ class Recorder:
             ts.setConvergedReason(PETSc.TS.ConvergedReason.CONVERGED_USER)
 
 
-__all__ = ["Recorder", "TimeRecord"]
+__all__ = ["Recorder", "TimeRecord", "own_rows"]

@@ -442,10 +442,7 @@ class GrowthGuard:
     def check(self, k, t, x, v, U) -> GrowingMotionError | None:
         rec = self.rec
         pb = rec.pb
-        kin = None
-        if U is not None and pb.Nc and pb.mpisize == 1:
-            kk = pb.state.kinematics(U)
-            kin = (kk.dn, kk.dt, kk.wsum, kk.wdiff)
+        kin = rec.kinematics(x, U)
         T = float(rec.energies.kinetic(v).sum())
         Up = float(rec.energies.potential(x, kin).sum())
         W, D = float(rec.book.work.sum()), float(rec.book.dissipated.sum())

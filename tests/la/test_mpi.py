@@ -222,8 +222,10 @@ def test_dynamics_on_two_ranks_gives_the_serial_trajectory(tmp_path):
         assert len(names) == 2 + 19  # every per-entity dataset: 13 of the run, 6 for ParaView
         for name in names:
             x, y = A[name][()], B[name][()]
-            # the rates are the Newmark differences of states within Newton's tolerance: / Δt
-            tol = 1e-8 if name.endswith(("v", "vdot_mid", "velocity")) or name.startswith("energy") else 1e-10
+            # the rates are the Newmark differences of states within Newton's tolerance: / Δt; the
+            # energies are sums over each rank's own contacts and elements from the increment's
+            # kinematics (step 10), the serial ones to round-off
+            tol = 1e-8 if name.endswith(("v", "vdot_mid", "velocity")) else 1e-12 if name.startswith("energy") else 1e-10
             assert x.shape == y.shape and np.max(np.abs(x - y)) <= tol * max(np.max(np.abs(y)), 1e-300), name
 
 
