@@ -130,6 +130,48 @@ def consistent_state(pb, x) -> np.ndarray:
     return x
 
 
+def consistent_rows(pb, rows, xr) -> np.ndarray:
+    """`consistent_state` on a rank's owned rows: ``xr`` the values of the owned storage rows
+    (their logical unknowns ``rows``, `system.window.owned_logical`); returns the rows made
+    consistent (a new array).  D̂ by the distributed projection (`L2Projection.project_vec` of
+    the owned particle rows, its owned D̂ values brought to the owned Ď rows by a scatter), the
+    ghosts from the FE values their interpolation reads (a gather of those storage rows): no
+    array of global length.  The same numbers as `consistent_state` in serial."""
+    x = np.array(xr, dtype=float)
+    movable = free_at(pb, rows) | (rows >= pb.oZ)  # Z is kept
+    x[~movable] = 0.0
+    dm = pb.dofmap
+    if pb.coupled:
+        proj = pb.projection
+        q = proj.N.createVecLeft()
+        q.setArray(x[rows < pb.nP])  # (the owned P rows, in their logical order: increasing storage)
+        dhat = proj.project_vec(q)
+        at = np.flatnonzero((rows >= pb.oD) & (rows < pb.oZ))
+        z = pb.zidx[rows[at] - pb.oD]  # the owned Ď rows of D̂ dofs and their compact D̂ index
+        at, z = at[z >= 0], z[z >= 0]
+        read = dm.gather(z)  # (dhat's layout: the compact D̂ index)
+        x[at] = read(dhat)
+        read.destroy()
+        q.destroy()
+        dhat.destroy()
+    G = pb.G_ghost
+    if G.rows.size:
+        s = pb.create_vec()
+        s.setArray(x)
+        ghost_rows = np.flatnonzero(np.isin(rows, G.rows))
+        x[ghost_rows] = 0.0
+        mine = np.isin(G.rows, rows[ghost_rows])
+        gr, gc, gv = G.rows[mine], G.cols[mine], G.vals[mine]
+        read = dm.gather(dm.storage_index(pb.oD + gc))
+        D = np.array(read(s))
+        read.destroy()
+        s.destroy()
+        order = np.argsort(rows[ghost_rows])
+        pos = ghost_rows[order][np.searchsorted(rows[ghost_rows][order], gr)]
+        np.add.at(x, pos, gv * D)
+    return x
+
+
 def wave_speeds(pb, mass_model, rho_fe: float, component: int, wavenumber: float, overlap: float):
     """(c_DE, c_FE): the long-wave (u) or lowest-branch phase (v, θ) speeds of the two
     models at ``wavenumber`` (module docstring); None for a model the scene lacks."""
@@ -271,7 +313,7 @@ def _fe_slope_companion(kind, x, amplitude, center, width, wavelength, c):
     return v, F, -c * F, g
 
 
-def pulse_state(pb, mass_model, rho_fe, kind, amplitude, center, width, wavelength, overlap):
+def pulse_state(pb, mass_model, rho_fe, kind, amplitude, center, width, wavelength, overlap, consistent=True):
     """(displacement, velocity), logical vectors of the packet (module docstring), made
     consistent with the constraints; and the speeds (c_DE, c_FE) used.  A ``v`` or ``theta``
     packet is one of the lowest transverse/rotation branch: on the spheres the Bloch-wave
@@ -309,6 +351,8 @@ def pulse_state(pb, mass_model, rho_fe, kind, amplitude, center, width, waveleng
                     continue
                 parts = _fe_slope_companion(kind, pos[ids], amplitude, center, width, wavelength, c)
                 u[ids], v[ids] = parts[which], parts[2 + which]
+    if not consistent:  # (the caller makes its rows consistent: `consistent_rows`)
+        return u, v, (c_de, c_fe)
     return consistent_state(pb, u), consistent_state(pb, v), (c_de, c_fe)
 
 
@@ -390,6 +434,6 @@ def spacing(layout) -> float:
 
 
 __all__ = ["LOAD_HISTORIES", "PULSES", "LoadHistory", "dof_positions", "dof_components", "free_dofs",
-           "free_at", "consistent_state", "wave_speeds", "pulse_state", "de_lower_branch_state", "profile_wavenumber",
+           "free_at", "consistent_state", "consistent_rows", "wave_speeds", "pulse_state", "de_lower_branch_state", "profile_wavenumber",
            "excited_branch_omega", "rayleigh_omega", "RESOLVED_OMEGA_DT", "EXCITED_SHARE", "extent",
            "spacing"]

@@ -104,17 +104,18 @@ class TimeIntegrator(RunScales):
                 lambda: self.energies._kin(self.x_base, None))
         self.energies.set_reference(self.x_base, kin0)
         self.overlap = self._reference_overlap()
-        u0, v0 = np.zeros(pb.n), np.zeros(pb.n)
-        if p["pulse"] != "none":
+        U, V = pb.create_vec(), pb.create_vec()
+        self._vecs += [U, V]
+        U.set(0.0)
+        V.set(0.0)
+        if p["pulse"] != "none":  # (the packet's profile is still built whole: a transient of the set-up)
             width = p["pulse_width"] or 5.0 * driving.spacing(pb.layout)
             u0, v0, self.result.speeds = driving.pulse_state(
                 pb, self.mass, p.get("fe_rho", 2500.0), p["pulse"], p["pulse_amplitude"], p["pulse_center"], width,
-                p["pulse_wavelength"], self.overlap)
-        U, V = pb.create_vec(), pb.create_vec()
-        rows = owned_logical(pb.dofmap)  # the owned rows' logical unknowns, in storage order
-        U.setArray(u0[rows])
-        V.setArray(v0[rows])
-        self._vecs += [U, V]
+                p["pulse_wavelength"], self.overlap, consistent=False)
+            rows = owned_logical(pb.dofmap)  # the owned rows' logical unknowns, in storage order
+            U.setArray(driving.consistent_rows(pb, rows, u0[rows]))
+            V.setArray(driving.consistent_rows(pb, rows, v0[rows]))
         self.dp.set_time(0.0)
         return U, V
 

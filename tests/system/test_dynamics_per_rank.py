@@ -11,7 +11,7 @@ import copy
 import numpy as np
 import pytest
 
-from mpdem_petsc.dynamic.driving import consistent_state, free_dofs
+from mpdem_petsc.dynamic.driving import consistent_rows, consistent_state, free_dofs
 from mpdem_petsc.dynamic.explicit import START_SEED, start_vector
 from mpdem_petsc.io.frames import DynamicRunResult, Frame
 from mpdem_petsc.model.opening import OpeningHertzMindlin
@@ -227,3 +227,16 @@ def test_the_start_vector_is_splitmix64_of_the_logical_index_on_any_ranks(scene)
     for nr in (2, 4):
         parts = [start_vector(owned_logical(_rank(pb.dofmap, nr, r))) for r in range(nr)]
         assert np.array_equal(np.concatenate(parts), whole)
+
+
+def test_the_owned_rows_made_consistent_are_the_whole_state_made_consistent(scene):
+    """`driving.consistent_rows` (the distributed projection, the ghosts' FE values gathered) on
+    the owned rows in storage order is `consistent_state` of the whole logical state there, bit
+    for bit (serially; on 2 ranks the trajectory tests start from it)."""
+    pb, _, _ = scene
+    rng = np.random.default_rng(9)
+    x = rng.standard_normal(pb.n)
+    rows = owned_logical(pb.dofmap)
+    got = consistent_rows(pb, rows, x[rows])
+    assert np.array_equal(got, consistent_state(pb, x)[rows])
+    assert not np.array_equal(got, x[rows])  # (something was made consistent)
