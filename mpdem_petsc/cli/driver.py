@@ -331,7 +331,7 @@ def _summary_dynamic(results, elapsed, out):
         out.write(f"      energies at the end: kinetic {last.kinetic.sum():.6e} J, potential {last.potential.sum():.6e} J, "
                   f"external work {last.work.sum():.6e} J, dissipated {last.dissipated.sum():.6e} J; "
                   f"balance T+U+D-W {bal:+.3e} J\n")
-        if rr.Np:
+        if rr.Np and rr.particles_q.shape[1]:  # (rank 0's slab: particle 1 unless it owns none)
             q = rr.particles_q[-1, 0]
             out.write(f"      particle 1 (x = {rr.layout.xp[0]:g} m) q = ({q[0]:.6e} m, {q[1]:.6e} m, {q[2]:.6e} rad)\n")
     if results.parameters.get("model") == "wave" and results.complete:
@@ -347,7 +347,7 @@ def _summary(results, elapsed, out):
     for rr in results.runs:
         its = int(rr.iterations.sum())
         line = f"  [{rr.name}] SNES iterations {its}, final |R| {rr.residual[-1]:.2e}"
-        if rr.Np:
+        if rr.Np and rr.particles_q.shape[1]:  # (rank 0's slab: particle 1 unless it owns none)
             q = rr.particles_q[-1, 0]
             line += (f"; particle 1 (x = {rr.layout.xp[0]:g} m) q = ({q[0]:.6e} m, {q[1]:.6e} m, "
                      f"{q[2]:.6e} rad)")

@@ -36,6 +36,7 @@ from mpdem_petsc.model.chain import (
     timoshenko_omega,
 )
 from mpdem_petsc.model.regions import FE_FREE, FREE_DE, FREE_HAT, GHOST
+from mpdem_petsc.system.window import storage_of
 
 LOAD_HISTORIES = ("step", "ramp")
 PULSES = ("none", "u", "v", "theta")
@@ -162,7 +163,7 @@ def consistent_rows(pb, rows, xr) -> np.ndarray:
         x[ghost_rows] = 0.0
         mine = np.isin(G.rows, rows[ghost_rows])
         gr, gc, gv = G.rows[mine], G.cols[mine], G.vals[mine]
-        read = dm.gather(dm.storage_index(pb.oD + gc))
+        read = dm.gather(storage_of(dm, pb.oD + gc))
         D = np.array(read(s))
         read.destroy()
         s.destroy()

@@ -45,7 +45,7 @@ from mpdem_petsc.solvers.diagnosis import KSP_REASONS, SNES_REASONS
 from mpdem_petsc.solvers.loadpath import SolveResult, load_path
 from mpdem_petsc.system.energy import Energies, EnergyBook
 from mpdem_petsc.system.mass import mass_model
-from mpdem_petsc.system.window import RankWindow, owned_logical
+from mpdem_petsc.system.window import RankWindow, owned_logical, storage_of
 
 TS_REASONS = {v: k for k, v in vars(PETSc.TS.ConvergedReason).items() if isinstance(v, int)}
 
@@ -64,7 +64,7 @@ class TimeIntegrator(RunScales):
         self.mass = mass_model(lay, radius, p.get("de_rho", 2500.0), pb.section, p.get("fe_rho", 2500.0),
                                p.get("rhat", 0.0), p.get("fe_mass", "consistent") == "lumped", part=pb.part)
         self.window = RankWindow.of(pb.dofmap)
-        self._read = pb.dofmap.gather(pb.dofmap.storage_index(self.window.logical()))
+        self._read = pb.dofmap.gather(storage_of(pb.dofmap, self.window.logical()))
         self.history = driving.LoadHistory((p["Fx"], p["Fy"], p.get("M", 0.0)), p["load_history"],
                                            p["load_time"], p["preload"])
         self.damping = float(p.get("damping", 0.0))

@@ -35,6 +35,7 @@ import numpy as np
 from mpdem_petsc.la.aij import AIJ, csr_pattern
 from mpdem_petsc.model.opening import OpeningHertzMindlin
 from mpdem_petsc.system.mass import MassModel, augmented_mass_triplets
+from mpdem_petsc.system.window import storage_of
 
 #: the TS types this application can set up (the implicit default, the explicit option)
 TS_TYPES = ("alpha2", "basicsymplectic")
@@ -55,9 +56,9 @@ class DynamicProblem:
         self._objects = []
         # (the masses of the rank's part on several ranks: its rows whole, `system.mass`)
         t = augmented_mass_triplets(dm, mass, pb.G_ghost)
-        r = dm.storage_index(t.rows)
+        r = storage_of(dm, t.rows)
         own = dm.owned(r)
-        r, c, v = r[own] - dm.r0, dm.storage_index(t.cols[own]), t.vals[own]
+        r, c, v = r[own] - dm.r0, storage_of(dm, t.cols[own]), t.vals[own]
         shape = (dm.n, dm.n)
         pm = csr_pattern([(r, c)], dm.nloc, dm.r0, values=v)
         self.Mop = AIJ(pm.indptr, pm.indices, pm.summed, shape, comm=pb.comm, row0=dm.r0)

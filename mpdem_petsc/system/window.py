@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["RankWindow", "owned_logical"]
+__all__ = ["RankWindow", "owned_logical", "storage_of"]
 
 
 def _ceil(a: int, d: int) -> int:
@@ -132,3 +132,21 @@ def owned_logical(dm) -> np.ndarray:
     inverse = np.empty(dm.n, dtype=np.int64)
     inverse[dm.perm] = np.arange(dm.n)
     return inverse[dm.r0 : dm.r1]
+
+
+def storage_of(dm, logical) -> np.ndarray:
+    """`DofMap.storage_index` of logical unknowns mostly among the rank's owned rows (a window,
+    an operator's rows): an owned one by its place in `owned_logical` (a local sort and a
+    search), the few others by the rank map's bisections.  The same integers, without the
+    bisections' cost per unknown (≈ 3 s for 4.6·10⁵ unknowns)."""
+    j = np.asarray(logical, dtype=np.int64)
+    lg = owned_logical(dm)
+    order = np.argsort(lg, kind="stable")
+    sorted_lg = lg[order]
+    pos = np.minimum(np.searchsorted(sorted_lg, j), max(sorted_lg.size - 1, 0))
+    hit = sorted_lg[pos] == j if sorted_lg.size else np.zeros(j.shape, dtype=bool)
+    out = np.empty(j.shape, dtype=np.int64)
+    out[hit] = dm.r0 + order[pos[hit]]
+    if not hit.all():
+        out[~hit] = dm.storage_index(j[~hit])
+    return out

@@ -23,7 +23,7 @@ from mpdem_petsc.system.mass import augmented_mass_triplets, mass_model
 from mpdem_petsc.system.operators import fe_stiffness_blocks, rank_part
 from mpdem_petsc.system.problem import CoupledProblem
 from mpdem_petsc.system.rankmap import RankMap
-from mpdem_petsc.system.window import RankWindow, owned_logical
+from mpdem_petsc.system.window import RankWindow, owned_logical, storage_of
 
 SCENES = [("full", dict(particles=101, elements=20)), ("partial", dict(particles=61)),
           ("partial", dict(particles=201, elements=8, rhat=0.4, dynamics=True)), ("fig13", {})]
@@ -121,6 +121,9 @@ def test_windows_are_the_owners_entities_and_hold_what_their_sums_read(scene, nr
         if k1 > k0:
             assert 4 * k0 >= w.d0 and 4 * (k1 - 1) + 3 <= w.d1
         assert w.size == w.logical().size and np.array_equal(w.position(w.logical()), np.arange(w.size))
+        # the window's storage rows (owned ones by their place, the rest by bisection) are perm's
+        assert np.array_equal(storage_of(d, w.logical()), dm.perm[w.logical()])
+        assert np.array_equal(storage_of(d, np.arange(dm.n)[::7]), dm.perm[::7])
     counts = {"particles": dm.Np, "contacts": max(dm.Np - 1, 0), "nodes": dm.Ne + 1 if dm.Ne else 0,
               "elements": dm.Ne}
     for k, ranges in got.items():
