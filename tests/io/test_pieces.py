@@ -29,6 +29,7 @@ from mpdem_petsc.plot.static import read_results
 from mpdem_petsc.scene.resolve import resolve
 from mpdem_petsc.simulation import Simulation
 from mpdem_petsc.system.dofmap import DofMap
+from mpdem_petsc.system.window import RankWindow
 
 SCENES = {
     "fig9": ("fig9", {}, None),
@@ -67,11 +68,20 @@ def rank_view(dm, R, r):
 
 
 def on_rank(res, maps, R, r):
-    """The results as rank r of R holds them today (global arrays) with that rank's slab bounds."""
+    """The results as rank r of R holds them today (a static run's global arrays; a dynamic run's
+    frames on the rank's window, `system.window`, since issue 22 step 10) with that rank's slab
+    bounds."""
     runs = []
     for rr, dm in zip(res.runs, maps):
         rr = copy.copy(rr)
-        rr.owned = owned_entities(rank_view(dm, R, r), rr.Np, rr.Ne)
+        view = rank_view(dm, R, r)
+        rr.owned = owned_entities(view, rr.Np, rr.Ne)
+        if getattr(rr, "dynamic", False):
+            w = RankWindow(dm.Np, dm.Ne, view.owned_range("P") if dm.Np else (0, 0),
+                           view.owned_range("D") if dm.Ne else (0, 0))
+            lg = w.logical()
+            rr.window = w
+            rr.frames = [dataclasses.replace(f, x=f.x[lg], v=f.v[lg]) for f in rr.frames]
         runs.append(rr)
     return dataclasses.replace(res, runs=runs)
 
