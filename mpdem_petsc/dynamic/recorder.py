@@ -9,6 +9,11 @@ model and region) and the validity check of the stored state (`model.validity`, 
 ‖R‖ ≤ tol‖F_ext‖ (the report's reduced residual, eqs. 122, 125-126) and T ≤ tol·max T.  Every
 few hundred steps: the progress line (`TimeRecord`).
 
+Each rank reads the state on its window (`system.window.RankWindow`: its own particles, contacts,
+nodes and elements and what their sums read, by one gather; every P and Ď unknown in serial):
+its frames are its slabs, the energies the ranks' owned sums added by one allreduce, so every
+rank sees the same energies, work and stops (docs/design/decisions/parallel.md PA-18).
+
 A stop is requested from the monitor but set by the post-step: TSSolve resets a reason set
 in a monitor (TSStep starts with it), and an exception raised in a TS callback comes back as
 a bare PETSc error, so a validity failure is kept and raised after TSSolve returns.
