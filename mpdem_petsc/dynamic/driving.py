@@ -36,6 +36,7 @@ from mpdem_petsc.model.chain import (
     timoshenko_omega,
 )
 from mpdem_petsc.model.regions import FE_FREE, FREE_DE, FREE_HAT, GHOST
+from mpdem_petsc.system.window import storage_of
 
 LOAD_HISTORIES = ("step", "ramp")
 PULSES = ("none", "u", "v", "theta")
@@ -98,6 +99,18 @@ def free_dofs(pb) -> np.ndarray:
     return m
 
 
+def free_at(pb, logical) -> np.ndarray:
+    """Mask of the logical unknowns ``logical`` that move freely (`free_dofs` at those only)."""
+    j = np.asarray(logical, dtype=np.int64)
+    m = np.zeros(j.shape, dtype=bool)
+    inP = j < pb.nP
+    m[inP] = np.isin(pb.pdof_role[j[inP]], (FREE_DE, FREE_HAT))
+    if pb.Ne:
+        inD = (j >= pb.oD) & (j < pb.oZ)
+        m[inD] = pb.fe_role[j[inD] - pb.oD] == FE_FREE
+    return m
+
+
 def consistent_state(pb, x) -> np.ndarray:
     """x with its prescribed dofs made to follow the free ones (a new array): D̂ = the
     projection of the free particles (eq. 81), ghosts = N_Q̂D̂ D̂ + N_Q̂D D (eq. 78), fixed and
@@ -118,12 +131,54 @@ def consistent_state(pb, x) -> np.ndarray:
     return x
 
 
+def consistent_rows(pb, rows, xr) -> np.ndarray:
+    """`consistent_state` on a rank's owned rows: ``xr`` the values of the owned storage rows
+    (their logical unknowns ``rows``, `system.window.owned_logical`); returns the rows made
+    consistent (a new array).  D̂ by the distributed projection (`L2Projection.project_vec` of
+    the owned particle rows, its owned D̂ values brought to the owned Ď rows by a scatter), the
+    ghosts from the FE values their interpolation reads (a gather of those storage rows): no
+    array of global length.  The same numbers as `consistent_state` in serial."""
+    x = np.array(xr, dtype=float)
+    movable = free_at(pb, rows) | (rows >= pb.oZ)  # Z is kept
+    x[~movable] = 0.0
+    dm = pb.dofmap
+    if pb.coupled:
+        proj = pb.projection
+        q = proj.N.createVecLeft()
+        q.setArray(x[rows < pb.nP])  # (the owned P rows, in their logical order: increasing storage)
+        dhat = proj.project_vec(q)
+        at = np.flatnonzero((rows >= pb.oD) & (rows < pb.oZ))
+        z = pb.zidx[rows[at] - pb.oD]  # the owned Ď rows of D̂ dofs and their compact D̂ index
+        at, z = at[z >= 0], z[z >= 0]
+        read = dm.gather(z)  # (dhat's layout: the compact D̂ index)
+        x[at] = read(dhat)
+        read.destroy()
+        q.destroy()
+        dhat.destroy()
+    G = pb.G_ghost
+    if G.rows.size:
+        s = pb.create_vec()
+        s.setArray(x)
+        ghost_rows = np.flatnonzero(np.isin(rows, G.rows))
+        x[ghost_rows] = 0.0
+        mine = np.isin(G.rows, rows[ghost_rows])
+        gr, gc, gv = G.rows[mine], G.cols[mine], G.vals[mine]
+        read = dm.gather(storage_of(dm, pb.oD + gc))
+        D = np.array(read(s))
+        read.destroy()
+        s.destroy()
+        order = np.argsort(rows[ghost_rows])
+        pos = ghost_rows[order][np.searchsorted(rows[ghost_rows][order], gr)]
+        np.add.at(x, pos, gv * D)
+    return x
+
+
 def wave_speeds(pb, mass_model, rho_fe: float, component: int, wavenumber: float, overlap: float):
     """(c_DE, c_FE): the long-wave (u) or lowest-branch phase (v, θ) speeds of the two
     models at ``wavenumber`` (module docstring); None for a model the scene lacks."""
     c_de = c_fe = None
     if pb.Np and pb.law is not None:
-        m, _, Ip = mass_model.particle_unweighted[0]
+        m, _, Ip = mass_model.sphere
         if component == 0:
             c_de = de_axial_speed(pb.law, m, overlap)
         else:
@@ -259,7 +314,7 @@ def _fe_slope_companion(kind, x, amplitude, center, width, wavelength, c):
     return v, F, -c * F, g
 
 
-def pulse_state(pb, mass_model, rho_fe, kind, amplitude, center, width, wavelength, overlap):
+def pulse_state(pb, mass_model, rho_fe, kind, amplitude, center, width, wavelength, overlap, consistent=True):
     """(displacement, velocity), logical vectors of the packet (module docstring), made
     consistent with the constraints; and the speeds (c_DE, c_FE) used.  A ``v`` or ``theta``
     packet is one of the lowest transverse/rotation branch: on the spheres the Bloch-wave
@@ -283,7 +338,7 @@ def pulse_state(pb, mass_model, rho_fe, kind, amplitude, center, width, waveleng
         iy = idx[free[idx] & (comps[idx] == 1)]
         ith = idx[free[idx] & (comps[idx] == 2)]
         if spheres:  # the spheres: y and ω of the same free spheres (contiguous, spacing 2R)
-            m, _, Ip = mass_model.particle_unweighted[0]
+            m, _, Ip = mass_model.sphere
             sph = np.intersect1d(iy // 3, ith // 3)
             if sph.size < 2:
                 continue
@@ -297,6 +352,8 @@ def pulse_state(pb, mass_model, rho_fe, kind, amplitude, center, width, waveleng
                     continue
                 parts = _fe_slope_companion(kind, pos[ids], amplitude, center, width, wavelength, c)
                 u[ids], v[ids] = parts[which], parts[2 + which]
+    if not consistent:  # (the caller makes its rows consistent: `consistent_rows`)
+        return u, v, (c_de, c_fe)
     return consistent_state(pb, u), consistent_state(pb, v), (c_de, c_fe)
 
 
@@ -330,7 +387,7 @@ def excited_branch_omega(pb, mass_model, rho_fe, kind: str, width: float, wavele
     component = _COMPONENT[kind]
     w_de = w_fe = None
     if pb.Np and pb.law is not None:
-        m, _, Ip = mass_model.particle_unweighted[0]
+        m, _, Ip = mass_model.sphere
         ch = de_chain(pb.law, m, Ip, overlap)
         weight = None
         if kind == "v":
@@ -345,12 +402,12 @@ def excited_branch_omega(pb, mass_model, rho_fe, kind: str, width: float, wavele
 
 
 def rayleigh_omega(energies, x_base, shape, scale: float) -> float:
-    """√(U_exc/T) of the displacement εs (s = ``shape``, a logical state on the constraint
-    manifold, ε·max|s| = ``scale``): the energy-weighted rms frequency of the modes s contains,
+    """√(U_exc/T) of the displacement εs (s = ``shape``, a state on the constraint manifold, on
+    the energies' window of the unknowns (`system.window.RankWindow`) as ``x_base``, ε·max|s| = ``scale``): the energy-weighted rms frequency of the modes s contains,
     from the run's own energies (`system.energy.Energies`, the partitioned masses of eqs. 110-113 and
     the weighted contacts and elements of eqs. 114-121).  0 for a shape without mass."""
     s = np.asarray(shape, dtype=float)
-    top = float(np.max(np.abs(s))) if s.size else 0.0
+    top = energies.w.max(float(np.max(np.abs(s))) if s.size else 0.0)  # (the window's: the whole's max)
     if not top > 0.0:
         return 0.0
     eps = scale / top
@@ -378,6 +435,6 @@ def spacing(layout) -> float:
 
 
 __all__ = ["LOAD_HISTORIES", "PULSES", "LoadHistory", "dof_positions", "dof_components", "free_dofs",
-           "consistent_state", "wave_speeds", "pulse_state", "de_lower_branch_state", "profile_wavenumber",
+           "free_at", "consistent_state", "consistent_rows", "wave_speeds", "pulse_state", "de_lower_branch_state", "profile_wavenumber",
            "excited_branch_omega", "rayleigh_omega", "RESOLVED_OMEGA_DT", "EXCITED_SHARE", "extent",
            "spacing"]

@@ -33,7 +33,7 @@ from petsc4py import PETSc
 from mpdem_petsc.dynamic import driving
 from mpdem_petsc.dynamic.explicit import ExplicitVerlet, massless_free_dofs
 from mpdem_petsc.dynamic.problem import TS_TYPES, DynamicProblem
-from mpdem_petsc.dynamic.recorder import Recorder
+from mpdem_petsc.dynamic.recorder import Recorder, own_rows
 from mpdem_petsc.dynamic.scales import RunScales
 from mpdem_petsc.dynamic.stability import integrator_note
 from mpdem_petsc.errors import ConvergenceError, SceneError
@@ -45,6 +45,7 @@ from mpdem_petsc.solvers.diagnosis import KSP_REASONS, SNES_REASONS
 from mpdem_petsc.solvers.loadpath import SolveResult, load_path
 from mpdem_petsc.system.energy import Energies, EnergyBook
 from mpdem_petsc.system.mass import mass_model
+from mpdem_petsc.system.window import RankWindow, owned_logical, storage_of
 
 TS_REASONS = {v: k for k, v in vars(PETSc.TS.ConvergedReason).items() if isinstance(v, int)}
 
@@ -59,16 +60,20 @@ class TimeIntegrator(RunScales):
         self.monitor, self.on_frame = monitor, on_frame
         lay = pb.layout
         radius = pb.law.radius if pb.law is not None else None
+        # the masses of the rank's part (every one in serial), its window of the state (`system.window`)
         self.mass = mass_model(lay, radius, p.get("de_rho", 2500.0), pb.section, p.get("fe_rho", 2500.0),
-                               p.get("rhat", 0.0), p.get("fe_mass", "consistent") == "lumped")
+                               p.get("rhat", 0.0), p.get("fe_mass", "consistent") == "lumped", part=pb.part)
+        self.window = RankWindow.of(pb.dofmap)
+        self._read = pb.dofmap.gather(storage_of(pb.dofmap, self.window.logical()))
         self.history = driving.LoadHistory((p["Fx"], p["Fy"], p.get("M", 0.0)), p["load_history"],
                                            p["load_time"], p["preload"])
         self.damping = float(p.get("damping", 0.0))
         self.dp = DynamicProblem(pb, self.mass, self.damping, self.history)
-        self.energies = Energies(lay, self.mass, pb.law, pb.qhat, pb.K_blocks)
+        self.energies = Energies(lay, self.mass, pb.law, pb.qhat, pb.K_local, self.window)
         load_model = 0 if pb.Np else 1
-        self.book = EnergyBook(pb.nP, pb.load_dofs, load_model)
+        self.book = EnergyBook(pb.nP, pb.load_dofs, load_model, self.window)
         self.result = DynamicRunResult(name, lay, pb.nP, pb.nD, pb.coupled)
+        self.result.window = self.window
         self.result.owned = owned_entities(pb.dofmap, pb.Np, pb.Ne)  # this rank's output slabs
         self.ts = None
         self.explicit = None
@@ -77,6 +82,7 @@ class TimeIntegrator(RunScales):
         try:
             self._check_explicit()
         except SceneError:
+            self._read.destroy()
             self.dp.destroy()
             raise
 
@@ -90,23 +96,45 @@ class TimeIntegrator(RunScales):
             self.solver.snes.getKSP().reset()  # its factorization is not needed again: memory
         else:
             pb.reset_base(np.zeros(pb.n))
-        self.x_base = pb.base_x.copy()
-        kin0 = tuple(pb.state.base_kin) if pb.Nc and pb.mpisize == 1 else None
+        self.x_base = self.base_on_window()
+        kin0 = None
+        if pb.Nc:  # the base's own contact kinematics, not differences of its positions
+            kin0 = tuple(pb.state.base_kin) if pb.mpisize == 1 else own_rows(
+                np.asarray(pb.state.base_kin), pb.contacts.contacts, self.window,
+                lambda: self.energies._kin(self.x_base, None))
         self.energies.set_reference(self.x_base, kin0)
         self.overlap = self._reference_overlap()
-        u0, v0 = np.zeros(pb.n), np.zeros(pb.n)
-        if p["pulse"] != "none":
+        U, V = pb.create_vec(), pb.create_vec()
+        self._vecs += [U, V]
+        U.set(0.0)
+        V.set(0.0)
+        if p["pulse"] != "none":  # (the packet's profile is still built whole: a transient of the set-up)
             width = p["pulse_width"] or 5.0 * driving.spacing(pb.layout)
             u0, v0, self.result.speeds = driving.pulse_state(
                 pb, self.mass, p.get("fe_rho", 2500.0), p["pulse"], p["pulse_amplitude"], p["pulse_center"], width,
-                p["pulse_wavelength"], self.overlap)
-        U, V = pb.create_vec(), pb.create_vec()
-        r0, r1 = pb.r0, pb.r1
-        U.setArray(pb.to_storage(u0)[r0:r1])
-        V.setArray(pb.to_storage(v0)[r0:r1])
-        self._vecs += [U, V]
+                p["pulse_wavelength"], self.overlap, consistent=False)
+            rows = owned_logical(pb.dofmap)  # the owned rows' logical unknowns, in storage order
+            U.setArray(driving.consistent_rows(pb, rows, u0[rows]))
+            V.setArray(driving.consistent_rows(pb, rows, v0[rows]))
         self.dp.set_time(0.0)
         return U, V
+
+    def read_window(self, X) -> np.ndarray:
+        """The values of a storage-order Vec X (U, V) on the rank's window (read-only, valid
+        until the next call)."""
+        return self._read(X)
+
+    def base_on_window(self) -> np.ndarray:
+        """The base state (`system.precision`: the owned rows) on the rank's window (a copy; on
+        several ranks read by the window's gather, no whole state)."""
+        pb = self.pb
+        if pb.mpisize == 1:
+            return np.asarray(pb.base_x)[self.window.logical()]
+        X = pb.create_vec()
+        X.setArray(pb.state.base_rows)
+        out = np.array(self._read(X))
+        X.destroy()
+        return out
 
     def _check_explicit(self):
         """Before the run: velocity Verlet needs mass on every freely moving row (r̂ = 1
@@ -247,6 +275,7 @@ class TimeIntegrator(RunScales):
         for v in self._vecs:
             v.destroy()
         self._vecs = []
+        self._read.destroy()
         self.dp.destroy()
 
 

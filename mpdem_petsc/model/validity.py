@@ -29,7 +29,7 @@ import numpy as np
 
 from mpdem_petsc.errors import ValidityError
 
-__all__ = ["WholeState", "measures", "check_state", "check_string_before_solving", "OVERLAP_RATIO", "ROTATION", "STRAIN",
+__all__ = ["WholeState", "WindowState", "measures", "check_state", "check_string_before_solving", "OVERLAP_RATIO", "ROTATION", "STRAIN",
            "QUANTITIES"]
 
 OVERLAP_RATIO = 0.2
@@ -77,6 +77,25 @@ class WholeState:
 
     def D(self, j):
         return self._D[j]
+
+
+class WindowState:
+    """A rank's window of a dynamic run's state (`system.window.RankWindow`, duck-typed: its
+    ``particles``, ``contacts``, ``nodes``, ``elements`` ranges, ``d0`` and ``P(x)``, ``D(x)``)
+    as the view `measures` reads: the window's own entities are its shares."""
+
+    def __init__(self, pb, window, x):
+        c0, c1 = window.contacts
+        self.shares = {"contacts": (min(c0, pb.Nc), min(c1, pb.Nc)), "particles": window.particles,
+                       "nodes": window.nodes, "elements": window.elements}
+        self._P, self._p0 = window.P(x), window.particles[0]
+        self._D, self._d0 = (window.D(x), window.d0) if pb.dofmap.Ne else (None, 0)
+
+    def P(self, a, b):
+        return self._P[a - self._p0 : b - self._p0]
+
+    def D(self, j):
+        return self._D[np.asarray(j) - self._d0]
 
 
 def measures(pb, x, rank=0, size=1, view=None):

@@ -51,8 +51,9 @@ import numpy as np
 
 from mpdem_petsc.system.contactmap import Kinematics
 from mpdem_petsc.system.localcontacts import LocalContacts
+from mpdem_petsc.system.window import storage_of
 
-__all__ = ["IncrementalState", "OwnedRows", "storage_of"]
+__all__ = ["IncrementalState", "OwnedRows"]
 
 
 def _two_sum(a, b):
@@ -61,20 +62,6 @@ def _two_sum(a, b):
     bb = s - a
     e = (a - (s - bb)) + (b - bb)
     return s, e
-
-
-def storage_of(dm, logical, chunk: int = 1 << 14) -> np.ndarray:
-    """`DofMap.storage_index` of many logical indices, ``chunk`` at a time (its bisection's
-    temporaries are a few arrays per lane: the peak stays that of one chunk); in serial the
-    storage permutation (which the serial path holds anyway: `to_storage`)."""
-    logical = np.asarray(logical, dtype=np.int64)
-    if dm.comm.getSize() == 1:
-        return dm.perm[logical]
-    flat = logical.ravel()
-    if flat.size <= chunk:
-        return dm.storage_index(logical)
-    out = np.concatenate([dm.storage_index(flat[i : i + chunk]) for i in range(0, flat.size, chunk)])
-    return out.reshape(logical.shape)
 
 
 class OwnedRows:

@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from mpdem_petsc.system.precision import storage_of
+from mpdem_petsc.system.window import storage_of
 
 __all__ = ["SlabStates"]
 
