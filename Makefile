@@ -66,9 +66,14 @@ run: $(STAMP)
 	$(PY) -m mpdem_petsc -scene fig13 -load_steps 8 -output $(OUT)/fig13.h5 -quiet
 	-$(PY) -m mpdem_petsc.plot $(OUT)/fig9.h5 $(OUT)/fig13.h5
 
+# the suite on pytest-xdist workers, one per core (docs/design/decisions/packaging.md PK-3); the
+# package byte-compiled first, so the ~300 interpreters the suite starts (CLI runs, mpiexec ranks)
+# do not each compile it where PYTHONDONTWRITEBYTECODE is set.  A failure reproduces serially:
+# $(PY) -m pytest -p no:xdist NODEID
 test: $(STAMP)
 	$(VENV)/bin/lint-imports
-	$(PY) -m pytest -q
+	$(PY) -m compileall -q mpdem_petsc tests
+	$(PY) -m pytest -q -n auto --dist loadgroup
 
 # the documentation as a website (MyST Markdown + the API reference from the docstrings);
 # warnings are errors: a broken link or a docstring Sphinx cannot read fails the build

@@ -1,5 +1,6 @@
 """One application of the substructured direct solve against a serial LU (run under mpiexec
-by tests/la/test_spike.py): ``python spike_apply.py SCENE PARTICLES``, JSON on rank 0's stdout.
+by tests/la/test_spike.py): ``python spike_apply.py SCENE PARTICLES [SCENE PARTICLES ...]``, one
+JSON line per case on rank 0's stdout (one launch per rank count for all its cases).
 
 The Jacobian is the one of the scene's converged first load step; the right-hand side is
 random (seeded, the same on every rank count).  Reported: the normwise backward error
@@ -101,5 +102,6 @@ def main(scene, N):
     sim.destroy()
 
 
-if __name__ == "__main__":
-    main(sys.argv[1], int(sys.argv[2]))
+if __name__ == "__main__":  # SCENE PARTICLES [SCENE PARTICLES ...]: one report line each, in order
+    for a in range(1, len(sys.argv), 2):
+        main(sys.argv[a], int(sys.argv[a + 1]))

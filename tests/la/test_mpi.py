@@ -99,20 +99,37 @@ def compare(a, b, tol_state=1e-10, tol_force=1e-9, ranks=None):
                 assert np.array_equal(x, y), name
 
 
-@pytest.mark.parametrize("scene", ["beam", "fig4", "string", "fig8", "fig9", "fig10", "fig12",
-                                   "fig12_unscaled", "fig13"])
-def test_preset_on_two_ranks_matches_serial(tmp_path, scene):
-    run(tmp_path / "s.h5", ["-scene", scene, "-xdmf"])
-    (tmp_path / "p").mkdir()
-    run(tmp_path / "p" / "s.h5", ["-scene", scene, "-xdmf"], nproc=2)
-    compare(tmp_path / "p" / "s.h5", tmp_path / "s.h5", ranks=2)
-    assert (tmp_path / "p" / "s.xdmf").read_text() == (tmp_path / "s.xdmf").read_text()
+PRESETS = ["beam", "fig4", "string", "fig8", "fig9", "fig10", "fig12", "fig12_unscaled", "fig13"]
+
+
+@pytest.fixture(scope="module")
+def preset_files(tmp_path_factory):
+    """Every preset solved and written with its XDMF companion by one serial launch and one
+    2-rank launch of tests/la/preset_runs.py (the API, as ``-output F/SCENE.h5 -xdmf``): the
+    serial folder and the 2-rank one (`make test` keeps this module's users on one xdist worker)."""
+    base = tmp_path_factory.mktemp("presets")
+    env = dict(ENV, PYTHONPATH=os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]))
+    for folder, launcher in (("s", []), ("p", [MPIEXEC, "-n", "2"])):
+        (base / folder).mkdir()
+        p = subprocess.run([*launcher, sys.executable, str(TESTS / "la" / "preset_runs.py"), str(base / folder),
+                            *PRESETS], capture_output=True, text=True, env=env, timeout=600)
+        assert p.returncode == 0, p.stderr[-2000:]
+    return base / "s", base / "p"
+
+
+@pytest.mark.parametrize("scene", PRESETS)
+def test_preset_on_two_ranks_matches_serial(preset_files, scene):
+    serial, par = preset_files
+    for folder in preset_files:
+        assert not (folder / f"{scene}.error").exists(), (folder / f"{scene}.error").read_text()
+    compare(par / f"{scene}.h5", serial / f"{scene}.h5", ranks=2)
+    assert (par / f"{scene}.xdmf").read_text() == (serial / f"{scene}.xdmf").read_text()
     if scene == "fig9":  # a master without one of its pieces is refused, in one line, naming it
-        with h5py.File(tmp_path / "p" / "s.h5") as h:
+        with h5py.File(par / "fig9.h5") as h:
             gone = json.loads(h.attrs["pieces"])[0]
-        os.remove(tmp_path / "p" / gone)
+        os.remove(par / gone)
         with pytest.raises(OutputError, match=f"its piece '{gone}' \\(rank 0 of 2\\) is missing") as err:
-            read_results(tmp_path / "p" / "s.h5")
+            read_results(par / "fig9.h5")
         assert "\n" not in str(err.value)
 
 

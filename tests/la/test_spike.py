@@ -21,6 +21,7 @@ from mpdem_petsc.la.substructure import index_runs, min_vertex_cover
 from paths import DOCS, ROOT, TESTS  # noqa: E402,F401 (tests/conftest.py puts tests/ on sys.path)
 
 HERE = str(TESTS)  # spike_apply.py, the independent reference
+pytestmark = pytest.mark.xdist_group("tests/la/test_spike.py")  # one launch per rank count, shared
 MPIEXEC = shutil.which("mpiexec")
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
            OMPI_MCA_rmaps_base_oversubscribe="1")
@@ -93,20 +94,24 @@ def test_index_runs_reproduce_fancy_indexing(idx):
     assert np.array_equal(out, a[idx])
 
 
+CASES = [(n, scene, N) for n in (2, 3, 4) for scene, N in (("full", 2001), ("partial", 3001), ("string", 3001))]
+FALLBACK = (4, "string", 101)  # too few rows per rank
 _APPLIED = {}
 
 
 def apply_once(nproc, scene, particles):
-    key = (nproc, scene, particles)
-    if key not in _APPLIED:
-        p = subprocess.run([MPIEXEC, "-n", str(nproc), sys.executable, os.path.join(HERE, "spike_apply.py"), scene,
-                            str(particles)], capture_output=True, text=True, env=ENV, timeout=300)
+    """The report of spike_apply.py for one case; the cases of one rank count run in one
+    launch, on first use (`make test` keeps this module on one xdist worker)."""
+    if (nproc, scene, particles) not in _APPLIED:
+        cases = [c for c in CASES + [FALLBACK] if c[0] == nproc]
+        args = [str(w) for _, sc, n in cases for w in (sc, n)]
+        p = subprocess.run([MPIEXEC, "-n", str(nproc), sys.executable, os.path.join(HERE, "spike_apply.py"), *args],
+                           capture_output=True, text=True, env=ENV, timeout=300)
         assert p.returncode == 0, p.stderr[-2000:]
-        _APPLIED[key] = json.loads(next(ln for ln in p.stdout.splitlines() if ln.startswith("SPIKE"))[5:])
-    return _APPLIED[key]
-
-
-CASES = [(n, scene, N) for n in (2, 3, 4) for scene, N in (("full", 2001), ("partial", 3001), ("string", 3001))]
+        lines = [ln for ln in p.stdout.splitlines() if ln.startswith("SPIKE")]
+        assert len(lines) == len(cases), p.stdout[-2000:]
+        _APPLIED.update((c, json.loads(ln[5:])) for c, ln in zip(cases, lines))
+    return _APPLIED[(nproc, scene, particles)]
 
 
 @pytest.mark.skipif(MPIEXEC is None, reason="no mpiexec")
@@ -221,6 +226,6 @@ def test_block_tridiagonal_solve_is_the_dense_solve(sizes):
 
 @pytest.mark.skipif(MPIEXEC is None, reason="no mpiexec")
 def test_too_few_rows_per_rank_fall_back_on_a_redundant_lu():
-    r = apply_once(4, "string", 101)
+    r = apply_once(*FALLBACK)
     assert "too few rows per rank" in r["reason"]
     assert r["backward"] <= 1e-14 and r["difference"] <= 1e-12
