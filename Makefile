@@ -73,7 +73,7 @@ run: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/lint-imports
 	$(PY) -m compileall -q mpdem_petsc tests
-	$(PY) -m pytest -q -n auto --dist loadgroup
+	$(PY) -m pytest -q -n logical --dist loadgroup
 
 # the documentation as a website (MyST Markdown + the API reference from the docstrings);
 # warnings are errors: a broken link or a docstring Sphinx cannot read fails the build

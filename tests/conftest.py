@@ -2,7 +2,7 @@
 `mechanics`, `spike_apply`, `paths`, `probes`) are importable from every test folder.  The folders mirror
 the package's layers (tests/model/ for mpdem_petsc/model/, ...).
 
-`make test` runs the suite on pytest-xdist workers (``-n auto --dist loadgroup``, decision PK-3 in
+`make test` runs the suite on pytest-xdist workers (``-n logical --dist loadgroup``, decision PK-3 in
 docs/design/decisions/packaging.md); the hook below keeps the tests that share a module-scoped
 fixture (one launch, one set of files) on one worker, so that fixture runs once, as without
 xdist.  A failure under xdist reproduces without it: ``python -m pytest -p no:xdist NODEID``."""
