@@ -222,12 +222,32 @@ class DofMap:
         a, b = np.searchsorted(s, [self.r0, self.r1])
         return int(a), int(b)
 
-    def storage_index(self, logical) -> np.ndarray:
-        """Storage index of arbitrary logical unknown(s), ghosts included (by counting,
-        `RankMap.storage_index`, without `perm`)."""
-        if self.rankmap is not None:
-            return self.rankmap.storage_index(logical)
-        return self.perm[np.asarray(logical)]
+    def storage_index(self, logical, chunk: int = 1 << 14) -> np.ndarray:
+        """Storage index of arbitrary logical unknown(s), ghosts included.  In serial (or for a
+        layout without a rank map) the permutation `perm` (the serial path holds it anyway);
+        on several ranks without it: an owned unknown by its place among the owned rows (one
+        local sort, made once), the few others by the rank map's bisections
+        (`RankMap.storage_index`), ``chunk`` at a time (a bisection costs ≈ 6 µs an unknown)."""
+        j = np.asarray(logical, dtype=np.int64)
+        if self.rankmap is None or self.comm.getSize() == 1:
+            return self.perm[j]
+        sorted_lg, order = self._owned_lookup
+        pos = np.minimum(np.searchsorted(sorted_lg, j), max(sorted_lg.size - 1, 0))
+        hit = sorted_lg[pos] == j if sorted_lg.size else np.zeros(j.shape, dtype=bool)
+        out = np.empty(j.shape, dtype=np.int64)
+        out[hit] = self.r0 + order[pos[hit]]
+        rest = j[~hit]
+        if rest.size:
+            out[~hit] = np.concatenate([self.rankmap.storage_index(rest[i : i + chunk])
+                                        for i in range(0, rest.size, chunk)])
+        return out
+
+    @cached_property
+    def _owned_lookup(self):
+        """(sorted logical indices of the owned rows, their places among the owned rows)."""
+        lg = np.asarray(self.rankmap.owned_logical, dtype=np.int64)
+        order = np.argsort(lg, kind="stable")
+        return lg[order], order
 
     @property
     def coupled(self) -> bool:

@@ -134,24 +134,8 @@ def owned_logical(dm) -> np.ndarray:
     return inverse[dm.r0 : dm.r1]
 
 
-def storage_of(dm, logical, chunk: int = 1 << 14) -> np.ndarray:
+def storage_of(dm, logical) -> np.ndarray:
     """`DofMap.storage_index` of logical unknowns mostly among the rank's owned rows (a window,
-    an operator's rows, the slabs' reads): in serial the storage permutation (which the serial
-    path holds anyway); on several ranks an owned one by its place in `owned_logical` (a local
-    sort and a search), the few others by the rank map's bisections, ``chunk`` at a time (the
-    bisection's temporaries are a few arrays per lane).  The same integers, without the
-    bisections' cost per unknown (≈ 3 s for 4.6·10⁵ unknowns)."""
-    j = np.asarray(logical, dtype=np.int64)
-    if dm.comm.getSize() == 1:
-        return dm.perm[j]
-    lg = owned_logical(dm)
-    order = np.argsort(lg, kind="stable")
-    sorted_lg = lg[order]
-    pos = np.minimum(np.searchsorted(sorted_lg, j), max(sorted_lg.size - 1, 0))
-    hit = sorted_lg[pos] == j if sorted_lg.size else np.zeros(j.shape, dtype=bool)
-    out = np.empty(j.shape, dtype=np.int64)
-    out[hit] = dm.r0 + order[pos[hit]]
-    rest = j[~hit]
-    if rest.size:
-        out[~hit] = np.concatenate([dm.storage_index(rest[i : i + chunk]) for i in range(0, rest.size, chunk)])
-    return out
+    an operator's rows, the slabs' reads): owned ones by their place, the few others by the
+    rank map's bisections (`DofMap.storage_index`); serial: the permutation."""
+    return dm.storage_index(logical)
