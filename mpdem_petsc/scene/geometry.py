@@ -31,8 +31,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from mpdem_petsc.errors import SceneError
+from mpdem_petsc.model.positions import Positions
 
-__all__ = ["RegionBounds", "string", "mesh", "full", "partial", "automatic", "Window", "window", "window_of",
+__all__ = ["RegionBounds", "string", "mesh", "mesh_piece", "positions", "window_pieces", "full", "partial", "automatic", "Window", "window", "window_of",
            "check_window", "REGION_KEYS"]
 
 
@@ -60,6 +61,20 @@ def string(N: int, R: float) -> np.ndarray:
 def mesh(mesh_start: float, mesh_end: float, elements: int) -> np.ndarray:
     """Corner nodes of ``elements`` equal elements over [mesh_start, mesh_end]."""
     return np.linspace(mesh_start, mesh_end, int(elements) + 1)
+
+
+def mesh_piece(mesh_start: float, mesh_end: float, elements: int, k0: int = 0) -> tuple:
+    """`mesh` as a `model.positions.Positions` piece (k0, count, start, step, last): node k at
+    (k − k0)·((b − a)/E) + a, the last one b: `np.linspace`'s floats, no array."""
+    a, b, E = float(mesh_start), float(mesh_end), int(elements)
+    return (k0, E + 1, a, (b - a) / E, b)
+
+
+def positions(N: int, R: float, pieces: tuple = ()) -> Positions:
+    """The `Positions` of ``string(N, R)`` (x_i = (2R)·i) and a mesh of node-disjoint
+    ``pieces`` (`mesh_piece`, `window_pieces`): every centroid and node by formula."""
+    n_nodes = sum(p[1] for p in pieces)
+    return Positions(int(N), n_nodes, 2.0 * R, tuple(pieces))
 
 
 def full(N: int, R: float, mesh_start: float = 0.0) -> RegionBounds:
@@ -149,6 +164,18 @@ def window(W: int, N_total: int, R: float, spacings: int = 4, overlap_elements: 
                                                                                       continuum_elements + 1)])
     return Window(particles=W + n + n // 2 + 1, nodes=nodes,
                   regions=RegionBounds(mesh_start=start, mesh_end=clamp, hat_end=hat_end, tilde_end=tilde_end))
+
+
+def window_pieces(W: int, N_total: int, R: float, spacings: int = 4, overlap_elements: int = 1,
+                  continuum_elements: int = 2) -> tuple:
+    """`window`'s nodes as two `Positions` pieces: the overlap's ``start + h·k`` (k < 2n,
+    an arange: no exact last node) and the continuum's linspace from tilde_end to the clamp."""
+    D = 2.0 * R
+    h = spacings * D
+    start = W * D
+    tilde_end = start + overlap_elements * h + overlap_elements * h
+    n2 = 2 * overlap_elements
+    return ((0, n2, start, h, float("nan")), mesh_piece(tilde_end, D * (N_total - 1), continuum_elements, n2))
 
 
 def window_of(p: dict) -> Window:

@@ -65,39 +65,44 @@ def string_positions(p) -> np.ndarray:
     return layouts.string(p["particles"], p["de_radius"])
 
 
-def _mesh_of(p, elements=None) -> np.ndarray:
-    return layouts.mesh(p["mesh_start"], p["mesh_end"], p["elements"] if elements is None else elements)
+def _mesh_of(p, elements=None) -> tuple:
+    """The mesh's one linspace piece (`scene.geometry.mesh`, by formula)."""
+    return (layouts.mesh_piece(p["mesh_start"], p["mesh_end"], p["elements"] if elements is None else elements),)
 
 
 def _rod(p, name, elements=None) -> Run:
-    lay = Layout(xp=np.zeros(0), radius=p["fe_radius"], nodes=_mesh_of(p, elements), coupled=False)
+    lay = Layout.of_positions(layouts.positions(0, p["fe_radius"], _mesh_of(p, elements)), p["fe_radius"],
+                              coupled=False)
     return Run(name, lay, None, section_of(p), p["beam_form"], p["qbar"], _ZERO)
 
 
 def _string(p, name) -> Run:
-    lay = Layout(xp=string_positions(p), radius=p["de_radius"], nodes=np.zeros(0), coupled=False,
-                 fix_last_particle=True)
+    lay = Layout.of_positions(layouts.positions(p["particles"], p["de_radius"]), p["de_radius"], coupled=False,
+                              fix_last_particle=True)
     return Run(name, lay, law_of(p), None, "seed", _ONE, _ZERO)
 
 
 def _coupled(p) -> Run:
     bounds = {} if p["model"] == "full" else dict(hat_end=p["hat_end"], tilde_end=p["tilde_end"])
-    lay = Layout(xp=string_positions(p), radius=p["de_radius"], nodes=_mesh_of(p), coupled=True,
-                 fe_radius=p["fe_radius"], mass_split=p.get("mass_split", "centroid"), **bounds)
+    lay = Layout.of_positions(layouts.positions(p["particles"], p["de_radius"], _mesh_of(p)), p["de_radius"],
+                              coupled=True, fe_radius=p["fe_radius"], mass_split=p.get("mass_split", "centroid"),
+                              **bounds)
     return Run(p["model"], lay, law_of(p), section_of(p), p["beam_form"], p["qbar"], p["qhat"])
 
 
 def _window(p) -> Run:
-    w = layouts.window_of(p)
-    lay = Layout(xp=layouts.string(w.particles, p["de_radius"]), radius=p["de_radius"], nodes=w.nodes, coupled=True,
-                 fe_radius=p["fe_radius"], hat_end=w.regions.hat_end, tilde_end=w.regions.tilde_end)
+    w = layouts.window_of(p)  # (its nodes array is small: the window's few elements)
+    pieces = layouts.window_pieces(p["window"], p["total_particles"], p["de_radius"], p["overlap_spacings"],
+                                   p["overlap_elements"], p["continuum_elements"])
+    lay = Layout.of_positions(layouts.positions(w.particles, p["de_radius"], pieces), p["de_radius"], coupled=True,
+                              fe_radius=p["fe_radius"], hat_end=w.regions.hat_end, tilde_end=w.regions.tilde_end)
     return Run("window", lay, law_of(p), section_of(p), p["beam_form"], p["qbar"], p["qhat"])
 def _truth(p) -> Run:
     """The wave scene's string as particles only, from x = 0 to the rod's clamp (its last
     sphere fixed there): the transmitted wave's reference."""
     n = int(round(p["mesh_end"] / (2.0 * p["de_radius"]))) + 1
-    lay = Layout(xp=layouts.string(n, p["de_radius"]), radius=p["de_radius"], nodes=np.zeros(0), coupled=False,
-                 fix_last_particle=True)
+    lay = Layout.of_positions(layouts.positions(n, p["de_radius"]), p["de_radius"], coupled=False,
+                              fix_last_particle=True)
     return Run("truth", lay, law_of(p), None, "seed", _ONE, _ZERO)
 
 

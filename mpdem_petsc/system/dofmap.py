@@ -165,6 +165,8 @@ class DofMap:
         self.nP = 3 * self.Np
         self.nD = 4 * self.Ne + 3 if self.Ne else 0
         rank, size = self.comm.getRank(), self.comm.getSize()
+        if not layout.checked:  # a layout from scalars: each rank checks its share, one collective
+            layout.check(rank, size, self.comm.tompi4py().allgather if size > 1 else None)
         #: this rank's rows by arithmetic (`system.rankmap`, per-rank.md §3); None for a layout
         #: whose fields are not sorted in their own indices (then `perm` answers everything)
         self.rankmap = RankMap.of_layout(layout, rank, size)
