@@ -227,6 +227,27 @@ class Layout:
         out[e - a] = qt
         return out
 
+    def element_of(self, x) -> np.ndarray:
+        """``np.searchsorted(nodes, x, side="right") - 1`` (the element holding each x: −1
+        left of the mesh, Ne at or right of its last node) from the nodes of x's span only."""
+        x = np.asarray(x, dtype=float)
+        pos = self.positions
+        if pos.nodes is not None or "nodes" in self.__dict__ or not x.size:
+            return np.searchsorted(self.nodes, x, side="right") - 1
+        k0 = max(self._nodes_at_or_below(float(x.min())) - 1, 0)
+        k1 = self._nodes_at_or_below(float(x.max()))
+        return k0 + np.searchsorted(pos.node(np.arange(k0, max(k1, k0 + 1))), x, side="right") - 1
+
+    def _nodes_at_or_below(self, v: float) -> int:
+        lo, hi = 0, self.positions.n_nodes
+        while lo < hi:
+            mid = (lo + hi) // 2
+            if self.positions.node1(mid) <= v:
+                lo = mid + 1
+            else:
+                hi = mid
+        return lo
+
     # ------------------------------------------------------------------ weights
     def contact_weights(self, qhat, a: int = 0, b: int | None = None):
         """(Nc, 3) weights of the contact force rows (f_x, f_y, ω) of contacts a … b − 1

@@ -215,6 +215,32 @@ class DofMap:
         `storage_index` and `field_is` do not need it."""
         return spatial_order(self.layout, self.nD, self.hat_dofs)
 
+    # the same by index (no global array): what the code per rank reads
+    def pdof_role_of(self, j) -> np.ndarray:
+        """`pdof_role` of particle dof(s) j."""
+        return self.layout.roles.particle(np.asarray(j, dtype=np.int64) // 3)
+
+    def fe_role_of(self, j) -> np.ndarray:
+        """`fe_role` of FE dof(s) j: a corner dof its node's role, a middle one prescribed in
+        a B̂ element and free otherwise (`fe_dof_roles`)."""
+        if "fe_role" in self.__dict__ or self.rankmap is None:
+            return self.fe_role[j]
+        k, c = np.divmod(np.asarray(j, dtype=np.int64), 4)
+        roles = self.layout.roles
+        mid = np.where(roles.element(np.minimum(k, max(self.Ne - 1, 0))) == R_HAT, FE_PRESCRIBED, FE_FREE)
+        return np.where(c < 3, roles.node(k), mid)
+
+    def hat_dof(self, m) -> np.ndarray:
+        """`hat_dofs` of compact D̂ index(es) m (the dof itself, by the rank map)."""
+        return np.asarray(m, dtype=np.int64) if self.rankmap is not None else self.hat_dofs[m]
+
+    def zidx_of(self, j) -> np.ndarray:
+        """`zidx` of FE dof(s) j (−1: not prescribed): j itself below nZ, by the rank map."""
+        if self.rankmap is None:
+            return self.zidx[j]
+        j = np.asarray(j, dtype=np.int64)
+        return np.where(j < self.nZ, j, -1)
+
     def owned_range(self, name: str) -> tuple[int, int]:
         """The field-local indices [a, b) of field ``name`` (P, D, Z) whose storage rows this
         rank owns (each field's storage index increases with its own index: one range)."""
@@ -267,7 +293,7 @@ class DofMap:
 
     def z_index_of_fe(self, k):
         """Logical index of the multiplier(s) of the prescribed FE dof(s) k."""
-        return self.oZ + self.zidx[k]
+        return self.oZ + self.zidx_of(k)
 
     def field_slice(self, name: str) -> slice:
         o = self.offsets[name]

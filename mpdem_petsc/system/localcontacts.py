@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mpdem_petsc.model.element import shape_u, shape_v
-from mpdem_petsc.model.regions import FE_FREE, FE_PRESCRIBED, FREE_DE, FREE_HAT, GHOST, R_DE, R_TILDE
+from mpdem_petsc.model.regions import FE_FREE, FE_PRESCRIBED, FREE_DE, FREE_HAT, GHOST, R_DE
 from mpdem_petsc.system.operators import _INTERP
 
 __all__ = ["LocalContacts", "localize", "contact_interval", "rank_contacts"]
@@ -157,15 +157,16 @@ def contact_interval(dm, layout):
         a, b = dm.owned_range(name) if dm.sizes[name] else (0, 0)
         if b <= a:
             continue
-        lo, hi = (a, b) if name == "D" else (int(dm.hat_dofs[a]), int(dm.hat_dofs[b - 1]) + 1)
+        lo, hi = (a, b) if name == "D" else (int(dm.hat_dof(a)), int(dm.hat_dof(b - 1)) + 1)
         # the elements of FE dofs lo … hi - 1 (a corner dof is in the elements on both sides)
         e0 = max(lo // 4 - (1 if lo % 4 < 3 else 0), t0)
         e1 = min((hi - 1) // 4, t1 - 1)
         if e1 < e0:
             continue
         # the particles in [ξ_e0, ξ_e1+1] and one more at each end, and their two contacts
-        i0 = int(np.searchsorted(layout.xp, layout.nodes[e0], side="left")) - 1
-        i1 = int(np.searchsorted(layout.xp, layout.nodes[e1 + 1], side="right"))
+        pos = layout.positions  # (first centroid ≥ ξ_e0, first > ξ_e1+1: bisections)
+        i0 = pos.first_particle_above(pos.node1(e0)) - 1
+        i1 = pos.first_particle_above(pos.node1(e1 + 1), strict=True)
         ends += [i0 - 1, i1]
     if not ends:
         return None
@@ -174,9 +175,10 @@ def contact_interval(dm, layout):
 
 
 def _tilde_elements(layout):
-    """[t0, t1): the B̃ elements (regions B̂, B̃, B̄ come in this order along x: one run)."""
-    reg = layout.element_region
-    return int(np.searchsorted(reg, R_TILDE, side="left")), int(np.searchsorted(reg, R_TILDE, side="right"))
+    """[t0, t1): the B̃ elements (regions B̂, B̃, B̄ come in this order along x: one run,
+    the node indices k_h … k_t − 1 of the layout's bounds)."""
+    roles = layout.roles
+    return (roles.kh, roles.kt) if roles.coupled else (0, 0)
 
 
 def _ghost_interpolation(layout, p0: int, p1: int):
@@ -187,14 +189,15 @@ def _ghost_interpolation(layout, p0: int, p1: int):
     empty = (np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0))
     if not layout.n_elements:
         return empty
-    pid = p0 + np.flatnonzero(layout.particle_role[p0:p1] == GHOST)
+    ghost = np.flatnonzero(layout.particle_role_in(p0, p1) == GHOST)
+    pid = p0 + ghost
     t0, t1 = _tilde_elements(layout)
     if pid.size == 0 or t1 <= t0:
         return empty
-    nodes = layout.nodes
-    x = layout.xp[pid]
-    e = np.clip(np.searchsorted(nodes, x, side="right") - 1, t0, t1 - 1)
-    xi = 2.0 * ((x - nodes[e]) / (nodes[e + 1] - nodes[e])) - 1.0
+    x = layout.xp_in(p0, p1)[ghost]
+    e = np.clip(layout.element_of(x), t0, t1 - 1)
+    x1, x2 = layout.positions.node(e), layout.positions.node(e + 1)
+    xi = 2.0 * ((x - x1) / (x2 - x1)) - 1.0
     Nu, Nv = shape_u(xi), shape_v(xi)
     rows, cols, vals = [], [], []
     for c, dofs, kind, col in _INTERP:
@@ -216,9 +219,9 @@ def _targets(dm, layout, c_lo: int, c_hi: int):
     gr, gc, gv = _ghost_interpolation(layout, c_lo, c_hi + 2)
     if not gr.size:
         return None
-    role = np.repeat(layout.particle_role[c_lo : c_hi + 2], 3)
+    role = np.repeat(layout.particle_role_in(c_lo, c_hi + 2), 3)
     free = 3 * c_lo + np.flatnonzero((role == FREE_DE) | (role == FREE_HAT))
-    fr = dm.fe_role[gc]
+    fr = dm.fe_role_of(gc)
     m, z = fr == FE_FREE, fr == FE_PRESCRIBED
     tp = np.concatenate([free, gr[m], gr[z]])
     tr = np.concatenate([free, dm.fe_index(gc[m]), dm.z_index_of_fe(gc[z])])
@@ -235,10 +238,10 @@ def _entries(dm, layout, qhat, c_lo: int, c_hi: int):
     p0, nlc = 3 * c_lo, c_hi - c_lo + 1  # the dofs of particles c_lo … c_hi + 1 from p0
     pc = (3 * np.arange(nlc, dtype=idt)[:, None] + np.arange(6, dtype=idt)).ravel()  # dof 3c + k of (c, k), - p0
     w = np.ones((nlc, 3))  # `Layout.contact_weights` of these contacts
-    w[layout.contact_region[c_lo : c_hi + 1] != R_DE] = 1.0 - np.asarray(qhat, dtype=float)[None, :]
+    w[layout.contact_region_in(c_lo, c_hi + 1) != R_DE] = 1.0 - np.asarray(qhat, dtype=float)[None, :]
     t = _targets(dm, layout, c_lo, c_hi)
     if t is None:  # no ghosts: a free particle dof's force goes to its own row
-        role = layout.particle_role[c_lo : c_hi + 2]
+        role = layout.particle_role_in(c_lo, c_hi + 2)
         rep = np.flatnonzero(np.repeat((role == FREE_DE) | (role == FREE_HAT), 3)[pc])
         contact, component = np.divmod(rep, 6)
         return ((contact + c_lo).astype(idt), component.astype(np.int8), (pc[rep] + p0).astype(idt),

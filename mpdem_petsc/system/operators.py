@@ -80,9 +80,10 @@ def fe_stiffness_blocks(layout: Layout, section, beam_form: str, qhat, qbar, ele
     Ne = layout.n_elements
     e0, e1 = (0, Ne) if elements is None else elements
     whole = (e0, e1) == (0, Ne)
-    ke = element_stiffness(section, layout.h if whole else layout.h[e0:e1], beam_form)
-    ew = layout.element_weights(np.asarray(qhat, dtype=float))
-    ew = (ew if whole else ew[e0:e1]) * np.asarray(qbar, dtype=float)[None, :]
+    ke = element_stiffness(section, layout.h if whole else layout.h_in(e0, e1), beam_form)
+    qhat = np.asarray(qhat, dtype=float)
+    ew = layout.element_weights(qhat) if whole else layout.element_weights(qhat, e0, e1)  # (by index)
+    ew = ew * np.asarray(qbar, dtype=float)[None, :]
     dofs = element_dofs(Ne) if whole else 4 * np.arange(e0, e1)[:, None] + np.arange(7)[None, :]
     return dofs, ew[:, LOCAL_FIELD][:, :, None] * ke
 
@@ -111,12 +112,10 @@ def interpolation_points(layout: Layout, role: int, region: int, part: Optional[
     shape functions at ξ(x^α) = (2/h)[x^α - (x1+x2)/2] = 2(x^α - x1)/h - 1 (N^θ = N^u).
     None when there are none.  With a `RankPart`, the particles of its range whose element
     is in its element range (the same numbers: each is the particle's own)."""
+    if part is not None:
+        return _part_points(layout, role, region, part)
     nodes = layout.nodes
-    p0 = 0 if part is None else part.particles[0]
-    roles = layout.particle_role if part is None else layout.particle_role[p0 : part.particles[1]]
-    pid = np.nonzero(roles == role)[0]
-    if p0:
-        pid += p0
+    pid = np.nonzero(layout.particle_role == role)[0]
     inr = layout.element_region == region
     if pid.size == 0 or not inr.any():
         return None
@@ -124,16 +123,40 @@ def interpolation_points(layout: Layout, role: int, region: int, part: Optional[
     x = layout.xp[pid]
     e = np.searchsorted(nodes, x, side="right") - 1
     e = np.clip(e, first, last)
-    if part is not None:
-        inside = (e >= part.elements[0]) & (e < part.elements[1])
-        if not inside.all():
-            pid, x, e = pid[inside], x[inside], e[inside]
-        if pid.size == 0:
-            return None
     h = nodes[e + 1] - nodes[e]
     # ξ = 2(x - x1)/h - 1 from the exact difference x - x1 (the midpoint (x1 + x2)/2 would
     # carry its rounding, ε|x|/h: a position error growing along the chain)
     xi = 2.0 * ((x - nodes[e]) / h) - 1.0
+    return pid, e, shape_u(xi), shape_v(xi)
+
+
+def _region_elements(layout: Layout, region: int) -> tuple[int, int]:
+    """[first, last] of the elements of ``region`` (B̂: 0 … k_h − 1, B̃: k_h … k_t − 1, B̄
+    the rest: one run each, by the layout's bounds); last < first when there are none."""
+    roles, Ne = layout.roles, layout.n_elements
+    if not roles.coupled:
+        return (0, -1) if region in (R_HAT, R_TILDE) else (0, Ne - 1)
+    return {R_HAT: (0, roles.kh - 1), R_TILDE: (roles.kh, roles.kt - 1)}.get(region, (roles.kt, Ne - 1))
+
+
+def _part_points(layout: Layout, role: int, region: int, part: "RankPart"):
+    """`interpolation_points` of a rank's part by index (the particles' and nodes' ranges of
+    the layout, no array of global length): the same numbers."""
+    p0, p1 = part.particles
+    sel = np.flatnonzero(layout.particle_role_in(p0, p1) == role)
+    first, last = _region_elements(layout, region)
+    if sel.size == 0 or last < first:
+        return None
+    pid = p0 + sel
+    x = layout.xp_in(p0, p1)[sel]
+    e = np.clip(layout.element_of(x), first, last)
+    inside = (e >= part.elements[0]) & (e < part.elements[1])
+    if not inside.all():
+        pid, x, e = pid[inside], x[inside], e[inside]
+    if pid.size == 0:
+        return None
+    x1, x2 = layout.positions.node(e), layout.positions.node(e + 1)
+    xi = 2.0 * ((x - x1) / (x2 - x1)) - 1.0
     return pid, e, shape_u(xi), shape_v(xi)
 
 
@@ -244,18 +267,27 @@ def _of_role(roles, role, span):
     return np.nonzero(roles[span[0] : span[1]] == role)[0] + span[0]
 
 
+def _dofs_of_role(dm, field: str, role, span):
+    """The particle (``field`` "P") or FE dofs (``"D"``) in ``span`` (a, b), or all when
+    None, whose role is ``role`` (a span by index: `DofMap.pdof_role_of`, `fe_role_of`)."""
+    if span is None:
+        return np.nonzero((dm.pdof_role if field == "P" else dm.fe_role) == role)[0]
+    j = np.arange(span[0], span[1])
+    return j[(dm.pdof_role_of(j) if field == "P" else dm.fe_role_of(j)) == role]
+
+
 # Each builder yields its blocks one at a time, so a caller that converts and drops each block
 # holds one block's arrays at a time.  With a `RankPart` (``part``) each yields the rows of
 # the rank's particles and elements only (a superset of its owned rows, each owned row whole).
 def support_rows(dm, ks: float, part=None):
     """k_s P on fixed particle dofs (a sphere on the clamp, the string's last sphere)."""
-    fixed = _of_role(dm.pdof_role, FIXED, None if part is None else part.pdofs)
+    fixed = _dofs_of_role(dm, "P", FIXED, None if part is None else part.pdofs)
     yield _t(fixed, fixed, ks)
 
 
 def ghost_rows(dm, ks: float, G: Triplets, part=None):
     """Eq. 78: k_s (P - N_Q̂D̂ D̂ - N_Q̂D D) on the ghost particle dofs (G: their interpolation)."""
-    ghost = _of_role(dm.pdof_role, GHOST, None if part is None else part.pdofs)
+    ghost = _dofs_of_role(dm, "P", GHOST, None if part is None else part.pdofs)
     yield _t(ghost, ghost, ks)
     if dm.Ne:
         yield _t(G.rows, dm.fe_index(G.cols), -ks * G.vals)
@@ -266,14 +298,14 @@ def fe_rows(dm, ks: float, K: Triplets, part=None):
     if not dm.Ne:
         return
     span = None if part is None else part.fedofs
-    clamped = _of_role(dm.fe_role, FE_CLAMPED, span)
+    clamped = _dofs_of_role(dm, "D", FE_CLAMPED, span)
     yield _t(dm.fe_index(clamped), dm.fe_index(clamped), ks)
-    free = dm.fe_role[K.rows] == FE_FREE
+    free = dm.fe_role_of(K.rows) == FE_FREE
     yield _t(dm.fe_index(K.rows[free]), dm.fe_index(K.cols[free]), K.vals[free])
     # every free row holds its diagonal, if only as a zero: an element of weight 0 (q̂ = 0 in
     # a B̃ element full of ghosts, q̃ = 0) assembles nothing, and natural-order LU needs the
     # entry in the pattern (its pivot fills in from the ghost rows eliminated before it)
-    own = dm.fe_index(_of_role(dm.fe_role, FE_FREE, span))
+    own = dm.fe_index(_dofs_of_role(dm, "D", FE_FREE, span))
     yield _t(own, own, 0.0)
 
 
@@ -288,10 +320,10 @@ def projection_rows(dm, ks: float, K: Triplets, N: Triplets, M: Triplets):
     if not dm.coupled:
         return
     yield _t(N.rows, dm.z_index(N.cols), ks * N.vals)
-    yield _t(dm.fe_index(dm.hat_dofs[M.rows]), dm.fe_index(dm.hat_dofs[M.cols]), ks * M.vals)
-    yield _t(dm.fe_index(dm.hat_dofs[N.cols]), N.rows, -ks * N.vals)
+    yield _t(dm.fe_index(dm.hat_dof(M.rows)), dm.fe_index(dm.hat_dof(M.cols)), ks * M.vals)
+    yield _t(dm.fe_index(dm.hat_dof(N.cols)), N.rows, -ks * N.vals)
     yield _t(dm.z_index(M.rows), dm.z_index(M.cols), ks * M.vals)
-    hat = dm.fe_role[K.rows] == FE_PRESCRIBED
+    hat = dm.fe_role_of(K.rows) == FE_PRESCRIBED
     yield _t(dm.z_index_of_fe(K.rows[hat]), dm.fe_index(K.cols[hat]), -K.vals[hat])
 
 
@@ -334,8 +366,14 @@ class RankPart(NamedTuple):
         return (4 * e0, 4 * e1 + 3) if e1 > e0 else (0, 0)
 
 
-def _element_of(nodes, x):
-    return np.clip(np.searchsorted(nodes, x, side="right") - 1, 0, nodes.size - 2)
+class _ByIndex:
+    """An index array read by index only (``a[j]``, e.g. `DofMap.zidx_of`): no array kept."""
+
+    def __init__(self, of):
+        self._of = of
+
+    def __getitem__(self, j):
+        return self._of(j)
 
 
 def rank_part(dm, layout: Layout) -> RankPart | None:
@@ -353,26 +391,26 @@ def rank_part(dm, layout: Layout) -> RankPart | None:
     owned_p = (aP // 3, (bP + 2) // 3) if bP > aP else (0, 0)
     if not Ne:
         return RankPart(owned_p, (0, 0))
-    nodes, lo, hi = layout.nodes, [], []
+    pos, lo, hi = layout.positions, [], []  # (positions by index, bisections: no global array)
     spans = [dm.owned_range("D")]
     aZ, bZ = dm.owned_range("Z")
     if bZ > aZ:
-        spans.append((int(dm.hat_dofs[aZ]), int(dm.hat_dofs[bZ - 1]) + 1))
+        spans.append((int(dm.hat_dof(aZ)), int(dm.hat_dof(bZ - 1)) + 1))
     for a, b in spans:
         if b > a:
             lo.append(a // 4 - int(a % 4 < 3))
             hi.append((b - 1) // 4)
-    xab = layout.xp[[owned_p[0], owned_p[1] - 1]] if bP > aP else None
-    if xab is not None and xab[1] >= nodes[0] and xab[0] <= nodes[-1]:  # (owned particles in the mesh)
-        e = _element_of(nodes, np.clip(xab, nodes[0], nodes[-1]))
+    xab = pos.particle(np.array([owned_p[0], owned_p[1] - 1])) if bP > aP else None
+    n0, nL = pos.node1(0), pos.node1(Ne)
+    if xab is not None and xab[1] >= n0 and xab[0] <= nL:  # (owned particles in the mesh)
+        e = np.clip(layout.element_of(np.clip(xab, n0, nL)), 0, Ne - 1)
         lo.append(int(e[0]))
         hi.append(int(e[1]))
     if not lo:
         return RankPart(owned_p, (0, 0))
     e0, e1 = max(min(lo) - 1, 0), min(max(hi) + 1, Ne - 1) + 1
-    xp = layout.xp
-    p0 = max(int(np.searchsorted(xp, nodes[e0], side="left")) - 1, 0)
-    p1 = min(int(np.searchsorted(xp, nodes[e1], side="right")) + 1, Np)
+    p0 = max(pos.first_particle_above(pos.node1(e0)) - 1, 0)
+    p1 = min(pos.first_particle_above(pos.node1(e1), strict=True) + 1, Np)
     if owned_p[1] > owned_p[0]:
         p0, p1 = min(p0, owned_p[0]), max(p1, owned_p[1])
     return RankPart((p0, p1), (e0, e1))
@@ -391,5 +429,5 @@ def rank_constraint_parts(dm, layout: Layout, ks: float, K_blocks, part: RankPar
     empty = Triplets.empty()
     K = blocks_to_triplets(*K_blocks) if K_blocks is not None else empty
     G = interpolation_triplets(layout, roles=(GHOST,), part=part) if dm.Ne else empty
-    NM = rank_projection_triplets(layout, dm.zidx, part) if dm.coupled else (empty, empty)
+    NM = rank_projection_triplets(layout, _ByIndex(dm.zidx_of), part) if dm.coupled else (empty, empty)
     return constraint_parts(dm, ks, K, G, *NM, part=part)

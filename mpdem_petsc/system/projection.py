@@ -65,14 +65,14 @@ def _hat_points(layout: Layout, i0: int, i1: int, k_hat: int):
     i0, i1 = max(int(i0), 0), min(int(i1), layout.n_particles)
     if k_hat <= 0 or i1 <= i0:
         return None
-    pid = i0 + np.flatnonzero(layout.particle_role[i0:i1] == FREE_HAT)
-    if not pid.size:
+    sel = np.flatnonzero(layout.particle_role_in(i0, i1) == FREE_HAT)
+    if not sel.size:
         return None
-    nodes = layout.nodes
-    x = layout.xp[pid]
-    e = np.clip(np.searchsorted(nodes, x, side="right") - 1, 0, k_hat - 1)
-    h = nodes[e + 1] - nodes[e]
-    xi = 2.0 * ((x - nodes[e]) / h) - 1.0
+    pid = i0 + sel
+    x = layout.xp_in(i0, i1)[sel]
+    e = np.clip(layout.element_of(x), 0, k_hat - 1)
+    x1, x2 = layout.positions.node(e), layout.positions.node(e + 1)
+    xi = 2.0 * ((x - x1) / (x2 - x1)) - 1.0
     return pid, e, shape_u(xi), shape_v(xi)
 
 
@@ -81,8 +81,8 @@ def _hat_elements(layout: Layout, nZ: int) -> int:
     0 … nZ - 1 (per-rank.md §3: nZ = 4k̂ + 3, or 4k̂ when the clamped node closes B̂), so the
     compact D̂ index of an FE dof is the dof itself.  Checked at O(1) cost."""
     k = nZ // 4
-    reg = layout.element_region
-    if k < 1 or reg[k - 1] != R_HAT or (k < reg.size and reg[k] == R_HAT) or nZ - 4 * k not in (0, 3):
+    reg = layout.element_region_in(k - 1, min(k + 1, layout.n_elements)) if k >= 1 else np.zeros(0)
+    if k < 1 or reg[0] != R_HAT or (reg.size > 1 and reg[1] == R_HAT) or nZ - 4 * k not in (0, 3):
         raise RuntimeError("the distributed projection needs the B̂ elements first (docs/design/per-rank.md §3)")
     return k
 
@@ -119,11 +119,11 @@ def _element_points(layout: Layout, a: int, b: int, k_hat: int):
     corner dof belongs to the elements on both sides of its node), in order.  None if none."""
     e0 = max(a // 4 - (a % 4 < 3), 0)
     e1 = min((b - 1) // 4, k_hat - 1)
-    nodes, xp = layout.nodes, layout.xp
+    pos = layout.positions  # (bisections over the centroids)
     # two more particles each side: a centroid within the tolerance of a node, clipped into
     # the first or last B̂ element, is still seen
-    i0 = int(np.searchsorted(xp, nodes[e0], side="left")) - 2
-    i1 = int(np.searchsorted(xp, nodes[e1 + 1], side="right")) + 2
+    i0 = pos.first_particle_above(pos.node1(e0)) - 2
+    i1 = pos.first_particle_above(pos.node1(e1 + 1), strict=True) + 2
     pts = _hat_points(layout, i0, i1, k_hat)
     if pts is None:
         return None
