@@ -95,6 +95,20 @@ _LAYOUT = {"xp": ("particles", 0), "particle_role": ("particles", 0), "contact_r
            "element_region": ("elements", 0)}
 
 
+class _LayoutSlab:
+    """A run's layout seen through this rank's slab: its per-entity arrays of the slab's range
+    by index from the layout's scalars (`Layout.xp_in`, `qtilde_in`, …), no global array."""
+
+    def __init__(self, layout, owned: dict):
+        self._layout, self._owned = layout, owned
+
+    def __getattr__(self, name):
+        if name in _LAYOUT:
+            lo, hi, _ = self._owned[_LAYOUT[name][0]]
+            return getattr(self._layout, f"{name}_in")(lo, hi)
+        return getattr(self._layout, name)
+
+
 class _Slab:
     """A run's results (or its layout) seen through this rank's slab: the per-entity arrays
     sliced to [lo, hi) of their entity axis, everything else as it is."""
@@ -105,7 +119,7 @@ class _Slab:
     def __getattr__(self, name):
         value = getattr(self._obj, name)
         if name == "layout":
-            return _Slab(value, self._owned, _LAYOUT)
+            return _LayoutSlab(value, self._owned)
         if name in self._table:
             entity, axis = self._table[name]
             lo, hi, _ = self._owned[entity]
