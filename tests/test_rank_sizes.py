@@ -20,14 +20,12 @@ MPIEXEC = shutil.which("mpiexec")
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
            OMPI_MCA_rmaps_base_oversubscribe="1", PYTHONPATH=str(ROOT))
 
-_COMMON = {"layout", "dofmap"}
-#: the holders of per-rank.md §1 that still hold arrays of global length, by phase (the element
-#: operators: K_w of every element made on first use by the post-processing; none since the
-#: results (step 8) and the dynamics (step 10) are per rank)
+#: the holders of per-rank.md §1 that still hold arrays of global length, by phase (the layout
+#: and the dof map: their arrays made on first use by the dynamics' readers not yet by range)
 ALLOWED = {
-    "setup": _COMMON,
-    "static": _COMMON,
-    "dynamic": _COMMON,
+    "setup": set(),
+    "static": set(),
+    "dynamic": {"layout", "dofmap"},
 }
 
 

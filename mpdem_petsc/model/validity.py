@@ -113,7 +113,8 @@ def measures(pb, x, rank=0, size=1, view=None):
         Pab = view.P(a, b + 1)
         Pa, Pb = Pab[:-1], Pab[1:]
         dn = Pa[:, 0] - Pb[:, 0]
-        dx = np.abs(pb.layout.xp[a + 1 : b + 1] - pb.layout.xp[a:b])
+        xab = pb.layout.xp_in(a, b + 1)  # (by index: no global array)
+        dx = np.abs(xab[1:] - xab[:-1])
         chord = np.abs(Pa[:, 1] - Pb[:, 1]) / dx
         out.append(_worst(dn / R, a))
     else:
@@ -128,7 +129,7 @@ def measures(pb, x, rank=0, size=1, view=None):
         out.append(_worst(np.abs(view.D(4 * np.arange(na, nb) + 2)), na))
         ea, eb = sh["elements"]
         e = np.arange(ea, eb)
-        h = pb.layout.h[ea:eb]
+        h = pb.layout.h_in(ea, eb)
         v1, v2, v3 = view.D(4 * e + 1), view.D(4 * e + 5), view.D(4 * e + 3)
         # B^v = (2/h)[ξ-½, ξ+½, -2ξ] (eq. 53) at ξ = -1 and ξ = +1
         left = (2.0 / h) * (-1.5 * v1 - 0.5 * v2 + 2.0 * v3)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from mpdem_petsc.model.regions import FE_CLAMPED, FE_FREE, FE_PRESCRIBED, FIXED, FREE_HAT, GHOST, R_HAT, R_TILDE, Layout
-from mpdem_petsc.system.operators import RankPart, _of_role, interpolation_points
+from mpdem_petsc.system.operators import RankPart, _dofs_of_role, interpolation_points
 
 __all__ = ["DifferenceRows"]
 
@@ -35,13 +35,13 @@ class _Interpolation:
         if self.empty:
             return
         pid, e, _, _ = pts
-        nodes = layout.nodes
-        x1 = nodes[e].astype(dtype)
+        pos = layout.positions  # (by index: the nodes' and centroids' floats, no global array)
+        x1 = pos.node(e).astype(dtype)
         self.pid, self.e = pid, e
         #: the particles as rows of the window's (np, 3) particle block (from the part's first)
         self.ploc = pid - (0 if part is None else part.particles[0])
-        self.h = nodes[e + 1].astype(dtype) - x1
-        self.dx = layout.xp[pid].astype(dtype) - x1
+        self.h = pos.node(e + 1).astype(dtype) - x1
+        self.dx = pos.particle(pid).astype(dtype) - x1
         t = self.dx / self.h
         xi = 2 * t - 1
         self.Nu = np.stack([1 - t, t])  # N^u = N^θ (eq. 52): corners 1, 2
@@ -125,7 +125,7 @@ class DifferenceRows:
         self.dtype = dt = self.DTYPE if dtype is None else dtype
         self.dm, self.ks = dm, dt(ks)
         pd = None if part is None else part.pdofs
-        self.fixed = _of_role(dm.pdof_role, FIXED, pd)
+        self.fixed = _dofs_of_role(dm, "P", FIXED, pd)
         self.Ne = dm.Ne
         self.p0, self.p1 = (0, dm.Np) if part is None else part.particles
         self.f0 = self.f1 = self.z0 = self.z1 = 0
@@ -139,13 +139,13 @@ class DifferenceRows:
         #: `RankPart` the rows of its elements and particles only, its owned rows whole
         self.f0, self.f1 = (0, dm.nD) if part is None else part.fedofs
         e0, e1 = (0, dm.Ne) if part is None else part.elements
-        self.clamped = _of_role(dm.fe_role, FE_CLAMPED, None if part is None else (self.f0, self.f1))
-        nodes = layout.nodes if part is None else layout.nodes[e0 : e1 + 1]
+        self.clamped = _dofs_of_role(dm, "D", FE_CLAMPED, None if part is None else (self.f0, self.f1))
+        nodes = layout.nodes if part is None else layout.nodes_in(e0, e1 + 1)
         self.h = nodes[1:].astype(dt) - nodes[:-1].astype(dt)
         self.edofs, self.kw = K_blocks
         # where an element row goes: a free FE row (+), a Z row (-, the B_D̂Qᵀ K_w Ď part), or
         # nowhere (a clamped row is k_s Ď)
-        role = dm.fe_role[self.edofs]
+        role = dm.fe_role_of(self.edofs)
         self.erow = np.full(self.edofs.shape, -1, dtype=np.int64)
         self.esign = np.zeros(self.edofs.shape)
         free = role == FE_FREE
@@ -159,8 +159,8 @@ class DifferenceRows:
         self.hat = _Interpolation(layout, FREE_HAT, R_HAT, dt, part) if dm.coupled else None
         if self.hat is not None:
             f0, f1 = self.f0, self.f1
-            self.prescribed = dm.fe_role[f0:f1] == FE_PRESCRIBED
-            self.zloc = dm.zidx[f0:f1]
+            self.prescribed = dm.fe_role_of(np.arange(f0, f1)) == FE_PRESCRIBED
+            self.zloc = dm.zidx_of(np.arange(f0, f1))
             self.d_rows = np.where(self.prescribed, dm.fe_index(np.arange(f0, f1)), -1)
             self.z_rows = np.where(self.prescribed, dm.z_index(np.maximum(self.zloc, 0)), -1)
             z = self.zloc[self.zloc >= 0]

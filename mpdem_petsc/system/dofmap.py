@@ -320,11 +320,11 @@ class DofMap:
     def load_dofs(self) -> np.ndarray:
         """Logical dofs of (Fx, Fy, M): particle 1, or FE node 1 when there are no particles."""
         if self.Np:
-            if self.layout.particle_role[0] not in (FREE_DE, FREE_HAT):
+            if self.layout.particle_role_in(0, 1)[0] not in (FREE_DE, FREE_HAT):
                 raise ModelError("the load acts on particle 1, which must be free")
             return np.arange(3)
         if self.Ne:
-            if self.fe_role[0] != FE_FREE:
+            if self.fe_role_of(0) != FE_FREE:
                 raise ModelError("the load acts on FE node 1, which must be free")
             return self.fe_index(np.arange(3))
         raise ModelError("a scene needs particles or elements")

@@ -44,6 +44,8 @@ The single-model scenes are the same system with one block empty: the string is 
 
 from __future__ import annotations
 
+from functools import cached_property
+
 import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
@@ -171,14 +173,14 @@ class CoupledProblem:
         self.dofmap = dm = DofMap(layout, self.comm)
         self.Nc = max(dm.Np - 1, 0) if law is not None else 0
         self.ks = stiffness_scale(law, section, layout)
-        self.projection = L2Projection(layout, dm.fe_role, options_prefix=options_prefix + "proj_", dofmap=dm) \
+        self.projection = L2Projection(layout, dm.fe_role if self.mpisize == 1 else None,
+                                       options_prefix=options_prefix + "proj_", dofmap=dm) \
             if dm.coupled else None
         # operators (logical numbering); `part`: the particles and elements whose rows this rank
         # builds (`system.operators.rank_part`; None in serial: all); `K_local` their K_w blocks
         self.part, self._K_global = rank_part(dm, layout), None
         self.K_local = fe_stiffness_blocks(layout, section, beam_form, self.qhat, self.qbar,
                                            self.part and self.part.elements) if dm.Ne else None
-        self.G_ghost = interpolation_triplets(layout, roles=(GHOST,)) if dm.Ne else Triplets.empty()
         self.contacts = rank_contacts(dm, layout, self.Nc, self.qhat)  # this rank's share, from its rows
         self._gather = dm.gather(self.contacts.gathered)
         self._build_storage()
@@ -196,6 +198,15 @@ class CoupledProblem:
         self._contact_residual = ContactResidual(self.cjac, self.contacts.consecutive) if self.Nc else None
 
     contact_map = property(global_contact_map)  # (its docstring: built on each use, never kept)
+
+    @cached_property
+    def G_ghost(self) -> Triplets:
+        """The ghost interpolation N_Q̂D̂, N_Q̂D of every ghost (eqs. 74-77), made on first use:
+        the serial readers (the global contact map, the dense rows, the post-processing); the
+        rank's rows take their part's (`operators.rank_constraint_parts`)."""
+        if not self.dofmap.Ne:
+            return Triplets.empty()
+        return interpolation_triplets(self.layout, roles=(GHOST,))
 
     def _projection_triplets(self):
         return (self.projection.N_triplets, self.projection.M_triplets) if self.dofmap.coupled \

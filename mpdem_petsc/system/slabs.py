@@ -113,7 +113,7 @@ class SlabStates:
         a = self.a
         k = pb.law.kinematics(P[ca - a : cb - a], P[ca + 1 - a : cb + 1 - a])
         f = pb.law.forces(*k)
-        w = pb.layout.contact_weights(pb.qhat)[ca:cb]
+        w = pb.layout.contact_weights(pb.qhat, ca, cb)  # (by index: no global array)
         fw = f * np.concatenate([w, w], axis=1)
         i = np.arange(p_lo, p_hi)
         beta = i >= 1  # contact i - 1 acts on sphere i as β
