@@ -20,12 +20,12 @@ MPIEXEC = shutil.which("mpiexec")
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
            OMPI_MCA_rmaps_base_oversubscribe="1", PYTHONPATH=str(ROOT))
 
-#: the holders of per-rank.md §1 that still hold arrays of global length, by phase (the layout
-#: and the dof map: their arrays made on first use by the dynamics' readers not yet by range)
+#: the holders of per-rank.md §1 that still hold arrays of global length, by phase: none (the
+#: layout and the dof map, the last ones, make theirs on first use only: the serial readers)
 ALLOWED = {
     "setup": set(),
     "static": set(),
-    "dynamic": {"layout", "dofmap"},
+    "dynamic": set(),
 }
 
 

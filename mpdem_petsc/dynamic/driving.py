@@ -418,19 +418,27 @@ def rayleigh_omega(energies, x_base, shape, scale: float) -> float:
     return float(np.sqrt(max(U, 0.0) / T))
 
 
+def _chunks(n: int, chunk: int = 1 << 16):
+    """Ranges [a, b) of at most ``chunk`` of n entities (the layout read by range)."""
+    return [(a, min(a + chunk, n)) for a in range(0, n, chunk)]
+
+
 def extent(layout) -> tuple[float, float]:
-    """[x_min, x_max] of a scene's particles and mesh."""
-    xs = [a for a in (layout.xp, layout.nodes) if a.size]
+    """[x_min, x_max] of a scene's particles and mesh (read by range: no global array)."""
+    xs = [layout.xp_in(a, b) for a, b in _chunks(layout.n_particles)]
+    xs += [layout.nodes_in(a, b) for a, b in _chunks(layout.n_elements + 1 if layout.n_elements else 0)]
     return float(min(a.min() for a in xs)), float(max(a.max() for a in xs))
 
 
 def spacing(layout) -> float:
-    """The smallest cell: the sphere spacing 2R or the element length."""
+    """The smallest cell: the sphere spacing 2R or the element length (the minima of the
+    differences, read by range: the same numbers, no global array)."""
     out = []
     if layout.n_particles > 1:
-        out.append(float(np.min(np.diff(layout.xp))))
+        out.append(min(float(np.min(np.diff(layout.xp_in(a, min(b + 1, layout.n_particles)))))
+                       for a, b in _chunks(layout.n_particles - 1)))
     if layout.n_elements:
-        out.append(float(np.min(layout.h)))
+        out.append(min(float(np.min(layout.h_in(a, b))) for a, b in _chunks(layout.n_elements)))
     return min(out)
 
 

@@ -34,12 +34,22 @@ import numpy as np
 
 from mpdem_petsc.la.aij import AIJ, csr_pattern
 from mpdem_petsc.model.opening import OpeningHertzMindlin
+from mpdem_petsc.system.localcontacts import ghost_triplets
 from mpdem_petsc.system.mass import MassModel, augmented_mass_triplets
 from mpdem_petsc.system.window import storage_of
 
 #: the TS types this application can set up (the implicit default, the explicit option)
 TS_TYPES = ("alpha2", "basicsymplectic")
 
+
+
+def _ghosts_of(pb, mass):
+    """The ghost interpolation of the mass model's particles: every ghost's (`G_ghost`) in
+    serial, a rank part's own by range on several ranks (the same triplets in the same order,
+    `system.localcontacts.ghost_triplets`)."""
+    if mass.p0 == 0 and mass.particle.shape[0] == pb.dofmap.Np:
+        return pb.G_ghost
+    return ghost_triplets(pb.layout, mass.p0, mass.p0 + mass.particle.shape[0])
 
 class DynamicProblem:
     """The TS callbacks of the module docstring on a `CoupledProblem` ``pb``, with the mass
@@ -55,7 +65,7 @@ class DynamicProblem:
             pb.law = OpeningHertzMindlin.of(pb.law)
         self._objects = []
         # (the masses of the rank's part on several ranks: its rows whole, `system.mass`)
-        t = augmented_mass_triplets(dm, mass, pb.G_ghost)
+        t = augmented_mass_triplets(dm, mass, _ghosts_of(pb, mass))
         r = storage_of(dm, t.rows)
         own = dm.owned(r)
         r, c, v = r[own] - dm.r0, storage_of(dm, t.cols[own]), t.vals[own]

@@ -47,6 +47,7 @@ from __future__ import annotations
 import dataclasses
 import warnings
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -166,16 +167,27 @@ def verdict(law, m: float, inertia: float, dn: float, weights=(1.0, 1.0, 1.0), m
                    float(mass_weight))
 
 
-def cells(layout, qhat, mass_weights=None):
+def cells(layout, qhat, mass_weights=None, chunk: int = 1 << 16):
     """The distinct periodic cells of a layout's contacts: (row weights, kinetic weight of the
     spheres) for every class of contacts (B^DE; the overlap), skipping massless spheres.
-    ``mass_weights``: (Np,) kinetic weights of the spheres (default 1)."""
-    if layout.n_particles < 2:
+    ``mass_weights``: (Np,) kinetic weights of the spheres (default 1), or a function of a
+    range (a, b) giving theirs.  The contacts are read ``chunk`` at a time by range
+    (`Layout.contact_weights(qhat, a, b)`): the distinct rows of every chunk, then of those
+    (the same set as of all at once), no array of global length."""
+    Nc = layout.n_particles - 1
+    if Nc < 1:
         return []
-    w = np.round(layout.contact_weights(qhat), 12)
-    mw = np.ones(layout.n_particles) if mass_weights is None else np.asarray(mass_weights, dtype=float)
-    mw = np.round(mw[:-1], 12)
-    rows = np.unique(np.column_stack([w, mw]), axis=0)
+    if mass_weights is None or callable(mass_weights):
+        of = mass_weights or (lambda a, b: np.ones(b - a))
+    else:
+        arr = np.asarray(mass_weights, dtype=float)
+        of = lambda a, b: arr[a:b]  # noqa: E731
+    found = []
+    for a in range(0, Nc, chunk):
+        b = min(a + chunk, Nc)
+        w = np.round(layout.contact_weights(qhat, a, b), 12)
+        found.append(np.unique(np.column_stack([w, np.round(of(a, b), 12)]), axis=0))
+    rows = np.unique(np.concatenate(found), axis=0)
     return [(tuple(float(x) for x in r[:3]), float(r[3])) for r in rows if r[3] > 0.0]
 
 
@@ -250,12 +262,11 @@ def _reference_overlap(p, law, m):
                              abs(p["pulse_amplitude"]) if p.get("pulse", "none") != "none" else 0.0, m)
 
 
-def _mass_weights(layout, p):
-    """Kinetic weight of each sphere before the set-up: 1, 1 - r̂ for the free spheres of the
-    overlap (eqs. 110-111)."""
-
-    w = np.ones(layout.n_particles)
-    role = layout.particle_role
+def _mass_weights(layout, p, a: int = 0, b: int | None = None):
+    """Kinetic weight of spheres a … b − 1 (all by default) before the set-up: 1, 1 - r̂ for
+    the free spheres of the overlap (eqs. 110-111); by range from the layout's roles."""
+    role = layout.particle_role if b is None else layout.particle_role_in(a, b)
+    w = np.ones(role.size)
     w[(role == FREE_HAT) | (role == GHOST)] = 1.0 - float(p.get("rhat", 0.0))
     return w
 
@@ -278,7 +289,8 @@ def choose_moment_law(p: dict, runs, notify=None) -> None:
     m, inertia = _sphere(p)
     law = lawful[0].law
     dn = _reference_overlap(p, law, m)
-    v = max((scene_verdict(law, m, inertia, dn, r.layout, r.qhat, _mass_weights(r.layout, p)) for r in lawful),
+    v = max((scene_verdict(law, m, inertia, dn, r.layout, r.qhat, partial(_mass_weights, r.layout, p))
+             for r in lawful),
             key=lambda x: -1.0 if x is None else x.rate)
     if v is not None and v.stable:
         return

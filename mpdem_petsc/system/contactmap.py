@@ -98,13 +98,14 @@ class ContactMap:
         return self.dofs[self.contact]
 
 
-def _targets(dm, G):
+def _targets(dm, G, span=None):
     """(particle dof, logical row, coefficient) of every place a particle dof's force goes
-    (module docstring); G: the ghost interpolation triplets N_Q̂D̂, N_Q̂D."""
-    free = dm.free_particle_dofs()
+    (module docstring); G: the ghost interpolation triplets N_Q̂D̂, N_Q̂D; ``span`` (a, b): the
+    free dofs in it only (G then of its particles: the same entries, in the same order)."""
+    free = dm.free_particle_dofs(span)
     tp, tr, tw = [free], [free], [np.ones(free.size)]
     if dm.Ne and G.rows.size:
-        role = dm.fe_role[G.cols]
+        role = dm.fe_role_of(G.cols)
         m = role == FE_FREE
         tp.append(G.rows[m])
         tr.append(dm.fe_index(G.cols[m]))

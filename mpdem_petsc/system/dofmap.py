@@ -312,8 +312,13 @@ class DofMap:
         x = np.asarray(x)
         return self.particles(x), self.block(x, "D"), self.block(x, "Z")
 
-    def free_particle_dofs(self) -> np.ndarray:
-        """Particle dofs that are unknowns of the report (free in B^DE or B̂): Q."""
+    def free_particle_dofs(self, span=None) -> np.ndarray:
+        """Particle dofs that are unknowns of the report (free in B^DE or B̂): Q (those in
+        ``span`` (a, b) only, by index, when given)."""
+        if span is not None:
+            j = np.arange(span[0], span[1])
+            role = self.pdof_role_of(j)
+            return j[(role == FREE_DE) | (role == FREE_HAT)]
         role = self.pdof_role
         return np.nonzero((role == FREE_DE) | (role == FREE_HAT))[0]
 

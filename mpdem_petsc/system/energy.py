@@ -50,13 +50,13 @@ class Energies:
         self.nP = 3 * self.Np
         self.nD = 4 * self.Ne + 3 if self.Ne else 0
         (i0, i1), (c0, c1), (e0, e1) = w.particles, w.contacts, w.elements
-        self.p_region = particle_regions(layout)[i0:i1]
+        self.p_region = particle_regions(layout, (i0, i1))
         self.mp = mass.particle[i0 - mass.p0 : i1 - mass.p0] if self.Np else mass.particle
-        self.c_region = layout.contact_region[c0:c1]
-        self.c_weight = layout.contact_weights(qhat)[c0:c1] if self.Np > 1 else np.zeros((0, 3))
+        self.c_region = layout.contact_region_in(c0, c1)  # (by range: no global array)
+        self.c_weight = layout.contact_weights(qhat, c0, c1) if self.Np > 1 else np.zeros((0, 3))
         #: the own contacts' particles (α, β) as rows of the window's particles
         self._ca, self._cb = slice(c0 - i0, c1 - i0), slice(c0 - i0 + 1, c1 - i0 + 1)
-        self.e_region = layout.element_region[e0:e1]
+        self.e_region = layout.element_region_in(e0, e1)
         self.edofs = w.element_dofs() if self.Ne else None
         self.me = mass.blocks[e0 - mass.e0 : e1 - mass.e0] if self.Ne else None
         self.kw = None

@@ -27,9 +27,9 @@ import numpy as np
 
 from mpdem_petsc.model.element import shape_u, shape_v
 from mpdem_petsc.model.regions import FE_FREE, FE_PRESCRIBED, FREE_DE, FREE_HAT, GHOST, R_DE
-from mpdem_petsc.system.operators import _INTERP
+from mpdem_petsc.system.operators import _INTERP, Triplets
 
-__all__ = ["LocalContacts", "localize", "contact_interval", "rank_contacts"]
+__all__ = ["LocalContacts", "localize", "contact_interval", "rank_contacts", "ghost_triplets"]
 
 
 @dataclass(frozen=True)
@@ -97,6 +97,11 @@ class LocalContacts:
     def residual(self, f) -> np.ndarray:
         """The owned rows' contact part Σ weight·f of local forces f (nl, 6)."""
         return np.bincount(self.row, self.weight * f.ravel()[self.force_index], minlength=self.nloc)
+
+
+def ghost_triplets(layout, p0: int, p1: int):
+    """`_ghost_interpolation` of particles p0 … p1 − 1 as `system.operators.Triplets`."""
+    return Triplets(*_ghost_interpolation(layout, p0, p1))
 
 
 def _assemble(dm, c, component, target, weight, row_s, entries=None) -> LocalContacts:

@@ -97,7 +97,7 @@ from mpdem_petsc.system.contactmap import _targets
 from mpdem_petsc.system.operators import Triplets
 
 
-def particle_mass_weights(layout: Layout, rhat: float) -> np.ndarray:
+def particle_mass_weights(layout: Layout, rhat: float, span=None) -> np.ndarray:
     """(Np,) kinetic-energy weight of each particle (eqs. 110-111): 1 in B^DE, 1 - r̂ for the
     free particles in B̂ and the ghosts in B̃, 0 for a fixed particle (it does not move).
 
@@ -105,15 +105,18 @@ def particle_mass_weights(layout: Layout, rhat: float) -> np.ndarray:
     of the region averaged over the sphere's volume, Σ_r (V_r/V) w_r with w = 1 in B^DE, 1 - r̂
     in B̂ ∪ B̃, 0 in B̄ (whose mass the elements carry).  It differs from the centroid's only
     for a sphere cut by a region bound: one centred on mesh_start gets 1 - r̂/2, one centred on
-    tilde_end (1 - r̂)/2, so that no half sphere's mass is counted twice or missed."""
-    role = layout.particle_role
+    tilde_end (1 - r̂)/2, so that no half sphere's mass is counted twice or missed.
+    ``span`` (a, b): the particles a … b − 1 only, by range (each weight is its sphere's own)."""
+    a, b = (0, layout.n_particles) if span is None else span
+    role = layout.particle_role if span is None else layout.particle_role_in(a, b)
     w = np.ones(role.size)
     if layout.mass_split == "volume" and layout.coupled and layout.n_elements and role.size:
         V = 4.0 / 3.0 * np.pi * layout.radius**3
-        x0 = float(layout.nodes[0])
-        xt = float(layout.nodes[-1] if layout.tilde_end is None else layout.tilde_end)
-        f_de = sphere_volume_in_slab(layout.xp, layout.radius, -np.inf, x0) / V
-        f_ov = sphere_volume_in_slab(layout.xp, layout.radius, x0, xt) / V
+        x0 = layout.positions.node1(0)
+        xt = float(layout.positions.node1(layout.n_elements) if layout.tilde_end is None else layout.tilde_end)
+        xp = layout.xp if span is None else layout.xp_in(a, b)
+        f_de = sphere_volume_in_slab(xp, layout.radius, -np.inf, x0) / V
+        f_ov = sphere_volume_in_slab(xp, layout.radius, x0, xt) / V
         for f in (f_de, f_ov):  # whole spheres exactly (round-off of the cap formula)
             f[np.abs(f) <= 1e-12] = 0.0
             f[np.abs(f - 1.0) <= 1e-12] = 1.0
@@ -124,15 +127,17 @@ def particle_mass_weights(layout: Layout, rhat: float) -> np.ndarray:
     return w
 
 
-def element_mass_weights(layout: Layout, rhat: float) -> np.ndarray:
+def element_mass_weights(layout: Layout, rhat: float, span=None) -> np.ndarray:
     """(Ne,) weight of each element's own mass m^e (eqs. 112-113): 0 in B̂ (its kinetic energy
     there is the particles', homogenised: `homogenized_inertia`), r̃_e in B̃ (r̃_e = q̃_e, the
-    volume fraction outside the spheres), 1 in B̄.  ``rhat`` does not enter: r̂ weighs ⟨m^e⟩."""
-    reg = layout.element_region
+    volume fraction outside the spheres), 1 in B̄.  ``rhat`` does not enter: r̂ weighs ⟨m^e⟩.
+    ``span`` (a, b): the elements a … b − 1 only, by range (q̃ bit-equal: `Layout.qtilde_in`)."""
+    reg = layout.element_region if span is None else layout.element_region_in(*span)
+    qt = layout.qtilde if span is None else layout.qtilde_in(*span)
     w = np.ones(reg.size)
     w[reg == R_HAT] = 0.0
     tilde = reg == R_TILDE
-    w[tilde] = layout.qtilde[tilde]
+    w[tilde] = qt[tilde]
     return w
 
 
@@ -283,9 +288,9 @@ def _part_mass_model(layout: Layout, part, sphere, section, rho_fe, rhat, lumped
     Np, Ne = layout.n_particles, layout.n_elements
     mp = np.zeros((p1 - p0, 3))
     mp[:] = sphere
-    wp = particle_mass_weights(layout, rhat)[p0:p1] if Np else np.zeros(0)
-    me = element_mass(section, layout.h[e0:e1], rho_fe, lumped) if Ne else np.zeros((0, 7, 7))
-    blocks = me * element_mass_weights(layout, rhat)[e0:e1, None, None] if Ne else me
+    wp = particle_mass_weights(layout, rhat, (p0, p1)) if Np else np.zeros(0)
+    me = element_mass(section, layout.h_in(e0, e1), rho_fe, lumped) if Ne else np.zeros((0, 7, 7))
+    blocks = me * element_mass_weights(layout, rhat, (e0, e1))[:, None, None] if Ne else me
     if Ne and Np and rhat != 0.0:
         blocks = blocks + rhat * homogenized_mass(layout, sphere[0], sphere[2], lumped)[e0:e1]
     dofs = 4 * np.arange(e0, e1)[:, None] + np.arange(7)[None, :]
@@ -303,12 +308,13 @@ def augmented_mass_triplets(dm, mass: MassModel, G: Triplets) -> Triplets:
     rows, cols, vals = [], [], []
     if dm.Np:
         mp = mass.particle.ravel()
-        if dm.Ne and G.rows.size:
-            tp, tr, tw = _targets(dm, G)
-        else:
-            tp = dm.free_particle_dofs()
-            tr, tw = tp, np.ones(tp.size)
         q0, q1 = 3 * mass.p0, 3 * mass.p0 + mp.size  # (a rank's part: its particles' dofs only)
+        span = None if (q0, q1) == (0, dm.nP) else (q0, q1)
+        if dm.Ne and G.rows.size:
+            tp, tr, tw = _targets(dm, G, span)
+        else:
+            tp = dm.free_particle_dofs(span)
+            tr, tw = tp, np.ones(tp.size)
         if (q0, q1) != (0, dm.nP):
             inside = (tp >= q0) & (tp < q1)
             tp, tr, tw = tp[inside], tr[inside], tw[inside]
@@ -323,7 +329,7 @@ def augmented_mass_triplets(dm, mass: MassModel, G: Triplets) -> Triplets:
         v = mass.blocks.ravel()
         nz = v != 0.0
         r, c, v = r[nz], c[nz], v[nz]
-        role = dm.fe_role[r]
+        role = dm.fe_role_of(r)
         free = role == FE_FREE
         rows.append(dm.fe_index(r[free]))
         cols.append(dm.fe_index(c[free]))
@@ -339,9 +345,10 @@ def augmented_mass_triplets(dm, mass: MassModel, G: Triplets) -> Triplets:
                     np.concatenate(vals))
 
 
-def particle_regions(layout: Layout) -> np.ndarray:
-    """(Np,) region of each particle's kinetic energy: B^DE, B̂ (free and fixed), B̃ (ghosts)."""
-    role = layout.particle_role
+def particle_regions(layout: Layout, span=None) -> np.ndarray:
+    """(Np,) region of each particle's kinetic energy: B^DE, B̂ (free and fixed), B̃ (ghosts);
+    ``span`` (a, b): particles a … b − 1 only, by range."""
+    role = layout.particle_role if span is None else layout.particle_role_in(*span)
     reg = np.full(role.size, R_DE, dtype=np.int64)
     reg[(role == FREE_HAT) | (role == FIXED)] = R_HAT
     reg[role == GHOST] = R_TILDE
