@@ -5,4 +5,5 @@ overlap (§2.4.1-2.4.2, eqs. 110-121), the linearised chain's closed forms, the 
 the small-deformation theories, and the closed-form solutions the tests verify against.
 """
 
-__all__ = ["chain", "contact", "element", "exact", "fields", "inertia", "opening", "regions", "validity"]
+__all__ = ["chain", "contact", "element", "exact", "fields", "inertia", "layoutcheck", "opening", "positions", "regions",
+           "validity"]

@@ -41,7 +41,7 @@ from mpdem_petsc.model.positions import (FE_CLAMPED, FE_FREE, FE_PRESCRIBED, FIX
                                          R_DE, R_HAT, R_TILDE, Positions, Roles, detect_positions, node_nearest,
                                          sphere_volume_in_slab)
 
-__all__ = ["sphere_volume_in_slab", "Layout", "FREE_DE", "FREE_HAT", "GHOST", "FIXED", "FE_PRESCRIBED",
+__all__ = ["Layout", "FREE_DE", "FREE_HAT", "GHOST", "FIXED", "FE_PRESCRIBED",
            "FE_FREE", "FE_CLAMPED", "R_DE", "R_HAT", "R_TILDE", "R_BAR"]
 
 _ARRAYS = ("xp", "nodes", "particle_role", "node_role", "element_region", "contact_region", "qtilde")

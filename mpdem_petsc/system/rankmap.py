@@ -34,7 +34,7 @@ import numpy as np
 
 from mpdem_petsc.model.positions import Positions, Roles, node_nearest
 
-__all__ = ["split_ownership", "owner_of", "Positions", "positions_of", "mergeable", "RankMap", "Roles", "hat_count",
+__all__ = ["split_ownership", "owner_of", "positions_of", "mergeable", "RankMap", "hat_count",
            "FIELD_INDEX", "KIND"]
 
 #: field name → sequence index q; the kind of each sequence in the storage key (ties: Z, Ď, P)
