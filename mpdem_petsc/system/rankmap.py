@@ -284,7 +284,7 @@ class RankMap:
 def hat_count(layout, pos: Positions) -> int:
     """nZ, the number of D̂ dofs: FE dofs 0 … 4k_h + 2 (the corners of nodes 0 … k_h and the
     middles of the B̂ elements 0 … k_h − 1), the clamped node's three left out when k_h = Ne;
-    none unless the layout couples particles and elements (`Layout._classify`)."""
+    none unless the layout couples particles and elements (`model.regions.Layout`)."""
     Ne = layout.n_elements
     if not (layout.coupled and layout.n_particles and Ne):
         return 0
