@@ -8,6 +8,7 @@ fixture (one launch, one set of files) on one worker, so that fixture runs once,
 xdist.  A failure under xdist reproduces without it: ``python -m pytest -p no:xdist NODEID``."""
 
 import os
+import subprocess
 import sys
 
 import pytest
@@ -51,3 +52,21 @@ def pytest_collection_modifyitems(config, items):
         group = shared_fixture_group(item)
         if group is not None:
             item.add_marker(pytest.mark.xdist_group(group))
+
+
+@pytest.fixture
+def tiny_tmpfs(tmp_path):
+    """A 1 MB tmpfs under tmp_path (a real full disk; needs root, else the test is skipped)."""
+    mnt = tmp_path / "mnt"
+    mnt.mkdir()
+    try:
+        r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)], capture_output=True,
+                           timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        r = None
+    if r is None or r.returncode != 0:
+        pytest.skip("cannot mount a tmpfs here (needs root)")
+    try:
+        yield mnt
+    finally:
+        subprocess.run(["umount", str(mnt)], timeout=30)

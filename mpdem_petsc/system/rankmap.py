@@ -89,6 +89,18 @@ def _less(x1, k1, l1, x2, k2, l2):
     return (x1 < x2) | ((x1 == x2) & ((k1 < k2) | ((k1 == k2) & (l1 < l2))))
 
 
+def _count(n: int, below) -> int:
+    """#{j < n : below(j)} for a predicate true on a prefix of 0 … n − 1 (a bisection)."""
+    lo, hi = 0, n
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if below(mid):
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
 class RankMap:
     """The storage layout of rank ``rank`` of ``size`` (module docstring): r0, r1, the owned
     index range [a_q, b_q) of each field, its rows in storage order, the storage index of any
@@ -175,30 +187,14 @@ class RankMap:
         """s_q(j) for one element: j plus the bisection counts of the two other sequences."""
         key, s = self._key1(q, j), j
         for p in range(3):
-            lo, hi = 0, self.lengths[p] if p != q else 0
-            while lo < hi:
-                mid = (lo + hi) // 2
-                if self._key1(p, mid) < key:
-                    lo = mid + 1
-                else:
-                    hi = mid
-            s += lo
+            if p != q:
+                s += _count(self.lengths[p], lambda mid: self._key1(p, mid) < key)
         return s
 
     def split(self, s: int) -> tuple[int, int, int]:
         """(a_P, a_Ď, a_Z) = #{j : s_q(j) < s} per sequence q, the co-ranking of storage bound
         s: a bisection over j of `_storage1` (≈ 2·log₂² n key evaluations in all)."""
-        out = []
-        for q in range(3):
-            lo, hi = 0, self.lengths[q]
-            while lo < hi:
-                mid = (lo + hi) // 2
-                if self._storage1(q, mid) < s:
-                    lo = mid + 1
-                else:
-                    hi = mid
-            out.append(lo)
-        return tuple(out)
+        return tuple(_count(self.lengths[q], lambda mid: self._storage1(q, mid) < s) for q in range(3))
 
     # ------------------------------------------------------------------ the owned rows
     def owned_range(self, name: str) -> tuple[int, int]:

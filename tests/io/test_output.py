@@ -198,23 +198,6 @@ def test_full_disk_injected_exit_4(tmp_path, kind):
     assert snapshot(tmp_path) == before
 
 
-@pytest.fixture
-def tiny_tmpfs(tmp_path):
-    mnt = tmp_path / "mnt"
-    mnt.mkdir()
-    try:
-        r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)], capture_output=True,
-                           timeout=30)
-    except (OSError, subprocess.SubprocessError):
-        r = None
-    if r is None or r.returncode != 0:
-        pytest.skip("cannot mount a tmpfs here (needs root)")
-    try:
-        yield mnt
-    finally:
-        subprocess.run(["umount", str(mnt)], timeout=30)
-
-
 def _fill(folder, keep):
     """Fill ``folder``'s file system up to ``keep`` free bytes (a page-rounded filler file)."""
     st = os.statvfs(folder)

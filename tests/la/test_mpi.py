@@ -246,32 +246,21 @@ def test_dynamics_on_two_ranks_gives_the_serial_trajectory(tmp_path):
             assert x.shape == y.shape and np.max(np.abs(x - y)) <= tol * max(np.max(np.abs(y)), 1e-300), name
 
 
-def test_a_parallel_write_that_meets_a_full_disk_leaves_the_earlier_result(tmp_path):
+def test_a_parallel_write_that_meets_a_full_disk_leaves_the_earlier_result(tiny_tmpfs):
     """As root, on a real tiny tmpfs: a complete result, then a 2-rank run of the same name
     whose pieces do not fit: exit 4 with one line naming a piece, and the folder byte for byte
     as before (no new piece stays, the earlier file still reads)."""
-    mnt = tmp_path / "mnt"
-    mnt.mkdir()
-    try:
-        r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=1m", "tmpfs", str(mnt)], capture_output=True,
-                           timeout=30)
-    except (OSError, subprocess.SubprocessError):
-        r = None
-    if r is None or r.returncode != 0:
-        pytest.skip("cannot mount a tmpfs here (needs root)")
-    try:
-        run(mnt / "r.h5", ["-scene", "fig9"])
-        free = os.statvfs(mnt).f_bavail * os.statvfs(mnt).f_frsize
-        with open(mnt / "filler", "wb") as f:  # leave 40 kB: less than the two pieces and the master
-            f.write(b"\0" * ((free - 40 * 1024) // 4096 * 4096))
-        before = {f: (mnt / f).read_bytes() for f in os.listdir(mnt)}
-        cmd = [MPIEXEC, "-n", "2", sys.executable, "-m", "mpdem_petsc", "-scene", "fig9", "-quiet",
-               "-output", str(mnt / "r.h5")]
-        p = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=300)
-        assert p.returncode == 4, p.stderr[-2000:]
-        line = [ln for ln in p.stderr.splitlines() if ln.startswith("mpdem_petsc: error:")]
-        assert len(line) == 1 and "No space left on device" in line[0] and "not replaced" in line[0], p.stderr
-        assert {f: (mnt / f).read_bytes() for f in os.listdir(mnt)} == before
-        assert read_results(mnt / "r.h5")["complete"]
-    finally:
-        subprocess.run(["umount", str(mnt)], timeout=30)
+    mnt = tiny_tmpfs
+    run(mnt / "r.h5", ["-scene", "fig9"])
+    free = os.statvfs(mnt).f_bavail * os.statvfs(mnt).f_frsize
+    with open(mnt / "filler", "wb") as f:  # leave 40 kB: less than the two pieces and the master
+        f.write(b"\0" * ((free - 40 * 1024) // 4096 * 4096))
+    before = {f: (mnt / f).read_bytes() for f in os.listdir(mnt)}
+    cmd = [MPIEXEC, "-n", "2", sys.executable, "-m", "mpdem_petsc", "-scene", "fig9", "-quiet",
+           "-output", str(mnt / "r.h5")]
+    p = subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=300)
+    assert p.returncode == 4, p.stderr[-2000:]
+    line = [ln for ln in p.stderr.splitlines() if ln.startswith("mpdem_petsc: error:")]
+    assert len(line) == 1 and "No space left on device" in line[0] and "not replaced" in line[0], p.stderr
+    assert {f: (mnt / f).read_bytes() for f in os.listdir(mnt)} == before
+    assert read_results(mnt / "r.h5")["complete"]
