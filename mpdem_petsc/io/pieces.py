@@ -47,6 +47,7 @@ import numpy as np
 
 from mpdem_petsc.errors import OutputError
 from mpdem_petsc.io.atomic import write_atomically
+from mpdem_petsc.model.positions import entity_ranges
 
 __all__ = ["ENTITY", "owned_entities", "slab_of", "piece_name", "remove_stale", "check_pieces", "open_results",
            "Plain", "PieceSink", "MasterSink", "write_parallel"]
@@ -66,24 +67,15 @@ ENTITY = {
 }
 
 
-def _ceil(a: int, d: int) -> int:
-    return -(-a // d)
-
-
 def owned_entities(dm, Np: int, Ne: int) -> dict:
     """entity → (lo, hi, total): this rank's slab [lo, hi) of particles, contacts, corner nodes
-    and elements, by the owners of per-rank.md §3 (particle i: the owner of dof 3i; node k: of
-    FE dof 4k; element e: of FE dof 4e + 3; contact c: the owner of particle c), from the
-    dof map's owned ranges of fields P and D alone.  Over the ranks the slabs partition each
+    and elements (`system.rankmap.entity_ranges`: the owners of per-rank.md §3) from the dof
+    map's owned ranges of fields P and D alone.  Over the ranks the slabs partition each
     entity's index range."""
-    aP, bP = dm.owned_range("P") if Np else (0, 0)
-    aD, bD = dm.owned_range("D") if Ne else (0, 0)
-    Nc, Nn = max(Np - 1, 0), Ne + 1 if Ne else 0
-    p = (_ceil(aP, 3), _ceil(bP, 3))
-    return {"particles": (*p, Np),
-            "contacts": (min(p[0], Nc), min(p[1], Nc), Nc),
-            "nodes": (min(_ceil(aD, 4), Nn), min(_ceil(bD, 4), Nn), Nn),
-            "elements": (max(_ceil(aD - 3, 4), 0), max(_ceil(bD - 3, 4), 0), Ne) if Ne else (0, 0, 0)}
+    P = dm.owned_range("P") if Np else (0, 0)
+    D = dm.owned_range("D") if Ne else (0, 0)
+    totals = {"particles": Np, "contacts": max(Np - 1, 0), "nodes": Ne + 1 if Ne else 0, "elements": Ne}
+    return {k: (*r, totals[k]) for k, r in entity_ranges(P, D, Np, Ne).items()}
 
 
 # ------------------------------------------------------------------------------ the adapter (step 8 deletes it)

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Positions", "detect_positions", "node_nearest", "Roles", "sphere_volume_in_slab", "FREE_DE", "FREE_HAT",
+__all__ = ["Positions", "detect_positions", "entity_ranges", "node_nearest", "Roles", "sphere_volume_in_slab", "FREE_DE", "FREE_HAT",
            "GHOST", "FIXED", "FE_PRESCRIBED", "FE_FREE", "FE_CLAMPED", "R_DE", "R_HAT", "R_TILDE", "R_BAR"]
 
 # particle roles (results contract /particles/role)
@@ -247,3 +247,16 @@ class Roles:
             return np.full(c.shape, R_DE, dtype=np.int64)
         r = self._overlap(0.5 * (self.pos.particle(c) + self.pos.particle(c + 1)), R_HAT, R_TILDE)
         return np.where(r >= 0, r, R_DE)
+
+
+def entity_ranges(P, D, Np: int, Ne: int) -> dict:
+    """entity → [lo, hi): the particles, contacts, FE corner nodes and elements of a rank
+    owning the field-local ranges P = [aP, bP) of P and D = [aD, bD) of Ď, by the owners of
+    per-rank.md §3 (particle i: dof 3i; node k: FE dof 4k; element e: FE dof 4e + 3; contact
+    ε: particle ε).  Over the ranks each entity's ranges partition its index range."""
+    (aP, bP), (aD, bD) = P, D
+    Nc, Nn = max(Np - 1, 0), Ne + 1 if Ne else 0
+    i0, i1 = -(-aP // 3), -(-bP // 3)
+    return {"particles": (i0, i1), "contacts": (min(i0, Nc), min(i1, Nc)),
+            "nodes": (min(-(-aD // 4), Nn), min(-(-bD // 4), Nn)),
+            "elements": (max(-(-(aD - 3) // 4), 0), max(-(-(bD - 3) // 4), 0)) if Ne else (0, 0)}

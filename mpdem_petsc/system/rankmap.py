@@ -32,7 +32,7 @@ from functools import cached_property
 
 import numpy as np
 
-from mpdem_petsc.model.positions import Positions, Roles, node_nearest
+from mpdem_petsc.model.positions import Positions, Roles, entity_ranges, node_nearest
 
 __all__ = ["split_ownership", "owner_of", "positions_of", "mergeable", "RankMap", "hat_count",
            "FIELD_INDEX", "KIND"]
@@ -56,10 +56,6 @@ def owner_of(s, n: int, size: int) -> np.ndarray:
     q, m = divmod(int(n), int(size))
     big = m * (q + 1)  # the first m ranks hold q + 1 rows
     return np.where(s < big, s // (q + 1), m + (s - big) // max(q, 1))
-
-
-def _ceil_div(a, b: int):
-    return -(-np.asarray(a) // b)
 
 
 def positions_of(layout) -> Positions:
@@ -242,27 +238,24 @@ class RankMap:
         return owner_of(s, self.n, self.size)
 
     # ------------------------------------------------------------------ output entities
+    def _entities(self) -> dict:
+        return entity_ranges(self.owned_range("P"), self.owned_range("D"), self.Np, self.Ne)
+
     def particle_range(self) -> tuple[int, int]:
-        """Particles i this rank writes: its P dof 3i owned."""
-        a, b = self.owned_range("P")
-        return int(_ceil_div(a, 3)), int(_ceil_div(b, 3))
+        """Particles i this rank writes: its P dof 3i owned (`entity_ranges`)."""
+        return self._entities()["particles"]
 
     def node_range(self) -> tuple[int, int]:
         """FE nodes k this rank writes: its Ď dof 4k owned."""
-        a, b = self.owned_range("D")
-        return int(_ceil_div(a, 4)), int(_ceil_div(b, 4))
+        return self._entities()["nodes"]
 
     def element_range(self) -> tuple[int, int]:
         """Elements e this rank writes: its middle Ď dof 4e + 3 owned."""
-        a, b = self.owned_range("D")
-        return (min(max(int(_ceil_div(a - 3, 4)), 0), self.Ne),
-                min(max(int(_ceil_div(b - 3, 4)), 0), self.Ne))
+        return self._entities()["elements"]
 
     def contact_range(self) -> tuple[int, int]:
         """Contacts ε this rank writes: particle ε its own (ε < Np − 1)."""
-        i0, i1 = self.particle_range()
-        Nc = max(self.Np - 1, 0)
-        return min(i0, Nc), min(i1, Nc)
+        return self._entities()["contacts"]
 
     def elements_touched(self) -> tuple[int, int]:
         """[e0, e1): the elements with an owned Ď or Z row among their seven dofs (an FE dof

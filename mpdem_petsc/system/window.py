@@ -22,11 +22,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from mpdem_petsc.model.positions import entity_ranges
+
 __all__ = ["RankWindow", "owned_logical", "storage_of"]
-
-
-def _ceil(a: int, d: int) -> int:
-    return -(-a // d)
 
 
 class RankWindow:
@@ -40,12 +38,10 @@ class RankWindow:
         aP, bP = (0, self.nP) if P[0] is None else P
         aD, bD = (0, self.nD) if D[0] is None else D
         self.comm = comm if comm is not None and comm.getSize() > 1 else None
-        Nc, Nn = max(self.Np - 1, 0), self.Ne + 1 if self.Ne else 0
-        i0, i1 = _ceil(aP, 3), _ceil(bP, 3)
-        self.particles = (i0, i1)
-        self.contacts = (min(i0, Nc), min(i1, Nc))
-        self.nodes = (min(_ceil(aD, 4), Nn), min(_ceil(bD, 4), Nn))
-        self.elements = (max(_ceil(aD - 3, 4), 0), max(_ceil(bD - 3, 4), 0)) if self.Ne else (0, 0)
+        own = entity_ranges((aP, bP), (aD, bD), self.Np, self.Ne)
+        self.particles, self.contacts, self.nodes, self.elements = (
+            own["particles"], own["contacts"], own["nodes"], own["elements"])
+        i0, i1 = self.particles
         c0, c1 = self.contacts
         w1 = min(max(i1, c1 + 1 if c1 > c0 else i1), self.Np)
         self.p0, self.p1 = 3 * i0, 3 * max(w1, i0)  # the window's P dofs
