@@ -253,17 +253,19 @@ class DofMap:
     def storage_index(self, logical, chunk: int = 1 << 14) -> np.ndarray:
         """Storage index of arbitrary logical unknown(s), ghosts included.  In serial (or for a
         layout without a rank map) the permutation `perm` (the serial path holds it anyway);
-        on several ranks without it: an owned unknown by its place among the owned rows (one
-        local sort, made once), the few others by the rank map's bisections
-        (`RankMap.storage_index`), ``chunk`` at a time (a bisection costs ≈ 6 µs an unknown)."""
+        on several ranks without it: an owned unknown by a gather from `_owned_place` (the
+        owned unknowns of each field are one range of its indices, `owned_range`), the few
+        others by the rank map's bisections (`RankMap.storage_index`), ``chunk`` at a time
+        (a bisection costs ≈ 6 µs an unknown)."""
         j = np.asarray(logical, dtype=np.int64)
         if self.rankmap is None or self.comm.getSize() == 1:
             return self.perm[j]
-        sorted_lg, order = self._owned_lookup
-        pos = np.minimum(np.searchsorted(sorted_lg, j), max(sorted_lg.size - 1, 0))
-        hit = sorted_lg[pos] == j if sorted_lg.size else np.zeros(j.shape, dtype=bool)
+        start, length, first, place = self._owned_place
+        q = (j >= self.oD).astype(np.int64) + (j >= self.oZ)
+        k = j - start[q]
+        hit = (k >= 0) & (k < length[q])
         out = np.empty(j.shape, dtype=np.int64)
-        out[hit] = self.r0 + order[pos[hit]]
+        out[hit] = place[first[q[hit]] + k[hit]]
         rest = j[~hit]
         if rest.size:
             out[~hit] = np.concatenate([self.rankmap.storage_index(rest[i : i + chunk])
@@ -271,11 +273,23 @@ class DofMap:
         return out
 
     @cached_property
-    def _owned_lookup(self):
-        """(sorted logical indices of the owned rows, their places among the owned rows)."""
+    def _owned_place(self):
+        """The owned unknowns' storage rows by field: (logical start of each field's owned
+        range, its length, its first place in ``place``, ``place``): the owned unknown of
+        logical index oF + a + k (field F, owned range [a, b)) is in storage row
+        ``place[first[F] + k]``; one array of the owned rows' length, filled by one scatter."""
+        names = ("P", "D", "Z")
+        ranges = [self.owned_range(f) for f in names]
+        start = np.array([self.offsets[f] + a for f, (a, _) in zip(names, ranges)], dtype=np.int64)
+        length = np.array([b - a for a, b in ranges], dtype=np.int64)
+        first = np.concatenate([[0], np.cumsum(length)[:-1]]).astype(np.int64)
         lg = np.asarray(self.rankmap.owned_logical, dtype=np.int64)
-        order = np.argsort(lg, kind="stable")
-        return lg[order], order
+        if int(length.sum()) != lg.size:
+            raise RuntimeError(f"the owned ranges hold {int(length.sum())} unknowns, the owned rows {lg.size}")
+        q = (lg >= self.oD).astype(np.int64) + (lg >= self.oZ)
+        place = np.empty(lg.size, dtype=np.int64)
+        place[first[q] + lg - start[q]] = self.r0 + np.arange(lg.size, dtype=np.int64)
+        return start, length, first, place
 
     @property
     def coupled(self) -> bool:

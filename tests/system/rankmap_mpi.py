@@ -43,7 +43,9 @@ def check(lay) -> dict:
     dm = DofMap(lay)
     fis = {name: iset.getIndices().copy() for name, iset in dm.field_is().items()}
     ranges = {name: dm.owned_range(name) for name in FIELDS}
-    probe = np.unique(np.linspace(0, dm.n - 1, min(dm.n, 3000)).astype(np.int64))  # ghosts and owned rows
+    probe = (np.arange(dm.n) if dm.n <= 20000 else  # every unknown: owned rows and ghosts
+             np.unique(np.linspace(0, dm.n - 1, 3000).astype(np.int64)))
+    probe = np.concatenate([probe, probe[::-1][: min(probe.size, 500)]])  # unsorted, repeated
     si = dm.storage_index(probe)
     lazy = not {"perm", "pdof_role", "fe_role", "hat_dofs", "zidx"} & set(vars(dm))
     rm = dm.rankmap
