@@ -15,12 +15,13 @@ the entries a rank sends its neighbour when the Jacobian is refilled.  The struc
 boundary does not depend on N (a contact, an element and its spheres straddle it), which the
 counts at two sizes confirm.
 
-The model (all per rank, 10⁶ particles a rank): memory m(P, N) = m₀ + a·N + b·N/P and set-up
-time s(P, N) = s_a·N + s_b·N/P, fitted to the 1- and 2-rank runs at 10⁶ (a, s_a: what every
-rank holds or does for the whole problem; b, s_b: its share), checked against the 4-rank run
-(memory) and the weak-scaling run (2·10⁶ on 2 ranks: memory and set-up); the solve of a rank
-is the weak run's (10⁶ a rank) with a middle rank's factorizations × the measured middle/end
-ratio (4-rank run), plus the separator system S of all boundaries and the messages.
+The model (one middle rank of 100, 10⁶ particles a rank): nothing is replicated (no array of
+global length on any rank, `tests/test_rank_sizes.py`; bench/memory_phases.py shows that the
+peak of every phase of an end rank is the same on 2 and 4 ranks at a fixed share), so a rank's
+memory and time are those measured at 10⁶ a rank (the weak-scaling run, 2·10⁶ on 2 end ranks),
+plus what a middle rank does more (its larger factor: the nonzeros ratio and factorization CPU
+of the 4-rank run's middle ranks), the separator system S as `la.blocktri` solves it (the
+boundaries' blocks gathered on one rank, O(P)) and the messages counted from the structure.
 """
 
 from __future__ import annotations
@@ -85,114 +86,119 @@ def counts(N: int = 100001, ranks: int = 4) -> dict | None:
     return json.loads(line[0][8:]) if line else None
 
 
-def _fit(y1, y2, N=N6, P1=1, P2=2):
-    """(replicated per particle, distributed per particle) from y at P1 and P2 ranks, both at N:
-    y = a·N + b·N/P."""
-    b = (y1 - y2) / N / (1.0 / P1 - 1.0 / P2)
-    b = min(max(b, 0.0), y1 / N * P1)  # (clamped: a noisy pair cannot make either < 0)
-    return (y1 / N - b / P1), b
+MEMORY_PHASES = os.path.join(HERE, "memory_phases.jsonl")
 
 
-def model(S: dict, bc: dict | None) -> dict | None:
-    """The projection's numbers from bench/scale.py's summary ``S`` and the boundary counts."""
-    one, two = S.get(f"mpdem_petsc @ {N6}"), S.get(f"mpdem_petsc, 2 ranks @ {N6}")
+def _phases(path: str = MEMORY_PHASES) -> list:
+    """bench/memory_phases.py's runs (JSON lines), the latest run of each (N, ranks)."""
+    if not os.path.exists(path):
+        return []
+    runs = {}
+    with open(path) as f:
+        for ln in f:
+            r = json.loads(ln)
+            if r.get("ok"):
+                runs[(r["N"], r["ranks"])] = r
+    return list(runs.values())
+
+
+def _share_rows(phases: list) -> list:
+    """Per rank: (share N/P, P, rank, end or middle, set-up kept, solve peak, whole peak, factor nonzeros)."""
+    out = []
+    for r in sorted(phases, key=lambda r: (r["N"] // r["ranks"], r["ranks"])):
+        P = r["ranks"]
+        for k in r["per_rank"]:
+            kind = "alone" if P == 1 else ("end" if k["rank"] in (0, P - 1) else "middle")
+            out.append(dict(share=r["N"] // P, P=P, rank=k["rank"], kind=kind, setup=k["phases"]["setup"]["end"],
+                            solve=k["phases"]["solve"]["peak"], peak=k["hwm"], factor=k["nonzeros"]["factor"]))
+    return out
+
+
+def model(S: dict, bc: dict | None, phases: list | None = None) -> dict | None:
+    """The per-rank model from bench/scale.py's summary ``S`` (times: the weak-scaling run, 10⁶
+    particles a rank on end ranks; the 4-rank run's factorization CPU of end and middle ranks)
+    and bench/memory_phases.py's runs (memory by phase at a fixed share on 1, 2 and 4 ranks)."""
+    one = S.get(f"mpdem_petsc @ {N6}")
     four = S.get(f"mpdem_petsc, 4 ranks @ {N6}")
     weak = next((v for k, v in S.items() if "(weak)" in k), None)
-    small = S.get("mpdem_petsc @ 10001")
-    if not (one and two and one.get("events") and two.get("events")):
+    if not (one and weak and one.get("events") and weak.get("events")):
         return None
-    m0 = small["rss"] if small else 0.0
-    # memory: fitted to the two largest rank counts (what P = 100 extrapolates from), checked
-    # on the others
+    e1, ew = one["events"], weak["events"]
+    out = dict(wall1=one["wall"], rss1=one["rss"], setup1=e1["mpdemSetup"], solve1=e1["mpdemSolve"],
+               output1=e1.get("mpdemOutput", 0.0),
+               weak_wall=weak["wall"], weak_rss=weak["rss"], weak_setup=ew["mpdemSetup"], weak_solve=ew["mpdemSolve"],
+               weak_output=ew.get("mpdemOutput", 0.0), weak_factor=ew.get("spikeFactor", 0.0),
+               weak_factors=weak["counts"].get("spikeFactor", 0), weak_applies=weak["counts"].get("PCApply", 0),
+               weak_residuals=weak["counts"].get("SNESFunctionEval", 0), weak_solves=ew.get("MatSolve", 0.0),
+               weak_start=weak["wall"] - ew["mpdemSetup"] - ew["mpdemSolve"] - ew.get("mpdemOutput", 0.0),
+               weak_mpi=weak.get("mpi"), weak_scatter=weak.get("scatter"), weak_seps=weak.get("seps"))
     if four:
-        a, b = _fit(two["rss"] - m0, four["rss"] - m0, P1=2, P2=4)
-        mem_fit = "2 and 4 ranks"
-    else:
-        a, b = _fit(one["rss"] - m0, two["rss"] - m0)
-        mem_fit = "1 and 2 ranks"
-    e1, e2 = one["events"], two["events"]
-    sa, sb = _fit(e1["mpdemSetup"], e2["mpdemSetup"])
-    oa, ob = _fit(e1.get("mpdemOutput", 0.0), e2.get("mpdemOutput", 0.0))
-    a12, b12 = _fit(one["rss"] - m0, two["rss"] - m0)
-    out = dict(m0=m0, a=a, b=b, a12=a12, b12=b12, mem_fit=mem_fit, rss1_model=m0 + a * N6 + b * N6, sa=sa, sb=sb, oa=oa, ob=ob, rss1=one["rss"], rss2=two["rss"], setup1=e1["mpdemSetup"],
-               setup2=e2["mpdemSetup"], wall1=one["wall"], wall2=two["wall"],
-               solve1=e1["mpdemSolve"])
-    if four:
-        out.update(rss4=four["rss"], rss4_model=m0 + a * N6 + b * N6 / 4, factor_cpu4=four.get("factor_cpu"),
-                   factor_nnz4=four.get("factor_nnz"), seps4=four.get("seps"))
-        fc = four.get("factor_cpu") or []
-        fz = four.get("factor_nnz") or []
+        fc, fz = four.get("factor_cpu") or [], four.get("factor_nnz") or []
+        out.update(rss4=four["rss"], factor_cpu4=fc, factor_nnz4=fz, seps4=four.get("seps"))
         if len(fc) >= 4 and len(fz) >= 4:
             out["mid_cpu"] = max(fc[1:-1]) / (0.5 * (fc[0] + fc[-1]))
             out["mid_nnz"] = max(fz[1:-1]) / (0.5 * (fz[0] + fz[-1]))
-    if weak and weak.get("events"):
-        ew = weak["events"]
-        Nw = 2 * N6 - 1
-        out.update(weak_wall=weak["wall"], weak_rss=weak["rss"], weak_rss_model=m0 + a * Nw + b * Nw / 2,
-                   weak_setup=ew["mpdemSetup"], weak_setup_model=sa * Nw + sb * Nw / 2, weak_solve=ew["mpdemSolve"],
-                   weak_output=ew.get("mpdemOutput", 0.0), weak_factor=ew.get("spikeFactor", 0.0),
-                   weak_factors=weak["counts"].get("spikeFactor", 0), weak_applies=weak["counts"].get("PCApply", 0),
-                   weak_residuals=weak["counts"].get("SNESFunctionEval", 0), weak_solves=ew.get("MatSolve", 0.0),
-                   weak_start=weak["wall"] - ew["mpdemSetup"] - ew["mpdemSolve"] - ew.get("mpdemOutput", 0.0),
-                   weak_mpi=weak.get("mpi"), weak_scatter=weak.get("scatter"), weak_seps=weak.get("seps"))
+    rows = _share_rows(phases or [])
+    out["shares"] = rows
+    # memory of a middle rank at 10⁶ a rank: the weak run's end rank + the middle factor's extra
+    # nonzeros (the middle/end ratio of the factor at a fixed share, measured on 4 ranks)
+    at = max(((r["share"], r["P"]) for r in rows if r["kind"] == "middle"), default=None)  # the largest share
+    mids = [r for r in rows if r["kind"] == "middle" and (r["share"], r["P"]) == at]
+    ends = [r for r in rows if r["kind"] == "end" and (r["share"], r["P"]) == at]
+    if mids and ends:
+        out["mid_factor_ratio"] = max(r["factor"] for r in mids) / (sum(r["factor"] for r in ends) / len(ends))
+        out["mid_extra_mb"] = max(r["peak"] for r in mids) - max(r["peak"] for r in ends)
+    weak_end = [r for r in rows if r["share"] >= N6 - 1 and r["kind"] == "end"]
+    if weak_end:
+        out["weak_factor_nnz"] = max(r["factor"] for r in weak_end)
     out["bc"] = bc
     return out
 
 
 def project(m: dict) -> dict | None:
-    """Per-rank time and memory of one run at 10⁸ on 100 ranks, today and with the walls removed."""
-    if "weak_wall" not in m:
+    """One middle rank's run of 10⁸ particles on 100 ranks (10⁶ a rank), from the model."""
+    if m is None:
         return None
-    P, N, n = P_TARGET, N_TARGET, N_TARGET / P_TARGET
-    seps = m.get("weak_seps") or m.get("seps4") or [23]
+    P, N = P_TARGET, N_TARGET
+    seps = m.get("weak_seps") or m.get("seps4") or [9]
     g = sum(seps) / len(seps) + 1  # separator rows a boundary (+ a shifted pivot)
-    nS = (P - 1) * g
     nf, na = max(m["weak_factors"], 1), max(m["weak_applies"], 1)
     mid = m.get("mid_cpu", 1.0)
     mid_nnz = m.get("mid_nnz", 1.0)
-    # the solve of a middle rank: the weak run's (end ranks) with its factorizations × mid and
-    # its triangular solves × the middle factor's nonzeros ratio
+    # the solve of a middle rank: the weak run's (end ranks) with its factorizations × mid and its
+    # triangular solves × the middle factor's nonzeros ratio
     solve_local = m["weak_solve"] + (mid - 1) * m["weak_factor"] + (mid_nnz - 1) * m["weak_solves"]
     lg = math.ceil(math.log2(P))
-    dense_S = nf * ((2 / 3) * nS**3 / FLOPS + 2 * lg * ALPHA + 2 * nS * nS * 8 / BETA) + \
-        na * (nS * nS * 2 / FLOPS + 2 * lg * ALPHA + 2 * nS * 8 / BETA)
+    # S as implemented (la.spike, la.blocktri): every rank's blocks of its two separators gathered on
+    # one rank, the block-tridiagonal LU of P - 1 blocks of g×g there, y scattered back
+    block_S = nf * (2 * lg * ALPHA + (P - 1) * (3 * g * g * 8) / BETA + (P - 1) * (14 / 3) * g**3 / FLOPS) + \
+        na * (2 * lg * ALPHA + 2 * (P - 1) * g * 8 / BETA + (P - 1) * 8 * g * g / FLOPS)
     bc = m.get("bc") or {}
-    # with the walls removed: the separators of the counted tree (minimum separators once merged)
-    bseps = [x for r in bc.get("per_rank", [])[:1] for x in (r["seps"] or [])]
-    gf = (sum(bseps) / len(bseps) + 1) if bseps else g
-    block_S = nf * lg * (2 * (8 / 3) * gf**3 / FLOPS + ALPHA + gf * gf * 8 / BETA) + \
-        na * 2 * lg * (2 * gf * gf / FLOPS + ALPHA + gf * 8 / BETA)
     mids = [r for r in bc.get("per_rank", []) if 0 < r["rank"] < bc["ranks"] - 1]
     ghosts = max((r["ghosts_below"] + r["ghosts_above"] for r in mids), default=float("nan"))
     refill = max((r["refill_send"] or 0 for r in bc.get("per_rank", [])), default=0)
     residual_comm = m["weak_residuals"] * 2 * (ALPHA + ghosts * 8 / BETA)
     refill_comm = nf * 2 * (ALPHA + refill * 8 / BETA)
-    # the set-up's growth with the total N at a fixed share per rank, measured: the weak run
-    # (2·10⁶ on 2 ranks) against 10⁶ on 2 ranks; the linear fit of 1 → 2 ranks where larger
-    grow = max(m["sa"], (m["weak_setup"] - m["setup2"]) / N6 - m["sb"] / 2)
-    m["setup_growth"] = grow
-    today = dict(
-        memory=m["m0"] + m["a"] * N + m["b"] * n + nS * nS * 8 / 2**20,
-        setup=grow * N + m["sb"] * n, output=m["oa"] * N + m["ob"] * n, solve=solve_local + dense_S + residual_comm +
-        refill_comm, S=dense_S)
-    fixed = dict(memory=m["m0"] + m["b"] * n, setup=m["sb"] * n, output=m["ob"] * n,
-                 solve=solve_local - (mid - 1) * m["weak_factor"] - (mid_nnz - 1) * m["weak_solves"] + block_S +
-                 residual_comm + refill_comm, S=block_S)
-    for d in (today, fixed):
-        d["wall"] = m["weak_start"] + d["setup"] + d["solve"] + d["output"]
-    return dict(P=P, N=N, g=g, gf=gf, nS=nS, factors=nf, applies=na, mid=mid, mid_nnz=mid_nnz, ghosts=ghosts, refill=refill,
-                residual_comm=residual_comm, refill_comm=refill_comm, dense_S=dense_S, block_S=block_S,
-                today=today, fixed=fixed, solve_local=solve_local)
+    extra_factor_mb = 12 * (m.get("mid_factor_ratio", 1.0) - 1) * m.get("weak_factor_nnz", 0) / 2**20
+    memory = m["weak_rss"] + extra_factor_mb
+    solve = solve_local + block_S + residual_comm + refill_comm
+    # the output: each rank its piece; the master's virtual datasets name P sources (rank 0)
+    wall = m["weak_start"] + m["weak_setup"] + solve + m["weak_output"]
+    return dict(P=P, N=N, g=g, factors=nf, applies=na, mid=mid, mid_nnz=mid_nnz, ghosts=ghosts, refill=refill,
+                residual_comm=residual_comm, refill_comm=refill_comm, block_S=block_S, solve_local=solve_local,
+                extra_factor_mb=extra_factor_mb, memory=memory, setup=m["weak_setup"], solve=solve,
+                output=m["weak_output"], wall=wall)
 
 
 def section(m: dict | None, pr: dict | None) -> list[str]:
     L = [HEADING, ""]
     if m is None or pr is None:
-        return L + ["Not projected: bench/scale.py has not measured 10⁶ on 1 and 2 ranks, 4 ranks and the "
-                    "weak-scaling run (2·10⁶ on 2 ranks) in one sitting.", ""]
+        return L + ["Not projected: bench/scale.py has not measured 10⁶ on 1 rank and the weak-scaling run "
+                    "(2·10⁶ on 2 ranks) in one sitting.", ""]
     bc = m.get("bc") or {}
     per = bc.get("per_rank", [])
-    L += ["From bench/scale.py's medians (bench/REPORT.md part l, bench/scale.json) and the counts of "
+    L += ["From bench/scale.py's medians (bench/REPORT.md part l, bench/scale.json), the memory by phase of "
+          "bench/memory_phases.py (bench/memory_phases.jsonl, REPORT part o) and the counts of "
           "`bench/projection.py boundary` (module docstring there); 10⁶ particles a rank.  Assumed, not "
           f"measured: a network of {ALPHA * 1e6:.0f} µs latency and {BETA / 1e9:.0f} GB/s, dense kernels at "
           f"{FLOPS / 1e9:.0f} GFlop/s, one rank a core with the memory bandwidth it has here.", "",
@@ -221,84 +227,68 @@ def section(m: dict | None, pr: dict | None) -> list[str]:
           f"{mpi.get('Msg Count', ['–'])[0]:.0f} messages a rank, {mpi.get('Msg Len (bytes)', ['–'])[0]:.0f} bytes a rank "
           f"in all ({sc.get('messages', float('nan')):.0f} scatter messages of {sc.get('length', float('nan')):.0f} "
           "bytes on average: the ghost values of the residual); the SpikePC's own exchanges (mpi4py: the refill "
-          "entries above, one sendrecv a Jacobian; S summed by an allreduce of |S|² doubles a factorization and "
-          "of |S| doubles an application) are not in PETSc's count and are counted from the structure.  "
-          f"Separator rows a boundary: {pr['g'] - 1:.0f} (+1 shifted pivot) → |S| = {pr['nS']:.0f} at "
-          f"{pr['P']} ranks.", "",
-          "**Per-rank model, fitted and checked** (m₀ = the 10⁴ run's peak, "
-          f"{m['m0']:.0f} MB, for the interpreter and libraries; memory fitted to the runs on {m['mem_fit']} at 10⁶, "
-          "set-up and output to 1 and 2 ranks):", "",
-          "| quantity | replicated (every rank, ∝ total N) | distributed (∝ N/P) | check: model / measured |",
-          "|---|---:|---:|---|"]
-    chk = []
-    if "rss4" in m and m["mem_fit"] != "2 and 4 ranks":
-        chk.append(f"4 ranks at 10⁶: {m['rss4_model']:.0f} / {m['rss4']:.0f} MB")
-    else:
-        chk.append(f"1 rank at 10⁶: {m['rss1_model']:.0f} / {m['rss1']:.0f} MB")
-    chk.append(f"2·10⁶ on 2 ranks: {m['weak_rss_model']:.0f} / {m['weak_rss']:.0f} MB")
-    L.append(f"| peak memory [MB per 10⁶ particles] | {m['a'] * N6:.0f} | {m['b'] * N6:.0f} | {'; '.join(chk)} |")
-    L.append(f"| set-up `mpdemSetup` [s per 10⁶] | {m['sa'] * N6:.2f} | {m['sb'] * N6:.2f} | 2·10⁶ on 2 ranks: "
-             f"{m['weak_setup_model']:.2f} / {m['weak_setup']:.2f} s |")
-    L.append(f"| output `mpdemOutput` [s per 10⁶] | {m['oa'] * N6:.2f} | {m['ob'] * N6:.2f} | |")
-    if m["setup_growth"] > m["sa"] * 1.2:
-        L += ["", f"The set-up fails the check: at a fixed share per rank (10⁶ on 2 ranks {m['setup2']:.1f} s, 2·10⁶ "
-              f"on 2 ranks {m['weak_setup']:.1f} s) it grows by {m['setup_growth'] * N6:.1f} s per 10⁶ of the total "
-              "N, more than the 1 → 2-rank fit says: the projection uses that measured growth for today's set-up "
-              "(whether contention on the shared machine inflated the weak run shows in its repetitions, part l)."]
-    if m["mem_fit"] == "2 and 4 ranks":
-        L += ["", f"The peak is not linear in 1/P (its phase changes with P): fitted to 1 and 2 ranks instead, the "
-              f"replicated part is {m['a12'] * N6:.0f} MB and the distributed part {m['b12'] * N6:.0f} MB per 10⁶, so at "
-              f"10⁸ on {P_TARGET} ranks a rank would hold {(m['m0'] + m['a12'] * N_TARGET + m['b12'] * N_TARGET / P_TARGET) / 1024:.0f} GB "
-              f"today and {(m['m0'] + m['b12'] * N_TARGET / P_TARGET) / 1024:.1f} GB with the walls removed: the two fits "
-              "bracket the projection below."]
-    t, f = pr["today"], pr["fixed"]
+          "entries above, one sendrecv a Jacobian; the separator blocks gathered on one rank a factorization, "
+          "|G| numbers a rank gathered and scattered an application) are not in PETSc's count and are counted from "
+          f"the structure.  Separator rows a boundary: {pr['g'] - 1:.0f} (+1 shifted pivot).", ""]
+    rows = m.get("shares") or []
+    at_share = max((r["share"] for r in rows if r["kind"] == "middle"), default="?")
+    if rows:
+        L += ["**Nothing a rank holds grows with the number of ranks** (bench/memory_phases.py: each rank's peak "
+              "RSS by phase, the kernel's VmHWM reset before each phase; full overlap, one load step; MB):", "",
+              "| particles a rank | ranks | rank | kind | set-up keeps | solve's peak | whole run's peak | factor nonzeros |",
+              "|---:|---:|---:|---|---:|---:|---:|---:|"]
+        for r in rows:
+            L.append(f"| {r['share']} | {r['P']} | {r['rank']} | {r['kind']} | {r['setup']:.0f} | {r['solve']:.0f} | "
+                     f"{r['peak']:.0f} | {r['factor']} |")
+        L += ["", "At a fixed share the end ranks of 2 and of 4 ranks hold the same within a few per cent in every "
+              "phase: no array or set-up transient of global length is left (the size test, "
+              "`tests/test_rank_sizes.py`, checks the arrays; these runs check everything the process holds).  What a "
+              "rank holds is linear in its share; on several ranks it is ≈ 1.4× what one rank holds for the same "
+              "share (REPORT part o: the SpikePC's local matrix and the MPIAIJ's split copies, the distributed "
+              "projection); a middle rank adds the larger factor of a block that starts at a boundary "
+              f"({m.get('mid_factor_ratio', float('nan')):.2f}× an end rank's nonzeros, "
+              f"+{m.get('mid_extra_mb', float('nan')):.0f} MB at {at_share} a rank).", ""]
     if m.get("factor_cpu4"):
         mid_text = (f"Middle ranks (4-rank run at 10⁶, `-ksp_view`): local factorization CPU {m.get('factor_cpu4')} s, "
                     f"factor nonzeros {m.get('factor_nnz4')}: a middle rank's factorization costs {pr['mid']:.1f}× an "
                     f"end rank's, its triangular solves ≈ {pr['mid_nnz']:.1f}×.")
     else:
-        mid_text = ("Middle ranks: no 4-rank run at 10⁶ in this sitting, so a middle rank is taken as an end rank "
-                    "(an underestimate: bench part p measured 3.4× for its factorizations at 10⁵).")
-    L += ["", mid_text + "  The weak run has only end ranks: its solve "
+        mid_text = "Middle ranks: no 4-rank run at 10⁶ in this sitting, so a middle rank is taken as an end rank."
+    L += [mid_text + "  The weak run has only end ranks: its solve "
           f"({m['weak_solve']:.1f} s, {pr['factors']} factorizations, {pr['applies']} applications, "
           f"{m['weak_residuals']} residuals) is scaled by these for a middle rank ({pr['solve_local']:.1f} s).  "
           "The 4-rank run shares 2 cores: its times are not used, only its memory and its factorization CPU.", "",
-          f"**10⁸ particles on {pr['P']} ranks, one rank's run** (start-up and exit {m['weak_start']:.1f} s as measured):",
-          "", "| | peak memory per rank | set-up | solve | of it: S (separators) | output | wall |",
-          "|---|---:|---:|---:|---:|---:|---:|"]
-    for name, d in (("today's code (projected)", t), ("walls removed (assumptions below)", f)):
-        L.append(f"| {name} | {d['memory'] / 1024:.1f} GB | {d['setup']:.1f} s | {d['solve']:.1f} s | {d['S']:.2f} s | "
-                 f"{d['output']:.1f} s | {d['wall']:.0f} s |")
-    L += ["", f"Communication a rank per run (both rows): residual ghosts {pr['residual_comm'] * 1e3:.1f} ms "
+          f"**10⁸ particles on {pr['P']} ranks, one middle rank's run** (10⁶ particles a rank; start-up and exit "
+          f"{m['weak_start']:.1f} s as measured):", "",
+          "| | peak memory per rank | set-up | solve | of it: S (separators) | output | wall |",
+          "|---|---:|---:|---:|---:|---:|---:|",
+          f"| measured: 2·10⁶ on 2 ranks (end ranks) | {m['weak_rss'] / 1024:.1f} GB | {m['weak_setup']:.1f} s | "
+          f"{m['weak_solve']:.1f} s | – | {m['weak_output']:.1f} s | {m['weak_wall']:.0f} s |",
+          f"| projected: 10⁸ on {pr['P']} ranks (a middle rank) | {pr['memory'] / 1024:.1f} GB | {pr['setup']:.1f} s | "
+          f"{pr['solve']:.1f} s | {pr['block_S'] * 1e3:.1f} ms | {pr['output']:.1f} s | {pr['wall']:.0f} s |",
+          f"| measured: 10⁶ on 1 rank | {m['rss1'] / 1024:.1f} GB | {m['setup1']:.1f} s | {m['solve1']:.1f} s | – | "
+          f"{m['output1']:.1f} s | {m['wall1']:.0f} s |", "",
+          f"Communication a rank per run: residual ghosts {pr['residual_comm'] * 1e3:.1f} ms "
           f"({pr['ghosts']:.0f} ghost values a middle rank, two neighbour messages a residual), Jacobian refills "
-          f"{pr['refill_comm'] * 1e3:.1f} ms ({pr['refill']} entries); S: dense and redundant as implemented "
-          f"{pr['dense_S']:.2f} s (its (2/3)|S|³ flops on every rank and an allreduce of {pr['nS'] ** 2 * 8 / 1e6:.0f} MB a "
-          f"factorization), by block cyclic reduction of its block-tridiagonal structure {pr['block_S'] * 1e3:.1f} ms "
-          f"(⌈log₂ P⌉ = {math.ceil(math.log2(pr['P']))} neighbour steps of {pr['gf']:.0f}×{pr['gf']:.0f} blocks: the "
-          "separators of the counted tree).  The timed runs used the separators their `-ksp_view` shows "
-          f"({pr['g'] - 1:.0f} rows); the counts above are of the tree this section was written from "
-          "(`bench/projection.py boundary`), which may be newer.", "",
+          f"{pr['refill_comm'] * 1e3:.1f} ms ({pr['refill']} entries); S as implemented (`la.blocktri`: the "
+          f"{pr['P'] - 1} boundaries' {pr['g']:.0f}×{pr['g']:.0f} blocks gathered on one rank, its block LU and sweeps "
+          f"there, O(P)) {pr['block_S'] * 1e3:.1f} ms in all.", "",
           "**Conclusion.**  "
-          f"Today 10⁸ particles cannot run on any number of nodes: every rank holds the replicated part, "
-          f"{m['a'] * N6:.0f} MB per 10⁶ particles of the whole problem (the fit's replicated part; by the README's "
-          f"analysis the global arrays of the layout, the storage order and the contact map built on every rank), so {t['memory'] / 1024:.0f} GB a rank whatever the number of "
-          f"ranks, and every rank repeats the replicated set-up, {m['setup_growth'] * N6:.1f} s per 10⁶ of the whole problem, "
-          f"≈ {t['setup'] / 60:.0f} min; the output gathers the whole answer on one rank ({t['output']:.0f} s).  The "
-          "solve itself is not the wall: per rank it stays that of 10⁶ with the middle ranks' larger factors, and "
-          f"the dense redundant S costs {t['S']:.1f} s.  With the walls removed — "
-          "(1) no array of global length on any rank and the set-up built by each rank for its own rows (only the "
-          "distributed parts b and s_b above remain), (2) output written per rank, (3) S solved by block cyclic "
-          "reduction and (4) middle ranks no dearer than end ranks (minimum separators, issue 22 item 3) — one rank "
-          f"would hold {f['memory'] / 1024:.1f} GB and the run take ≈ {f['wall']:.0f} s (set-up {f['setup']:.1f} s, solve "
-          f"{f['solve']:.1f} s of which {f['S'] * 1e3:.0f} ms for S and {(pr['residual_comm'] + pr['refill_comm']) * 1e3:.1f} ms "
-          f"of messages): {f['wall'] / m['wall1']:.1f}× the 10⁶ one-rank run ({m['wall1']:.0f} s), against "
-          f"{m['weak_wall']:.0f} s measured today for 10⁶ a rank on 2 ranks.  The time per rank stops growing with the "
-          "total N once the set-up is distributed, but that alone does not reach the 1.3× weak-scaling target: the "
-          f"weak run's solve of 10⁶ a rank ({m['weak_solve']:.1f} s) is {m['weak_solve'] / m['solve1']:.1f}× the "
-          f"one-rank solve of 10⁶ ({m['solve1']:.1f} s) — more Newton work at 2·10⁶ and two ranks sharing this "
-          "machine's memory bandwidth.  What the projection assumes fixed is "
-          "exactly (1)–(4); everything else is measured at 10⁶ a rank on this 2-core machine (two ranks share its "
-          "memory bandwidth, a node's cores would too).", ""]
+          f"10⁸ particles on {pr['P']} ranks fit: a rank holds ≈ {pr['memory'] / 1024:.1f} GB (the weak run's "
+          f"{m['weak_rss'] / 1024:.1f} GB of an end rank and {pr['extra_factor_mb']:.0f} MB more factor for a middle "
+          f"rank), ≈ {pr['memory'] / 1024 * pr['P']:.0f} GB for the {pr['P']} ranks in all (e.g. 8 nodes of 128 GB, "
+          "12–13 ranks a node), or, as a rank's memory is linear in its share, more ranks of fewer particles: "
+          "2.5·10⁵ a rank on 400 ranks is "
+          f"≈ {max((r['peak'] for r in rows if r['share'] == 250000 and r['kind'] == 'middle'), default=float('nan')) / 1024:.1f} GB "
+          f"a rank (the 4-rank run at 10⁶).  One run would take ≈ {pr['wall']:.0f} s, "
+          f"{pr['wall'] / m['wall1']:.1f}× the one-rank run of 10⁶ ({m['wall1']:.0f} s): the weak-scaling target "
+          "(1.3×) is missed by what a rank of several does more than one rank alone at the same share, not by "
+          "anything that grows with the number of ranks — the parallel set-up path "
+          f"({m['weak_setup']:.1f} s against {m['setup1']:.1f} s), the factorizations "
+          f"({m['weak_factors']} against 4, each slower: two ranks share this machine's memory bandwidth), two "
+          f"triangular solves an application ({m['weak_applies']} applications), the output's pieces "
+          f"({m['weak_output']:.1f} s against {m['output1']:.1f} s); REPORT part o takes each apart.  The "
+          f"separator system and the messages add {(pr['block_S'] + pr['residual_comm'] + pr['refill_comm']) * 1e3:.0f} ms.", ""]
     return L
 
 
@@ -311,7 +301,7 @@ def write(data: dict) -> None:
     if (not bcs or None in bcs) and f"mpdem_petsc @ {N6}" in S:
         bcs = data["boundary"] = [counts(10001), counts(100001)]
     bc = bcs[-1] if bcs else None
-    m = model(S, bc)
+    m = model(S, bc, _phases())
     if m is not None:
         m["bc_small"] = bcs[0] if bcs and len(bcs) > 1 else None
     pr = project(m) if m else None
