@@ -26,7 +26,7 @@ export OMPI_MCA_rmaps_base_oversubscribe := 1
 SYSTEM_PACKAGES := libopenblas-dev libopenmpi-dev openmpi-bin gfortran \
   libmumps-dev libscalapack-openmpi-dev libsuperlu-dist-dev
 
-.PHONY: install system-deps check-petsc run test docs bench bench-truth bench-dynamics bench-wave bench-parallel bench-scale fuzz plots clean
+.PHONY: install system-deps check-petsc run test docs bench bench-truth bench-dynamics bench-wave bench-parallel bench-scale bench-identical fuzz plots clean
 
 install: $(STAMP)
 
@@ -111,6 +111,16 @@ bench-parallel: $(STAMP)
 # 10^6 run holds /tmp/big.lock.  SCALE_ARGS="--sizes 10001,100001 --ranks 1 --repeat 2 --no-weak" is quick.
 bench-scale: $(STAMP)
 	$(PY) bench/scale.py $(SCALE_ARGS)
+
+# the same numbers as commit BASE, and no run more than 2x slower (bench/identical.py: both trees' run
+# lists one after the other, compared bit for bit and by wall-time ratio): make bench-identical BASE=main~3
+bench-identical: $(STAMP)
+	@test -n "$(BASE)" || { echo "make bench-identical: give BASE=<commit> (the tree to compare with)"; exit 2; }
+	@d=$$(mktemp -d) && git worktree add -q --detach $$d/tree $(BASE) && \
+	  $(PY) bench/identical.py --python $(abspath $(PY)) --pythonpath $$d/tree --out $$d/base && \
+	  $(PY) bench/identical.py --python $(abspath $(PY)) --pythonpath $(CURDIR) --out $$d/this && \
+	  $(PY) bench/identical.py --compare $$d/base $$d/this; rc=$$?; \
+	  git worktree remove --force $$d/tree; rm -rf $$d; exit $$rc
 
 fuzz: $(STAMP)
 	$(PY) bench/fuzz.py

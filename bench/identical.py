@@ -18,7 +18,8 @@ both trees (keep it outside them, or in either: it does not matter which)::
 
 ``--compare A B`` prints one line per output file (``identical`` or ``differs: <the first
 difference>, max abs / rel difference``), one line per run whose exit code or log differs, and
-exits 1 if anything differs (0 if all is identical).  ``--selftest DIR`` checks on a copy of
+exits 1 if anything differs (0 if all is identical); the runs' wall times are compared as ratios
+(`compare_times`: a run of ≥ 1 s more than `--max-slowdown` times slower in B, default 2, is a difference).  ``--selftest DIR`` checks on a copy of
 an output folder that the comparison finds single changes (one bit, one attribute, one ulp of
 a parameter, a pixel, an exit code …) and nothing else.  ``--list`` prints the runs;
 ``--only a,b`` runs a subset (into a folder of the same tree and
@@ -141,6 +142,7 @@ cites (5).
 from __future__ import annotations
 
 import argparse
+import math
 import glob
 import json
 import os
@@ -569,7 +571,7 @@ def _header(text):
     return (_HEADER.sub(r"\1<calibrate command>", text, count=1), m.group(2)) if m else (text, None)
 
 
-def compare_dirs(da, db):
+def compare_dirs(da, db, max_slowdown: float = 2.0):
     ma, mb = (json.load(open(os.path.join(d, "manifest.json"))) for d in (da, db))
     for m, d in ((ma, da), (mb, db)):
         m.setdefault("out", os.path.abspath(d))
@@ -618,8 +620,29 @@ def compare_dirs(da, db):
         if notes:
             bad += 1
             print(f"run {name} (exit {ra['returncode']}): " + "; ".join(notes))
+    bad += compare_times(ma, mb, max_slowdown)
     print(f"{'all identical' if not bad else f'{bad} difference(s)'} ({len(files)} files, {len(ma['runs'])} runs)")
     return 1 if bad else 0
+
+
+def compare_times(ma, mb, max_slowdown: float = 2.0, floor: float = 1.0) -> int:
+    """The wall times of the runs both manifests have, B against A: the geometric mean of the
+    ratios of the runs of at least ``floor`` seconds in A, and every such run slower in B by
+    more than ``max_slowdown`` (0: report only), each one line; returns how many were slower.
+    (Both folders are meant to be made one after the other on the same machine: a ratio, not
+    a time, and a generous threshold, since a shared machine's times scatter.)"""
+    pairs = [(n, ma["runs"][n]["wall_s"], mb["runs"][n]["wall_s"]) for n in sorted(set(ma["runs"]) & set(mb["runs"]))
+             if ma["runs"][n].get("wall_s", 0) >= floor and mb["runs"][n].get("wall_s")]
+    if not pairs:
+        return 0
+    ratios = [b / a for _, a, b in pairs]
+    gm = math.exp(sum(math.log(r) for r in ratios) / len(ratios))
+    slow = [(n, a, b) for n, a, b in pairs if max_slowdown > 0 and b > max_slowdown * a]
+    print(f"wall time B/A: geometric mean {gm:.2f} over {len(pairs)} runs of ≥ {floor:g} s "
+          f"(range {min(ratios):.2f}–{max(ratios):.2f})")
+    for n, a, b in slow:
+        print(f"run {n}: slower, {b:.1f} s against {a:.1f} s ({b / a:.1f}× > {max_slowdown:g}×)")
+    return len(slow)
 
 
 def selftest(d):
@@ -693,11 +716,17 @@ def selftest(d):
         mpimg.imsave(os.path.join(c, "fig9.png"), img)
         m = json.load(open(os.path.join(c, "manifest.json")))
         m["runs"]["fig13"]["returncode"] += 1
+        slowest = max((n for n in m["runs"] if n != "fig13"), key=lambda n: m["runs"][n]["wall_s"])
+        if m["runs"][slowest]["wall_s"] < 1.0:
+            fails.append(f"selftest: no run of 1 s or more to slow down ({slowest})")
+        m["runs"][slowest]["wall_s"] *= 3.0  # three times slower: a timing difference (`compare_times`)
         json.dump(m, open(os.path.join(c, "manifest.json"), "w"))
         rc, lines = run_compare(d, c)
         changed = {"fig9.h5", "fig10.h5", "string.h5", "beam.h5", "partial.h5", "calibration.toml",
-                   "truth_k0.txt", "fig9.png", "run fig8", "run fig13"}
+                   "truth_k0.txt", "fig9.png", "run fig8", "run fig13", f"run {slowest}"}
         for ln in lines[2:-1]:
+            if ln.startswith("wall time B/A"):
+                continue
             key = " ".join(ln.split()[:2]) if ln.startswith("run ") else ln.split()[0]
             key = key.rstrip(":")
             found = "identical" not in ln.split(None, 1)[1][:10] if not ln.startswith("run ") else True
@@ -732,6 +761,9 @@ def main(argv=None):
     ap.add_argument("--only", help="comma-separated run names (default: all)")
     ap.add_argument("--list", action="store_true", help="print the runs and exit")
     ap.add_argument("--compare", nargs=2, metavar=("DIR_A", "DIR_B"), help="compare two output folders")
+    ap.add_argument("--max-slowdown", type=float, default=2.0,
+                    help="with --compare: a run of ≥ 1 s slower in B than in A by more than this factor is a "
+                         "difference (default 2; 0 reports the ratios only)")
     ap.add_argument("--selftest", metavar="DIR", help="check that the comparison finds single changes made to "
                     "a copy of the output folder DIR (DIR is not touched)")
     a = ap.parse_args(argv)
@@ -740,7 +772,7 @@ def main(argv=None):
             print(f"{name:22s} {_command(name, n, argv_)}   -> {', '.join(outputs)}")
         return 0
     if a.compare:
-        return compare_dirs(*a.compare)
+        return compare_dirs(*a.compare, max_slowdown=a.max_slowdown)
     if a.selftest:
         return selftest(a.selftest)
     if not (a.pythonpath and a.out):
