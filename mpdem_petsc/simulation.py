@@ -17,6 +17,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from petsc4py import PETSc
 
+from mpdem_petsc.dynamic.checkpoint import Checkpointer, check_checkpointing, restart_parameters
+from mpdem_petsc.dynamic.checkpoint import default_path as checkpoint_path
 from mpdem_petsc.dynamic.integrator import TimeIntegrator
 from mpdem_petsc.dynamic.stability import choose_moment_law, explain_failure
 from mpdem_petsc.dynamic.wave import WaveIntegrator
@@ -26,6 +28,7 @@ from mpdem_petsc.errors import (
     GrowingMotionError,
     LayoutError,
     ModelError,
+    OutputError,
     SceneError,
     ValidityError,
 )
@@ -221,11 +224,14 @@ class Simulation:
     stdout); None: each is a `UserWarning`."""
 
     def __init__(self, params: dict, monitor=None, *, petsc: dict | None = None, options_prefix: str | None = None,
-                 notify=None):
+                 notify=None, resume=None, signals=None):
 
 
         check_output_path(params.get("output", ""))  # before the set-up (resolving checks no folder)
         self.params = params
+        #: a restart's checkpoint (state, arrays) (`from_checkpoint`); the driver's signal guard,
+        #: which a checkpointed run defers to the end of a step (`dynamic.checkpoint`)
+        self.resume, self.signals = resume, signals
         self.monitor = monitor
         self.notify = notify  # one-line notes (the driver: stdout); None: a UserWarning
         self._opts = PETSc.Options()
@@ -260,6 +266,7 @@ class Simulation:
         try:
             with logged("mpdemSetup"):
                 self.runs = build_runs(params)
+                check_checkpointing(params, PETSc.COMM_WORLD.getSize(), len(self.runs))
                 if params.get("dynamics"):  # the printed moment law flutters in time (`dynamic.stability`)
 
                     choose_moment_law(params, self.runs, notify)
@@ -292,6 +299,22 @@ class Simulation:
                 raise
             self.destroy()
             raise SceneError(f"PETSc option value refused: {petsc_options.petsc_message(exc)}") from None
+
+    @classmethod
+    def from_checkpoint(cls, path, monitor=None, *, petsc: dict | None = None, notify=None, scene=None,
+                        scene_file=None, **overrides) -> "Simulation":
+        """The simulation that continues the dynamic run of checkpoint ``path`` (`dynamic.checkpoint`):
+        its scene and PETSc options, with ``overrides`` of what a restart may change (output,
+        output_every, checkpoint_every, …; any other value must equal the checkpoint's) and
+        ``petsc`` options over the stored ones (``ts_max_time``: the new end).  Its `solve`
+        continues the run; a bad or foreign checkpoint raises `SceneError`."""
+        params, state, arrays = restart_parameters(path, scene, scene_file, overrides, where="argument")
+        given = {**state["options"], **{str(k).lstrip("-"): v for k, v in (petsc or {}).items()}}
+        sim = cls(params, monitor, petsc=given, notify=notify, resume=(state, arrays))
+        for k in state["options"]:
+            if k not in {str(n).lstrip("-") for n in (petsc or {})}:
+                sim._sources[sim.prefix + k] = "checkpoint"
+        return sim
 
     def _check_run_options(self):
         """Before the set-up, the values of the run-prefixed options of a multi-run scene
@@ -372,13 +395,17 @@ class Simulation:
                                        monitor=self._monitor_for(run.name),
                                        on_frame=(lambda _r: on_step(results)) if on_step else None)
                 integ.notify = self.notify
+                integ.resume = self.resume
+                if self.params.get("checkpoint_every"):
+                    integ.checkpointer = Checkpointer(integ, checkpoint_path(self.params),
+                                                      self.params["checkpoint_every"], self.signals)
                 out.append(integ.result)
                 with logged("mpdemDynamics"):
                     integ.run()
             except Exception as exc:
 
                 results.error = _run_error(exc, (ConvergenceError, ContactOpeningError, ValidityError, SceneError,
-                                                 GrowingMotionError))
+                                                 GrowingMotionError, OutputError))
                 if results.error is None:
                     raise
                 explain_failure(results.error, self.params)
@@ -402,7 +429,7 @@ class Simulation:
         rec = petsc_options.record(srcs, prefix=self.prefix)
         self.params["petsc_options"] = rec
         results.unused_options = [k for k, v in rec.items() if not v["used"] and k in
-                                  {n[len(self.prefix):] for n in self._sources}]
+                                  {n[len(self.prefix):] for n, w in self._sources.items() if w != "checkpoint"}]
         if results.unused_options and results.error is None:
             warnings.warn("PETSc option(s) " + ", ".join(results.unused_options)
                           + " were not read by PETSc (misspelled, or not used by the chosen solvers)",
@@ -449,8 +476,12 @@ def solve(scene: str | None = None, *, petsc: dict | None = None, scene_file=Non
     `ValidityError` for an answer outside the models' validity, `ConvergenceError` when the
     solve fails (the completed steps are on the exception's ``results`` attribute).
     """
-    params = resolve(scene, overrides, where="argument", scene_file=scene_file)
-    sim = Simulation(params, petsc=petsc)
+    restart = overrides.pop("restart", "")
+    if restart:  # continue a checkpoint (`Simulation.from_checkpoint`)
+        sim = Simulation.from_checkpoint(restart, petsc=petsc, scene=scene, scene_file=scene_file, **overrides)
+    else:
+        params = resolve(scene, overrides, where="argument", scene_file=scene_file)
+        sim = Simulation(params, petsc=petsc)
     try:
         res = sim.solve()
     finally:

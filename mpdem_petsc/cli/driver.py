@@ -64,6 +64,8 @@ def _print_help(name, params, out):
 
 
 _ROOT = [True]  # rank 0 prints and writes; every rank computes and returns the same code
+#: a -restart's checkpoint: resume (state, arrays), restored (the options taken from it)
+_RESTART: dict = {}
 
 
 def _fail(msg, code=2):
@@ -139,7 +141,8 @@ def _main(argv, guard) -> int:
         return params
     try:
         sim = Simulation(params, monitor=_progress(params["quiet"] or not root), options_prefix="",
-                         notify=(lambda line: None) if want_help else (lambda line: out.write(line + "\n")))
+                         notify=(lambda line: None) if want_help else (lambda line: out.write(line + "\n")),
+                         resume=_RESTART.get("resume"), signals=guard)
     except SceneError as exc:
         return _fail(str(exc))
     if want_help:
@@ -180,8 +183,17 @@ def _prepare(opts, argv, out, want_help):
     scene_file = opts.getString("scene_file", "") or None
     scene = opts.getString("scene", "") or None
     overrides = {key: opts.getString(key, "") for key in PARAMS if opts.hasName(key)}
+    _RESTART.clear()
     try:
-        params = resolve(scene, overrides, where="option", scene_file=scene_file)
+        if overrides.get("restart"):  # the checkpoint's scene and options (`dynamic.checkpoint`)
+            from mpdem_petsc.dynamic.checkpoint import restart_parameters
+
+            params, state, arrays = restart_parameters(overrides["restart"], scene, scene_file, overrides)
+            _RESTART.update(resume=(state, arrays), restored=[k for k in state["options"] if not opts.hasName(k)])
+            for k in _RESTART["restored"]:
+                opts.setValue(k, state["options"][k])
+        else:
+            params = resolve(scene, overrides, where="option", scene_file=scene_file)
         check_output_path(params["output"])  # (resolving creates no file; this probe does)
     except SceneError as exc:
         return _fail(str(exc))
@@ -270,7 +282,8 @@ def _report(params, sim, results, elapsed, argv, guard, out, err) -> int:
     if params["output"] and results is None:
         kept = f"no load step completed: nothing written, {params['output']!r} untouched"
     if guard.signum is not None:
-        err.write(f"mpdem_petsc: interrupted by signal {guard.signum}; {kept or 'no -output given'}\n")
+        ck = _last_checkpoint(sim)
+        err.write(f"mpdem_petsc: interrupted by signal {guard.signum}; {kept or 'no -output given'}{ck}\n")
         return failed or 130
     if results.error is not None:
         code = _report_failure(results.error, kept, unknown, err)
@@ -285,6 +298,16 @@ def _report(params, sim, results, elapsed, argv, guard, out, err) -> int:
     return 0
 
 
+def _last_checkpoint(sim) -> str:
+    """'; last checkpoint …' when the run wrote one (-checkpoint_every), else ''."""
+    if not sim.params.get("checkpoint_every"):
+        return ""
+    from mpdem_petsc.dynamic.checkpoint import default_path
+
+    path = default_path(sim.params)
+    return f"; last checkpoint in {path!r} (continue with -restart {path})" if os.path.isfile(path) else ""
+
+
 def _report_failure(exc, kept, unknown, err) -> int:
     """Exit 2 for a load that needs tension, an answer outside the models' validity or an
     option value PETSc read only while solving (bad input found while solving); exit 3 for
@@ -292,6 +315,8 @@ def _report_failure(exc, kept, unknown, err) -> int:
 
     if isinstance(exc, (ContactOpeningError, ValidityError, SceneError)):
         return _fail(f"{exc}; {kept}" if kept else str(exc))
+    if isinstance(exc, OutputError):  # a checkpoint that could not be written
+        return _fail(f"{exc}; {kept}" if kept else str(exc), 4)
     if isinstance(exc, ConvergenceError):
         hist = ", ".join(f"{v:.2e}" for v in exc.history[-6:])
         err.write(
@@ -311,7 +336,8 @@ def _sources(petsc_options, argv, params, sim=None):
     """Where each PETSc option came from (command line, PETSC_OPTIONS, scene file, default)."""
 
     defaults = [k for s in (sim.solvers if sim else ()) for k in s.inserted_options]
-    srcs = petsc_options.sources(argv, scene_petsc=params["petsc"], defaults=defaults)
+    srcs = petsc_options.sources(argv, scene_petsc=params["petsc"], defaults=defaults,
+                                 restored=_RESTART.get("restored", ()))
     return {k: v for k, v in srcs.items() if k not in PARAMS and k != "options_left"}
 
 

@@ -38,6 +38,14 @@ class SignalGuard:
             self._old.setdefault(s, old)
         return self
 
+    def defer(self) -> None:
+        """While a checkpointed run steps: a signal is remembered, and the run, seeing it at the
+        end of its step, writes its last checkpoint and stops (`dynamic.checkpoint`)."""
+        self._raise = False
+
+    def undefer(self) -> None:
+        self._raise = True
+
     def hold(self) -> None:
         """From now on a signal is only remembered (results being written)."""
         self._raise = False

@@ -31,13 +31,14 @@ import numpy as np
 from petsc4py import PETSc
 
 from mpdem_petsc.dynamic import driving
+from mpdem_petsc.dynamic.checkpoint import AccelerationRestore, check_layout, frames_of
 from mpdem_petsc.dynamic.explicit import ExplicitVerlet, massless_free_dofs
 from mpdem_petsc.dynamic.problem import TS_TYPES, DynamicProblem
 from mpdem_petsc.dynamic.recorder import Recorder, own_rows
 from mpdem_petsc.dynamic.scales import RunScales
 from mpdem_petsc.dynamic.stability import integrator_note
 from mpdem_petsc.errors import ConvergenceError, SceneError
-from mpdem_petsc.io.frames import DynamicRunResult
+from mpdem_petsc.io.frames import DynamicRunResult, Frame
 from mpdem_petsc.io.pieces import owned_entities
 from mpdem_petsc.la.defaults import configure_direct, configure_snes
 from mpdem_petsc.la.petsc import alpha2_params
@@ -79,6 +80,9 @@ class TimeIntegrator(RunScales):
         self.explicit = None
         self._vecs = []
         self.recorder = None
+        #: a restart: (state, arrays) of its checkpoint (`dynamic.checkpoint`); the writer of
+        #: this run's checkpoints (`dynamic.checkpoint.Checkpointer`) or None
+        self.resume, self.checkpointer = None, None
         try:
             self._check_explicit()
         except SceneError:
@@ -91,7 +95,10 @@ class TimeIntegrator(RunScales):
         """Base state (the preload's static solution, or the undeformed scene) and the TS's
         initial displacement and velocity (the packet) as PETSc vectors (U, V)."""
         pb, p = self.pb, self.p
-        if p["preload"]:
+        if self.resume is not None:  # the checkpoint's base (`system.precision`): no preload solve
+            arrays = self.resume[1]
+            pb.state.restore(tuple(arrays[k] for k in ("base_rows", "base_kin", "L_hi", "L_lo")))
+        elif p["preload"]:
             self.solver.solve(load_path(p["Fx"], 0.0, 0.0, p["load_steps"]), SolveResult())
             self.solver.snes.getKSP().reset()  # its factorization is not needed again: memory
         else:
@@ -108,6 +115,13 @@ class TimeIntegrator(RunScales):
         self._vecs += [U, V]
         U.set(0.0)
         V.set(0.0)
+        if self.resume is not None:
+            state, arrays = self.resume
+            U.setArray(arrays["U"])
+            V.setArray(arrays["V"])
+            self.result.speeds = tuple(state["speeds"]) if state["speeds"] is not None else None
+            self.dp.set_time(float(state["time"]))
+            return U, V
         if p["pulse"] != "none":  # (the packet's profile is still built whole: a transient of the set-up)
             width = p["pulse_width"] or 5.0 * driving.spacing(pb.layout)
             u0, v0, self.result.speeds = driving.pulse_state(
@@ -179,8 +193,13 @@ class TimeIntegrator(RunScales):
         kind = self._ts_type()
         self.kind = kind
         dt0, t_end = self.time_scales()
-        self.omega_excited = self.excited_frequency(U, V)
-        if self.omega_excited and type(self).time_scales is TimeIntegrator.time_scales:
+        state = self.resume[0] if self.resume is not None else None
+        if state is not None:  # (ω_ex and the default step are the run's start's, not of a later state)
+            check_layout(self, state, self.p["restart"])
+            self.omega_excited, dt0 = state["omega_excited"], state["dt0"]
+        else:
+            self.omega_excited = self.excited_frequency(U, V)
+        if self.omega_excited and type(self).time_scales is TimeIntegrator.time_scales and state is None:
             dt0 = min(dt0, driving.RESOLVED_OMEGA_DT / self.omega_excited)  # the default resolves the packet
         ts = PETSc.TS().create(comm=pb.comm)
         self.ts = ts
@@ -205,7 +224,12 @@ class TimeIntegrator(RunScales):
         else:
 
             self.explicit = ExplicitVerlet(self.dp)
-            self._dt0 = min(self.explicit.stable_dt(self.damping, U=U, overlap_floor=self._peak_overlap()) * 0.9, dt0)
+            if state is not None:
+                self.explicit.dt_stable, self.explicit.omega_max = state["dt_stable"], state["omega_max"]
+                self._dt0 = dt0
+            else:
+                self._dt0 = min(self.explicit.stable_dt(self.damping, U=U, overlap_floor=self._peak_overlap()) * 0.9,
+                                dt0)
             self.X = self.explicit.setup(ts, U, V)
             ts.setTimeStep(self._dt0)
         ts.setFromOptions()
@@ -220,12 +244,30 @@ class TimeIntegrator(RunScales):
         self._judge_resolution(self.result.dt)
         n_est = int(np.ceil(min(ts.getMaxTime() / max(ts.getTimeStep(), 1e-300), ts.getMaxSteps())))
         every = int(self.p.get("output_every", 0)) or max(1, n_est // 200)
-        self.recorder = Recorder(self, every, max(1, min(200, n_est // 10)))
+        progress = max(1, min(200, n_est // 10))
+        if state is not None:  # the checkpoint's frame spacing (unless -output_every is given) and counters
+            every = int(self.p.get("output_every", 0)) or state["every"]
+            progress = state["progress_every"]
+        self.recorder = Recorder(self, every, progress)
+        if state is not None:
+            self._continue(ts, state)
         ts.setMonitor(self.recorder.monitor_step)
         ts.setPostStep(self.recorder.post_step)
 
         integrator_note(self, getattr(self, "notify", None))
         return ts
+
+    def _continue(self, ts, state):
+        """A restart: the checkpoint's time, step number, record and (TSALPHA2) acceleration."""
+        arrays = self.resume[1]
+        ts.setTime(float(state["time"]))
+        ts.setStepNumber(int(state["step"]))
+        self.recorder.resume({**state, **arrays}, frames_of(arrays, state, Frame))
+        if self.explicit is None:
+            A = self.pb.create_vec()
+            self._vecs.append(A)
+            A.setArray(arrays["A"])
+            ts.setPreStep(AccelerationRestore(A))
 
     # ------------------------------------------------------------------ monitor
     # ------------------------------------------------------------------ run
@@ -234,9 +276,14 @@ class TimeIntegrator(RunScales):
         U, V = self.initial_state()
         ts = self.make_ts(U, V)
         t1 = time.perf_counter()
+        signals = self.checkpointer.signals if self.checkpointer is not None else None
+        if signals is not None:  # a signal ends the run at the end of a step, with a checkpoint
+            signals.defer()
         try:
             ts.solve(self.X)
         finally:
+            if signals is not None:
+                signals.undefer()
             t2 = time.perf_counter()
             self.result.seconds, self.result.ts_seconds = t2 - t0, t2 - t1
         reason = ts.getConvergedReason()

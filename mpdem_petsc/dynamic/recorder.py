@@ -81,6 +81,39 @@ class Recorder:
         self.guard = GrowthGuard(self)  # energy that grows without a source ends the run (exit 3)
         if not self.guard.conservative:
             self.result.balance_note = self.guard.nonconservative_note()
+        #: a restart (`dynamic.checkpoint`): the Newton iterations before it, its first step number
+        #: (TSSolve's monitor call there is the checkpoint's state: not recorded again)
+        self.its0, self.resumed_at = 0, None
+        self._Tmax, self._its_line = 0.0, 0
+
+    def resume(self, state: dict, frames: list):
+        """Continue the record of a checkpoint (`dynamic.checkpoint`): its frames, accumulators
+        and counters."""
+        self.result.frames[:] = frames
+        self.book.work[:] = state["book_work"]
+        self.book.dissipated[:] = state["book_dissipated"]
+        self.its0, self.resumed_at = int(state["iterations"]), int(state["step"])
+        self._Tmax, self._its_line = float(state["Tmax"]), int(state["its_line"])
+        self.result.steps_taken = int(state["steps_taken"])
+        if self.on_frame is not None:  # (the driver keeps the frames an interruption writes)
+            self.on_frame(self.result)
+
+    def _resumed(self, t, X):
+        """TSSolve's first monitor call of a restart: the previous-step state and the energy
+        references, as the uninterrupted run had them after this step."""
+        x, v, _ = self._state(X)
+        self._t0 = time.perf_counter()
+        self._prev = (t, x, v)
+        self._prev_load = (t, self.book.load_values(x))
+        f0 = self.result.frames[0]
+        self._E0 = float(f0.kinetic.sum() + f0.potential.sum())
+        self._T0 = float(f0.kinetic.sum())
+        self._Tmax = max(self._Tmax, self._T0)
+        self.guard.start(f0)
+
+    def iterations_so_far(self) -> int:
+        """Newton iterations of the implicit integrator since t = 0 (0 for the explicit one)."""
+        return self.its0 + (int(self.run.ts.getSNESIterations()) if self.run.explicit is None else 0)
 
     def _state(self, X):
         """(x, v, U): the state and rate on the rank's window (every P and Ď unknown in
@@ -109,8 +142,7 @@ class Recorder:
         kin = self.kinematics(x, U)
         return Frame(float(t), x.copy(), v.copy(), self.energies.kinetic(v),
                      self.energies.potential(x, kin), self.book.work.copy(), self.book.dissipated.copy(),
-                     int(self.run.ts.getSNESIterations()) if self.run.explicit is None else 0,
-                     excess=self.energies.potential_excess(x, kin))
+                     self.iterations_so_far(), excess=self.energies.potential_excess(x, kin))
 
     def _wanted(self, ts, k) -> bool:
         """Does step k need the whole logical state (a frame, a guard check, the relaxation's
@@ -141,6 +173,16 @@ class Recorder:
             self._not_finite(k, t, x, v)
 
     def monitor_step(self, ts, k, t, X):
+        if self.resumed_at is not None and k == self.resumed_at:
+            self.resumed_at = None
+            self._resumed(t, X)
+            return
+        self._monitor(ts, k, t, X)
+        ck = self.run.checkpointer
+        if ck is not None and self.error is None and (k > 0 or ts.getConvergedReason() != 0):
+            ck.after_step(ts, k, t, ts.getConvergedReason() != 0)
+
+    def _monitor(self, ts, k, t, X):
         if k == 0 and self.result.frames:  # TSSolve's call after a failed first step
             return
         if not self._wanted(ts, k):

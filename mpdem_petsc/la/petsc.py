@@ -18,7 +18,7 @@ import numpy as np
 import petsc4py
 from petsc4py import PETSc
 
-__all__ = ["alpha2_params", "library", "logged", "petsc_message", "seqaij_arrays", "vec_to_all",
+__all__ = ["alpha2_params", "alpha2_acceleration", "keep_step_history", "library", "logged", "petsc_message", "seqaij_arrays", "vec_to_all",
            "set_function_domain_error", "set_lag_jacobian", "set_velocity_verlet", "update_mpiaij"]
 
 _LIBRARY: list = []  # [CDLL or None] once opened
@@ -100,6 +100,72 @@ def alpha2_params(ts: PETSc.TS) -> tuple[float, float, float, float]:
     if fn(ctypes.c_void_p(ts.handle), *(ctypes.byref(v) for v in vals)) != 0:
         raise RuntimeError("TSAlpha2GetParams failed")
     return tuple(float(v.value) for v in vals)
+
+
+# TSALPHA2's private state (src/ts/impls/implicit/alpha/alpha2.c, struct TS_Alpha): four reals
+# (stage_time, shift_V, shift_A, scale_F), the Vecs X0 Xa X1 V0 Va V1 A0 Aa A1 vec_dot, then the
+# reals Alpha_m Alpha_f Gamma Beta.  The step starts with A0 = A1 (the last step's acceleration).
+_ALPHA_A1, _ALPHA_PARAMS = 4 * 8 + 8 * 8, 4 * 8 + 10 * 8
+
+
+def _ts_data_offset(ts: PETSc.TS) -> int:
+    """The offset of ``data`` (the type's private struct) in struct _p_TS (petsc/private/tsimpl.h):
+    found from ``snes``, the first field equal to the TS's SNES handle, followed by usessnes
+    (PetscBool: a C bool, one byte), eight PetscInt counters and setupcalled (PetscBool)."""
+    snes = ts.getSNES().handle
+    words = (ctypes.c_uint64 * 1024).from_address(ts.handle)
+    at = next((i for i in range(1024) if words[i] == snes), None)
+    if at is None:
+        raise RuntimeError("the SNES of the TS is not found in struct _p_TS")
+    pint = np.dtype(PETSc.IntType).itemsize
+    off = 8 * at + 8 + pint + 8 * pint + 1  # (usessnes padded to a PetscInt, setupcalled)
+    return (off + 7) // 8 * 8
+
+
+def _alpha2_data(ts: PETSc.TS) -> tuple[int, int]:
+    """(address of the TS_Alpha struct, offset of ``data`` in _p_TS), checked: the struct's four
+    parameters must be those TSAlpha2GetParams returns, else RuntimeError (another layout)."""
+    off = _ts_data_offset(ts)
+    data = ctypes.c_void_p.from_address(ts.handle + off).value
+    if not data:
+        raise RuntimeError("the TS has no type data")
+    params = tuple((ctypes.c_double * 4).from_address(data + _ALPHA_PARAMS))
+    if params != alpha2_params(ts):
+        raise RuntimeError("TSALPHA2's private struct has another layout in this PETSc")
+    return data, off
+
+
+def _vec_copy(src: int, dst: int) -> None:
+    fn = _function("VecCopy", [ctypes.c_void_p, ctypes.c_void_p])
+    if fn(ctypes.c_void_p(src), ctypes.c_void_p(dst)) != 0:
+        raise RuntimeError("VecCopy failed")
+
+
+def alpha2_acceleration(ts: PETSc.TS, vec: PETSc.Vec, restore: bool = False) -> None:
+    """The acceleration a TSALPHA2 carries from one step to the next (its A1, which the next
+    step takes as A0; not reachable through petsc4py): copied into ``vec``, or with ``restore``
+    from ``vec`` into the TS (after TSSetUp: the checkpoint's restart, `keep_step_history`)."""
+    data, _ = _alpha2_data(ts)
+    a1 = ctypes.c_void_p.from_address(data + _ALPHA_A1).value
+    if not a1:
+        raise RuntimeError("TSALPHA2 is not set up")
+    if restore:
+        _vec_copy(vec.handle, a1)
+    else:
+        _vec_copy(a1, vec.handle)
+
+
+def keep_step_history(ts: PETSc.TS) -> None:
+    """ts->steprestart = PETSC_FALSE: the next step continues from the TS's state (TSALPHA2 then
+    takes its A0 from A1) instead of restarting the method (TSALPHA2's two backward-Euler
+    half steps for a new A0).  TSSolve sets the flag at its start; a checkpoint's restart clears
+    it in the first step's pre-step.  _p_TS: data, ctx (pointers), steprollback, steprestart
+    (C bools)."""
+    _, off = _alpha2_data(ts) if ts.getType() == "alpha2" else (None, _ts_data_offset(ts))
+    flag = ctypes.c_uint8.from_address(ts.handle + off + 16 + 1)
+    if flag.value not in (0, 1):
+        raise RuntimeError("struct _p_TS has another layout in this PETSc")
+    flag.value = 0
 
 
 def set_velocity_verlet(ts: PETSc.TS) -> None:

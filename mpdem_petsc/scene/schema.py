@@ -218,6 +218,10 @@ _P = [
     # run
     Param("output", "str", "-", "results file (HDF5); none if empty"),
     Param("quiet", "bool", "-", "no progress lines on stderr"),
+    Param("checkpoint_every", "int", "-", "dynamics: write a checkpoint every k time steps, at the end and before "
+          "a signal stops the run (0: none)", 0, 10**9),
+    Param("checkpoint", "str", "-", "the checkpoint file (default: STEM.ckpt.h5 of -output)"),
+    Param("restart", "str", "-", "continue the dynamic run of this checkpoint (its scene; -ts_max_time the new end)"),
     Param("allow_large_deformation", "bool", "-",
           "accept answers outside the models' validity (overlap/R > 0.2, rotations or strains > 0.5)"),
 ]
@@ -231,7 +235,7 @@ _FE = ("elements", "mesh_start", "mesh_end", "fe_E", "fe_nu", "fe_radius", "fe_k
        "beam_form", "qbar")
 _DE = ("particles", "de_radius", "de_E", "de_nu", "de_B", "contact_radius", "contact_moment",
        "initial_overlap_factor")
-_RUN = ("output", "quiet", "allow_large_deformation")
+_RUN = ("output", "quiet", "allow_large_deformation", "checkpoint_every", "checkpoint", "restart")
 #: time integration (issue 14): every model, the densities and masses of the models it has
 _DYN = ("dynamics", "preload", "load_history", "load_time", "pulse", "pulse_amplitude", "pulse_center",
         "pulse_width", "pulse_wavelength", "damping", "relax_tol", "output_every", "allow_flutter")
@@ -255,7 +259,8 @@ MODEL_KEYS = {
     "wave": _WAVE,
 }
 #: the run parameters a scene file need not give
-RUN_DEFAULTS = dict(output="", quiet=False, allow_large_deformation=False)
+RUN_DEFAULTS = dict(output="", quiet=False, allow_large_deformation=False, checkpoint_every=0, checkpoint="",
+                    restart="")
 #: the time-integration parameters a scene file need not give (pulse_center: `scene.resolve` puts
 #: the packet a quarter along the open string or rod unless it is given)
 DYNAMICS_DEFAULTS = dict(dynamics=False, preload=False, load_history="step", load_time=0.0, pulse="none",

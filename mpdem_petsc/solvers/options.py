@@ -386,10 +386,11 @@ def renamed_from(name, value, gone) -> tuple[str, str] | None:
     return None
 
 
-def sources(argv=(), scene_petsc=None, defaults=(), prefix="", argument=None) -> dict[str, str]:
+def sources(argv=(), scene_petsc=None, defaults=(), prefix="", argument=None, restored=()) -> dict[str, str]:
     """Name → source of every option in the database under ``prefix`` (not the driver's
     own flags): "command line", "environment PETSC_OPTIONS", "scene file", "argument"
-    (a `Simulation`'s ``petsc`` dict), "mpdem_petsc default", else "PETSc options file"
+    (a `Simulation`'s ``petsc`` dict), "mpdem_petsc default", "checkpoint" (``restored``: the
+    options a restart took from its checkpoint), else "PETSc options file"
     (``-options_file``, ``.petscrc``).  A deprecated option that PETSc renamed in the
     database keeps its source: "command line (as -ts_dt)" for -ts_time_step."""
 
@@ -425,6 +426,8 @@ def sources(argv=(), scene_petsc=None, defaults=(), prefix="", argument=None) ->
             src = "scene file"
         elif name in defaults:
             src = "mpdem_petsc default"
+        elif name in restored:
+            src = "checkpoint"
         else:
             old = renamed_from(name, allv[name], gone)
             src = f"{old[1]} (as -{old[0]})" if old else "PETSc options file"
@@ -466,8 +469,9 @@ FINALIZE_ONLY = ("options_left", "options_view", "citations", "nox", "nox_warnin
 
 def unused(srcs: dict[str, str]) -> list[str]:
     """Names of the user's options in ``srcs`` that PETSc has not read (PetscOptionsUsed);
-    this application's own defaults are not the user's (a PC they replace never reads them)."""
+    this application's own defaults are not the user's (a PC they replace never reads them), nor
+    are the options a restart took from its checkpoint (a restart solves no preload)."""
 
     opts = PETSc.Options()
     return sorted(n for n, src in srcs.items()
-                  if src != "mpdem_petsc default" and n not in FINALIZE_ONLY and not opts.used(n))
+                  if src not in ("mpdem_petsc default", "checkpoint") and n not in FINALIZE_ONLY and not opts.used(n))

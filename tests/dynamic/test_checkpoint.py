@@ -1,0 +1,254 @@
+"""Checkpoints and restart of a dynamic run (issue 23, `dynamic.checkpoint`, `io.checkpoint`).
+
+The independent check is the uninterrupted run: a run of 2T stopped at T (by -ts_max_time /
+-ts_max_steps, by SIGTERM, by kill -9 after a checkpoint) and restarted to 2T must give its
+frames, energies and iteration counts bit for bit on one process, for the implicit and the
+explicit integrator, with damping, and with contacts that open."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import h5py
+import numpy as np
+import pytest
+
+from mpdem_petsc.errors import SceneError
+from mpdem_petsc.scene.resolve import resolve
+from mpdem_petsc.simulation import Simulation
+
+ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+
+#: (id, scene, parameters, PETSc options): small scenes, tens of steps
+CASES = [
+    ("implicit", "string", dict(particles=41, preload=True, Fy=0.0, load_steps=1, pulse="u"), {}),
+    ("implicit-damped-coupled", "partial", dict(particles=61, elements=6, preload=True, Fy=0.0, load_steps=1,
+                                                pulse="u", damping=500.0), {}),
+    ("explicit-damped-coupled", "partial", dict(particles=61, elements=6, preload=True, Fy=0.0, load_steps=1,
+                                                pulse="u", damping=500.0), {"ts_type": "basicsymplectic"}),
+    # an uncompressed chain struck by a packet: contacts open behind it (DY-3)
+    ("implicit-opening", "string", dict(particles=31, Fx=0.0, Fy=0.0, pulse="u", pulse_amplitude=1.0,
+                                        contact_moment="consistent"), {"ts_time_step": 2e-7}),
+    ("explicit-opening", "string", dict(particles=31, Fx=0.0, Fy=0.0, pulse="u", pulse_amplitude=1.0,
+                                        contact_moment="consistent"), {"ts_type": "basicsymplectic"}),
+]
+FIELDS = ("time", "particles_q", "particles_v", "fe_d", "fe_v", "fe_v_mid", "iterations", "balance")
+
+
+def _solve(sim):
+    try:
+        res = sim.solve(write=True)
+    finally:
+        sim.destroy()
+    assert res.error is None, res.error
+    return res.runs[0]
+
+
+def _run(scene, kw, petsc, **more):
+    p = resolve(scene, dict(dynamics=True, quiet=True, **kw, **more), where="argument")
+    return _solve(Simulation(p, petsc=petsc))
+
+
+def _identical(a, b):
+    for name in FIELDS:
+        x, y = np.asarray(getattr(a, name)), np.asarray(getattr(b, name))
+        assert x.shape == y.shape, name
+        assert np.array_equal(x, y), (name, float(np.max(np.abs(x - y))) if x.size else 0.0)
+    for kind in ("kinetic", "potential", "external_work", "dissipated", "potential_excess"):
+        for model in (None, "DE", "FE"):
+            assert np.array_equal(a.energy(kind, model), b.energy(kind, model)), (kind, model)
+
+
+@pytest.mark.parametrize("case,scene,kw,petsc", CASES, ids=[c[0] for c in CASES])
+def test_a_restart_continues_the_run_bit_for_bit(case, scene, kw, petsc, tmp_path):
+    """2n steps at once against n steps, then a restart from the checkpoint to 2n (frames every
+    3 steps, a checkpoint every 4: the stop at n = 20 is off both grids)."""
+    n = 20
+    kw = dict(kw, output_every=3)
+    whole = _run(scene, kw, {**petsc, "ts_max_steps": 2 * n}, output=str(tmp_path / "whole.h5"))
+    first = _run(scene, kw, {**petsc, "ts_max_steps": n}, output=str(tmp_path / "a.h5"), checkpoint_every=4)
+    ck = tmp_path / "a.ckpt.h5"
+    assert first.steps_taken == n and ck.exists()
+    with h5py.File(ck) as h:
+        assert h.attrs["format"] == "mpdem_petsc checkpoint" and ("A" in h["data"]) == ("ts_type" not in petsc)
+    sim = Simulation.from_checkpoint(ck, petsc={"ts_max_steps": 2 * n}, output=str(tmp_path / "b.h5"))
+    again = _solve(sim)
+    assert again.steps_taken == whole.steps_taken == 2 * n
+    _identical(whole, again)
+    if "opening" in case:  # the scene does open contacts: some overlap of a stored frame <= 0
+        q = whole.particles_q[:, :, 0]
+        assert np.min(q[:, :-1] - q[:, 1:]) < 0.0
+    with h5py.File(tmp_path / "b.h5") as h:  # the restart's results file: every frame, its provenance
+        assert h["time"].shape == (len(whole.time),) and h.attrs["complete"]
+
+
+def test_restart_by_time_and_the_api_solve(tmp_path):
+    """Stopped by -ts_max_time T and restarted to 2T by `solve(restart=…)`: the frames of the
+    run to 2T; the checkpoint of the first run's end is the one a restart reads."""
+    from mpdem_petsc import solve
+
+    kw = dict(particles=41, preload=True, Fy=0.0, load_steps=1, pulse="u", output_every=2)
+    T = 1e-5
+    whole = _run("string", kw, {"ts_max_time": 2 * T})
+    first = _run("string", kw, {"ts_max_time": T}, output=str(tmp_path / "a.h5"), checkpoint_every=1000)
+    assert first.time[-1] >= T and first.steps_taken < whole.steps_taken
+    res = solve("string", restart=str(tmp_path / "a.ckpt.h5"), petsc={"ts_max_time": 2 * T},
+                output=str(tmp_path / "b.h5"))
+    _identical(whole, res.runs[0])
+
+
+def _cli(*args, **kw):
+    return subprocess.run([sys.executable, "-m", "mpdem_petsc", *map(str, args)], capture_output=True, text=True,
+                          env=ENV, timeout=300, **kw)
+
+
+#: a longer explicit run of the CLI (a few seconds): interrupted, then continued
+LONG = ["-scene", "string", "-particles", "41", "-dynamics", "-preload", "-Fy", "0", "-load_steps", "1",
+        "-pulse", "u", "-ts_type", "basicsymplectic", "-ts_max_steps", "4000", "-output_every", "50", "-quiet"]
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory):
+    out = tmp_path_factory.mktemp("whole") / "whole.h5"
+    p = _cli(*LONG, "-output", out)
+    assert p.returncode == 0, p.stderr
+    return out
+
+
+def _frames(path):
+    with h5py.File(path) as h:
+        return {k: h[k][()] for k in ("time", "particles/q", "particles/v", "energy/kinetic", "energy/external_work",
+                                      "energy/balance")}
+
+
+@pytest.mark.parametrize("how", [signal.SIGTERM, signal.SIGKILL], ids=["SIGTERM", "kill-9"])
+def test_an_interrupted_run_continues_from_its_checkpoint(how, uninterrupted, tmp_path):
+    """SIGTERM: the run writes a last checkpoint at the end of its step and exits 130; kill -9:
+    the last checkpoint written (every 100 steps) is whole.  Either restarted: the frames of the
+    uninterrupted run, bit for bit."""
+    out, ck = tmp_path / "a.h5", tmp_path / "a.ckpt.h5"
+    proc = subprocess.Popen([sys.executable, "-m", "mpdem_petsc", *LONG, "-output", str(out),
+                             "-checkpoint_every", "100"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=ENV)
+    t0 = time.time()
+    while not ck.exists() and proc.poll() is None and time.time() - t0 < 120:
+        time.sleep(0.02)
+    assert proc.poll() is None, "the run ended before it could be interrupted"
+    time.sleep(0.3)
+    proc.send_signal(how)
+    _, err = proc.communicate(timeout=120)
+    if how == signal.SIGTERM:
+        assert proc.returncode == 130, err
+        assert "last checkpoint in" in err and (tmp_path / "a.partial.h5").exists()
+    else:
+        assert proc.returncode == -signal.SIGKILL
+    with h5py.File(ck) as h:
+        import json
+
+        step = json.loads(h.attrs["state"])["step"]
+    assert 0 < step < 4000 and (how == signal.SIGTERM or step % 100 == 0)
+    p = _cli("-restart", ck, "-output", tmp_path / "b.h5", "-quiet")
+    assert p.returncode == 0, p.stderr
+    a, b = _frames(uninterrupted), _frames(tmp_path / "b.h5")
+    for k in a:
+        assert np.array_equal(a[k], b[k]), k
+
+
+# ------------------------------------------------------------------ what a restart refuses
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory):
+    d = tmp_path_factory.mktemp("ck")
+    _run("string", dict(particles=21, preload=True, Fy=0.0, load_steps=1, pulse="u"), {"ts_max_steps": 6},
+         output=str(d / "r.h5"), checkpoint_every=3)
+    return d / "r.ckpt.h5"
+
+
+def _copy(src, dst, edit=None):
+    data = bytearray(open(src, "rb").read())
+    if edit is not None:
+        data = edit(data)
+    open(dst, "wb").write(bytes(data))
+    return dst
+
+
+def _flip_in_U(path):
+    """One bit of the stored U changed in place (the file stays a readable HDF5 file)."""
+    with h5py.File(path, "r") as h:
+        off = h["data"]["U"].id.get_offset()
+    with open(path, "r+b") as f:
+        f.seek(off + 8)
+        b = f.read(1)
+        f.seek(off + 8)
+        f.write(bytes([b[0] ^ 1]))
+
+
+def test_refusals_of_bad_checkpoints(checkpoint, tmp_path):
+    bad = []
+    truncated = _copy(checkpoint, tmp_path / "t.h5", lambda d: d[: len(d) // 2])
+    bad.append((truncated, "not a readable HDF5 file"))
+    corrupt = _copy(checkpoint, tmp_path / "c.h5")
+    _flip_in_U(corrupt)
+    bad.append((corrupt, "do not match its checksum"))
+    garbage = _copy(checkpoint, tmp_path / "g.h5", lambda d: bytearray(b"\x00" * 64) + d[64:])
+    bad.append((garbage, "not a readable HDF5 file"))
+    foreign = tmp_path / "f.h5"
+    with h5py.File(foreign, "w") as h:
+        h["x"] = np.zeros(3)
+    bad.append((foreign, "not a checkpoint of mpdem_petsc"))
+    results = checkpoint.parent / "r.h5"  # the results file is not a checkpoint
+    bad.append((results, "not a checkpoint of mpdem_petsc"))
+    other = _copy(checkpoint, tmp_path / "v.h5")
+    with h5py.File(other, "r+") as h:
+        h.attrs["version"] = "0.0.1"
+    bad.append((other, "written by mpdem_petsc 0.0.1"))
+    bad.append((tmp_path / "missing.h5", "no such file"))
+    for path, why in bad:
+        with pytest.raises(SceneError, match=why):
+            Simulation.from_checkpoint(path)
+
+
+def test_a_restart_continues_only_its_own_scene(checkpoint, tmp_path):
+    for kw, why in ((dict(scene="fig9"), "is of scene 'string', not 'fig9'"),
+                    (dict(de_E=1e9), "de_E = 1000000000.0 differs from the checkpoint's"),
+                    (dict(particles=22), "particles = 22 differs"),
+                    (dict(Fx=1.0), "Fx = 1.0 differs")):
+        with pytest.raises(SceneError, match=why):
+            Simulation.from_checkpoint(checkpoint, **kw)
+    sim = Simulation.from_checkpoint(checkpoint, petsc={"ts_type": "basicsymplectic", "ts_max_steps": 9})
+    try:
+        res = sim.solve(write=False)
+    finally:
+        sim.destroy()
+    assert isinstance(res.error, SceneError) and "the integrator cannot change" in str(res.error)
+
+
+def test_cli_refusals_are_one_line_exit_2(checkpoint, tmp_path):
+    truncated = _copy(checkpoint, tmp_path / "t.h5", lambda d: d[: len(d) // 3])
+    for args in (["-restart", truncated], ["-restart", checkpoint, "-de_E", "1e9"],
+                 ["-restart", checkpoint, "-scene", "fig9"], ["-restart", checkpoint, "-output", checkpoint]):
+        p = _cli(*args, "-quiet")
+        assert p.returncode == 2, p.stderr
+        assert p.stderr.count("\n") == 1 and p.stderr.startswith("mpdem_petsc: error: "), p.stderr
+        assert "Traceback" not in p.stderr
+
+
+def test_checkpoints_are_refused_where_not_supported(tmp_path):
+    with pytest.raises(SceneError, match="dynamic runs"):
+        Simulation(resolve("fig9", dict(checkpoint_every=2, output=str(tmp_path / "s.h5")), where="argument"))
+    with pytest.raises(SceneError, match="give -output FILE.h5"):
+        Simulation(resolve("string", dict(dynamics=True, checkpoint_every=2), where="argument"))
+
+
+def test_a_restart_writes_its_input_only_whole(checkpoint, tmp_path):
+    """The restart's own checkpoint has its input's name: replaced atomically once complete (the
+    input read whole first); the continued run's checkpoint is a valid one of a later step."""
+    import json
+
+    ck = _copy(checkpoint, tmp_path / "r.ckpt.h5")
+    res = _solve(Simulation.from_checkpoint(ck, petsc={"ts_max_steps": 9}, output=str(tmp_path / "r.h5")))
+    assert res.steps_taken == 9
+    with h5py.File(ck) as h:
+        assert json.loads(h.attrs["state"])["step"] == 9
+    assert [f for f in os.listdir(tmp_path) if f.endswith(".tmp")] == []
