@@ -33,11 +33,13 @@ from __future__ import annotations
 import hashlib
 import os
 import time
+from contextlib import contextmanager
 
 import numpy as np
 from petsc4py import PETSc
 
 from mpdem_petsc.errors import OutputError, SceneError
+from mpdem_petsc.io.frames import Frame
 from mpdem_petsc.io.checkpoint import checkpoint_name, read_checkpoint, write_checkpoint
 from mpdem_petsc.la.petsc import alpha2_acceleration, keep_step_history
 from mpdem_petsc.scene.schema import PARAMS
@@ -151,7 +153,7 @@ class Checkpointer:
     def __init__(self, run, path: str, every: int, signals=None):
         self.run, self.path, self.every, self.signals = run, path, int(every), signals
         self.written_at = None
-        self.sizes, self.seconds = [], []
+        self.sizes, self.seconds, self.steps = [], [], []  # (bench/checkpoint.py reads them)
 
     def pending_signal(self) -> bool:
         s = self.signals
@@ -178,7 +180,21 @@ class Checkpointer:
         state, arrays = capture(self.run, ts, k, t)
         self.sizes.append(write_checkpoint(self.path, "dynamic", self.run.p.get("scene", ""), state, arrays))
         self.seconds.append(time.perf_counter() - t0)
+        self.steps.append(k)
         self.written_at = k
+
+
+@contextmanager
+def deferred_signals(checkpointer):
+    """While a checkpointed run steps, its signals wait for the end of the step (`Checkpointer`)."""
+    signals = checkpointer.signals if checkpointer is not None else None
+    if signals is not None:
+        signals.defer()
+    try:
+        yield
+    finally:
+        if signals is not None:
+            signals.undefer()
 
 
 def _vec(X) -> np.ndarray:
@@ -262,3 +278,59 @@ class AccelerationRestore:
 
 def default_path(p: dict) -> str:
     return p.get("checkpoint") or checkpoint_name(p["output"])
+
+
+# ------------------------------------------------------------------ the restart's side
+def restore_base(run) -> None:
+    """The checkpoint's base state (`system.precision`) into the run's problem: no preload solve."""
+    arrays = run.resume[1]
+    run.pb.state.restore(tuple(arrays[k] for k in ("base_rows", "base_kin", "L_hi", "L_lo")))
+
+
+def restore_state(run, U, V):
+    """The checkpoint's U, V (and the packet's speeds, the load at its time) into the run."""
+    state, arrays = run.resume
+    U.setArray(arrays["U"])
+    V.setArray(arrays["V"])
+    run.result.speeds = tuple(state["speeds"]) if state["speeds"] is not None else None
+    run.dp.set_time(float(state["time"]))
+    return U, V
+
+
+def continue_ts(run, ts, state) -> None:
+    """A restart: the checkpoint's time, step number, record and (TSALPHA2) acceleration."""
+    arrays = run.resume[1]
+    ts.setTime(float(state["time"]))
+    ts.setStepNumber(int(state["step"]))
+    resume_recorder(run.recorder, {**state, **arrays}, frames_of(arrays, state, Frame))
+    if run.explicit is None:
+        A = run.pb.create_vec()
+        run._vecs.append(A)
+        A.setArray(arrays["A"])
+        ts.setPreStep(AccelerationRestore(A))
+
+
+def resume_recorder(rec, state: dict, frames: list) -> None:
+    """Continue the record of a checkpoint: its frames, accumulators and counters."""
+    rec.result.frames[:] = frames
+    rec.book.work[:] = state["book_work"]
+    rec.book.dissipated[:] = state["book_dissipated"]
+    rec.its0, rec.resumed_at = int(state["iterations"]), int(state["step"])
+    rec._Tmax, rec._its_line = float(state["Tmax"]), int(state["its_line"])
+    rec.result.steps_taken = int(state["steps_taken"])
+    if rec.on_frame is not None:  # (the driver keeps the frames an interruption writes)
+        rec.on_frame(rec.result)
+
+
+def resumed(rec, t, X) -> None:
+    """TSSolve's first monitor call of a restart (the checkpoint's state, not recorded again): the
+    previous-step state and the energy references, as the uninterrupted run had them."""
+    x, v, _ = rec._state(X)
+    rec._t0 = time.perf_counter()
+    rec._prev = (t, x, v)
+    rec._prev_load = (t, rec.book.load_values(x))
+    f0 = rec.result.frames[0]
+    rec._E0 = float(f0.kinetic.sum() + f0.potential.sum())
+    rec._T0 = float(f0.kinetic.sum())
+    rec._Tmax = max(rec._Tmax, rec._T0)
+    rec.guard.start(f0)

@@ -31,14 +31,14 @@ import numpy as np
 from petsc4py import PETSc
 
 from mpdem_petsc.dynamic import driving
-from mpdem_petsc.dynamic.checkpoint import AccelerationRestore, check_layout, frames_of
+from mpdem_petsc.dynamic.checkpoint import check_layout, continue_ts, deferred_signals, restore_base, restore_state
 from mpdem_petsc.dynamic.explicit import ExplicitVerlet, massless_free_dofs
 from mpdem_petsc.dynamic.problem import TS_TYPES, DynamicProblem
 from mpdem_petsc.dynamic.recorder import Recorder, own_rows
 from mpdem_petsc.dynamic.scales import RunScales
 from mpdem_petsc.dynamic.stability import integrator_note
 from mpdem_petsc.errors import ConvergenceError, SceneError
-from mpdem_petsc.io.frames import DynamicRunResult, Frame
+from mpdem_petsc.io.frames import DynamicRunResult
 from mpdem_petsc.io.pieces import owned_entities
 from mpdem_petsc.la.defaults import configure_direct, configure_snes
 from mpdem_petsc.la.petsc import alpha2_params
@@ -80,9 +80,7 @@ class TimeIntegrator(RunScales):
         self.explicit = None
         self._vecs = []
         self.recorder = None
-        #: a restart: (state, arrays) of its checkpoint (`dynamic.checkpoint`); the writer of
-        #: this run's checkpoints (`dynamic.checkpoint.Checkpointer`) or None
-        self.resume, self.checkpointer = None, None
+        self.resume, self.checkpointer = None, None  # a restart's (state, arrays); a `Checkpointer`
         try:
             self._check_explicit()
         except SceneError:
@@ -96,8 +94,7 @@ class TimeIntegrator(RunScales):
         initial displacement and velocity (the packet) as PETSc vectors (U, V)."""
         pb, p = self.pb, self.p
         if self.resume is not None:  # the checkpoint's base (`system.precision`): no preload solve
-            arrays = self.resume[1]
-            pb.state.restore(tuple(arrays[k] for k in ("base_rows", "base_kin", "L_hi", "L_lo")))
+            restore_base(self)
         elif p["preload"]:
             self.solver.solve(load_path(p["Fx"], 0.0, 0.0, p["load_steps"]), SolveResult())
             self.solver.snes.getKSP().reset()  # its factorization is not needed again: memory
@@ -116,12 +113,7 @@ class TimeIntegrator(RunScales):
         U.set(0.0)
         V.set(0.0)
         if self.resume is not None:
-            state, arrays = self.resume
-            U.setArray(arrays["U"])
-            V.setArray(arrays["V"])
-            self.result.speeds = tuple(state["speeds"]) if state["speeds"] is not None else None
-            self.dp.set_time(float(state["time"]))
-            return U, V
+            return restore_state(self, U, V)
         if p["pulse"] != "none":  # (the packet's profile is still built whole: a transient of the set-up)
             width = p["pulse_width"] or 5.0 * driving.spacing(pb.layout)
             u0, v0, self.result.speeds = driving.pulse_state(
@@ -224,12 +216,10 @@ class TimeIntegrator(RunScales):
         else:
 
             self.explicit = ExplicitVerlet(self.dp)
-            if state is not None:
-                self.explicit.dt_stable, self.explicit.omega_max = state["dt_stable"], state["omega_max"]
-                self._dt0 = dt0
+            if state is not None:  # (the stable step of the run's start)
+                self.explicit.dt_stable, self.explicit.omega_max, self._dt0 = state["dt_stable"], state["omega_max"], dt0
             else:
-                self._dt0 = min(self.explicit.stable_dt(self.damping, U=U, overlap_floor=self._peak_overlap()) * 0.9,
-                                dt0)
+                self._dt0 = min(self.explicit.stable_dt(self.damping, U=U, overlap_floor=self._peak_overlap()) * 0.9, dt0)
             self.X = self.explicit.setup(ts, U, V)
             ts.setTimeStep(self._dt0)
         ts.setFromOptions()
@@ -250,24 +240,12 @@ class TimeIntegrator(RunScales):
             progress = state["progress_every"]
         self.recorder = Recorder(self, every, progress)
         if state is not None:
-            self._continue(ts, state)
+            continue_ts(self, ts, state)
         ts.setMonitor(self.recorder.monitor_step)
         ts.setPostStep(self.recorder.post_step)
 
         integrator_note(self, getattr(self, "notify", None))
         return ts
-
-    def _continue(self, ts, state):
-        """A restart: the checkpoint's time, step number, record and (TSALPHA2) acceleration."""
-        arrays = self.resume[1]
-        ts.setTime(float(state["time"]))
-        ts.setStepNumber(int(state["step"]))
-        self.recorder.resume({**state, **arrays}, frames_of(arrays, state, Frame))
-        if self.explicit is None:
-            A = self.pb.create_vec()
-            self._vecs.append(A)
-            A.setArray(arrays["A"])
-            ts.setPreStep(AccelerationRestore(A))
 
     # ------------------------------------------------------------------ monitor
     # ------------------------------------------------------------------ run
@@ -276,14 +254,10 @@ class TimeIntegrator(RunScales):
         U, V = self.initial_state()
         ts = self.make_ts(U, V)
         t1 = time.perf_counter()
-        signals = self.checkpointer.signals if self.checkpointer is not None else None
-        if signals is not None:  # a signal ends the run at the end of a step, with a checkpoint
-            signals.defer()
         try:
-            ts.solve(self.X)
+            with deferred_signals(self.checkpointer):  # a signal: at the end of a step, with a checkpoint
+                ts.solve(self.X)
         finally:
-            if signals is not None:
-                signals.undefer()
             t2 = time.perf_counter()
             self.result.seconds, self.result.ts_seconds = t2 - t0, t2 - t1
         reason = ts.getConvergedReason()

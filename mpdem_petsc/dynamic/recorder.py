@@ -26,6 +26,7 @@ import time
 import numpy as np
 from petsc4py import PETSc
 
+from mpdem_petsc.dynamic.checkpoint import resumed
 from mpdem_petsc.dynamic.stability import GrowthGuard
 from mpdem_petsc.errors import ConvergenceError, ValidityError
 from mpdem_petsc.io.frames import Frame
@@ -85,31 +86,6 @@ class Recorder:
         #: (TSSolve's monitor call there is the checkpoint's state: not recorded again)
         self.its0, self.resumed_at = 0, None
         self._Tmax, self._its_line = 0.0, 0
-
-    def resume(self, state: dict, frames: list):
-        """Continue the record of a checkpoint (`dynamic.checkpoint`): its frames, accumulators
-        and counters."""
-        self.result.frames[:] = frames
-        self.book.work[:] = state["book_work"]
-        self.book.dissipated[:] = state["book_dissipated"]
-        self.its0, self.resumed_at = int(state["iterations"]), int(state["step"])
-        self._Tmax, self._its_line = float(state["Tmax"]), int(state["its_line"])
-        self.result.steps_taken = int(state["steps_taken"])
-        if self.on_frame is not None:  # (the driver keeps the frames an interruption writes)
-            self.on_frame(self.result)
-
-    def _resumed(self, t, X):
-        """TSSolve's first monitor call of a restart: the previous-step state and the energy
-        references, as the uninterrupted run had them after this step."""
-        x, v, _ = self._state(X)
-        self._t0 = time.perf_counter()
-        self._prev = (t, x, v)
-        self._prev_load = (t, self.book.load_values(x))
-        f0 = self.result.frames[0]
-        self._E0 = float(f0.kinetic.sum() + f0.potential.sum())
-        self._T0 = float(f0.kinetic.sum())
-        self._Tmax = max(self._Tmax, self._T0)
-        self.guard.start(f0)
 
     def iterations_so_far(self) -> int:
         """Newton iterations of the implicit integrator since t = 0 (0 for the explicit one)."""
@@ -175,7 +151,7 @@ class Recorder:
     def monitor_step(self, ts, k, t, X):
         if self.resumed_at is not None and k == self.resumed_at:
             self.resumed_at = None
-            self._resumed(t, X)
+            resumed(self, t, X)
             return
         self._monitor(ts, k, t, X)
         ck = self.run.checkpointer

@@ -21,18 +21,18 @@ from mpdem_petsc.simulation import Simulation
 
 ENV = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
 
+OPENING = dict(particles=31, preload=True, Fx=10.0, Fy=0.0, load_steps=1, pulse="u", pulse_amplitude=-0.5,
+               contact_moment="consistent")
 #: (id, scene, parameters, PETSc options): small scenes, tens of steps
 CASES = [
     ("implicit", "string", dict(particles=41, preload=True, Fy=0.0, load_steps=1, pulse="u"), {}),
-    ("implicit-damped-coupled", "partial", dict(particles=61, elements=6, preload=True, Fy=0.0, load_steps=1,
+    ("implicit-damped-coupled", "partial", dict(particles=101, preload=True, Fy=0.0, load_steps=1,
                                                 pulse="u", damping=500.0), {}),
-    ("explicit-damped-coupled", "partial", dict(particles=61, elements=6, preload=True, Fy=0.0, load_steps=1,
+    ("explicit-damped-coupled", "partial", dict(particles=101, preload=True, Fy=0.0, load_steps=1,
                                                 pulse="u", damping=500.0), {"ts_type": "basicsymplectic"}),
-    # an uncompressed chain struck by a packet: contacts open behind it (DY-3)
-    ("implicit-opening", "string", dict(particles=31, Fx=0.0, Fy=0.0, pulse="u", pulse_amplitude=1.0,
-                                        contact_moment="consistent"), {"ts_time_step": 2e-7}),
-    ("explicit-opening", "string", dict(particles=31, Fx=0.0, Fy=0.0, pulse="u", pulse_amplitude=1.0,
-                                        contact_moment="consistent"), {"ts_type": "basicsymplectic"}),
+    # a tension packet on a chain preloaded by 10 N: about half its contacts open, and close (DY-3)
+    ("implicit-opening", "string", OPENING, {}),
+    ("explicit-opening", "string", OPENING, {"ts_type": "basicsymplectic"}),
 ]
 FIELDS = ("time", "particles_q", "particles_v", "fe_d", "fe_v", "fe_v_mid", "iterations", "balance")
 
@@ -78,8 +78,8 @@ def test_a_restart_continues_the_run_bit_for_bit(case, scene, kw, petsc, tmp_pat
     assert again.steps_taken == whole.steps_taken == 2 * n
     _identical(whole, again)
     if "opening" in case:  # the scene does open contacts: some overlap of a stored frame <= 0
-        q = whole.particles_q[:, :, 0]
-        assert np.min(q[:, :-1] - q[:, 1:]) < 0.0
+        q = whole.particles_q[:, :, 0]  # (from the undeformed chain, whose spheres touch)
+        assert np.min(q[:, :-1] - q[:, 1:]) < 0.0 < np.max(q[:, :-1] - q[:, 1:])
     with h5py.File(tmp_path / "b.h5") as h:  # the restart's results file: every frame, its provenance
         assert h["time"].shape == (len(whole.time),) and h.attrs["complete"]
 
@@ -104,9 +104,9 @@ def _cli(*args, **kw):
                           env=ENV, timeout=300, **kw)
 
 
-#: a longer explicit run of the CLI (a few seconds): interrupted, then continued
-LONG = ["-scene", "string", "-particles", "41", "-dynamics", "-preload", "-Fy", "0", "-load_steps", "1",
-        "-pulse", "u", "-ts_type", "basicsymplectic", "-ts_max_steps", "4000", "-output_every", "50", "-quiet"]
+#: a longer implicit run of the CLI (~4 s): interrupted, then continued
+LONG = ["-scene", "string", "-particles", "201", "-dynamics", "-preload", "-Fy", "0", "-load_steps", "1",
+        "-pulse", "u", "-ts_max_steps", "3000", "-ts_max_time", "1", "-output_every", "50", "-quiet"]
 
 
 @pytest.fixture(scope="module")
@@ -148,7 +148,7 @@ def test_an_interrupted_run_continues_from_its_checkpoint(how, uninterrupted, tm
         import json
 
         step = json.loads(h.attrs["state"])["step"]
-    assert 0 < step < 4000 and (how == signal.SIGTERM or step % 100 == 0)
+    assert 0 < step < 3000 and (how == signal.SIGTERM or step % 100 == 0)
     p = _cli("-restart", ck, "-output", tmp_path / "b.h5", "-quiet")
     assert p.returncode == 0, p.stderr
     a, b = _frames(uninterrupted), _frames(tmp_path / "b.h5")
