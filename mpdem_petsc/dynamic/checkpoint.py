@@ -243,7 +243,7 @@ def check_layout(run, state, path) -> None:
                          f"elements, {got['n']} unknowns) is not the checkpoint's ({want['Np']}, {want['Ne']}, "
                          f"{want['n']}, or other positions or roles)")
     if run.kind != state["kind"]:
-        raise SceneError(f"-restart {path!r}: -ts_type {run.kind}, but the checkpoint is of a {state['kind']} run; "
+        raise SceneError(f"-restart {path!r}: -ts_type {run.kind}, but the checkpoint's integrator is {state['kind']}; "
                          f"the integrator cannot change (allowed: -ts_type {state['kind']} or leave it out)")
 
 
