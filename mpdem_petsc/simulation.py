@@ -17,8 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from petsc4py import PETSc
 
-from mpdem_petsc.dynamic.checkpoint import Checkpointer, check_checkpointing, restart_parameters
-from mpdem_petsc.dynamic.checkpoint import default_path as checkpoint_path
+from mpdem_petsc.dynamic.checkpoint import Checkpointer
 from mpdem_petsc.dynamic.integrator import TimeIntegrator
 from mpdem_petsc.dynamic.stability import choose_moment_law, explain_failure
 from mpdem_petsc.dynamic.wave import WaveIntegrator
@@ -32,6 +31,8 @@ from mpdem_petsc.errors import (
     SceneError,
     ValidityError,
 )
+from mpdem_petsc.io.checkpoint import check_checkpointing, restart_parameters
+from mpdem_petsc.io.checkpoint import default_path as checkpoint_path
 from mpdem_petsc.io.pieces import owned_entities
 from mpdem_petsc.io.results import write_results_safely
 from mpdem_petsc.la.petsc import logged
@@ -40,6 +41,7 @@ from mpdem_petsc.scene.runs import build_runs
 from mpdem_petsc.scene.schema import PARAMS
 from mpdem_petsc.solvers import options as petsc_options
 from mpdem_petsc.solvers.loadpath import SolveResult, load_path
+from mpdem_petsc.static.checkpoint import StaticCheckpointer, remaining_path, restored_steps
 from mpdem_petsc.static.solver import Solver, check_run_options, run_prefixes
 from mpdem_petsc.system.problem import CoupledProblem
 from mpdem_petsc.system.slabs import SlabStates
@@ -355,10 +357,13 @@ class Simulation:
             out.append(rr)
             t0 = time.perf_counter()
             try:
+                path, resume, ck = _static_start(self, pb, solver, sr)
                 with logged("mpdemSolve"):
-                    solver.solve(self.path, sr, on_step=(lambda _r: on_step(results)) if on_step else None)
+                    solver.solve(path, sr, on_step=_step_hooks(ck, on_step, results), resume=resume)
+                if ck is not None:
+                    ck.after_step(sr, final=True)
             except Exception as exc:
-                results.error = _run_error(exc, (ConvergenceError, ContactOpeningError, ValidityError))
+                results.error = _run_error(exc, (ConvergenceError, ContactOpeningError, ValidityError, OutputError))
                 if results.error is None:
                     raise
             finally:
@@ -448,6 +453,35 @@ class Simulation:
             pb.destroy()
         self.solvers, self.problems = [], []
         self._drop_options()
+
+
+def _static_start(sim, pb, solver, sr):
+    """(path, resume, checkpointer) of a static run: a restart's steps and base restored and the
+    rest of its path (`static.checkpoint`), the writer of its checkpoints (or None)."""
+    path, resume = sim.path, None
+    if sim.resume is not None:
+        state, arrays = sim.resume
+        sr.steps[:] = restored_steps(pb, state, arrays)
+        sr.fx_min = state.get("fx_min")
+        resume = sr.steps[-1].load if sr.steps else None
+        if resume is not None:
+            path = remaining_path(sim.path, resume)
+    every = sim.params.get("checkpoint_every", 0)
+    ck = StaticCheckpointer(solver, sim.params, checkpoint_path(sim.params), every) if every else None
+    return path, resume, ck
+
+
+def _step_hooks(ck, on_step, results):
+    if ck is None and on_step is None:
+        return None
+
+    def hook(sr):
+        if ck is not None:
+            ck.after_step(sr)
+        if on_step is not None:
+            on_step(results)
+
+    return hook
 
 
 def write_output(results) -> str | None:

@@ -186,7 +186,7 @@ def _prepare(opts, argv, out, want_help):
     _RESTART.clear()
     try:
         if overrides.get("restart"):  # the checkpoint's scene and options (`dynamic.checkpoint`)
-            from mpdem_petsc.dynamic.checkpoint import restart_parameters
+            from mpdem_petsc.io.checkpoint import restart_parameters
 
             params, state, arrays = restart_parameters(overrides["restart"], scene, scene_file, overrides)
             _RESTART.update(resume=(state, arrays), restored=[k for k in state["options"] if not opts.hasName(k)])
@@ -302,7 +302,7 @@ def _last_checkpoint(sim) -> str:
     """'; last checkpoint …' when the run wrote one (-checkpoint_every), else ''."""
     if not sim.params.get("checkpoint_every"):
         return ""
-    from mpdem_petsc.dynamic.checkpoint import default_path
+    from mpdem_petsc.io.checkpoint import default_path
 
     path = default_path(sim.params)
     return f"; last checkpoint in {path!r} (continue with -restart {path})" if os.path.isfile(path) else ""

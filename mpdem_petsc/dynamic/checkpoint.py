@@ -23,7 +23,7 @@ uninterrupted one bit for bit (decision DY-31):
 Frames continuity: the restarted run's frames follow the stored ones and its results file holds
 them all (a new file, ``-output``; a frame stored only because it was the interrupted run's last,
 off the ``-output_every`` grid, is dropped).  A restart may change what does not change the
-motion (`RESTART_FREE`: the output, the frame spacing, the monitors, -ts_max_time and the
+motion (`io.checkpoint.RESTART_FREE`: the output, the frame spacing, the monitors, -ts_max_time and the
 solver options); every other scene parameter it is given must equal the checkpoint's, and
 ``-ts_type`` cannot change.
 """
@@ -40,110 +40,11 @@ from petsc4py import PETSc
 
 from mpdem_petsc.errors import OutputError, SceneError
 from mpdem_petsc.io.frames import Frame
-from mpdem_petsc.io.checkpoint import checkpoint_name, read_checkpoint, write_checkpoint
+from mpdem_petsc.io.checkpoint import jsonable, layout_fingerprint, stored_options, write_checkpoint
 from mpdem_petsc.la.petsc import alpha2_acceleration, keep_step_history
-from mpdem_petsc.scene.schema import PARAMS
 
-__all__ = ["RESTART_FREE", "Checkpointer", "restart_parameters", "stored_options", "layout_fingerprint",
-           "check_checkpointing"]
-
-#: scene parameters a restart may give other values than its checkpoint's
-RESTART_FREE = ("output", "quiet", "checkpoint_every", "checkpoint", "restart", "output_every",
-                "allow_large_deformation")
-#: options of the database that are not PETSc options of the run (the driver's own)
-_NOT_STORED = ("options_left", "xdmf", "print_scene", "scene", "scene_file", "help")
-
-
-def _jsonable(v):
-    if isinstance(v, dict):
-        return {str(k): _jsonable(x) for k, x in v.items()}
-    if isinstance(v, (tuple, list)):
-        return [_jsonable(x) for x in v]
-    if isinstance(v, np.generic):
-        return v.item()
-    return v
-
-
-def _from_json(p: dict) -> dict:
-    """Parameters read back: lists of the triple and list kinds as tuples again."""
-    out = dict(p)
-    for k, v in p.items():
-        if k in PARAMS and PARAMS[k].kind in ("triple", "intlist") and isinstance(v, list):
-            out[k] = tuple(v)
-    return out
-
-
-def check_checkpointing(p: dict, ranks: int, runs: int) -> None:
-    """Refuse (SceneError) -checkpoint_every / -restart where this version cannot continue a run."""
-    what = "-restart" if p.get("restart") else "-checkpoint_every"
-    if not (p.get("checkpoint_every") or p.get("restart")):
-        return
-    if not p.get("dynamics"):
-        raise SceneError(f"{what}: checkpoints and restarts are of dynamic runs (-dynamics) in this version; "
-                         "a static run is not checkpointed")
-    if p.get("model") == "wave" or runs != 1:
-        raise SceneError(f"{what}: scene {p.get('scene')!r} has {runs} run(s) or is the wave study; allowed: a "
-                         "scene of one run (string, full, partial, beam, window, fig9, fig13 ...)")
-    if ranks != 1:
-        raise SceneError(f"{what}: on {ranks} processes; allowed: one process in this version (the checkpoint "
-                         "holds the whole state by storage row)")
-    if p.get("checkpoint_every") and not (p.get("checkpoint") or p.get("output")):
-        raise SceneError(f"-checkpoint_every {p['checkpoint_every']}: give -output FILE.h5 (the checkpoint goes "
-                         "to STEM.ckpt.h5) or -checkpoint FILE.h5")
-
-
-def layout_fingerprint(pb) -> dict:
-    """The layout's sizes and a SHA-256 of its positions and roles."""
-    lay = pb.layout
-    h = hashlib.sha256()
-    for a in (lay.xp, lay.particle_role, lay.nodes, lay.node_role, lay.element_region, lay.qtilde):
-        h.update(np.ascontiguousarray(np.asarray(a, dtype=float)).tobytes())
-    return {"n": int(pb.n), "Np": int(pb.Np), "Ne": int(pb.Ne), "sha256": h.hexdigest()}
-
-
-def stored_options(prefix: str, exclude=()) -> dict:
-    """The PETSc options of the database under ``prefix`` (without it), scene parameters and
-    ``exclude`` (the solvers' own defaults, inserted again by the restart's) aside."""
-    out = {}
-    for k, v in PETSc.Options().getAll().items():
-        if not k.startswith(prefix) or k in exclude:
-            continue
-        name = k[len(prefix):]
-        if name in PARAMS or name in _NOT_STORED:
-            continue
-        out[name] = "" if v is None else str(v)
-    return out
-
-
-def restart_parameters(path, scene=None, scene_file=None, overrides=None, where="option"):
-    """(params, state, arrays) of a restart from checkpoint ``path``: the checkpoint's parameters
-    with ``overrides`` of `RESTART_FREE`; any other override (and a scene or scene file) must
-    equal the checkpoint's, else one `SceneError` line."""
-    _, state, arrays = read_checkpoint(path)
-    p = _from_json(state["parameters"])
-    head = f"-restart {os.fspath(path)!r}"
-    if scene and scene != p.get("scene"):
-        raise SceneError(f"{head}: the checkpoint is of scene {p.get('scene')!r}, not {scene!r}; a restart continues "
-                         "its own scene (leave -scene out)")
-    if scene_file and os.path.abspath(scene_file) != os.path.abspath(p.get("scene_file", "")):
-        raise SceneError(f"{head}: the checkpoint is of scene file {p.get('scene_file')!r}, not {scene_file!r}")
-    for key, raw in (overrides or {}).items():
-        if key not in PARAMS:
-            raise SceneError(f"{where}: unknown parameter {key!r}")
-        value = PARAMS[key].convert(raw, where)
-        if key in RESTART_FREE:
-            p[key] = value
-        elif key not in p or value != p[key]:
-            raise SceneError(f"{head}: {key} = {value!r} differs from the checkpoint's {key} = {p.get(key)!r}: a restart "
-                             "continues the same scene (layout, materials, loads and driving cannot change; allowed "
-                             "to change: " + ", ".join(k for k in RESTART_FREE if k != "restart")
-                             + ", -ts_max_time and the solver options)")
-    p["restart"] = os.fspath(path)
-    out = p.get("output", "")
-    if out and os.path.abspath(out) == os.path.abspath(path):
-        raise SceneError(f"output = {out!r} is the -restart input; allowed: another results name")
-    return p, state, arrays
-
+__all__ = ["Checkpointer", "AccelerationRestore", "capture", "check_layout", "continue_ts", "deferred_signals",
+           "restore_base", "restore_state", "resumed"]
 
 class Checkpointer:
     """Writes the checkpoints of a `dynamic.integrator.TimeIntegrator` ``run``: every ``every``
@@ -222,7 +123,7 @@ def capture(run, ts, k: int, t: float) -> tuple[dict, dict]:
         arrays["frames_" + f] = np.array([getattr(fr, f) for fr in frames])
     arrays["book_work"], arrays["book_dissipated"] = rec.book.work.copy(), rec.book.dissipated.copy()
     state = {
-        "parameters": _jsonable({k2: v for k2, v in run.p.items() if k2 != "petsc_options"}),
+        "parameters": jsonable({k2: v for k2, v in run.p.items() if k2 != "petsc_options"}),
         "options": stored_options(run.prefix, run.solver.inserted_options), "prefix": run.prefix, "layout": layout_fingerprint(run.pb),
         "time": float(t), "step": int(k), "dt": float(ts.getTimeStep()), "dt0": float(run._dt0),
         "kind": run.kind, "iterations": int(rec.iterations_so_far()), "every": int(rec.every),
@@ -230,7 +131,7 @@ def capture(run, ts, k: int, t: float) -> tuple[dict, dict]:
         "last_extra": last_extra, "steps_taken": int(res.steps_taken),
         "dt_stable": res.dt_stable, "omega_max": None if run.explicit is None else run.explicit.omega_max,
         "omega_excited": float(getattr(run, "omega_excited", 0.0) or 0.0),
-        "speeds": _jsonable(res.speeds), "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "speeds": jsonable(res.speeds), "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     return state, arrays
 
@@ -275,9 +176,6 @@ class AccelerationRestore:
             keep_step_history(ts)
             self.done = True
 
-
-def default_path(p: dict) -> str:
-    return p.get("checkpoint") or checkpoint_name(p["output"])
 
 
 # ------------------------------------------------------------------ the restart's side

@@ -29,11 +29,15 @@ from importlib.metadata import version
 
 import h5py
 import numpy as np
+from petsc4py import PETSc
 
 from mpdem_petsc.errors import OutputError, SceneError
 from mpdem_petsc.io.atomic import write_atomically
+from mpdem_petsc.scene.schema import PARAMS
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "checkpoint_name", "read_checkpoint", "write_checkpoint", "checksum"]
+__all__ = ["FORMAT", "FORMAT_VERSION", "RESTART_FREE", "STATIC_FREE", "checkpoint_name", "read_checkpoint",
+           "write_checkpoint", "checksum", "check_checkpointing", "default_path", "jsonable", "layout_fingerprint",
+           "restart_parameters", "stored_options"]
 
 FORMAT = "mpdem_petsc checkpoint"
 FORMAT_VERSION = 1
@@ -65,8 +69,6 @@ def checksum(state_json: str, arrays: dict) -> str:
 def write_checkpoint(path, kind: str, scene: str, state: dict, arrays: dict, ranks: int = 1) -> int:
     """Write the checkpoint (module docstring) to ``path`` atomically; returns its size in bytes.
     ``state``: JSON-able dict; ``arrays``: name → numpy array.  Raises `OutputError`."""
-    from petsc4py import PETSc
-
     text = json.dumps(state, sort_keys=True)
     arrays = {k: np.asarray(v) for k, v in arrays.items()}
     buf = io.BytesIO()
@@ -86,7 +88,7 @@ def write_checkpoint(path, kind: str, scene: str, state: dict, arrays: dict, ran
     return len(image)
 
 
-def read_checkpoint(path, kind: str = "dynamic") -> tuple[dict, dict, dict]:
+def read_checkpoint(path, kind: str | None = "dynamic") -> tuple[dict, dict, dict]:
     """(attrs, state, arrays) of the checkpoint ``path`` (module docstring), every refusal one
     `SceneError` line naming the file."""
     where = f"-restart {os.fspath(path)!r}"
@@ -113,6 +115,111 @@ def read_checkpoint(path, kind: str = "dynamic") -> tuple[dict, dict, dict]:
     if checksum(text, arrays) != attrs.get("checksum"):
         raise SceneError(f"{where}: its contents do not match its checksum (the file was changed or damaged "
                          "after it was written)")
-    if attrs.get("kind") != kind:
+    if kind is not None and attrs.get("kind") != kind:
         raise SceneError(f"{where}: a checkpoint of a {attrs.get('kind')} run; allowed: one of a {kind} run")
     return attrs, json.loads(text), arrays
+
+
+#: scene parameters a restart may give other values than its checkpoint's
+RESTART_FREE = ("output", "quiet", "checkpoint_every", "checkpoint", "restart", "output_every",
+                "allow_large_deformation")
+#: a static run's restart may also continue with further load stages: another Fy, M, load_steps
+STATIC_FREE = ("Fy", "M", "load_steps")
+#: options of the database that are not PETSc options of the run (the driver's own)
+_NOT_STORED = ("options_left", "xdmf", "print_scene", "scene", "scene_file", "help")
+
+
+def jsonable(v):
+    if isinstance(v, dict):
+        return {str(k): jsonable(x) for k, x in v.items()}
+    if isinstance(v, (tuple, list)):
+        return [jsonable(x) for x in v]
+    if isinstance(v, np.generic):
+        return v.item()
+    return v
+
+
+def _from_json(p: dict) -> dict:
+    """Parameters read back: lists of the triple and list kinds as tuples again."""
+    out = dict(p)
+    for k, v in p.items():
+        if k in PARAMS and PARAMS[k].kind in ("triple", "intlist") and isinstance(v, list):
+            out[k] = tuple(v)
+    return out
+
+
+def check_checkpointing(p: dict, ranks: int, runs: int) -> None:
+    """Refuse (SceneError) -checkpoint_every / -restart where this version cannot continue a run."""
+    what = "-restart" if p.get("restart") else "-checkpoint_every"
+    if not (p.get("checkpoint_every") or p.get("restart")):
+        return
+    if p.get("model") == "wave" or runs != 1:
+        raise SceneError(f"{what}: scene {p.get('scene')!r} has {runs} run(s) or is the wave study; allowed: a "
+                         "scene of one run (string, full, partial, beam, window, fig9, fig13 ...)")
+    if ranks != 1:
+        raise SceneError(f"{what}: on {ranks} processes; allowed: one process in this version (the checkpoint "
+                         "holds the whole state by storage row)")
+    if p.get("checkpoint_every") and not (p.get("checkpoint") or p.get("output")):
+        raise SceneError(f"-checkpoint_every {p['checkpoint_every']}: give -output FILE.h5 (the checkpoint goes "
+                         "to STEM.ckpt.h5) or -checkpoint FILE.h5")
+
+
+def layout_fingerprint(pb) -> dict:
+    """The layout's sizes and a SHA-256 of its positions and roles."""
+    lay = pb.layout
+    h = hashlib.sha256()
+    for a in (lay.xp, lay.particle_role, lay.nodes, lay.node_role, lay.element_region, lay.qtilde):
+        h.update(np.ascontiguousarray(np.asarray(a, dtype=float)).tobytes())
+    return {"n": int(pb.n), "Np": int(pb.Np), "Ne": int(pb.Ne), "sha256": h.hexdigest()}
+
+
+def stored_options(prefix: str, exclude=()) -> dict:
+    """The PETSc options of the database under ``prefix`` (without it), scene parameters and
+    ``exclude`` (the solvers' own defaults, inserted again by the restart's) aside."""
+    out = {}
+    for k, v in PETSc.Options().getAll().items():
+        if not k.startswith(prefix) or k in exclude:
+            continue
+        name = k[len(prefix):]
+        if name in PARAMS or name in _NOT_STORED:
+            continue
+        out[name] = "" if v is None else str(v)
+    return out
+
+
+def restart_parameters(path, scene=None, scene_file=None, overrides=None, where="option"):
+    """(params, state, arrays) of a restart from checkpoint ``path``: the checkpoint's parameters
+    with ``overrides`` of `RESTART_FREE`; any other override (and a scene or scene file) must
+    equal the checkpoint's, else one `SceneError` line."""
+    attrs, state, arrays = read_checkpoint(path, kind=None)
+    p = _from_json(state["parameters"])
+    head = f"-restart {os.fspath(path)!r}"
+    if scene and scene != p.get("scene"):
+        raise SceneError(f"{head}: the checkpoint is of scene {p.get('scene')!r}, not {scene!r}; a restart continues "
+                         "its own scene (leave -scene out)")
+    if scene_file and os.path.abspath(scene_file) != os.path.abspath(p.get("scene_file", "")):
+        raise SceneError(f"{head}: the checkpoint is of scene file {p.get('scene_file')!r}, not {scene_file!r}")
+    free = RESTART_FREE + (STATIC_FREE if attrs.get("kind") == "static" else ())
+    for key, raw in (overrides or {}).items():
+        if key not in PARAMS:
+            raise SceneError(f"{where}: unknown parameter {key!r}")
+        value = PARAMS[key].convert(raw, where)
+        if key in free:
+            p[key] = value
+        elif key not in p or value != p[key]:
+            what = ("materials, layout and the axial load" if attrs.get("kind") == "static"
+                    else "layout, materials, loads and driving")
+            raise SceneError(f"{head}: {key} = {value!r} differs from the checkpoint's {key} = {p.get(key)!r}: a restart "
+                             f"continues the same scene ({what} cannot change; allowed to change: "
+                             + ", ".join(k for k in free if k != "restart")
+                             + (", -ts_max_time" if attrs.get("kind") == "dynamic" else "") + " and the solver options)")
+    p["restart"] = os.fspath(path)
+    out = p.get("output", "")
+    if out and os.path.abspath(out) == os.path.abspath(path):
+        raise SceneError(f"output = {out!r} is the -restart input; allowed: another results name")
+    return p, state, arrays
+
+
+def default_path(p: dict) -> str:
+    """The checkpoint file of a run: ``checkpoint``, else STEM.ckpt.EXT of ``output``."""
+    return p.get("checkpoint") or checkpoint_name(p["output"])

@@ -278,25 +278,29 @@ class LoadStepper:
         self._follow(new, result, on_step, first=sol, note=note)
 
     # ------------------------------------------------------------------ the path
-    def run(self, path, result: SolveResult | None = None, on_step=None) -> SolveResult:
+    def run(self, path, result: SolveResult | None = None, on_step=None, resume=None) -> SolveResult:
         """Follow the load path; cut a failed step in halves up to ``max_cuts`` times.  A path
-        whose first load lies below the admissible axial loads starts at the smallest one."""
+        whose first load lies below the admissible axial loads starts at the smallest one.
+        ``resume``: the last accepted load of a checkpoint's steps (already in ``result``, its
+        state the problem's base, `static.checkpoint`): the path goes on from there."""
         pb = self.problem
         result = result or SolveResult()
         path = [np.asarray(t, dtype=float) for t in path]
-        if pb.Nc and not pb.coupled and not self.allow_large_deformation:
+        if pb.Nc and not pb.coupled and not self.allow_large_deformation and path:
             check_string_before_solving(pb, max(float(t[0]) for t in path))
         try:
-            self._follow(path, result, on_step)
+            self._follow(path, result, on_step, resume=resume)
         except InadmissibleStart as exc:
             self._restart_admissible(path, exc, result, on_step)
         result.complete = True
         return result
 
-    def _follow(self, path, result, on_step, first: AxialSolution | None = None, note: str = ""):
-        if first is None:
+    def _follow(self, path, result, on_step, first: AxialSolution | None = None, note: str = "", resume=None):
+        if first is None and resume is None and path:
             self.initial_guess(path[0])
         walk = _Walk(first=first, note=note, exact=first, jacobians=self.solver.n_jacobian)
+        if resume is not None:
+            walk.step_no, walk.prev_load = len(result.steps), np.array(resume, dtype=float)
         for target in path:
             seg = _Segment(walk.prev_load.copy(), target)
             while seg.frac_done < 1.0:

@@ -329,12 +329,13 @@ class Solver:
             hist = np.append(hist, self.F.norm())
         return self.X.getArray(readonly=True).copy(), reason, its, hist, float(hist[-1]), dt
 
-    def solve(self, path, result: SolveResult | None = None, on_step=None) -> SolveResult:
-        """Follow the load path (`LoadStepper.run`), configured first if not yet."""
+    def solve(self, path, result: SolveResult | None = None, on_step=None, resume=None) -> SolveResult:
+        """Follow the load path (`LoadStepper.run`; ``resume``: a restart's last load), configured
+        first if not yet."""
         if not self._configured:
             self.configure(max(float(np.linalg.norm(path[-1])), 1e-300))
         self.options.inherit()  # the late-read options of the run (viewers) after a release
-        return self.stepper.run(path, result, on_step)
+        return self.stepper.run(path, result, on_step, resume=resume)
 
     def release_options(self) -> None:
         """The run's copies of the unprefixed options leave the database (their use kept)."""

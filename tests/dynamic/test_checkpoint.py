@@ -235,8 +235,8 @@ def test_cli_refusals_are_one_line_exit_2(checkpoint, tmp_path):
 
 
 def test_checkpoints_are_refused_where_not_supported(tmp_path):
-    with pytest.raises(SceneError, match="dynamic runs"):
-        Simulation(resolve("fig9", dict(checkpoint_every=2, output=str(tmp_path / "s.h5")), where="argument"))
+    with pytest.raises(SceneError, match="has 2 run"):
+        Simulation(resolve("fig8", dict(checkpoint_every=2, output=str(tmp_path / "s.h5")), where="argument"))
     with pytest.raises(SceneError, match="give -output FILE.h5"):
         Simulation(resolve("string", dict(dynamics=True, checkpoint_every=2), where="argument"))
 

@@ -1,0 +1,94 @@
+"""Checkpoints of a static run and its restart with further load stages (issue 23; DY-32's static
+counterpart, decision IO-13).
+
+A static checkpoint (`io.checkpoint`, kind "static") holds, after every ``-checkpoint_every k``
+accepted load steps and at the end of the path: the resolved parameters and PETSc options, the
+layout's fingerprint, the base state of `system.precision` (`IncrementalState.snapshot`: the
+accepted state is the base, its increment zero) and the record of every accepted step (load,
+state rows, iterations, reason, residual, Newton history, seconds, Jacobians, note).  A restart
+restores the base and the steps and follows the rest of its load path from the last accepted
+load (`remaining_path`): the same path's remaining targets, or, with another ``Fy`` / ``M`` /
+``load_steps``, the new path's targets beyond the stored load (its transverse load must be on
+the new one's line).  A run to Fy = 5 kN restarted to 10 kN ends at the direct run's answer to
+the solver's tolerance (tests/static/test_static_checkpoint.py).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from mpdem_petsc.errors import SceneError
+from mpdem_petsc.io.checkpoint import jsonable, layout_fingerprint, stored_options, write_checkpoint
+from mpdem_petsc.solvers.loadpath import StepRecord
+
+__all__ = ["StaticCheckpointer", "remaining_path", "restored_steps"]
+
+
+class StaticCheckpointer:
+    """Writes a static run's checkpoints (module docstring) from its accepted steps."""
+
+    def __init__(self, solver, p: dict, path: str, every: int):
+        self.solver, self.p, self.path, self.every = solver, p, path, int(every)
+        self.written_at = None
+
+    def after_step(self, result, final: bool = False) -> None:
+        k = len(result.steps)
+        if k and self.written_at != k and (final or (self.every and k % self.every == 0)):
+            self.write(result)
+
+    def write(self, result) -> int:
+        pb = self.solver.problem
+        steps = result.steps
+        arrays = dict(zip(("base_rows", "base_kin", "L_hi", "L_lo"), (np.asarray(a) for a in pb.state.snapshot())))
+        arrays["steps_load"] = np.array([s.load for s in steps], dtype=float).reshape(-1, 3)
+        arrays["steps_rows"] = np.array([s.rows for s in steps], dtype=float).reshape(len(steps), -1)
+        for name in ("iterations", "reason", "jacobians"):
+            arrays["steps_" + name] = np.array([getattr(s, name) for s in steps], dtype=np.int64)
+        arrays["steps_residual"] = np.array([s.residual for s in steps], dtype=float)
+        arrays["steps_seconds"] = np.array([s.seconds for s in steps], dtype=float)
+        hist = [np.asarray(s.history, dtype=float).ravel() for s in steps]
+        arrays["steps_history"] = np.concatenate(hist) if hist else np.zeros(0)
+        arrays["steps_history_len"] = np.array([h.size for h in hist], dtype=np.int64)
+        state = {"parameters": jsonable({k: v for k, v in self.p.items() if k != "petsc_options"}),
+                 "options": stored_options(self.solver.prefix, self.solver.inserted_options),
+                 "layout": layout_fingerprint(pb), "notes": [s.note for s in steps],
+                 "fx_min": result.fx_min}
+        self.written_at = len(steps)
+        return write_checkpoint(self.path, "static", self.p.get("scene", ""), state, arrays)
+
+
+def restored_steps(pb, state, arrays) -> list:
+    """The checkpoint's base into ``pb`` and its accepted steps as `StepRecord`s."""
+    if layout_fingerprint(pb) != state["layout"]:
+        raise SceneError(f"-restart {state.get('path', '')!r}: the layout built from its scene is not the checkpoint's")
+    pb.state.restore(tuple(arrays[k] for k in ("base_rows", "base_kin", "L_hi", "L_lo")))
+    ends = np.cumsum(arrays["steps_history_len"])
+    out = []
+    for i in range(arrays["steps_load"].shape[0]):
+        h = arrays["steps_history"][ends[i] - arrays["steps_history_len"][i] : ends[i]]
+        out.append(StepRecord(arrays["steps_load"][i].copy(), arrays["steps_rows"][i].copy(),
+                              int(arrays["steps_iterations"][i]), int(arrays["steps_reason"][i]),
+                              float(arrays["steps_residual"][i]), h.copy(), float(arrays["steps_seconds"][i]),
+                              note=state["notes"][i], jacobians=int(arrays["steps_jacobians"][i]),
+                              whole=pb.state.owned.whole))
+    return out
+
+
+def remaining_path(path, last, where: str = "-restart") -> list:
+    """The targets of load path ``path`` (axial stage, then transverse: `solvers.loadpath.load_path`)
+    beyond the last accepted load ``last`` (module docstring); refuses a stored load off the path."""
+    path = [np.asarray(t, dtype=float) for t in path]
+    last = np.asarray(last, dtype=float)
+    Fx = path[-1][0]
+    if not last[1] and not last[2] and last[0] < Fx * (1 - 1e-12):  # still in the axial stage
+        return [t for t in path if (t[1] or t[2]) or t[0] > last[0] * (1 + 1e-12)]
+    if abs(last[0] - Fx) > 1e-12 * abs(Fx):
+        raise SceneError(f"{where}: the checkpoint's axial load Fx = {last[0]:g} N is not this path's Fx = {Fx:g} N")
+    d = path[-1][1:]
+    dd = float(d @ d)
+    lam = float(last[1:] @ d) / dd if dd else 0.0
+    if np.max(np.abs(last[1:] - lam * d)) > 1e-12 * max(np.max(np.abs(last[1:])), 1e-300):
+        raise SceneError(f"{where}: the checkpoint's transverse load (Fy, M) = ({last[1]:g}, {last[2]:g}) is not on "
+                         f"the line of the new (Fy, M) = ({d[0]:g}, {d[1]:g}); allowed: a Fy and M in the same ratio")
+    return [t for t in path if (t[1] or t[2]) and float(t[1:] @ d) / dd > lam * (1 + 1e-12)]
+
