@@ -6,7 +6,7 @@ uninterrupted one bit for bit (decision DY-31):
     the scene     the resolved parameters (JSON, exact floats) and the PETSc options in effect
                   (without the run's prefix); the layout's fingerprint (sizes and a SHA-256 of
                   its positions and roles), checked against the layout the restart builds
-    the state     the TS's U and V (storage order) and, for TSALPHA2, the acceleration it
+    the state     the TS's U and V (this rank's storage rows) and, for TSALPHA2, the acceleration it
                   carries to the next step (its A1: `la.petsc.alpha2_acceleration`); the
                   restart sets it back and clears the TS's restart flag, so the next step
                   is the uninterrupted run's next step, not TSALPHA2's backward-Euler start
@@ -79,7 +79,9 @@ class Checkpointer:
     def write(self, ts, k: int, t: float) -> None:
         t0 = time.perf_counter()
         state, arrays = capture(self.run, ts, k, t)
-        self.sizes.append(write_checkpoint(self.path, "dynamic", self.run.p.get("scene", ""), state, arrays))
+        pb = self.run.pb
+        self.sizes.append(write_checkpoint(self.path, "dynamic", self.run.p.get("scene", ""), state, arrays,
+                                           comm=pb.comm.tompi4py() if pb.mpisize > 1 else None))
         self.seconds.append(time.perf_counter() - t0)
         self.steps.append(k)
         self.written_at = k

@@ -11,7 +11,12 @@ STEM.EXT`` (or ``-checkpoint FILE``; decision IO-12):
               `system.precision` (base + increment), the stored frames so far, the energy
               accumulators
 
-The file is built in memory (h5py on a BytesIO, as the results) and put in place by the one
+On R > 1 ranks each rank writes its arrays to its own piece ``STEM.ckpt.TAG.rK.EXT`` (TAG new
+for every write) and rank 0 then the master ``STEM.ckpt.EXT``, which names the pieces and their
+checksums (no arrays); the earlier pieces go once the new master is in place (IO-9's order).
+A restart must run on the same number of ranks: each reads the master and its own piece.
+
+Each file is built in memory (h5py on a BytesIO, as the results) and put in place by the one
 atomic writer (`io.atomic`: temporary file, fsync, os.replace): a failed write leaves the earlier
 checkpoint as it was and raises `OutputError`.  `read_checkpoint` refuses, in one line naming the
 file (`SceneError`, exit 2), what is not a checkpoint of this version with intact contents: a
@@ -33,6 +38,7 @@ from petsc4py import PETSc
 
 from mpdem_petsc.errors import OutputError, SceneError
 from mpdem_petsc.io.atomic import write_atomically
+from mpdem_petsc.io.pieces import piece_name, remove_stale
 from mpdem_petsc.scene.schema import PARAMS
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "RESTART_FREE", "STATIC_FREE", "checkpoint_name", "read_checkpoint",
@@ -66,39 +72,89 @@ def checksum(state_json: str, arrays: dict) -> str:
     return h.hexdigest()
 
 
-def write_checkpoint(path, kind: str, scene: str, state: dict, arrays: dict, ranks: int = 1) -> int:
-    """Write the checkpoint (module docstring) to ``path`` atomically; returns its size in bytes.
-    ``state``: JSON-able dict; ``arrays``: name → numpy array.  Raises `OutputError`."""
-    text = json.dumps(state, sort_keys=True)
-    arrays = {k: np.asarray(v) for k, v in arrays.items()}
+def _image(attrs: dict, arrays: dict) -> memoryview:
     buf = io.BytesIO()
     with h5py.File(buf, "w", libver="latest") as h:
-        h.attrs.update(format=FORMAT, format_version=FORMAT_VERSION, version=_package_version(),
-                       petsc_version="%d.%d.%d" % PETSc.Sys.getVersion(), kind=kind, ranks=int(ranks),
-                       scene=scene, state=text, checksum=checksum(text, arrays))
+        h.attrs.update(attrs)
         g = h.create_group("data")
         for name, a in arrays.items():
             g.create_dataset(name, data=a)
-    image = buf.getbuffer()
+    return buf.getbuffer()
+
+
+def _put(path, image) -> None:
     try:
         write_atomically(path, image)
     except OSError as exc:
         raise OutputError(f"checkpoint {os.fspath(path)!r} could not be written ({exc.strerror or exc}); "
                           "the earlier checkpoint, if any, is untouched") from None
-    return len(image)
 
 
-def read_checkpoint(path, kind: str | None = "dynamic") -> tuple[dict, dict, dict]:
-    """(attrs, state, arrays) of the checkpoint ``path`` (module docstring), every refusal one
-    `SceneError` line naming the file."""
-    where = f"-restart {os.fspath(path)!r}"
+def write_checkpoint(path, kind: str, scene: str, state: dict, arrays: dict, comm=None) -> int:
+    """Write the checkpoint (module docstring) to ``path`` atomically; returns its size in bytes
+    (on several ranks all the files').  ``state``: JSON-able dict; ``arrays``: name → numpy
+    array (a rank's own on several ranks).  Collective over ``comm`` (mpi4py; None: one
+    process).  Raises `OutputError` (on every rank)."""
+    text = json.dumps(state, sort_keys=True)
+    arrays = {k: np.asarray(v) for k, v in arrays.items()}
+    ranks = comm.Get_size() if comm is not None else 1
+    head = dict(format=FORMAT, format_version=FORMAT_VERSION, version=_package_version(),
+                petsc_version="%d.%d.%d" % PETSc.Sys.getVersion(), kind=kind, ranks=int(ranks), scene=scene)
+    if ranks == 1:
+        image = _image(dict(head, state=text, checksum=checksum(text, arrays)), arrays)
+        _put(path, image)
+        remove_stale(path)  # (the pieces of an earlier checkpoint of this name on several ranks)
+        return len(image)
+    return _write_pieces(path, head, text, arrays, comm)
+
+
+def _write_pieces(path, head, text, arrays, comm) -> int:
+    """Several ranks: each rank's piece STEM.TAG.rK.EXT under a new TAG, then rank 0's master
+    naming the pieces and their checksums (replaced atomically: until then the earlier master and
+    its pieces stand), then the earlier pieces removed (as the results' pieces, IO-9)."""
+    rank = comm.Get_rank()
+    tag = comm.bcast(os.urandom(4).hex() if rank == 0 else None)
+    folder = os.path.dirname(os.path.abspath(path))
+    piece = os.path.join(folder, piece_name(path, tag, rank))
+    sums = checksum(text, arrays)
+    err, size = None, 0
+    try:
+        image = _image(dict(head, format=FORMAT + " piece", rank=rank, tag=tag, state=text, checksum=sums), arrays)
+        size = len(image)
+        _put(piece, image)
+    except OutputError as exc:
+        err = str(exc)
+    errs = [e for e in comm.allgather(err) if e]
+    names, all_sums = comm.gather(os.path.basename(piece), root=0), comm.gather(sums, root=0)
+    if not errs and rank == 0:
+        master = dict(head, tag=tag, pieces=json.dumps(names), piece_checksums=json.dumps(all_sums), state=text)
+        master["checksum"] = checksum(text + master["pieces"] + master["piece_checksums"], {})
+        try:
+            image = _image(master, {})
+            size += len(image)
+            _put(path, image)
+        except OutputError as exc:
+            err = str(exc)
+    errs = errs or [e for e in [comm.bcast(err if rank == 0 else None)] if e]
+    if errs:
+        if os.path.isfile(piece):
+            os.unlink(piece)
+        raise OutputError(errs[0])
+    comm.Barrier()
+    if rank == 0:
+        remove_stale(path, keep=tag)
+    return int(comm.allreduce(size))
+
+
+def _read(path, where, fmt=FORMAT):
+    """(attrs, arrays) of one checkpoint file, refused in one line when it is not one."""
     if not os.path.isfile(path):
         raise SceneError(f"{where}: no such file; allowed: a checkpoint written by -checkpoint_every "
                          "(STEM.ckpt.h5 beside the results)")
     try:
         with h5py.File(path, "r") as h:
             attrs = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in h.attrs.items()}
-            if attrs.get("format") != FORMAT:
+            if attrs.get("format") != fmt:
                 raise SceneError(f"{where}: not a checkpoint of mpdem_petsc (an HDF5 file without its format "
                                  "attribute); allowed: a file written by -checkpoint_every")
             arrays = {k: ds[()] for k, ds in h["data"].items()} if "data" in h else {}
@@ -111,7 +167,48 @@ def read_checkpoint(path, kind: str | None = "dynamic") -> tuple[dict, dict, dic
     if fv != FORMAT_VERSION or pv != _package_version():
         raise SceneError(f"{where}: written by mpdem_petsc {pv} (checkpoint format {fv}); this is "
                          f"{_package_version()} (format {FORMAT_VERSION}), which continues only its own checkpoints")
+    return attrs, arrays
+
+
+def read_checkpoint(path, kind: str | None = "dynamic", comm=None) -> tuple[dict, dict, dict]:
+    """(attrs, state, arrays) of the checkpoint ``path`` (module docstring; on several ranks this
+    rank's piece), every refusal one `SceneError` line naming the file, the same on every rank
+    of ``comm`` (default: PETSc's COMM_WORLD when it has several)."""
+    if comm is None and PETSc.COMM_WORLD.getSize() > 1:
+        comm = PETSc.COMM_WORLD.tompi4py()
+    out, err = None, None
+    try:
+        out = _read_rank(path, kind, comm)
+    except SceneError as exc:
+        err = str(exc)
+    if comm is not None and comm.Get_size() > 1:
+        errs = [e for e in comm.allgather(err) if e]
+        err = errs[0] if errs else None
+    if err:
+        raise SceneError(err)
+    return out
+
+
+def _read_rank(path, kind, comm):
+    where = f"-restart {os.fspath(path)!r}"
+    attrs, arrays = _read(path, where)
+    ranks, size = int(attrs.get("ranks", 1)), comm.Get_size() if comm is not None else 1
+    if ranks != size:
+        raise SceneError(f"{where}: written by a run on {ranks} process(es), restarted on {size}; allowed: the same "
+                         f"number (mpiexec -n {ranks}): the checkpoint holds each rank's own rows")
     text = str(attrs.get("state", ""))
+    if ranks > 1:
+        expect = checksum(text + str(attrs.get("pieces")) + str(attrs.get("piece_checksums")), {})
+        if expect != attrs.get("checksum"):
+            raise SceneError(f"{where}: its contents do not match its checksum (the file was changed or damaged "
+                             "after it was written)")
+        rank = comm.Get_rank()
+        name = json.loads(attrs["pieces"])[rank]
+        piece = os.path.join(os.path.dirname(os.path.abspath(path)), name)
+        pattrs, arrays = _read(piece, f"{where}: its piece {name!r} (rank {rank})", FORMAT + " piece")
+        if pattrs.get("tag") != attrs.get("tag") or pattrs.get("checksum") != json.loads(attrs["piece_checksums"])[rank]:
+            raise SceneError(f"{where}: its piece {name!r} (rank {rank}) is not the one it was written with")
+        attrs, text = dict(attrs, checksum=pattrs.get("checksum")), str(pattrs.get("state", ""))
     if checksum(text, arrays) != attrs.get("checksum"):
         raise SceneError(f"{where}: its contents do not match its checksum (the file was changed or damaged "
                          "after it was written)")
@@ -148,7 +245,7 @@ def _from_json(p: dict) -> dict:
     return out
 
 
-def check_checkpointing(p: dict, ranks: int, runs: int) -> None:
+def check_checkpointing(p: dict, runs: int) -> None:
     """Refuse (SceneError) -checkpoint_every / -restart where this version cannot continue a run."""
     what = "-restart" if p.get("restart") else "-checkpoint_every"
     if not (p.get("checkpoint_every") or p.get("restart")):
@@ -156,9 +253,6 @@ def check_checkpointing(p: dict, ranks: int, runs: int) -> None:
     if p.get("model") == "wave" or runs != 1:
         raise SceneError(f"{what}: scene {p.get('scene')!r} has {runs} run(s) or is the wave study; allowed: a "
                          "scene of one run (string, full, partial, beam, window, fig9, fig13 ...)")
-    if ranks != 1:
-        raise SceneError(f"{what}: on {ranks} processes; allowed: one process in this version (the checkpoint "
-                         "holds the whole state by storage row)")
     if p.get("checkpoint_every") and not (p.get("checkpoint") or p.get("output")):
         raise SceneError(f"-checkpoint_every {p['checkpoint_every']}: give -output FILE.h5 (the checkpoint goes "
                          "to STEM.ckpt.h5) or -checkpoint FILE.h5")

@@ -54,7 +54,8 @@ class StaticCheckpointer:
                  "layout": layout_fingerprint(pb), "notes": [s.note for s in steps],
                  "fx_min": result.fx_min}
         self.written_at = len(steps)
-        return write_checkpoint(self.path, "static", self.p.get("scene", ""), state, arrays)
+        return write_checkpoint(self.path, "static", self.p.get("scene", ""), state, arrays,
+                                comm=pb.comm.tompi4py() if pb.mpisize > 1 else None)
 
 
 def restored_steps(pb, state, arrays) -> list:

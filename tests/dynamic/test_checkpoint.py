@@ -6,6 +6,7 @@ frames, energies and iteration counts bit for bit on one process, for the implic
 explicit integrator, with damping, and with contacts that open."""
 
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -252,3 +253,41 @@ def test_a_restart_writes_its_input_only_whole(checkpoint, tmp_path):
     with h5py.File(ck) as h:
         assert json.loads(h.attrs["state"])["step"] == 9
     assert [f for f in os.listdir(tmp_path) if f.endswith(".tmp")] == []
+
+
+# ------------------------------------------------------------------ two ranks
+MPIEXEC = shutil.which("mpiexec")
+ENV2 = dict(ENV, OMPI_MCA_rmaps_base_oversubscribe="1")
+
+
+def _mpi(*args):
+    return subprocess.run([MPIEXEC, "-n", "2", sys.executable, "-m", "mpdem_petsc", *map(str, args)],
+                          capture_output=True, text=True, env=ENV2, timeout=300)
+
+
+@pytest.mark.skipif(MPIEXEC is None, reason="no mpiexec (make install provides Open MPI)")
+@pytest.mark.parametrize("ts", [[], ["-ts_type", "basicsymplectic", "-damping", "500"]], ids=["implicit",
+                                                                                              "explicit-damped"])
+def test_a_restart_on_two_ranks_continues_the_two_rank_run(ts, tmp_path):
+    """Each rank writes and reads its own piece (its rows, its window's frames) under a master
+    (`io.checkpoint`): the restarted frames equal the uninterrupted 2-rank run's to 1e-12 (they
+    agree bit for bit today); a restart on another number of ranks is refused in one line."""
+    args = ["-scene", "partial", "-particles", "101", "-dynamics", "-preload", "-Fy", "0", "-load_steps", "1",
+            "-pulse", "u", "-output_every", "3", "-quiet", *ts]
+    for extra in (["-ts_max_steps", "40", "-output", tmp_path / "w.h5"],
+                  ["-ts_max_steps", "20", "-output", tmp_path / "a.h5", "-checkpoint_every", "4"]):
+        p = _mpi(*args, *extra)
+        assert p.returncode == 0, p.stderr
+    p = _mpi("-restart", tmp_path / "a.ckpt.h5", "-ts_max_steps", "40", "-output", tmp_path / "b.h5", "-quiet")
+    assert p.returncode == 0, p.stderr
+    with h5py.File(tmp_path / "w.h5") as A, h5py.File(tmp_path / "b.h5") as B:
+        for k in ("time", "particles/q", "particles/v", "fe/d", "fe/v", "energy/kinetic", "energy/external_work",
+                  "energy/dissipated", "steps_dynamic/iterations"):
+            x, y = A[k][()], B[k][()]
+            assert x.shape == y.shape, k
+            assert np.max(np.abs(x - y), initial=0.0) <= 1e-12 * max(np.max(np.abs(x), initial=0.0), 1e-300), k
+    pieces = sorted(f for f in os.listdir(tmp_path) if f.startswith("a.ckpt."))
+    assert len(pieces) == 3  # the master and the two pieces of the last checkpoint only
+    p = _cli("-restart", tmp_path / "a.ckpt.h5", "-ts_max_steps", "40", "-output", tmp_path / "c.h5")
+    assert p.returncode == 2 and "written by a run on 2 process(es), restarted on 1" in p.stderr, p.stderr
+    assert p.stderr.count("\n") == 1

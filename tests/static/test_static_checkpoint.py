@@ -3,6 +3,12 @@ run to Fy = 5 kN restarted to Fy = 10 kN ends where the direct run to 10 kN ends
 solver's tolerance (its accepted steps have ‖R‖ ≤ 5e-11‖F_ext‖: the two states differ by the
 solver's residual over the chain's stiffness, far below 1e-8 of the displacement)."""
 
+import os
+import shutil
+import subprocess
+import sys
+
+import h5py
 import numpy as np
 import pytest
 
@@ -37,3 +43,25 @@ def test_a_static_restart_refuses_another_axial_load_or_layout(tmp_path):
     # a moment with Fy: off the stored transverse load's line
     with pytest.raises(SceneError, match="not on the line"):
         solve(restart=str(tmp_path / "a.ckpt.h5"), M=10.0)
+
+
+@pytest.mark.skipif(shutil.which("mpiexec") is None, reason="no mpiexec (make install provides Open MPI)")
+def test_a_static_restart_on_two_ranks(tmp_path):
+    """fig9 to 5 kN on 2 ranks (per-rank pieces), restarted to 10 kN on 2 ranks: the direct
+    2-rank run's final state to the solver's tolerance."""
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_rmaps_base_oversubscribe="1")
+
+    def run(*args):
+        p = subprocess.run([shutil.which("mpiexec"), "-n", "2", sys.executable, "-m", "mpdem_petsc", "-quiet",
+                            *map(str, args)], capture_output=True, text=True, env=env, timeout=300)
+        assert p.returncode == 0, p.stderr
+
+    run("-scene", "fig9", "-Fy", "10000", "-load_steps", "4", "-output", tmp_path / "d.h5")
+    run("-scene", "fig9", "-Fy", "5000", "-load_steps", "2", "-checkpoint_every", "1", "-output", tmp_path / "a.h5")
+    run("-restart", tmp_path / "a.ckpt.h5", "-Fy", "10000", "-load_steps", "4", "-output", tmp_path / "b.h5")
+    with h5py.File(tmp_path / "d.h5") as D, h5py.File(tmp_path / "b.h5") as B:
+        np.testing.assert_array_equal(D["steps/load"][-2:], B["steps/load"][-2:])
+        for k in ("particles/q", "fe/d"):
+            a, b = D[k][-1], B[k][-1]
+            assert np.max(np.abs(a - b)) <= 1e-8 * np.max(np.abs(a)), k
