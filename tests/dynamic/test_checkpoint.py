@@ -3,7 +3,7 @@
 The independent check is the uninterrupted run: a run of 2T stopped at T (by -ts_max_time /
 -ts_max_steps, by SIGTERM, by kill -9 after a checkpoint) and restarted to 2T must give its
 frames, energies and iteration counts bit for bit on one process, for the implicit and the
-explicit integrator, with damping, and with contacts that open."""
+explicit integrator, with damping, and with contacts that open; on 2 ranks to 1e-12."""
 
 import os
 import shutil
