@@ -59,7 +59,7 @@ class StaticCheckpointer:
 
 
 def restored_steps(pb, state, arrays) -> list:
-    """The checkpoint's base into ``pb`` and its accepted steps as `StepRecord`s."""
+    """The checkpoint's base into ``pb`` and its accepted steps (`StepRecord` objects)."""
     if layout_fingerprint(pb) != state["layout"]:
         raise SceneError(f"-restart {state.get('path', '')!r}: the layout built from its scene is not the checkpoint's")
     pb.state.restore(tuple(arrays[k] for k in ("base_rows", "base_kin", "L_hi", "L_lo")))
