@@ -268,7 +268,7 @@ class Simulation:
         try:
             with logged("mpdemSetup"):
                 self.runs = build_runs(params)
-                check_checkpointing(params, len(self.runs))
+                check_checkpointing(params, len(self.runs), resume is not None)
                 if params.get("dynamics"):  # the printed moment law flutters in time (`dynamic.stability`)
 
                     choose_moment_law(params, self.runs, notify)

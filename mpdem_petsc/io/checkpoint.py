@@ -39,6 +39,7 @@ from petsc4py import PETSc
 from mpdem_petsc.errors import OutputError, SceneError
 from mpdem_petsc.io.atomic import write_atomically
 from mpdem_petsc.io.pieces import piece_name, remove_stale
+from mpdem_petsc.io.results import output_names
 from mpdem_petsc.scene.schema import PARAMS
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "RESTART_FREE", "STATIC_FREE", "checkpoint_name", "read_checkpoint",
@@ -245,17 +246,28 @@ def _from_json(p: dict) -> dict:
     return out
 
 
-def check_checkpointing(p: dict, runs: int) -> None:
-    """Refuse (SceneError) -checkpoint_every / -restart where this version cannot continue a run."""
+def check_checkpointing(p: dict, runs: int, resumed: bool = False) -> None:
+    """Refuse (SceneError) -checkpoint_every / -restart where this version cannot continue a run,
+    a ``restart`` that does not come from a restart (``resumed``: a scene file's key), and a
+    checkpoint name that is one of the results' names."""
     what = "-restart" if p.get("restart") else "-checkpoint_every"
     if not (p.get("checkpoint_every") or p.get("restart")):
         return
+    if p.get("restart") and not resumed:
+        raise SceneError(f"restart = {p['restart']!r}: a restart is asked for by -restart FILE (CLI), "
+                         "Simulation.from_checkpoint or solve(restart=...), not by a scene file's key")
     if p.get("model") == "wave" or runs != 1:
         raise SceneError(f"{what}: scene {p.get('scene')!r} has {runs} run(s) or is the wave study; allowed: a "
                          "scene of one run (string, full, partial, beam, window, fig9, fig13 ...)")
     if p.get("checkpoint_every") and not (p.get("checkpoint") or p.get("output")):
         raise SceneError(f"-checkpoint_every {p['checkpoint_every']}: give -output FILE.h5 (the checkpoint goes "
                          "to STEM.ckpt.h5) or -checkpoint FILE.h5")
+    if p.get("checkpoint_every") and p.get("output"):
+        ck = os.path.abspath(default_path(p))
+        taken = {os.path.abspath(v) for v in output_names(p["output"]).values()}
+        if ck in taken:
+            raise SceneError(f"checkpoint = {default_path(p)!r} is one of the results' names of -output "
+                             f"{p['output']!r}; allowed: another name (default STEM.ckpt.h5)")
 
 
 def layout_fingerprint(pb) -> dict:

@@ -240,6 +240,13 @@ def test_checkpoints_are_refused_where_not_supported(tmp_path):
         Simulation(resolve("fig8", dict(checkpoint_every=2, output=str(tmp_path / "s.h5")), where="argument"))
     with pytest.raises(SceneError, match="give -output FILE.h5"):
         Simulation(resolve("string", dict(dynamics=True, checkpoint_every=2), where="argument"))
+    out = str(tmp_path / "r.h5")
+    for name in (out, str(tmp_path / "r.partial.h5")):
+        with pytest.raises(SceneError, match="is one of the results' names"):
+            Simulation(resolve("string", dict(dynamics=True, checkpoint_every=2, output=out, checkpoint=name),
+                               where="argument"))
+    with pytest.raises(SceneError, match="not by a scene file's key"):
+        Simulation(resolve("string", dict(dynamics=True, restart=str(tmp_path / "x.h5")), where="argument"))
 
 
 def test_a_restart_writes_its_input_only_whole(checkpoint, tmp_path):
@@ -291,3 +298,25 @@ def test_a_restart_on_two_ranks_continues_the_two_rank_run(ts, tmp_path):
     p = _cli("-restart", tmp_path / "a.ckpt.h5", "-ts_max_steps", "40", "-output", tmp_path / "c.h5")
     assert p.returncode == 2 and "written by a run on 2 process(es), restarted on 1" in p.stderr, p.stderr
     assert p.stderr.count("\n") == 1
+
+
+def test_a_checkpoint_that_meets_a_full_disk_leaves_the_earlier_one(tmp_path, tiny_tmpfs):
+    """The checkpoint on a 1 MB tmpfs outgrows it as frames are stored (every step): the run ends
+    with exit 4 and one line, no temporary file is left, and the last checkpoint that fitted is
+    whole (it restarts)."""
+    ck = tiny_tmpfs / "r.ckpt.h5"
+    p = _cli("-scene", "string", "-particles", "201", "-dynamics", "-preload", "-Fy", "0", "-load_steps", "1",
+             "-pulse", "u", "-ts_max_steps", "200", "-output_every", "1", "-checkpoint_every", "5",
+             "-checkpoint", ck, "-output", tmp_path / "r.h5", "-quiet")
+    assert p.returncode == 4, p.stderr
+    assert p.stderr.startswith("mpdem_petsc: error: checkpoint ") and "No space left on device" in p.stderr
+    assert p.stderr.count("\n") == 1
+    assert sorted(os.listdir(tiny_tmpfs)) == ["r.ckpt.h5"]
+    import json
+
+    with h5py.File(ck) as h:
+        step = json.loads(h.attrs["state"])["step"]
+    assert 0 < step < 200 and step % 5 == 0
+    res = Simulation.from_checkpoint(ck, petsc={"ts_max_steps": step + 1}, checkpoint_every=0,
+                                     output=str(tmp_path / "b.h5"))
+    assert _solve(res).steps_taken == step + 1
