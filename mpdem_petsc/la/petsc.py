@@ -18,7 +18,7 @@ import numpy as np
 import petsc4py
 from petsc4py import PETSc
 
-__all__ = ["alpha2_params", "alpha2_acceleration", "keep_step_history", "library", "logged", "petsc_message", "seqaij_arrays", "vec_to_all",
+__all__ = ["ALPHA2_LAYOUT_VERIFIED", "alpha2_params", "alpha2_acceleration", "alpha2_layout_refusal", "keep_step_history", "library", "logged", "petsc_message", "seqaij_arrays", "vec_to_all",
            "set_function_domain_error", "set_lag_jacobian", "set_velocity_verlet", "update_mpiaij"]
 
 _LIBRARY: list = []  # [CDLL or None] once opened
@@ -106,12 +106,34 @@ def alpha2_params(ts: PETSc.TS) -> tuple[float, float, float, float]:
 # (stage_time, shift_V, shift_A, scale_F), the Vecs X0 Xa X1 V0 Va V1 A0 Aa A1 vec_dot, then the
 # reals Alpha_m Alpha_f Gamma Beta.  The step starts with A0 = A1 (the last step's acceleration).
 _ALPHA_A1, _ALPHA_PARAMS = 4 * 8 + 8 * 8, 4 * 8 + 10 * 8
+#: the PETSc versions whose struct _p_TS and TS_Alpha were read against these offsets (the
+#: headers and alpha2.c of 3.26.1, the version pyproject.toml pins); any other is refused
+#: before a byte is read, whatever the checks below would say
+ALPHA2_LAYOUT_VERIFIED = ((3, 26, 1),)
+
+
+def alpha2_layout_refusal() -> str | None:
+    """Why TSALPHA2's private state cannot be read here (another PETSc version than
+    `ALPHA2_LAYOUT_VERIFIED`, a PetscReal that is not a double, a complex PetscScalar, no
+    library), or None."""
+    ver = tuple(PETSc.Sys.getVersion())
+    if ver not in ALPHA2_LAYOUT_VERIFIED:
+        return ("PETSc %s: TSALPHA2's private state is read at offsets verified for PETSc %s only"
+                % (".".join(map(str, ver)), ", ".join(".".join(map(str, v)) for v in ALPHA2_LAYOUT_VERIFIED)))
+    if np.dtype(PETSc.RealType) != np.float64 or np.dtype(PETSc.ScalarType) != np.float64:
+        return "a PETSc whose PetscReal/PetscScalar is not a real double: TSALPHA2's private state is not read"
+    if library() is None:
+        return "the PETSc library cannot be opened from here (ctypes): TSALPHA2's private state is not read"
+    return None
 
 
 def _ts_data_offset(ts: PETSc.TS) -> int:
     """The offset of ``data`` (the type's private struct) in struct _p_TS (petsc/private/tsimpl.h):
     found from ``snes``, the first field equal to the TS's SNES handle, followed by usessnes
     (PetscBool: a C bool, one byte), eight PetscInt counters and setupcalled (PetscBool)."""
+    why = alpha2_layout_refusal()
+    if why is not None:
+        raise RuntimeError(why)
     snes = ts.getSNES().handle
     words = (ctypes.c_uint64 * 1024).from_address(ts.handle)
     at = next((i for i in range(1024) if words[i] == snes), None)
@@ -125,6 +147,8 @@ def _ts_data_offset(ts: PETSc.TS) -> int:
 def _alpha2_data(ts: PETSc.TS) -> tuple[int, int]:
     """(address of the TS_Alpha struct, offset of ``data`` in _p_TS), checked: the struct's four
     parameters must be those TSAlpha2GetParams returns, else RuntimeError (another layout)."""
+    if ts.getType() != "alpha2":
+        raise RuntimeError(f"the TS is {ts.getType()}, not alpha2")
     off = _ts_data_offset(ts)
     data = ctypes.c_void_p.from_address(ts.handle + off).value
     if not data:
@@ -137,14 +161,16 @@ def _alpha2_data(ts: PETSc.TS) -> tuple[int, int]:
 
 def _vec_copy(src: int, dst: int) -> None:
     fn = _function("VecCopy", [ctypes.c_void_p, ctypes.c_void_p])
-    if fn(ctypes.c_void_p(src), ctypes.c_void_p(dst)) != 0:
+    if fn is None or fn(ctypes.c_void_p(src), ctypes.c_void_p(dst)) != 0:
         raise RuntimeError("VecCopy failed")
 
 
 def alpha2_acceleration(ts: PETSc.TS, vec: PETSc.Vec, restore: bool = False) -> None:
     """The acceleration a TSALPHA2 carries from one step to the next (its A1, which the next
     step takes as A0; not reachable through petsc4py): copied into ``vec``, or with ``restore``
-    from ``vec`` into the TS (after TSSetUp: the checkpoint's restart, `keep_step_history`)."""
+    from ``vec`` into the TS (after TSSetUp: the checkpoint's restart, `keep_step_history`).
+    RuntimeError, before any byte is read or written, on a PETSc other than
+    `ALPHA2_LAYOUT_VERIFIED` or a struct whose parameters are not TSAlpha2GetParams'."""
     data, _ = _alpha2_data(ts)
     a1 = ctypes.c_void_p.from_address(data + _ALPHA_A1).value
     if not a1:
@@ -159,13 +185,23 @@ def keep_step_history(ts: PETSc.TS) -> None:
     """ts->steprestart = PETSC_FALSE: the next step continues from the TS's state (TSALPHA2 then
     takes its A0 from A1) instead of restarting the method (TSALPHA2's two backward-Euler
     half steps for a new A0).  TSSolve sets the flag at its start; a checkpoint's restart clears
-    it in the first step's pre-step.  _p_TS: data, ctx (pointers), steprollback, steprestart
-    (C bools)."""
-    _, off = _alpha2_data(ts) if ts.getType() == "alpha2" else (None, _ts_data_offset(ts))
-    flag = ctypes.c_uint8.from_address(ts.handle + off + 16 + 1)
-    if flag.value not in (0, 1):
-        raise RuntimeError("struct _p_TS has another layout in this PETSc")
-    flag.value = 0
+    it in the first step's pre-step.  _p_TS after ``data``: ctx (a pointer), steprollback,
+    steprestart, stepresize (C bools), steps (PetscInt), ptime, time_step (PetscReal).  The
+    write is refused (RuntimeError) unless, read at these offsets, steprollback and stepresize
+    are false, steprestart true (as TSSolve leaves it before the first step) and steps, ptime,
+    time_step are TSGetStepNumber's, TSGetTime's and TSGetTimeStep's."""
+    _, off = _alpha2_data(ts)
+    base = ts.handle + off + 16
+    flags = (ctypes.c_uint8 * 3).from_address(base)
+    pint = _pint()
+    at = (3 + ctypes.sizeof(pint) - 1) // ctypes.sizeof(pint) * ctypes.sizeof(pint)
+    steps = pint.from_address(base + at).value
+    at = (at + ctypes.sizeof(pint) + 7) // 8 * 8
+    ptime, time_step = tuple((ctypes.c_double * 2).from_address(base + at))
+    if (tuple(flags) != (0, 1, 0) or steps != ts.getStepNumber() or ptime != ts.getTime()
+            or time_step != ts.getTimeStep()):
+        raise RuntimeError("struct _p_TS has another layout in this PETSc (steprestart not where it was verified)")
+    flags[1] = 0
 
 
 def set_velocity_verlet(ts: PETSc.TS) -> None:
