@@ -41,7 +41,7 @@ from petsc4py import PETSc
 from mpdem_petsc.errors import OutputError, SceneError
 from mpdem_petsc.io.frames import Frame
 from mpdem_petsc.io.checkpoint import jsonable, layout_fingerprint, stored_options, write_checkpoint
-from mpdem_petsc.la.petsc import alpha2_acceleration, keep_step_history
+from mpdem_petsc.la.petsc import alpha2_acceleration, alpha2_layout_refusal, keep_step_history
 
 __all__ = ["Checkpointer", "AccelerationRestore", "capture", "check_layout", "continue_ts", "deferred_signals",
            "restore_base", "restore_state", "resumed"]
@@ -76,9 +76,18 @@ class Checkpointer:
         if signal:
             raise KeyboardInterrupt  # (comes back from TSSolve as a PETSc error; the driver knows the signal)
 
+    def check(self) -> None:
+        """Before the first step: what no checkpoint could continue (`_refuse_unsupported`) is one
+        `SceneError` line now rather than a failure at the first checkpoint."""
+        _refuse_unsupported(self.run, "-checkpoint_every")
+
     def write(self, ts, k: int, t: float) -> None:
         t0 = time.perf_counter()
-        state, arrays = capture(self.run, ts, k, t)
+        try:
+            state, arrays = capture(self.run, ts, k, t)
+        except RuntimeError as exc:  # (TSALPHA2's private state not where it was verified: `la.petsc`)
+            raise OutputError(f"checkpoint {self.path!r} could not be written ({exc}); the earlier "
+                              "checkpoint, if any, is untouched") from None
         pb = self.run.pb
         self.sizes.append(write_checkpoint(self.path, "dynamic", self.run.p.get("scene", ""), state, arrays,
                                            comm=pb.comm.tompi4py() if pb.mpisize > 1 else None))
@@ -90,6 +99,8 @@ class Checkpointer:
 @contextmanager
 def deferred_signals(checkpointer):
     """While a checkpointed run steps, its signals wait for the end of the step (`Checkpointer`)."""
+    if checkpointer is not None:
+        checkpointer.check()
     signals = checkpointer.signals if checkpointer is not None else None
     if signals is not None:
         signals.defer()
@@ -98,6 +109,21 @@ def deferred_signals(checkpointer):
     finally:
         if signals is not None:
             signals.undefer()
+
+
+def _refuse_unsupported(run, what: str) -> None:
+    """What a checkpoint cannot continue bit for bit, refused in one `SceneError` line before the
+    first step: an adaptive step (TSAdapt's history of steps and errors is not stored) and, for
+    TSALPHA2, a PETSc whose private layout was not verified (`la.petsc.alpha2_layout_refusal`)."""
+    adapt = PETSc.Options().getString(run.prefix + "ts_adapt_type", "none")
+    if adapt != "none":
+        raise SceneError(f"{what} with -{run.prefix}ts_adapt_type {adapt}: a checkpoint does not hold the adaptive "
+                         "controller's step history, so the restart would not be the uninterrupted run; allowed: "
+                         "a fixed step (-ts_adapt_type none, the default)")
+    why = alpha2_layout_refusal() if run.explicit is None else None
+    if why is not None:
+        raise SceneError(f"{what} with -ts_type alpha2: {why}; allowed: PETSc as pyproject.toml pins it, or "
+                         "-ts_type basicsymplectic")
 
 
 def _vec(X) -> np.ndarray:
@@ -200,6 +226,12 @@ def restore_state(run, U, V):
 def continue_ts(run, ts, state) -> None:
     """A restart: the checkpoint's time, step number, record and (TSALPHA2) acceleration."""
     arrays = run.resume[1]
+    k, t, path = int(state["step"]), float(state["time"]), run.p.get("restart", "")
+    if ts.getMaxSteps() <= k or ts.getMaxTime() <= t:
+        raise SceneError(f"-restart {path!r}: the checkpoint is at step {k}, t = {t:.6g} s, not before the end "
+                         f"asked for (-ts_max_time {ts.getMaxTime():g}, -ts_max_steps {ts.getMaxSteps()}); "
+                         "allowed: a later end (a restart continues the run, it does not shorten it)")
+    _refuse_unsupported(run, f"-restart {path!r}")
     ts.setTime(float(state["time"]))
     ts.setStepNumber(int(state["step"]))
     resume_recorder(run.recorder, {**state, **arrays}, frames_of(arrays, state, Frame))
