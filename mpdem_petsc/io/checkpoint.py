@@ -41,10 +41,11 @@ from mpdem_petsc.io.atomic import write_atomically
 from mpdem_petsc.io.pieces import piece_name, remove_stale
 from mpdem_petsc.io.results import output_names
 from mpdem_petsc.scene.schema import PARAMS
+from mpdem_petsc.solvers.loadpath import load_path
 
 __all__ = ["FORMAT", "FORMAT_VERSION", "RESTART_FREE", "STATIC_FREE", "checkpoint_name", "read_checkpoint",
            "write_checkpoint", "checksum", "check_checkpointing", "default_path", "jsonable", "layout_fingerprint",
-           "restart_parameters", "stored_options"]
+           "remaining_path", "restart_parameters", "stored_options"]
 
 FORMAT = "mpdem_petsc checkpoint"
 FORMAT_VERSION = 1
@@ -320,6 +321,9 @@ def restart_parameters(path, scene=None, scene_file=None, overrides=None, where=
                              + ", ".join(k for k in free if k != "restart")
                              + (", -ts_max_time" if attrs.get("kind") == "dynamic" else "") + " and the solver options)")
     p["restart"] = os.fspath(path)
+    if attrs.get("kind") == "static" and arrays.get("steps_load") is not None and len(arrays["steps_load"]):
+        # (refused here, before the set-up: the new path must go on beyond the stored load)
+        remaining_path(load_path(p["Fx"], p["Fy"], p.get("M", 0.0), p["load_steps"]), arrays["steps_load"][-1], head)
     out = p.get("output", "")
     if out and os.path.abspath(out) == os.path.abspath(path):
         raise SceneError(f"output = {out!r} is the -restart input; allowed: another results name")
@@ -329,3 +333,28 @@ def restart_parameters(path, scene=None, scene_file=None, overrides=None, where=
 def default_path(p: dict) -> str:
     """The checkpoint file of a run: ``checkpoint``, else STEM.ckpt.EXT of ``output``."""
     return p.get("checkpoint") or checkpoint_name(p["output"])
+
+
+def remaining_path(path, last, where: str = "-restart") -> list:
+    """The targets of load path ``path`` (axial stage, then transverse: `solvers.loadpath.load_path`)
+    beyond the last accepted load ``last`` (`static.checkpoint`); refuses, in one `SceneError` line, a
+    stored load off the new path or beyond its end (a restart continues a path, never back)."""
+    path = [np.asarray(t, dtype=float) for t in path]
+    last = np.asarray(last, dtype=float)
+    Fx = path[-1][0]
+    if not last[1] and not last[2] and last[0] < Fx * (1 - 1e-12):  # still in the axial stage
+        return [t for t in path if (t[1] or t[2]) or t[0] > last[0] * (1 + 1e-12)]
+    if abs(last[0] - Fx) > 1e-12 * abs(Fx):
+        raise SceneError(f"{where}: the checkpoint's axial load Fx = {last[0]:g} N is not this path's Fx = {Fx:g} N")
+    d = path[-1][1:]
+    dd = float(d @ d)
+    lam = float(last[1:] @ d) / dd if dd else 0.0
+    if np.max(np.abs(last[1:] - lam * d)) > 1e-12 * max(np.max(np.abs(last[1:])), 1e-300):
+        raise SceneError(f"{where}: the checkpoint's transverse load (Fy, M) = ({last[1]:g}, {last[2]:g}) is not on "
+                         f"the line of the new (Fy, M) = ({d[0]:g}, {d[1]:g}); allowed: a Fy and M in the same ratio")
+    if dd and (lam < 0.0 or lam > 1.0 + 1e-12):
+        raise SceneError(f"{where}: the checkpoint's transverse load (Fy, M) = ({last[1]:g}, {last[2]:g}) is "
+                         + ("beyond" if lam > 0 else "opposite to") + f" the new (Fy, M) = ({d[0]:g}, {d[1]:g}); "
+                         "allowed: a restart continues the path outward, to a larger load of the same sign")
+    return [t for t in path if (t[1] or t[2]) and float(t[1:] @ d) / dd > lam * (1 + 1e-12)]
+

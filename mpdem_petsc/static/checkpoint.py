@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from mpdem_petsc.errors import SceneError
-from mpdem_petsc.io.checkpoint import jsonable, layout_fingerprint, stored_options, write_checkpoint
+from mpdem_petsc.io.checkpoint import jsonable, layout_fingerprint, remaining_path, stored_options, write_checkpoint
 from mpdem_petsc.solvers.loadpath import StepRecord
 
 __all__ = ["StaticCheckpointer", "remaining_path", "restored_steps"]
@@ -73,23 +73,3 @@ def restored_steps(pb, state, arrays) -> list:
                               note=state["notes"][i], jacobians=int(arrays["steps_jacobians"][i]),
                               whole=pb.state.owned.whole))
     return out
-
-
-def remaining_path(path, last, where: str = "-restart") -> list:
-    """The targets of load path ``path`` (axial stage, then transverse: `solvers.loadpath.load_path`)
-    beyond the last accepted load ``last`` (module docstring); refuses a stored load off the path."""
-    path = [np.asarray(t, dtype=float) for t in path]
-    last = np.asarray(last, dtype=float)
-    Fx = path[-1][0]
-    if not last[1] and not last[2] and last[0] < Fx * (1 - 1e-12):  # still in the axial stage
-        return [t for t in path if (t[1] or t[2]) or t[0] > last[0] * (1 + 1e-12)]
-    if abs(last[0] - Fx) > 1e-12 * abs(Fx):
-        raise SceneError(f"{where}: the checkpoint's axial load Fx = {last[0]:g} N is not this path's Fx = {Fx:g} N")
-    d = path[-1][1:]
-    dd = float(d @ d)
-    lam = float(last[1:] @ d) / dd if dd else 0.0
-    if np.max(np.abs(last[1:] - lam * d)) > 1e-12 * max(np.max(np.abs(last[1:])), 1e-300):
-        raise SceneError(f"{where}: the checkpoint's transverse load (Fy, M) = ({last[1]:g}, {last[2]:g}) is not on "
-                         f"the line of the new (Fy, M) = ({d[0]:g}, {d[1]:g}); allowed: a Fy and M in the same ratio")
-    return [t for t in path if (t[1] or t[2]) and float(t[1:] @ d) / dd > lam * (1 + 1e-12)]
-
