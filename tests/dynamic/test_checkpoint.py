@@ -47,6 +47,28 @@ def _solve(sim):
     return res.runs[0]
 
 
+def _datasets(path) -> dict:
+    """Every dataset of a results file (name → array)."""
+    out = {}
+    with h5py.File(path) as h:
+        h.visititems(lambda n, o: out.__setitem__(n, o[()]) if isinstance(o, h5py.Dataset) else None)
+    return out
+
+
+def _same_files(a, b, rtol=0.0):
+    """Every dataset of results file ``a`` in ``b``, of the same shape, equal (bit for bit when
+    ``rtol`` is 0): frames, energies by model and region, times, iteration counts, all."""
+    x, y = _datasets(a), _datasets(b)
+    assert sorted(x) == sorted(y)
+    assert len(x) > 20  # (a results file of a dynamic run: time, particles, fe, energy/..., steps_dynamic)
+    for k in x:
+        assert x[k].shape == y[k].shape, k
+        if rtol == 0.0 or x[k].dtype.kind not in "fc":
+            assert np.array_equal(x[k], y[k], equal_nan=x[k].dtype.kind in "fc"), k
+        else:
+            assert np.max(np.abs(x[k] - y[k]), initial=0.0) <= rtol * max(np.max(np.abs(x[k]), initial=0.0), 1e-300), k
+
+
 def _run(scene, kw, petsc, **more):
     p = resolve(scene, dict(dynamics=True, quiet=True, **kw, **more), where="argument")
     return _solve(Simulation(p, petsc=petsc))
@@ -83,6 +105,7 @@ def test_a_restart_continues_the_run_bit_for_bit(case, scene, kw, petsc, tmp_pat
         assert np.min(q[:, :-1] - q[:, 1:]) < 0.0 < np.max(q[:, :-1] - q[:, 1:])
     with h5py.File(tmp_path / "b.h5") as h:  # the restart's results file: every frame, its provenance
         assert h["time"].shape == (len(whole.time),) and h.attrs["complete"]
+    _same_files(tmp_path / "whole.h5", tmp_path / "b.h5")  # every stored dataset, not only FIELDS
 
 
 def test_restart_by_time_and_the_api_solve(tmp_path):
@@ -155,6 +178,7 @@ def test_an_interrupted_run_continues_from_its_checkpoint(how, uninterrupted, tm
     a, b = _frames(uninterrupted), _frames(tmp_path / "b.h5")
     for k in a:
         assert np.array_equal(a[k], b[k]), k
+    _same_files(uninterrupted, tmp_path / "b.h5")
 
 
 # ------------------------------------------------------------------ what a restart refuses
@@ -287,12 +311,7 @@ def test_a_restart_on_two_ranks_continues_the_two_rank_run(ts, tmp_path):
         assert p.returncode == 0, p.stderr
     p = _mpi("-restart", tmp_path / "a.ckpt.h5", "-ts_max_steps", "40", "-output", tmp_path / "b.h5", "-quiet")
     assert p.returncode == 0, p.stderr
-    with h5py.File(tmp_path / "w.h5") as A, h5py.File(tmp_path / "b.h5") as B:
-        for k in ("time", "particles/q", "particles/v", "fe/d", "fe/v", "energy/kinetic", "energy/external_work",
-                  "energy/dissipated", "steps_dynamic/iterations"):
-            x, y = A[k][()], B[k][()]
-            assert x.shape == y.shape, k
-            assert np.max(np.abs(x - y), initial=0.0) <= 1e-12 * max(np.max(np.abs(x), initial=0.0), 1e-300), k
+    _same_files(tmp_path / "w.h5", tmp_path / "b.h5", rtol=1e-12)  # every dataset
     pieces = sorted(f for f in os.listdir(tmp_path) if f.startswith("a.ckpt."))
     assert len(pieces) == 3  # the master and the two pieces of the last checkpoint only
     p = _cli("-restart", tmp_path / "a.ckpt.h5", "-ts_max_steps", "40", "-output", tmp_path / "c.h5")
@@ -320,3 +339,66 @@ def test_a_checkpoint_that_meets_a_full_disk_leaves_the_earlier_one(tmp_path, ti
     res = Simulation.from_checkpoint(ck, petsc={"ts_max_steps": step + 1}, checkpoint_every=0,
                                      output=str(tmp_path / "b.h5"))
     assert _solve(res).steps_taken == step + 1
+
+
+# ------------------------------------------------------------------ review of issue 23
+def test_a_restart_to_no_later_end_is_refused(checkpoint, tmp_path):
+    """The checkpoint is at step 6: a restart to step 6 or earlier (or to the stored end time)
+    would write a file without the checkpoint's last frame and report steps it did not take."""
+    for petsc in ({"ts_max_steps": 6}, {"ts_max_steps": 3}, {}):
+        res = Simulation.from_checkpoint(checkpoint, petsc=petsc, output=str(tmp_path / "b.h5"))
+        try:
+            out = res.solve(write=False)
+        finally:
+            res.destroy()
+        assert isinstance(out.error, SceneError) and "not before the end asked for" in str(out.error), out.error
+        assert not (tmp_path / "b.h5").exists()
+    p = _cli("-restart", checkpoint, "-ts_max_steps", "6", "-output", tmp_path / "c.h5", "-quiet")
+    assert p.returncode == 2 and p.stderr.count("\n") == 1 and "not before the end" in p.stderr, p.stderr
+
+
+def test_an_adaptive_step_is_refused(tmp_path):
+    """TSAdapt's history is not in a checkpoint: a checkpointed adaptive run would restart to
+    other steps (seen: 1e-7 of the time grid), so it is refused before its first step."""
+    p = resolve("string", dict(dynamics=True, quiet=True, particles=21, preload=True, Fy=0.0, load_steps=1,
+                               pulse="u", checkpoint_every=2, output=str(tmp_path / "a.h5")), where="argument")
+    sim = Simulation(p, petsc={"ts_adapt_type": "basic", "ts_max_steps": 4})
+    try:
+        res = sim.solve(write=False)
+    finally:
+        sim.destroy()
+    assert isinstance(res.error, SceneError) and "ts_adapt_type basic" in str(res.error), res.error
+
+
+def test_tsalpha2_private_state_only_on_the_verified_petsc(monkeypatch, tmp_path):
+    """`la.petsc` reads TSALPHA2's A1 and _p_TS's steprestart at offsets verified for one PETSc
+    version: on any other the readers raise before touching memory, and a checkpointed implicit
+    run is refused in one line before its first step (the explicit one, which reads nothing, runs)."""
+    from petsc4py import PETSc
+
+    from mpdem_petsc.la import petsc as la
+
+    assert tuple(PETSc.Sys.getVersion()) in la.ALPHA2_LAYOUT_VERIFIED and la.alpha2_layout_refusal() is None
+    monkeypatch.setattr(la, "ALPHA2_LAYOUT_VERIFIED", ((3, 0, 0),))
+    ts = PETSc.TS().create(comm=PETSc.COMM_SELF)
+    try:
+        ts.setType("alpha2")
+        v = PETSc.Vec().createSeq(3, comm=PETSc.COMM_SELF)
+        for call in (lambda: la.alpha2_acceleration(ts, v), lambda: la.keep_step_history(ts)):
+            with pytest.raises(RuntimeError, match="verified for PETSc 3.0.0 only"):
+                call()
+        v.destroy()
+    finally:
+        ts.destroy()
+    kw = dict(dynamics=True, quiet=True, particles=21, preload=True, Fy=0.0, load_steps=1, pulse="u",
+              checkpoint_every=2, output=str(tmp_path / "a.h5"))
+    for petsc, refused in (({"ts_max_steps": 4}, True), ({"ts_max_steps": 4, "ts_type": "basicsymplectic"}, False)):
+        sim = Simulation(resolve("string", kw, where="argument"), petsc=petsc)
+        try:
+            res = sim.solve(write=False)
+        finally:
+            sim.destroy()
+        if refused:
+            assert isinstance(res.error, SceneError) and "verified for PETSc 3.0.0 only" in str(res.error), res.error
+        else:
+            assert res.error is None and (tmp_path / "a.ckpt.h5").exists()

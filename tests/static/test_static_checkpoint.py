@@ -65,3 +65,23 @@ def test_a_static_restart_on_two_ranks(tmp_path):
         for k in ("particles/q", "fe/d"):
             a, b = D[k][-1], B[k][-1]
             assert np.max(np.abs(a - b)) <= 1e-8 * np.max(np.abs(a)), k
+
+
+def test_a_static_restart_never_goes_back(tmp_path):
+    """A restart to a smaller Fy, one of the other sign, or off the stored (Fy, M) line is refused
+    in one line (exit 2) before the set-up; it used to end, exit 0, at the stored 10 kN with Fy =
+    2 kN in the file's parameters (or, for -10 kN, jump from +10 kN to -2.5 kN in one step)."""
+    solve("string", Fy=10000.0, load_steps=2, quiet=True, checkpoint_every=2, output=str(tmp_path / "a.h5"))
+    ck = tmp_path / "a.ckpt.h5"
+    for kw, why in ((dict(Fy=2000.0), "is beyond the new"), (dict(Fy=-10000.0), "is opposite to the new"),
+                    (dict(M=10.0), "not on the line")):
+        with pytest.raises(SceneError, match=why):
+            Simulation.from_checkpoint(ck, **kw)
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1")
+    for extra in (["-Fy", "2000"], ["-M", "10"]):
+        p = subprocess.run([sys.executable, "-m", "mpdem_petsc", "-restart", str(ck), *extra, "-output",
+                            str(tmp_path / "b.h5"), "-quiet"], capture_output=True, text=True, env=env, timeout=300)
+        assert p.returncode == 2 and p.stderr.count("\n") == 1 and "Traceback" not in p.stderr, p.stderr
+        assert not (tmp_path / "b.h5").exists()
+    again = solve(restart=str(ck), Fy=20000.0, load_steps=2, output=str(tmp_path / "c.h5")).runs[0]
+    assert again.load[-1][1] == 20000.0
