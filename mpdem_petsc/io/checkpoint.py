@@ -6,7 +6,8 @@ STEM.EXT`` (or ``-checkpoint FILE``; decision IO-12):
     attrs     format ("mpdem_petsc checkpoint"), format_version, version (the package's),
               petsc_version, kind ("dynamic"), ranks, scene, state (JSON: the resolved
               parameters, the PETSc options in effect, the counters and scalars of the run),
-              checksum (SHA-256 of the state JSON and of every dataset: name, dtype, shape, bytes)
+              checksum (SHA-256 of these header attributes, of the state JSON and of every dataset:
+              name, dtype, shape, bytes)
     /data/<name>  the arrays: the TS state (U, V, TSALPHA2's acceleration), the base state of
               `system.precision` (base + increment), the stored frames so far, the energy
               accumulators
@@ -64,9 +65,28 @@ def _package_version() -> str:
         return "unknown"
 
 
-def checksum(state_json: str, arrays: dict) -> str:
-    """SHA-256 over the state JSON and every array (sorted by name: name, dtype, shape, bytes)."""
-    h = hashlib.sha256(state_json.encode("utf-8"))
+#: the header attributes the checksum covers too (with a piece's rank and tag, a master's tag)
+_HEAD = ("format", "format_version", "version", "petsc_version", "kind", "ranks", "scene", "rank", "tag")
+_INT_HEAD = ("format_version", "ranks", "rank")
+
+
+def _head(attrs: dict) -> str:
+    """The header attributes of ``attrs`` (`_HEAD`) as canonical JSON: the same text from the
+    dict written and from the attributes read back (numpy integers, bytes)."""
+    out = {}
+    for k in _HEAD:
+        if k in attrs:
+            v = attrs[k]
+            v = v.decode() if isinstance(v, bytes) else v
+            out[k] = int(v) if k in _INT_HEAD else str(v)
+    return json.dumps(out, sort_keys=True)
+
+
+def checksum(state_json: str, arrays: dict, head: dict | None = None) -> str:
+    """SHA-256 over the header attributes (``head``, `_HEAD`: format, versions, kind, ranks,
+    scene …), the state JSON and every array (sorted by name: name, dtype, shape, bytes)."""
+    h = hashlib.sha256((_head(head) + "\0" if head is not None else "").encode("utf-8"))
+    h.update(state_json.encode("utf-8"))
     for name in sorted(arrays):
         a = np.ascontiguousarray(arrays[name])
         h.update(f"\0{name}\0{a.dtype.str}\0{a.shape}\0".encode())
@@ -103,7 +123,7 @@ def write_checkpoint(path, kind: str, scene: str, state: dict, arrays: dict, com
     head = dict(format=FORMAT, format_version=FORMAT_VERSION, version=_package_version(),
                 petsc_version="%d.%d.%d" % PETSc.Sys.getVersion(), kind=kind, ranks=int(ranks), scene=scene)
     if ranks == 1:
-        image = _image(dict(head, state=text, checksum=checksum(text, arrays)), arrays)
+        image = _image(dict(head, state=text, checksum=checksum(text, arrays, head)), arrays)
         _put(path, image)
         remove_stale(path)  # (the pieces of an earlier checkpoint of this name on several ranks)
         return len(image)
@@ -118,10 +138,11 @@ def _write_pieces(path, head, text, arrays, comm) -> int:
     tag = comm.bcast(os.urandom(4).hex() if rank == 0 else None)
     folder = os.path.dirname(os.path.abspath(path))
     piece = os.path.join(folder, piece_name(path, tag, rank))
-    sums = checksum(text, arrays)
+    phead = dict(head, format=FORMAT + " piece", rank=rank, tag=tag)
+    sums = checksum(text, arrays, phead)
     err, size = None, 0
     try:
-        image = _image(dict(head, format=FORMAT + " piece", rank=rank, tag=tag, state=text, checksum=sums), arrays)
+        image = _image(dict(phead, state=text, checksum=sums), arrays)
         size = len(image)
         _put(piece, image)
     except OutputError as exc:
@@ -130,7 +151,7 @@ def _write_pieces(path, head, text, arrays, comm) -> int:
     names, all_sums = comm.gather(os.path.basename(piece), root=0), comm.gather(sums, root=0)
     if not errs and rank == 0:
         master = dict(head, tag=tag, pieces=json.dumps(names), piece_checksums=json.dumps(all_sums), state=text)
-        master["checksum"] = checksum(text + master["pieces"] + master["piece_checksums"], {})
+        master["checksum"] = checksum(text + master["pieces"] + master["piece_checksums"], {}, master)
         try:
             image = _image(master, {})
             size += len(image)
@@ -169,6 +190,10 @@ def _read(path, where, fmt=FORMAT):
     if fv != FORMAT_VERSION or pv != _package_version():
         raise SceneError(f"{where}: written by mpdem_petsc {pv} (checkpoint format {fv}); this is "
                          f"{_package_version()} (format {FORMAT_VERSION}), which continues only its own checkpoints")
+    here = "%d.%d.%d" % PETSc.Sys.getVersion()
+    if str(attrs.get("petsc_version", "?")) != here:
+        raise SceneError(f"{where}: written with PETSc {attrs.get('petsc_version', '?')}; this is PETSc {here}, on which "
+                         "the run would not go on bit for bit (allowed: the PETSc that wrote it, pinned by pyproject.toml)")
     return attrs, arrays
 
 
@@ -200,7 +225,7 @@ def _read_rank(path, kind, comm):
                          f"number (mpiexec -n {ranks}): the checkpoint holds each rank's own rows")
     text = str(attrs.get("state", ""))
     if ranks > 1:
-        expect = checksum(text + str(attrs.get("pieces")) + str(attrs.get("piece_checksums")), {})
+        expect = checksum(text + str(attrs.get("pieces")) + str(attrs.get("piece_checksums")), {}, attrs)
         if expect != attrs.get("checksum"):
             raise SceneError(f"{where}: its contents do not match its checksum (the file was changed or damaged "
                              "after it was written)")
@@ -210,8 +235,10 @@ def _read_rank(path, kind, comm):
         pattrs, arrays = _read(piece, f"{where}: its piece {name!r} (rank {rank})", FORMAT + " piece")
         if pattrs.get("tag") != attrs.get("tag") or pattrs.get("checksum") != json.loads(attrs["piece_checksums"])[rank]:
             raise SceneError(f"{where}: its piece {name!r} (rank {rank}) is not the one it was written with")
-        attrs, text = dict(attrs, checksum=pattrs.get("checksum")), str(pattrs.get("state", ""))
-    if checksum(text, arrays) != attrs.get("checksum"):
+        attrs, text, head = dict(attrs, checksum=pattrs.get("checksum")), str(pattrs.get("state", "")), pattrs
+    else:
+        head = attrs
+    if checksum(text, arrays, head) != attrs.get("checksum"):
         raise SceneError(f"{where}: its contents do not match its checksum (the file was changed or damaged "
                          "after it was written)")
     if kind is not None and attrs.get("kind") != kind:

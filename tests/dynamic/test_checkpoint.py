@@ -228,6 +228,13 @@ def test_refusals_of_bad_checkpoints(checkpoint, tmp_path):
     with h5py.File(other, "r+") as h:
         h.attrs["version"] = "0.0.1"
     bad.append((other, "written by mpdem_petsc 0.0.1"))
+    for key, value, why in (("kind", "static", "do not match its checksum"),  # (the header is covered too:
+                            ("scene", "fig9", "do not match its checksum"),  # kind "static" let Fy change)
+                            ("petsc_version", "3.20.0", "written with PETSc 3.20.0")):
+        edited = _copy(checkpoint, tmp_path / f"h_{key}.h5")
+        with h5py.File(edited, "r+") as h:
+            h.attrs[key] = value
+        bad.append((edited, why))
     bad.append((tmp_path / "missing.h5", "no such file"))
     for path, why in bad:
         with pytest.raises(SceneError, match=why):
