@@ -160,6 +160,7 @@ def capture(run, ts, k: int, t: float) -> tuple[dict, dict]:
         "dt_stable": res.dt_stable, "omega_max": None if run.explicit is None else run.explicit.omega_max,
         "omega_excited": float(getattr(run, "omega_excited", 0.0) or 0.0),
         "speeds": jsonable(res.speeds), "written": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "cwd": os.getcwd(),  # (the folder the relative names of the parameters are relative to)
     }
     return state, arrays
 

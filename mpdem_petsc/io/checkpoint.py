@@ -331,8 +331,11 @@ def restart_parameters(path, scene=None, scene_file=None, overrides=None, where=
     if scene and scene != p.get("scene"):
         raise SceneError(f"{head}: the checkpoint is of scene {p.get('scene')!r}, not {scene!r}; a restart continues "
                          "its own scene (leave -scene out)")
-    if scene_file and os.path.abspath(scene_file) != os.path.abspath(p.get("scene_file", "")):
-        raise SceneError(f"{head}: the checkpoint is of scene file {p.get('scene_file')!r}, not {scene_file!r}")
+    stored = os.path.join(state.get("cwd") or os.getcwd(), p.get("scene_file") or "")  # (as the run named it)
+    if scene_file and os.path.abspath(scene_file) != os.path.normpath(stored):
+        raise SceneError(f"{head}: the checkpoint is of scene file {os.path.normpath(stored)!r}, not "
+                         f"{os.path.abspath(scene_file)!r} (a restart takes its scene from the checkpoint: leave "
+                         "-scene_file out)")
     free = RESTART_FREE + (STATIC_FREE if attrs.get("kind") == "static" else ())
     for key, raw in (overrides or {}).items():
         if key not in PARAMS:

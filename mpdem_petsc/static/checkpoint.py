@@ -15,6 +15,8 @@ the solver's tolerance (tests/static/test_static_checkpoint.py).
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 
 from mpdem_petsc.errors import SceneError
@@ -52,7 +54,7 @@ class StaticCheckpointer:
         state = {"parameters": jsonable({k: v for k, v in self.p.items() if k != "petsc_options"}),
                  "options": stored_options(self.solver.prefix, self.solver.inserted_options),
                  "layout": layout_fingerprint(pb), "notes": [s.note for s in steps],
-                 "fx_min": result.fx_min}
+                 "fx_min": result.fx_min, "cwd": os.getcwd()}
         self.written_at = len(steps)
         return write_checkpoint(self.path, "static", self.p.get("scene", ""), state, arrays,
                                 comm=pb.comm.tompi4py() if pb.mpisize > 1 else None)

@@ -409,3 +409,22 @@ def test_tsalpha2_private_state_only_on_the_verified_petsc(monkeypatch, tmp_path
             assert isinstance(res.error, SceneError) and "verified for PETSc 3.0.0 only" in str(res.error), res.error
         else:
             assert res.error is None and (tmp_path / "a.ckpt.h5").exists()
+
+
+def test_a_restart_from_another_folder_names_the_scene_file_from_there(tmp_path, monkeypatch):
+    """The stored scene file name is the first run's (relative to its folder, stored with the
+    state): the same file named from another folder is the checkpoint's (it was refused)."""
+    import mpdem_petsc.scene as scene_pkg
+
+    shutil.copy(os.path.join(os.path.dirname(scene_pkg.__file__), "presets", "string.toml"), tmp_path / "my.toml")
+    monkeypatch.chdir(tmp_path)
+    p = resolve(None, dict(dynamics=True, quiet=True, particles=21, preload=True, Fy=0.0, load_steps=1, pulse="u",
+                           checkpoint_every=2, output="a.h5"), where="argument", scene_file="my.toml")
+    _solve(Simulation(p, petsc={"ts_max_steps": 4}))
+    (tmp_path / "sub").mkdir()
+    monkeypatch.chdir(tmp_path / "sub")
+    sim = Simulation.from_checkpoint("../a.ckpt.h5", petsc={"ts_max_steps": 6}, scene_file="../my.toml",
+                                     output="b.h5")
+    assert _solve(sim).steps_taken == 6
+    with pytest.raises(SceneError, match="leave -scene_file out"):
+        Simulation.from_checkpoint("../a.ckpt.h5", scene_file="my.toml")
