@@ -41,6 +41,7 @@ from mpdem_petsc.errors import OutputError, SceneError
 from mpdem_petsc.io.atomic import write_atomically
 from mpdem_petsc.io.pieces import piece_name, remove_stale
 from mpdem_petsc.io.results import output_names
+from mpdem_petsc.scene.resolve import check_output_path
 from mpdem_petsc.scene.schema import PARAMS
 from mpdem_petsc.solvers.loadpath import load_path
 
@@ -290,6 +291,11 @@ def check_checkpointing(p: dict, runs: int, resumed: bool = False) -> None:
     if p.get("checkpoint_every") and not (p.get("checkpoint") or p.get("output")):
         raise SceneError(f"-checkpoint_every {p['checkpoint_every']}: give -output FILE.h5 (the checkpoint goes "
                          "to STEM.ckpt.h5) or -checkpoint FILE.h5")
+    if p.get("checkpoint_every"):  # (the folder now, not after k steps: exit 2, not 4)
+        try:
+            check_output_path(default_path(p))
+        except SceneError as exc:
+            raise SceneError(str(exc).replace("output = ", "checkpoint = ", 1)) from None
     if p.get("checkpoint_every") and p.get("output"):
         ck = os.path.abspath(default_path(p))
         taken = {os.path.abspath(v) for v in output_names(p["output"]).values()}

@@ -276,6 +276,9 @@ def test_checkpoints_are_refused_where_not_supported(tmp_path):
         with pytest.raises(SceneError, match="is one of the results' names"):
             Simulation(resolve("string", dict(dynamics=True, checkpoint_every=2, output=out, checkpoint=name),
                                where="argument"))
+    with pytest.raises(SceneError, match="checkpoint = .*folder .* does not exist"):  # (before the run, not
+        Simulation(resolve("string", dict(dynamics=True, checkpoint_every=2, output=out,  # at its first checkpoint)
+                                          checkpoint=str(tmp_path / "no" / "c.h5")), where="argument"))
     with pytest.raises(SceneError, match="not by a scene file's key"):
         Simulation(resolve("string", dict(dynamics=True, restart=str(tmp_path / "x.h5")), where="argument"))
 
