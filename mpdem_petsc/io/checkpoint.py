@@ -31,6 +31,7 @@ import hashlib
 import io
 import json
 import os
+import re
 from importlib.metadata import version
 
 import h5py
@@ -113,6 +114,25 @@ def _put(path, image) -> None:
                           "the earlier checkpoint, if any, is untouched") from None
 
 
+def _remove_stale_temps(path) -> None:
+    """The temporary files a writer killed mid-write (kill -9) left beside ``path`` — its own
+    (``.NAME.XXXX.tmp``, `io.atomic`) and its pieces' — removed once a complete checkpoint of
+    that name is in place (a checkpoint at 10^6 spheres is 200 MB of such a file)."""
+    folder = os.path.dirname(os.path.abspath(path))
+    stem, ext = os.path.splitext(os.path.basename(os.fspath(path)))
+    pattern = re.compile(r"\." + re.escape(stem) + r"(\.[0-9a-f]{8}\.r\d+)?" + re.escape(ext) + r"\.[A-Za-z0-9_]+\.tmp$")
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return
+    for name in names:
+        if pattern.match(name):
+            try:
+                os.unlink(os.path.join(folder, name))
+            except OSError:
+                pass  # (harmless: a stale temporary file no reader opens)
+
+
 def write_checkpoint(path, kind: str, scene: str, state: dict, arrays: dict, comm=None) -> int:
     """Write the checkpoint (module docstring) to ``path`` atomically; returns its size in bytes
     (on several ranks all the files').  ``state``: JSON-able dict; ``arrays``: name → numpy
@@ -127,6 +147,7 @@ def write_checkpoint(path, kind: str, scene: str, state: dict, arrays: dict, com
         image = _image(dict(head, state=text, checksum=checksum(text, arrays, head)), arrays)
         _put(path, image)
         remove_stale(path)  # (the pieces of an earlier checkpoint of this name on several ranks)
+        _remove_stale_temps(path)
         return len(image)
     return _write_pieces(path, head, text, arrays, comm)
 
@@ -167,6 +188,7 @@ def _write_pieces(path, head, text, arrays, comm) -> int:
     comm.Barrier()
     if rank == 0:
         remove_stale(path, keep=tag)
+        _remove_stale_temps(path)  # (every rank's piece is in place: the barrier above)
     return int(comm.allreduce(size))
 
 

@@ -431,3 +431,17 @@ def test_a_restart_from_another_folder_names_the_scene_file_from_there(tmp_path,
     assert _solve(sim).steps_taken == 6
     with pytest.raises(SceneError, match="leave -scene_file out"):
         Simulation.from_checkpoint("../a.ckpt.h5", scene_file="my.toml")
+
+
+def test_a_complete_checkpoint_removes_what_a_killed_writer_left(tmp_path):
+    """kill -9 during a write leaves the atomic writer's temporary file (seen: 2 MB of
+    `.k.ckpt.h5.XXXX.tmp` beside the intact earlier checkpoint); the next complete checkpoint of
+    that name removes it and its pieces' (other files are kept)."""
+    left = [tmp_path / ".a.ckpt.h5.3jboacpt.tmp", tmp_path / ".a.ckpt.0123abcd.r1.h5.x_y9zzzz.tmp"]
+    kept = [tmp_path / ".b.ckpt.h5.3jboacpt.tmp", tmp_path / "a.ckpt.h5.tmp"]
+    for f in left + kept:
+        f.write_bytes(b"\0" * 100)
+    _run("string", dict(particles=21, preload=True, Fy=0.0, load_steps=1, pulse="u"), {"ts_max_steps": 2},
+         output=str(tmp_path / "a.h5"), checkpoint_every=2)
+    assert (tmp_path / "a.ckpt.h5").exists()
+    assert not any(f.exists() for f in left) and all(f.exists() for f in kept)
