@@ -41,7 +41,7 @@ from mpdem_petsc.scene.runs import build_runs
 from mpdem_petsc.scene.schema import PARAMS
 from mpdem_petsc.solvers import options as petsc_options
 from mpdem_petsc.solvers.loadpath import SolveResult, load_path
-from mpdem_petsc.static.checkpoint import StaticCheckpointer, remaining_path, restored_steps
+from mpdem_petsc.static.checkpoint import StaticCheckpointer, deferred_static_signals, remaining_path, restored_steps
 from mpdem_petsc.static.solver import Solver, check_run_options, run_prefixes
 from mpdem_petsc.system.problem import CoupledProblem
 from mpdem_petsc.system.slabs import SlabStates
@@ -358,7 +358,7 @@ class Simulation:
             t0 = time.perf_counter()
             try:
                 path, resume, ck = _static_start(self, pb, solver, sr)
-                with logged("mpdemSolve"):
+                with logged("mpdemSolve"), deferred_static_signals(ck):
                     solver.solve(path, sr, on_step=_step_hooks(ck, on_step, results), resume=resume)
                 if ck is not None:
                     ck.after_step(sr, final=True)
@@ -467,7 +467,7 @@ def _static_start(sim, pb, solver, sr):
         if resume is not None:
             path = remaining_path(sim.path, resume)
     every = sim.params.get("checkpoint_every", 0)
-    ck = StaticCheckpointer(solver, sim.params, checkpoint_path(sim.params), every) if every else None
+    ck = StaticCheckpointer(solver, sim.params, checkpoint_path(sim.params), every, sim.signals) if every else None
     return path, resume, ck
 
 
@@ -476,10 +476,10 @@ def _step_hooks(ck, on_step, results):
         return None
 
     def hook(sr):
+        if on_step is not None:  # (first: a signal's checkpoint below ends the run, this step kept)
+            on_step(results)
         if ck is not None:
             ck.after_step(sr)
-        if on_step is not None:
-            on_step(results)
 
     return hook
 

@@ -16,6 +16,7 @@ the solver's tolerance (tests/static/test_static_checkpoint.py).
 from __future__ import annotations
 
 import os
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -23,20 +24,32 @@ from mpdem_petsc.errors import SceneError
 from mpdem_petsc.io.checkpoint import jsonable, layout_fingerprint, remaining_path, stored_options, write_checkpoint
 from mpdem_petsc.solvers.loadpath import StepRecord
 
-__all__ = ["StaticCheckpointer", "remaining_path", "restored_steps"]
+__all__ = ["StaticCheckpointer", "deferred_static_signals", "remaining_path", "restored_steps"]
 
 
 class StaticCheckpointer:
-    """Writes a static run's checkpoints (module docstring) from its accepted steps."""
+    """Writes a static run's checkpoints (module docstring) from its accepted steps: every
+    ``every`` steps, at the end, and before a signal ends the run (``signals``: the driver's
+    `cli.signals.SignalGuard`, whose signals wait for the end of the load step,
+    `deferred_static_signals`)."""
 
-    def __init__(self, solver, p: dict, path: str, every: int):
-        self.solver, self.p, self.path, self.every = solver, p, path, int(every)
+    def __init__(self, solver, p: dict, path: str, every: int, signals=None):
+        self.solver, self.p, self.path, self.every, self.signals = solver, p, path, int(every), signals
         self.written_at = None
+
+    def pending_signal(self) -> bool:
+        s = self.signals
+        hit = s is not None and s.signum is not None
+        pb = self.solver.problem
+        return bool(pb.comm.tompi4py().allreduce(hit)) if pb.mpisize > 1 else hit
 
     def after_step(self, result, final: bool = False) -> None:
         k = len(result.steps)
-        if k and self.written_at != k and (final or (self.every and k % self.every == 0)):
+        signal = not final and self.pending_signal()
+        if k and self.written_at != k and (final or signal or (self.every and k % self.every == 0)):
             self.write(result)
+        if signal:
+            raise KeyboardInterrupt  # (the driver knows the signal: exit 130, the steps so far kept)
 
     def write(self, result) -> int:
         pb = self.solver.problem
@@ -58,6 +71,21 @@ class StaticCheckpointer:
         self.written_at = len(steps)
         return write_checkpoint(self.path, "static", self.p.get("scene", ""), state, arrays,
                                 comm=pb.comm.tompi4py() if pb.mpisize > 1 else None)
+
+
+@contextmanager
+def deferred_static_signals(checkpointer):
+    """While a checkpointed static run steps, a signal waits for the end of the load step, whose
+    checkpoint is then written (`StaticCheckpointer.after_step`); a step that fails instead ends
+    the run as it would have (the driver still exits 130, its signal remembered)."""
+    signals = checkpointer.signals if checkpointer is not None else None
+    if signals is not None:
+        signals.defer()
+    try:
+        yield
+    finally:
+        if signals is not None:
+            signals.undefer()
 
 
 def restored_steps(pb, state, arrays) -> list:

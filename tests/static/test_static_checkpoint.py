@@ -85,3 +85,39 @@ def test_a_static_restart_never_goes_back(tmp_path):
         assert not (tmp_path / "b.h5").exists()
     again = solve(restart=str(ck), Fy=20000.0, load_steps=2, output=str(tmp_path / "c.h5")).runs[0]
     assert again.load[-1][1] == 20000.0
+
+
+def test_a_signal_ends_a_static_run_with_a_checkpoint_of_its_last_step(tmp_path):
+    """SIGTERM during a checkpointed static run (-checkpoint_every larger than the path: no regular
+    checkpoint): the load step in progress ends, its checkpoint is written, exit 130; the restart
+    to the same path ends at the direct run's answer to the solver's tolerance."""
+    import signal
+    import time
+
+    args = dict(particles=5001, load_steps=20)
+    direct = solve("full", quiet=True, **args).runs[0]
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "mpdem_petsc", "-scene", "full", "-particles", "5001",
+                             "-load_steps", "20", "-checkpoint_every", "1000", "-output", str(tmp_path / "a.h5")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    t0, seen = time.time(), []
+    for line in proc.stderr:  # the progress lines (stderr): signal once step 3 is accepted
+        seen.append(line)
+        if "step   3" in line or time.time() - t0 > 120:
+            break
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    err = "".join(seen) + err
+    assert proc.returncode == 130, err
+    assert "last checkpoint in" in err and (tmp_path / "a.partial.h5").exists(), err
+    with h5py.File(tmp_path / "a.ckpt.h5") as h:
+        stored = h["data/steps_load"][()]
+    with h5py.File(tmp_path / "a.partial.h5") as h:
+        kept = h["steps/load"][()]
+    assert 3 <= len(kept) < len(direct.load)
+    np.testing.assert_array_equal(stored, kept)  # the checkpoint holds every step the partial file keeps
+    again = solve(restart=str(tmp_path / "a.ckpt.h5"), output=str(tmp_path / "b.h5")).runs[0]
+    np.testing.assert_array_equal(again.load, direct.load)
+    for name in ("particles_q", "fe_d"):
+        a, b = getattr(direct, name)[-1], getattr(again, name)[-1]
+        assert np.max(np.abs(a - b)) <= 1e-8 * np.max(np.abs(a)), name
