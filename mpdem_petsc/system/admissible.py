@@ -225,7 +225,7 @@ class AxialProblem:
                         break
                     lam *= 0.5
             if lam <= 1e-12:
-                break  # no decrease left: the float64 floor (reported as not converged)
+                break  # no decrease left: the float64 floor (converged only if every row is at it)
             xa = xa - lam * y
             constrained = True
             r = self.residual(xa, Fx)
@@ -234,7 +234,17 @@ class AxialProblem:
         dn = self.overlaps(xa)
         x = np.zeros(self.pb.n)
         x[self.A] = xa
-        return AxialSolution(Fx, x, dn, self.g(dn), rn, it, self._tolerance(xa, Fx))
+        tol = self._tolerance(xa, Fx)
+        if rn > tol and it < self.max_it and float(np.max(np.abs(r))) <= self._row_floor(xa):
+            # stalled with every row at its own float64 floor: as converged as float64 allows (the
+            # 2-norm of n such rows is ≈ √n times a row's, above `_tolerance` for long strings:
+            # at 10⁴ spheres and Fx = 10 kN, 1.05e-5 against 9.4e-6)
+            tol = rn
+        return AxialSolution(Fx, x, dn, self.g(dn), rn, it, tol)
+
+    def _row_floor(self, xa):
+        """The float64 floor of one k_s-scaled constraint row."""
+        return 64.0 * np.finfo(float).eps * self.pb.ks * float(np.max(np.abs(xa)))
 
     def _tolerance(self, xa, Fx):
         """rtol·|Fx|, or the float64 floor of the k_s-scaled constraint rows when larger."""

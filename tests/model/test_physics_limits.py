@@ -216,6 +216,20 @@ def test_fig9_32_load_steps_completes_and_equals_8_load_steps():
     assert p.returncode == 0 and f"load path starts at Fx = {fx_min:.6g} N" in p.stderr
 
 
+def test_a_long_full_overlap_with_fine_load_steps_equals_the_coarse_path():
+    """10⁴ spheres, 20 load steps a stage: the first (Fx = 500 N) is below the admissible range, and
+    the tension-capable axial problem that finds the range stalls at Fx = 10 kN with every row at
+    its float64 floor but a 2-norm above the floor's single-row bound (≈ √n times a row's); it
+    used to end the run with exit 3.  Path independence (the elastic problem has one equilibrium
+    a load) is the check: the final state equals the default 4-step path's."""
+    fine, coarse = (solve("full", particles=10001, load_steps=k, quiet=True) for k in (20, 4))
+    assert fine.complete and coarse.complete and "admissible_Fx_min" in fine.parameters
+    a, b = fine.runs[0], coarse.runs[0]
+    np.testing.assert_array_equal(a.load[-1], b.load[-1])
+    for x, y in ((a.particles_q[-1], b.particles_q[-1]), (a.fe_dofs[-1], b.fe_dofs[-1])):
+        assert np.max(np.abs(x - y)) <= 1e-8 * np.max(np.abs(y))
+
+
 @pytest.mark.skipif(MPIEXEC is None, reason="no mpiexec")
 def test_fig9_32_load_steps_on_two_ranks(tmp_path):
     for n, name in ((None, "s.h5"), (2, "p.h5")):
