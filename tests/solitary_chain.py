@@ -15,7 +15,7 @@ package), masses m = ρ (4/3) π R³.  The equations of motion
     m ü_0 = F0 - f(δ_0),   m ü_j = f(δ_{j-1}) - f(δ_j) (0 < j < N-1),   u_{N-1} = 0,
 
 are integrated by velocity Verlet (kick-drift-kick, one force evaluation a step, vectorised over
-the chain).  The energy H = ½ m Σ v² + Σ (2/5) A δ_+^{5/2} - F0 u_0 is conserved by the motion
+the chain) in the displacements from the static state under F0.  The energy H = ½ m Σ v² + Σ (2/5) A δ_+^{5/2} - F0 u_0 is conserved by the motion
 (the held preload is a potential); the integrator conserves a shadow of it, the drift of H is
 O(Δt²).
 
@@ -122,8 +122,12 @@ class HertzChain:
         return u + w, v + vel
 
     # ------------------------------------------------------------------ dynamics
-    def acceleration(self, u, out):
-        dn = u[:-1] - u[1:]
+    def acceleration(self, w, out):
+        """ü from the displacements ``w`` from the static state (`run` integrates w, not u: the
+        overlaps δ0 + w_j - w_{j+1} carry no round-off of the large static u, and the static
+        state is in balance to the last bit ahead of the pulse)."""
+        dn = w[:-1] - w[1:]
+        dn += self.delta0
         f = self.force(dn)
         out[:-1] = 0.0
         out[0] = self.F0
@@ -132,6 +136,14 @@ class HertzChain:
         out[-1] = 0.0
         out /= self.m
         return out
+
+    def excess_energy(self, w, v):
+        """H - H(static) from w: ½mΣv² + Σ(2/5)A[δ₊^{5/2} - δ0^{5/2}] - F0 w_0 (the static
+        parts of the contact energy and of the load's potential removed exactly)."""
+        dp = np.maximum(w[:-1] - w[1:] + self.delta0, 0.0)
+        d0 = self.delta0
+        return (0.5 * self.m * float(np.dot(v, v)) + 0.4 * self.A * float(np.sum(dp * dp * np.sqrt(dp) - d0 * d0 * np.sqrt(d0)))
+                - self.F0 * float(w[0]))
 
     def energy(self, u, v):
         """(kinetic, contact, -F0 u_0): their sum is conserved by the motion."""
@@ -181,18 +193,17 @@ def run(chain, u, v, dt, t_end, stations, every=1, frames=0, energy_every=100):
     """Velocity Verlet from (u, v) to t_end (whole steps of dt); returns a `Record`."""
     import time
 
-    u = np.array(u, dtype=float)
+    us, _ = chain.static_state()
+    w = np.array(u, dtype=float) - us  # integrated: the displacement from the static state
     v = np.array(v, dtype=float)
     stations = np.asarray(stations, dtype=np.int64)
     nsteps = int(round(t_end / dt))
-    a = np.empty_like(u)
-    chain.acceleration(u, a)
-    H = lambda: sum(chain.energy(u, v))  # noqa: E731
-    us, vs = chain.static_state()
-    H_static = sum(chain.energy(us, vs))
+    a = np.empty_like(w)
+    chain.acceleration(w, a)
+    H = lambda: chain.excess_energy(w, v)  # noqa: E731
     rec = Record()
     rec.energy0 = H()
-    rec.energy_scale = rec.energy0 - H_static
+    rec.energy_scale = rec.energy0
     nrec = nsteps // every + 1
     rec.t = np.empty(nrec)
     rec.v = np.empty((nrec, stations.size))
@@ -208,7 +219,7 @@ def run(chain, u, v, dt, t_end, stations, every=1, frames=0, energy_every=100):
         if n % every == 0 and k < nrec:
             rec.t[k] = n * dt
             rec.v[k] = v[stations]
-            rec.dn[k] = u[cs] - u[cs + 1]
+            rec.dn[k] = w[cs] - w[cs + 1] + chain.delta0
             k += 1
         if fr_every and n % fr_every == 0:
             ft.append(n * dt)
@@ -218,8 +229,8 @@ def run(chain, u, v, dt, t_end, stations, every=1, frames=0, energy_every=100):
         if n == nsteps:
             break
         v += half * a
-        u += dt * v
-        chain.acceleration(u, a)
+        w += dt * v
+        chain.acceleration(w, a)
         v += half * a
     rec.seconds = time.perf_counter() - t0
     rec.steps = nsteps
@@ -227,7 +238,7 @@ def run(chain, u, v, dt, t_end, stations, every=1, frames=0, energy_every=100):
     rec.energy_drift = max(drift, abs(H() - rec.energy0))
     if frames:
         rec.frames_t, rec.frames_v = np.array(ft), np.array(fv)
-    rec.extra["u"], rec.extra["v"] = u, v
+    rec.extra["u"], rec.extra["v"] = w + us, v
     return rec
 
 
