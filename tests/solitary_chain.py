@@ -34,7 +34,7 @@ from math import erfc
 
 import numpy as np
 
-__all__ = ["HertzChain", "nesterenko_speed", "nesterenko_profile", "long_wave_c", "Record", "run",
+__all__ = ["HertzChain", "nesterenko_speed", "nesterenko_fwhm", "nesterenko_profile", "long_wave_c", "Record", "run",
            "settled_wave", "STRING_MATERIAL"]
 
 #: the project's preset string (mpdem_petsc/scene/presets/string.toml) and the dynamics default
@@ -122,28 +122,43 @@ class HertzChain:
         return u + w, v + vel
 
     # ------------------------------------------------------------------ dynamics
-    def acceleration(self, w, out):
+    def acceleration(self, w, out, work=None):
         """ü from the displacements ``w`` from the static state (`run` integrates w, not u: the
         overlaps δ0 + w_j - w_{j+1} carry no round-off of the large static u, and the static
-        state is in balance to the last bit ahead of the pulse)."""
-        dn = w[:-1] - w[1:]
+        state is in balance to the last bit ahead of the pulse).  ``work``: two scratch arrays of
+        N-1 (no temporaries)."""
+        if work is None:
+            work = (np.empty(self.N - 1), np.empty(self.N - 1))
+        dn, f = work
+        np.subtract(w[:-1], w[1:], out=dn)
         dn += self.delta0
-        f = self.force(dn)
-        out[:-1] = 0.0
-        out[0] = self.F0
-        out[:-1] -= f
-        out[1:-1] += f[:-1]
+        np.maximum(dn, 0.0, out=dn)
+        np.sqrt(dn, out=f)
+        f *= dn
+        f *= self.A  # f = A δ₊^{3/2}
         out[-1] = 0.0
-        out /= self.m
+        np.negative(f, out=out[:-1])
+        out[0] += self.F0
+        out[1:-1] += f[:-1]
+        out *= 1.0 / self.m
         return out
 
-    def excess_energy(self, w, v):
+    def excess_energy(self, w, v, work=None):
         """H - H(static) from w: ½mΣv² + Σ(2/5)A[δ₊^{5/2} - δ0^{5/2}] - F0 w_0 (the static
-        parts of the contact energy and of the load's potential removed exactly)."""
-        dp = np.maximum(w[:-1] - w[1:] + self.delta0, 0.0)
+        parts of the contact energy and of the load's potential removed exactly); ``work`` as
+        in `acceleration`."""
+        if work is None:
+            work = (np.empty(self.N - 1), np.empty(self.N - 1))
+        dp, s = work
+        np.subtract(w[:-1], w[1:], out=dp)
+        dp += self.delta0
+        np.maximum(dp, 0.0, out=dp)
+        np.sqrt(dp, out=s)
+        s *= dp
+        s *= dp  # δ₊^{5/2}
         d0 = self.delta0
-        return (0.5 * self.m * float(np.dot(v, v)) + 0.4 * self.A * float(np.sum(dp * dp * np.sqrt(dp) - d0 * d0 * np.sqrt(d0)))
-                - self.F0 * float(w[0]))
+        contact = float(np.sum(s)) - (self.N - 1) * d0 * d0 * np.sqrt(d0)
+        return 0.5 * self.m * float(np.dot(v, v)) + 0.4 * self.A * contact - self.F0 * float(w[0])
 
     def energy(self, u, v):
         """(kinetic, contact, -F0 u_0): their sum is conserved by the motion."""
@@ -163,6 +178,22 @@ def nesterenko_speed(c, xi_m, xi_0=0.0):
         return 2.0 / np.sqrt(5.0) * c * xi_m**0.25
     r = xi_m / xi_0
     return c * xi_0**0.25 / (r - 1.0) * np.sqrt(0.4 * (3.0 + 2.0 * r**2.5 - 5.0 * r))
+
+
+def nesterenko_fwhm(c, d, xi_m, xi_0=0.0):
+    """The full width at half maximum of the long-wave solitary wave's particle velocity
+    v = V_s(ξ - ξ0), in metres: from the first integral (c²d²/20) y′² = G(ξ), y = ξ^{5/4}
+    (docs/theory/solitary.md), s_½ = ∫_{ξ_½}^{ξ_m} (5/4) ξ^{1/4} dξ / √(20 G/(c²d²)), by quadrature
+    in t, ξ = ξ_m - t² (the square-root zero of G at ξ_m removed).  ξ0 = 0: 1.81 d."""
+    from scipy.integrate import quad
+
+    V = float(nesterenko_speed(c, xi_m, xi_0))
+    G = lambda x: (0.625 * V * V * x * x - 1.25 * V * V * xi_0 * x - 0.5 * c * c * x**2.5  # noqa: E731
+                   + 1.25 * c * c * xi_0**1.5 * x + 0.625 * V * V * xi_0**2 - 0.75 * c * c * xi_0**2.5)
+    xi_h = xi_0 + 0.5 * (xi_m - xi_0)
+    f = lambda t: 2.0 * t * 1.25 * (xi_m - t * t) ** 0.25 / np.sqrt(max(20.0 * G(xi_m - t * t), 1e-300) / (c * d) ** 2)  # noqa: E731
+    half, _ = quad(f, 0.0, np.sqrt(xi_m - xi_h), limit=200, epsrel=1e-10)
+    return 2.0 * half
 
 
 def nesterenko_profile(s, d, xi_m):
@@ -189,8 +220,9 @@ class Record:
     extra: dict = field(default_factory=dict)
 
 
-def run(chain, u, v, dt, t_end, stations, every=1, frames=0, energy_every=100):
-    """Velocity Verlet from (u, v) to t_end (whole steps of dt); returns a `Record`."""
+def run(chain, u, v, dt, t_end, stations, every=1, frames=0, energy_every=100, snap_steps=()):
+    """Velocity Verlet from (u, v) to t_end (whole steps of dt); returns a `Record` (the whole
+    velocity field at the steps ``snap_steps`` in ``extra["snaps"]``)."""
     import time
 
     us, _ = chain.static_state()
@@ -199,8 +231,12 @@ def run(chain, u, v, dt, t_end, stations, every=1, frames=0, energy_every=100):
     stations = np.asarray(stations, dtype=np.int64)
     nsteps = int(round(t_end / dt))
     a = np.empty_like(w)
-    chain.acceleration(w, a)
-    H = lambda: chain.excess_energy(w, v)  # noqa: E731
+    work = (np.empty(chain.N - 1), np.empty(chain.N - 1))
+    chain.acceleration(w, a, work)
+    snap_steps = set(int(k) for k in snap_steps)
+    rec_snaps = {}
+    ework = (np.empty(chain.N - 1), np.empty(chain.N - 1))
+    H = lambda: chain.excess_energy(w, v, ework)  # noqa: E731
     rec = Record()
     rec.energy0 = H()
     rec.energy_scale = rec.energy0
@@ -221,6 +257,8 @@ def run(chain, u, v, dt, t_end, stations, every=1, frames=0, energy_every=100):
             rec.v[k] = v[stations]
             rec.dn[k] = w[cs] - w[cs + 1] + chain.delta0
             k += 1
+        if n in snap_steps:
+            rec_snaps[n] = v.copy()
         if fr_every and n % fr_every == 0:
             ft.append(n * dt)
             fv.append(v.astype(np.float32))
@@ -230,7 +268,7 @@ def run(chain, u, v, dt, t_end, stations, every=1, frames=0, energy_every=100):
             break
         v += half * a
         w += dt * v
-        chain.acceleration(w, a)
+        chain.acceleration(w, a, work)
         v += half * a
     rec.seconds = time.perf_counter() - t0
     rec.steps = nsteps
@@ -238,7 +276,7 @@ def run(chain, u, v, dt, t_end, stations, every=1, frames=0, energy_every=100):
     rec.energy_drift = max(drift, abs(H() - rec.energy0))
     if frames:
         rec.frames_t, rec.frames_v = np.array(ft), np.array(fv)
-    rec.extra["u"], rec.extra["v"] = w + us, v
+    rec.extra["u"], rec.extra["v"], rec.extra["snaps"] = w + us, v, rec_snaps
     return rec
 
 
