@@ -241,8 +241,8 @@ def xt_figure(data, frames):
         b.plot(x, np.asarray(sn["v"]) * 1e3, "o", color="C1", ms=3.5, mfc="none", label="project's string")
         rel = np.max(np.abs(np.asarray(sn["v"]) - tv)) / np.max(tv)
         lag = abs(st["d_speed"]) * int(key)
-        b.set_title(f"t = {sn['t'] * 1e3:.3f} ms: max |string - truth| = {rel:.1e} v_peak "
-                    f"(its wave {lag:.2f} d behind: the 2 µs step)", fontsize=9)
+        b.set_title(f"t = {sn['t'] * 1e3:.3f} ms: |string - truth| ≤ {rel:.1e} v_peak, "
+                    f"its wave {lag:.2f} d behind (2 µs step)", fontsize=9)
         b.set_ylabel("v (mm/s)", fontsize=8)
         b.tick_params(labelsize=8)
         if row == 0:

@@ -64,6 +64,31 @@ def test_uncompressed_chain_speed_amplitude_law_and_width():
     assert all(4 <= n <= 6 for n in width)
 
 
+def test_long_wave_profile_settles_into_the_same_discrete_wave():
+    """Nesterenko's long-wave wave (ξ_m = 2e-4) as the initial state of the uncompressed chain:
+    close to the discrete wave, it keeps most of its energy in one steady leading wave, whose
+    V_s/ξ_m^{1/4} is the impact-made wave's (the discrete solitary waves are one family up to
+    the exact scaling: the same constant, to the step's error: it changes by 3e-6 from Δt = 1 µs
+    to 0.5 µs; asserted 2e-5)."""
+    ch = HertzChain.from_material(320, **STRING_MATERIAL)  # (the run ends before the wave meets the end)
+    st = np.arange(100, 201, 10)
+    ratios = []
+    for u, v in (ch.solitary_state(2e-4, 20 * ch.d), ch.impact(0.1)):
+        rec, w = _settled(ch, u, v, DT, st, 10)
+        assert np.std(w["peak_dn"]) <= 1e-4 * np.mean(w["peak_dn"])
+        ratios.append(w["speed"] / nesterenko_speed(ch.c, np.mean(w["peak_dn"]) / ch.d))
+        if len(ratios) == 1:
+            uu, vv = rec.extra["u"], rec.extra["v"]
+            k = int(np.argmax(vv))
+            dn = np.maximum(uu[:-1] - uu[1:], 0.0)
+            e = 0.5 * ch.m * vv**2
+            e[:-1] += 0.4 * ch.A * dn**2.5
+            share = e[k - 10: k + 10].sum() / rec.energy_scale
+    print(f"\nlong-wave start: {share:.4f} of the energy in the leading wave; V/V_N {ratios}", file=sys.stderr)
+    assert share > 0.95
+    assert ratios[0] == pytest.approx(ratios[1], abs=2e-5)
+
+
 def test_precompressed_chain_follows_nesterenko_with_the_discrete_excess():
     """The same chain under a held preload F0 = 0.1 N (ξ0 = 2.1e-5, c0 = 233 m/s): impacts of
     0.01, 0.1, 1 m/s make waves of F_m/F0 ≈ 2, 30, 500; each travels at the precompressed
