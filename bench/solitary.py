@@ -242,7 +242,7 @@ def xt_figure(data, frames):
         rel = np.max(np.abs(np.asarray(sn["v"]) - tv)) / np.max(tv)
         lag = abs(st["d_speed"]) * int(key)
         b.set_title(f"t = {sn['t'] * 1e3:.3f} ms: |string - truth| ≤ {rel:.1e} v_peak, "
-                    f"its wave {lag:.2f} d behind (2 µs step)", fontsize=9)
+                    f"its wave {lag:.2f} d behind (its 2 µs step)", fontsize=8)
         b.set_ylabel("v (mm/s)", fontsize=8)
         b.tick_params(labelsize=8)
         if row == 0:

@@ -7,13 +7,15 @@ Tolerances and their sources:
     homogeneous: u → λu, t → λ^{-1/4}t maps solutions to solutions); at a fixed step the fitted
     exponent differs by the integrator's error, ≤ 1e-3 here;
   * the long-wave formula's constant: the discrete wave, five diameters wide, is faster than the
-    long-wave one; the excess measured with Δt → 0 is +1.24 % without preload (bench/SOLITARY.md),
+    long-wave one; the excess measured is +1.24 % without preload (the first test; it changes
+    by 1.5e-5 from Δt = 2 µs to 0.5 µs), +0.70 % for the bench's wave (bench/SOLITARY.md),
     and it vanishes as ξ_m/ξ0 → 1 (the weakly nonlinear, wide, KdV wave); asserted: 0 ≤ excess
     ≤ 1.5 %, growing with the amplitude ratio;
   * the energy: velocity Verlet's energy error is second order; bounded by (ω_max Δt)²/4 of the
     pulse's energy (a harmonic oscillator's relative energy oscillation under velocity Verlet,
     ω_max = 2√(f'(δ_peak)/m) the highest frequency of the chain at the wave's peak);
-  * the project's string: the same initial state to round-off; its difference from the chain is
+  * the project's string: the same initial state (to the project's quadrature of the packet's
+    displacement, 1e-8 of it; the velocities exactly); its difference from the chain is
     the two second-order integrators' (trapezoidal against Verlet): it falls ×4 when Δt halves,
     and its Richardson extrapolation to Δt = 0 is below a tenth of it.
 """
