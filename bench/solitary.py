@@ -196,14 +196,23 @@ def string_vs_truth(tmp, truth_rec, N=N_STRING, last=STRING_LAST, dt=DT, snaps=T
 
 
 def costs(tmp):
-    """Per step at 10⁴ spheres: implicit (Δt = 2 µs) and explicit (its own step), 200 and 2000 steps."""
+    """Per step at 10⁴ spheres, implicit (Δt = 2 µs) and explicit (its own step): the difference of
+    two runs of n and 3n steps over 2n steps (the set-up, the static preload solve and the
+    explicit step's estimate, cancels)."""
     out = os.path.join(tmp, "cost.h5")
-    imp = string_cli(N_TRUTH, DT, 200 * DT, out, 1000)
-    exp_ = string_cli(N_TRUTH, None, 2e-4, out, 100000, extra=("-ts_type", "basicsymplectic"))
+    res = {}
+    for name, dt, n, extra in (("implicit", DT, 100, ()), ("explicit", None, 1000, ("-ts_type", "basicsymplectic"))):
+        runs = []
+        for k in (1, 3):
+            if dt:
+                runs.append(string_cli(N_TRUTH, dt, k * n * dt, out, 10**6, extra=extra))
+            else:
+                runs.append(string_cli(N_TRUTH, None, 1.0, out, 10**6, extra=extra + ("-ts_max_steps", str(k * n))))
+        a, b = runs
+        res[name] = dict(b, per_step=(b["dynamics"] - a["dynamics"]) / (b["steps"] - a["steps"]),
+                         setup=a["dynamics"] - n * (b["dynamics"] - a["dynamics"]) / (b["steps"] - a["steps"]))
     os.remove(out)
-    imp["per_step"] = imp["dynamics"] / imp["steps"]
-    exp_["per_step"] = exp_["dynamics"] / exp_["steps"]
-    return dict(implicit=imp, explicit=exp_)
+    return res
 
 
 def xt_figure(data, frames):
@@ -329,6 +338,8 @@ def page(data):
           "string at this step (≤ 3e-3) are both well inside a tenth of it.", "",
           "![x–t picture of the truth and the string against it](solitary_xt.png)", "",
           "## 4. Cost per step (10⁴ spheres)", "",
+          "Per step: the string's from two runs of n and 3n steps (the set-up cancels; n = 100 implicit, 1000 "
+          "explicit); the chain's from the truth's run.", "",
           "| model | step (µs) | cost a step (ms) | steps for the 10⁴ travel | projected (s) |", "|---|---:|---:|---:|---:|"]
     t_travel = tr["arrival"][-1]
     for name, c in (("truth: numpy chain, velocity Verlet (energy every step)", dict(dt=tr["dt"], per_step=tr["per_step"])),
