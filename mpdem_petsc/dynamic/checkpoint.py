@@ -30,7 +30,6 @@ solver options); every other scene parameter it is given must equal the checkpoi
 
 from __future__ import annotations
 
-import hashlib
 import os
 import time
 from contextlib import contextmanager
@@ -40,7 +39,7 @@ from petsc4py import PETSc
 
 from mpdem_petsc.errors import OutputError, SceneError
 from mpdem_petsc.io.frames import Frame
-from mpdem_petsc.io.checkpoint import jsonable, layout_fingerprint, stored_options, write_checkpoint
+from mpdem_petsc.io.checkpoint import jsonable, layout_fingerprint, signals_deferred, stored_options, write_checkpoint
 from mpdem_petsc.la.petsc import alpha2_acceleration, alpha2_layout_refusal, keep_step_history
 
 __all__ = ["Checkpointer", "AccelerationRestore", "capture", "check_layout", "continue_ts", "deferred_signals",
@@ -101,14 +100,8 @@ def deferred_signals(checkpointer):
     """While a checkpointed run steps, its signals wait for the end of the step (`Checkpointer`)."""
     if checkpointer is not None:
         checkpointer.check()
-    signals = checkpointer.signals if checkpointer is not None else None
-    if signals is not None:
-        signals.defer()
-    try:
+    with signals_deferred(checkpointer.signals if checkpointer is not None else None):
         yield
-    finally:
-        if signals is not None:
-            signals.undefer()
 
 
 def _refuse_unsupported(run, what: str) -> None:

@@ -32,6 +32,7 @@ import io
 import json
 import os
 import re
+from contextlib import contextmanager
 from importlib.metadata import version
 
 import h5py
@@ -46,7 +47,7 @@ from mpdem_petsc.scene.resolve import check_output_path
 from mpdem_petsc.scene.schema import PARAMS
 from mpdem_petsc.solvers.loadpath import load_path
 
-__all__ = ["FORMAT", "FORMAT_VERSION", "RESTART_FREE", "STATIC_FREE", "checkpoint_name", "read_checkpoint",
+__all__ = ["FORMAT", "FORMAT_VERSION", "RESTART_FREE", "STATIC_FREE", "checkpoint_name", "read_checkpoint", "signals_deferred",
            "write_checkpoint", "checksum", "check_checkpointing", "default_path", "jsonable", "layout_fingerprint",
            "remaining_path", "restart_parameters", "stored_options"]
 
@@ -416,3 +417,16 @@ def remaining_path(path, last, where: str = "-restart") -> list:
                          "allowed: a restart continues the path outward, to a larger load of the same sign")
     return [t for t in path if (t[1] or t[2]) and float(t[1:] @ d) / dd > lam * (1 + 1e-12)]
 
+
+@contextmanager
+def signals_deferred(signals):
+    """While a checkpointed run steps (static or dynamic), a signal of the driver's guard
+    (``signals``: `cli.signals.SignalGuard`, or None) is only remembered; the run, seeing it at
+    the end of its step, writes its last checkpoint and stops."""
+    if signals is not None:
+        signals.defer()
+    try:
+        yield
+    finally:
+        if signals is not None:
+            signals.undefer()

@@ -21,7 +21,8 @@ from contextlib import contextmanager
 import numpy as np
 
 from mpdem_petsc.errors import SceneError
-from mpdem_petsc.io.checkpoint import jsonable, layout_fingerprint, remaining_path, stored_options, write_checkpoint
+from mpdem_petsc.io.checkpoint import (jsonable, layout_fingerprint, remaining_path, signals_deferred, stored_options,
+                                       write_checkpoint)
 from mpdem_petsc.solvers.loadpath import StepRecord
 
 __all__ = ["StaticCheckpointer", "deferred_static_signals", "remaining_path", "restored_steps"]
@@ -78,14 +79,8 @@ def deferred_static_signals(checkpointer):
     """While a checkpointed static run steps, a signal waits for the end of the load step, whose
     checkpoint is then written (`StaticCheckpointer.after_step`); a step that fails instead ends
     the run as it would have (the driver still exits 130, its signal remembered)."""
-    signals = checkpointer.signals if checkpointer is not None else None
-    if signals is not None:
-        signals.defer()
-    try:
+    with signals_deferred(checkpointer.signals if checkpointer is not None else None):
         yield
-    finally:
-        if signals is not None:
-            signals.undefer()
 
 
 def restored_steps(pb, state, arrays) -> list:
