@@ -31,7 +31,7 @@ from mpdem_petsc.errors import (
     SceneError,
     ValidityError,
 )
-from mpdem_petsc.io.checkpoint import check_checkpointing, restart_parameters
+from mpdem_petsc.io.checkpoint import check_checkpointing, remaining_path, restart_parameters
 from mpdem_petsc.io.checkpoint import default_path as checkpoint_path
 from mpdem_petsc.io.pieces import owned_entities
 from mpdem_petsc.io.results import write_results_safely
@@ -41,7 +41,7 @@ from mpdem_petsc.scene.runs import build_runs
 from mpdem_petsc.scene.schema import PARAMS
 from mpdem_petsc.solvers import options as petsc_options
 from mpdem_petsc.solvers.loadpath import SolveResult, load_path
-from mpdem_petsc.static.checkpoint import StaticCheckpointer, deferred_static_signals, remaining_path, restored_steps
+from mpdem_petsc.static.checkpoint import StaticCheckpointer, deferred_static_signals, restored_steps
 from mpdem_petsc.static.solver import Solver, check_run_options, run_prefixes
 from mpdem_petsc.system.problem import CoupledProblem
 from mpdem_petsc.system.slabs import SlabStates

@@ -7,7 +7,7 @@ layout's fingerprint, the base state of `system.precision` (`IncrementalState.sn
 accepted state is the base, its increment zero) and the record of every accepted step (load,
 state rows, iterations, reason, residual, Newton history, seconds, Jacobians, note).  A restart
 restores the base and the steps and follows the rest of its load path from the last accepted
-load (`remaining_path`): the same path's remaining targets, or, with another ``Fy`` / ``M`` /
+load (`io.checkpoint.remaining_path`): the same path's remaining targets, or, with another ``Fy`` / ``M`` /
 ``load_steps``, the new path's targets beyond the stored load (its transverse load must be on
 the new one's line).  A run to Fy = 5 kN restarted to 10 kN ends at the direct run's answer to
 the solver's tolerance (tests/static/test_static_checkpoint.py).
@@ -21,11 +21,11 @@ from contextlib import contextmanager
 import numpy as np
 
 from mpdem_petsc.errors import SceneError
-from mpdem_petsc.io.checkpoint import (jsonable, layout_fingerprint, remaining_path, signals_deferred, stored_options,
+from mpdem_petsc.io.checkpoint import (jsonable, layout_fingerprint, signals_deferred, stored_options,
                                        write_checkpoint)
 from mpdem_petsc.solvers.loadpath import StepRecord
 
-__all__ = ["StaticCheckpointer", "deferred_static_signals", "remaining_path", "restored_steps"]
+__all__ = ["StaticCheckpointer", "deferred_static_signals", "restored_steps"]
 
 
 class StaticCheckpointer:

@@ -426,11 +426,11 @@ def test_a_restart_from_another_folder_names_the_scene_file_from_there(tmp_path,
     _solve(Simulation(p, petsc={"ts_max_steps": 4}))
     (tmp_path / "sub").mkdir()
     monkeypatch.chdir(tmp_path / "sub")
-    sim = Simulation.from_checkpoint("../a.ckpt.h5", petsc={"ts_max_steps": 6}, scene_file="../my.toml",
+    sim = Simulation.from_checkpoint("../a.ckpt.h5", petsc={"ts_max_steps": 6}, scene_file="../my.toml",  # noref
                                      output="b.h5")
     assert _solve(sim).steps_taken == 6
     with pytest.raises(SceneError, match="leave -scene_file out"):
-        Simulation.from_checkpoint("../a.ckpt.h5", scene_file="my.toml")
+        Simulation.from_checkpoint("../a.ckpt.h5", scene_file="my.toml")  # noref
 
 
 def test_a_complete_checkpoint_removes_what_a_killed_writer_left(tmp_path):
