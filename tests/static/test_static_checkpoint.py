@@ -94,10 +94,10 @@ def test_a_signal_ends_a_static_run_with_a_checkpoint_of_its_last_step(tmp_path)
     import signal
     import time
 
-    args = dict(particles=5001, load_steps=20)
+    args = dict(particles=2001, load_steps=20)
     direct = solve("full", quiet=True, **args).runs[0]
     env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1", PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "mpdem_petsc", "-scene", "full", "-particles", "5001",
+    proc = subprocess.Popen([sys.executable, "-m", "mpdem_petsc", "-scene", "full", "-particles", "2001",
                              "-load_steps", "20", "-checkpoint_every", "1000", "-output", str(tmp_path / "a.h5")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     t0, seen = time.time(), []
