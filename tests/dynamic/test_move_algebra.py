@@ -114,6 +114,10 @@ def test_isolated_reset_momentum_and_kinetic_energy(ratio):
     t, t_w = 0.5 * M1 * w @ v**2, 0.5 * M1 * w @ pwv**2
     assert t_w <= t
     assert abs((t - t_w) - 0.5 * M1 * w @ (v - pwv) ** 2) <= 1e-14 * t
+    # eq. 81's P (the coupling's) with the end spheres' half weights: the momentum wᵀv is not kept,
+    # the defect O(the end spheres), §3.4's bound 1.5e-5 isolated; its W-weighted T fell here too
+    assert 0 < abs(w @ pv - w @ v) <= 1.5e-5 * abs(w @ v)
+    assert w @ pv**2 <= w @ v**2
 
 
 @pytest.mark.parametrize("ratio", RATIOS)
