@@ -41,7 +41,7 @@ from petsc4py import PETSc
 
 from mpdem_petsc.errors import OutputError, SceneError
 from mpdem_petsc.io.atomic import write_atomically
-from mpdem_petsc.io.pieces import piece_name, remove_stale
+from mpdem_petsc.io.pieces import owned_entities, piece_name, remove_stale
 from mpdem_petsc.io.results import output_names
 from mpdem_petsc.scene.resolve import check_output_path
 from mpdem_petsc.scene.schema import PARAMS
@@ -328,10 +328,15 @@ def check_checkpointing(p: dict, runs: int, resumed: bool = False) -> None:
 
 
 def layout_fingerprint(pb) -> dict:
-    """The layout's sizes and a SHA-256 of its positions and roles."""
+    """The layout's sizes and a SHA-256 of the positions and roles of this rank's own particles,
+    nodes and elements (`io.pieces.owned_entities`; the layout's range readers: no array of
+    global length on several ranks; on one rank the whole layout)."""
     lay = pb.layout
+    own = owned_entities(pb.dofmap, pb.Np, pb.Ne)
+    (pa, pb_, _), (na, nb, _), (ea, eb, _) = own["particles"], own["nodes"], own["elements"]
     h = hashlib.sha256()
-    for a in (lay.xp, lay.particle_role, lay.nodes, lay.node_role, lay.element_region, lay.qtilde):
+    for a in (lay.xp_in(pa, pb_), lay.particle_role_in(pa, pb_), lay.nodes_in(na, nb), lay.node_role_in(na, nb),
+              lay.element_region_in(ea, eb), lay.qtilde_in(ea, eb)):
         h.update(np.ascontiguousarray(np.asarray(a, dtype=float)).tobytes())
     return {"n": int(pb.n), "Np": int(pb.Np), "Ne": int(pb.Ne), "sha256": h.hexdigest()}
 
